@@ -1,0 +1,84 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Argument checks shared by the public API: every error names the parameter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+
+def positive(name: str, value, allow_zero: bool = False) -> float:
+    """A finite float > 0 (or >= 0 with ``allow_zero``)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name}: must be finite and {bound}, got {value!r}")
+    return v
+
+
+def in_range(name: str, value, lo: float, hi: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+    if not (lo <= v <= hi):
+        raise ValueError(f"{name}: must lie in [{lo}, {hi}], got {value!r}")
+    return v
+
+
+def dimension(dim) -> int:
+    if dim not in (2, 3) or isinstance(dim, bool):
+        raise ValueError(f"dim: must be 2 or 3, got {dim!r}")
+    return int(dim)
+
+
+def choice(name: str, value, allowed) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name}: unknown value {value!r}; allowed: {', '.join(map(str, allowed))}")
+    return value
+
+
+def points(name: str, value, dim: int) -> np.ndarray:
+    """(N, dim) finite float array -> (N, 3) float32 (z = 0 in 2D)."""
+    if isinstance(value, wp.array):
+        value = value.numpy()
+    a = np.asarray(value)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: expected a numeric array, got dtype {a.dtype}")
+    if a.ndim == 1 and a.size == 0:
+        a = a.reshape(0, dim)
+    if a.ndim != 2 or a.shape[1] not in (dim, 3):
+        raise ValueError(f"{name}: expected shape (N, {dim}) for dim={dim}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise ValueError(f"{name}: non-finite coordinate (NaN or inf) at row {bad}")
+    if a.shape[1] == 3 and dim == 2 and np.any(a[:, 2] != 0.0):
+        raise ValueError(f"{name}: 2D points given as (N, 3) must have z = 0")
+    out = np.zeros((a.shape[0], 3), dtype=np.float32)
+    out[:, : a.shape[1]] = a[:, :3]
+    return out
+
+
+def per_particle(name: str, value, n: int, positive_only: bool = True) -> np.ndarray:
+    """A scalar or an (n,) array of finite values (> 0 by default) -> (n,) float32."""
+    if isinstance(value, wp.array):
+        value = value.numpy()
+    a = np.asarray(value)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: expected numbers, got dtype {a.dtype}")
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected a scalar or shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    if positive_only and np.any(a <= 0.0):
+        bad = int(np.argmax(a <= 0.0))
+        raise ValueError(f"{name}: must be > 0 everywhere, got {a[bad]!r} at index {bad}")
+    return a.astype(np.float32)

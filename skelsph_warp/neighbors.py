@@ -1,0 +1,80 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Host side of the variable-h neighbour search (see ``skelsph_warp.kernels.neighbors``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from . import _validate
+from .kernels import neighbors as nk
+from .kernels.smoothing import SUPPORT
+
+
+class NeighborGrid:
+    """A ``wp.HashGrid`` sized for smoothing lengths up to ``h_max``.
+
+    A pair (i, j) is a neighbour when ``r_ij < support * max(h_i, h_j)``. Queries use the
+    radius ``support * h_max``, so ``h_max`` must bound every h in the set; the kernels
+    then filter candidates by the pair rule. The cell size equals the query radius
+    (measured fastest on an H100: smaller cells were slower).
+
+    Args:
+        h_max: Upper bound of the smoothing lengths [m].
+        dim: 2 or 3 (2D uses a flat grid).
+        support: kappa, support radius in units of h.
+        device: Warp device (``None``: the current default device).
+    """
+
+    def __init__(self, h_max: float, dim: int = 3, support: float = SUPPORT, device=None):
+        self.dim = _validate.dimension(dim)
+        self.support = _validate.positive("support", support)
+        self.device = wp.get_device(device)
+        self.h_max = _validate.positive("h_max", h_max)
+        res = (128, 128, 128) if self.dim == 3 else (512, 512, 1)
+        self.grid = wp.HashGrid(*res, device=self.device)
+        self.count = 0
+
+    @property
+    def query_radius(self) -> float:
+        """Radius every gather must query: ``support * h_max`` [m]."""
+        return self.support * self.h_max
+
+    @property
+    def id(self):
+        return self.grid.id
+
+    def set_h_max(self, h_max: float):
+        self.h_max = _validate.positive("h_max", h_max)
+
+    def build(self, x: wp.array):
+        """Rebuild the grid over positions ``x`` (``wp.array(dtype=wp.vec3)``)."""
+        self.count = x.shape[0]
+        if self.count:
+            self.grid.build(x, self.query_radius)
+
+    def pairs(self, x: wp.array, h: wp.array) -> tuple[np.ndarray, np.ndarray]:
+        """All neighbour pairs (i, j), i != j, both orders, as numpy int32 arrays.
+
+        A diagnostic and test helper (it allocates and copies to the host); the solver's
+        kernels gather neighbours on the fly instead of storing lists.
+        """
+        n = x.shape[0]
+        if n == 0:
+            empty = np.zeros(0, dtype=np.int32)
+            return empty, empty
+        self.build(x)
+        count = wp.zeros(n, dtype=wp.int32, device=self.device)
+        wp.launch(nk.count_neighbors, n, (self.id, x, h, self.support, self.query_radius, count), device=self.device)
+        offset = wp.zeros(n, dtype=wp.int32, device=self.device)
+        wp.utils.array_scan(count, offset, inclusive=False)
+        total = int(count.numpy().sum())
+        pair_i = wp.zeros(total, dtype=wp.int32, device=self.device)
+        pair_j = wp.zeros(total, dtype=wp.int32, device=self.device)
+        wp.launch(
+            nk.write_neighbor_pairs,
+            n,
+            (self.id, x, h, self.support, self.query_radius, offset, pair_i, pair_j),
+            device=self.device,
+        )
+        return pair_i.numpy(), pair_j.numpy()
