@@ -162,3 +162,23 @@ def smoothing_kernel(name: str = "cubic", dim: int = 3) -> SmoothingKernel:
         return 0.5 * (grad_w(r_vec, h_i) + grad_w(r_vec, h_j))
 
     return SmoothingKernel(name, dim, SUPPORT, sigma, w, grad_w, w_ij, grad_w_ij)
+
+
+@functools.lru_cache(maxsize=None)
+def kernel_probe(name: str, dim: int):
+    """A kernel evaluating W and grad W at offsets ``r_vec`` with lengths ``h`` (tests, plots)."""
+    sk = smoothing_kernel(name, dim)
+    w, grad_w = sk.w, sk.grad_w
+
+    @wp.kernel(module="unique")
+    def probe(
+        r_vec: wp.array(dtype=wp.vec3),
+        h: wp.array(dtype=float),
+        w_out: wp.array(dtype=float),
+        grad_out: wp.array(dtype=wp.vec3),
+    ):
+        i = wp.tid()
+        w_out[i] = w(wp.length(r_vec[i]), h[i])
+        grad_out[i] = grad_w(r_vec[i], h[i])
+
+    return probe
