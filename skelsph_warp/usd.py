@@ -39,8 +39,10 @@ root is switched to it and the per-frame files are deleted. Each frame therefore
 writes of its data and one rewrite of the small root (no O(frames) re-saving), and memory is
 bounded by one chunk (``frames_per_chunk`` frames, and at most ``chunk_bytes`` of payload).
 ``close()`` (or leaving the ``with`` block, also on KeyboardInterrupt) saves the partial chunk.
-Limitation: files are not fsync'ed, so a power loss (as opposed to a killed process) may still
-lose the frames in the OS write cache.
+Limitations: files are not fsync'ed, so a power loss (as opposed to a killed process) may
+still lose the frames in the OS write cache. A stage opened while the run goes on sees the
+frames of that moment; reopen it for newer ones (a stage held open across a chunk's closing may
+miss the per-frame files that closing deletes).
 
 ``pxr`` (usd-core) is imported lazily: importing skelsph_warp works without it.
 """
@@ -100,9 +102,10 @@ def _foreign_files(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if not _OWN_FILE.match(p.name))
 
 
-def _export_atomic(layer, target: Path) -> None:
-    """Save ``layer`` to ``target`` through a temporary file and an atomic rename."""
-    tmp = target.with_name(f".tmp-{os.getpid()}-{target.stem}{target.suffix}")
+def _export_atomic(layer, target: Path, tmp_dir: Path | None = None) -> None:
+    """Save ``layer`` to ``target`` through a temporary file (in ``tmp_dir``, default the
+    target's folder; same file system) and an atomic rename."""
+    tmp = (tmp_dir or target.parent) / f".tmp-{os.getpid()}-{target.stem}{target.suffix}"
     if not layer.Export(str(tmp)):
         raise OSError(f"{target}: USD could not write {tmp}")
     os.replace(tmp, target)
@@ -780,7 +783,9 @@ class UsdCacheWriter:
             )
             self._root.startTimeCode = starts[0]
             self._root.endTimeCode = last
-        _export_atomic(self._root, self.path)
+        # the temporary root sits in the frames folder, where a kill leaves no litter
+        # next to the user's file (relative asset paths are stored as written)
+        _export_atomic(self._root, self.path, tmp_dir=self.frames_dir)
 
     def _sweep(self) -> None:
         """Delete files of this writer that the root does not name (left by an error)."""

@@ -218,15 +218,19 @@ def test_static_skeleton_and_animated_transform(tmp_path):
 
 def test_animated_skeleton_nodes(tmp_path):
     out = tmp_path / "anim.usdc"
-    nodes, edges, _, _ = skeleton_args()
+    nodes, edges, verts, faces = skeleton_args()
     with UsdCacheWriter(out, frames_per_chunk=3) as w:
         for i in range(7):
             w.write_skeleton(nodes + i, edges, time=i)
+            w.write_skeleton(mesh_vertices=verts * (1 + i), mesh_faces=faces, time=i)
             w.write_frame(i, **fake_frame(i))
         w.write_skeleton(nodes + 100, edges, time=7)  # no frame follows: saved on close
     got = read_frames(out)
     for i in range(7):
         np.testing.assert_array_equal(got[float(i)]["skeleton_segments"], (nodes + i)[edges])
+        np.testing.assert_array_equal(got[float(i)]["mesh_points"], verts * (1 + i))
+        np.testing.assert_array_equal(got[float(i)]["mesh_face_vertex_indices"], faces.ravel())
+        assert_frame_equal(got[float(i)], fake_frame(i), 3)
     stage = Usd.Stage.Open(str(out))
     edges_points = stage.GetPrimAtPath("/World/Skeleton/Edges").GetAttribute("points")
     assert np.array(edges_points.Get(7.0))[0, 0] == 100.0
@@ -313,6 +317,7 @@ def test_killed_run_keeps_every_finished_frame(tmp_path, sig, frames_per_chunk, 
     for t in times:
         assert_frame_equal(got[float(t)], fake_frame(t, n=3000), 3)
     assert cache_info(out)["end"] == times[-1]
+    assert sorted(os.listdir(tmp_path)) == ["child.py", "killed.frames", "killed.usdc"]
     if sig == signal.SIGINT:  # the with-block closed the writer: partial chunk saved
         assert not [n for n in os.listdir(tmp_path / "killed.frames") if n.startswith("frame_")]
 
