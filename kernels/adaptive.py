@@ -1,0 +1,303 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Adaptive kernel lengths on Warp: AKDE (seed section 2.5) and the thesis' skeletal weights
+(section 4.4).
+
+AKDE, one pass each, all on the device (no host read inside a step):
+
+1. pilot density rho~_i = sum_j m_j W(r_ij, h0), eq. (2.19)/(4.3): the summation kernel of
+   ``kernels/density.py`` run with every h = h0 (or :func:`scatter_density_kernel`);
+2. ``store_log_density`` writes log rho~_i (float64), ``wp.utils.array_sum`` reduces it into a
+   1-element device array, so log g = mean log rho~ of eq. (2.21) stays on the device;
+3. ``akde_length_kernel`` reads that sum and sets h_i = clamp(lambda_i h0, h_min, h_max) with
+   lambda_i = k (rho~_i / g)^(-alpha), eq. (2.20), counting the clamped particles;
+4. the density is recomputed with the new lengths and the symmetrised kernel, eqs. (2.22)-(2.23).
+
+Skeletal particles (the thesis' own rule): ``skeletal_length_kernel`` sets
+h_new = w_r w_d h, eq. (4.6), with the density weight w_d = k (rho~_i / rho~_s)^(-alpha),
+eqs. (4.4)-(4.5), and the contour weight w_r of eq. (4.2) from the signed distances between
+the kernel circle/sphere of radius h and the particle's level contour (packed CSR on device).
+
+Neighbour search with varying h: :func:`scatter_density_kernel` is the exact alternative to
+the fixed-radius gather (design option (a)): particle i queries its own support kappa*h_i only,
+keeps the half 1/2 m_j W(r, h_i) of every pair and adds the mirror half 1/2 m_i W(r, h_i) to j
+by an atomic add. The sum is exact; its float rounding depends on the (device) order of the
+atomics.
+"""
+
+import functools
+
+import warp as wp
+
+from .smoothing import smoothing_kernel
+
+# slots of the int32 counter array every adaptation kernel writes
+CLAMPED_AT_MIN = 0
+CLAMPED_AT_MAX = 1
+ADAPTED = 2
+COUNTER_SIZE = 3
+
+
+@wp.func
+def log_geometric_mean(log_density_sum: wp.float64, count: int) -> float:
+    # log g = (1/N) sum_b log rho~_b, eq. (2.21)
+    return float(log_density_sum / wp.float64(count))
+
+
+@wp.func
+def akde_bandwidth_factor(pilot_density: float, log_g: float, k: float, alpha: float) -> float:
+    # lambda_i = k (rho~_i / g)^(-alpha), eq. (2.20); in logs so that no ratio under/overflows
+    return k * wp.exp(-alpha * (wp.log(pilot_density) - log_g))
+
+
+@wp.func
+def neighbor_mean_density(density_sum: float, count: int, own_density: float) -> float:
+    # rho_s = (1/|N|) sum_{b in N} rho~_b, eq. (4.5); a particle without neighbours compares to itself
+    if count == 0:
+        return own_density
+    return density_sum / float(count)
+
+
+@wp.func
+def density_weight(density: float, neighbor_mean: float, k: float, alpha: float) -> float:
+    # w_d = k (rho_i / rho_s)^(-alpha), eq. (4.4)
+    return k * wp.pow(density / neighbor_mean, -alpha)
+
+
+@wp.func
+def signed_contour_distance(center: wp.vec3, contour_point: wp.vec3, h: float) -> float:
+    # r > 0 where the contour lies outside the kernel circle/sphere of radius h, r < 0 inside (eq. 4.2)
+    return wp.length(contour_point - center) - h
+
+
+@wp.func
+def contour_weight(positive_sum: float, positive_count: int, negative_sum: float, negative_count: int, h: float) -> float:
+    # w_r = 1 + (1/h) (mean_{r>0} r + mean_{r<0} r), eq. (4.2) as read in DESIGN.md; an empty side adds 0
+    mean_positive = float(0.0)
+    mean_negative = float(0.0)
+    if positive_count > 0:
+        mean_positive = positive_sum / float(positive_count)
+    if negative_count > 0:
+        mean_negative = negative_sum / float(negative_count)
+    return 1.0 + (mean_positive + mean_negative) / h
+
+
+@wp.func
+def adapted_length(w_r: float, w_d: float, h: float) -> float:
+    # h_new = w_r w_d h, eq. (4.6)
+    return w_r * w_d * h
+
+
+@wp.func
+def bounded_length(h: float, h_min: float, h_max: float, counters: wp.array(dtype=wp.int32)) -> float:
+    # clamp to [h_min, h_max] and count the particles that hit a bound; NaN (never expected) -> h_max
+    if h < h_min:
+        wp.atomic_add(counters, CLAMPED_AT_MIN, 1)
+        return h_min
+    if h <= h_max:
+        return h
+    wp.atomic_add(counters, CLAMPED_AT_MAX, 1)
+    return h_max
+
+
+@wp.kernel
+def store_log_density(rho: wp.array(dtype=float), log_rho: wp.array(dtype=wp.float64)):
+    """log rho~_i in float64, the summand of eq. (2.21), for ``wp.utils.array_sum``."""
+    i = wp.tid()
+    log_rho[i] = wp.log(wp.float64(rho[i]))
+
+
+@functools.lru_cache(maxsize=None)
+def akde_length_kernel(select_by_neighbors: bool, select_by_density: bool):
+    """h_i = clamp(lambda_i h0) (eq. 2.20) on every particle, or only on the sparse ones.
+
+    With neither selector the kernel adapts every particle (mode ``all``). With a selector
+    (mode ``sparse``) a particle is adapted only when it has fewer than ``min_neighbors``
+    neighbours within kappa*h0, and/or its pilot density lies below ``density_fraction * g``;
+    the others keep h0. The selectors are compile-time, so an unused test costs nothing.
+    """
+    selective = select_by_neighbors or select_by_density
+
+    @wp.kernel(module="unique")
+    def akde_lengths(
+        pilot_density: wp.array(dtype=float),
+        log_density_sum: wp.array(dtype=wp.float64),
+        count: int,
+        neighbor_count: wp.array(dtype=wp.int32),
+        min_neighbors: int,
+        log_density_fraction: float,
+        h0: float,
+        k: float,
+        alpha: float,
+        h_min: float,
+        h_max: float,
+        h: wp.array(dtype=float),
+        counters: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        log_g = log_geometric_mean(log_density_sum[0], count)
+        rho_i = pilot_density[i]
+        adapt = True
+        if wp.static(selective):
+            adapt = False
+            if wp.static(select_by_neighbors):
+                if neighbor_count[i] < min_neighbors:
+                    adapt = True
+            if wp.static(select_by_density):
+                if wp.log(rho_i) < log_density_fraction + log_g:
+                    adapt = True
+        if adapt:
+            h[i] = bounded_length(akde_bandwidth_factor(rho_i, log_g, k, alpha) * h0, h_min, h_max, counters)
+            if wp.static(selective):
+                wp.atomic_add(counters, ADAPTED, 1)  # mode "all" adapts all n: no count needed
+        else:
+            h[i] = h0
+
+    return akde_lengths
+
+
+@wp.kernel
+def skeletal_length_kernel(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    pilot_density: wp.array(dtype=float),
+    support: float,
+    skeletal_index: wp.array(dtype=wp.int32),
+    contour_start: wp.array(dtype=wp.int32),
+    contour_points: wp.array(dtype=wp.vec3),
+    k: float,
+    alpha: float,
+    h_min: float,
+    h_max: float,
+    slot_h: wp.array(dtype=float),
+    h: wp.array(dtype=float),
+    counters: wp.array(dtype=wp.int32),
+):
+    """One thread per skeletal particle s: h_new = w_r w_d h (eq. 4.6), h of the previous step.
+
+    ``slot_h[s]`` carries the length from step to step (it belongs to the skeleton node, so a
+    re-chosen particle inherits it); the neighbours of eq. (4.5) are the particles j != i within
+    the current support kappa*h. Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
+    """
+    s = wp.tid()
+    i = skeletal_index[s]
+    x_i = x[i]
+    h_i = slot_h[s]
+    rho_i = pilot_density[i]
+
+    radius = support * h_i
+    density_sum = float(0.0)
+    neighbors = int(0)
+    for j in wp.hash_grid_query(grid, x_i, radius):
+        if j != i:
+            if wp.length(x[j] - x_i) < radius:
+                density_sum += pilot_density[j]
+                neighbors += 1
+    w_d = density_weight(rho_i, neighbor_mean_density(density_sum, neighbors, rho_i), k, alpha)
+
+    positive_sum = float(0.0)
+    negative_sum = float(0.0)
+    positive_count = int(0)
+    negative_count = int(0)
+    for m in range(contour_start[s], contour_start[s + 1]):
+        r = signed_contour_distance(x_i, contour_points[m], h_i)
+        if r > 0.0:
+            positive_sum += r
+            positive_count += 1
+        elif r < 0.0:
+            negative_sum += r
+            negative_count += 1
+    w_r = contour_weight(positive_sum, positive_count, negative_sum, negative_count, h_i)
+
+    h_new = bounded_length(adapted_length(w_r, w_d, h_i), h_min, h_max, counters)
+    wp.atomic_add(counters, ADAPTED, 1)
+    slot_h[s] = h_new
+    h[i] = h_new
+
+
+@functools.lru_cache(maxsize=None)
+def scatter_density_kernel(kernel_name: str, dim: int):
+    """rho_i = sum_j m_j W_ij (eq. 2.23) by own-radius queries and mirror-half scatter.
+
+    W_ij = 1/2 W(r, h_i) + 1/2 W(r, h_j); the first half vanishes beyond kappa*h_i, so
+    particle i, querying only kappa*h_i, adds 1/2 m_j W(r, h_i) to rho_i and the mirror half
+    1/2 m_i W(r, h_i) to rho_j (atomic). Every half of every pair is added exactly once, the
+    self pair (j = i) gives m_i W(0, h_i). ``rho`` must be zeroed before the launch. The grid
+    may have any cell size: a small cell (kappa*h0) keeps small-h particles cheap.
+    """
+    w = smoothing_kernel(kernel_name, dim).w
+    support = smoothing_kernel(kernel_name, dim).support
+
+    @wp.kernel(module="unique")
+    def scatter_density(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        h: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        rho: wp.array(dtype=float),
+    ):
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(grid, tid)
+        x_i = x[i]
+        h_i = h[i]
+        m_i = mass[i]
+        radius = support * h_i
+        own = float(0.0)
+        for j in wp.hash_grid_query(grid, x_i, radius):
+            r = wp.length(x_i - x[j])
+            if r < radius:
+                half = 0.5 * w(r, h_i)
+                own += mass[j] * half
+                wp.atomic_add(rho, j, m_i * half)
+        wp.atomic_add(rho, i, own)
+
+    return scatter_density
+
+
+@functools.lru_cache(maxsize=None)
+def lattice_density_kernel(kernel_name: str, dim: int):
+    """Sample-point estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice.
+
+    Each sample j scatters its own kernel onto the lattice nodes inside its support (exact,
+    cost ~ sum_j (kappa h_j / spacing)^d). Node (a, b, c) sits at ``origin + spacing * (a, b, c)``
+    and is stored at ``out[(a * shape_y + b) * shape_z + c]``; ``out`` must be zeroed. A 2D
+    lattice has shape_z = 1 and origin z = 0.
+    """
+    w = smoothing_kernel(kernel_name, dim).w
+    support = smoothing_kernel(kernel_name, dim).support
+
+    @wp.kernel(module="unique")
+    def lattice_density(
+        x: wp.array(dtype=wp.vec3),
+        h: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        origin: wp.vec3,
+        spacing: float,
+        shape_x: int,
+        shape_y: int,
+        shape_z: int,
+        out: wp.array(dtype=float),
+    ):
+        j = wp.tid()
+        x_j = x[j]
+        h_j = h[j]
+        m_j = mass[j]
+        radius = support * h_j
+        lo = wp.vec3i(
+            wp.max(int(wp.ceil((x_j[0] - radius - origin[0]) / spacing)), 0),
+            wp.max(int(wp.ceil((x_j[1] - radius - origin[1]) / spacing)), 0),
+            wp.max(int(wp.ceil((x_j[2] - radius - origin[2]) / spacing)), 0),
+        )
+        hi = wp.vec3i(
+            wp.min(int(wp.floor((x_j[0] + radius - origin[0]) / spacing)), shape_x - 1),
+            wp.min(int(wp.floor((x_j[1] + radius - origin[1]) / spacing)), shape_y - 1),
+            wp.min(int(wp.floor((x_j[2] + radius - origin[2]) / spacing)), shape_z - 1),
+        )
+        for a in range(lo[0], hi[0] + 1):
+            for b in range(lo[1], hi[1] + 1):
+                for c in range(lo[2], hi[2] + 1):
+                    y = origin + spacing * wp.vec3(float(a), float(b), float(c))
+                    r = wp.length(y - x_j)
+                    if r < radius:
+                        wp.atomic_add(out, (a * shape_y + b) * shape_z + c, m_j * w(r, h_j))
+
+    return lattice_density

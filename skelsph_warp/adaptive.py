@@ -1,0 +1,600 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Adaptive kernel lengths: AKDE (seed section 2.5) and the thesis' skeletal weights (4.4).
+
+:class:`AdaptiveSmoothing` is the solver's smoothing-length hook. Each (``every``-th) step it
+writes new lengths into ``sim.state.h[0:n]``; the solver then recomputes the density with them
+and the symmetrised kernel of eqs. (2.22)-(2.23). Modes, a scene choice:
+
+- ``"none"``: fixed h; ``update`` launches nothing.
+- ``"all"``: AKDE on every particle, h_i = clamp(lambda_i h0), lambda_i = k (rho~_i/g)^(-alpha)
+  with the pilot density rho~ at h0 (eqs. 2.19-2.21); stateless (every step starts from h0).
+- ``"sparse"``: the same AKDE length, only for particles with fewer than ``sparse_neighbors``
+  neighbours within kappa*h0 and/or a pilot density below ``sparse_density_fraction * g``;
+  the rest keep h0.
+- ``"skeletal"``: the thesis (Table 4-3): each skeletal particle's length follows
+  h_new = w_r w_d h (eq. 4.6) from its previous length, with the density weight
+  w_d = k (rho~_i/rho~_s)^(-alpha) (eqs. 4.4-4.5) and the contour weight w_r of eq. (4.2); all
+  other particles keep h0.
+
+Every adapted length is clamped to ``[h_min_ratio h0, h_max_ratio h0]``; :meth:`report` tells
+how many hit a bound and the min/mean/max of h, lazily (reading it back is a host sync).
+
+Without a solver: :class:`ParticleDensity` holds a particle set with the solver's density
+interface, and :func:`akde_smoothing_lengths` / :func:`skeletal_smoothing_lengths` are
+one-call wrappers returning numpy arrays. :class:`LatticeDensity` evaluates the sample-point
+estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice (density-estimation
+benchmarks, visualisation).
+
+Neighbour search with varying h: ``ParticleDensity(neighbor_search="scatter")`` (default)
+uses a grid of cell kappa*h0 and the exact own-radius scatter of
+``kernels.adaptive.scatter_density_kernel``; ``"gather"`` queries the worst-case radius
+kappa*h_max everywhere, as the solver's pair kernels do. ``benchmarks/density_estimation.py``
+measures both.
+
+Limitations: the geometric mean g is taken over all live particles (also in mode
+``sparse``); skeletal particles without a contour use w_r = 1; contours are static until
+:meth:`AdaptiveSmoothing.set_contours` is called again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import _validate
+from .kernels import adaptive as ak
+from .kernels import density as dk
+from .kernels import neighbors as nk
+from .kernels.smoothing import KERNEL_NAMES, SUPPORT
+from .neighbors import NeighborGrid
+
+MODES = ("none", "all", "skeletal", "sparse")
+NEIGHBOR_SEARCHES = ("scatter", "gather")
+
+
+def _point_columns(value, dim):
+    """The dimension to validate a point set with: ``dim``, or (None) its own 2 or 3 columns."""
+    if dim is not None:
+        return dim
+    shape = np.shape(value.numpy() if isinstance(value, wp.array) else value)
+    return 2 if len(shape) == 2 and shape[1] == 2 else 3
+
+
+def _contour_csr(contours, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """Contours as (points (M, 3) float32, offsets (S + 1,) int32); every contour non-empty.
+
+    ``dim`` None (construction, before the scene is known) accepts 2 or 3 columns.
+
+    Accepts a sequence of (M_s, dim) point sets, a ``(points, offsets)`` pair, or an object
+    with ``contour_csr()`` (a :class:`skelsph_warp.skeleton.Skeleton`).
+    """
+    if hasattr(contours, "contour_csr"):
+        contours = contours.contour_csr()
+    if (
+        isinstance(contours, tuple)
+        and len(contours) == 2
+        and np.asarray(contours[1]).ndim == 1
+        and np.asarray(contours[1]).dtype.kind in "iu"
+    ):
+        points = _validate.points("contours", contours[0], _point_columns(contours[0], dim))
+        offsets = np.asarray(contours[1], dtype=np.int64)
+        if offsets.size < 2 or offsets[0] != 0 or offsets[-1] != len(points) or np.any(np.diff(offsets) < 0):
+            raise ValueError(f"contours: offsets must rise from 0 to {len(points)}, got {offsets.tolist()}")
+        parts = [points[offsets[s] : offsets[s + 1]] for s in range(offsets.size - 1)]
+    else:
+        try:
+            parts = [_validate.points(f"contours[{s}]", c, _point_columns(c, dim)) for s, c in enumerate(contours)]
+        except TypeError:
+            raise ValueError(f"contours: expected a sequence of (M, {dim}) point sets, got {type(contours).__name__}") from None
+    if not parts:
+        raise ValueError("contours: no contour given (pass None to switch the contour weight off)")
+    for s, p in enumerate(parts):
+        if len(p) == 0:
+            raise ValueError(f"contours[{s}]: empty contour; every skeletal particle needs at least one point")
+    offsets = np.zeros(len(parts) + 1, dtype=np.int32)
+    offsets[1:] = np.cumsum([len(p) for p in parts])
+    return np.concatenate(parts, axis=0).astype(np.float32), offsets
+
+
+class AdaptationReport:
+    """What one adaptation step did; read lazily (the first attribute access syncs the device).
+
+    Attributes:
+        mode: the updater's mode.
+        step: index of the update call this report belongs to (0-based).
+        adapted_step: index of the last call that adapted lengths (``every`` > 1 skips some).
+        n: live particles.
+        h_bounds: (h_min, h_max) the lengths were clamped to [m].
+        adapted: particles whose length was adapted at ``adapted_step``.
+        clamped_at_min / clamped_at_max: adapted particles that hit h_min / h_max.
+        h_min / h_mean / h_max: statistics of h over the n live particles [m].
+
+    A report must be read before the next update; reading it later raises RuntimeError
+    (the device buffers behind it have moved on).
+    """
+
+    _FIELDS = ("adapted", "clamped_at_min", "clamped_at_max", "h_min", "h_mean", "h_max")
+
+    def __init__(self, owner, step, adapted_step, mode, n, h_bounds, h, counters, adapted_default):
+        self._owner, self.step, self.adapted_step, self.mode, self.n = owner, step, adapted_step, mode, n
+        self.h_bounds = h_bounds
+        self._h, self._counters, self._adapted_default = h, counters, adapted_default
+        self._values = None
+
+    def _materialise(self):
+        if self._values is None:
+            if self._owner is not None and self._owner._calls - 1 != self.step:
+                raise RuntimeError(
+                    f"report of update {self.step} read after update {self._owner._calls - 1}; read it before the next step"
+                )
+            v = {"adapted": 0, "clamped_at_min": 0, "clamped_at_max": 0}
+            if self._counters is not None:
+                c = self._counters.numpy()
+                v["clamped_at_min"] = int(c[ak.CLAMPED_AT_MIN])
+                v["clamped_at_max"] = int(c[ak.CLAMPED_AT_MAX])
+                v["adapted"] = int(c[ak.ADAPTED]) if self._adapted_default is None else self._adapted_default
+            if self.n and self._h is not None:
+                h = self._h.numpy()[: self.n].astype(np.float64)
+                v.update(h_min=float(h.min()), h_mean=float(h.mean()), h_max=float(h.max()))
+            else:
+                v.update(h_min=math.nan, h_mean=math.nan, h_max=math.nan)
+            self._values = v
+        return self._values
+
+    def __getattr__(self, name):
+        if name in AdaptationReport._FIELDS:
+            return self._materialise()[name]
+        raise AttributeError(name)
+
+    def as_dict(self) -> dict:
+        d = {"mode": self.mode, "step": self.step, "adapted_step": self.adapted_step, "n": self.n,
+             "h_bounds": list(self.h_bounds)}
+        d.update(self._materialise())
+        return d
+
+    def __repr__(self):
+        return f"AdaptationReport({self.as_dict() if self._values is not None else f'step={self.step}, unread'})"
+
+
+class AdaptiveSmoothing:
+    """Per-step smoothing-length update (the solver's ``set_smoothing_update`` hook).
+
+    Args:
+        mode: ``"none"``, ``"all"``, ``"skeletal"`` or ``"sparse"`` (see the module docs).
+        k: Scaling factor k > 0 of lambda (eq. 2.20) and of w_d (eq. 4.4).
+        alpha: Sensitivity 0 <= alpha <= 1 (alpha = 1/2 is Abramson's choice).
+        h_min_ratio: Lower bound of every adapted length, in units of h0.
+        h_max_ratio: Upper bound of every adapted length, in units of h0 (it also sizes the
+            solver's neighbour grid, so a large ratio makes every pair pass dearer).
+        every: Adapt every ``every``-th step; the lengths stay in between.
+        sparse_neighbors: Mode ``sparse``: adapt particles with fewer neighbours than this
+            within kappa*h0 (None: no count test).
+        sparse_density_fraction: Mode ``sparse``: adapt particles whose pilot density is below
+            this fraction of the geometric mean g (None: no density test).
+        contours: Mode ``skeletal``: one level contour per skeletal particle (a sequence of
+            (M, dim) point sets [m], a CSR ``(points, offsets)`` pair, or a Skeleton); None
+            switches the contour weight off (w_r = 1).
+        skeletal_particles: Mode ``skeletal``: particle indices, one per contour (a sequence or
+            a device ``wp.array(dtype=int32)`` that control code may rewrite in place). None:
+            the particles flagged in ``sim.state.skeletal`` at the first update, in index order.
+    """
+
+    def __init__(
+        self,
+        mode: str = "none",
+        k: float = 1.0,
+        alpha: float = 0.5,
+        h_min_ratio: float = 0.5,
+        h_max_ratio: float = 3.0,
+        every: int = 1,
+        sparse_neighbors: int | None = None,
+        sparse_density_fraction: float | None = 0.5,
+        contours=None,
+        skeletal_particles=None,
+    ):
+        self.mode = _validate.choice("mode", mode, MODES)
+        self.k = _validate.positive("k", k)
+        self.alpha = _validate.in_range("alpha", alpha, 0.0, 1.0)
+        self.h_min_ratio = _validate.positive("h_min_ratio", h_min_ratio)
+        self.h_max_ratio = _validate.positive("h_max_ratio", h_max_ratio)
+        if self.h_min_ratio > self.h_max_ratio:
+            raise ValueError(f"h_min_ratio: {h_min_ratio} exceeds h_max_ratio {h_max_ratio}")
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ValueError(f"every: must be an integer >= 1, got {every!r}")
+        self.every = int(every)
+        if sparse_neighbors is not None:
+            if isinstance(sparse_neighbors, bool) or not isinstance(sparse_neighbors, (int, np.integer)) or sparse_neighbors < 1:
+                raise ValueError(f"sparse_neighbors: must be an integer >= 1 or None, got {sparse_neighbors!r}")
+            sparse_neighbors = int(sparse_neighbors)
+        if sparse_density_fraction is not None:
+            sparse_density_fraction = _validate.positive("sparse_density_fraction", sparse_density_fraction)
+        if self.mode == "sparse" and sparse_neighbors is None and sparse_density_fraction is None:
+            raise ValueError("sparse_neighbors, sparse_density_fraction: mode 'sparse' needs at least one of them")
+        self.sparse_neighbors = sparse_neighbors
+        self.sparse_density_fraction = sparse_density_fraction
+        if self.mode != "skeletal" and (contours is not None or skeletal_particles is not None):
+            raise ValueError(f"contours, skeletal_particles: only used by mode 'skeletal', not {self.mode!r}")
+        self._contours_in = contours
+        self._contours_dirty = contours is not None
+        self._skeletal_in = skeletal_particles
+        self._calls = 0
+        self._adapted_step = -1
+        self._device = None
+        self._capacity = 0
+        self._pilot_h0 = None
+        self._skeletal_index = None
+        self._last = None
+        if contours is not None:
+            _contour_csr(contours, None)  # reject empty contours now, not at the first step
+        if self.mode in ("all", "sparse"):
+            by_count = self.mode == "sparse" and sparse_neighbors is not None
+            by_density = self.mode == "sparse" and sparse_density_fraction is not None
+            self._akde_kernel = ak.akde_length_kernel(by_count, by_density)
+
+    # -- the solver hook -----------------------------------------------------------------
+    def h_bounds(self, sim) -> tuple[float, float]:
+        """(lowest, highest) h any particle can have [m]: sizes the grid and the time step."""
+        h0 = float(sim.h0)
+        if self.mode == "none":
+            return h0, h0
+        return min(self.h_min_ratio, 1.0) * h0, max(self.h_max_ratio, 1.0) * h0
+
+    def h_upper_bound(self, sim) -> float:
+        """Largest h any particle can have [m] (host value, no device sync)."""
+        return self.h_bounds(sim)[1]
+
+    def set_contours(self, contours):
+        """Replace the skeletal particles' contours (uploaded at the next update)."""
+        if self.mode != "skeletal":
+            raise ValueError(f"contours: only used by mode 'skeletal', not {self.mode!r}")
+        if contours is not None:
+            _contour_csr(contours, None)
+        self._contours_in = contours
+        self._contours_dirty = True
+
+    def set_skeletal_particles(self, indices):
+        """Replace the skeletal particles (indices into the fluid; a device array is kept by reference)."""
+        if self.mode != "skeletal":
+            raise ValueError(f"skeletal_particles: only used by mode 'skeletal', not {self.mode!r}")
+        self._skeletal_in = indices
+        self._skeletal_index = None
+
+    def update(self, sim):
+        """Write adapted lengths into ``sim.state.h[0:sim.n]`` (device launches only, no sync)."""
+        step = self._calls
+        self._calls += 1
+        n = int(sim.n)
+        h0 = float(sim.h0)
+        lo, hi = self.h_min_ratio * h0, self.h_max_ratio * h0
+        counters = None
+        if self.mode != "none" and n > 0 and step % self.every == 0:
+            self._prepare(sim, n, h0)
+            counters = self._counters
+            counters.zero_()
+            s = sim.state
+            sim.compute_density(h=self._h_pilot, out=self._rho_pilot)  # pilot density, eq. (2.19)/(4.3)
+            if self.mode == "skeletal":
+                s.h[:n].fill_(h0)
+                if self._n_skeletal:
+                    wp.launch(
+                        ak.skeletal_length_kernel,
+                        self._n_skeletal,
+                        (sim.grid.id, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
+                         self._contour_points, self.k, self.alpha, lo, hi, self._slot_h, s.h, counters),
+                        device=self._device,
+                    )
+            else:
+                wp.launch(ak.store_log_density, n, (self._rho_pilot, self._log_rho), device=self._device)
+                wp.utils.array_sum(self._log_rho, out=self._log_sum, value_count=n)  # eq. (2.21), on device
+                if self.mode == "sparse" and self.sparse_neighbors is not None:
+                    wp.launch(
+                        nk.count_neighbors,
+                        n,
+                        (sim.grid.id, s.x, self._h_pilot, sim.support, sim.support * h0, self._neighbor_count),
+                        device=self._device,
+                    )
+                log_fraction = math.log(self.sparse_density_fraction) if self.sparse_density_fraction else 0.0
+                wp.launch(
+                    self._akde_kernel,
+                    n,
+                    (self._rho_pilot, self._log_sum, n, self._neighbor_count, self.sparse_neighbors or 0, log_fraction,
+                     h0, self.k, self.alpha, lo, hi, s.h, counters),
+                    device=self._device,
+                )
+            self._adapted_step = step
+        elif self._adapted_step >= 0:
+            counters = self._counters
+        adapted_default = {"all": n, "none": 0}.get(self.mode)
+        self._last = (sim.state.h, n, counters, adapted_default, (lo, hi))
+
+    def report(self) -> AdaptationReport:
+        """The lazy report of the latest update (read it before the next step)."""
+        if self._last is None:
+            return AdaptationReport(None, -1, -1, self.mode, 0, (math.nan, math.nan), None, None, 0)
+        h, n, counters, adapted_default, bounds = self._last
+        return AdaptationReport(self, self._calls - 1, self._adapted_step, self.mode, n, bounds, h, counters, adapted_default)
+
+    # -- device buffers ----------------------------------------------------------------------
+    def _prepare(self, sim, n: int, h0: float):
+        device = wp.get_device(sim.device)
+        if self._device != device:
+            self._device = device
+            self._capacity = 0
+            self._skeletal_index = None
+            self._contours_dirty = self._contours_in is not None or self.mode == "skeletal"
+            self._counters = wp.zeros(ak.COUNTER_SIZE, dtype=wp.int32, device=device)
+            self._log_sum = wp.zeros(1, dtype=wp.float64, device=device)
+        if self._capacity < n or self._pilot_h0 != h0:
+            cap = max(n, sim.state.x.shape[0])
+            self._capacity = cap
+            self._pilot_h0 = h0
+            self._h_pilot = wp.full(cap, h0, dtype=float, device=device)
+            self._rho_pilot = wp.zeros(cap, dtype=float, device=device)
+            if self.mode in ("all", "sparse"):
+                self._log_rho = wp.zeros(cap, dtype=wp.float64, device=device)
+                count_len = cap if self.sparse_neighbors is not None else 1
+                self._neighbor_count = wp.zeros(count_len, dtype=wp.int32, device=device)
+        if self.mode == "skeletal":
+            self._prepare_skeletal(sim, n, device)
+
+    def _prepare_skeletal(self, sim, n: int, device):
+        fresh = self._skeletal_index is None
+        if fresh:
+            src = self._skeletal_in
+            if src is None:
+                flags = sim.state.skeletal.numpy()[:n]  # bind-time read, once
+                idx = np.flatnonzero(flags).astype(np.int32)
+            elif isinstance(src, wp.array):
+                idx = None
+                if src.dtype != wp.int32 or src.ndim != 1:
+                    raise ValueError("skeletal_particles: a device array must be 1-D int32")
+                self._skeletal_index = src if src.device == device else wp.clone(src, device=device)
+                check = self._skeletal_index.numpy()  # bind-time read, once
+            else:
+                idx = np.asarray(src)
+                if idx.dtype.kind not in "iu" or idx.ndim != 1:
+                    raise ValueError(f"skeletal_particles: expected a 1-D integer sequence, got {idx.dtype}, shape {idx.shape}")
+                idx = idx.astype(np.int32)
+            if idx is not None:
+                check = idx
+                self._skeletal_index = wp.array(idx, dtype=wp.int32, device=device)
+            if check.size and (check.min() < 0 or check.max() >= n):
+                raise ValueError(f"skeletal_particles: indices must lie in [0, {n}), got {check.min()}..{check.max()}")
+            if np.unique(check).size != check.size:
+                raise ValueError("skeletal_particles: repeated particle index")
+            self._n_skeletal = int(check.size)
+            # the slots start from the particles' current lengths (the thesis' "previous step")
+            self._slot_h = wp.array(sim.state.h.numpy()[check].astype(np.float32), dtype=float, device=device)
+            self._contours_dirty = True
+        if self._contours_dirty:
+            if self._contours_in is None:
+                points = np.zeros((1, 3), np.float32)
+                offsets = np.zeros(self._n_skeletal + 1, np.int32)
+            else:
+                points, offsets = _contour_csr(self._contours_in, int(sim.dim))
+                if offsets.size - 1 != self._n_skeletal:
+                    raise ValueError(
+                        f"contours: {offsets.size - 1} contours for {self._n_skeletal} skeletal particles; give one each"
+                    )
+            self._contour_points = wp.array(points, dtype=wp.vec3, device=device)
+            self._contour_start = wp.array(offsets, dtype=wp.int32, device=device)
+            self._contours_dirty = False
+
+
+# ------------------------------------------------------------------------------------------
+# without a solver
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ParticleState:
+    """Device arrays of a :class:`ParticleDensity` (the solver's names)."""
+
+    x: wp.array  # positions [m]
+    h: wp.array  # smoothing lengths [m]
+    mass: wp.array  # [kg]
+    rho: wp.array  # density [kg/m^d]
+    skeletal: wp.array  # 1 for skeletal particles (int32)
+
+
+class ParticleDensity:
+    """A particle set with the solver's density interface, for density estimation alone.
+
+    ``step()`` builds the neighbour grid, lets the smoothing update (if any) write h, and
+    recomputes rho with the symmetrised kernel, eqs. (2.22)-(2.23) — the solver's order.
+
+    Args:
+        positions: (N, dim) positions [m].
+        mass: Mass per particle, scalar or (N,) [kg].
+        h0: Reference smoothing length [m] (pilot density, initial h).
+        dim: 2 or 3.
+        kernel: ``"cubic"`` or ``"wendland"``.
+        neighbor_search: ``"scatter"`` (grid cell kappa*h0, own-radius queries, mirror half by
+            atomics: exact, float order varies) or ``"gather"`` (query radius kappa*h_max for
+            every particle, as the solver).
+        skeletal: Optional (N,) 0/1 flags of skeletal particles.
+        device: Warp device.
+    """
+
+    def __init__(self, positions, mass, h0: float, dim: int = 3, kernel: str = "cubic",
+                 neighbor_search: str = "scatter", skeletal=None, device=None):
+        self.dim = _validate.dimension(dim)
+        self.kernel = _validate.choice("kernel", kernel, KERNEL_NAMES)
+        self.neighbor_search = _validate.choice("neighbor_search", neighbor_search, NEIGHBOR_SEARCHES)
+        self.h0 = _validate.positive("h0", h0)
+        x = _validate.points("positions", positions, self.dim)
+        self.n = len(x)
+        m = _validate.per_particle("mass", mass, self.n)
+        flags = np.zeros(self.n, np.int32) if skeletal is None else np.asarray(skeletal).astype(np.int32).reshape(-1)
+        if flags.shape != (self.n,):
+            raise ValueError(f"skeletal: expected shape ({self.n},), got {flags.shape}")
+        self.device = wp.get_device(device)
+        self.support = SUPPORT
+        self.h_min = self.h_max = self.h0
+        cap = max(self.n, 1)
+        with wp.ScopedDevice(self.device):
+            self.state = ParticleState(
+                wp.array(x if self.n else np.zeros((1, 3), np.float32), dtype=wp.vec3),
+                wp.full(cap, self.h0, dtype=float),
+                wp.array(m if self.n else np.ones(1, np.float32), dtype=float),
+                wp.zeros(cap, dtype=float),
+                wp.array(flags if self.n else np.zeros(1, np.int32), dtype=wp.int32),
+            )
+            self.grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
+            self._no_walls = (wp.uint64(0), wp.empty(0, dtype=wp.vec3), wp.empty(0, dtype=float))
+        self._smoothing_update = None
+        self._gather = dk.summation_density_kernel(self.kernel, self.dim)
+        self._scatter = ak.scatter_density_kernel(self.kernel, self.dim) if self.neighbor_search == "scatter" else None
+
+    def set_smoothing_update(self, updater):
+        """As ``Simulation.set_smoothing_update``: ``updater.h_bounds(self)`` sizes the gather grid."""
+        if updater is None:
+            self.h_min = self.h_max = self.h0
+        else:
+            self.h_min, self.h_max = (float(v) for v in updater.h_bounds(self))
+        self._smoothing_update = updater
+        if self.neighbor_search == "gather":
+            self.grid.set_h_max(self.h_max)
+
+    def set_h_max(self, h_max: float):
+        """Bound of every h for the gather search [m] (e.g. a measured max instead of the bound)."""
+        self.h_max = _validate.positive("h_max", h_max)
+        if self.neighbor_search == "gather":
+            self.grid.set_h_max(self.h_max)
+
+    def compute_density(self, h: wp.array | None = None, out: wp.array | None = None):
+        """rho = sum_j m_j W_ij with lengths ``h`` (default ``state.h``) into ``out`` (default ``state.rho``)."""
+        s = self.state
+        h = s.h if h is None else h
+        out = s.rho if out is None else out
+        if not self.n:
+            return
+        if self._scatter is not None:
+            out.zero_()
+            wp.launch(self._scatter, self.n, (self.grid.id, s.x, h, s.mass, out), device=self.device)
+        else:
+            wp.launch(self._gather, self.n, (self.grid.id, s.x, h, s.mass, self.grid.query_radius, *self._no_walls, out),
+                      device=self.device)
+
+    def step(self):
+        """Grid -> smoothing update -> density (device launches only)."""
+        if not self.n:
+            return
+        self.grid.build(self.state.x)
+        if self._smoothing_update is not None:
+            self._smoothing_update.update(self)
+        self.compute_density()
+
+    def smoothing_length(self) -> np.ndarray:
+        return self.state.h.numpy()[: self.n].copy()
+
+    def density(self) -> np.ndarray:
+        return self.state.rho.numpy()[: self.n].copy()
+
+
+def akde_smoothing_lengths(positions, mass, h0: float, k: float = 1.0, alpha: float = 0.5,
+                           h_min_ratio: float = 0.5, h_max_ratio: float = 3.0, kernel: str = "cubic", dim: int = 3,
+                           mode: str = "all", sparse_neighbors: int | None = None,
+                           sparse_density_fraction: float | None = 0.5, neighbor_search: str = "scatter", device=None):
+    """AKDE lengths and the density recomputed with them (eqs. 2.19-2.23), without a solver.
+
+    Returns:
+        ``(h, rho, report)``: (N,) float32 lengths [m], (N,) float32 density [kg/m^dim] and a
+        read :class:`AdaptationReport`.
+    """
+    if mode not in ("all", "sparse"):
+        raise ValueError(f"mode: akde_smoothing_lengths takes 'all' or 'sparse', got {mode!r}")
+    updater = AdaptiveSmoothing(mode, k, alpha, h_min_ratio, h_max_ratio, 1, sparse_neighbors, sparse_density_fraction)
+    pd = ParticleDensity(positions, mass, h0, dim, kernel, neighbor_search, device=device)
+    pd.set_smoothing_update(updater)
+    pd.step()
+    report = updater.report()
+    report.as_dict()
+    return pd.smoothing_length(), pd.density(), report
+
+
+def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles, contours=None, k: float = 1.0,
+                               alpha: float = 0.5, h_min_ratio: float = 0.5, h_max_ratio: float = 3.0, steps: int = 1,
+                               kernel: str = "cubic", dim: int = 3, neighbor_search: str = "scatter", device=None):
+    """The thesis' rule h_new = w_r w_d h (eq. 4.6) applied ``steps`` times, without a solver.
+
+    ``h`` gives the skeletal particles' starting lengths (scalar or (N,)); every other particle
+    has h0. Particles do not move between the steps.
+
+    Returns:
+        ``(h, rho, report)`` as :func:`akde_smoothing_lengths`.
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps: must be an integer >= 1, got {steps!r}")
+    updater = AdaptiveSmoothing("skeletal", k, alpha, h_min_ratio, h_max_ratio, 1, contours=contours,
+                                skeletal_particles=skeletal_particles)
+    pd = ParticleDensity(positions, mass, h0, dim, kernel, neighbor_search, device=device)
+    if pd.n:
+        pd.state.h.assign(_validate.per_particle("h", h, pd.n))
+    pd.set_smoothing_update(updater)
+    for _ in range(int(steps)):
+        pd.step()
+    report = updater.report()
+    report.as_dict()
+    return pd.smoothing_length(), pd.density(), report
+
+
+class LatticeDensity:
+    """The sample-point estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice.
+
+    Each particle keeps its own length h_j (sample-point, not balloon: the length belongs to the
+    sample, not to the evaluation point). Nodes at ``origin + spacing * (a, b, c)``.
+
+    Args:
+        origin: Lattice corner, (dim,) [m].
+        spacing: Node spacing [m].
+        shape: Nodes per axis, (dim,) ints.
+        kernel, dim, device: as :class:`ParticleDensity`.
+    """
+
+    def __init__(self, origin, spacing: float, shape, kernel: str = "cubic", dim: int = 3, device=None):
+        self.dim = _validate.dimension(dim)
+        self.kernel = _validate.choice("kernel", kernel, KERNEL_NAMES)
+        self.spacing = _validate.positive("spacing", spacing)
+        o = np.asarray(origin, dtype=np.float64).reshape(-1)
+        if o.shape != (self.dim,) or not np.all(np.isfinite(o)):
+            raise ValueError(f"origin: expected {self.dim} finite numbers, got {origin!r}")
+        sh = tuple(int(s) for s in np.asarray(shape).reshape(-1))
+        if len(sh) != self.dim or min(sh) < 1:
+            raise ValueError(f"shape: expected {self.dim} positive node counts, got {shape!r}")
+        self.shape = sh
+        self._shape3 = sh + (1,) * (3 - self.dim)
+        self.origin = wp.vec3(*(list(o) + [0.0] * (3 - self.dim)))
+        self.device = wp.get_device(device)
+        self.values = wp.zeros(int(np.prod(sh)), dtype=float, device=self.device)
+        self._kernel = ak.lattice_density_kernel(self.kernel, self.dim)
+
+    def nodes(self) -> np.ndarray:
+        """(prod(shape), dim) node positions [m], in the order of :meth:`evaluate`'s output."""
+        axes = [float(self.origin[d]) + self.spacing * np.arange(self.shape[d]) for d in range(self.dim)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, self.dim)
+
+    def evaluate(self, x: wp.array, h: wp.array, mass: wp.array, n: int) -> wp.array:
+        """Fill and return ``values`` (device) from the first ``n`` particles (device launches only)."""
+        self.values.zero_()
+        if n:
+            wp.launch(self._kernel, n, (x, h, mass, self.origin, self.spacing, *self._shape3, self.values),
+                      device=self.device)
+        return self.values
+
+
+def sample_point_density_on_lattice(positions, h, mass, origin, spacing: float, shape, kernel: str = "cubic",
+                                    dim: int = 3, device=None) -> np.ndarray:
+    """One-call :class:`LatticeDensity`: the estimate at every node, as an array of ``shape``."""
+    dim = _validate.dimension(dim)
+    x = _validate.points("positions", positions, dim)
+    n = len(x)
+    lat = LatticeDensity(origin, spacing, shape, kernel, dim, device)
+    with wp.ScopedDevice(lat.device):
+        xs = wp.array(x if n else np.zeros((1, 3), np.float32), dtype=wp.vec3)
+        hs = wp.array(_validate.per_particle("h", h, n) if n else np.ones(1, np.float32), dtype=float)
+        ms = wp.array(_validate.per_particle("mass", mass, n) if n else np.ones(1, np.float32), dtype=float)
+    return lat.evaluate(xs, hs, ms, n).numpy().reshape(lat.shape)

@@ -1,0 +1,169 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Adaptive kernel lengths: AKDE (eqs. 2.19-2.23) and the thesis' skeletal weights (4.2-4.6)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from skelsph_warp import adaptive as ad
+from skelsph_warp.kernels.smoothing import SUPPORT
+
+SIGMA = {2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}
+
+
+def cubic_w(r, h, dim):
+    """Float64 cubic spline W(r, h), the reference of kernels/smoothing.py."""
+    q = r / h
+    f = np.where(q < 1.0, 1.0 - 1.5 * q**2 + 0.75 * q**3, np.where(q < 2.0, 0.25 * (2.0 - q) ** 3, 0.0))
+    return SIGMA[dim] / h**dim * f
+
+
+def reference_akde(x, m, h0, k, alpha, h_lo, h_hi, dim):
+    """Float64 numpy eqs. (2.19)-(2.23) by brute force: (h, lambda, rho)."""
+    r = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
+    pilot = (m[None, :] * cubic_w(r, h0, dim)).sum(1)  # eq. (2.19)
+    log_g = np.log(pilot).mean()  # eq. (2.21)
+    lam = k * np.exp(-alpha * (np.log(pilot) - log_g))  # eq. (2.20)
+    h = np.clip(lam * h0, h_lo, h_hi)
+    w_ij = 0.5 * (cubic_w(r, h[:, None], dim) + cubic_w(r, h[None, :], dim))  # eq. (2.23)
+    rho = (m[None, :] * w_ij).sum(1)
+    return h, lam, rho
+
+
+def lattice(n, dim, dx):
+    axes = [np.arange(n) * dx] * dim
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+
+
+@pytest.mark.parametrize("neighbor_search", ["scatter", "gather"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_akde_lengths_match_numpy_reference(device, dim, neighbor_search):
+    rng = np.random.default_rng(7 + dim)
+    n = 400
+    # two clouds of different spread, so lambda varies over a decade
+    x = np.concatenate([rng.normal(0.0, 0.15, (n // 2, dim)), rng.normal(0.8, 0.5, (n // 2, dim))])
+    m = rng.uniform(0.5, 1.5, n) / n
+    h0, k, alpha = 0.12, 1.3, 0.5
+    # wide bounds: lambda itself is compared; narrow bounds: the clamp and its counters
+    for lo_ratio, hi_ratio in ((0.01, 100.0), (0.8, 2.0)):
+        h, rho, report = ad.akde_smoothing_lengths(
+            x, m, h0, k=k, alpha=alpha, h_min_ratio=lo_ratio, h_max_ratio=hi_ratio, dim=dim,
+            neighbor_search=neighbor_search, device=device,
+        )
+        h_ref, lam_ref, rho_ref = reference_akde(x, m, h0, k, alpha, lo_ratio * h0, hi_ratio * h0, dim)
+        free = (lam_ref * h0 > lo_ratio * h0) & (lam_ref * h0 < hi_ratio * h0)
+        np.testing.assert_allclose(h[free] / h0, lam_ref[free], rtol=1e-5)
+        np.testing.assert_allclose(h, h_ref, rtol=1e-5)
+        np.testing.assert_allclose(rho, rho_ref, rtol=1e-5)
+        assert report.clamped_at_min == int((lam_ref * h0 < lo_ratio * h0).sum())
+        assert report.clamped_at_max == int((lam_ref * h0 > hi_ratio * h0).sum())
+        assert report.adapted == n
+        assert report.h_min == pytest.approx(h_ref.min(), rel=1e-5)
+        assert report.h_max == pytest.approx(h_ref.max(), rel=1e-5)
+        assert report.h_mean == pytest.approx(h_ref.mean(), rel=1e-5)
+    assert lam_ref.max() / lam_ref.min() > 5.0
+    assert report.clamped_at_min > 0 and report.clamped_at_max > 0
+
+
+@pytest.mark.parametrize("shape", ["circle", "ellipse", "concave"])
+def test_round_contour_drives_h_to_its_radius(device, shape):
+    dx = 0.02
+    h0 = 1.2 * dx
+    x = lattice(41, 2, dx) - 20 * dx  # centre particle at the origin
+    centre = int(np.argmin(np.linalg.norm(x, axis=1)))
+    radius = 3.0 * h0
+    t = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
+    if shape == "circle":
+        contour = radius * np.stack([np.cos(t), np.sin(t)], 1)
+    elif shape == "ellipse":
+        contour = radius * np.stack([1.5 * np.cos(t), 0.6 * np.sin(t)], 1)
+    else:  # a star-shaped concave outline
+        contour = radius * (1.0 + 0.4 * np.cos(5.0 * t))[:, None] * np.stack([np.cos(t), np.sin(t)], 1)
+    # alpha = 0: w_d = k = 1, so one step is w_r alone; start below and above the contour
+    for h_start in (h0, 2.5 * radius):
+        h, rho, report = ad.skeletal_smoothing_lengths(
+            x, 1.0, h_start, h0, [centre], [contour], alpha=0.0, h_min_ratio=0.1, h_max_ratio=20.0, dim=2, device=device
+        )
+        d = np.linalg.norm(contour, axis=1) - h_start  # signed distances of eq. (4.2)
+        w_r = 1.0 + (d[d > 0].mean() if np.any(d > 0) else 0.0) / h_start + (d[d < 0].mean() if np.any(d < 0) else 0.0) / h_start
+        assert h[centre] == pytest.approx(w_r * h_start, rel=1e-5)
+        others = np.arange(len(x)) != centre
+        assert np.all(h[others] == np.float32(h0))
+        assert report.adapted == 1 and np.all(rho > 0)
+        if shape == "circle":
+            assert h[centre] == pytest.approx(radius, rel=1e-5)  # the fixed point, in one step
+    if shape == "circle":
+        # with the density weight on (alpha = 1/2) the lattice keeps w_d ~ 1: h settles at R
+        h, _, report = ad.skeletal_smoothing_lengths(
+            x, 1.0, h0, h0, [centre], [contour], alpha=0.5, h_min_ratio=0.1, h_max_ratio=20.0, steps=6, dim=2,
+            device=device,
+        )
+        assert h[centre] == pytest.approx(radius, rel=0.01)
+        assert report.clamped_at_min == 0 and report.clamped_at_max == 0
+
+
+def test_sparse_sets_stay_finite_and_bounded(device):
+    rng = np.random.default_rng(3)
+    cluster = rng.normal(0.0, 0.05, (60, 3))
+    cases = {
+        "one": np.zeros((1, 3)),
+        "two": np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0]]),
+        "three": np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [5.0, 5.0, 5.0]]),
+        "lone_far": np.concatenate([cluster, [[40.0, -3.0, 7.0]]]),
+        "coincident": np.concatenate([np.zeros((5, 3)), cluster]),
+    }
+    h0, lo, hi = 0.04, 0.5, 3.0
+    for name, x in cases.items():
+        n = len(x)
+        for mode, extra in (("all", {}), ("sparse", {"sparse_neighbors": 4, "sparse_density_fraction": 0.5})):
+            h, rho, report = ad.akde_smoothing_lengths(x, 1.0 / n, h0, h_min_ratio=lo, h_max_ratio=hi, mode=mode,
+                                                       device=device, **extra)
+            assert np.all(np.isfinite(h)) and np.all(np.isfinite(rho)), (name, mode)
+            assert np.all(h >= np.float32(lo * h0)) and np.all(h <= np.float32(hi * h0)), (name, mode)
+            assert np.all(rho > 0), (name, mode)
+            assert report.clamped_at_min + report.clamped_at_max <= report.adapted <= n
+        skeletal = [0, n - 1] if n > 1 else [0]
+        contours = [0.1 * np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])] * len(skeletal)
+        h, rho, report = ad.skeletal_smoothing_lengths(x, 1.0 / n, h0, h0, skeletal, contours, h_min_ratio=lo,
+                                                       h_max_ratio=hi, steps=3, device=device)
+        assert np.all(np.isfinite(h)) and np.all(rho > 0), name
+        assert np.all(h >= np.float32(lo * h0)) and np.all(h <= np.float32(hi * h0)), name
+    # the lone particle gets the widest kernel, and where that passes the bound the report says so
+    h, _, report = ad.akde_smoothing_lengths(cases["lone_far"], 1.0 / 61, h0, h_min_ratio=lo, h_max_ratio=hi, device=device)
+    assert h[-1] == h.max() and h[-1] > 1.2 * h0 and report.clamped_at_max == 0
+    h, _, report = ad.akde_smoothing_lengths(cases["lone_far"], 1.0 / 61, h0, h_min_ratio=lo, h_max_ratio=1.2, device=device)
+    assert h[-1] == np.float32(1.2 * h0) and report.clamped_at_max >= 1
+
+
+def test_bad_parameters_are_rejected():
+    with pytest.raises(ValueError, match="alpha"):
+        ad.AdaptiveSmoothing("all", alpha=-0.1)
+    with pytest.raises(ValueError, match="alpha"):
+        ad.AdaptiveSmoothing("all", alpha=1.5)
+    with pytest.raises(ValueError, match="k"):
+        ad.AdaptiveSmoothing("all", k=0.0)
+    with pytest.raises(ValueError, match="k"):
+        ad.AdaptiveSmoothing("all", k=-1.0)
+    with pytest.raises(ValueError, match="h_min_ratio"):
+        ad.AdaptiveSmoothing("all", h_min_ratio=2.0, h_max_ratio=1.5)
+    with pytest.raises(ValueError, match="mode"):
+        ad.AdaptiveSmoothing("everywhere")
+    with pytest.raises(ValueError, match="every"):
+        ad.AdaptiveSmoothing("all", every=0)
+    with pytest.raises(ValueError, match="sparse_neighbors"):
+        ad.AdaptiveSmoothing("sparse", sparse_neighbors=None, sparse_density_fraction=None)
+    with pytest.raises(ValueError, match=r"contours\[1\]: empty contour"):
+        ad.AdaptiveSmoothing("skeletal", contours=[np.ones((3, 3)), np.zeros((0, 3))])
+    with pytest.raises(ValueError, match="contours"):
+        ad.AdaptiveSmoothing("all", contours=[np.ones((3, 3))])
+    with pytest.raises(ValueError, match="contours"):
+        ad.AdaptiveSmoothing("skeletal", contours=[np.array([[0.0, np.nan, 0.0]])])
+    x = np.zeros((4, 3))
+    x[:, 0] = np.arange(4) * 0.01
+    with pytest.raises(ValueError, match="contours: 1 contours for 2 skeletal"):
+        ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [0, 1], [np.ones((3, 3))], device="cpu")
+    with pytest.raises(ValueError, match="skeletal_particles"):
+        ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [7], [np.ones((3, 3))], device="cpu")
+    with pytest.raises(ValueError, match="h0"):
+        ad.akde_smoothing_lengths(x, 1.0, -0.01, device="cpu")
