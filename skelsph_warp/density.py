@@ -41,7 +41,13 @@ def summation_density(positions, h, mass, kernel: str = "cubic", dim: int = 3, d
     rho = wp.zeros(n, dtype=float, device=device)
     grid = NeighborGrid(float(h_np.max()), dim=dim, device=device)
     grid.build(x)
-    wp.launch(dk.summation_density_kernel(kernel, dim), n, (grid.id, x, h_wp, m_wp, grid.query_radius, rho), device=device)
+    no_walls = (wp.uint64(0), wp.empty(0, dtype=wp.vec3, device=device), wp.empty(0, dtype=float, device=device))
+    wp.launch(
+        dk.summation_density_kernel(kernel, dim),
+        n,
+        (grid.id, x, h_wp, m_wp, grid.query_radius, *no_walls, rho),
+        device=device,
+    )
     return rho.numpy()
 
 

@@ -1,0 +1,149 @@
+# SPDX-License-Identifier: Apache-2.0
+"""WCSPH pair forces: pressure (eq. 2.14), viscosity (eq. 2.17, Monaghan), walls.
+
+All pair terms use the symmetrised gradient grad W_ij of eq. (2.23), so each pair
+contributes equal and opposite momentum and total momentum is conserved.
+
+Walls are boundary particles in the style of Akinci et al. (2012) "Versatile rigid-fluid
+coupling for incompressible SPH": each boundary particle b carries a rest mass psi_b and
+acts on fluid as a neighbour of mass psi_b and zero velocity. The wall pressure force is
+Akinci's eq. (10), -psi_b (p_i/rho_i^2) grad W_ib: exactly the gradient of the internal energy
+sum_i m_i e(rho_i) when rho_i includes the wall term, so walls neither create nor destroy
+energy. (Mirroring p_b = p_i doubles that force; measured in a closed box without gravity, it
+pumped kinetic energy from 0.2 J to 0.8 J in 0.4 s, the conservative form lets it decay.)
+"""
+
+import functools
+
+import warp as wp
+
+from .smoothing import mean_smoothing_length, pair_within_support, smoothing_kernel
+
+VISCOSITY_MODELS = ("none", "laminar", "artificial")
+
+
+@wp.func
+def tait_pressure(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
+    # p = rho0 c0^2 / gamma ((rho/rho0)^gamma - 1), seed eq. (2.16); stiffness = rho0 c0^2 / gamma
+    return stiffness * (wp.pow(rho / rho0, gamma) - 1.0)
+
+
+@wp.func
+def linear_pressure(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
+    # p = k (rho - rho0), seed eq. (2.15)
+    return stiffness * (rho - rho0)
+
+
+@wp.func
+def pressure_acceleration(m_j: float, p_over_rho2_i: float, p_over_rho2_j: float, grad_w: wp.vec3) -> wp.vec3:
+    # -m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij, seed eq. (2.14) divided by rho_i
+    return -m_j * (p_over_rho2_i + p_over_rho2_j) * grad_w
+
+
+@wp.func
+def laminar_viscosity_acceleration(
+    m_j: float, rho_ij: float, nu: float, v_ij: wp.vec3, r_vec: wp.vec3, grad_w: wp.vec3, h_ij: float
+) -> wp.vec3:
+    # nu lap(u) of seed eq. (2.17), lap W as in Morris et al. (1997): 2 (r.gradW)/(r^2 + 0.01 h^2)
+    return (2.0 * nu * m_j / rho_ij) * wp.dot(r_vec, grad_w) / (wp.dot(r_vec, r_vec) + 0.01 * h_ij * h_ij) * v_ij
+
+
+@wp.func
+def artificial_viscosity_acceleration(
+    m_j: float, rho_ij: float, alpha: float, c0: float, v_ij: wp.vec3, r_vec: wp.vec3, grad_w: wp.vec3, h_ij: float
+) -> wp.vec3:
+    # Monaghan (1992): -m_j Pi_ij grad W_ij, Pi_ij = -alpha c0 mu_ij / rho_ij for approaching pairs
+    vr = wp.dot(v_ij, r_vec)
+    if vr >= 0.0:
+        return wp.vec3(0.0)
+    mu = h_ij * vr / (wp.dot(r_vec, r_vec) + 0.01 * h_ij * h_ij)
+    return (m_j * alpha * c0 * mu / rho_ij) * grad_w
+
+
+@functools.lru_cache(maxsize=None)
+def equation_of_state_kernel(eos: str, clamp_negative: bool):
+    """p_i from rho_i with Tait (eq. 2.16) or linear (eq. 2.15); optional clamp p >= 0."""
+    pressure_of = tait_pressure if eos == "tait" else linear_pressure
+
+    @wp.kernel(module="unique")
+    def equation_of_state(
+        rho: wp.array(dtype=float), rho0: float, stiffness: float, gamma: float, p: wp.array(dtype=float)
+    ):
+        i = wp.tid()
+        p_i = pressure_of(rho[i], rho0, stiffness, gamma)
+        if wp.static(clamp_negative):
+            p_i = wp.max(p_i, 0.0)
+        p[i] = p_i
+
+    return equation_of_state
+
+
+@functools.lru_cache(maxsize=None)
+def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool):
+    """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
+
+    Also writes max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
+    """
+    sk = smoothing_kernel(kernel_name, dim)
+    grad_w_ij, grad_w = sk.grad_w_ij, sk.grad_w
+    laminar = viscosity == "laminar"
+    artificial = viscosity == "artificial"
+
+    @wp.kernel(module="unique")
+    def fluid_acceleration(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        h: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        support: float,
+        query_radius: float,
+        wall_grid: wp.uint64,
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        gravity: wp.vec3,
+        nu: float,
+        alpha: float,
+        c0: float,
+        a: wp.array(dtype=wp.vec3),
+        a_max_sq: wp.array(dtype=float),
+    ):
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(grid, tid)
+        x_i = x[i]
+        v_i = v[i]
+        h_i = h[i]
+        rho_i = rho[i]
+        pr_i = p[i] / (rho_i * rho_i)
+        acc = gravity
+        for j in wp.hash_grid_query(grid, x_i, query_radius):
+            r_vec = x_i - x[j]
+            h_j = h[j]
+            if j != i and pair_within_support(wp.length(r_vec), h_i, h_j, support):
+                rho_j = rho[j]
+                gw = grad_w_ij(r_vec, h_i, h_j)
+                acc += pressure_acceleration(mass[j], pr_i, p[j] / (rho_j * rho_j), gw)
+                # rho_ij, h_ij: pair means keep both viscosity terms antisymmetric (momentum exact)
+                rho_ij = 0.5 * (rho_i + rho_j)
+                h_ij = mean_smoothing_length(h_i, h_j)
+                if wp.static(laminar):
+                    acc += laminar_viscosity_acceleration(mass[j], rho_ij, nu, v_i - v[j], r_vec, gw, h_ij)
+                if wp.static(artificial):
+                    acc += artificial_viscosity_acceleration(mass[j], rho_ij, alpha, c0, v_i - v[j], r_vec, gw, h_ij)
+        if wp.static(walls):
+            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
+                r_vec = x_i - wall_x[b]
+                if wp.length(r_vec) < support * h_i:
+                    gw = grad_w(r_vec, h_i)
+                    psi = wall_psi[b]
+                    acc += pressure_acceleration(psi, pr_i, 0.0, gw)  # Akinci (2012) eq. 10
+                    if wp.static(laminar):
+                        acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
+                    if wp.static(artificial):
+                        acc += artificial_viscosity_acceleration(psi, rho_i, alpha, c0, v_i, r_vec, gw, h_i)
+        a[i] = acc
+        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+
+    return fluid_acceleration

@@ -1,0 +1,137 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Time-step limits and symplectic Euler integration, all on the device.
+
+The step size lives in a one-element device array so that a frame's sub-steps run without
+host synchronisation (and can be captured in a CUDA graph): ``choose_time_step`` reads the
+maxima that the force and integration kernels reduce atomically, and clamps the step so the
+last sub-step of a frame lands exactly on the frame's end time.
+"""
+
+import warp as wp
+
+# indices into the `limits` array
+A_MAX_SQ = wp.constant(0)  # max |a|^2 over fluid particles this step [m^2/s^4]
+V_MAX_SQ = wp.constant(1)  # max |v|^2 after the last integration [m^2/s^2]
+
+# indices into the `dt_stats` array
+DT_MIN = wp.constant(0)
+DT_MAX = wp.constant(1)
+DT_SUM = wp.constant(2)
+STEPS = wp.constant(3)
+CFL_LIMITED = wp.constant(4)
+FORCE_LIMITED = wp.constant(5)
+VISCOUS_LIMITED = wp.constant(6)
+FRAME_LIMITED = wp.constant(7)
+USER_LIMITED = wp.constant(8)
+DT_STATS_SIZE = 9
+
+
+@wp.func
+def cfl_time_step(h: float, c0: float, v_max: float, cfl: float) -> float:
+    # Courant condition dt <= C h / (c0 + |v|_max)
+    return cfl * h / (c0 + v_max)
+
+
+@wp.func
+def force_time_step(h: float, a_max: float, factor: float) -> float:
+    # body-force condition dt <= C sqrt(h / |a|_max)
+    return factor * wp.sqrt(h / wp.max(a_max, 1.0e-12))
+
+
+@wp.func
+def viscous_time_step(h: float, nu: float, factor: float) -> float:
+    # viscous diffusion condition dt <= C h^2 / nu
+    return factor * h * h / wp.max(nu, 1.0e-12)
+
+
+@wp.kernel
+def choose_time_step(
+    limits: wp.array(dtype=float),
+    h_min: float,
+    c0: float,
+    nu: float,
+    cfl: float,
+    force_factor: float,
+    viscous_factor: float,
+    dt_user_max: float,
+    time: wp.array(dtype=wp.float64),
+    t_end: wp.float64,
+    dt: wp.array(dtype=float),
+    dt_stats: wp.array(dtype=float),
+):
+    """One thread: dt = min(CFL, force, viscous, user cap, time left in the frame)."""
+    dt_cfl = cfl_time_step(h_min, c0, wp.sqrt(limits[V_MAX_SQ]), cfl)
+    dt_force = force_time_step(h_min, wp.sqrt(limits[A_MAX_SQ]), force_factor)
+    dt_visc = viscous_time_step(h_min, nu, viscous_factor)
+    step = wp.min(wp.min(dt_cfl, dt_force), wp.min(dt_visc, dt_user_max))
+    which = int(0)
+    if step == dt_force:
+        which = 1
+    if step == dt_visc:
+        which = 2
+    if step == dt_user_max:
+        which = 4
+    left = t_end - time[0]
+    t_new = time[0] + wp.float64(step)
+    if wp.float64(step) >= left:
+        step = float(wp.max(left, wp.float64(0.0)))
+        t_new = t_end  # land exactly on the frame's end
+        which = 3
+    elif wp.float64(2.0 * step) > left:
+        step = float(wp.float64(0.5) * left)  # two equal steps instead of a full one and a sliver
+        t_new = time[0] + wp.float64(step)
+    dt[0] = step
+    if step > 0.0:
+        time[0] = t_new
+        dt_stats[DT_MIN] = wp.min(dt_stats[DT_MIN], step)
+        dt_stats[DT_MAX] = wp.max(dt_stats[DT_MAX], step)
+        dt_stats[DT_SUM] = dt_stats[DT_SUM] + step
+        dt_stats[STEPS] = dt_stats[STEPS] + 1.0
+        dt_stats[CFL_LIMITED + which] = dt_stats[CFL_LIMITED + which] + 1.0
+    limits[A_MAX_SQ] = 0.0
+    limits[V_MAX_SQ] = 0.0
+
+
+@wp.kernel
+def symplectic_euler(
+    a: wp.array(dtype=wp.vec3),
+    dt: wp.array(dtype=float),
+    box_lo: wp.vec3,
+    box_hi: wp.vec3,
+    v: wp.array(dtype=wp.vec3),
+    x: wp.array(dtype=wp.vec3),
+    limits: wp.array(dtype=float),
+    wall_hits: wp.array(dtype=wp.int32),
+):
+    """v += a dt; x += v dt; then keep x inside [box_lo, box_hi] (no leaks, ever).
+
+    The clamp is a safety net behind the wall particles: a particle that would cross a wall
+    is put back on it with its normal velocity removed, and counted in ``wall_hits``.
+    Use +-inf bounds for open sides.
+    """
+    i = wp.tid()
+    step = dt[0]
+    v_i = v[i] + a[i] * step
+    x_i = x[i] + v_i * step
+    hit = int(0)
+    for k in range(3):
+        if x_i[k] < box_lo[k]:
+            x_i[k] = box_lo[k]
+            v_i[k] = wp.max(v_i[k], 0.0)
+            hit = 1
+        if x_i[k] > box_hi[k]:
+            x_i[k] = box_hi[k]
+            v_i[k] = wp.min(v_i[k], 0.0)
+            hit = 1
+    v[i] = v_i
+    x[i] = x_i
+    if hit != 0:
+        wp.atomic_add(wall_hits, 0, 1)
+    wp.atomic_max(limits, V_MAX_SQ, wp.dot(v_i, v_i))
+
+
+@wp.kernel
+def damp_velocities(factor: float, v: wp.array(dtype=wp.vec3)):
+    """v *= factor (settling a resting body before a shot)."""
+    i = wp.tid()
+    v[i] = v[i] * factor

@@ -1,0 +1,183 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Scene building blocks: particle lattices, walls, dam break and hydrostatic tank.
+
+Conventions: y is up in 2D and 3D (USD's default up axis); 2D scenes live in the x-y
+plane. Fluid particles sit at the centres of a lattice of cell size ``dx``, so a block
+``[lo, hi]`` filled at spacing dx holds exactly ``(hi - lo)/dx`` particles per axis and its
+mass ``rho0 * dx^d`` per particle sums to ``rho0 * volume``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate
+
+WALL_KINDS = ("box", "open_box", "floor", "none")
+
+
+def fill_box(lo, hi, dx: float, jitter: float = 0.0, seed: int = 0) -> np.ndarray:
+    """Cell-centred lattice filling the axis-aligned box ``[lo, hi]`` at spacing ``dx``.
+
+    Args:
+        lo, hi: Box corners, length 2 or 3 [m].
+        dx: Particle spacing [m].
+        jitter: Random displacement as a fraction of dx (uniform in +-jitter*dx/2 per axis).
+        seed: Random seed for the jitter.
+
+    Returns:
+        (N, d) float64 positions.
+    """
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    dx = _validate.positive("dx", dx)
+    _validate.in_range("jitter", jitter, 0.0, 0.9)
+    if lo.shape != hi.shape or lo.ndim != 1 or lo.size not in (2, 3):
+        raise ValueError(f"lo, hi: expected two points of the same dimension 2 or 3, got {lo.shape} and {hi.shape}")
+    if not np.all(hi > lo):
+        raise ValueError(f"hi: every coordinate must exceed lo, got lo={lo.tolist()} hi={hi.tolist()}")
+    counts = np.maximum(np.round((hi - lo) / dx).astype(int), 1)
+    axes = [lo[k] + (np.arange(counts[k]) + 0.5) * dx for k in range(lo.size)]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, lo.size)
+    if jitter > 0.0:
+        rng = np.random.default_rng(seed)
+        x += rng.uniform(-0.5, 0.5, size=x.shape) * jitter * dx
+    return x
+
+
+def wall_particles(lo, hi, dx: float, layers: int, kind: str = "open_box") -> np.ndarray:
+    """Boundary particles outside the fluid domain ``[lo, hi]``, ``layers`` deep.
+
+    ``kind``: ``"box"`` (closed), ``"open_box"`` (no lid: the top y face is open, side walls
+    rise to hi_y), ``"floor"`` (only the y = lo_y floor, spanning the domain's other axes and
+    ``layers`` cells beyond them).
+    """
+    _validate.choice("walls", kind, WALL_KINDS)
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    if kind == "none":
+        return np.zeros((0, lo.size))
+    pad = layers * dx
+    ext_lo, ext_hi = lo - pad, hi + pad
+    if kind != "box":
+        ext_hi[1] = hi[1]  # no lid
+    x = fill_box(ext_lo, ext_hi, dx)
+    inside = np.all((x > lo) & (x < hi), axis=1)
+    keep = ~inside
+    if kind == "floor":
+        keep &= x[:, 1] < lo[1]
+    return x[keep]
+
+
+@dataclass
+class Scene:
+    """Initial particles and walls of a simulation (host-side description, SI units).
+
+    Attributes:
+        dim: 2 or 3.
+        dx: Particle spacing [m].
+        positions: (N, d) fluid particle positions [m].
+        velocities: (N, d) initial velocities [m/s].
+        domain_lo, domain_hi: Fluid domain corners [m]; walls lie outside it.
+        walls: One of ``WALL_KINDS``.
+        expected_max_speed: Largest speed the flow should reach [m/s] (sets c0 = 10x it).
+        name: Label written into caches.
+    """
+
+    dim: int
+    dx: float
+    positions: np.ndarray
+    velocities: np.ndarray | None = None
+    domain_lo: np.ndarray | None = None
+    domain_hi: np.ndarray | None = None
+    walls: str = "open_box"
+    expected_max_speed: float = 1.0
+    name: str = "scene"
+    extras: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.dim = _validate.dimension(self.dim)
+        self.dx = _validate.positive("dx", self.dx)
+        self.positions = _validate.points("positions", self.positions, self.dim)[:, : self.dim].astype(np.float64)
+        n = len(self.positions)
+        if self.velocities is None:
+            self.velocities = np.zeros((n, self.dim))
+        else:
+            self.velocities = _validate.points("velocities", self.velocities, self.dim)[:, : self.dim].astype(np.float64)
+            if len(self.velocities) != n:
+                raise ValueError(f"velocities: expected {n} rows to match positions, got {len(self.velocities)}")
+        self.walls = _validate.choice("walls", self.walls, WALL_KINDS)
+        self.expected_max_speed = _validate.positive("expected_max_speed", self.expected_max_speed)
+        if self.walls != "none":
+            if self.domain_lo is None or self.domain_hi is None:
+                raise ValueError("domain_lo, domain_hi: required when walls are used")
+            self.domain_lo = np.asarray(self.domain_lo, dtype=np.float64)
+            self.domain_hi = np.asarray(self.domain_hi, dtype=np.float64)
+            if self.domain_lo.shape != (self.dim,) or self.domain_hi.shape != (self.dim,):
+                raise ValueError(f"domain_lo, domain_hi: expected length {self.dim}")
+            if not np.all(self.domain_hi > self.domain_lo):
+                raise ValueError("domain_hi: must exceed domain_lo on every axis")
+            lo, hi = self.domain_lo.copy(), self.domain_hi.copy()
+            if self.walls == "open_box":
+                hi[1] = np.inf
+            elif self.walls == "floor":
+                lo = np.full(self.dim, -np.inf)
+                lo[1] = self.domain_lo[1]
+                hi = np.full(self.dim, np.inf)
+            outside = ~np.all((self.positions >= lo) & (self.positions <= hi), axis=1)
+            if np.any(outside):
+                k = int(np.argmax(outside))
+                raise ValueError(
+                    f"positions: particle {k} at {self.positions[k].tolist()} starts outside the walled domain "
+                    f"[{self.domain_lo.tolist()}, {self.domain_hi.tolist()}]"
+                )
+
+
+def dam_break(a: float = 0.146, dx: float | None = None, dim: int = 2, n2: float = 2.0, tank_length: float = 4.0,
+              tank_height: float = 3.0, depth: float | None = None, jitter: float = 0.0) -> Scene:
+    """A water column of width ``a`` and height ``n2 * a`` at the left of a tank.
+
+    Martin & Moyce (1952) / Koshizuka & Oka (1996) set-up: the column collapses and the
+    surge front runs along the floor. Tank length ``tank_length * a``, height
+    ``tank_height * a`` (open top); in 3D the tank is ``depth`` deep (default a/2) with the
+    column spanning it.
+    """
+    a = _validate.positive("a", a)
+    dim = _validate.dimension(dim)
+    dx = a / 20.0 if dx is None else _validate.positive("dx", dx)
+    n2 = _validate.positive("n2", n2)
+    height = n2 * a
+    if dim == 2:
+        lo, col_hi = np.zeros(2), np.array([a, height])
+        dom_hi = np.array([tank_length * a, tank_height * a])
+    else:
+        depth = 0.5 * a if depth is None else _validate.positive("depth", depth)
+        lo, col_hi = np.zeros(3), np.array([a, height, depth])
+        dom_hi = np.array([tank_length * a, tank_height * a, depth])
+    x = fill_box(lo, col_hi, dx, jitter=jitter)
+    return Scene(dim=dim, dx=dx, positions=x, domain_lo=np.zeros(dim), domain_hi=dom_hi, walls="open_box",
+                 expected_max_speed=math.sqrt(2.0 * 9.81 * height), name="dam_break",
+                 extras={"a": a, "column_height": height})
+
+
+def hydrostatic_tank(width: float = 0.4, height: float = 0.4, dx: float | None = None, dim: int = 2,
+                     depth: float | None = None) -> Scene:
+    """A tank filled to ``height`` at rest; analytic pressure p = rho0 g (H - y)."""
+    width = _validate.positive("width", width)
+    height = _validate.positive("height", height)
+    dim = _validate.dimension(dim)
+    dx = height / 40.0 if dx is None else _validate.positive("dx", dx)
+    if dim == 2:
+        hi = np.array([width, height])
+        dom_hi = np.array([width, 1.5 * height])
+    else:
+        depth = width if depth is None else _validate.positive("depth", depth)
+        hi = np.array([width, height, depth])
+        dom_hi = np.array([width, 1.5 * height, depth])
+    x = fill_box(np.zeros(dim), hi, dx)
+    return Scene(dim=dim, dx=dx, positions=x, domain_lo=np.zeros(dim), domain_hi=dom_hi, walls="open_box",
+                 expected_max_speed=math.sqrt(2.0 * 9.81 * height), name="hydrostatic_tank",
+                 extras={"fluid_height": height})

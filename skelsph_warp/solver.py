@@ -1,0 +1,510 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Weakly-compressible SPH solver (seed thesis ch. II, eqs. 2.4 and 2.13-2.18).
+
+Model / state / solver split in the manner of Newton:
+
+- :class:`FluidParams` - the physics and numerics of a run, validated at construction;
+- :class:`State` - the device arrays (positions, velocities, density, pressure, h, ...);
+- :class:`Simulation` - owns both plus the neighbour grids, and steps them.
+
+A step: build the hash grid -> (smoothing-length update hook) -> summation density with
+walls (eq. 2.4/2.23) -> equation of state (eq. 2.15 or 2.16) -> pair accelerations
+(pressure eq. 2.14, viscosity eq. 2.17 or Monaghan, walls, gravity) -> external force terms
+(hooks, e.g. control) -> time-step choice on the device (CFL, force, viscous limits) ->
+symplectic Euler with a no-leak wall clamp.
+
+Free surface: summation density underestimates density where the kernel is cut by the
+surface, which gives negative Tait pressures that pull surface particles together
+(tensile clumping). ``clamp_negative_pressure=True`` (default) sets p = max(p, 0); see
+``tests/test_solver.py::test_negative_pressure_clamp`` for the measurement that chose it.
+
+Limitations: walls are axis-aligned (box, open box, floor); boundary particles are static;
+particles that reach a wall through the clamp are counted in :meth:`Simulation.stats`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from . import _validate
+from .kernels import density as dk
+from .kernels import forces as fk
+from .kernels import integrate as ik
+from .kernels.smoothing import KERNEL_NAMES, SUPPORT
+from .neighbors import NeighborGrid
+from .scene import Scene, wall_particles
+
+EOS_NAMES = ("tait", "linear")
+DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
+
+
+@dataclass
+class FluidParams:
+    """Physics and numerics of a WCSPH run (SI units).
+
+    Attributes:
+        kernel: Smoothing kernel, ``"cubic"`` or ``"wendland"``.
+        smoothing_ratio: eta = h0/dx; default 1.2 (cubic) or 1.5 (Wendland), the ratios at
+            which a lattice sums to rho0 within 1%.
+        rest_density: rho0 [kg/m^d].
+        eos: ``"tait"`` (eq. 2.16) or ``"linear"`` (eq. 2.15).
+        gamma: Tait exponent (7 for water).
+        sound_speed: c0 [m/s]; default 10x the scene's expected top speed.
+        linear_stiffness: k of eq. (2.15) [m^2/s^2]; default c0^2.
+        viscosity: ``"none"``, ``"laminar"`` (eq. 2.17, kinematic nu) or ``"artificial"`` (Monaghan alpha).
+        kinematic_viscosity: nu [m^2/s] for ``"laminar"``.
+        artificial_viscosity: alpha for ``"artificial"`` (0.01-0.1 typical).
+        gravity: (gx, gy[, gz]) [m/s^2]; y is up.
+        clamp_negative_pressure: Clamp p >= 0 (free-surface treatment, see module doc).
+        cfl: Courant factor of dt <= cfl h/(c0 + |v|).
+        force_factor: factor of dt <= f sqrt(h/|a|).
+        viscous_factor: factor of dt <= f h^2/nu.
+        max_dt: Optional user cap on dt [s].
+        initial_pressure: ``"hydrostatic"`` (default) compresses each vertical column of the
+            initial fluid to the density its weight gives under the EOS, so a resting body
+            starts in equilibrium; ``"zero"`` starts at rest density (the column then falls
+            by ~g H/c0^2 of its height and rings acoustically).
+    """
+
+    kernel: str = "cubic"
+    smoothing_ratio: float | None = None
+    rest_density: float = 1000.0
+    eos: str = "tait"
+    gamma: float = 7.0
+    sound_speed: float | None = None
+    linear_stiffness: float | None = None
+    viscosity: str = "artificial"
+    kinematic_viscosity: float = 1.0e-6
+    artificial_viscosity: float = 0.05
+    gravity: tuple = (0.0, -9.81, 0.0)
+    clamp_negative_pressure: bool = True
+    cfl: float = 0.25
+    force_factor: float = 0.25
+    viscous_factor: float = 0.125
+    max_dt: float | None = None
+    initial_pressure: str = "hydrostatic"
+
+    def __post_init__(self):
+        _validate.choice("kernel", self.kernel, KERNEL_NAMES)
+        if self.smoothing_ratio is None:
+            self.smoothing_ratio = DEFAULT_SMOOTHING_RATIO[self.kernel]
+        self.smoothing_ratio = _validate.positive("smoothing_ratio", self.smoothing_ratio)
+        self.rest_density = _validate.positive("rest_density", self.rest_density)
+        _validate.choice("eos", self.eos, EOS_NAMES)
+        self.gamma = _validate.positive("gamma", self.gamma)
+        if self.sound_speed is not None:
+            self.sound_speed = _validate.positive("sound_speed", self.sound_speed)
+        if self.linear_stiffness is not None:
+            self.linear_stiffness = _validate.positive("linear_stiffness", self.linear_stiffness)
+        _validate.choice("viscosity", self.viscosity, fk.VISCOSITY_MODELS)
+        self.kinematic_viscosity = _validate.positive("kinematic_viscosity", self.kinematic_viscosity, allow_zero=True)
+        self.artificial_viscosity = _validate.positive("artificial_viscosity", self.artificial_viscosity, allow_zero=True)
+        g = np.asarray(self.gravity, dtype=np.float64).ravel()
+        if g.size not in (2, 3) or not np.all(np.isfinite(g)):
+            raise ValueError(f"gravity: expected 2 or 3 finite components, got {self.gravity!r}")
+        self.gravity = tuple(float(c) for c in g)
+        self.cfl = _validate.in_range("cfl", self.cfl, 1e-6, 1.0)
+        self.force_factor = _validate.in_range("force_factor", self.force_factor, 1e-6, 1.0)
+        self.viscous_factor = _validate.in_range("viscous_factor", self.viscous_factor, 1e-6, 1.0)
+        if self.max_dt is not None:
+            self.max_dt = _validate.positive("max_dt", self.max_dt)
+        _validate.choice("initial_pressure", self.initial_pressure, ("hydrostatic", "zero"))
+
+
+@dataclass
+class State:
+    """Device arrays of the fluid; entries ``[0, n)`` are live, the rest is spare capacity."""
+
+    x: wp.array  # positions [m]
+    v: wp.array  # velocities [m/s]
+    a: wp.array  # accelerations of the current step [m/s^2]
+    rho: wp.array  # density [kg/m^d]
+    p: wp.array  # pressure [Pa] (2D: [N/m])
+    h: wp.array  # smoothing length [m]
+    mass: wp.array  # [kg]
+    ids: wp.array  # stable particle identity (int32)
+    skeletal: wp.array  # 1 for skeletal (control) particles (int32)
+
+    @staticmethod
+    def allocate(capacity: int, device) -> "State":
+        def z(dtype):
+            return wp.zeros(capacity, dtype=dtype, device=device)
+
+        return State(z(wp.vec3), z(wp.vec3), z(wp.vec3), z(float), z(float), z(float), z(float), z(wp.int32), z(wp.int32))
+
+    def grown(self, capacity: int, n: int, device) -> "State":
+        new = State.allocate(capacity, device)
+        for name in self.__dataclass_fields__:
+            wp.copy(getattr(new, name), getattr(self, name), count=n)
+        return new
+
+
+class Simulation:
+    """A WCSPH simulation of one :class:`Scene` with :class:`FluidParams` on one device.
+
+    Args:
+        scene: Initial particles and walls.
+        params: Physics and numerics (default :class:`FluidParams`).
+        device: Warp device, e.g. ``"cpu"`` or ``"cuda:0"`` (default: Warp's default).
+        capacity: Room for particles added later by emitters (default: the initial count).
+    """
+
+    def __init__(self, scene: Scene, params: FluidParams | None = None, device=None, capacity: int | None = None):
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene: expected a skelsph_warp.scene.Scene, got {type(scene).__name__}")
+        self.scene = scene
+        self.params = params if params is not None else FluidParams()
+        if not isinstance(self.params, FluidParams):
+            raise ValueError(f"params: expected FluidParams, got {type(self.params).__name__}")
+        p = self.params
+        self.device = wp.get_device(device)
+        self.dim = scene.dim
+        self.kernel = p.kernel
+        self.support = SUPPORT
+        self.dx = scene.dx
+        self.h0 = p.smoothing_ratio * scene.dx
+        self.particle_mass = p.rest_density * scene.dx**self.dim
+        self.c0 = p.sound_speed if p.sound_speed is not None else 10.0 * scene.expected_max_speed
+        if p.eos == "tait":
+            self.eos_stiffness = p.rest_density * self.c0**2 / p.gamma
+        else:
+            self.eos_stiffness = p.linear_stiffness if p.linear_stiffness is not None else self.c0**2
+        g = np.zeros(3)
+        g[: len(p.gravity)] = p.gravity
+        if self.dim == 2 and g[2] != 0.0:
+            raise ValueError(f"gravity: a 2D scene needs gz = 0, got {p.gravity!r}")
+        self.gravity = wp.vec3(*g)
+
+        n = len(scene.positions)
+        capacity = n if capacity is None else int(capacity)
+        if capacity < n:
+            raise ValueError(f"capacity: must be >= the initial particle count {n}, got {capacity}")
+        self.n = n
+        self.time = 0.0
+        self.dt = 0.0
+        self._next_id = n
+        self._forces = []
+        self._smoothing_update = None
+        self.h_min, self.h_max = self.h0, self.h0
+
+        x0 = scene.positions
+        if p.initial_pressure == "hydrostatic" and n and g[1] < 0.0:
+            x0 = self._hydrostatic_positions(x0, -g[1])
+        with wp.ScopedDevice(self.device):
+            self.state = State.allocate(max(capacity, 1), self.device)
+            self._upload(0, x0, scene.velocities, np.arange(n))
+            self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
+            self._build_walls()
+            self._limits = wp.zeros(2, dtype=float)
+            self._time = wp.zeros(1, dtype=wp.float64)
+            self._dt = wp.zeros(1, dtype=float)
+            self._dt_stats = wp.zeros(ik.DT_STATS_SIZE, dtype=float)
+            self._wall_hits = wp.zeros(1, dtype=wp.int32)
+            self.reset_stats()
+            self._set_velocity_limit(scene.velocities)
+        self._specialise()
+
+    # -- construction -------------------------------------------------------------------
+    def _upload(self, start: int, x, v, ids):
+        count = len(x)
+        if count == 0:
+            return
+        x3 = np.zeros((count, 3), dtype=np.float32)
+        v3 = np.zeros((count, 3), dtype=np.float32)
+        x3[:, : self.dim] = x
+        v3[:, : self.dim] = v
+        s = self.state
+        for dst, src, dtype in (
+            (s.x, x3, wp.vec3),
+            (s.v, v3, wp.vec3),
+            (s.h, np.full(count, self.h0, np.float32), float),
+            (s.mass, np.full(count, self.particle_mass, np.float32), float),
+            (s.rho, np.full(count, self.params.rest_density, np.float32), float),
+            (s.ids, np.asarray(ids, dtype=np.int32), wp.int32),
+        ):
+            wp.copy(dst, wp.array(src, dtype=dtype, device=self.device), dest_offset=start, count=count)
+
+    def _density_at_pressure(self, pressure: np.ndarray) -> np.ndarray:
+        """Inverse of the equation of state: rho(p) [kg/m^d]."""
+        rho0 = self.params.rest_density
+        if self.params.eos == "tait":
+            return rho0 * (1.0 + pressure / self.eos_stiffness) ** (1.0 / self.params.gamma)
+        return rho0 + pressure / self.eos_stiffness
+
+    def _hydrostatic_positions(self, x: np.ndarray, g: float) -> np.ndarray:
+        """Compress each vertical lattice column so its density matches p = rho0 g depth.
+
+        The mass above a particle fixes its pressure (rho0 g d0, d0 = uncompressed depth); its
+        height becomes the integral of rho0/rho(p) from the column's bottom.
+        """
+        x = np.array(x, dtype=np.float64)
+        dx = self.dx
+        horiz = [k for k in range(self.dim) if k != 1]
+        keys = np.round(x[:, horiz] / (0.5 * dx)).astype(np.int64)
+        _, column = np.unique(keys, axis=0, return_inverse=True)
+        column = column.ravel()
+        y = x[:, 1]
+        top = np.full(column.max() + 1, -np.inf)
+        bottom = np.full(column.max() + 1, np.inf)
+        np.maximum.at(top, column, y + 0.5 * dx)
+        np.minimum.at(bottom, column, y - 0.5 * dx)
+        rho0 = self.params.rest_density
+        s = np.linspace(0.0, 1.0, 257)
+        for c in range(len(top)):
+            members = column == c
+            height = top[c] - bottom[c]
+            # uncompressed height above the column bottom -> compressed height, by quadrature
+            y0 = bottom[c] + s * height
+            ratio = rho0 / self._density_at_pressure(rho0 * g * (top[c] - y0))
+            yc = bottom[c] + np.concatenate([[0.0], np.cumsum(0.5 * (ratio[1:] + ratio[:-1]) * np.diff(y0))])
+            x[members, 1] = np.interp(y[members], y0, yc)
+        return x
+
+    def _build_walls(self):
+        sc = self.scene
+        self.has_walls = sc.walls != "none"
+        inf = 1.0e30
+        lo, hi = np.full(3, -inf), np.full(3, inf)
+        if self.dim == 2:
+            lo[2], hi[2] = 0.0, 0.0
+        if self.has_walls:
+            layers = int(math.ceil(self.support * self.h0 / self.dx))
+            xb = wall_particles(sc.domain_lo, sc.domain_hi, self.dx, layers, sc.walls)
+            lo[: self.dim], hi[: self.dim] = sc.domain_lo, sc.domain_hi
+            if sc.walls == "open_box":
+                hi[1] = inf
+            elif sc.walls == "floor":
+                lo[: self.dim], hi[: self.dim] = -inf, inf
+                lo[1] = sc.domain_lo[1]
+        else:
+            xb = np.zeros((0, self.dim))
+        self.box_lo, self.box_hi = wp.vec3(*lo), wp.vec3(*hi)
+        xb3 = np.zeros((len(xb), 3), dtype=np.float32)
+        xb3[:, : self.dim] = xb
+        self.wall_x = wp.array(xb3, dtype=wp.vec3)
+        # wall particles sit on the fluid's lattice, several layers deep, so each stands for one
+        # lattice cell: psi_b = rho0 dx^d (Akinci's psi = rho0 / sum_k W_bk is meant for a single
+        # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
+        self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
+        self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
+        if len(xb):
+            self.wall_grid.build(self.wall_x)
+        self.has_walls = len(xb) > 0
+
+    def _specialise(self):
+        p = self.params
+        self._density_kernel = dk.summation_density_kernel(self.kernel, self.dim, self.has_walls)
+        self._eos_kernel = fk.equation_of_state_kernel(p.eos, p.clamp_negative_pressure)
+        self._accel_kernel = fk.fluid_acceleration_kernel(self.kernel, self.dim, p.viscosity, self.has_walls)
+        self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
+        self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
+        self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
+
+    def _set_velocity_limit(self, v):
+        v = np.asarray(v, dtype=np.float64)
+        vmax_sq = float((v**2).sum(axis=1).max()) if len(v) else 0.0
+        lim = self._limits.numpy()
+        lim[ik.V_MAX_SQ] = max(lim[ik.V_MAX_SQ], vmax_sq)
+        self._limits.assign(lim)
+
+    # -- hooks ------------------------------------------------------------------------------
+    def add_force(self, term):
+        """Add an external force term: ``term.bind(sim)`` now, ``term.apply(sim)`` every step."""
+        if not (hasattr(term, "bind") and hasattr(term, "apply")):
+            raise ValueError("term: a force term needs bind(sim) and apply(sim) methods")
+        term.bind(self)
+        self._forces.append(term)
+
+    def set_smoothing_update(self, updater):
+        """Adapt h every step with ``updater`` (``h_bounds(sim)``, ``update(sim)``); None: fixed h."""
+        if updater is None:
+            self._smoothing_update = None
+            self.h_min = self.h_max = self.h0
+        else:
+            if not (hasattr(updater, "h_bounds") and hasattr(updater, "update")):
+                raise ValueError("updater: needs h_bounds(sim) and update(sim) methods")
+            lo, hi = updater.h_bounds(self)
+            self.h_min = _validate.positive("h_bounds()[0]", lo)
+            self.h_max = _validate.positive("h_bounds()[1]", hi)
+            if self.h_min > self.h_max:
+                raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
+            self._smoothing_update = updater
+        self.grid.set_h_max(self.h_max)
+
+    def add_particles(self, positions, velocities=None) -> np.ndarray:
+        """Append fluid particles (emitters); returns their ids. Grows capacity as needed."""
+        x = _validate.points("positions", positions, self.dim)[:, : self.dim]
+        k = len(x)
+        v = np.zeros((k, self.dim)) if velocities is None else _validate.points("velocities", velocities, self.dim)[:, : self.dim]
+        if len(v) != k:
+            raise ValueError(f"velocities: expected {k} rows to match positions, got {len(v)}")
+        if k == 0:
+            return np.zeros(0, dtype=np.int32)
+        with wp.ScopedDevice(self.device):
+            if self.n + k > self.state.x.shape[0]:
+                self.state = self.state.grown(max(2 * self.state.x.shape[0], self.n + k), self.n, self.device)
+                for term in self._forces:
+                    if hasattr(term, "on_resize"):
+                        term.on_resize(self)
+            ids = np.arange(self._next_id, self._next_id + k)
+            self._upload(self.n, x, v, ids)
+            self.n += k
+            self._next_id += k
+            self._set_velocity_limit(v)
+        return ids.astype(np.int32)
+
+    # -- stepping ----------------------------------------------------------------------------
+    def compute_density(self, h: wp.array | None = None, out: wp.array | None = None):
+        """Summation density with walls into ``out`` (default ``state.rho``) using lengths ``h``.
+
+        The grid must be built on the current positions (it is, inside a step).
+        """
+        s = self.state
+        h = s.h if h is None else h
+        out = s.rho if out is None else out
+        if self.n:
+            wp.launch(
+                self._density_kernel,
+                self.n,
+                (self.grid.id, s.x, h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x, self.wall_psi, out),
+                device=self.device,
+            )
+
+    def _substep(self, t_end: float):
+        s, p, n = self.state, self.params, self.n
+        with wp.ScopedDevice(self.device):
+            if n:
+                self.grid.build(s.x[:n])
+                if self._smoothing_update is not None:
+                    self._smoothing_update.update(self)
+                self.compute_density()
+                wp.launch(self._eos_kernel, n, (s.rho, p.rest_density, self.eos_stiffness, p.gamma, s.p))
+                wp.launch(
+                    self._accel_kernel,
+                    n,
+                    (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
+                     self.wall_grid.id, self.wall_x, self.wall_psi, self.gravity, self._nu, self._alpha, self.c0,
+                     s.a, self._limits),
+                )
+                for term in self._forces:
+                    term.apply(self)
+            wp.launch(
+                ik.choose_time_step,
+                1,
+                (self._limits, self.h_min, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
+                 self._time, wp.float64(t_end), self._dt, self._dt_stats),
+            )
+            if n:
+                wp.launch(ik.symplectic_euler, n,
+                          (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
+
+    def step(self) -> float:
+        """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""
+        self._substep(1.0e300)
+        self.dt = float(self._dt.numpy()[0])
+        self.time = float(self._time.numpy()[0])
+        return self.dt
+
+    def advance(self, frame_dt: float) -> int:
+        """Advance by exactly ``frame_dt`` [s] in sub-steps within the limits; returns their count."""
+        frame_dt = _validate.positive("frame_dt", frame_dt)
+        t_end = self.time + frame_dt
+        steps = 0
+        batch = 1
+        while True:
+            for _ in range(batch):
+                self._substep(t_end)
+            steps += batch
+            t = float(self._time.numpy()[0])
+            if t >= t_end or steps > 10_000_000:
+                break
+            self.dt = float(self._dt.numpy()[0])
+            if self.device.is_cuda and self.dt > 0.0:
+                # sub-steps past t_end are no-ops (dt = 0): batch launches between syncs
+                batch = max(1, int((t_end - t) / self.dt))
+        self.time = t_end
+        self._time.assign(np.array([t_end]))
+        return steps
+
+    def settle(self, duration: float, damping: float = 0.02, frame_dt: float = 1.0 / 60.0) -> dict:
+        """Bring a resting body to equilibrium before the shot, then restart the clock at 0.
+
+        Runs ``duration`` [s] of simulation with every velocity scaled by ``1 - damping`` after
+        each sub-step (the acoustic ringing of weakly-compressible SPH decays only slowly under
+        artificial viscosity), then resets time and step statistics. Returns the statistics of
+        the settling run.
+        """
+        duration = _validate.positive("duration", duration)
+        damping = _validate.in_range("damping", damping, 0.0, 1.0)
+        t_end = self.time + duration
+        while self.time < t_end:
+            self._substep(t_end)
+            if self.n:
+                wp.launch(ik.damp_velocities, self.n, (1.0 - damping, self.state.v), device=self.device)
+            self.time = float(self._time.numpy()[0])
+        stats = self.stats()
+        self.time = 0.0
+        self._time.zero_()
+        self.reset_stats()
+        return stats
+
+    # -- views and diagnostics ---------------------------------------------------------------
+    def _view(self, arr, vector: bool):
+        a = arr.numpy()[: self.n]
+        return a[:, : self.dim].copy() if vector else a.copy()
+
+    def positions(self) -> np.ndarray:
+        return self._view(self.state.x, True)
+
+    def velocities(self) -> np.ndarray:
+        return self._view(self.state.v, True)
+
+    def density(self) -> np.ndarray:
+        return self._view(self.state.rho, False)
+
+    def pressure(self) -> np.ndarray:
+        return self._view(self.state.p, False)
+
+    def smoothing_length(self) -> np.ndarray:
+        return self._view(self.state.h, False)
+
+    def ids(self) -> np.ndarray:
+        return self._view(self.state.ids, False)
+
+    def masses(self) -> np.ndarray:
+        return self._view(self.state.mass, False)
+
+    def skeletal_flags(self) -> np.ndarray:
+        return self._view(self.state.skeletal, False)
+
+    def wall_positions(self) -> np.ndarray:
+        return self.wall_x.numpy()[:, : self.dim].copy()
+
+    def reset_stats(self):
+        stats = np.zeros(ik.DT_STATS_SIZE, dtype=np.float32)
+        stats[ik.DT_MIN] = np.float32(3.0e38)
+        self._dt_stats.assign(stats)
+        self._wall_hits.zero_()
+
+    def stats(self) -> dict:
+        """Time-step statistics since the last :meth:`reset_stats` (a host sync)."""
+        s = self._dt_stats.numpy().astype(np.float64)
+        steps = int(s[ik.STEPS])
+        return {
+            "steps": steps,
+            "dt_min": float(s[ik.DT_MIN]) if steps else 0.0,
+            "dt_mean": float(s[ik.DT_SUM] / steps) if steps else 0.0,
+            "dt_max": float(s[ik.DT_MAX]) if steps else 0.0,
+            "limited_by": {
+                "cfl": int(s[ik.CFL_LIMITED]),
+                "force": int(s[ik.FORCE_LIMITED]),
+                "viscous": int(s[ik.VISCOUS_LIMITED]),
+                "frame_end": int(s[ik.FRAME_LIMITED]),
+                "max_dt": int(s[ik.USER_LIMITED]),
+            },
+            "wall_clamps": int(self._wall_hits.numpy()[0]),
+        }
