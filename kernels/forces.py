@@ -4,13 +4,14 @@
 All pair terms use the symmetrised gradient grad W_ij of eq. (2.23), so each pair
 contributes equal and opposite momentum and total momentum is conserved.
 
-Walls are boundary particles in the style of Akinci et al. (2012) "Versatile rigid-fluid
-coupling for incompressible SPH": each boundary particle b carries a rest mass psi_b and
-acts on fluid as a neighbour of mass psi_b and zero velocity. The wall pressure force is
-Akinci's eq. (10), -psi_b (p_i/rho_i^2) grad W_ib: exactly the gradient of the internal energy
-sum_i m_i e(rho_i) when rho_i includes the wall term, so walls neither create nor destroy
-energy. (Mirroring p_b = p_i doubles that force; measured in a closed box without gravity, it
-pumped kinetic energy from 0.2 J to 0.8 J in 0.4 s, the conservative form lets it decay.)
+Walls are static boundary particles b of rest mass psi_b (Akinci et al. 2012 for their
+share of the fluid density) whose pressure is extrapolated from the fluid around them each
+step, Adami, Hu & Adams (2012) "A generalized wall boundary condition for SPH", eq. (27):
+p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, rho_b from the EOS.
+The fluid-wall pair then uses the same symmetric pressure term as fluid pairs.
+Measured alternatives: mirroring p_b = p_i pumps energy in (a closed box without gravity went
+from 0.2 J to 0.8 J of kinetic energy in 0.4 s); Akinci's one-sided -psi p_i/rho_i^2 grad W
+is energy-consistent but doubles the pressure of the fluid layer on the floor (2.0x rho0 g H).
 """
 
 import functools
@@ -32,6 +33,18 @@ def tait_pressure(rho: float, rho0: float, stiffness: float, gamma: float) -> fl
 def linear_pressure(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
     # p = k (rho - rho0), seed eq. (2.15)
     return stiffness * (rho - rho0)
+
+
+@wp.func
+def tait_density(p: float, rho0: float, stiffness: float, gamma: float) -> float:
+    # inverse of eq. (2.16)
+    return rho0 * wp.pow(wp.max(1.0 + p / stiffness, 1.0e-6), 1.0 / gamma)
+
+
+@wp.func
+def linear_density(p: float, rho0: float, stiffness: float, gamma: float) -> float:
+    # inverse of eq. (2.15)
+    return rho0 + p / stiffness
 
 
 @wp.func
@@ -79,6 +92,47 @@ def equation_of_state_kernel(eos: str, clamp_negative: bool):
 
 
 @functools.lru_cache(maxsize=None)
+def wall_pressure_kernel(kernel_name: str, dim: int, eos: str, clamp_negative: bool):
+    """p_b/rho_b^2 of each wall particle from the fluid around it (Adami et al. 2012, eq. 27)."""
+    w = smoothing_kernel(kernel_name, dim).w
+    density_of = tait_density if eos == "tait" else linear_density
+
+    @wp.kernel(module="unique")
+    def wall_pressure(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        h: wp.array(dtype=float),
+        query_radius: float,
+        wall_x: wp.array(dtype=wp.vec3),
+        gravity: wp.vec3,
+        rho0: float,
+        stiffness: float,
+        gamma: float,
+        wall_pr: wp.array(dtype=float),
+    ):
+        b = wp.tid()
+        x_b = wall_x[b]
+        num = float(0.0)
+        den = float(0.0)
+        for f in wp.hash_grid_query(grid, x_b, query_radius):
+            r_vec = x_b - x[f]
+            w_bf = w(wp.length(r_vec), h[f])
+            num += (p[f] + rho[f] * wp.dot(gravity, r_vec)) * w_bf
+            den += w_bf
+        p_b = float(0.0)
+        if den > 0.0:
+            p_b = num / den
+        if wp.static(clamp_negative):
+            p_b = wp.max(p_b, 0.0)
+        rho_b = density_of(p_b, rho0, stiffness, gamma)
+        wall_pr[b] = p_b / (rho_b * rho_b)
+
+    return wall_pressure
+
+
+@functools.lru_cache(maxsize=None)
 def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool):
     """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
 
@@ -103,6 +157,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         wall_grid: wp.uint64,
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
+        wall_pr: wp.array(dtype=float),
         gravity: wp.vec3,
         nu: float,
         alpha: float,
@@ -138,7 +193,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
                 if wp.length(r_vec) < support * h_i:
                     gw = grad_w(r_vec, h_i)
                     psi = wall_psi[b]
-                    acc += pressure_acceleration(psi, pr_i, 0.0, gw)  # Akinci (2012) eq. 10
+                    acc += pressure_acceleration(psi, pr_i, wall_pr[b], gw)
                     if wp.static(laminar):
                         acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
                     if wp.static(artificial):

@@ -127,7 +127,8 @@ class Scene:
                 lo = np.full(self.dim, -np.inf)
                 lo[1] = self.domain_lo[1]
                 hi = np.full(self.dim, np.inf)
-            outside = ~np.all((self.positions >= lo) & (self.positions <= hi), axis=1)
+            tol = 1e-6 * max(1.0, float(np.abs(self.domain_hi).max()), float(np.abs(self.domain_lo).max()))
+            outside = ~np.all((self.positions >= lo - tol) & (self.positions <= hi + tol), axis=1)
             if np.any(outside):
                 k = int(np.argmax(outside))
                 raise ValueError(

@@ -57,7 +57,8 @@ class FluidParams:
         linear_stiffness: k of eq. (2.15) [m^2/s^2]; default c0^2.
         viscosity: ``"none"``, ``"laminar"`` (eq. 2.17, kinematic nu) or ``"artificial"`` (Monaghan alpha).
         kinematic_viscosity: nu [m^2/s] for ``"laminar"``.
-        artificial_viscosity: alpha for ``"artificial"`` (0.01-0.1 typical).
+        artificial_viscosity: alpha for ``"artificial"``; 0.1 (2D dam break: front error 4% mean,
+            8% max at a/dx = 20; 0.05 gives 6% / 11%).
         gravity: (gx, gy[, gz]) [m/s^2]; y is up.
         clamp_negative_pressure: Clamp p >= 0 (free-surface treatment, see module doc).
         cfl: Courant factor of dt <= cfl h/(c0 + |v|).
@@ -79,7 +80,7 @@ class FluidParams:
     linear_stiffness: float | None = None
     viscosity: str = "artificial"
     kinematic_viscosity: float = 1.0e-6
-    artificial_viscosity: float = 0.05
+    artificial_viscosity: float = 0.1
     gravity: tuple = (0.0, -9.81, 0.0)
     clamp_negative_pressure: bool = True
     cfl: float = 0.25
@@ -290,6 +291,7 @@ class Simulation:
         # lattice cell: psi_b = rho0 dx^d (Akinci's psi = rho0 / sum_k W_bk is meant for a single
         # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
         self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
+        self.wall_pr = wp.zeros(len(xb), dtype=float)  # p_b / rho_b^2, extrapolated each step
         self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
         if len(xb):
             self.wall_grid.build(self.wall_x)
@@ -300,6 +302,8 @@ class Simulation:
         self._density_kernel = dk.summation_density_kernel(self.kernel, self.dim, self.has_walls)
         self._eos_kernel = fk.equation_of_state_kernel(p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(self.kernel, self.dim, p.viscosity, self.has_walls)
+        if self.has_walls:
+            self._wall_pressure_kernel = fk.wall_pressure_kernel(self.kernel, self.dim, p.eos, p.clamp_negative_pressure)
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
@@ -383,11 +387,19 @@ class Simulation:
                     self._smoothing_update.update(self)
                 self.compute_density()
                 wp.launch(self._eos_kernel, n, (s.rho, p.rest_density, self.eos_stiffness, p.gamma, s.p))
+                if self.has_walls:
+                    wp.launch(
+                        self._wall_pressure_kernel,
+                        self.wall_x.shape[0],
+                        (self.grid.id, s.x, s.rho, s.p, s.h, self.grid.query_radius, self.wall_x, self.gravity,
+                         p.rest_density, self.eos_stiffness, p.gamma, self.wall_pr),
+                    )
                 wp.launch(
                     self._accel_kernel,
                     n,
                     (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
-                     self.wall_grid.id, self.wall_x, self.wall_psi, self.gravity, self._nu, self._alpha, self.c0,
+                     self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_pr, self.gravity, self._nu, self._alpha,
+                     self.c0,
                      s.a, self._limits),
                 )
                 for term in self._forces:

@@ -1,0 +1,221 @@
+# SPDX-License-Identifier: Apache-2.0
+"""WCSPH solver validation: conservation, hydrostatics, dam break, hard cases, bad input."""
+
+import numpy as np
+import pytest
+
+from skelsph_warp.scene import Scene, dam_break, fill_box, hydrostatic_tank
+from skelsph_warp.solver import FluidParams, Simulation
+from skelsph_warp.validation import dimensionless_time, surge_front, surge_front_error
+
+G = 9.81
+
+
+def kinetic_energy(sim):
+    v = sim.velocities()
+    return float(0.5 * (sim.masses() * (v**2).sum(axis=1)).sum())
+
+
+def inside_walls(sim, tol=1e-6):
+    x = sim.positions()
+    lo, hi = sim.scene.domain_lo, sim.scene.domain_hi
+    ok = np.all(x >= lo - tol, axis=1)
+    for k in range(sim.dim):
+        if k != 1 or sim.scene.walls == "box":
+            ok &= x[:, k] <= hi[k] + tol
+    return ok
+
+
+@pytest.mark.parametrize("viscosity", ["artificial", "laminar"])
+def test_momentum_and_mass_are_conserved(device, viscosity):
+    rng = np.random.default_rng(1)
+    dx = 0.02
+    x = fill_box([0, 0, 0], [0.2, 0.2, 0.2], dx, jitter=0.5) + rng.normal(scale=0.002, size=(1000, 3))
+    v = rng.normal(scale=0.5, size=x.shape)
+    scene = Scene(dim=3, dx=dx, positions=x, velocities=v, walls="none", expected_max_speed=2.0)
+    params = FluidParams(gravity=(0, 0, 0), viscosity=viscosity, kinematic_viscosity=1e-3)
+    sim = Simulation(scene, params, device=device)
+    m0 = sim.masses()
+    p0 = (m0[:, None] * sim.velocities()).sum(axis=0)
+    scale = float((m0 * np.linalg.norm(sim.velocities(), axis=1)).sum())
+    for _ in range(500):
+        sim.step()
+    p1 = (sim.masses()[:, None] * sim.velocities()).sum(axis=0)
+    assert np.array_equal(sim.masses(), m0)
+    assert np.all(np.isfinite(sim.positions()))
+    assert np.abs(p1 - p0).max() < 2e-6 * scale
+    assert sim.stats()["steps"] == 500
+
+
+def test_hydrostatic_tank_2d(device):
+    """40 particles high, from rest density: collapse, damped settling, then a free run."""
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.4, dx=0.01, dim=2), FluidParams(initial_pressure="zero"),
+                     device=device)
+    H = sim.scene.extras["fluid_height"]
+    energy = []
+    for _ in range(10):  # the column falls by ~g H / c0^2 and rings: the kinetic-energy peak
+        sim.advance(0.025)
+        energy.append(kinetic_energy(sim))
+    for _ in range(40):  # the packing relaxes slowly (top layers sink in by ~2 mm)
+        sim.settle(0.025, damping=0.005)
+    free, pressure_ratio = [], []
+    for _ in range(24):  # then it must stay at rest on its own
+        sim.advance(0.025)
+        free.append(kinetic_energy(sim))
+        x, p = sim.positions(), sim.pressure()
+        bottom = x[:, 1] < sim.dx
+        pressure_ratio.append(p[bottom].mean() / (sim.params.rest_density * G * (H - x[bottom, 1])).mean())
+    peak = max(energy)
+    print(f"tank: peak KE {peak:.3e} J, final KE {np.mean(free[-5:]):.3e} J, p_bottom/(rho0 g H) {np.mean(pressure_ratio):.4f}")
+    assert peak > 0.05
+    assert np.mean(free[-5:]) < 1e-3 * peak
+    assert abs(np.mean(pressure_ratio[8:]) - 1.0) < 0.02
+    assert np.all(inside_walls(sim))
+    assert np.all(np.isfinite(sim.pressure()))
+
+
+def test_negative_pressure_clamp(device):
+    """The free-surface treatment, measured: clamping p >= 0 keeps a resting tank at rest."""
+    peak = {}
+    for clamp in (True, False):
+        sim = Simulation(hydrostatic_tank(width=0.2, height=0.3, dx=0.01, dim=2),
+                         FluidParams(clamp_negative_pressure=clamp), device=device)
+        energy = []
+        for _ in range(8):
+            sim.advance(0.025)
+            energy.append(kinetic_energy(sim))
+        peak[clamp] = max(energy)
+    # without the clamp, surface particles attract (tensile clumping) and the tank sloshes
+    assert peak[True] < 0.05 * peak[False]
+
+
+def test_dam_break_2d_surge_front(device):
+    a = 0.146
+    sim = Simulation(dam_break(a=a, dx=a / 20, dim=2), device=device)
+    T, Z = [0.0], [1.0]
+    while T[-1] < 2.55:
+        sim.advance(0.005)
+        T.append(dimensionless_time(sim.time, a))
+        Z.append(surge_front(sim.positions(), sim.dx) / a)
+    error = surge_front_error(T, Z, T_max=2.5)
+    print("dam break 2D, a/dx = 20:", error)
+    assert error["mean"] < 0.10 and error["max"] < 0.10
+    assert np.all(inside_walls(sim))
+    st = sim.stats()
+    assert st["dt_max"] <= sim.params.cfl * sim.h0 / sim.c0 * 1.0001
+
+
+def test_dam_break_3d_runs_one_second(device):
+    a = 0.146
+    sim = Simulation(dam_break(a=a, dx=a / 6, dim=3), device=device)
+    for _ in range(20):
+        sim.advance(0.05)
+        assert np.all(np.isfinite(sim.positions()))
+    assert sim.time == pytest.approx(1.0)
+    assert np.all(inside_walls(sim))
+    assert np.all(np.isfinite(sim.pressure()))
+    assert surge_front(sim.positions(), sim.dx) > 2 * a  # it did collapse and run out
+
+
+def test_dt_respects_limits_and_frames_land_exactly(device):
+    sim = Simulation(dam_break(a=0.1, dx=0.01, dim=2), device=device)
+    for _ in range(3):
+        n = sim.advance(1.0 / 48.0)
+        assert n > 1
+    assert sim.time == pytest.approx(3.0 / 48.0, abs=1e-12)
+    v_before = np.linalg.norm(sim.velocities(), axis=1).max()
+    dt = sim.step()
+    assert 0 < dt <= sim.params.cfl * sim.h0 / (sim.c0 + v_before) * (1 + 1e-5)
+    st = sim.stats()
+    assert st["dt_min"] > 0 and st["dt_max"] <= sim.params.cfl * sim.h0 / sim.c0 * 1.0001
+    assert sum(st["limited_by"].values()) == st["steps"]
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["coincident_pair", "coincident_in_tank", "one_particle", "zero_particles", "on_the_wall", "offset_1e4", "cfl_limit"],
+)
+def test_hard_cases(device, case):
+    dx = 0.01
+    tank = dict(domain_lo=[0.0, 0.0], domain_hi=[0.2, 0.2], walls="open_box", expected_max_speed=2.0)
+    params = FluidParams()
+    if case == "coincident_pair":
+        scene = Scene(dim=2, dx=dx, positions=[[0.0, 0.0], [0.0, 0.0]], walls="none")
+    elif case == "coincident_in_tank":
+        x = fill_box([0, 0], [0.1, 0.1], dx)
+        x = np.vstack([x, x[:5]])
+        scene = Scene(dim=2, dx=dx, positions=x, **tank)
+    elif case == "one_particle":
+        scene = Scene(dim=2, dx=dx, positions=[[0.1, 0.05]], **tank)
+    elif case == "zero_particles":
+        scene = Scene(dim=2, dx=dx, positions=np.zeros((0, 2)), **tank)
+    elif case == "on_the_wall":
+        x = fill_box([0, 0], [0.1, 0.1], dx)
+        x = np.vstack([x, [[0.0, 0.05], [0.2, 0.0], [0.1, 0.0]]])
+        scene = Scene(dim=2, dx=dx, positions=x, **tank)
+    elif case == "offset_1e4":
+        off = np.array([1e4, -1e4])
+        x = fill_box([0, 0], [0.1, 0.1], dx) + off
+        scene = Scene(dim=2, dx=dx, positions=x, domain_lo=off, domain_hi=off + 0.2, walls="open_box",
+                      expected_max_speed=2.0)
+    else:  # cfl_limit: the largest Courant factor accepted
+        scene = Scene(dim=2, dx=dx, positions=fill_box([0, 0], [0.1, 0.1], dx), **tank)
+        params = FluidParams(cfl=1.0, force_factor=1.0)
+    sim = Simulation(scene, params, device=device)
+    for _ in range(5):
+        sim.advance(0.02)
+    x = sim.positions()
+    assert x.shape == (len(scene.positions), 2)
+    assert np.all(np.isfinite(x)) and np.all(np.isfinite(sim.velocities()))
+    assert np.all(np.isfinite(sim.density())) and np.all(sim.density() > 0)
+    if scene.walls != "none":
+        assert np.all(inside_walls(sim, tol=1e-3 if case == "offset_1e4" else 1e-6))
+    assert sim.time == pytest.approx(0.1)
+
+
+def test_add_particles_keeps_ids_and_grows(device):
+    sim = Simulation(dam_break(a=0.1, dx=0.01, dim=2), device=device)
+    n0 = sim.n
+    ids = sim.add_particles([[0.3, 0.1], [0.31, 0.1]], [[1.0, 0.0], [1.0, 0.0]])
+    assert list(ids) == [n0, n0 + 1]
+    sim.advance(0.01)
+    assert sim.n == n0 + 2
+    assert sorted(sim.ids()) == list(range(n0 + 2))
+    assert np.all(np.isfinite(sim.positions()))
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(rest_density=0.0), "rest_density"),
+        (dict(rest_density=-1000.0), "rest_density"),
+        (dict(sound_speed=0.0), "sound_speed"),
+        (dict(sound_speed=-3.0), "sound_speed"),
+        (dict(gamma=0.0), "gamma"),
+        (dict(gamma=-7.0), "gamma"),
+        (dict(eos="ideal"), "eos"),
+        (dict(viscosity="turbulent"), "viscosity"),
+        (dict(kernel="poly6"), "kernel"),
+        (dict(cfl=1.5), "cfl"),
+        (dict(gravity=(0.0, float("nan"))), "gravity"),
+        (dict(artificial_viscosity=-0.1), "artificial_viscosity"),
+    ],
+)
+def test_bad_params(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        FluidParams(**kwargs)
+
+
+def test_bad_scene_and_frame():
+    with pytest.raises(ValueError, match="dx"):
+        dam_break(dx=0.0)
+    with pytest.raises(ValueError, match="dx"):
+        fill_box([0, 0], [1, 1], -0.1)
+    with pytest.raises(ValueError, match="positions: particle 1"):
+        Scene(dim=2, dx=0.01, positions=[[0.05, 0.05], [0.5, 0.05]], domain_lo=[0, 0], domain_hi=[0.2, 0.2])
+    sim = Simulation(dam_break(a=0.1, dx=0.02, dim=2), device="cpu")
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="frame_dt"):
+            sim.advance(bad)
+    with pytest.raises(ValueError, match="gravity"):
+        Simulation(dam_break(a=0.1, dx=0.02, dim=2), FluidParams(gravity=(0.0, -9.81, 1.0)), device="cpu")
