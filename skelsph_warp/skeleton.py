@@ -187,6 +187,30 @@ class Skeleton:
         d[out_deg == 0] = 0.0
         return d
 
+    def downstream_sinks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest sink downstream of each node along the directed edges.
+
+        Returns ``(sink (K,) int64, distance (K,) float64 [m])``: the sink's node index (-1
+        and inf where none is reachable, e.g. on a closed loop; a sink is its own, at 0).
+        """
+        out_deg = np.zeros(self.n_nodes, dtype=np.int64)
+        np.add.at(out_deg, self.edges[:, 0], 1)
+        dist = np.where(out_deg == 0, 0.0, np.inf)
+        sink = np.where(out_deg == 0, np.arange(self.n_nodes), -1)
+        if len(self.edges):
+            a, b = self.edges[:, 0], self.edges[:, 1]
+            length = np.linalg.norm(self.nodes[b] - self.nodes[a], axis=1)
+            for _ in range(self.n_nodes):  # Bellman-Ford: K is small
+                changed = False
+                for e in np.argsort(length, kind="stable"):
+                    if dist[b[e]] + length[e] < dist[a[e]]:
+                        dist[a[e]] = dist[b[e]] + length[e]
+                        sink[a[e]] = sink[b[e]]
+                        changed = True
+                if not changed:
+                    break
+        return sink, dist
+
     def transformed(self, transform) -> "Skeleton":
         """This skeleton moved by a 4x4 affine ``transform`` (rigid or uniformly scaled)."""
         m = _transform_matrix("transform", transform)
@@ -326,7 +350,7 @@ def tube_mesh(points, radius: float, sections: int = 16, closed: bool = False) -
 # --------------------------------------------------------------------------------------
 
 
-def reeb_graph_height(mesh, levels: int = 16, up_axis="z") -> Skeleton:
+def reeb_graph_height(mesh, levels: int = 16, up_axis="y") -> Skeleton:
     """Reeb graph of the height function along ``up_axis`` with ``levels`` bands (Table 4-2).
 
     Band k holds the surface with f in [f_min + k d, f_min + (k + 1) d), d = (f_max - f_min)/K
@@ -338,7 +362,8 @@ def reeb_graph_height(mesh, levels: int = 16, up_axis="z") -> Skeleton:
     Args:
         mesh: anything :func:`load_mesh` accepts.
         levels: K >= 2.
-        up_axis: ``"x"``, ``"y"``, ``"z"``, an axis index or a 3-vector.
+        up_axis: ``"x"``, ``"y"``, ``"z"``, an axis index or a 3-vector. Default ``"y"``, the
+            library's up axis (the thesis' eq. (4.1) uses z: pass ``up_axis="z"`` for that).
     """
     mesh = load_mesh(mesh)
     k = _int_at_least("levels", levels, 2)
@@ -744,7 +769,7 @@ class KeyframedSkeleton:
     is_static = False
 
     def __init__(self, keys, interpolation: str = "linear", base=None, builder: str = "height",
-                 levels: int = 16, up_axis="z", nodes: int = 16, radius: float | None = None,
+                 levels: int = 16, up_axis="y", nodes: int = 16, radius: float | None = None,
                  closed: bool = False):
         self.interpolation = _validate.choice("interpolation", interpolation, INTERPOLATIONS)
         _validate.choice("builder", builder, ("height", "extended"))

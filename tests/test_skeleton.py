@@ -45,7 +45,7 @@ def match_nodes(expected, got):
 
 
 def test_torus_height_graph_has_a_cycle_with_four_critical_nodes():
-    s = sk.reeb_graph_height(standing_torus(), levels=8)
+    s = sk.reeb_graph_height(standing_torus(), levels=8, up_axis="z")
     per_level = np.bincount(s.levels, minlength=8)
     # bands: cap, saddle band, four bands through the hole, saddle band, cap
     assert per_level.tolist() == [1, 1, 2, 2, 2, 2, 1, 1]
@@ -62,7 +62,7 @@ def test_torus_height_graph_has_a_cycle_with_four_critical_nodes():
 
 def test_cylinder_gives_a_chain_with_circular_contours():
     cyl = trimesh.creation.cylinder(radius=0.5, height=2.0, sections=64)  # z in [-1, 1]
-    s = sk.reeb_graph_height(cyl, levels=6)
+    s = sk.reeb_graph_height(cyl, levels=6, up_axis="z")
     assert s.n_nodes == 6
     assert s.edges.tolist() == [[k, k + 1] for k in range(5)]
     assert len(s.critical_nodes()) == 2
@@ -82,10 +82,10 @@ def test_two_bodies_give_two_graph_components():
     a = trimesh.creation.icosphere(3, radius=0.5)
     side = trimesh.util.concatenate([a, a.copy().apply_translation([2.0, 0, 0])])
     stacked = trimesh.util.concatenate([a, a.copy().apply_translation([0, 0, 2.0])])
-    s = sk.reeb_graph_height(side, levels=6)
+    s = sk.reeb_graph_height(side, levels=6, up_axis="z")
     assert s.graph_components() == 2
     assert np.bincount(s.levels).tolist() == [2] * 6
-    s = sk.reeb_graph_height(stacked, levels=6)
+    s = sk.reeb_graph_height(stacked, levels=6, up_axis="z")
     assert s.graph_components() == 2  # the empty band between them leaves no edge
 
 
@@ -93,7 +93,7 @@ def test_l_pipe_skeleton_follows_the_bend():
     centre = l_pipe_path()
     pipe = sk.tube_mesh(centre, 0.1, sections=24)
     assert pipe.is_watertight and pipe.volume > 0
-    for s in (sk.reeb_graph_height(pipe, levels=10), sk.reeb_graph_extended(pipe, levels=10)):
+    for s in (sk.reeb_graph_height(pipe, levels=10, up_axis="z"), sk.reeb_graph_extended(pipe, levels=10)):
         assert s.graph_components() == 1 and s.cycle_rank() == 0
         assert np.all(distance_to_polyline(s.nodes, centre) < 0.1), s.kind  # inside the pipe
         ends = s.nodes[s.degree() == 1]
@@ -138,8 +138,8 @@ def test_extended_graph_is_rotation_translation_scale_invariant(shape):
         assert sorted(moved.degree().tolist()) == sorted(s.degree().tolist())
         assert np.allclose(np.sort(moved.radius), np.sort(s.radius) * scale, rtol=1e-6)
     # the height graph is not rotation invariant (the point of the extended one)
-    tilted = sk.reeb_graph_height(mesh.copy().apply_transform(tf.rotation_matrix(0.7, [1, 2, 3])), levels=10)
-    plain = sk.reeb_graph_height(mesh, levels=10)
+    tilted = sk.reeb_graph_height(mesh.copy().apply_transform(tf.rotation_matrix(0.7, [1, 2, 3])), levels=10, up_axis="z")
+    plain = sk.reeb_graph_height(mesh, levels=10, up_axis="z")
     assert (tilted.n_nodes != plain.n_nodes) or match_nodes(
         plain.nodes @ tf.rotation_matrix(0.7, [1, 2, 3])[:3, :3].T, tilted.nodes)[0] > 1e-3
 
@@ -206,11 +206,11 @@ def test_keyframes_hit_each_key_and_are_continuous():
         (2.0, tf.concatenate_matrices(tf.translation_matrix([2.0, 2.0, 0.0]), tf.rotation_matrix(0.3, [1, 0, 0]))),
     ]
     for interp in ("linear", "catmull-rom"):
-        kf = sk.KeyframedSkeleton(keys, interpolation=interp, base=cyl, levels=5)
+        kf = sk.KeyframedSkeleton(keys, interpolation=interp, base=cyl, levels=5, up_axis="z")
         assert kf.n_nodes == 5
         for t, key in zip(kf.times, kf.keys):
             assert np.array_equal(kf.positions(t), key.nodes)  # exactly
-        base = sk.reeb_graph_height(cyl, levels=5)
+        base = sk.reeb_graph_height(cyl, levels=5, up_axis="z")
         assert np.allclose(kf.keys[1].nodes, base.nodes + [1.0, 0.0, 0.5])  # matched in order
         eps = 1e-7
         for t in kf.times[1:-1]:
@@ -225,7 +225,7 @@ def test_keyframes_hit_each_key_and_are_continuous():
         assert np.array_equal(kf.positions(-1.0), kf.keys[0].nodes)
         assert np.array_equal(kf.positions(9.0), kf.keys[-1].nodes)
         assert not np.any(kf.velocities(9.0))
-    lin = sk.KeyframedSkeleton(keys, base=cyl, levels=5)
+    lin = sk.KeyframedSkeleton(keys, base=cyl, levels=5, up_axis="z")
     assert np.allclose(lin.velocities(0.25), [2.0, 0.0, 1.0])  # first segment: (1, 0, 0.5) in 0.5 s
     # contours travel with the nodes
     c0 = lin.contour_points(2, 0.0)
@@ -235,10 +235,10 @@ def test_keyframes_hit_each_key_and_are_continuous():
 def test_keyframe_matching_by_level_and_nearest_centroid():
     a = trimesh.creation.icosphere(3, radius=0.5)
     pair = trimesh.util.concatenate([a, a.copy().apply_translation([2.0, 0, 0])])
-    s0 = sk.reeb_graph_height(pair, levels=4)
+    s0 = sk.reeb_graph_height(pair, levels=4, up_axis="z")
     # move the whole object and swap the two bodies' sizes so that the builder's order flips
     big = trimesh.util.concatenate([a.copy().apply_scale(1.02), a.copy().apply_translation([2.0, 0, 0])])
-    kf = sk.KeyframedSkeleton([(0.0, pair), (1.0, big.apply_translation([0.0, 5.0, 0.0]))], levels=4)
+    kf = sk.KeyframedSkeleton([(0.0, pair), (1.0, big.apply_translation([0.0, 5.0, 0.0]))], levels=4, up_axis="z")
     moved = kf.positions(1.0) - [0.0, 5.0, 0.0]
     assert np.allclose(moved[:, 0], s0.nodes[:, 0], atol=0.05)  # each node stays on its body
 
@@ -281,7 +281,7 @@ def test_mesh_files_load(tmp_path):
         box.export(path)
         m = sk.load_mesh(path)
         assert m.is_watertight and len(m.faces) == 12, ext  # STL's per-face vertices are merged
-        assert sk.reeb_graph_height(path, levels=3).n_nodes == 3
+        assert sk.reeb_graph_height(path, levels=3, up_axis="z").n_nodes == 3
 
 
 def test_bad_levels_paths_and_keys():
@@ -313,4 +313,4 @@ def test_bad_levels_paths_and_keys():
     with pytest.raises(ValueError, match="interpolation"):
         sk.KeyframedSkeleton([(0.0, eye)], base=cyl, interpolation="cubic")
     with pytest.raises(ValueError, match="topology changed"):
-        sk.KeyframedSkeleton([(0.0, trimesh.creation.cylinder(0.3, 3.0)), (1.0, standing_torus())], levels=8)
+        sk.KeyframedSkeleton([(0.0, trimesh.creation.cylinder(0.3, 3.0)), (1.0, standing_torus())], levels=8, up_axis="z")
