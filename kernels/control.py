@@ -1,0 +1,363 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Skeletal-particle control (seed section 4.3) with scale-separated forces.
+
+One step of control, all on the device:
+
+1. ``keyframe_targets_kernel``: node targets (position, velocity, flow direction) at the
+   simulation's device time, interpolated between key-frames (one key: a static skeleton).
+2. ``select_nearest_particles`` (path-line guiding): the skeletal particle of node c is the
+   fluid particle nearest its target within the capture radius, re-chosen every step; object
+   guiding picks it once on the host.
+3. ``coarse_fluid_state``: the kernel-weighted mean position and velocity of the fluid within
+   the control radius R_c = (radius factor) * h_s of each skeletal particle s: the coarse
+   (low-pass) part of the flow, as in Thuerey et al. 2006, "Detail-preserving fluid control".
+4. ``control_acceleration_kernel``: every fluid particle within R_c of a skeletal particle
+   gets ``w [k_a P (x_target - x_from) + k_v (v_target - v_coarse)]``. The velocity term acts
+   on the coarse velocity, so motion relative to the region's mean (small-scale detail) is
+   left alone. Object guiding attracts the coarse centre (x_from = x_coarse: the region moves
+   as a whole, keeping its shape); path guiding attracts each particle across the path
+   (x_from = x_i, P the projection off the flow direction: a tube around the path-line) and
+   each particle to a sink at the path's end. Overlapping regions are averaged.
+
+Limitation: the coarse gathers run one thread per node (K is small); a node whose region
+holds very many particles is a long serial loop.
+"""
+
+import functools
+
+import warp as wp
+
+
+@wp.func
+def control_weight(r: float, radius: float) -> float:
+    # w(r) = (1 - (r/R)^2)^3 on r < R: one at the skeletal particle, smooth to zero at the rim
+    q2 = (r * r) / (radius * radius)
+    t = wp.max(1.0 - q2, 0.0)
+    return t * t * t
+
+
+@wp.func
+def hermite_position(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
+    # cubic Hermite p(u) = h00 p0 + h10 span m0 + h01 p1 + h11 span m1 (Catmull-Rom with m_i)
+    u2 = u * u
+    u3 = u2 * u
+    return (2.0 * u3 - 3.0 * u2 + 1.0) * p0 + (u3 - 2.0 * u2 + u) * span * m0 + (3.0 * u2 - 2.0 * u3) * p1 + (u3 - u2) * span * m1
+
+
+@wp.func
+def hermite_velocity(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
+    # dp/dt of hermite_position: the h_ij'(u) / span
+    u2 = u * u
+    return ((6.0 * u2 - 6.0 * u) * p0 + (3.0 * u2 - 4.0 * u + 1.0) * span * m0 + (6.0 * u - 6.0 * u2) * p1
+            + (3.0 * u2 - 2.0 * u) * span * m1) / span
+
+
+@wp.func
+def unit_or_zero(d: wp.vec3) -> wp.vec3:
+    # flow direction blended between keys, renormalised; a sink (zero) stays a sink
+    n = wp.length(d)
+    if n < 1.0e-6:
+        return wp.vec3(0.0)
+    return d / n
+
+
+@functools.lru_cache(maxsize=None)
+def keyframe_targets_kernel(interpolation: str):
+    """Node targets at ``time[0]``: ``linear`` or ``catmull-rom`` (tangents ``key_tangent``).
+
+    ``key_flow`` is each node's unit flow direction (zero at sinks and in object guiding);
+    ``target_v`` is the node's own velocity, the flow along the path is added per particle.
+    """
+    if interpolation not in ("linear", "catmull-rom"):
+        raise ValueError(f"interpolation: unknown value {interpolation!r}")
+    cubic = interpolation == "catmull-rom"
+
+    @wp.kernel(module="unique")
+    def keyframe_targets(
+        key_time: wp.array(dtype=wp.float64),
+        key_position: wp.array2d(dtype=wp.vec3),
+        key_tangent: wp.array2d(dtype=wp.vec3),
+        key_flow: wp.array2d(dtype=wp.vec3),
+        time: wp.array(dtype=wp.float64),
+        target_x: wp.array(dtype=wp.vec3),
+        target_v: wp.array(dtype=wp.vec3),
+        target_dir: wp.array(dtype=wp.vec3),
+    ):
+        c = wp.tid()
+        n_keys = key_time.shape[0]
+        t = time[0]
+        x = key_position[0, c]
+        v = wp.vec3(0.0)
+        d = key_flow[0, c]
+        if n_keys > 1:
+            if t >= key_time[n_keys - 1]:
+                x = key_position[n_keys - 1, c]
+                d = key_flow[n_keys - 1, c]
+            elif t > key_time[0]:
+                i = int(0)
+                for k in range(n_keys - 1):
+                    if t >= key_time[k]:
+                        i = k
+                span = float(key_time[i + 1] - key_time[i])
+                u = float((t - key_time[i]) / (key_time[i + 1] - key_time[i]))
+                p0 = key_position[i, c]
+                p1 = key_position[i + 1, c]
+                if wp.static(cubic):
+                    m0 = key_tangent[i, c]
+                    m1 = key_tangent[i + 1, c]
+                    x = hermite_position(p0, m0, p1, m1, u, span)
+                    v = hermite_velocity(p0, m0, p1, m1, u, span)
+                else:
+                    x = (1.0 - u) * p0 + u * p1
+                    v = (p1 - p0) / span
+                d = (1.0 - u) * key_flow[i, c] + u * key_flow[i + 1, c]
+        target_x[c] = x
+        target_v[c] = v
+        target_dir[c] = unit_or_zero(d)
+
+    return keyframe_targets
+
+
+@wp.kernel
+def clear_skeletal_flags(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(dtype=wp.int32)):
+    """Unflag last step's skeletal particles (before the new choice flags its own)."""
+    s = skeletal_index[wp.tid()]
+    if s >= 0:
+        skeletal[s] = 0
+
+
+@wp.kernel
+def select_nearest_particles(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    target_x: wp.array(dtype=wp.vec3),
+    capture_radius: wp.array(dtype=float),
+    skeletal_index: wp.array(dtype=wp.int32),
+    skeletal: wp.array(dtype=wp.int32),
+):
+    """Skeletal particle of node c: the fluid particle nearest its target within the capture
+    radius (ties to the lower index, so the choice is deterministic); -1 if none is that close."""
+    c = wp.tid()
+    p = target_x[c]
+    radius = capture_radius[c]
+    best = int(-1)
+    best_d = radius
+    for j in wp.hash_grid_query(grid, p, radius):
+        d = wp.length(x[j] - p)
+        if d < best_d or (d == best_d and best >= 0 and j < best):
+            best_d = d
+            best = j
+    skeletal_index[c] = best
+    if best >= 0:
+        skeletal[best] = 1
+
+
+@wp.kernel
+def flag_particles(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(dtype=wp.int32)):
+    s = skeletal_index[wp.tid()]
+    if s >= 0:
+        skeletal[s] = 1
+
+
+@wp.kernel
+def coarse_fluid_state(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    h: wp.array(dtype=float),
+    skeletal_index: wp.array(dtype=wp.int32),
+    radius_factor: float,
+    min_radius: wp.array(dtype=float),
+    center: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    coarse_x: wp.array(dtype=wp.vec3),
+    coarse_v: wp.array(dtype=wp.vec3),
+    weight_sum: wp.array(dtype=float),
+):
+    """Kernel-weighted mean position and velocity of the fluid around each skeletal particle.
+
+    The coarse velocity v_c = sum_j w_j v_j / sum_j w_j is the low-pass part of the flow that
+    the velocity term of Thuerey et al. (2006) acts on; radius R_c = max(factor * h_s, R_min,c)
+    follows the skeletal particle's (adaptive) smoothing length. R_c = 0 marks an inactive node.
+    """
+    c = wp.tid()
+    s = skeletal_index[c]
+    if s < 0:
+        radius[c] = 0.0
+        weight_sum[c] = 0.0
+        return
+    xc = x[s]
+    r_c = wp.max(radius_factor * h[s], min_radius[c])
+    sw = float(0.0)
+    sx = wp.vec3(0.0)
+    sv = wp.vec3(0.0)
+    for j in wp.hash_grid_query(grid, xc, r_c):
+        w = control_weight(wp.length(x[j] - xc), r_c)
+        sw += w
+        sx += w * x[j]
+        sv += w * v[j]
+    center[c] = xc
+    radius[c] = r_c
+    weight_sum[c] = sw
+    coarse_x[c] = sx / sw  # sw >= 1: the skeletal particle itself has w = 1
+    coarse_v[c] = sv / sw
+
+
+@wp.kernel
+def smoothed_velocity(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    h: wp.array(dtype=float),
+    scale: float,
+    v_smooth: wp.array(dtype=wp.vec3),
+):
+    """Low-pass velocity at each particle: v~_i = sum_j w(r_ij, R_i) v_j / sum_j w(r_ij, R_i),
+    R_i = scale * h_i; the coarse velocity field of Thuerey et al. (2006), evaluated where the
+    force acts. v - v~ is the small-scale part the control leaves alone."""
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(grid, tid)
+    x_i = x[i]
+    r_i = scale * h[i]
+    sw = float(0.0)
+    sv = wp.vec3(0.0)
+    for j in wp.hash_grid_query(grid, x_i, r_i):
+        w = control_weight(wp.length(x[j] - x_i), r_i)
+        sw += w
+        sv += w * v[j]
+    v_smooth[i] = sv / sw  # sw >= 1: the particle itself
+
+
+@wp.kernel
+def record_rest_offsets(
+    coarse_x: wp.array(dtype=wp.vec3),
+    target_x: wp.array(dtype=wp.vec3),
+    weight_sum: wp.array(dtype=float),
+    offset: wp.array(dtype=wp.vec3),
+):
+    """Object guiding: the coarse centre of a region cut by the free surface is not the node;
+    remember that offset at the start so the control does not pull the shape out of its rest."""
+    c = wp.tid()
+    if weight_sum[c] > 0.0:
+        offset[c] = coarse_x[c] - target_x[c]
+    else:
+        offset[c] = wp.vec3(0.0)
+
+
+@wp.func
+def arrival_factor(x_i: wp.vec3, sink: wp.vec3, flow_dir: wp.vec3, arrival_distance: float) -> float:
+    # flow speed factor: the distance left to the sink along the flow, over the arrival
+    # distance, in [0, 1]; zero once a particle is level with the sink, so the stream stops there
+    return wp.clamp(wp.dot(sink - x_i, flow_dir) / arrival_distance, 0.0, 1.0)
+
+
+@wp.func
+def attraction_offset(attract_from: wp.vec3, target_x: wp.vec3, free_radius: float, flow_dir: wp.vec3) -> wp.vec3:
+    # e = P (x_target - x_from), beyond free_radius only: P removes the component along the flow
+    # direction (path guiding pulls across the path, not back along it; P = I where
+    # flow_dir = 0) and inside the free radius (the tube) nothing pulls
+    e = target_x - attract_from
+    e = e - flow_dir * wp.dot(flow_dir, e)
+    dist = wp.length(e)
+    if dist > free_radius:
+        return e * (1.0 - free_radius / dist)
+    return wp.vec3(0.0)
+
+
+@wp.func
+def control_force(attraction: wp.vec3, v_target: wp.vec3, v_coarse: wp.vec3, coverage: float,
+                  stiffness: float, damping: float) -> wp.vec3:
+    # a_c = k_a e + k_v min(1, sum w) (v_target - v~): Thuerey et al. 2006, the velocity term
+    # on the coarse (low-pass) velocity v~ so that motion below the filter scale survives
+    return stiffness * attraction + damping * wp.min(coverage, 1.0) * (v_target - v_coarse)
+
+
+@functools.lru_cache(maxsize=None)
+def control_acceleration_kernel(attract_each_particle: bool):
+    """The control acceleration kernel, specialised on what the attraction pulls.
+
+    ``attract_each_particle=False`` (object guiding): the region's coarse centre is pulled to
+    the target (plus its rest offset), so the region moves as a whole and keeps its shape.
+    ``True`` (path guiding): each particle farther than the node's tube radius from the path
+    is pulled back into the tube, and pushed along the flow at ``flow_speed``, slowed by
+    :func:`arrival_factor` before the node's sink (``sink_index``, -1: none); a sink node
+    (flow_dir = 0, tube radius 0) pulls each particle to itself, gathering the stream there.
+    """
+    each = bool(attract_each_particle)
+
+    @wp.kernel(module="unique")
+    def control_acceleration(
+        x: wp.array(dtype=wp.vec3),
+        center: wp.array(dtype=wp.vec3),
+        radius: wp.array(dtype=float),
+        coarse_x: wp.array(dtype=wp.vec3),
+        target_x: wp.array(dtype=wp.vec3),
+        target_v: wp.array(dtype=wp.vec3),
+        target_dir: wp.array(dtype=wp.vec3),
+        offset: wp.array(dtype=wp.vec3),
+        tube_radius: wp.array(dtype=float),
+        sink_index: wp.array(dtype=wp.int32),
+        v_smooth: wp.array(dtype=wp.vec3),
+        n_nodes: int,
+        flow_speed: float,
+        arrival_distance: float,
+        stiffness: float,
+        damping: float,
+        gravity_reduction: float,
+        gravity: wp.vec3,
+        max_acceleration: float,
+        a: wp.array(dtype=wp.vec3),
+        a_max_sq: wp.array(dtype=float),
+    ):
+        """Add the control acceleration [m/s^2] of every node whose region holds particle i.
+
+        Overlapping regions do not add up: attractions are averaged over the nodes that pull,
+        target velocities blended by weight, so the strength does not grow with the node
+        density; gravity is cancelled by the fraction ``gravity_reduction * min(1, sum w)``
+        near nodes (Thuerey et al. 2006). Writes max |a|^2 for the time step.
+        """
+        i = wp.tid()
+        x_i = x[i]
+        v_coarse = v_smooth[i]
+        attraction = wp.vec3(0.0)  # sum of w e over the nodes whose constraint is violated
+        w_attract = float(0.0)
+        v_blend = wp.vec3(0.0)  # sum of w v_target
+        w_sum = float(0.0)
+        for c in range(n_nodes):
+            r_c = radius[c]
+            if r_c > 0.0:
+                r = wp.length(x_i - center[c])
+                if r < r_c:
+                    w = control_weight(r, r_c)
+                    d = target_dir[c]
+                    attract_from = coarse_x[c] - offset[c]
+                    free_radius = float(0.0)
+                    v_target = target_v[c]
+                    if wp.static(each):
+                        attract_from = x_i
+                        free_radius = tube_radius[c]
+                        speed = flow_speed
+                        sink = sink_index[c]
+                        if sink >= 0:
+                            speed = flow_speed * arrival_factor(x_i, target_x[sink], d, arrival_distance)
+                        v_target = v_target + speed * d
+                    e = attraction_offset(attract_from, target_x[c], free_radius, d)
+                    if wp.length_sq(e) > 0.0:
+                        attraction += w * e
+                        w_attract += w
+                    v_blend += w * v_target
+                    w_sum += w
+        if w_sum > 0.0:
+            # overlapping regions: attraction averaged over the violated constraints only (a
+            # satisfied tube does not dilute a sink), target velocities blended by weight
+            acc = control_force(attraction / wp.max(w_attract, 1.0), v_blend / w_sum, v_coarse, w_sum,
+                                stiffness, damping)
+            acc = acc - (gravity_reduction * wp.min(w_sum, 1.0)) * gravity
+            mag = wp.length(acc)
+            if mag > max_acceleration:
+                acc = acc * (max_acceleration / mag)
+            a_i = a[i] + acc
+            a[i] = a_i
+            wp.atomic_max(a_max_sq, 0, wp.dot(a_i, a_i))
+
+    return control_acceleration

@@ -1,0 +1,257 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Skeletal-particle control of the fluid as a solver force term (seed section 4.3).
+
+:class:`SkeletalControl` steers the fluid with the nodes of a :class:`~skelsph_warp.skeleton.
+Skeleton` or :class:`~skelsph_warp.skeleton.KeyframedSkeleton`:
+
+- **object guiding** (``mode="object"``): the fluid starts formed as the object (see
+  :func:`skelsph_warp.sampling.fill_mesh`); the particle nearest each node becomes that
+  node's skeletal particle once, at :meth:`bind`; the region around it is driven to the
+  node's key-framed position and velocity.
+- **path-line guiding** (``mode="path"``): particles come from an emitter; each step, the
+  particle nearest each node (within the capture radius) becomes its skeletal particle, and
+  the region around it is pushed along the path at ``flow_speed``, pulled *across* the path
+  towards it; the end of an open path is a sink (pulled to it, velocity target zero).
+
+Forces (``skelsph_warp.kernels.control``): for the fluid within R_c = ``radius`` * h_s of a
+skeletal particle s (its adaptive smoothing length, read from ``sim.state.h`` every step),
+``w [k_a (x_target - x_coarse) + k_v (v_target - v_coarse)]`` with the kernel-weighted coarse
+position and velocity of that region (Thuerey et al. 2006, "Detail-preserving fluid control"):
+the region moves as a whole and small-scale motion inside it survives. ``k_v = 2 sqrt(k_a)``
+by default (critically damped). Optional gravity reduction near nodes.
+
+Every step runs on the device without a host sync: targets are interpolated from key-frames
+uploaded at :meth:`bind`, at the simulation's device clock.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from . import _validate
+from .kernels import control as ck
+from .skeleton import KeyframedSkeleton, Skeleton
+
+CONTROL_MODES = ("object", "path")
+
+
+class SkeletalControl:
+    """Control force term: ``sim.add_force(SkeletalControl(skeleton, ...))``.
+
+    Args:
+        target: a :class:`Skeleton` (static) or :class:`KeyframedSkeleton`.
+        mode: ``"object"`` or ``"path"``; default ``"path"`` for path-line skeletons, else
+            ``"object"``.
+        stiffness: k_a, attraction of the coarse position to the target [1/s^2], >= 0.
+        damping: k_v, velocity term towards the target velocity [1/s], >= 0; default
+            2 sqrt(k_a) (critical damping of the coarse motion).
+        radius: control radius in units of the skeletal particle's smoothing length (> 0):
+            R_c = max(radius * h_s, min_radius_c), so an adapted h widens the region.
+        min_radius: floor of the control radius [m], a number or ``"tube"`` (default): twice
+            each node's tube/contour radius, so that the region spans the fluid the node's
+            contour encloses even while h stays at h0; 0 leaves R_c to h alone.
+        coarse_scale: radius of the low-pass filter giving the coarse velocity, in units of
+            each particle's smoothing length (> 0); motion below this scale is left alone.
+        flow_speed: path guiding: speed of the flow along the path [m/s], >= 0.
+        capture_radius: path guiding: a node takes the nearest particle within this distance
+            [m], so it acts once the fluid reaches its ring; default the node's tube radius
+            (at least h0).
+        arrival_distance: path guiding: the flow slows down linearly over this distance
+            before a sink (the end of an open path; measured per particle along the flow) so
+            that the fluid arrives instead of splashing through [m]; default twice the mean
+            tube radius; 0 disables the slow-down.
+        gravity_reduction: fraction of gravity cancelled near nodes, in [0, 1].
+        max_acceleration: cap on the control acceleration [m/s^2] (default: none).
+        flag_particles: write ``sim.state.skeletal`` (1 for skeletal particles).
+    """
+
+    def __init__(self, target, mode: str | None = None, stiffness: float = 100.0, damping: float | None = None,
+                 radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0, capture_radius: float | None = None,
+                 arrival_distance: float | None = None, gravity_reduction: float = 0.0, max_acceleration: float | None = None,
+                 flag_particles: bool = True):
+        if not isinstance(target, (Skeleton, KeyframedSkeleton)):
+            raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
+        self.target = target
+        if mode is None:
+            mode = "path" if target.kind == "path" else "object"
+        self.mode = _validate.choice("mode", mode, CONTROL_MODES)
+        self.stiffness = _validate.positive("stiffness", stiffness, allow_zero=True)
+        self.damping = (2.0 * math.sqrt(self.stiffness) if damping is None
+                        else _validate.positive("damping", damping, allow_zero=True))
+        self.radius = _validate.positive("radius", radius)
+        if isinstance(min_radius, str):
+            _validate.choice("min_radius", min_radius, ("tube",))
+            self.min_radius = 2.0 * np.asarray(target.radius, dtype=np.float64)
+        else:
+            self.min_radius = np.full(target.n_nodes, _validate.positive("min_radius", min_radius, allow_zero=True))
+        self.coarse_scale = _validate.positive("coarse_scale", coarse_scale)
+        self.flow_speed = _validate.positive("flow_speed", flow_speed, allow_zero=True)
+        self.capture_radius = None if capture_radius is None else _validate.positive("capture_radius", capture_radius)
+        self.arrival_distance = (2.0 * float(np.mean(target.radius)) if arrival_distance is None
+                                 else _validate.positive("arrival_distance", arrival_distance, allow_zero=True))
+        self.gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
+        self.max_acceleration = (math.inf if max_acceleration is None
+                                 else _validate.positive("max_acceleration", max_acceleration))
+        self.flag_particles = bool(flag_particles)
+        self.n_nodes = target.n_nodes
+        self.sim = None
+
+    # -- hook interface ------------------------------------------------------------------
+    def bind(self, sim):
+        """Upload the key-frames, allocate the per-node arrays; object guiding picks its
+        skeletal particles (nearest fluid particle to each node at ``sim.time``)."""
+        if sim.dim != self.target.dim and not (sim.dim == 3 and self.target.dim == 2):
+            raise ValueError(f"target: a {self.target.dim}D skeleton cannot steer a {sim.dim}D simulation")
+        self.sim = sim
+        self.device = sim.device
+        k = self.n_nodes
+        keys = self._key_arrays()
+        if self.mode == "object":  # full attraction, no flow along the skeleton
+            keys["flow"] = np.zeros_like(keys["flow"])
+        with wp.ScopedDevice(self.device):
+            self._key_time = wp.array(keys["time"], dtype=wp.float64)
+            self._key_position = wp.array(keys["position"], dtype=wp.vec3)
+            self._key_tangent = wp.array(keys["tangent"], dtype=wp.vec3)
+            self._key_flow = wp.array(keys["flow"], dtype=wp.vec3)
+            self._targets_kernel = ck.keyframe_targets_kernel(keys["interpolation"])
+            self._accel_kernel = ck.control_acceleration_kernel(self.mode == "path")
+            self.target_x = wp.zeros(k, dtype=wp.vec3)
+            self.target_v = wp.zeros(k, dtype=wp.vec3)
+            self.target_dir = wp.zeros(k, dtype=wp.vec3)
+            self.offset = wp.zeros(k, dtype=wp.vec3)
+            self.center = wp.zeros(k, dtype=wp.vec3)
+            self.region_radius = wp.zeros(k, dtype=float)
+            self.coarse_x = wp.zeros(k, dtype=wp.vec3)
+            self.coarse_v = wp.zeros(k, dtype=wp.vec3)
+            self.weight_sum = wp.zeros(k, dtype=float)
+            self.skeletal_index = wp.full(k, -1, dtype=wp.int32)
+            capture = (self.capture_radius if self.capture_radius is not None
+                       else np.maximum(np.asarray(self.target.radius, dtype=np.float64), sim.h0))
+            base = self.target.keys[0] if isinstance(self.target, KeyframedSkeleton) else self.target
+            sink, _ = base.downstream_sinks()
+            tube = np.asarray(self.target.radius, dtype=np.float32).copy()
+            tube[sink == np.arange(k)] = 0.0  # a sink gathers the stream to its point
+            if self.arrival_distance == 0.0:
+                sink[:] = -1
+            self._sink_index = wp.array(sink.astype(np.int32), dtype=wp.int32)
+            self._tube_radius = wp.array(tube, dtype=float)
+            self._min_radius = wp.array(self.min_radius.astype(np.float32), dtype=float)
+            self._capture = wp.array(np.broadcast_to(capture, (k,)).astype(np.float32), dtype=float)
+            self._host_time = wp.zeros(1, dtype=wp.float64)
+            self._own_a_max = wp.zeros(1, dtype=float)
+        self.v_smooth = None
+        self._offsets_pending = self.mode == "object"
+        if self.mode == "object":
+            self._choose_once(sim)
+
+    def apply(self, sim):
+        """Add the control accelerations into ``sim.state.a[0:sim.n]`` (no host sync)."""
+        s, n, k = sim.state, sim.n, self.n_nodes
+        if n == 0:
+            return
+        with wp.ScopedDevice(self.device):
+            wp.launch(self._targets_kernel, k,
+                      (self._key_time, self._key_position, self._key_tangent, self._key_flow,
+                       self._device_time(sim), self.target_x, self.target_v, self.target_dir))
+            if self.mode == "path":
+                if self.flag_particles:
+                    wp.launch(ck.clear_skeletal_flags, k, (self.skeletal_index, s.skeletal))
+                flags = s.skeletal if self.flag_particles else self._scratch_flags(sim)
+                wp.launch(ck.select_nearest_particles, k,
+                          (sim.grid.id, s.x, self.target_x, self._capture, self.skeletal_index, flags))
+            wp.launch(ck.coarse_fluid_state, k,
+                      (sim.grid.id, s.x, s.v, s.h, self.skeletal_index, self.radius, self._min_radius, self.center,
+                       self.region_radius, self.coarse_x, self.coarse_v, self.weight_sum))
+            if self._offsets_pending:
+                wp.launch(ck.record_rest_offsets, k, (self.coarse_x, self.target_x, self.weight_sum, self.offset))
+                self._offsets_pending = False
+            if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
+                self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
+            wp.launch(ck.smoothed_velocity, n, (sim.grid.id, s.x, s.v, s.h, self.coarse_scale, self.v_smooth))
+            g = getattr(sim, "gravity", wp.vec3(0.0))
+            wp.launch(self._accel_kernel, n,
+                      (s.x, self.center, self.region_radius, self.coarse_x, self.target_x,
+                       self.target_v, self.target_dir, self.offset, self._tube_radius, self._sink_index,
+                       self.v_smooth, k, self.flow_speed, max(self.arrival_distance, 1e-30), self.stiffness,
+                       self.damping,
+                       self.gravity_reduction, g, self.max_acceleration, s.a, self._a_max_sq(sim)))
+
+    # -- what other parts read -----------------------------------------------------------
+    def skeletal_particles(self) -> np.ndarray:
+        """(K,) index of each node's skeletal particle, -1 where a node holds none (host copy)."""
+        return self.skeletal_index.numpy().copy()
+
+    def contour_points(self, node: int, t: float | None = None) -> np.ndarray:
+        """(M, 3) float32 contour of ``node`` at time ``t`` (default the simulation's time):
+        the point set the adaptive-kernel code measures the contour weight w_r against."""
+        if t is None:
+            t = self.sim.time if self.sim is not None else 0.0
+        return self.target.contour_points(node, t)
+
+    def tracking_error(self) -> np.ndarray:
+        """(K,) distance between each node's target and the centroid of the fluid in its region
+        at the last step [m]; NaN for a node without a region. A region cut by the free surface
+        has a centroid off its node even at rest: compare with the value at the start.
+        See :func:`skelsph_warp.metrics.tracking_error`."""
+        from .metrics import tracking_error
+
+        x = self.sim.state.x.numpy()[: self.sim.n]
+        return tracking_error(x, self.target_x.numpy(), self.center.numpy(), self.region_radius.numpy())
+
+    # -- internals -----------------------------------------------------------------------
+    def _key_arrays(self) -> dict:
+        t = self.target
+        if isinstance(t, KeyframedSkeleton):
+            pos = np.stack([key.nodes for key in t.keys])
+            tan = t._m if t.interpolation == "catmull-rom" else np.zeros_like(pos)
+            # a moving path's tangents follow each key's nodes
+            flow = np.stack([t.skeleton_at(tk).flow_directions() for tk in t.times])
+            return {"time": t.times.astype(np.float64), "position": pos.astype(np.float32),
+                    "tangent": tan.astype(np.float32), "flow": flow.astype(np.float32),
+                    "interpolation": t.interpolation}
+        return {"time": np.zeros(1), "position": t.nodes[None].astype(np.float32),
+                "tangent": np.zeros((1, t.n_nodes, 3), np.float32),
+                "flow": t.flow_directions()[None].astype(np.float32), "interpolation": "linear"}
+
+    def _choose_once(self, sim):
+        """Object guiding: the nearest particle to each node at the start, fixed thereafter."""
+        if sim.n == 0:
+            raise ValueError("sim: object guiding needs the fluid in place before the control is added "
+                             "(fill the object first, e.g. skelsph_warp.sampling.fill_mesh)")
+        x = sim.state.x.numpy()[: sim.n].astype(np.float64)
+        nodes = self.target.positions(sim.time)
+        if sim.dim == 2:
+            nodes = nodes.copy()
+            nodes[:, 2] = 0.0
+        idx = np.empty(self.n_nodes, dtype=np.int32)
+        for c, p in enumerate(nodes):
+            idx[c] = int(np.argmin(np.sum((x - p) ** 2, axis=1)))
+        self.skeletal_index.assign(idx)
+        if self.flag_particles:
+            wp.launch(ck.flag_particles, self.n_nodes, (self.skeletal_index, sim.state.skeletal), device=self.device)
+
+    def _device_time(self, sim) -> wp.array:
+        # the solver keeps its clock on the device (sub-steps run without host syncs)
+        t = getattr(sim, "time_array", None)
+        if t is None:
+            t = getattr(sim, "_time", None)
+        if isinstance(t, wp.array) and t.dtype == wp.float64:
+            return t
+        self._host_time.fill_(float(sim.time))
+        return self._host_time
+
+    def _a_max_sq(self, sim) -> wp.array:
+        # max |a|^2 feeds the solver's force time-step limit; control forces count too
+        lim = getattr(sim, "limits", None)
+        if lim is None:
+            lim = getattr(sim, "_limits", None)
+        return lim if isinstance(lim, wp.array) else self._own_a_max
+
+    def _scratch_flags(self, sim) -> wp.array:
+        cap = sim.state.x.shape[0]
+        if getattr(self, "_flags", None) is None or self._flags.shape[0] < cap:
+            self._flags = wp.zeros(cap, dtype=wp.int32, device=self.device)
+        return self._flags

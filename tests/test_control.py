@@ -1,0 +1,276 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Filling, emitters, skeletal-particle control and the control metrics."""
+
+import numpy as np
+import pytest
+import trimesh
+import warp as wp
+
+from skelsph_warp import metrics
+from skelsph_warp.control import SkeletalControl
+from skelsph_warp.sampling import Emitter, MeshInsideTest, fill_mesh, fill_polygon
+from skelsph_warp.scene import Scene
+from skelsph_warp.skeleton import KeyframedSkeleton, path_line_skeleton, reeb_graph_height
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+def disc(radius, dx):
+    g = np.stack(np.meshgrid(np.arange(-40, 41), np.arange(-40, 41)), axis=-1).reshape(-1, 2) * dx
+    return g[np.linalg.norm(g, axis=1) <= radius + 1e-9]
+
+
+def zero_g_sim(positions, dx, device="cpu", speed=1.0, capacity=None):
+    scene = Scene(dim=2, dx=dx, positions=positions, walls="none", expected_max_speed=speed)
+    return Simulation(scene, FluidParams(gravity=(0.0, 0.0)), device=device, capacity=capacity)
+
+
+# ---------------------------------------------------------------- filling
+
+
+def test_fill_mesh_counts_and_keeps_inside(device):
+    sphere = trimesh.creation.icosphere(3, radius=1.0)
+    pts = fill_mesh(sphere, 0.1, device=device)
+    assert pts.dtype == np.float32 and pts.shape[1] == 3
+    assert len(pts) == pytest.approx(sphere.volume / 0.1**3, rel=0.03)
+    assert np.linalg.norm(pts, axis=1).max() < 1.0
+    inner = fill_mesh(sphere, 0.1, margin=0.2, device=device)
+    assert np.linalg.norm(inner, axis=1).max() < 0.8 + 1e-6 and len(inner) < len(pts)
+    torus = trimesh.creation.torus(1.0, 0.3)  # the hole stays empty
+    t = fill_mesh(torus, 0.05, device=device)
+    assert len(t) == pytest.approx(torus.volume / 0.05**3, rel=0.03)
+    assert np.all(np.linalg.norm(t[:, :2], axis=1) > 0.69)
+    flipped = sphere.copy()
+    flipped.invert()  # inside-out input fills the same
+    assert len(fill_mesh(flipped, 0.1, device=device)) == len(pts)
+    test = MeshInsideTest(sphere, device=device)
+    assert test.contains([[0, 0, 0], [0, 0, 1.5], [0.99, 0, 0]]).tolist() == [True, False, True]
+    assert metrics.fraction_inside(np.vstack([pts, pts + 5.0]), test) == pytest.approx(0.5)
+
+
+def test_fill_mesh_rejects_open_and_unusable_meshes():
+    sphere = trimesh.creation.icosphere(2, radius=1.0)
+    open_mesh = sphere.copy()
+    open_mesh.update_faces(np.arange(len(sphere.faces) - 2))
+    with pytest.raises(ValueError, match="not watertight"):
+        fill_mesh(open_mesh, 0.1)
+    with pytest.raises(ValueError, match="empty mesh"):
+        fill_mesh(trimesh.Trimesh(), 0.1)
+    with pytest.raises(ValueError, match="spacing"):
+        fill_mesh(sphere, 0.0)
+    with pytest.raises(ValueError, match="no lattice point"):
+        fill_mesh(trimesh.creation.torus(1.0, 0.05), 0.7)  # the lattice straddles the thin ring
+    with pytest.raises(ValueError, match="margin"):
+        fill_mesh(sphere, 0.1, margin=-1.0)
+
+
+def test_fill_polygon():
+    square = fill_polygon([[0, 0], [1, 0], [1, 1], [0, 1]], 0.1)
+    assert square.shape == (100, 3) and np.all(square[:, 2] == 0)
+    ell = fill_polygon([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], 0.1)
+    assert len(ell) == pytest.approx(300, abs=25)
+    assert not np.any((ell[:, 0] > 1.05) & (ell[:, 1] > 1.05))
+    with pytest.raises(ValueError, match="3 vertices"):
+        fill_polygon([[0, 0], [1, 0]], 0.1)
+    with pytest.raises(ValueError, match="zero area"):
+        fill_polygon([[0, 0], [1, 0], [2, 0]], 0.1)
+
+
+# ---------------------------------------------------------------- emitters
+
+
+def test_emitter_layers_are_evenly_spaced_whatever_the_step():
+    e = Emitter([0.0, 0.0], [1.0, 0.0], speed=2.0, spacing=0.1, radius=0.2, dim=2)
+    assert len(e.pattern) == 5 and e.rate == pytest.approx(100.0)
+    xs, vs = [], []
+    for t in (0.0, 0.013, 0.07, 0.071, 0.2, 0.2):  # irregular solver steps
+        x, v = e.emit(t)
+        xs.append(x + v * (0.2 - t))  # move everything to t = 0.2
+        vs.append(v)
+    x = np.vstack(xs)
+    assert len(x) == 5 * 5  # layers at t = 0, 0.05, ..., 0.2
+    assert np.allclose(np.unique(np.round(x[:, 0], 6)), [0.0, 0.1, 0.2, 0.3, 0.4], atol=1e-6)
+    assert np.allclose(np.vstack(vs), [2.0, 0.0, 0.0])
+    disc_nozzle = Emitter([0, 0, 0], [0, 0, 1], speed=1.0, spacing=0.1, radius=0.25)
+    assert len(disc_nozzle.pattern) == 21 and np.allclose(disc_nozzle.pattern[:, 2], 0.0)
+    square = Emitter([0, 0, 0], [0, 0, 1], speed=1.0, spacing=0.1, radius=0.25, shape="square")
+    assert len(square.pattern) == 25
+    sparse = Emitter([0, 0], [0, 1], speed=1.0, spacing=0.1, radius=0.0, dim=2, rate=2.0, max_particles=3)
+    assert len(sparse.emit(10.0)[0]) == 3  # capped
+    late = Emitter([0, 0], [0, 1], speed=1.0, spacing=0.1, radius=0.1, dim=2, start=1.0, stop=1.25)
+    assert len(late.emit(0.5)[0]) == 0 and len(late.emit(5.0)[0]) == 3 * 3
+
+
+def test_emitter_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="rate"):
+        Emitter([0, 0], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2, rate=1000.0)
+    with pytest.raises(ValueError, match="direction"):
+        Emitter([0, 0], [0, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2)
+    with pytest.raises(ValueError, match="speed"):
+        Emitter([0, 0], [1, 0], speed=0.0, spacing=0.1, radius=0.1, dim=2)
+    with pytest.raises(ValueError, match="shape"):
+        Emitter([0, 0, 0], [1, 0, 0], speed=1.0, spacing=0.1, radius=0.1, shape="star")
+    with pytest.raises(ValueError, match="position"):
+        Emitter([0, np.nan], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2)
+    with pytest.raises(ValueError, match="stop"):
+        Emitter([0, 0], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2, start=1.0, stop=0.5)
+
+
+# ---------------------------------------------------------------- control
+
+
+def test_path_guiding_rechooses_nearest_particles_every_step(device):
+    """Emitter stream under path guiding: flags follow the nearest particle to each node."""
+    dx = 0.02
+    path = np.array([[0.0, 0.0], [0.3, 0.0], [0.5, 0.15]])
+    emitter = Emitter([0.0, 0.0], [1.0, 0.0], speed=0.5, spacing=dx, radius=0.04, dim=2)
+    sim = zero_g_sim(np.zeros((0, 2)), dx, device=device, speed=0.5, capacity=512)
+    emitter.emit_into(sim)
+    skel = path_line_skeleton(path, nodes=6, radius=0.05)
+    control = SkeletalControl(skel, flow_speed=0.5)
+    sim.add_force(control)
+    for _ in range(12):
+        sim.advance(0.05)
+        emitter.emit_into(sim)
+    chosen = control.skeletal_particles()
+    x = sim.state.x.numpy()[: sim.n]  # the control chose on the positions before the last move
+    flags = sim.skeletal_flags()
+    assert sim.n > 60 and np.isfinite(sim.positions()).all()
+    active = chosen >= 0
+    assert active.sum() >= 3  # the stream has reached half the path
+    assert set(np.flatnonzero(flags)) == set(chosen[active].tolist())
+    # the choice was made at the start of the last step; re-run it on the current positions
+    sim.grid.build(sim.state.x[: sim.n])
+    sim.state.a.zero_()
+    control.apply(sim)
+    chosen = control.skeletal_particles()
+    for c in np.flatnonzero(chosen >= 0):
+        d = np.linalg.norm(x - skel.nodes[c], axis=1)
+        assert d[chosen[c]] == pytest.approx(d.min(), abs=1e-6)
+        assert d.min() <= skel.radius[c] + 1e-6
+    for c in np.flatnonzero(chosen < 0):
+        assert np.linalg.norm(x - skel.nodes[c], axis=1).min() > skel.radius[c] - 1e-6
+
+
+def test_controlled_blob_follows_curved_path_and_uncontrolled_does_not():
+    """2D blob of ~200 particles guided along a quarter circle ends at the path's end."""
+    dx, blob_r = 0.02, 0.16
+    a = np.linspace(0.0, np.pi / 2, 40)
+    path = np.stack([0.6 * np.sin(a), 0.6 - 0.6 * np.cos(a)], axis=1)  # (0,0) -> (0.6,0.6)
+    blob = disc(blob_r, dx)
+    end = {}
+    for on in (True, False):
+        sim = zero_g_sim(blob, dx, speed=0.8)
+        if on:
+            control = SkeletalControl(path_line_skeleton(path, nodes=10, radius=blob_r), flow_speed=0.8)
+            sim.add_force(control)
+        sim.advance(2.5)
+        x = sim.positions()
+        assert np.isfinite(x).all() and np.isfinite(sim.velocities()).all()
+        end[on] = np.linalg.norm(x.mean(axis=0) - path[-1])
+    assert end[True] < 2 * dx
+    assert end[False] > 0.8  # without control the blob stays where it started
+
+
+def test_keyframed_object_guiding_moves_the_fluid_and_keeps_its_skeletal_particles():
+    dx, blob_r = 0.02, 0.12
+    blob = disc(blob_r, dx)
+    bar = np.array([[0.0, -0.08], [0.0, 0.08]])
+    keys = KeyframedSkeleton([(0.0, bar), (0.5, bar), (1.5, bar + [0.3, 0.1])], nodes=3, radius=blob_r)
+    sim = zero_g_sim(blob, dx)
+    control = SkeletalControl(keys, mode="object")
+    sim.add_force(control)
+    first = control.skeletal_particles()
+    nodes0 = keys.positions(0.0)[:, :2]
+    assert np.array_equal(first, [np.argmin(np.linalg.norm(blob - p, axis=1)) for p in nodes0])
+    assert np.array_equal(np.flatnonzero(sim.skeletal_flags()), np.sort(first))
+    sim.advance(2.0)
+    assert np.array_equal(control.skeletal_particles(), first)  # chosen once
+    assert np.array_equal(np.flatnonzero(sim.skeletal_flags()), np.sort(first))
+    x = sim.positions()
+    assert np.linalg.norm(x.mean(axis=0) - [0.3, 0.1]) < 2 * dx
+    assert np.linalg.norm(x - x.mean(axis=0), axis=1).max() < blob_r + 3 * dx  # still one blob
+    err = control.tracking_error()
+    assert np.all(np.isfinite(err)) and err.max() < 0.08 + 2 * dx
+
+
+def test_object_guiding_with_a_reeb_skeleton_in_3d(device):
+    """A filled capsule held by its height Reeb graph against gravity (gravity reduction on/off)."""
+    dx = 0.05
+    capsule = trimesh.creation.capsule(height=0.4, radius=0.15)  # along z
+    pts = fill_mesh(capsule, dx, device=device)
+    skel = reeb_graph_height(capsule, levels=4, up_axis="z")
+    drop = {}
+    for reduction in (None, 0.0, 1.0):
+        scene = Scene(dim=3, dx=dx, positions=pts, walls="none", expected_max_speed=1.0)
+        sim = Simulation(scene, FluidParams(gravity=(0.0, 0.0, -9.81), initial_pressure="zero"), device=device)
+        if reduction is not None:
+            sim.add_force(SkeletalControl(skel, gravity_reduction=reduction))
+            assert sim.skeletal_flags().sum() == skel.n_nodes
+        sim.advance(0.1)
+        x = sim.positions()
+        assert np.isfinite(x).all()
+        drop[reduction] = pts[:, 2].mean() - x[:, 2].mean()
+    free_fall = 0.5 * 9.81 * 0.1**2
+    assert drop[None] == pytest.approx(free_fall, rel=0.05)
+    assert drop[1.0] < drop[0.0] < 0.8 * free_fall  # the spring holds; cancelling gravity holds more
+    assert drop[1.0] < 0.25 * free_fall
+
+
+def test_control_rejects_bad_parameters():
+    skel = path_line_skeleton([[0.0, 0.0], [1.0, 0.0]], nodes=3, radius=0.1)
+    for kwargs, name in [
+        ({"stiffness": -1.0}, "stiffness"),
+        ({"damping": -1.0}, "damping"),
+        ({"radius": 0.0}, "radius"),
+        ({"min_radius": "wide"}, "min_radius"),
+        ({"min_radius": -0.1}, "min_radius"),
+        ({"coarse_scale": 0.0}, "coarse_scale"),
+        ({"flow_speed": np.nan}, "flow_speed"),
+        ({"gravity_reduction": 1.5}, "gravity_reduction"),
+        ({"mode": "follow"}, "mode"),
+        ({"capture_radius": 0.0}, "capture_radius"),
+        ({"max_acceleration": 0.0}, "max_acceleration"),
+        ({"arrival_distance": -1.0}, "arrival_distance"),
+    ]:
+        with pytest.raises(ValueError, match=name):
+            SkeletalControl(skel, **kwargs)
+    with pytest.raises(ValueError, match="target"):
+        SkeletalControl(np.zeros((3, 3)))
+    sim = zero_g_sim(np.zeros((0, 2)), 0.02)
+    with pytest.raises(ValueError, match="object guiding needs the fluid"):
+        sim.add_force(SkeletalControl(skel, mode="object"))
+    sim2 = zero_g_sim(disc(0.05, 0.02), 0.02)
+    skel3 = path_line_skeleton([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0]], nodes=3, radius=0.1)
+    with pytest.raises(ValueError, match="3D skeleton"):
+        sim2.add_force(SkeletalControl(skel3))
+
+
+# ---------------------------------------------------------------- metrics
+
+
+def test_tracking_error_metric():
+    x = np.array([[0.0, 0.0], [0.2, 0.0], [5.0, 5.0]])
+    err = metrics.tracking_error(x, targets=[[0.1, 0.1], [9.0, 9.0], [0.0, 0.0]],
+                                 centers=[[0.0, 0.0], [9.0, 9.0], [0.0, 0.0]], radii=[0.5, 0.5, 0.0])
+    assert err[0] == pytest.approx(0.1) and np.isnan(err[1]) and np.isnan(err[2])
+
+
+def test_small_scale_energy_and_detached_groups(device):
+    dx = 0.02
+    x = disc(0.2, dx)
+    n = len(x)
+    h = np.full(n, 1.2 * dx)
+    m = np.full(n, 0.4)
+    uniform = np.tile([1.0, -0.5], (n, 1))
+    e = metrics.small_scale_energy(x, uniform, m, h, dim=2, device=device)
+    assert e["total"] == pytest.approx(0.5 * 0.4 * 1.25 * n, rel=1e-5)
+    assert e["small_scale"] < 1e-8 * e["total"]  # a uniform flow has no small-scale part
+    ij = np.round(x / dx).astype(int)
+    checker = uniform + 0.3 * ((ij.sum(axis=1) % 2) * 2 - 1)[:, None] * np.array([1.0, 0.0])
+    e2 = metrics.small_scale_energy(x, checker, m, h, dim=2, device=device)
+    assert e2["small_scale"] == pytest.approx(0.5 * 0.4 * 0.09 * n, rel=0.15)  # the checkerboard survives
+    drops = np.array([[1.0, 1.0], [1.01, 1.0], [2.0, 2.0], [-3.0, 0.0]])
+    g = metrics.detached_groups(np.vstack([x, drops]), np.full(n + 4, 1.2 * dx), dim=2, device=device)
+    assert g["groups"] == 4 and g["largest"] == n
+    assert g["small_groups"] == 3 and g["small_group_particles"] == 4
+    assert g["sizes"] == [n, 2, 1, 1]
