@@ -3,20 +3,55 @@
 
 Wall particles add ``psi_b W(r_ib, h_i)`` (Akinci et al. 2012) so that fluid next to a wall
 sees a full neighbourhood; ``psi_b`` is the rest mass a wall particle stands for.
+
+The solver's step uses :func:`density_pressure_kernel`, which fuses the summation, the
+equation of state and the fluid's share of the wall pressure extrapolation (Adami et al. 2012,
+eq. 27), scattered by atomics into the wall particles the fluid touches: walls far from any
+fluid then cost nothing (a 3D tank has about as many wall as fluid particles).
 """
 
 import functools
 
 import warp as wp
 
+from .forces import linear_pressure, tait_pressure
 from .smoothing import smoothing_kernel
+
+
+def _summation_density_func(kernel_name: str, dim: int, walls: bool):
+    sk = smoothing_kernel(kernel_name, dim)
+    w, w_ij = sk.w, sk.w_ij
+
+    @wp.func
+    def density_at(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        h: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        query_radius: float,
+        wall_grid: wp.uint64,
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        i: int,
+    ) -> float:
+        x_i = x[i]
+        h_i = h[i]
+        rho_i = float(0.0)
+        for j in wp.hash_grid_query(grid, x_i, query_radius):
+            # pairs beyond kappa*max(h_i, h_j) contribute W_ij = 0: no branch needed
+            rho_i += mass[j] * w_ij(wp.length(x_i - x[j]), h_i, h[j])  # eq. (2.4)
+        if wp.static(walls):
+            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
+                rho_i += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
+        return rho_i
+
+    return density_at
 
 
 @functools.lru_cache(maxsize=None)
 def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False):
     """``rho_i = sum_j m_j W_ij (+ sum_b psi_b W(r_ib, h_i))``, self term included."""
-    sk = smoothing_kernel(kernel_name, dim)
-    w, w_ij = sk.w, sk.w_ij
+    density_at = _summation_density_func(kernel_name, dim, walls)
 
     @wp.kernel(module="unique")
     def summation_density(
@@ -30,20 +65,58 @@ def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False):
         wall_psi: wp.array(dtype=float),
         rho: wp.array(dtype=float),
     ):
-        tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
-        x_i = x[i]
-        h_i = h[i]
-        rho_i = float(0.0)
-        for j in wp.hash_grid_query(grid, x_i, query_radius):
-            # pairs beyond kappa*max(h_i, h_j) contribute W_ij = 0: no branch needed
-            rho_i += mass[j] * w_ij(wp.length(x_i - x[j]), h_i, h[j])  # eq. (2.4)
-        if wp.static(walls):
-            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                rho_i += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
-        rho[i] = rho_i
+        i = wp.hash_grid_point_id(grid, wp.tid())
+        rho[i] = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
 
     return summation_density
+
+
+@functools.lru_cache(maxsize=None)
+def density_pressure_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool):
+    """Density (eq. 2.4), pressure (eq. 2.15/2.16) and the wall-pressure sums of Adami eq. 27.
+
+    Each fluid particle f adds ``(p_f + rho_f g.(x_b - x_f)) W_bf`` and ``W_bf`` to the wall
+    particles b it reaches (``wall_sum`` x and y, zeroed before the launch).
+    """
+    density_at = _summation_density_func(kernel_name, dim, walls)
+    w = smoothing_kernel(kernel_name, dim).w
+    pressure_of = tait_pressure if eos == "tait" else linear_pressure
+
+    @wp.kernel(module="unique")
+    def density_pressure(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        h: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        query_radius: float,
+        wall_grid: wp.uint64,
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        rho0: float,
+        stiffness: float,
+        gamma: float,
+        gravity: wp.vec3,
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
+    ):
+        i = wp.hash_grid_point_id(grid, wp.tid())
+        rho_i = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
+        p_i = pressure_of(rho_i, rho0, stiffness, gamma)
+        if wp.static(clamp_negative):
+            p_i = wp.max(p_i, 0.0)
+        rho[i] = rho_i
+        p[i] = p_i
+        if wp.static(walls):
+            x_i = x[i]
+            h_i = h[i]
+            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
+                r_vec = wall_x[b] - x_i
+                w_bf = w(wp.length(r_vec), h_i)
+                if w_bf > 0.0:
+                    wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
+
+    return density_pressure
 
 
 @functools.lru_cache(maxsize=None)

@@ -47,6 +47,24 @@ def linear_density(p: float, rho0: float, stiffness: float, gamma: float) -> flo
     return rho0 + p / stiffness
 
 
+@functools.lru_cache(maxsize=None)
+def wall_pressure_term_func(eos: str, clamp_negative: bool):
+    """p_b/rho_b^2 of a wall particle from its sums (Adami et al. 2012, eq. 27), rho_b from the EOS."""
+    density_of = tait_density if eos == "tait" else linear_density
+
+    @wp.func
+    def wall_pressure_term(wall_sum: wp.vec2, rho0: float, stiffness: float, gamma: float) -> float:
+        p_b = float(0.0)
+        if wall_sum[1] > 0.0:
+            p_b = wall_sum[0] / wall_sum[1]
+        if wp.static(clamp_negative):
+            p_b = wp.max(p_b, 0.0)
+        rho_b = density_of(p_b, rho0, stiffness, gamma)
+        return p_b / (rho_b * rho_b)
+
+    return wall_pressure_term
+
+
 @wp.func
 def pressure_acceleration(m_j: float, p_over_rho2_i: float, p_over_rho2_j: float, grad_w: wp.vec3) -> wp.vec3:
     # -m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij, seed eq. (2.14) divided by rho_i
@@ -74,66 +92,8 @@ def artificial_viscosity_acceleration(
 
 
 @functools.lru_cache(maxsize=None)
-def equation_of_state_kernel(eos: str, clamp_negative: bool):
-    """p_i from rho_i with Tait (eq. 2.16) or linear (eq. 2.15); optional clamp p >= 0."""
-    pressure_of = tait_pressure if eos == "tait" else linear_pressure
-
-    @wp.kernel(module="unique")
-    def equation_of_state(
-        rho: wp.array(dtype=float), rho0: float, stiffness: float, gamma: float, p: wp.array(dtype=float)
-    ):
-        i = wp.tid()
-        p_i = pressure_of(rho[i], rho0, stiffness, gamma)
-        if wp.static(clamp_negative):
-            p_i = wp.max(p_i, 0.0)
-        p[i] = p_i
-
-    return equation_of_state
-
-
-@functools.lru_cache(maxsize=None)
-def wall_pressure_kernel(kernel_name: str, dim: int, eos: str, clamp_negative: bool):
-    """p_b/rho_b^2 of each wall particle from the fluid around it (Adami et al. 2012, eq. 27)."""
-    w = smoothing_kernel(kernel_name, dim).w
-    density_of = tait_density if eos == "tait" else linear_density
-
-    @wp.kernel(module="unique")
-    def wall_pressure(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
-        rho: wp.array(dtype=float),
-        p: wp.array(dtype=float),
-        h: wp.array(dtype=float),
-        query_radius: float,
-        wall_x: wp.array(dtype=wp.vec3),
-        gravity: wp.vec3,
-        rho0: float,
-        stiffness: float,
-        gamma: float,
-        wall_pr: wp.array(dtype=float),
-    ):
-        b = wp.tid()
-        x_b = wall_x[b]
-        num = float(0.0)
-        den = float(0.0)
-        for f in wp.hash_grid_query(grid, x_b, query_radius):
-            r_vec = x_b - x[f]
-            w_bf = w(wp.length(r_vec), h[f])
-            num += (p[f] + rho[f] * wp.dot(gravity, r_vec)) * w_bf
-            den += w_bf
-        p_b = float(0.0)
-        if den > 0.0:
-            p_b = num / den
-        if wp.static(clamp_negative):
-            p_b = wp.max(p_b, 0.0)
-        rho_b = density_of(p_b, rho0, stiffness, gamma)
-        wall_pr[b] = p_b / (rho_b * rho_b)
-
-    return wall_pressure
-
-
-@functools.lru_cache(maxsize=None)
-def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool):
+def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
+                              clamp_negative: bool = True):
     """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
 
     Also writes max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
@@ -142,6 +102,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
     grad_w_ij, grad_w = sk.grad_w_ij, sk.grad_w
     laminar = viscosity == "laminar"
     artificial = viscosity == "artificial"
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
 
     @wp.kernel(module="unique")
     def fluid_acceleration(
@@ -157,7 +118,10 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         wall_grid: wp.uint64,
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
-        wall_pr: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
+        rho0: float,
+        stiffness: float,
+        gamma: float,
         gravity: wp.vec3,
         nu: float,
         alpha: float,
@@ -193,7 +157,8 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
                 if wp.length(r_vec) < support * h_i:
                     gw = grad_w(r_vec, h_i)
                     psi = wall_psi[b]
-                    acc += pressure_acceleration(psi, pr_i, wall_pr[b], gw)
+                    pr_b = wall_pressure_term(wall_sum[b], rho0, stiffness, gamma)
+                    acc += pressure_acceleration(psi, pr_i, pr_b, gw)
                     if wp.static(laminar):
                         acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
                     if wp.static(artificial):

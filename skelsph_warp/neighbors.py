@@ -53,6 +53,15 @@ class NeighborGrid:
         if self.count:
             self.grid.build(x, self.query_radius)
 
+    def neighbor_counts(self, x: wp.array, h: wp.array) -> wp.array:
+        """Neighbours j != i of each particle under the pair rule (device int32 array)."""
+        n = x.shape[0]
+        count = wp.zeros(n, dtype=wp.int32, device=self.device)
+        if n:
+            self.build(x)
+            wp.launch(nk.count_neighbors, n, (self.id, x, h, self.support, self.query_radius, count), device=self.device)
+        return count
+
     def pairs(self, x: wp.array, h: wp.array) -> tuple[np.ndarray, np.ndarray]:
         """All neighbour pairs (i, j), i != j, both orders, as numpy int32 arrays.
 
@@ -63,9 +72,7 @@ class NeighborGrid:
         if n == 0:
             empty = np.zeros(0, dtype=np.int32)
             return empty, empty
-        self.build(x)
-        count = wp.zeros(n, dtype=wp.int32, device=self.device)
-        wp.launch(nk.count_neighbors, n, (self.id, x, h, self.support, self.query_radius, count), device=self.device)
+        count = self.neighbor_counts(x, h)
         offset = wp.zeros(n, dtype=wp.int32, device=self.device)
         wp.utils.array_scan(count, offset, inclusive=False)
         total = int(count.numpy().sum())

@@ -291,7 +291,7 @@ class Simulation:
         # lattice cell: psi_b = rho0 dx^d (Akinci's psi = rho0 / sum_k W_bk is meant for a single
         # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
         self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
-        self.wall_pr = wp.zeros(len(xb), dtype=float)  # p_b / rho_b^2, extrapolated each step
+        self.wall_sum = wp.zeros(len(xb), dtype=wp.vec2)  # Adami eq. 27 numerator, denominator
         self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
         if len(xb):
             self.wall_grid.build(self.wall_x)
@@ -300,10 +300,10 @@ class Simulation:
     def _specialise(self):
         p = self.params
         self._density_kernel = dk.summation_density_kernel(self.kernel, self.dim, self.has_walls)
-        self._eos_kernel = fk.equation_of_state_kernel(p.eos, p.clamp_negative_pressure)
-        self._accel_kernel = fk.fluid_acceleration_kernel(self.kernel, self.dim, p.viscosity, self.has_walls)
-        if self.has_walls:
-            self._wall_pressure_kernel = fk.wall_pressure_kernel(self.kernel, self.dim, p.eos, p.clamp_negative_pressure)
+        self._density_pressure_kernel = dk.density_pressure_kernel(
+            self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
+        self._accel_kernel = fk.fluid_acceleration_kernel(
+            self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
@@ -385,21 +385,21 @@ class Simulation:
                 self.grid.build(s.x[:n])
                 if self._smoothing_update is not None:
                     self._smoothing_update.update(self)
-                self.compute_density()
-                wp.launch(self._eos_kernel, n, (s.rho, p.rest_density, self.eos_stiffness, p.gamma, s.p))
                 if self.has_walls:
-                    wp.launch(
-                        self._wall_pressure_kernel,
-                        self.wall_x.shape[0],
-                        (self.grid.id, s.x, s.rho, s.p, s.h, self.grid.query_radius, self.wall_x, self.gravity,
-                         p.rest_density, self.eos_stiffness, p.gamma, self.wall_pr),
-                    )
+                    self.wall_sum.zero_()
+                wp.launch(
+                    self._density_pressure_kernel,
+                    n,
+                    (self.grid.id, s.x, s.h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x,
+                     self.wall_psi, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, s.rho, s.p,
+                     self.wall_sum),
+                )
                 wp.launch(
                     self._accel_kernel,
                     n,
                     (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
-                     self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_pr, self.gravity, self._nu, self._alpha,
-                     self.c0,
+                     self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_sum, p.rest_density, self.eos_stiffness,
+                     p.gamma, self.gravity, self._nu, self._alpha, self.c0,
                      s.a, self._limits),
                 )
                 for term in self._forces:

@@ -1,0 +1,260 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Full-step throughput of the WCSPH solver against two references on the same device.
+
+Rows, all from one process on one device:
+- ``skelsph``: one full step of a 3D dam break (grid build, density with walls, EOS, wall
+  pressure, pressure + viscosity forces, time-step choice, integration), N fluid particles,
+  h = 1.2 dx, support 2h (about 58 neighbours inside the column).
+- ``hashgrid_density``: the bare ``wp.HashGrid`` density gather on the same particles
+  (grid build excluded), the floor any gather-based pass sits on.
+- ``warp_example_sph``: Warp's ``examples/core/example_sph.py`` kernels as shipped (its
+  grid build, density, acceleration, bounds, kick, drift) at a similar particle count, with
+  its own neighbour count measured.
+
+Reports ms per step, particle-steps/s, pair interactions/s (mean neighbours x N / time), GPU
+memory per particle (mempool high-water mark) and a per-kernel breakdown. Writes JSON + a PNG
+plot + a markdown table with ``--out``.
+
+    python benchmarks/throughput.py --device cuda:0 --sizes 1e4 1e5 1e6 4e6 --out benchmarks/results
+    python benchmarks/throughput.py --quick            # CPU smoke run (CI)
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+
+import numpy as np
+import warp as wp
+
+from skelsph_warp.kernels import reference
+from skelsph_warp.kernels.smoothing import SUPPORT
+from skelsph_warp.neighbors import NeighborGrid
+from skelsph_warp.scene import dam_break
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+def _sync(device):
+    wp.synchronize_device(device)
+
+
+def time_calls(fn, device, repeats: int) -> float:
+    """Mean seconds per call of ``fn`` after one warm-up call."""
+    fn()
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    _sync(device)
+    return (time.perf_counter() - t0) / repeats
+
+
+def kernel_breakdown(fn, device, repeats: int) -> dict:
+    """Mean ms per call of each kernel name launched by ``fn`` (CUDA event timing)."""
+    if not wp.get_device(device).is_cuda:
+        return {}
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMCPY | wp.TIMING_MEMSET)
+    for _ in range(repeats):
+        fn()
+    results = wp.timing_end()
+    out = {}
+    for r in results:
+        name = r.name.split("__locals__")[-1][:48]
+        out[name] = out.get(name, 0.0) + r.elapsed / repeats
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+def mean_neighbors(x: wp.array, h: wp.array, h0: float, device) -> float:
+    counts = NeighborGrid(h0, dim=3, device=device).neighbor_counts(x, h)
+    return float(counts.numpy().mean()) if x.shape[0] else 0.0
+
+
+def bench_solver(n_target: float, device, repeats: int) -> dict:
+    side = max(4, round(n_target ** (1.0 / 3.0)))
+    a = 1.0
+    scene = dam_break(a=a, dx=a / side, dim=3)
+    if wp.get_device(device).is_cuda:
+        wp.synchronize_device(device)
+        mem0 = wp.get_mempool_used_mem_current(device)
+    sim = Simulation(scene, FluidParams(), device=device)
+    step = lambda: sim._substep(1.0e300)  # noqa: E731 - one full sub-step, dt from the limits
+    for _ in range(3):
+        step()
+    seconds = time_calls(step, device, repeats)
+    nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
+    row = {
+        "name": "skelsph",
+        "n": sim.n,
+        "wall_particles": int(sim.wall_x.shape[0]),
+        "ms_per_step": seconds * 1e3,
+        "particle_steps_per_s": sim.n / seconds,
+        "mean_neighbors": nb,
+        "pair_interactions_per_s": sim.n * nb / seconds,
+        "kernels_ms": kernel_breakdown(step, device, min(repeats, 20)),
+    }
+    if wp.get_device(device).is_cuda:
+        row["bytes_per_particle"] = (wp.get_mempool_used_mem_high(device) - mem0) / sim.n
+
+    grid = NeighborGrid(sim.h0, dim=3, device=device)
+    x = sim.state.x[: sim.n]
+    grid.build(x)
+    rho = wp.zeros(sim.n, dtype=float, device=device)
+    args = (grid.id, x, sim.h0, sim.particle_mass, grid.query_radius, rho)
+    dens = lambda: wp.launch(reference.bare_hashgrid_density, sim.n, args, device=device)  # noqa: E731
+    s_ref = time_calls(dens, device, repeats)
+    ref = {
+        "name": "hashgrid_density",
+        "n": sim.n,
+        "ms_per_step": s_ref * 1e3,
+        "particle_steps_per_s": sim.n / s_ref,
+        "mean_neighbors": nb,
+        "pair_interactions_per_s": sim.n * nb / s_ref,
+    }
+    return row, ref
+
+
+def bench_warp_example(n_target: float, device, repeats: int) -> dict:
+    """Warp's example_sph kernels as shipped, at a smoothing length giving ~n_target particles."""
+    from warp.examples.core import example_sph as ex
+
+    width = height = length = 80.0
+    s = 0.8 * (62500.0 / n_target) ** (1.0 / 3.0)
+    n = int(height * (width / 4.0) * (height / 4.0) / s**3)
+    mass = 0.01 * s**3
+    dt = 0.01 * s
+    dens_norm = (315.0 * mass) / (64.0 * np.pi * s**9)
+    pres_norm = -(45.0 * mass) / (np.pi * s**6)
+    visc_norm = (45.0 * 0.025 * mass) / (np.pi * s**6)
+    with wp.ScopedDevice(device):
+        x = wp.empty(n, dtype=wp.vec3)
+        v = wp.zeros(n, dtype=wp.vec3)
+        rho = wp.zeros(n, dtype=float)
+        acc = wp.zeros(n, dtype=wp.vec3)
+        wp.launch(ex.initialize_particles, n, (x, s, width, height, length))
+        g = int(height / (4.0 * s))
+        grid = wp.HashGrid(g, g, g)
+
+        def substep():
+            grid.build(x, s)
+            wp.launch(ex.compute_density, n, (grid.id, x, rho, dens_norm, s))
+            wp.launch(ex.get_acceleration, n, (grid.id, x, v, rho, acc, 20, 1.0, -0.1, pres_norm, visc_norm, s))
+            wp.launch(ex.apply_bounds, n, (x, v, -0.95, width, height, length))
+            wp.launch(ex.kick, n, (v, acc, dt))
+            wp.launch(ex.drift, n, (x, v, dt))
+
+        seconds = time_calls(substep, device, repeats)
+        # its kernels interact within r < s (support = smoothing length)
+        hh = wp.full(n, s / SUPPORT, dtype=float)
+        nb = float(NeighborGrid(s / SUPPORT, dim=3).neighbor_counts(x, hh).numpy().mean())
+    return {
+        "name": "warp_example_sph",
+        "n": n,
+        "ms_per_step": seconds * 1e3,
+        "particle_steps_per_s": n / seconds,
+        "mean_neighbors": nb,
+        "pair_interactions_per_s": n * nb / seconds,
+    }
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
+                                       stderr=subprocess.DEVNULL).strip()
+    except (OSError, subprocess.CalledProcessError):
+        return os.environ.get("SKELSPH_COMMIT", "unknown")
+
+
+def device_name(device) -> str:
+    d = wp.get_device(device)
+    return d.name if d.is_cuda else f"CPU ({platform.processor() or platform.machine()})"
+
+
+def table(rows) -> str:
+    lines = ["| row | N | mean neighbours | ms / step | particle-steps/s | pair interactions/s |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['name']} | {r['n']:,} | {r['mean_neighbors']:.1f} | {r['ms_per_step']:.3f} | "
+                     f"{r['particle_steps_per_s']:.3g} | {r['pair_interactions_per_s']:.3g} |")
+    return "\n".join(lines)
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for name in sorted({r["name"] for r in rows}):
+        rs = sorted((r for r in rows if r["name"] == name), key=lambda r: r["n"])
+        ax[0].loglog([r["n"] for r in rs], [r["ms_per_step"] for r in rs], "o-", label=name)
+        ax[1].semilogx([r["n"] for r in rs], [r["pair_interactions_per_s"] for r in rs], "o-", label=name)
+    ax[0].set_xlabel("particles")
+    ax[0].set_ylabel("ms per step")
+    ax[1].set_xlabel("particles")
+    ax[1].set_ylabel("pair interactions / s")
+    ax[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
+    parser.add_argument("--sizes", type=float, nargs="+", default=None, help="target fluid particle counts")
+    parser.add_argument("--repeats", type=int, default=None, help="timed steps per size")
+    parser.add_argument("--quick", action="store_true", help="tiny CPU-sized run (CI smoke test)")
+    parser.add_argument("--no-reference", action="store_true", help="skip Warp's example_sph row")
+    parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
+    args = parser.parse_args(argv)
+    wp.config.quiet = True
+    device = wp.get_device(args.device)
+    sizes = args.sizes or ([2e3] if args.quick else ([1e4, 1e5, 1e6] if device.is_cuda else [1e4, 5e4]))
+    repeats = args.repeats or (3 if args.quick else (50 if device.is_cuda else 5))
+    rows = []
+    for n in sizes:
+        solver_row, ref_row = bench_solver(n, device, repeats)
+        rows += [solver_row, ref_row]
+        if not args.no_reference:
+            rows.append(bench_warp_example(n, device, repeats))
+        print(f"N={solver_row['n']:,}: {solver_row['ms_per_step']:.3f} ms/step, "
+              f"{solver_row['mean_neighbors']:.1f} neighbours", flush=True)
+    if len([r for r in rows if r["name"] == "skelsph"]) >= 2:
+        rs = [r for r in rows if r["name"] == "skelsph"]
+        slope = np.polyfit(np.log([r["n"] for r in rs]), np.log([r["ms_per_step"] for r in rs]), 1)[0]
+    else:
+        slope = float("nan")
+    meta = {"device": device_name(device), "commit": git_commit(), "date": datetime.date.today().isoformat(),
+            "warp": wp.__version__, "scaling_exponent": slope}
+    md = f"Device: {meta['device']}, commit {meta['commit']}, {meta['date']}, Warp {meta['warp']}\n\n" + table(rows)
+    md += f"\n\nFitted exponent of ms/step vs N (skelsph rows): {slope:.3f}\n"
+    for r in rows:
+        if r.get("kernels_ms"):
+            md += f"\nKernel breakdown at N={r['n']:,} (ms per step): " + ", ".join(
+                f"{k} {v:.3f}" for k, v in list(r["kernels_ms"].items())[:10])
+            if "bytes_per_particle" in r:
+                md += f"; GPU memory {r['bytes_per_particle']:.0f} B/particle"
+            md += "\n"
+    print(md)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        tag = "throughput_quick" if args.quick else "throughput"
+        with open(os.path.join(args.out, f"{tag}.json"), "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+        with open(os.path.join(args.out, f"{tag}.md"), "w") as f:
+            f.write(md)
+        try:
+            plot(rows, os.path.join(args.out, f"{tag}.png"))
+        except ImportError:
+            print("matplotlib not installed: no plot")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
