@@ -167,3 +167,58 @@ def test_bad_parameters_are_rejected():
         ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [7], [np.ones((3, 3))], device="cpu")
     with pytest.raises(ValueError, match="h0"):
         ad.akde_smoothing_lengths(x, 1.0, -0.01, device="cpu")
+
+
+def test_uniform_lattice_keeps_h(device):
+    from skelsph_warp.scene import Scene, fill_box
+    from skelsph_warp.solver import FluidParams, Simulation
+
+    # a closed box filled with fluid: with the walls every pilot density is rho0, so rho~ = g
+    dx = 0.02
+    x = fill_box([0.0, 0.0], [0.4, 0.4], dx)
+    scene = Scene(dim=2, dx=dx, positions=x, domain_lo=[0.0, 0.0], domain_hi=[0.4, 0.4], walls="box")
+    sim = Simulation(scene, FluidParams(gravity=(0.0, 0.0)), device=device)
+    updater = ad.AdaptiveSmoothing("all", k=1.0, alpha=0.5)
+    sim.set_smoothing_update(updater)
+    sim.step()
+    report = updater.report()
+    h = sim.smoothing_length()
+    np.testing.assert_allclose(h, sim.h0, rtol=0.01)
+    assert report.adapted == len(x) and report.clamped_at_min == report.clamped_at_max == 0
+    assert sim.h_max == pytest.approx(3.0 * sim.h0) and sim.h_min == pytest.approx(0.5 * sim.h0)
+
+
+@pytest.mark.parametrize("mode", ["all", "skeletal"])
+def test_momentum_conserved_with_adapted_h(device, mode):
+    from skelsph_warp.scene import Scene, fill_box
+    from skelsph_warp.solver import FluidParams, Simulation
+
+    rng = np.random.default_rng(2)
+    dx = 0.02
+    x = fill_box([0, 0, 0], [0.12, 0.12, 0.12], dx, jitter=0.5)
+    v = rng.normal(scale=0.5, size=x.shape)
+    scene = Scene(dim=3, dx=dx, positions=x, velocities=v, walls="none", expected_max_speed=2.0)
+    sim = Simulation(scene, FluidParams(gravity=(0, 0, 0)), device=device)
+    if mode == "all":
+        updater = ad.AdaptiveSmoothing("all", alpha=0.5)
+    else:
+        centre = np.array([[0.06, 0.06, 0.06]])
+        t = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+        ring = np.stack([0.05 * np.cos(t), 0.05 * np.sin(t), np.zeros_like(t)], 1)
+        picks = [int(np.argmin(np.linalg.norm(x - centre, axis=1))), 0]
+        updater = ad.AdaptiveSmoothing("skeletal", alpha=0.5, skeletal_particles=picks,
+                                       contours=[ring + x[picks[0]], ring + x[picks[1]]])
+    sim.set_smoothing_update(updater)
+    m = sim.masses()
+    p0 = (m[:, None] * sim.velocities()).sum(axis=0)
+    scale = float((m * np.linalg.norm(sim.velocities(), axis=1)).sum())
+    spread = 1.0
+    for i in range(150):
+        sim.step()
+        if i % 50 == 0:
+            h = sim.smoothing_length()
+            spread = max(spread, float(h.max() / h.min()))
+    p1 = (m[:, None] * sim.velocities()).sum(axis=0)
+    assert np.all(np.isfinite(sim.positions()))
+    assert spread > 1.3  # the lengths really varied during the run
+    assert np.abs(p1 - p0).max() < 2e-6 * scale
