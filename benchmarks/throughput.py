@@ -83,10 +83,11 @@ def bench_solver(n_target: float, device, repeats: int) -> dict:
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
     sim = Simulation(scene, FluidParams(), device=device)
-    step = lambda: sim._substep(1.0e300)  # noqa: E731 - one full sub-step, dt from the limits
-    for _ in range(3):
+    batch = 10
+    step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
+    for _ in range(2):
         step()
-    seconds = time_calls(step, device, repeats)
+    seconds = time_calls(step, device, max(1, repeats // batch)) / batch
     nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
     row = {
         "name": "skelsph",
@@ -96,7 +97,8 @@ def bench_solver(n_target: float, device, repeats: int) -> dict:
         "particle_steps_per_s": sim.n / seconds,
         "mean_neighbors": nb,
         "pair_interactions_per_s": sim.n * nb / seconds,
-        "kernels_ms": kernel_breakdown(step, device, min(repeats, 20)),
+        "kernels_ms": kernel_breakdown(lambda: sim._substep(), device, min(repeats, 20)),
+        "cuda_graphs": bool(sim._graphs),
     }
     if wp.get_device(device).is_cuda:
         row["bytes_per_particle"] = (wp.get_mempool_used_mem_high(device) - mem0) / sim.n

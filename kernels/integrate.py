@@ -55,7 +55,7 @@ def choose_time_step(
     viscous_factor: float,
     dt_user_max: float,
     time: wp.array(dtype=wp.float64),
-    t_end: wp.float64,
+    t_end_arr: wp.array(dtype=wp.float64),
     dt: wp.array(dtype=float),
     dt_stats: wp.array(dtype=float),
 ):
@@ -71,6 +71,7 @@ def choose_time_step(
         which = 2
     if step == dt_user_max:
         which = 4
+    t_end = t_end_arr[0]
     left = t_end - time[0]
     t_new = time[0] + wp.float64(step)
     if wp.float64(step) >= left:

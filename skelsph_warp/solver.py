@@ -190,6 +190,8 @@ class Simulation:
         self._next_id = n
         self._forces = []
         self._smoothing_update = None
+        self._graphs = {}
+        self.use_graphs = True  # CUDA: replay a frame's sub-steps as CUDA graphs where the hooks allow
         self.h_min, self.h_max = self.h0, self.h0
 
         x0 = scene.positions
@@ -202,6 +204,7 @@ class Simulation:
             self._build_walls()
             self._limits = wp.zeros(2, dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
+            self._t_end = wp.full(1, 1.0e300, dtype=wp.float64)
             self._dt = wp.zeros(1, dtype=float)
             self._dt_stats = wp.zeros(ik.DT_STATS_SIZE, dtype=float)
             self._wall_hits = wp.zeros(1, dtype=wp.int32)
@@ -322,6 +325,7 @@ class Simulation:
             raise ValueError("term: a force term needs bind(sim) and apply(sim) methods")
         term.bind(self)
         self._forces.append(term)
+        self._graphs.clear()
 
     def set_smoothing_update(self, updater):
         """Adapt h every step with ``updater`` (``h_bounds(sim)``, ``update(sim)``); None: fixed h."""
@@ -338,6 +342,7 @@ class Simulation:
                 raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
             self._smoothing_update = updater
         self.grid.set_h_max(self.h_max)
+        self._graphs.clear()
 
     def add_particles(self, positions, velocities=None) -> np.ndarray:
         """Append fluid particles (emitters); returns their ids. Grows capacity as needed."""
@@ -357,6 +362,7 @@ class Simulation:
             ids = np.arange(self._next_id, self._next_id + k)
             self._upload(self.n, x, v, ids)
             self.n += k
+            self._graphs.clear()
             self._next_id += k
             self._set_velocity_limit(v)
         return ids.astype(np.int32)
@@ -378,7 +384,7 @@ class Simulation:
                 device=self.device,
             )
 
-    def _substep(self, t_end: float):
+    def _substep(self):
         s, p, n = self.state, self.params, self.n
         with wp.ScopedDevice(self.device):
             if n:
@@ -408,7 +414,7 @@ class Simulation:
                 ik.choose_time_step,
                 1,
                 (self._limits, self.h_min, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
-                 self._time, wp.float64(t_end), self._dt, self._dt_stats),
+                 self._time, self._t_end, self._dt, self._dt_stats),
             )
             if n:
                 wp.launch(ik.symplectic_euler, n,
@@ -416,31 +422,65 @@ class Simulation:
 
     def step(self) -> float:
         """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""
-        self._substep(1.0e300)
+        self._t_end.fill_(1.0e300)
+        self._substep()
         self.dt = float(self._dt.numpy()[0])
         self.time = float(self._time.numpy()[0])
         return self.dt
 
+    def _graph_safe(self) -> bool:
+        hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
+        return (self.device.is_cuda and self.use_graphs and self.n > 0
+                and all(getattr(hook, "graph_safe", False) for hook in hooks))
+
+    def _launch_substeps(self, count: int):
+        """``count`` sub-steps, replayed from a captured CUDA graph where the hooks allow."""
+        if not self._graph_safe():
+            for _ in range(count):
+                self._substep()
+            return
+        graph = self._graphs.get(count)
+        if graph is None:
+            self._substep()  # an eager sub-step first: every module loads outside the capture
+            try:
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    for _ in range(count):
+                        self._substep()
+            except Exception:  # noqa: BLE001 - something in the step cannot be captured: stay eager
+                self.use_graphs = False
+                return
+            graph = self._graphs[count] = capture.graph
+        wp.capture_launch(graph)
+
+    def run_substeps(self, count: int):
+        """``count`` sub-steps at the time-step limits with no frame end and no host sync (benchmarks)."""
+        self._t_end.fill_(1.0e300)
+        self._launch_substeps(int(count))
+
     def advance(self, frame_dt: float) -> int:
-        """Advance by exactly ``frame_dt`` [s] in sub-steps within the limits; returns their count."""
+        """Advance by exactly ``frame_dt`` [s] in sub-steps within the limits; returns their count.
+
+        The step size is chosen on the device; sub-steps launched after the frame's end are
+        no-ops (dt = 0). On CUDA, batches of sub-steps run as captured CUDA graphs when every
+        hook is ``graph_safe``; the host reads the clock once per batch.
+        """
         frame_dt = _validate.positive("frame_dt", frame_dt)
         t_end = self.time + frame_dt
-        steps = 0
+        self._t_end.fill_(t_end)
+        steps_before = float(self._dt_stats.numpy()[ik.STEPS])
         batch = 1
         while True:
-            for _ in range(batch):
-                self._substep(t_end)
-            steps += batch
+            self._launch_substeps(batch)
             t = float(self._time.numpy()[0])
-            if t >= t_end or steps > 10_000_000:
+            if t >= t_end:
                 break
             self.dt = float(self._dt.numpy()[0])
             if self.device.is_cuda and self.dt > 0.0:
-                # sub-steps past t_end are no-ops (dt = 0): batch launches between syncs
-                batch = max(1, int((t_end - t) / self.dt))
+                remaining = int((t_end - t) / self.dt)
+                batch = 8 if remaining >= 8 else max(1, remaining)
         self.time = t_end
-        self._time.assign(np.array([t_end]))
-        return steps
+        self._time.fill_(t_end)
+        return int(float(self._dt_stats.numpy()[ik.STEPS]) - steps_before)
 
     def settle(self, duration: float, damping: float = 0.02, frame_dt: float = 1.0 / 60.0) -> dict:
         """Bring a resting body to equilibrium before the shot, then restart the clock at 0.
@@ -453,8 +493,9 @@ class Simulation:
         duration = _validate.positive("duration", duration)
         damping = _validate.in_range("damping", damping, 0.0, 1.0)
         t_end = self.time + duration
+        self._t_end.fill_(t_end)
         while self.time < t_end:
-            self._substep(t_end)
+            self._substep()
             if self.n:
                 wp.launch(ik.damp_velocities, self.n, (1.0 - damping, self.state.v), device=self.device)
             self.time = float(self._time.numpy()[0])
