@@ -1,0 +1,140 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The scene builders a scene file can name, and what arguments each one takes.
+
+A builder is a function of keyword arguments that returns a :class:`~skelsph_warp.scene.Scene`
+(plain fluid: dam break, tank, box) or a :class:`~skelsph_warp.examples.ControlledExample`
+(a fluid steered by a skeleton: path-line or key-framed object). The registry maps scene-file
+names to import paths, so nothing is imported until a builder is used, and the arguments a
+scene file may give are read from the builder's own signature: a new argument in a builder is
+a new scene-file key without an edit here.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _validate
+
+__all__ = ["BUILDERS", "BuilderArg", "builder_function", "builder_arguments", "box_scene"]
+
+#: scene-file name -> "module:function"
+BUILDERS = {
+    "path_following": "skelsph_warp.examples:path_following_scene",
+    "keyframed_object": "skelsph_warp.examples:keyframed_object_scene",
+    "dam_break": "skelsph_warp.scene:dam_break",
+    "hydrostatic_tank": "skelsph_warp.scene:hydrostatic_tank",
+    "box": "skelsph_warp.builders:box_scene",
+}
+
+#: builder arguments that name a file; a relative path is taken from the scene file's folder
+FILE_ARGUMENTS = ("mesh",)
+
+
+@dataclass(frozen=True)
+class BuilderArg:
+    """One argument of a builder: ``kinds`` are the scene-file value types it accepts
+    (``number``, ``integer``, ``bool``, ``string``, ``array``, ``any``); ``default`` is the
+    builder's own (``None``: the builder chooses)."""
+
+    name: str
+    kinds: tuple
+    default: object
+    nullable: bool
+
+
+def builder_function(name: str):
+    """The builder function registered as ``name``."""
+    _validate.choice("builder", name, tuple(BUILDERS))
+    module, func = BUILDERS[name].split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+_KINDS = {
+    "float": ("number",),
+    "int": ("integer",),
+    "bool": ("bool",),
+    "str": ("string",),
+    "tuple": ("array",),
+    "list": ("array",),
+    "np.ndarray": ("array",),
+}
+
+
+def _kinds_of(annotation, default) -> tuple[tuple, bool]:
+    """Scene-file kinds from a (string) annotation, else from the default's type."""
+    if annotation is not inspect.Parameter.empty:
+        text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
+        parts = [p.strip() for p in text.split("|")]
+        kinds = []
+        for p in parts:
+            if p != "None":
+                kinds.extend(_KINDS.get(p, ("any",)))
+        return (tuple(dict.fromkeys(kinds)) or ("any",)), "None" in parts or default is None
+    if default is None or default is inspect.Parameter.empty:
+        return ("any",), default is None
+    if isinstance(default, bool):
+        return ("bool",), False
+    if isinstance(default, int):
+        return ("integer",), False
+    if isinstance(default, float):
+        return ("number",), False
+    if isinstance(default, str):
+        return ("string",), False
+    if isinstance(default, (tuple, list, np.ndarray)):
+        return ("array",), False
+    return ("any",), False
+
+
+def builder_arguments(name: str) -> dict[str, BuilderArg]:
+    """The keyword arguments of builder ``name``, in signature order."""
+    sig = inspect.signature(builder_function(name))
+    out = {}
+    for p in sig.parameters.values():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        default = None if p.default is inspect.Parameter.empty else p.default
+        kinds, nullable = _kinds_of(p.annotation, p.default)
+        out[p.name] = BuilderArg(p.name, kinds, default, nullable)
+    return out
+
+
+def box_scene(lo=(0.0, 0.0), hi=(0.2, 0.2), dx: float = 0.01, domain_lo=None, domain_hi=None,
+              walls: str = "open_box", velocity=None, jitter: float = 0.0,
+              expected_max_speed: float | None = None, name: str = "box"):
+    """A box of fluid ``[lo, hi]`` on a lattice of spacing ``dx``, in a walled domain.
+
+    Args:
+        lo, hi: fluid box corners [m]; 2 numbers for a 2D scene, 3 for 3D.
+        dx: particle spacing [m].
+        domain_lo, domain_hi: walled domain [m] (default: the fluid box, i.e. a tank the
+            fluid fills to the brim); walls lie outside it.
+        walls: ``"box"``, ``"open_box"`` (no lid), ``"floor"`` or ``"none"``.
+        velocity: initial velocity of every particle [m/s] (default at rest).
+        jitter: random displacement as a fraction of dx.
+        expected_max_speed: sets c0 = 10x it [m/s]; default |velocity| plus the free-fall speed
+            over the domain's height.
+        name: label written into caches.
+    """
+    from .scene import Scene, fill_box
+
+    lo = np.asarray(lo, dtype=np.float64).ravel()
+    hi = np.asarray(hi, dtype=np.float64).ravel()
+    dim = _validate.dimension(lo.size)
+    x = fill_box(lo, hi, dx, jitter=jitter)
+    d_lo = lo if domain_lo is None else np.asarray(domain_lo, dtype=np.float64).ravel()
+    d_hi = hi if domain_hi is None else np.asarray(domain_hi, dtype=np.float64).ravel()
+    if d_lo.shape != (dim,) or d_hi.shape != (dim,):
+        raise ValueError(f"domain_lo, domain_hi: expected {dim} numbers each, like lo and hi")
+    v = np.zeros(dim) if velocity is None else np.asarray(velocity, dtype=np.float64).ravel()
+    if v.shape != (dim,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"velocity: expected {dim} finite numbers, got {velocity!r}")
+    if expected_max_speed is None:
+        height = float(d_hi[1] - d_lo[1]) if walls != "none" else float(hi[1] - lo[1])
+        expected_max_speed = float(np.linalg.norm(v)) + math.sqrt(2.0 * 9.81 * max(height, dx))
+    return Scene(dim=dim, dx=dx, positions=x, velocities=np.tile(v, (len(x), 1)), domain_lo=d_lo,
+                 domain_hi=d_hi, walls=walls, expected_max_speed=expected_max_speed, name=name)

@@ -1,0 +1,522 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Scene files: TOML or JSON descriptions of a run, validated on load.
+
+A scene file has up to six tables; only ``[scene]`` (with its ``builder``) is required::
+
+    name = "my_shot"                 # label (default: the file's stem)
+    description = "..."
+
+    [scene]                          # what to simulate: a builder and its arguments
+    builder = "dam_break"            # see skelsph_warp.builders.BUILDERS
+    a = 0.146                        # ... the builder's keyword arguments
+    dim = 2
+
+    [fluid]                          # skelsph_warp.solver.FluidParams fields
+    [adaptive]                       # skelsph_warp.adaptive.AdaptiveSmoothing arguments
+    [control]                        # skelsph_warp.control.SkeletalControl arguments
+    [output]                         # path, frames, fps, up_axis, meters_per_unit, frames_per_chunk
+    [run]                            # device, settle, settle_damping
+
+Every key is checked when the file is loaded: an unknown key is an error that names it and
+suggests the nearest allowed one (``fluid.viscosty`` -> did you mean ``viscosity``), and a value
+of the wrong type, outside its range or not among its allowed values is an error naming the
+key and the file. Values left out take the scene builder's choice (fluid and control settings
+of the skeleton scenes) or the documented default. JSON files use the same tables as objects;
+there ``null`` means "the default".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = [
+    "SceneConfig",
+    "SceneFileError",
+    "Option",
+    "section_options",
+    "load_scene",
+    "scene_from_dict",
+    "builtin_scenes",
+    "builtin_scene_path",
+]
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+SCENE_SUFFIXES = (".toml", ".json")
+SCENES_DIR = Path(__file__).with_name("scenes")
+
+
+class SceneFileError(ValueError):
+    """A scene file (or dict) that does not validate; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Option:
+    """One scene-file key: accepted ``kinds`` (``number``, ``integer``, ``bool``, ``string``,
+    ``array``, ``any``), its default, allowed ``choices``, an inclusive range ``[lo, hi]``
+    (``lo_open``: lo itself excluded), allowed array ``lengths``, whether ``null`` / leaving
+    it out means "the builder's choice" (``nullable``), and a one-line description."""
+
+    kinds: tuple
+    default: object
+    doc: str
+    choices: tuple | None = None
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    lengths: tuple | None = None
+    nullable: bool = False
+
+
+def _num(default, doc, lo=None, hi=None, lo_open=False, nullable=False):
+    return Option(("number",), default, doc, lo=lo, hi=hi, lo_open=lo_open, nullable=nullable)
+
+
+def _int(default, doc, lo=None, nullable=False):
+    return Option(("integer",), default, doc, lo=lo, nullable=nullable)
+
+
+def _choice(default, doc, choices, nullable=False):
+    return Option(("string",), default, doc, choices=tuple(choices), nullable=nullable)
+
+
+def _section_options() -> dict[str, dict[str, Option]]:
+    # the allowed values come from the modules that use them, so the two cannot drift apart
+    from .adaptive import MODES
+    from .kernels.forces import VISCOSITY_MODELS
+    from .kernels.smoothing import KERNEL_NAMES
+    from .solver import EOS_NAMES
+
+    try:
+        from .control import CONTROL_MODES
+    except ImportError:  # pragma: no cover - control needs nothing optional today
+        CONTROL_MODES = ("object", "path")
+
+    pos = dict(lo=0.0, lo_open=True)
+    fluid = {
+        "kernel": _choice("cubic", "smoothing kernel", KERNEL_NAMES),
+        "smoothing_ratio": _num(None, "h0/dx (default 1.2 cubic, 1.5 wendland)", nullable=True, **pos),
+        "rest_density": _num(1000.0, "rho0 [kg/m^d]", **pos),
+        "eos": _choice("tait", "equation of state, eq. (2.16) tait or (2.15) linear", EOS_NAMES),
+        "gamma": _num(7.0, "Tait exponent", **pos),
+        "sound_speed": _num(None, "c0 [m/s] (default 10x the scene's expected top speed)", nullable=True, **pos),
+        "linear_stiffness": _num(None, "k of the linear EOS [m^2/s^2] (default c0^2)", nullable=True, **pos),
+        "viscosity": _choice("artificial", "viscosity model", VISCOSITY_MODELS),
+        "kinematic_viscosity": _num(1.0e-6, "nu [m^2/s] for laminar viscosity", lo=0.0),
+        "artificial_viscosity": _num(0.1, "Monaghan alpha for artificial viscosity", lo=0.0),
+        "gravity": Option(("array",), [0.0, -9.81, 0.0], "gravity [m/s^2], y up (2 or 3 numbers)", lengths=(2, 3)),
+        "clamp_negative_pressure": Option(("bool",), True, "clamp p >= 0 at the free surface"),
+        "cfl": _num(0.25, "Courant factor of the time step", lo=1e-6, hi=1.0),
+        "force_factor": _num(0.25, "force factor of the time step", lo=1e-6, hi=1.0),
+        "viscous_factor": _num(0.125, "viscous factor of the time step", lo=1e-6, hi=1.0),
+        "max_dt": _num(None, "cap on the sub-step [s]", nullable=True, **pos),
+        "initial_pressure": _choice("hydrostatic", "initial pressure of the fluid at rest", ("hydrostatic", "zero")),
+    }
+    adaptive = {
+        "mode": _choice("none", "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse", MODES),
+        "k": _num(1.0, "scaling factor k of lambda (eq. 2.20) and w_d (eq. 4.4)", **pos),
+        "alpha": _num(0.5, "sensitivity alpha (eq. 2.20)", lo=0.0, hi=1.0),
+        "h_min_ratio": _num(0.5, "lower bound of adapted h, in units of h0", **pos),
+        "h_max_ratio": _num(3.0, "upper bound of adapted h, in units of h0", **pos),
+        "every": _int(1, "adapt every n-th sub-step", lo=1),
+        "sparse_neighbors": _int(None, "mode sparse: adapt particles with fewer neighbours", lo=1, nullable=True),
+        "sparse_density_fraction": _num(0.5, "mode sparse: adapt below this fraction of the mean density",
+                                        nullable=True, **pos),
+    }
+    control = {
+        "mode": _choice(None, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),
+        "stiffness": _num(100.0, "k_a, attraction to the target [1/s^2]", lo=0.0),
+        "damping": _num(None, "k_v, velocity term [1/s] (default 2 sqrt(k_a))", lo=0.0, nullable=True),
+        "radius": _num(4.0, "control radius in units of the skeletal particle's h", **pos),
+        "min_radius": Option(("number", "string"), "tube", "floor of the control radius [m], or \"tube\"",
+                             choices=("tube",), lo=0.0),
+        "coarse_scale": _num(4.0, "coarse-velocity filter radius, in units of h", **pos),
+        "flow_speed": _num(1.0, "path guiding: flow speed along the path [m/s]", lo=0.0),
+        "capture_radius": _num(None, "path guiding: node capture distance [m]", nullable=True, **pos),
+        "arrival_distance": _num(None, "path guiding: slow-down distance before a sink [m]", lo=0.0, nullable=True),
+        "gravity_reduction": _num(0.0, "fraction of gravity cancelled near nodes", lo=0.0, hi=1.0),
+        "max_acceleration": _num(None, "cap on the control acceleration [m/s^2]", nullable=True, **pos),
+        "flag_particles": Option(("bool",), True, "write the skeletal flag of the skeletal particles"),
+    }
+    output = {
+        "path": Option(("string",), None, "USD cache to write (default out/<name>.usdc)", nullable=True),
+        "frames": _int(None, "frames to write (default: the scene's duration, else 48)", lo=1, nullable=True),
+        "fps": _num(None, "frames per second (default: the scene's, else 24)", nullable=True, **pos),
+        "up_axis": _choice("Y", "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
+        "meters_per_unit": _num(1.0, "stage metersPerUnit; lengths are divided by it", **pos),
+        "frames_per_chunk": _int(24, "frames per value-clip file", lo=1),
+    }
+    run = {
+        "device": Option(("string",), "auto", "Warp device: auto (cuda:0 if present), cpu, cuda, cuda:N"),
+        "settle": _num(0.0, "damped settling time before frame 0 [s] (resting bodies)", lo=0.0),
+        "settle_damping": _num(0.02, "velocity damping per sub-step while settling", lo=0.0, hi=1.0),
+    }
+    return {"fluid": fluid, "adaptive": adaptive, "control": control, "output": output, "run": run}
+
+
+@functools.lru_cache(maxsize=None)
+def section_options() -> dict[str, dict[str, Option]]:
+    """Section name -> key -> :class:`Option` for every table except ``[scene]`` (whose keys
+    are the chosen builder's arguments, :func:`skelsph_warp.builders.builder_arguments`).
+    Built on first use: it imports the solver (and Warp) for the allowed values."""
+    return _section_options()
+
+
+TOP_LEVEL = ("name", "description", "scene", "fluid", "adaptive", "control", "output", "run")
+
+
+@dataclass
+class SceneConfig:
+    """A validated scene description. Sections hold only the keys that were given;
+    :meth:`get` falls back to the documented default.
+
+    Attributes:
+        name: label of the run (caches, progress).
+        description: free text.
+        builder: name of the scene builder (a key of ``skelsph_warp.builders.BUILDERS``).
+        scene: the builder's keyword arguments.
+        fluid, adaptive, control, output, run: the other tables (see :func:`section_options`).
+        source: the file it came from, or None.
+    """
+
+    name: str
+    builder: str
+    scene: dict = field(default_factory=dict)
+    fluid: dict = field(default_factory=dict)
+    adaptive: dict = field(default_factory=dict)
+    control: dict = field(default_factory=dict)
+    output: dict = field(default_factory=dict)
+    run: dict = field(default_factory=dict)
+    description: str = ""
+    source: Path | None = None
+    origin: str | None = None  # how messages name it, when not just the file
+
+    def get(self, section: str, key: str):
+        """The value of ``section.key``: as given, else the documented default."""
+        values = getattr(self, section)
+        if key in values:
+            return values[key]
+        return section_options()[section][key].default
+
+    def to_dict(self) -> dict:
+        """The description as a plain dict (what :func:`scene_from_dict` reads back)."""
+        d = {"name": self.name}
+        if self.description:
+            d["description"] = self.description
+        d["scene"] = {"builder": self.builder, **self.scene}
+        for s in ("fluid", "adaptive", "control", "output", "run"):
+            if getattr(self, s):
+                d[s] = dict(getattr(self, s))
+        return d
+
+    def replace(self, where: str | None = None, **sections) -> "SceneConfig":
+        """A copy with keys of some tables set, e.g. ``replace(output={"frames": 3})``;
+        validated like a file (a value of ``None`` removes the key). ``where`` labels error
+        messages (default: the source file, "with overrides")."""
+        where = where or f"{self.source or 'scene config'} (with overrides)"
+        d = self.to_dict()
+        for section, values in sections.items():
+            if section in ("name", "description"):
+                d[section] = values
+                continue
+            if section not in TOP_LEVEL:
+                raise SceneFileError(_unknown(where, section, TOP_LEVEL))
+            if not isinstance(values, dict):
+                raise SceneFileError(f"{where}: {section}: expected a dict of keys, got {type(values).__name__}")
+            table = d.setdefault(section, {})
+            for k, v in values.items():
+                if v is None:
+                    table.pop(k, None)
+                else:
+                    table[k] = v
+        return scene_from_dict(d, source=self.source, where=where)
+
+    def _where(self) -> str:
+        if self.origin:
+            return self.origin
+        return str(self.source) if self.source is not None else "scene config"
+
+
+# -- validation ------------------------------------------------------------------------------
+
+
+def _unknown(where: str, key: str, allowed) -> str:
+    """Message for an unknown key: the nearest allowed one, then the whole list."""
+    leaf = key.rsplit(".", 1)[-1]
+    close = difflib.get_close_matches(leaf, list(allowed), n=1, cutoff=0.6)
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return f"{where}: {key}: unknown key{hint} (allowed: {', '.join(allowed)})"
+
+
+def _type_name(value) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, (int, float)):
+        return "number"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, (list, tuple)):
+        return "array"
+    if isinstance(value, dict):
+        return "table"
+    return type(value).__name__
+
+
+_KIND_WORDS = {"number": "a number", "integer": "an integer", "bool": "true or false", "string": "a string",
+               "array": "an array of numbers", "any": "a value"}
+
+
+def _numeric_array(value) -> bool:
+    """A (nested) list of finite numbers."""
+    if isinstance(value, (list, tuple)):
+        return all(_numeric_array(v) for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check(where: str, key: str, value, kinds, nullable: bool, option: Option | None = None):
+    """Validate one value; return it normalised (numbers as float, integers as int)."""
+    if value is None:
+        if nullable:
+            return None
+        raise SceneFileError(f"{where}: {key}: null is not allowed; expected {_KIND_WORDS[kinds[0]]}")
+    for kind in kinds:
+        if kind == "any":
+            return value
+        if kind == "bool" and isinstance(value, bool):
+            return value
+        if isinstance(value, bool):
+            continue
+        if kind == "integer" and isinstance(value, int):
+            return _range(where, key, value, option)
+        if kind == "number" and isinstance(value, (int, float)):
+            if not math.isfinite(value):
+                raise SceneFileError(f"{where}: {key}: must be finite, got {value!r}")
+            return _range(where, key, float(value), option)
+        if kind == "string" and isinstance(value, str):
+            if option is not None and option.choices is not None and value not in option.choices:
+                close = difflib.get_close_matches(value, list(option.choices), n=1, cutoff=0.6)
+                hint = f"; did you mean '{close[0]}'?" if close else ""
+                raise SceneFileError(
+                    f"{where}: {key}: unknown value {value!r}{hint} (allowed: {', '.join(option.choices)})"
+                )
+            return value
+        if kind == "array" and isinstance(value, (list, tuple)):
+            if not _numeric_array(value):
+                raise SceneFileError(f"{where}: {key}: expected an array of finite numbers, got {value!r}")
+            if option is not None and option.lengths is not None and len(value) not in option.lengths:
+                raise SceneFileError(
+                    f"{where}: {key}: expected {' or '.join(map(str, option.lengths))} numbers, got {len(value)}"
+                )
+            return [float(v) if not isinstance(v, list) else v for v in value]
+    want = " or ".join(_KIND_WORDS[k] for k in kinds)
+    if option is not None and option.choices is not None and "string" in kinds:
+        want += f" ({', '.join(map(repr, option.choices))})"
+    raise SceneFileError(f"{where}: {key}: expected {want}, got {_type_name(value)} {value!r}")
+
+
+def _range(where, key, v, option):
+    if option is None:
+        return v
+    if option.lo is not None and (v < option.lo or (option.lo_open and v == option.lo)):
+        bound = f"> {option.lo:g}" if option.lo_open else f">= {option.lo:g}"
+        if option.hi is not None:
+            bound = f"in {'(' if option.lo_open else '['}{option.lo:g}, {option.hi:g}]"
+        raise SceneFileError(f"{where}: {key}: out of range, must be {bound}; got {v!r}")
+    if option.hi is not None and v > option.hi:
+        lo = "-inf" if option.lo is None else f"{option.lo:g}"
+        raise SceneFileError(f"{where}: {key}: out of range, must be in [{lo}, {option.hi:g}]; got {v!r}")
+    return v
+
+
+def _table(where: str, name: str, value) -> dict:
+    if not isinstance(value, dict):
+        raise SceneFileError(f"{where}: {name}: expected a table ([{name}]), got {_type_name(value)}")
+    return value
+
+
+def _check_section(where: str, section: str, values: dict) -> dict:
+    options = section_options()[section]
+    out = {}
+    for key, value in values.items():
+        if key not in options:
+            raise SceneFileError(_unknown(where, f"{section}.{key}", tuple(options)))
+        opt = options[key]
+        checked = _check(where, f"{section}.{key}", value, opt.kinds, opt.nullable, opt)
+        if checked is not None:
+            out[key] = checked
+    return out
+
+
+def _constructor_check(where: str, section: str, make):
+    """Run a constructor for its own (cross-field) checks; its ValueError names the argument."""
+    try:
+        make()
+    except ValueError as err:
+        raise SceneFileError(f"{where}: {section}.{err}") from None
+
+
+def scene_from_dict(data: dict, source=None, where: str | None = None) -> SceneConfig:
+    """Validate a scene description (the tables of a scene file, as a dict).
+
+    ``source``: the file it came from (relative mesh paths are taken from its folder);
+    ``where``: how error messages name it (default the file, else "scene config").
+
+    Raises:
+        SceneFileError: naming the file and the bad key.
+    """
+    from .builders import BUILDERS, FILE_ARGUMENTS, builder_arguments
+
+    source = None if source is None else Path(source)
+    if where is None:
+        where = str(source) if source is not None else "scene config"
+    data = _table(where, "(top level)", data)
+    for key in data:
+        if key not in TOP_LEVEL:
+            raise SceneFileError(_unknown(where, key, TOP_LEVEL))
+    name = data.get("name", source.stem if source is not None else "scene")
+    description = data.get("description", "")
+    for key, value in (("name", name), ("description", description)):
+        if not isinstance(value, str):
+            raise SceneFileError(f"{where}: {key}: expected a string, got {_type_name(value)} {value!r}")
+    if not name or any(c in name for c in "/\\") or name.startswith("."):
+        raise SceneFileError(f"{where}: name: {name!r} must be a plain label (it names the output file)")
+
+    if "scene" not in data:
+        raise SceneFileError(f"{where}: scene: missing table [scene] with a builder (allowed: {', '.join(BUILDERS)})")
+    scene = dict(_table(where, "scene", data["scene"]))
+    if "builder" not in scene:
+        raise SceneFileError(f"{where}: scene.builder: missing (allowed: {', '.join(BUILDERS)})")
+    builder = scene.pop("builder")
+    if not isinstance(builder, str):
+        raise SceneFileError(f"{where}: scene.builder: expected a string, got {_type_name(builder)} {builder!r}")
+    if builder not in BUILDERS:
+        close = difflib.get_close_matches(builder, list(BUILDERS), n=1, cutoff=0.6)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise SceneFileError(f"{where}: scene.builder: unknown builder {builder!r}{hint} (allowed: {', '.join(BUILDERS)})")
+    args = builder_arguments(builder)
+    scene_args = {}
+    for key, value in scene.items():
+        if key not in args:
+            raise SceneFileError(_unknown(where, f"scene.{key}", ("builder",) + tuple(args)))
+        a = args[key]
+        checked = _check(where, f"scene.{key}", value, a.kinds, a.nullable)
+        if checked is None:
+            continue
+        if key in FILE_ARGUMENTS and isinstance(checked, str) and source is not None:
+            p = Path(checked).expanduser()
+            checked = str(p if p.is_absolute() else (source.parent / p).resolve())
+        scene_args[key] = checked
+
+    tables = {}
+    for section in ("fluid", "adaptive", "control", "output", "run"):
+        tables[section] = _check_section(where, section, _table(where, section, data.get(section, {})))
+
+    _cross_checks(where, tables)
+    origin = where if where != (str(source) if source is not None else "scene config") else None
+    return SceneConfig(name=name, builder=builder, scene=scene_args, description=description, source=source,
+                       origin=origin, **tables)
+
+
+def _cross_checks(where: str, t: dict) -> None:
+    """Checks that need several keys: the constructors of the objects the tables configure."""
+    from .adaptive import AdaptiveSmoothing
+    from .solver import FluidParams
+
+    fluid = t["fluid"]
+    if fluid:
+        _constructor_check(where, "fluid", lambda: FluidParams(**fluid))
+    if t["adaptive"]:
+        _constructor_check(where, "adaptive", lambda: AdaptiveSmoothing(**t["adaptive"]))
+    if t["control"]:
+        from .control import SkeletalControl
+        from .skeleton import path_line_skeleton
+
+        probe = path_line_skeleton([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], nodes=2, radius=0.1)
+        _constructor_check(where, "control", lambda: SkeletalControl(probe, **t["control"]))
+    device = t["run"].get("device")
+    if device is not None and not _device_name_ok(device):
+        raise SceneFileError(f"{where}: run.device: {device!r} is not a device name (allowed: auto, cpu, cuda, cuda:N)")
+
+
+def _device_name_ok(name: str) -> bool:
+    if name in ("auto", "cpu", "cuda"):
+        return True
+    return name.startswith("cuda:") and name[5:].isdigit()
+
+
+# -- files -----------------------------------------------------------------------------------
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """Built-in scene names -> their files (``skelsph_warp/scenes/*.toml``)."""
+    return {p.stem: p for p in sorted(SCENES_DIR.glob("*.toml"))}
+
+
+def builtin_scene_path(name: str) -> Path:
+    scenes = builtin_scenes()
+    if name not in scenes:
+        close = difflib.get_close_matches(name, list(scenes), n=1, cutoff=0.6)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise FileNotFoundError(f"{name}: no such scene file or built-in scene{hint} (built-ins: {', '.join(scenes)})")
+    return scenes[name]
+
+
+def _read(path: Path) -> dict:
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".json":
+            with open(path, encoding="utf-8") as f:
+                return json.load(f)
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneFileError(f"{path}: not valid TOML: {err}") from None
+    except json.JSONDecodeError as err:
+        raise SceneFileError(f"{path}: not valid JSON: {err}") from None
+    except UnicodeDecodeError as err:
+        raise SceneFileError(f"{path}: not a text file ({err.reason})") from None
+
+
+def load_scene(scene="default") -> SceneConfig:
+    """Load and validate a scene: a file path (``.toml`` or ``.json``), a built-in scene's
+    name (``skelsph scenes`` lists them) or an already loaded :class:`SceneConfig`.
+
+    Raises:
+        FileNotFoundError: no such file and no built-in scene of that name.
+        SceneFileError: the file does not parse or validate (the message names file and key).
+    """
+    if isinstance(scene, SceneConfig):
+        return scene
+    if isinstance(scene, dict):
+        return scene_from_dict(scene)
+    if not isinstance(scene, (str, os.PathLike)):
+        raise ValueError(f"scene: expected a file path, a built-in scene name or a SceneConfig, got {type(scene).__name__}")
+    path = Path(os.fspath(scene)).expanduser()
+    if not path.exists():
+        text = os.fspath(scene)
+        if path.suffix.lower() in SCENE_SUFFIXES or os.sep in text or "/" in text:
+            raise FileNotFoundError(f"{path}: no such scene file")
+        path = builtin_scene_path(text)
+    if path.is_dir():
+        raise FileNotFoundError(f"{path}: is a directory, not a scene file")
+    if path.suffix.lower() not in SCENE_SUFFIXES:
+        raise SceneFileError(f"{path}: a scene file ends in .toml or .json")
+    return scene_from_dict(_read(path), source=path)
+
+
+def dataclass_fields(cls) -> tuple[str, ...]:
+    """Field names of a dataclass (used by the tests to keep the tables complete)."""
+    return tuple(f.name for f in dataclasses.fields(cls))

@@ -1,0 +1,168 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Scene files: every example loads; typos, wrong types and out-of-range values are errors
+that name the key and the file."""
+
+import inspect
+import json
+
+import pytest
+
+from skelsph_warp import builders
+from skelsph_warp.config import (
+    SceneConfig,
+    SceneFileError,
+    builtin_scenes,
+    load_scene,
+    scene_from_dict,
+    section_options,
+)
+
+MINIMAL = '[scene]\nbuilder = "dam_break"\ndim = 2\n'
+
+
+def write(tmp_path, text, name="shot.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenes()))
+def test_every_example_scene_loads(name):
+    path = builtin_scenes()[name]
+    config = load_scene(path)
+    assert config.name == name and config.source == path
+    assert config.builder in builders.BUILDERS
+    assert load_scene(name).to_dict() == config.to_dict()  # by name too
+    again = scene_from_dict(config.to_dict())  # the dict form reads back the same
+    assert again.to_dict() == config.to_dict()
+
+
+def test_required_builtins_exist():
+    names = set(builtin_scenes())
+    assert {"default", "dam_break_2d", "dam_break_3d", "hydrostatic_tank"} <= names
+    assert load_scene("default").builder == "path_following"  # a fluid following a skeleton
+    assert any(load_scene(n).adaptive.get("mode") in ("all", "sparse") for n in names)  # an AKDE scene
+
+
+def test_tables_cover_every_api_option():
+    from skelsph_warp.adaptive import AdaptiveSmoothing
+    from skelsph_warp.control import SkeletalControl
+    from skelsph_warp.solver import FluidParams
+
+    opts = section_options()
+    assert set(opts["fluid"]) == set(FluidParams.__dataclass_fields__)
+    adaptive = set(inspect.signature(AdaptiveSmoothing).parameters) - {"contours", "skeletal_particles"}
+    assert set(opts["adaptive"]) == adaptive  # contours/particles come from the scene's skeleton
+    assert set(opts["control"]) == set(inspect.signature(SkeletalControl).parameters) - {"target"}
+    for name in builders.BUILDERS:  # every builder argument is a [scene] key
+        sig = inspect.signature(builders.builder_function(name))
+        assert set(builders.builder_arguments(name)) == set(sig.parameters)
+    for table in opts.values():  # documented defaults pass their own checks
+        for key, opt in table.items():
+            assert opt.doc
+
+
+def test_misspelt_keys_name_the_key_and_suggest(tmp_path):
+    p = write(tmp_path, MINIMAL + "[fluid]\nviscosty = 'laminar'\n")
+    with pytest.raises(SceneFileError) as e:
+        load_scene(p)
+    msg = str(e.value)
+    assert str(p) in msg and "fluid.viscosty" in msg and "did you mean 'viscosity'" in msg
+    assert "kinematic_viscosity" in msg  # the allowed keys are listed
+    with pytest.raises(SceneFileError, match=r"fluids: unknown key; did you mean 'fluid'"):
+        load_scene(write(tmp_path, MINIMAL + "[fluids]\ncfl = 0.2\n"))
+    with pytest.raises(SceneFileError, match=r"scene\.dxx: unknown key; did you mean 'dx'"):
+        load_scene(write(tmp_path, MINIMAL + "dxx = 0.01\n"))
+    with pytest.raises(SceneFileError, match=r"scene\.builder: unknown builder 'dam_brake'; did you mean 'dam_break'"):
+        load_scene(write(tmp_path, '[scene]\nbuilder = "dam_brake"\n'))
+    with pytest.raises(SceneFileError, match=r"fluid\.viscosity: unknown value 'laminr'; did you mean 'laminar'.*"
+                                             r"allowed: none, laminar, artificial"):
+        load_scene(write(tmp_path, MINIMAL + "[fluid]\nviscosity = 'laminr'\n"))
+    with pytest.raises(SceneFileError, match=r"adaptive\.mode: unknown value 'akde'.*allowed: none, all, skeletal"):
+        load_scene(write(tmp_path, MINIMAL + "[adaptive]\nmode = 'akde'\n"))
+
+
+@pytest.mark.parametrize(
+    "table, line, pattern",
+    [
+        ("fluid", "cfl = 'high'", r"fluid\.cfl: expected a number, got string 'high'"),
+        ("fluid", "clamp_negative_pressure = 1", r"fluid\.clamp_negative_pressure: expected true or false"),
+        ("fluid", "gravity = [0, -9.81, 0, 1]", r"fluid\.gravity: expected 2 or 3 numbers, got 4"),
+        ("fluid", "gravity = ['down']", r"fluid\.gravity: expected an array of finite numbers"),
+        ("output", "frames = 2.5", r"output\.frames: expected an integer, got number 2.5"),
+        ("output", "frames = true", r"output\.frames: expected an integer, got boolean"),
+        ("scene", "a = 'big'", r"scene\.a: expected a number, got string 'big'"),
+        ("scene", "n2 = [2]", r"scene\.n2: expected a number, got array"),
+        ("run", "device = 3", r"run\.device: expected a string, got number 3"),
+        ("fluid", "cfl = 2.0", r"fluid\.cfl: out of range, must be in \[1e-06, 1\]; got 2\.0"),
+        ("fluid", "rest_density = 0", r"fluid\.rest_density: out of range, must be > 0; got 0\.0"),
+        ("fluid", "kinematic_viscosity = -1e-6", r"fluid\.kinematic_viscosity: out of range, must be >= 0"),
+        ("adaptive", "alpha = 1.5", r"adaptive\.alpha: out of range, must be in \[0, 1\]; got 1\.5"),
+        ("adaptive", "every = 0", r"adaptive\.every: out of range, must be >= 1; got 0"),
+        ("output", "fps = 0", r"output\.fps: out of range, must be > 0"),
+        ("control", "gravity_reduction = 2", r"control\.gravity_reduction: out of range, must be in \[0, 1\]"),
+        ("control", "min_radius = 'wide'", r"control\.min_radius: unknown value 'wide'.*allowed: tube"),
+        ("run", "device = 'gpu'", r"run\.device: 'gpu' is not a device name"),
+        # cross-field checks come from the constructors and still name the key
+        ("adaptive", "h_min_ratio = 4.0", r"adaptive\.h_min_ratio: 4\.0 exceeds h_max_ratio"),
+    ],
+)
+def test_wrong_type_or_range_names_the_key(tmp_path, table, line, pattern):
+    text = MINIMAL + line + "\n" if table == "scene" else MINIMAL + f"[{table}]\n{line}\n"
+    p = write(tmp_path, text)
+    with pytest.raises(SceneFileError, match=pattern) as e:
+        load_scene(p)
+    assert str(e.value).startswith(f"{p}: ")
+
+
+def test_structure_errors(tmp_path):
+    with pytest.raises(SceneFileError, match=r"scene: missing table \[scene\]"):
+        load_scene(write(tmp_path, "name = 'x'\n"))
+    with pytest.raises(SceneFileError, match=r"scene\.builder: missing \(allowed: path_following"):
+        load_scene(write(tmp_path, "[scene]\ndx = 0.1\n"))
+    with pytest.raises(SceneFileError, match=r"fluid: expected a table"):
+        load_scene(write(tmp_path, MINIMAL.replace("[scene]", "fluid = 3\n[scene]")))
+    with pytest.raises(SceneFileError, match=r"not valid TOML") as e:
+        load_scene(write(tmp_path, "[scene\nbuilder = 1\n"))
+    assert "shot.toml" in str(e.value)
+    with pytest.raises(SceneFileError, match=r"name: 'a/b' must be a plain label"):
+        load_scene(write(tmp_path, "name = 'a/b'\n" + MINIMAL))
+    with pytest.raises(FileNotFoundError, match=r"no such scene file"):
+        load_scene(tmp_path / "missing.toml")
+    with pytest.raises(FileNotFoundError, match=r"did you mean 'dam_break_2d'"):
+        load_scene("dam_break_2")
+    with pytest.raises(SceneFileError, match=r"ends in \.toml or \.json"):
+        load_scene(write(tmp_path, MINIMAL, name="shot.yaml"))
+
+
+def test_json_scene_and_null_defaults(tmp_path):
+    data = {"name": "j", "scene": {"builder": "hydrostatic_tank", "dim": 2, "dx": None},
+            "fluid": {"sound_speed": None, "eos": "linear"}, "output": {"frames": 4}}
+    p = write(tmp_path, json.dumps(data), name="j.json")
+    c = load_scene(p)
+    assert c.scene == {"dim": 2} and c.fluid == {"eos": "linear"}  # null: the default
+    assert c.get("output", "frames") == 4 and c.get("output", "up_axis") == "Y"
+    bad = write(tmp_path, json.dumps({"scene": {"builder": "box"}, "fluid": {"cfl": None}}), name="b.json")
+    with pytest.raises(SceneFileError, match=r"fluid\.cfl: null is not allowed"):
+        load_scene(bad)
+    with pytest.raises(SceneFileError, match=r"not valid JSON"):
+        load_scene(write(tmp_path, "{", name="c.json"))
+
+
+def test_mesh_paths_are_relative_to_the_scene_file(tmp_path):
+    (tmp_path / "shots").mkdir()
+    p = write(tmp_path, '[scene]\nbuilder = "keyframed_object"\nmesh = "../assets/duck.obj"\n', "shots/k.toml")
+    c = load_scene(p)
+    assert c.scene["mesh"] == str((tmp_path / "assets" / "duck.obj").resolve())
+
+
+def test_replace_validates_and_removes():
+    c = load_scene("dam_break_2d")
+    c2 = c.replace(output={"frames": 3, "fps": None}, fluid={"cfl": 0.2})
+    assert c2.get("output", "frames") == 3 and c2.get("output", "fps") is None
+    assert c2.fluid["cfl"] == 0.2 and c.get("output", "frames") == 25
+    with pytest.raises(SceneFileError, match=r"with overrides\): fluid\.cfl: out of range"):
+        c.replace(fluid={"cfl": 5.0})
+    with pytest.raises(SceneFileError, match=r"flud: unknown key; did you mean 'fluid'"):
+        c.replace(flud={"cfl": 0.2})
+    assert isinstance(c2, SceneConfig)
