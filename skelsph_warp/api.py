@@ -1,0 +1,519 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The Python API: build a run from a scene, step it on a device, take frames, write USD.
+
+    import skelsph_warp
+
+    run = skelsph_warp.build("dam_break_2d", device="cpu", output={"frames": 3})
+    for frame in run.frames(3, fps=24):      # numpy dicts, one host copy per array
+        print(frame["frame"], frame["time"], frame["positions"].shape)
+    run.write_usd("out/dam.usdc", 24)        # 24 more frames, written as they finish
+
+A scene is a :class:`~skelsph_warp.config.SceneConfig`: a built-in name (``skelsph scenes``),
+a TOML/JSON file, or a dict of the same tables. :func:`build` calls its builder, merges the
+``[fluid]`` and ``[control]`` tables over the builder's own choices, adds the control force and
+the adaptive kernel-length update, and returns a :class:`Run` that owns the
+:class:`~skelsph_warp.solver.Simulation`. The simulation's Warp arrays stay on the device;
+a frame copies each live array to the host once (:meth:`Run.snapshot`).
+
+Frames are numbered from 0: frame k is the state at t = k / fps [s] and is written at time code
+k (the stage's timeCodesPerSecond is fps). Frame 0 is the initial state (after the optional
+``run.settle``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from . import _validate
+from .config import SceneConfig, SceneFileError, load_scene
+
+__all__ = ["build", "Run", "resolve_device", "FRAME_KEYS"]
+
+#: keys of every frame dict (plus ``skeleton_nodes`` where the skeleton moves)
+FRAME_KEYS = ("frame", "time", "positions", "velocities", "ids", "density", "pressure", "smoothing_length",
+              "mass", "skeletal")
+DEFAULT_FPS = 24.0
+DEFAULT_FRAMES = 48
+
+
+def resolve_device(device=None) -> str:
+    """A Warp device name from ``device``: ``None``/``"auto"`` -> ``cuda:0`` when a GPU is
+    present, else ``cpu``; ``"cuda"`` -> ``cuda:0``; an unavailable device is a ValueError."""
+    import warp as wp
+
+    if device is None or device == "auto":
+        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+    if not isinstance(device, str):
+        device = str(wp.get_device(device))
+    if device == "cuda":
+        device = "cuda:0"
+    available = [d.alias for d in wp.get_devices()]
+    if device not in available:
+        raise ValueError(f"device: {device!r} is not available here (available: {', '.join(available)})")
+    return device
+
+
+def build(config="default", device=None, **tables) -> "Run":
+    """Build a :class:`Run` from a scene.
+
+    Args:
+        config: a built-in scene name, a ``.toml`` / ``.json`` file, a dict of scene tables or a
+            :class:`~skelsph_warp.config.SceneConfig`.
+        device: Warp device (``"cpu"``, ``"cuda:0"``, ``"auto"``); default the scene's
+            ``run.device`` (``auto``).
+        **tables: keys to set in the scene's tables before building, e.g.
+            ``fluid={"viscosity": "laminar"}``, ``scene={"dx": 0.02}``, ``output={"fps": 30}``.
+
+    Raises:
+        FileNotFoundError: no such scene file or built-in.
+        SceneFileError: the scene does not validate, or its builder rejects an argument (the
+            message names the file and the key).
+        ValueError: an unavailable device.
+    """
+    config = load_scene(config)
+    if tables:
+        config = config.replace(**tables)
+    return Run(config, device=device)
+
+
+def _rigid_fit(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """4x4 rigid transform (column vectors) taking points ``p0`` closest to ``p1`` (Kabsch);
+    only the translation of the centroid where ``p0`` is (nearly) collinear, as a rotation
+    about the line would be a guess."""
+    p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
+    c0, c1 = p0.mean(axis=0), p1.mean(axis=0)
+    r = np.eye(3)
+    if len(p0) >= 3:
+        spread = np.linalg.svd(p0 - c0, compute_uv=False)
+        if spread[1] > 1e-6 * max(spread[0], 1e-300):
+            u, _, vt = np.linalg.svd((p0 - c0).T @ (p1 - c1))
+            d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+            r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = c1 - r @ c0
+    return m
+
+
+class _PoseTrack:
+    """Rigid poses of the guide mesh at key times, interpolated in between: the rotation by
+    quaternion slerp, the path of the mesh's centre like the skeleton's nodes (linear, or
+    Catmull-Rom as cubic Hermite). Before the first and after the last key it stands still."""
+
+    def __init__(self, times, poses, centre, interpolation: str):
+        import trimesh.transformations as tf
+
+        self.tf = tf
+        self.times = np.asarray(times, dtype=np.float64)
+        self.quats = [tf.quaternion_from_matrix(m) for m in poses]
+        self.centre = np.asarray(centre, dtype=np.float64)
+        self.points = np.array([m[:3, :3] @ self.centre + m[:3, 3] for m in poses])
+        self.cubic = interpolation == "catmull-rom" and len(self.times) > 2
+        p, t = self.points, self.times
+        self.tangents = np.zeros_like(p)
+        if len(t) >= 2:
+            self.tangents[0] = (p[1] - p[0]) / (t[1] - t[0])
+            self.tangents[-1] = (p[-1] - p[-2]) / (t[-1] - t[-2])
+            if len(t) > 2:
+                self.tangents[1:-1] = (p[2:] - p[:-2]) / (t[2:] - t[:-2])[:, None]
+
+    def at(self, t: float) -> np.ndarray:
+        tf, ts = self.tf, self.times
+        if len(ts) == 1 or t <= ts[0]:
+            i, u = 0, 0.0
+        elif t >= ts[-1]:
+            i, u = len(ts) - 2, 1.0
+        else:
+            i = int(np.searchsorted(ts, t, side="right")) - 1
+            u = (t - ts[i]) / (ts[i + 1] - ts[i])
+        j = min(i + 1, len(ts) - 1)
+        r = tf.quaternion_matrix(tf.quaternion_slerp(self.quats[i], self.quats[j], u))[:3, :3]
+        if self.cubic:
+            dt = ts[j] - ts[i]
+            h = (2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2)
+            c = h[0] * self.points[i] + h[1] * dt * self.tangents[i] + h[2] * self.points[j] + h[3] * dt * self.tangents[j]
+        else:
+            c = (1.0 - u) * self.points[i] + u * self.points[j]
+        m = np.eye(4)
+        m[:3, :3] = r
+        m[:3, 3] = c - r @ self.centre
+        return m
+
+
+class Run:
+    """One simulation of a scene on one device, and its frames.
+
+    Build it with :func:`build`. Attributes:
+        config: the validated :class:`~skelsph_warp.config.SceneConfig`.
+        name: the scene's label.
+        device: the Warp device name it runs on.
+        sim: the :class:`~skelsph_warp.solver.Simulation` (its ``state`` arrays live on the device).
+        scene: the initial :class:`~skelsph_warp.scene.Scene`.
+        params: the :class:`~skelsph_warp.solver.FluidParams` in use.
+        skeleton: the control skeleton (static or key-framed), or None.
+        control: the :class:`~skelsph_warp.control.SkeletalControl` force term, or None.
+        smoothing: the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` hook, or None.
+        emitters: emitters fed before each frame's sub-steps.
+        guide_mesh: the mesh shown with the skeleton (a trimesh), or None.
+        fps, frames: the scene's frame rate and suggested frame count.
+        frame: index of the frame the state is at (0 after building).
+        last_substeps: sub-steps taken by the latest frame; last_frame_seconds its wall time.
+    """
+
+    def __init__(self, config: SceneConfig, device=None):
+        import warp as wp
+
+        from .builders import builder_function
+        from .scene import Scene
+        from .solver import Simulation
+
+        if not isinstance(config, SceneConfig):
+            raise ValueError(f"config: expected a SceneConfig (see skelsph_warp.build), got {type(config).__name__}")
+        self.config = config
+        self.name = config.name
+        where = config._where()
+        self.device = resolve_device(device if device is not None else config.get("run", "device"))
+
+        try:
+            built = builder_function(config.builder)(**config.scene)
+        except ValueError as err:
+            raise SceneFileError(f"{where}: scene.{err}") from None
+        if isinstance(built, Scene):
+            self.scene, base_params, base_control = built, None, None
+            self.skeleton, self.emitters, capacity, self.guide_mesh = None, [], None, None
+            fps, frames = DEFAULT_FPS, DEFAULT_FRAMES
+        elif all(hasattr(built, a) for a in ("scene", "params", "skeleton", "control")):
+            self.scene, base_params, base_control = built.scene, built.params, dict(built.control)
+            self.skeleton = built.skeleton
+            self.emitters = list(getattr(built, "emitters", []))
+            capacity = getattr(built, "capacity", None)
+            self.guide_mesh = getattr(built, "guide_mesh", None)
+            fps = 1.0 / built.frame_dt if getattr(built, "frame_dt", None) else DEFAULT_FPS
+            duration = getattr(built, "duration", None)
+            frames = int(math.ceil(duration * fps - 1e-9)) + 1 if duration else DEFAULT_FRAMES
+        else:
+            raise TypeError(f"builder {config.builder!r} returned {type(built).__name__}, not a Scene or a controlled example")
+        self.builder_result = built
+        self.fps = config.get("output", "fps") or fps
+        self.frames_default = config.get("output", "frames") or frames
+
+        self.params = self._fluid_params(base_params, where)
+        if config.control and self.skeleton is None:
+            raise SceneFileError(f"{where}: control: scene builder {config.builder!r} has no skeleton to follow; "
+                                 "remove the [control] table")
+        self.control = None
+        self.smoothing = None
+        try:
+            with wp.ScopedDevice(self.device):
+                try:
+                    self.sim = Simulation(self.scene, self.params, device=self.device, capacity=capacity)
+                except ValueError as err:  # a fluid parameter that does not suit the scene
+                    field = str(err).split(":", 1)[0]
+                    table = "fluid." if field in self.params.__dataclass_fields__ else ""
+                    raise SceneFileError(f"{where}: {table}{err}") from None
+                for e in self.emitters:
+                    e.layers_emitted = 0
+                    e.particles_emitted = 0
+                    e.emit_into(self.sim)
+                if self.skeleton is not None:
+                    from .control import SkeletalControl
+
+                    options = {**(base_control or {}), **config.control}
+                    try:
+                        self.control = SkeletalControl(self.skeleton, **options)
+                    except ValueError as err:
+                        raise SceneFileError(f"{where}: control.{err}") from None
+                    self.sim.add_force(self.control)
+                self._add_smoothing(where)
+                settle = config.get("run", "settle")
+                if settle > 0.0:
+                    self.sim.settle(settle, damping=config.get("run", "settle_damping"), frame_dt=1.0 / self.fps)
+        except SceneFileError:
+            raise
+        except ValueError as err:
+            raise SceneFileError(f"{where}: {err}") from None
+        self.frame = 0
+        self._pose_track = None
+        self._frame_taken = False
+        self._fps_locked = None
+        self.last_substeps = 0
+        self.last_frame_seconds = 0.0
+        self.total_substeps = 0
+
+    # -- construction --------------------------------------------------------------------
+    def _fluid_params(self, base, where):
+        from .solver import DEFAULT_SMOOTHING_RATIO, FluidParams
+
+        given = dict(self.config.fluid)
+        if base is None:
+            merged = given
+        else:
+            merged = {name: getattr(base, name) for name in FluidParams.__dataclass_fields__}
+            if "kernel" in given and "smoothing_ratio" not in given and merged["smoothing_ratio"] == \
+                    DEFAULT_SMOOTHING_RATIO.get(merged["kernel"]):
+                merged["smoothing_ratio"] = None  # follow the new kernel's default
+            merged.update(given)
+        try:
+            return FluidParams(**merged)
+        except ValueError as err:
+            raise SceneFileError(f"{where}: fluid.{err}") from None
+
+    def _add_smoothing(self, where):
+        from .adaptive import AdaptiveSmoothing
+        from .skeleton import KeyframedSkeleton
+
+        options = dict(self.config.adaptive)
+        mode = options.get("mode", "none")
+        if mode == "none":
+            return
+        if mode == "skeletal":
+            if self.control is None:
+                raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' adapts the skeletal particles' lengths; "
+                                     f"scene builder {self.config.builder!r} has none (use 'all' or 'sparse')")
+            if self.control.mode != "object":
+                raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' needs object guiding; under path guiding a "
+                                     "node may hold no particle yet (use 'all' or 'sparse')")
+            options["skeletal_particles"] = self.control.skeletal_index
+            options["contours"] = self._contours(0.0) if isinstance(self.skeleton, KeyframedSkeleton) else self.skeleton
+        try:
+            self.smoothing = AdaptiveSmoothing(**options)
+        except ValueError as err:
+            raise SceneFileError(f"{where}: adaptive.{err}") from None
+        self.sim.set_smoothing_update(self.smoothing)
+
+    def _contours(self, t: float) -> list:
+        return [self.skeleton.contour_points(k, t) for k in range(self.skeleton.n_nodes)]
+
+    # -- stepping and frames ----------------------------------------------------------------
+    def _use_fps(self, fps) -> float:
+        fps = self.fps if fps is None else _validate.positive("fps", fps)
+        if self._fps_locked is not None and fps != self._fps_locked:
+            raise ValueError(f"fps: this run's frames are at {self._fps_locked:g} fps; got {fps:g} "
+                             "(build a new run for another rate)")
+        return fps
+
+    def advance_frame(self, fps: float | None = None) -> int:
+        """Step the simulation by one frame interval 1/fps [s] (emitters first); returns the
+        number of sub-steps."""
+        fps = self._use_fps(fps)
+        from .skeleton import KeyframedSkeleton
+
+        start = _time.perf_counter()
+        for e in self.emitters:
+            e.emit_into(self.sim)
+        self._fps_locked = fps
+        steps = self.sim.advance(1.0 / fps)
+        self.frame += 1
+        self._frame_taken = False
+        if self.smoothing is not None and self.smoothing.mode == "skeletal" and isinstance(self.skeleton, KeyframedSkeleton):
+            self.smoothing.set_contours(self._contours(self.sim.time))  # contours move with their nodes
+        self.last_substeps = steps
+        self.total_substeps += steps
+        self.last_frame_seconds = _time.perf_counter() - start
+        return steps
+
+    def snapshot(self) -> dict:
+        """The current state as a frame dict of numpy arrays (one device-to-host copy each).
+
+        Keys: ``frame`` (index), ``time`` [s], ``positions`` (N, dim) [m], ``velocities``
+        (N, dim) [m/s], ``ids`` (N,) int32, ``density`` [kg/m^d], ``pressure`` [Pa],
+        ``smoothing_length`` [m], ``mass`` [kg] (N,) float32, ``skeletal`` (N,) int32 flags;
+        ``skeleton_nodes`` (K, 3) [m] where the skeleton is key-framed.
+        """
+        sim, s, n = self.sim, self.sim.state, self.sim.n
+        on_cpu = sim.device.is_cpu
+
+        def host(arr, width=None):
+            if n == 0:
+                return np.zeros((0, width) if width else 0, dtype=np.float32 if arr.dtype != np.int32 else np.int32)
+            a = arr[:n].numpy()
+            return a.copy() if on_cpu else a  # the CPU array is a view of live memory
+
+        frame = {
+            "frame": self.frame,
+            "time": float(sim.time),
+            "positions": host(s.x, 3)[:, : sim.dim],
+            "velocities": host(s.v, 3)[:, : sim.dim],
+            "ids": host(s.ids),
+            "density": host(s.rho),
+            "pressure": host(s.p),
+            "smoothing_length": host(s.h),
+            "mass": host(s.mass),
+            "skeletal": host(s.skeletal),
+        }
+        if self.skeleton is not None and not getattr(self.skeleton, "is_static", True):
+            frame["skeleton_nodes"] = self.skeleton.positions(sim.time)
+        return frame
+
+    def frames(self, n: int | None = None, fps: float | None = None, progress=None):
+        """Yield ``n`` frames (default the scene's ``output.frames``) at ``fps`` (default the
+        scene's): the current state first if no frame has been taken from it, then one frame
+        interval later each. A later call continues the same run (same fps).
+
+        ``progress(info)``, if given, is called after each frame with a dict: ``frame``,
+        ``index`` (0-based, this call), ``total``, ``time`` [s], ``particles``, ``substeps``
+        (of this frame), ``substeps_per_second``, ``elapsed`` [s].
+        """
+        n = self.frames_default if n is None else n
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n: expected a frame count >= 0, got {n!r}")
+        return self._frames(int(n), self._use_fps(fps), progress)
+
+    def _frames(self, n: int, fps: float, progress):
+        start = _time.perf_counter()
+        for index in range(n):
+            if self._frame_taken:
+                self.advance_frame(fps)
+            else:
+                self.last_substeps, self.last_frame_seconds = 0, 0.0
+            frame = self.snapshot()
+            self._frame_taken = True
+            self._fps_locked = fps
+            if progress is not None:
+                progress(self._progress_info(index, n, start))
+            yield frame
+
+    def _progress_info(self, index: int, total: int, start: float) -> dict:
+        sec = self.last_frame_seconds
+        return {
+            "frame": self.frame,
+            "index": index,
+            "total": total,
+            "time": float(self.sim.time),
+            "particles": int(self.sim.n),
+            "substeps": int(self.last_substeps),
+            "substeps_per_second": self.last_substeps / sec if sec > 0 else 0.0,
+            "elapsed": _time.perf_counter() - start,
+        }
+
+    def stats(self) -> dict:
+        """The solver's time-step statistics (see :meth:`Simulation.stats`)."""
+        return self.sim.stats()
+
+    # -- USD ---------------------------------------------------------------------------------
+    def default_output(self) -> Path:
+        """The scene's ``output.path``, or ``out/<name>.usdc``."""
+        return Path(self.config.get("output", "path") or os.path.join("out", f"{self.name}.usdc"))
+
+    def write_usd(self, path=None, frames=None, fps: float | None = None, *, overwrite: bool = False,
+                  progress=None, up_axis: str | None = None, meters_per_unit: float | None = None,
+                  frames_per_chunk: int | None = None) -> dict:
+        """Write frames to a streaming USD cache (:class:`~skelsph_warp.usd.UsdCacheWriter`).
+
+        Args:
+            path: the cache's root ``.usdc`` (default :meth:`default_output`).
+            frames: a frame count to run now (default the scene's ``output.frames``), or an
+                iterable of frame dicts already taken (e.g. ``list(run.frames(5))``).
+            fps: frames per second (default the scene's); the stage's time code of a frame
+                is its ``frame`` index.
+            overwrite: replace an existing cache (else it is an error, before any stepping).
+            progress: called after each frame is on disk (see :meth:`frames`).
+            up_axis, meters_per_unit, frames_per_chunk: default the scene's ``[output]``.
+
+        The skeleton is written where the scene has one: its edges, its nodes as the critical
+        points (every node carries a skeletal particle, the thesis' critical points) and the
+        guide mesh;
+        a key-framed skeleton is animated, and so is the guide mesh's transform (see
+        :meth:`guide_mesh_transform`). Stopping (Ctrl-C, an exception) keeps every finished frame on disk.
+
+        Returns:
+            ``{"path", "frames", "first", "last", "particles", "seconds"}``.
+        """
+        from .usd import UsdCacheWriter
+
+        cfg = self.config
+        own = frames is None or isinstance(frames, (int, np.integer))
+        if own:
+            total = self.frames_default if frames is None else frames
+            fps = self._use_fps(fps)
+            source = self.frames(total, fps)  # checks n before anything is written
+        else:
+            total = len(frames) if hasattr(frames, "__len__") else None
+            fps = _validate.positive("fps", fps) if fps is not None else (self._fps_locked or self.fps)
+            source = iter(frames)
+        path = Path(os.fspath(path)) if path is not None else self.default_output()
+        writer = UsdCacheWriter(
+            path, fps=fps, dim=self.sim.dim, overwrite=overwrite,
+            up_axis=up_axis or cfg.get("output", "up_axis"),
+            meters_per_unit=meters_per_unit or cfg.get("output", "meters_per_unit"),
+            frames_per_chunk=frames_per_chunk or cfg.get("output", "frames_per_chunk"),
+        )
+        start = _time.perf_counter()
+        written, first, last, particles = 0, None, None, 0
+        with writer:
+            self._write_static_skeleton(writer)
+            for index, frame in enumerate(source):
+                missing = [k for k in FRAME_KEYS if k not in frame]
+                if missing:
+                    raise ValueError(f"frames: frame {index} lacks {', '.join(missing)}")
+                code = frame["frame"]
+                self._write_moving_skeleton(writer, frame, code)
+                writer.write_frame(code, frame["positions"], frame["velocities"], frame["ids"], frame["density"],
+                                   frame["pressure"], frame["smoothing_length"], frame["mass"], frame["skeletal"])
+                written += 1
+                first = code if first is None else first
+                last, particles = code, len(frame["ids"])
+                if progress is not None:
+                    info = self._progress_info(index, total if total is not None else index + 1, start)
+                    info.update(frame=code, time=float(frame["time"]), particles=particles)
+                    progress(info)
+        return {"path": str(path), "frames": written, "first": first, "last": last, "particles": particles,
+                "seconds": _time.perf_counter() - start}
+
+    def _display_width(self) -> float:
+        return float(self.scene.dx)
+
+    def _write_static_skeleton(self, writer) -> None:
+        skel = self.skeleton
+        mesh = self.guide_mesh
+        if skel is None and mesh is None:
+            return
+        moving = skel is not None and not getattr(skel, "is_static", True)
+        kwargs = {}
+        if mesh is not None:
+            kwargs.update(mesh_vertices=np.asarray(mesh.vertices), mesh_faces=np.asarray(mesh.faces))
+        if skel is not None and not moving:
+            kwargs.update(nodes=skel.nodes, edges=skel.edges, critical_points=skel.nodes, width=self._display_width())
+        if kwargs:
+            writer.write_skeleton(**kwargs)
+
+    def _write_moving_skeleton(self, writer, frame: dict, code) -> None:
+        skel = self.skeleton
+        if skel is None or getattr(skel, "is_static", True):
+            return
+        nodes = frame.get("skeleton_nodes")
+        if nodes is None:
+            nodes = skel.positions(frame["time"])
+        kwargs = {"nodes": nodes, "edges": skel.edges, "critical_points": nodes, "width": self._display_width()}
+        if self.guide_mesh is not None:
+            kwargs["mesh_transform"] = self.guide_mesh_transform(frame["time"], nodes)
+        writer.write_skeleton(**kwargs, time=code)
+
+    def guide_mesh_transform(self, t: float, nodes=None) -> np.ndarray:
+        """4x4 pose (column vectors, [m]) of the guide mesh at time ``t`` [s] for a key-framed
+        skeleton: the key-frame poses interpolated where the scene gives the object at each
+        key (``targets``), else the rigid motion that best fits the skeleton's nodes."""
+        if self._pose_track is None:
+            self._pose_track = self._make_pose_track() or False
+        if self._pose_track:
+            return self._pose_track.at(float(t))
+        nodes = self.skeleton.positions(t) if nodes is None else nodes
+        return _rigid_fit(self.skeleton.positions(self.skeleton.times[0]), nodes)
+
+    def _make_pose_track(self):
+        rest = np.asarray(self.guide_mesh.vertices, dtype=np.float64)
+        targets = getattr(self.builder_result, "targets", None) or []
+        if not targets or any(len(m.vertices) != len(rest) for _, m in targets):
+            return None
+        poses = [_rigid_fit(rest, np.asarray(m.vertices, dtype=np.float64)) for _, m in targets]
+        interpolation = getattr(self.skeleton, "interpolation", "linear")
+        return _PoseTrack([t for t, _ in targets], poses, rest.mean(axis=0), interpolation)
+
+    def __repr__(self):
+        return (f"Run({self.name!r}, builder={self.config.builder!r}, device={self.device!r}, dim={self.sim.dim}, "
+                f"particles={self.sim.n}, frame={self.frame})")

@@ -1,0 +1,155 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The Python API: build from a scene, iterate frames as numpy, write USD, round trip."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import skelsph_warp
+from skelsph_warp.api import FRAME_KEYS, Run, build
+from skelsph_warp.config import SceneFileError
+from skelsph_warp.usd import cache_info, read_frames
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+TINY_DAM = {"dx": 0.0146}  # a/10: 200 particles
+
+
+def test_import_is_light():
+    code = ("import sys, skelsph_warp; assert callable(skelsph_warp.__getattr__); "
+            "heavy = [m for m in ('warp', 'pxr', 'trimesh', 'matplotlib') if m in sys.modules]; "
+            "assert not heavy, heavy; print(skelsph_warp.__version__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert skelsph_warp.build is build and "build" in dir(skelsph_warp)
+
+
+def test_frames_round_trip_through_usd(device, tmp_path):
+    run = build("dam_break_2d", device=device, scene=TINY_DAM)
+    assert isinstance(run, Run) and run.sim.n == 200 and run.device == device
+    frames = list(run.frames(3, fps=24))
+    assert [f["frame"] for f in frames] == [0, 1, 2]
+    assert [f["time"] for f in frames] == pytest.approx([0.0, 1 / 24, 2 / 24])
+    for f in frames:
+        assert set(FRAME_KEYS) <= set(f)
+        assert f["positions"].shape == (200, 2) and f["positions"].dtype == np.float32
+        assert f["ids"].dtype == np.int32 and f["skeletal"].dtype == np.int32
+    assert not np.array_equal(frames[0]["positions"], frames[2]["positions"])  # copies, not live views
+    assert np.array_equal(frames[0]["ids"], np.arange(200))
+
+    result = run.write_usd(tmp_path / "dam.usdc", frames, fps=24)
+    assert result["frames"] == 3 and (result["first"], result["last"]) == (0, 2)
+    back = read_frames(tmp_path / "dam.usdc")
+    assert sorted(back) == [0.0, 1.0, 2.0]
+    for f in frames:
+        b = back[float(f["frame"])]
+        np.testing.assert_array_equal(b["points"][:, :2], f["positions"])
+        np.testing.assert_array_equal(b["points"][:, 2], 0.0)
+        np.testing.assert_array_equal(b["velocities"][:, :2], f["velocities"])
+        np.testing.assert_array_equal(b["ids"], f["ids"])
+        for key in ("density", "pressure", "smoothing_length", "skeletal"):
+            np.testing.assert_array_equal(b[key], f[key])
+        np.testing.assert_allclose(b["widths"], np.sqrt(f["mass"] / f["density"]), rtol=1e-6)
+    info = cache_info(tmp_path / "dam.usdc")
+    assert info["fps"] == 24.0 and info["dim"] == 2 and (info["start"], info["end"]) == (0.0, 2.0)
+
+
+def test_write_usd_runs_on_and_refuses_existing_output(tmp_path):
+    run = build("dam_break_2d", device="cpu", scene=TINY_DAM, output={"fps": 30})
+    first = next(run.frames(1))
+    assert first["frame"] == 0 and run.fps == 30
+    seen = []
+    out = run.write_usd(tmp_path / "a.usdc", 2, progress=seen.append)
+    assert out["frames"] == 2 and (out["first"], out["last"]) == (1, 2)  # the run goes on
+    assert [s["frame"] for s in seen] == [1, 2] and all(s["substeps"] > 0 for s in seen)
+    assert {"index", "total", "time", "particles", "substeps_per_second", "elapsed"} <= set(seen[0])
+    assert sorted(read_frames(tmp_path / "a.usdc")) == [1.0, 2.0]
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        run.write_usd(tmp_path / "a.usdc", 5)
+    assert run.frame == 2  # refused before stepping
+    with pytest.raises(ValueError, match="fps: this run's frames are at 30 fps"):
+        next(run.frames(1, fps=24))
+    run.write_usd(tmp_path / "a.usdc", 1, overwrite=True)
+    assert sorted(read_frames(tmp_path / "a.usdc")) == [3.0]
+
+
+def test_interrupt_keeps_finished_frames(tmp_path):
+    run = build("dam_break_2d", device="cpu", scene=TINY_DAM)
+
+    def stop_after_second(info):
+        if info["index"] == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run.write_usd(tmp_path / "k.usdc", 10, fps=24, progress=stop_after_second)
+    assert sorted(read_frames(tmp_path / "k.usdc")) == [0.0, 1.0]
+
+
+def test_path_following_scene_writes_its_skeleton(tmp_path):
+    run = build("default", device="cpu", scene={"dx": 0.06, "nodes": 8})
+    assert run.skeleton is not None and run.control is not None and run.emitters
+    run.write_usd(tmp_path / "p.usdc", 3)
+    back = read_frames(tmp_path / "p.usdc")
+    last = back[2.0]
+    assert last["skeleton_segments"].shape == (7, 2, 3) and len(last["critical_points"]) == 8
+    np.testing.assert_allclose(last["critical_points"], run.skeleton.nodes, atol=1e-6)
+    assert len(last["mesh_points"]) > 0  # the path's tube
+    assert last["skeletal"].sum() >= 1  # nodes near the nozzle hold skeletal particles
+    assert len(last["ids"]) >= len(back[0.0]["ids"])  # the emitter adds particles
+
+
+def test_keyframed_scene_animates_skeleton_and_mesh(tmp_path):
+    run = build("keyframed_torus", device="cpu")
+    assert not run.skeleton.is_static
+    frames = list(run.frames(2))
+    assert "skeleton_nodes" in frames[1]
+    t_last = float(run.skeleton.times[-1])
+    later = {**frames[1], "frame": 90, "time": t_last, "skeleton_nodes": run.skeleton.positions(t_last)}
+    run.write_usd(tmp_path / "k.usdc", [frames[0], later])
+    back = read_frames(tmp_path / "k.usdc")
+    np.testing.assert_allclose(back[0.0]["mesh_transform"], np.eye(4), atol=1e-5)
+    moved = back[90.0]
+    np.testing.assert_allclose(moved["critical_points"], run.skeleton.positions(t_last), atol=1e-5)
+    # the guide mesh follows the key-frame poses: at each key it lies on that key's object
+    rest = np.asarray(run.guide_mesh.vertices)
+    for t, target in run.builder_result.targets:
+        m = run.guide_mesh_transform(t)
+        np.testing.assert_allclose(rest @ m[:3, :3].T + m[:3, 3], target.vertices, atol=1e-6)
+    np.testing.assert_allclose(moved["mesh_transform"], run.guide_mesh_transform(t_last), atol=1e-6)
+    between = run.guide_mesh_transform(0.5 * t_last)
+    np.testing.assert_allclose(between[:3, :3] @ between[:3, :3].T, np.eye(3), atol=1e-9)  # stays rigid
+
+
+def test_adaptive_scene_adapts_lengths():
+    run = build("akde_dam_break", device="cpu", scene=TINY_DAM)
+    assert run.smoothing is not None and run.smoothing.mode == "all"
+    frames = list(run.frames(2))
+    h = frames[1]["smoothing_length"]
+    assert h.min() < h.max()  # lengths differ from particle to particle
+    assert h.min() >= 0.75 * run.sim.h0 * (1 - 1e-6) and h.max() <= 2.0 * run.sim.h0 * (1 + 1e-6)
+
+
+def test_build_errors_name_the_key():
+    with pytest.raises(SceneFileError, match=r"dam_break_2d\.toml.*: scene\.dx: must be finite and > 0"):
+        build("dam_break_2d", scene={"dx": -1.0})
+    with pytest.raises(SceneFileError, match=r"control: scene builder 'dam_break' has no skeleton"):
+        build("dam_break_2d", control={"stiffness": 10.0})
+    with pytest.raises(SceneFileError, match=r"adaptive\.mode: 'skeletal' needs object guiding"):
+        build("default", adaptive={"mode": "skeletal"})
+    with pytest.raises(ValueError, match=r"device: 'cuda:99' is not available"):
+        build("dam_break_2d", device="cuda:99")
+    with pytest.raises(SceneFileError, match=r"fluid\.gravity: a 2D scene needs gz = 0"):
+        build("dam_break_2d", scene=TINY_DAM, fluid={"gravity": [0.0, -9.81, 1.0]})
+
+
+def test_readme_api_example_runs(tmp_path, monkeypatch):
+    text = README.read_text()
+    section = text.split("## Python API", 1)[1]
+    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert blocks, "README's Python API section has no python code block"
+    monkeypatch.chdir(tmp_path)
+    exec(compile(blocks[0], "README.md", "exec"), {"__name__": "readme"})
+    assert list(tmp_path.glob("out/*.usdc"))
