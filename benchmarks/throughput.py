@@ -75,14 +75,14 @@ def mean_neighbors(x: wp.array, h: wp.array, h0: float, device) -> float:
     return float(counts.numpy().mean()) if x.shape[0] else 0.0
 
 
-def bench_solver(n_target: float, device, repeats: int) -> dict:
+def bench_solver(n_target: float, device, repeats: int, search: str = "cells") -> dict:
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)
     if wp.get_device(device).is_cuda:
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
-    sim = Simulation(scene, FluidParams(), device=device)
+    sim = Simulation(scene, FluidParams(neighbor_search=search), device=device)
     batch = 10
     step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
     for _ in range(2):
@@ -90,7 +90,7 @@ def bench_solver(n_target: float, device, repeats: int) -> dict:
     seconds = time_calls(step, device, max(1, repeats // batch)) / batch
     nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
     row = {
-        "name": "skelsph",
+        "name": f"skelsph_{search}",
         "n": sim.n,
         "wall_particles": int(sim.wall_x.shape[0]),
         "ms_per_step": seconds * 1e3,
@@ -221,21 +221,23 @@ def main(argv=None):
     repeats = args.repeats or (3 if args.quick else (50 if device.is_cuda else 5))
     rows = []
     for n in sizes:
-        solver_row, ref_row = bench_solver(n, device, repeats)
+        solver_row, ref_row = bench_solver(n, device, repeats, "cells")
         rows += [solver_row, ref_row]
+        if not args.quick:
+            rows.append(bench_solver(n, device, repeats, "hashgrid")[0])
         if not args.no_reference:
             rows.append(bench_warp_example(n, device, repeats))
         print(f"N={solver_row['n']:,}: {solver_row['ms_per_step']:.3f} ms/step, "
               f"{solver_row['mean_neighbors']:.1f} neighbours", flush=True)
-    if len([r for r in rows if r["name"] == "skelsph"]) >= 2:
-        rs = [r for r in rows if r["name"] == "skelsph"]
+    if len([r for r in rows if r["name"] == "skelsph_cells"]) >= 2:
+        rs = [r for r in rows if r["name"] == "skelsph_cells"]
         slope = np.polyfit(np.log([r["n"] for r in rs]), np.log([r["ms_per_step"] for r in rs]), 1)[0]
     else:
         slope = float("nan")
     meta = {"device": device_name(device), "commit": git_commit(), "date": datetime.date.today().isoformat(),
             "warp": wp.__version__, "scaling_exponent": slope}
     md = f"Device: {meta['device']}, commit {meta['commit']}, {meta['date']}, Warp {meta['warp']}\n\n" + table(rows)
-    md += f"\n\nFitted exponent of ms/step vs N (skelsph rows): {slope:.3f}\n"
+    md += f"\n\nFitted exponent of ms/step vs N (skelsph_cells rows): {slope:.3f}\n"
     for r in rows:
         if r.get("kernels_ms"):
             md += f"\nKernel breakdown at N={r['n']:,} (ms per step): " + ", ".join(

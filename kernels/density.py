@@ -14,6 +14,7 @@ import functools
 
 import warp as wp
 
+from .cells import cell_key, cell_of
 from .forces import linear_pressure, tait_pressure
 from .smoothing import smoothing_kernel
 
@@ -143,3 +144,76 @@ def kernel_gradient_sum_kernel(kernel_name: str, dim: int):
         out[i] = s
 
     return kernel_gradient_sum
+
+
+@functools.lru_cache(maxsize=None)
+def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool):
+    """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
+
+    Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
+    and, through ``order``, to the caller's arrays.
+    """
+    sk = smoothing_kernel(kernel_name, dim)
+    w, w_ij = sk.w, sk.w_ij
+    pressure_of = tait_pressure if eos == "tait" else linear_pressure
+    z_lo, z_hi = (-1, 2) if dim == 3 else (0, 1)
+
+    @wp.kernel(module="unique")
+    def density_pressure_cells(
+        xh: wp.array(dtype=wp.vec4),
+        m_sorted: wp.array(dtype=float),
+        order: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_end: wp.array(dtype=wp.int32),
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        wall_start: wp.array(dtype=wp.int32),
+        wall_end: wp.array(dtype=wp.int32),
+        inv_cell: float,
+        dims: wp.vec3i,
+        rho0: float,
+        stiffness: float,
+        gamma: float,
+        gravity: wp.vec3,
+        rho_sorted: wp.array(dtype=float),
+        p_sorted: wp.array(dtype=float),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
+    ):
+        k = wp.tid()
+        q = xh[k]
+        x_i = wp.vec3(q[0], q[1], q[2])
+        h_i = q[3]
+        c = cell_of(x_i, inv_cell)
+        rho_i = float(0.0)
+        for dz in range(z_lo, z_hi):
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+                    for j in range(cell_start[key], cell_end[key]):
+                        s = xh[j]
+                        rho_i += m_sorted[j] * w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3])  # eq. (2.4)
+                    if wp.static(walls):
+                        for b in range(wall_start[key], wall_end[key]):
+                            rho_i += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
+        p_i = pressure_of(rho_i, rho0, stiffness, gamma)
+        if wp.static(clamp_negative):
+            p_i = wp.max(p_i, 0.0)
+        rho_sorted[k] = rho_i
+        p_sorted[k] = p_i
+        i = order[k]
+        rho[i] = rho_i
+        p[i] = p_i
+        if wp.static(walls):
+            for dz in range(z_lo, z_hi):
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+                        for b in range(wall_start[key], wall_end[key]):
+                            r_vec = wall_x[b] - x_i
+                            w_bf = w(wp.length(r_vec), h_i)
+                            if w_bf > 0.0:
+                                wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
+
+    return density_pressure_cells

@@ -18,6 +18,7 @@ import functools
 
 import warp as wp
 
+from .cells import cell_key, cell_of
 from .smoothing import mean_smoothing_length, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -92,17 +93,58 @@ def artificial_viscosity_acceleration(
 
 
 @functools.lru_cache(maxsize=None)
+def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool):
+    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i."""
+    sk = smoothing_kernel(kernel_name, dim)
+    grad_w_ij, grad_w = sk.grad_w_ij, sk.grad_w
+    laminar = viscosity == "laminar"
+    artificial = viscosity == "artificial"
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+
+    @wp.func
+    def fluid_pair_acceleration(
+        r_vec: wp.vec3, v_ij: wp.vec3, h_i: float, h_j: float, rho_i: float, rho_j: float, pr_i: float,
+        p_j: float, m_j: float, support: float, nu: float, alpha: float, c0: float,
+    ) -> wp.vec3:
+        acc = wp.vec3(0.0)
+        if pair_within_support(wp.length(r_vec), h_i, h_j, support):
+            gw = grad_w_ij(r_vec, h_i, h_j)
+            acc = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
+            # rho_ij, h_ij: pair means keep both viscosity terms antisymmetric (momentum exact)
+            rho_ij = 0.5 * (rho_i + rho_j)
+            h_ij = mean_smoothing_length(h_i, h_j)
+            if wp.static(laminar):
+                acc += laminar_viscosity_acceleration(m_j, rho_ij, nu, v_ij, r_vec, gw, h_ij)
+            if wp.static(artificial):
+                acc += artificial_viscosity_acceleration(m_j, rho_ij, alpha, c0, v_ij, r_vec, gw, h_ij)
+        return acc
+
+    @wp.func
+    def wall_pair_acceleration(
+        r_vec: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, psi: float, wall_sum: wp.vec2,
+        support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float, c0: float,
+    ) -> wp.vec3:
+        acc = wp.vec3(0.0)
+        if wp.length(r_vec) < support * h_i:
+            gw = grad_w(r_vec, h_i)
+            acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, rho0, stiffness, gamma), gw)
+            if wp.static(laminar):
+                acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
+            if wp.static(artificial):
+                acc += artificial_viscosity_acceleration(psi, rho_i, alpha, c0, v_i, r_vec, gw, h_i)
+        return acc
+
+    return fluid_pair_acceleration, wall_pair_acceleration
+
+
+@functools.lru_cache(maxsize=None)
 def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                               clamp_negative: bool = True):
     """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
 
     Also writes max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
     """
-    sk = smoothing_kernel(kernel_name, dim)
-    grad_w_ij, grad_w = sk.grad_w_ij, sk.grad_w
-    laminar = viscosity == "laminar"
-    artificial = viscosity == "artificial"
-    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
 
     @wp.kernel(module="unique")
     def fluid_acceleration(
@@ -129,8 +171,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
-        tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = wp.hash_grid_point_id(grid, wp.tid())
         x_i = x[i]
         v_i = v[i]
         h_i = h[i]
@@ -138,32 +179,77 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         pr_i = p[i] / (rho_i * rho_i)
         acc = gravity
         for j in wp.hash_grid_query(grid, x_i, query_radius):
-            r_vec = x_i - x[j]
-            h_j = h[j]
-            if j != i and pair_within_support(wp.length(r_vec), h_i, h_j, support):
-                rho_j = rho[j]
-                gw = grad_w_ij(r_vec, h_i, h_j)
-                acc += pressure_acceleration(mass[j], pr_i, p[j] / (rho_j * rho_j), gw)
-                # rho_ij, h_ij: pair means keep both viscosity terms antisymmetric (momentum exact)
-                rho_ij = 0.5 * (rho_i + rho_j)
-                h_ij = mean_smoothing_length(h_i, h_j)
-                if wp.static(laminar):
-                    acc += laminar_viscosity_acceleration(mass[j], rho_ij, nu, v_i - v[j], r_vec, gw, h_ij)
-                if wp.static(artificial):
-                    acc += artificial_viscosity_acceleration(mass[j], rho_ij, alpha, c0, v_i - v[j], r_vec, gw, h_ij)
+            if j != i:
+                acc += fluid_pair(x_i - x[j], v_i - v[j], h_i, h[j], rho_i, rho[j], pr_i, p[j], mass[j], support,
+                                  nu, alpha, c0)
         if wp.static(walls):
             for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                r_vec = x_i - wall_x[b]
-                if wp.length(r_vec) < support * h_i:
-                    gw = grad_w(r_vec, h_i)
-                    psi = wall_psi[b]
-                    pr_b = wall_pressure_term(wall_sum[b], rho0, stiffness, gamma)
-                    acc += pressure_acceleration(psi, pr_i, pr_b, gw)
-                    if wp.static(laminar):
-                        acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
-                    if wp.static(artificial):
-                        acc += artificial_viscosity_acceleration(psi, rho_i, alpha, c0, v_i, r_vec, gw, h_i)
+                acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+                                 stiffness, gamma, nu, alpha, c0)
         a[i] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return fluid_acceleration
+
+
+@functools.lru_cache(maxsize=None)
+def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
+                                    clamp_negative: bool = True):
+    """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``)."""
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
+    z_lo, z_hi = (-1, 2) if dim == 3 else (0, 1)
+
+    @wp.kernel(module="unique")
+    def fluid_acceleration_cells(
+        xh: wp.array(dtype=wp.vec4),
+        v_sorted: wp.array(dtype=wp.vec3),
+        rho_sorted: wp.array(dtype=float),
+        p_sorted: wp.array(dtype=float),
+        m_sorted: wp.array(dtype=float),
+        order: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_end: wp.array(dtype=wp.int32),
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
+        wall_start: wp.array(dtype=wp.int32),
+        wall_end: wp.array(dtype=wp.int32),
+        inv_cell: float,
+        dims: wp.vec3i,
+        support: float,
+        rho0: float,
+        stiffness: float,
+        gamma: float,
+        gravity: wp.vec3,
+        nu: float,
+        alpha: float,
+        c0: float,
+        a: wp.array(dtype=wp.vec3),
+        a_max_sq: wp.array(dtype=float),
+    ):
+        k = wp.tid()
+        q = xh[k]
+        x_i = wp.vec3(q[0], q[1], q[2])
+        h_i = q[3]
+        v_i = v_sorted[k]
+        rho_i = rho_sorted[k]
+        pr_i = p_sorted[k] / (rho_i * rho_i)
+        c = cell_of(x_i, inv_cell)
+        acc = gravity
+        for dz in range(z_lo, z_hi):
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+                    for j in range(cell_start[key], cell_end[key]):
+                        if j != k:
+                            s = xh[j]
+                            acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
+                                              rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], support, nu, alpha, c0)
+                    if wp.static(walls):
+                        for b in range(wall_start[key], wall_end[key]):
+                            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b],
+                                             support, rho0, stiffness, gamma, nu, alpha, c0)
+        a[order[k]] = acc
+        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+
+    return fluid_acceleration_cells

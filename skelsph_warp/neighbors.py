@@ -7,6 +7,7 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .kernels import cells as ck
 from .kernels import neighbors as nk
 from .kernels.smoothing import SUPPORT
 
@@ -85,3 +86,65 @@ class NeighborGrid:
             device=self.device,
         )
         return pair_i.numpy(), pair_j.numpy()
+
+
+class CellList:
+    """Particles binned and sorted by cell each build (``skelsph_warp.kernels.cells``).
+
+    Same pair rule and cell size (``support * h_max``) as :class:`NeighborGrid`; the pair
+    kernels read cell ranges of cell-sorted copies of the particle data. ``order[k]`` is the
+    particle index of sorted slot k.
+
+    Args:
+        h_max: Upper bound of the smoothing lengths [m].
+        dim: 2 or 3.
+        capacity: Particles the buffers hold (grown on demand).
+        support: kappa.
+        device: Warp device.
+    """
+
+    def __init__(self, h_max: float, dim: int = 3, capacity: int = 0, support: float = SUPPORT, device=None):
+        self.dim = _validate.dimension(dim)
+        self.support = _validate.positive("support", support)
+        self.device = wp.get_device(device)
+        self.h_max = _validate.positive("h_max", h_max)
+        self.dims = wp.vec3i(128, 128, 128) if self.dim == 3 else wp.vec3i(1024, 1024, 1)
+        cells = int(self.dims[0]) * int(self.dims[1]) * int(self.dims[2])
+        self.cell_start = wp.zeros(cells, dtype=wp.int32, device=self.device)
+        self.cell_end = wp.zeros(cells, dtype=wp.int32, device=self.device)
+        self.capacity = 0
+        self.count = 0
+        self._reserve(max(int(capacity), 1))
+
+    def _reserve(self, capacity: int):
+        if capacity <= self.capacity:
+            return
+        if self.count:  # the old keys are needed to clear the table: clear it now
+            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end), device=self.device)
+            self.count = 0
+        self.capacity = capacity
+        z = lambda dtype, size: wp.zeros(size, dtype=dtype, device=self.device)  # noqa: E731
+        self.keys = z(wp.int32, 2 * capacity)  # radix sort needs twice the length
+        self.order = z(wp.int32, 2 * capacity)
+
+    @property
+    def inv_cell(self) -> float:
+        return 1.0 / (self.support * self.h_max)
+
+    def set_h_max(self, h_max: float):
+        if self.count:
+            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end), device=self.device)
+            self.count = 0
+        self.h_max = _validate.positive("h_max", h_max)
+
+    def build(self, x: wp.array, n: int):
+        """Bin, sort and range the first ``n`` positions of ``x``."""
+        self._reserve(n)
+        if self.count:
+            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end), device=self.device)
+        self.count = n
+        if n == 0:
+            return
+        wp.launch(ck.assign_cells, n, (x, self.inv_cell, self.dims, self.keys, self.order), device=self.device)
+        wp.utils.radix_sort_pairs(self.keys, self.order, n)
+        wp.launch(ck.find_cell_ranges, n, (self.keys, n, self.cell_start, self.cell_end), device=self.device)

@@ -35,10 +35,12 @@ from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
 from .kernels.smoothing import KERNEL_NAMES, SUPPORT
-from .neighbors import NeighborGrid
+from .kernels import cells as ck
+from .neighbors import CellList, NeighborGrid
 from .scene import Scene, wall_particles
 
 EOS_NAMES = ("tait", "linear")
+NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
 
@@ -69,6 +71,9 @@ class FluidParams:
             initial fluid to the density its weight gives under the EOS, so a resting body
             starts in equilibrium; ``"zero"`` starts at rest density (the column then falls
             by ~g H/c0^2 of its height and rings acoustically).
+        neighbor_search: ``"cells"`` (default): the pair passes read cell-sorted copies of the
+            particle data (``kernels/cells.py``); ``"hashgrid"``: they gather through
+            ``wp.HashGrid`` queries (the reference). Same pairs, same results up to summation order.
     """
 
     kernel: str = "cubic"
@@ -88,6 +93,7 @@ class FluidParams:
     viscous_factor: float = 0.125
     max_dt: float | None = None
     initial_pressure: str = "hydrostatic"
+    neighbor_search: str = "cells"
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -114,6 +120,7 @@ class FluidParams:
         if self.max_dt is not None:
             self.max_dt = _validate.positive("max_dt", self.max_dt)
         _validate.choice("initial_pressure", self.initial_pressure, ("hydrostatic", "zero"))
+        _validate.choice("neighbor_search", self.neighbor_search, NEIGHBOR_SEARCHES)
 
 
 @dataclass
@@ -201,6 +208,8 @@ class Simulation:
             self.state = State.allocate(max(capacity, 1), self.device)
             self._upload(0, x0, scene.velocities, np.arange(n))
             self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
+            self.cells = CellList(self.h_max, dim=self.dim, capacity=max(capacity, 1), device=self.device)
+            self._allocate_sorted(max(capacity, 1))
             self._build_walls()
             self._limits = wp.zeros(2, dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
@@ -231,6 +240,12 @@ class Simulation:
             (s.ids, np.asarray(ids, dtype=np.int32), wp.int32),
         ):
             wp.copy(dst, wp.array(src, dtype=dtype, device=self.device), dest_offset=start, count=count)
+
+    def _allocate_sorted(self, capacity: int):
+        """Cell-ordered copies the pair passes read (``neighbor_search="cells"``)."""
+        z = lambda dtype: wp.zeros(capacity, dtype=dtype, device=self.device)  # noqa: E731
+        self._xh, self._m_sorted, self._v_sorted = z(wp.vec4), z(float), z(wp.vec3)
+        self._rho_sorted, self._p_sorted = z(float), z(float)
 
     def _density_at_pressure(self, pressure: np.ndarray) -> np.ndarray:
         """Inverse of the equation of state: rho(p) [kg/m^d]."""
@@ -289,6 +304,7 @@ class Simulation:
         self.box_lo, self.box_hi = wp.vec3(*lo), wp.vec3(*hi)
         xb3 = np.zeros((len(xb), 3), dtype=np.float32)
         xb3[:, : self.dim] = xb
+        self._wall_points = xb3
         self.wall_x = wp.array(xb3, dtype=wp.vec3)
         # wall particles sit on the fluid's lattice, several layers deep, so each stands for one
         # lattice cell: psi_b = rho0 dx^d (Akinci's psi = rho0 / sum_k W_bk is meant for a single
@@ -299,6 +315,21 @@ class Simulation:
         if len(xb):
             self.wall_grid.build(self.wall_x)
         self.has_walls = len(xb) > 0
+        self.wall_cells = CellList(self.h_max, dim=self.dim, capacity=len(xb), device=self.device)
+        self._bin_walls()
+
+    def _bin_walls(self):
+        """Store the (static) wall particles in cell order and range their cells."""
+        nb = self.wall_x.shape[0]
+        self.wall_cells.set_h_max(self.h_max)
+        if nb == 0:
+            return
+        self.wall_cells.build(self.wall_x, nb)
+        order = self.wall_cells.order.numpy()[:nb]
+        if np.any(order != np.arange(nb)):
+            self.wall_x.assign(self.wall_x.numpy()[order])  # wall particles carry no identity
+            self.wall_cells.build(self.wall_x, nb)
+            self.wall_grid.build(self.wall_x)
 
     def _specialise(self):
         p = self.params
@@ -307,6 +338,12 @@ class Simulation:
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
             self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
+        self._use_cells = p.neighbor_search == "cells"
+        if self._use_cells:
+            self._density_pressure_cells = dk.density_pressure_cells_kernel(
+                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
+            self._accel_cells = fk.fluid_acceleration_cells_kernel(
+                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
@@ -332,6 +369,7 @@ class Simulation:
         if updater is None:
             self._smoothing_update = None
             self.h_min = self.h_max = self.h0
+            self._smoothing_update = None
         else:
             if not (hasattr(updater, "h_bounds") and hasattr(updater, "update")):
                 raise ValueError("updater: needs h_bounds(sim) and update(sim) methods")
@@ -342,6 +380,8 @@ class Simulation:
                 raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
             self._smoothing_update = updater
         self.grid.set_h_max(self.h_max)
+        self.cells.set_h_max(self.h_max)
+        self._bin_walls()
         self._graphs.clear()
 
     def add_particles(self, positions, velocities=None) -> np.ndarray:
@@ -356,6 +396,7 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             if self.n + k > self.state.x.shape[0]:
                 self.state = self.state.grown(max(2 * self.state.x.shape[0], self.n + k), self.n, self.device)
+                self._allocate_sorted(self.state.x.shape[0])
                 for term in self._forces:
                     if hasattr(term, "on_resize"):
                         term.on_resize(self)
@@ -388,26 +429,17 @@ class Simulation:
         s, p, n = self.state, self.params, self.n
         with wp.ScopedDevice(self.device):
             if n:
-                self.grid.build(s.x[:n])
+                hooks = self._smoothing_update is not None or self._forces
+                if not self._use_cells or hooks:
+                    self.grid.build(s.x[:n])  # hooks gather through sim.grid
                 if self._smoothing_update is not None:
                     self._smoothing_update.update(self)
                 if self.has_walls:
                     self.wall_sum.zero_()
-                wp.launch(
-                    self._density_pressure_kernel,
-                    n,
-                    (self.grid.id, s.x, s.h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x,
-                     self.wall_psi, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, s.rho, s.p,
-                     self.wall_sum),
-                )
-                wp.launch(
-                    self._accel_kernel,
-                    n,
-                    (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
-                     self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_sum, p.rest_density, self.eos_stiffness,
-                     p.gamma, self.gravity, self._nu, self._alpha, self.c0,
-                     s.a, self._limits),
-                )
+                if self._use_cells:
+                    self._pair_passes_cells()
+                else:
+                    self._pair_passes_hashgrid()
                 for term in self._forces:
                     term.apply(self)
             wp.launch(
@@ -419,6 +451,43 @@ class Simulation:
             if n:
                 wp.launch(ik.symplectic_euler, n,
                           (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
+
+    def _pair_passes_hashgrid(self):
+        s, p, n = self.state, self.params, self.n
+        wp.launch(
+            self._density_pressure_kernel,
+            n,
+            (self.grid.id, s.x, s.h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x,
+             self.wall_psi, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, s.rho, s.p, self.wall_sum),
+        )
+        wp.launch(
+            self._accel_kernel,
+            n,
+            (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
+             self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_sum, p.rest_density, self.eos_stiffness,
+             p.gamma, self.gravity, self._nu, self._alpha, self.c0, s.a, self._limits),
+        )
+
+    def _pair_passes_cells(self):
+        s, p, n, c, wc = self.state, self.params, self.n, self.cells, self.wall_cells
+        c.build(s.x, n)
+        wp.launch(ck.gather_positions, n, (c.order, s.x, s.h, s.mass, self._xh, self._m_sorted))
+        wp.launch(ck.gather_velocities, n, (c.order, s.v, self._v_sorted))
+        wp.launch(
+            self._density_pressure_cells,
+            n,
+            (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, self.wall_x, self.wall_psi,
+             wc.cell_start, wc.cell_end, c.inv_cell, c.dims, p.rest_density, self.eos_stiffness, p.gamma,
+             self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
+        )
+        wp.launch(
+            self._accel_cells,
+            n,
+            (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
+             c.cell_end, self.wall_x, self.wall_psi, self.wall_sum, wc.cell_start, wc.cell_end, c.inv_cell, c.dims,
+             self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu, self._alpha,
+             self.c0, s.a, self._limits),
+        )
 
     def step(self) -> float:
         """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""

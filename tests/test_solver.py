@@ -219,3 +219,18 @@ def test_bad_scene_and_frame():
             sim.advance(bad)
     with pytest.raises(ValueError, match="gravity"):
         Simulation(dam_break(a=0.1, dx=0.02, dim=2), FluidParams(gravity=(0.0, -9.81, 1.0)), device="cpu")
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_cell_list_matches_hashgrid(device, dim):
+    a = 0.1
+    out = {}
+    for search in ("cells", "hashgrid"):
+        sim = Simulation(dam_break(a=a, dx=a / 8, dim=dim, jitter=0.3), FluidParams(neighbor_search=search),
+                         device=device)
+        for _ in range(20):
+            sim.step()
+        out[search] = (sim.density(), sim.pressure(), sim.state.a.numpy()[: sim.n], sim.positions())
+    for got, ref in zip(out["cells"], out["hashgrid"]):
+        scale = np.abs(ref).max()
+        np.testing.assert_allclose(got, ref, atol=1e-4 * scale)

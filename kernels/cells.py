@@ -1,0 +1,98 @@
+# SPDX-License-Identifier: Apache-2.0
+"""A cell list over particle data sorted by cell: the solver's fast neighbour traversal.
+
+Each step the particles are binned into cells of size ``kappa * h_max`` (hashed into a fixed
+table of ``dims`` cells, as ``wp.HashGrid`` does), sorted by cell with a radix sort, and
+their per-particle data is gathered into cell order. A pair loop then visits the 3^d cells
+around a particle and reads each cell's particles as one contiguous range of the sorted
+arrays: no index indirection inside the loop, and neighbouring threads read neighbouring
+memory. ``order[k]`` maps sorted slot k back to the particle index (the index map), so
+results are scattered back to the caller's unsorted arrays and external indices stay valid.
+
+Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
+
+    c = cell_of(x_i, inv_cell)
+    for dz in range(z_lo, z_hi):          # z_lo, z_hi = -1, 2 in 3D; 0, 1 in 2D
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+                for k in range(cell_start[key], cell_end[key]):
+                    ...
+"""
+
+import warp as wp
+
+
+@wp.func
+def cell_of(x: wp.vec3, inv_cell: float) -> wp.vec3i:
+    return wp.vec3i(int(wp.floor(x[0] * inv_cell)), int(wp.floor(x[1] * inv_cell)), int(wp.floor(x[2] * inv_cell)))
+
+
+@wp.func
+def wrap(a: int, n: int) -> int:
+    r = a % n
+    if r < 0:
+        r += n
+    return r
+
+
+@wp.func
+def cell_key(c: wp.vec3i, dims: wp.vec3i) -> int:
+    # cells wrap around a table of dims[0]*dims[1]*dims[2] slots; far cells that share a slot
+    # only add candidates, which the distance test rejects
+    return (wrap(c[0], dims[0]) * dims[1] + wrap(c[1], dims[1])) * dims[2] + wrap(c[2], dims[2])
+
+
+@wp.kernel
+def clear_cells(keys: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
+                cell_end: wp.array(dtype=wp.int32)):
+    """Empty the cells the previous build filled (cheaper than clearing the whole table)."""
+    k = wp.tid()
+    key = keys[k]
+    cell_start[key] = 0
+    cell_end[key] = 0
+
+
+@wp.kernel
+def assign_cells(x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i,
+                 keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    keys[i] = cell_key(cell_of(x[i], inv_cell), dims)
+    order[i] = i
+
+
+@wp.kernel
+def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, cell_start: wp.array(dtype=wp.int32),
+                     cell_end: wp.array(dtype=wp.int32)):
+    k = wp.tid()
+    key = keys[k]
+    if k == 0 or keys[k - 1] != key:
+        cell_start[key] = k
+    if k == n - 1 or keys[k + 1] != key:
+        cell_end[key] = k + 1
+
+
+@wp.kernel
+def gather_positions(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float),
+                     mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float)):
+    """Sorted copies: position and h packed in one vec4 (one 16-byte load per neighbour), mass."""
+    k = wp.tid()
+    i = order[k]
+    p = x[i]
+    xh[k] = wp.vec4(p[0], p[1], p[2], h[i])
+    m_sorted[k] = mass[i]
+
+
+@wp.kernel
+def gather_velocities(order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3), v_sorted: wp.array(dtype=wp.vec3)):
+    k = wp.tid()
+    v_sorted[k] = v[order[k]]
+
+
+@wp.kernel
+def gather_walls(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                 x_sorted: wp.array(dtype=wp.vec3), psi_sorted: wp.array(dtype=float)):
+    k = wp.tid()
+    i = order[k]
+    x_sorted[k] = x[i]
+    psi_sorted[k] = psi[i]
