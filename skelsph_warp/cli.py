@@ -1,0 +1,320 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The ``skelsph`` command line (also ``python -m skelsph_warp``).
+
+    skelsph run [SCENE] -o OUT.usdc --frames N --fps F --device cpu|cuda:0 [--force]
+    skelsph scenes
+    skelsph validate SCENE [SCENE ...]
+    skelsph render CACHE -o frame.png [--time T]
+
+Errors print one line (``skelsph: error: ...``) and exit non-zero: 2 for a bad argument or
+scene, 1 for a failure while running, 130 after Ctrl-C (the cache keeps every finished
+frame). ``--debug`` shows the traceback and Warp's own messages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class UsageError(Exception):
+    """A bad command line (exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage dump) that say where to find help."""
+
+    def error(self, message):
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return v
+
+
+def _parser() -> _Parser:
+    common = argparse.ArgumentParser(add_help=False)
+    # SUPPRESS: a subcommand's parser must not reset an option given before the subcommand
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show tracebacks and Warp's messages")
+    common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                        help="print nothing but errors (and no progress bar)")
+
+    p = _Parser(prog="skelsph", description="Controllable SPH fluid animation on NVIDIA Warp: run scenes, "
+                "write USD caches, render frames.", parents=[common])
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"skelsph_warp {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser("run", parents=[common], help="simulate a scene and write a USD cache",
+                       description="Simulate SCENE and stream its frames into a USD cache. Frame k is the "
+                       "state at t = k/fps and sits at time code k; frame 0 is the initial state.")
+    r.add_argument("scene", nargs="?", default="default", metavar="SCENE",
+                   help="scene file (.toml/.json) or built-in name (default: the built-in 'default')")
+    r.add_argument("-o", "--output", metavar="OUT.usdc", help="USD cache to write (default: the scene's "
+                   "output.path, else out/<name>.usdc)")
+    r.add_argument("--frames", type=_positive_int, metavar="N", help="frames to write, initial state included "
+                   "(default: the scene's)")
+    r.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (default: the scene's)")
+    r.add_argument("--device", metavar="DEVICE", help="cpu, cuda, cuda:N or auto (default: the scene's run.device, "
+                   "auto = cuda:0 when present)")
+    r.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="override a scene-file key, e.g. --set fluid.viscosity=laminar --set scene.dx=0.02 "
+                   "(VALUE in TOML syntax; repeatable)")
+    r.add_argument("-f", "--force", action="store_true", help="replace an existing cache")
+
+    sub.add_parser("scenes", parents=[common], help="list the built-in scenes",
+                   description="List the built-in scenes (skelsph_warp/scenes/*.toml).")
+
+    v = sub.add_parser("validate", parents=[common], help="check scene files",
+                       description="Load and check each SCENE: every key, type and range, then build its "
+                       "particles on the CPU without stepping.")
+    v.add_argument("scenes", nargs="+", metavar="SCENE", help="scene file or built-in name")
+
+    g = sub.add_parser("render", parents=[common], help="draw a cache frame to a PNG",
+                       description="Draw one frame of a cache to a PNG with matplotlib (side view; particles "
+                       "as discs of their own width, skeleton on top). Overwrites the PNG.")
+    g.add_argument("cache", metavar="CACHE", help="USD cache written by skelsph")
+    g.add_argument("-o", "--output", metavar="PNG", help="image to write (default: <cache name>.png)")
+    g.add_argument("--time", type=float, metavar="T", help="time code (= frame number) to draw (default: the last)")
+    g.add_argument("--color-by", choices=("density", "skeletal"), default="density",
+                   help="colour particles by density or by the skeletal flag (default: density)")
+    g.add_argument("--axes", metavar="AB", help="two of x, y, z: horizontal then vertical (default: x and up)")
+    g.add_argument("--dpi", type=_positive_int, default=150, help="resolution (default: 150)")
+    return p
+
+
+# -- progress --------------------------------------------------------------------------------
+
+
+class ProgressBar:
+    """One status line on a terminal: frames, sub-steps per second, particles, ETA.
+    Disabled (prints nothing) unless ``stream`` is a TTY."""
+
+    def __init__(self, stream=None, enabled: bool | None = None, width: int = 24):
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", lambda: False)()
+        self.enabled = isatty if enabled is None else (enabled and isatty)
+        self.width = width
+        self._shown = False
+
+    def __call__(self, info: dict) -> None:
+        if not self.enabled:
+            return
+        done, total = info["index"] + 1, max(info["total"], 1)
+        fill = int(round(self.width * done / total))
+        eta = info["elapsed"] / done * (total - done)
+        line = (f"\rframe {done}/{total} [{'#' * fill}{'.' * (self.width - fill)}] "
+                f"{info['substeps_per_second']:,.0f} sub-steps/s  {info['particles']:,} particles  "
+                f"t={info['time']:.3f} s  ETA {_clock(eta)} ")
+        self.stream.write(line)
+        self.stream.flush()
+        self._shown = True
+
+    def close(self) -> None:
+        if self._shown:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._shown = False
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+# -- commands ----------------------------------------------------------------------------------
+
+
+def _say(args, text: str) -> None:
+    if not args.quiet:
+        print(text, flush=True)
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """``--set table.key=value`` -> {table: {key: value}}; values in TOML syntax, bare words as strings."""
+    from .config import tomllib
+
+    tables: dict = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or "." not in key:
+            raise UsageError(f"--set: expected TABLE.KEY=VALUE, got {pair!r}")
+        table, _, name = key.strip().partition(".")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word: a string
+        if table in ("name", "description"):
+            raise UsageError(f"--set: {table} is not a table; use --set with TABLE.KEY")
+        tables.setdefault(table, {})[name] = value
+    return tables
+
+
+def _check_output_free(path: Path, force: bool) -> None:
+    from .usd import _ROOT_SUFFIXES, _frames_dir
+
+    if path.suffix.lower() not in _ROOT_SUFFIXES:
+        raise UsageError(f"-o: {path} must end in {', '.join(_ROOT_SUFFIXES)}")
+    if path.is_dir():
+        raise UsageError(f"-o: {path} is a directory")
+    if not force:
+        for p in (path, _frames_dir(path)):
+            if p.exists():
+                raise FileExistsError(f"{p}: already exists; pass --force to replace it")
+
+
+def _cmd_run(args) -> int:
+    from . import api
+    from .config import load_scene
+
+    config = load_scene(args.scene)
+    tables = _overrides(args.set)
+    if args.frames is not None:
+        tables.setdefault("output", {})["frames"] = args.frames
+    if args.fps is not None:
+        tables.setdefault("output", {})["fps"] = args.fps
+    if args.device is not None:
+        tables.setdefault("run", {})["device"] = args.device
+    if tables:
+        config = config.replace(where=f"{config._where()} with the command line's overrides", **tables)
+    out = Path(args.output) if args.output else Path(config.get("output", "path") or os.path.join("out", f"{config.name}.usdc"))
+    _check_output_free(out, args.force)  # before anything is built or stepped
+
+    device = api.resolve_device(config.get("run", "device"))
+    started = time.perf_counter()
+    run = api.Run(config, device=device)
+    _say(args, f"skelsph: {run.name} ({config.builder}, {run.sim.dim}D, {run.sim.n:,} particles at frame 0) "
+               f"on {run.device}: {run.frames_default} frames at {run.fps:g} fps -> {out}")
+    bar = ProgressBar(enabled=not args.quiet)
+    done = {"frames": 0, "first": None, "last": None}
+
+    def progress(info):
+        done["frames"] += 1
+        done["first"] = info["frame"] if done["first"] is None else done["first"]
+        done["last"] = info["frame"]
+        bar(info)
+
+    try:
+        result = run.write_usd(out, run.frames_default, run.fps, overwrite=args.force, progress=progress)
+    except KeyboardInterrupt:
+        bar.close()
+        kept = (f"{done['frames']} finished frames ({done['first']}-{done['last']})" if done["frames"]
+                else "no finished frame")
+        print(f"skelsph: interrupted; {out} keeps {kept}", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    finally:
+        bar.close()
+    steps = run.total_substeps
+    seconds = time.perf_counter() - started
+    _say(args, f"skelsph: wrote {result['path']}: {result['frames']} frames ({result['first']}-{result['last']}), "
+               f"{result['particles']:,} particles, {steps:,} sub-steps in {seconds:.1f} s")
+    return EXIT_OK
+
+
+def _cmd_scenes(args) -> int:
+    from .config import builtin_scenes, load_scene
+
+    rows = []
+    for name, path in builtin_scenes().items():
+        c = load_scene(path)
+        rows.append((name, c.builder, c.description))
+    width = max(len(r[0]) for r in rows)
+    bwidth = max(len(r[1]) for r in rows)
+    for name, builder, description in rows:
+        print(f"{name:<{width}}  {builder:<{bwidth}}  {description}")
+    return EXIT_OK
+
+
+def _cmd_validate(args) -> int:
+    from . import api
+    from .config import load_scene
+
+    for scene in args.scenes:
+        config = load_scene(scene)
+        run = api.Run(config, device="cpu", settle=False)
+        _say(args, f"{scene}: ok ({config.builder}, {run.sim.dim}D, {run.sim.n:,} particles at frame 0, "
+                   f"{run.frames_default} frames at {run.fps:g} fps)")
+    return EXIT_OK
+
+
+def _cmd_render(args) -> int:
+    from .render import render_frame
+
+    cache = Path(args.cache)
+    if not cache.is_file():
+        raise FileNotFoundError(f"{cache}: no such USD cache")
+    png = Path(args.output) if args.output else Path(cache.stem + ".png")
+    out = render_frame(cache, png, time=args.time, color_by=args.color_by, axes=args.axes, dpi=args.dpi)
+    _say(args, str(out))
+    return EXIT_OK
+
+
+_COMMANDS = {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate, "render": _cmd_render}
+
+
+def main(argv=None) -> int:
+    """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv
+    try:
+        parser = _parser()
+        args = parser.parse_args(argv)
+        args.debug = getattr(args, "debug", False)
+        args.quiet = getattr(args, "quiet", False)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_USAGE
+        if args.command != "render":
+            _quiet_warp(args.debug)
+        return _COMMANDS[args.command](args)
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else EXIT_USAGE
+    except KeyboardInterrupt:
+        print("skelsph: interrupted", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # one line unless --debug
+        if debug:
+            traceback.print_exc()
+        usage = isinstance(exc, (UsageError, ValueError, FileNotFoundError, FileExistsError, ImportError))
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        if not usage:
+            text = f"{type(exc).__name__}: {text}" + ("" if debug else " (run with --debug for the traceback)")
+        print(f"skelsph: error: {text}", file=sys.stderr, flush=True)
+        return EXIT_USAGE if usage else EXIT_FAILURE
+
+
+def _quiet_warp(debug: bool) -> None:
+    """Warp prints its banner and every module load at INFO; the CLI shows them with --debug."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_INFO if debug else wp.LOG_WARNING
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,172 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The ``skelsph`` command line, run in-process through ``main(argv)`` (one console-script run)."""
+
+import io
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from skelsph_warp import api, cli
+from skelsph_warp.cli import ProgressBar, main
+from skelsph_warp.config import builtin_scenes
+from skelsph_warp.usd import cache_info, read_frames
+
+TINY_DAM = ["dam_break_2d", "--set", "scene.dx=0.0146"]  # 200 particles
+
+
+def one_line_error(capsys, code, rc=2):
+    assert code == rc
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("skelsph: error: "), err
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+def test_help_lists_every_option(capsys):
+    assert main(["--help"]) == 0
+    top = capsys.readouterr().out
+    for word in ("run", "scenes", "validate", "render", "--debug", "--quiet", "--version"):
+        assert word in top
+    assert main(["run", "--help"]) == 0
+    run_help = capsys.readouterr().out
+    for opt in ("SCENE", "--output", "--frames", "--fps", "--device", "--set", "--force", "--debug", "--quiet"):
+        assert opt in run_help
+    assert main(["render", "--help"]) == 0
+    render_help = capsys.readouterr().out
+    for opt in ("CACHE", "--output", "--time", "--color-by", "--axes", "--dpi"):
+        assert opt in render_help
+    assert main([]) == 2  # no command: help, usage exit code
+
+
+def test_run_default_scene_writes_a_valid_cache(tmp_path, capsys):
+    out = tmp_path / "default.usdc"
+    assert main(["run", "-o", str(out), "--frames", "3", "--device", "cpu", "--set", "scene.dx=0.06"]) == 0
+    text = capsys.readouterr()
+    assert "wrote" in text.out and str(out) in text.out
+    assert "frame 1/3" not in text.err  # no progress bar when stderr is not a terminal
+    frames = read_frames(out)
+    assert sorted(frames) == [0.0, 1.0, 2.0]
+    assert "skeleton_segments" in frames[2.0] and frames[2.0]["skeletal"].sum() >= 1
+    info = cache_info(out)
+    assert info["fps"] == 30.0 and info["default_prim"] == "/World" and info["up_axis"] == "Y"
+
+
+def test_existing_output_needs_force(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "d.usdc"
+    out.write_bytes(b"not mine")
+    built = []
+    monkeypatch.setattr(api.Run, "__init__", lambda self, *a, **k: built.append(1) or None)
+    msg = one_line_error(capsys, main(["run", *TINY_DAM, "-o", str(out)]))
+    assert "already exists" in msg and "--force" in msg
+    assert built == [] and out.read_bytes() == b"not mine"  # refused before building anything
+    monkeypatch.undo()
+    assert main(["run", *TINY_DAM, "-o", str(out), "--frames", "2", "--force", "-q"]) == 0
+    assert capsys.readouterr().out == ""  # --quiet
+    assert sorted(read_frames(out)) == [0.0, 1.0]
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["run", "--frames", "0"], ["--frames", ">= 1"]),
+        (["run", "--fps", "fast"], ["--fps", "expected a number"]),
+        (["run", "no_such_scene"], ["no_such_scene", "no such scene", "built-ins"]),
+        (["run", "dam_break_2d", "--set", "fluid.viscosty=1"], ["fluid.viscosty", "did you mean 'viscosity'"]),
+        (["run", "dam_break_2d", "--set", "fluid.cfl=9"], ["fluid.cfl", "out of range"]),
+        (["run", "dam_break_2d", "--set", "viscosity"], ["--set", "TABLE.KEY=VALUE"]),
+        (["run", "dam_break_2d", "--device", "cuda:99"], ["device", "'cuda:99'"]),
+        (["run", "dam_break_2d", "-o", "out.abc"], ["-o", ".usdc"]),
+        (["run", "dam_break_2d", "--bogus"], ["unrecognized arguments: --bogus"]),
+        (["explode"], ["invalid choice: 'explode'"]),
+        (["render", "missing.usdc"], ["missing.usdc", "no such USD cache"]),
+    ],
+)
+def test_bad_arguments_exit_nonzero_with_one_line(capsys, tmp_path, monkeypatch, argv, words):
+    monkeypatch.chdir(tmp_path)
+    msg = one_line_error(capsys, main(argv))
+    for w in words:
+        assert w in msg, msg
+
+
+def test_debug_shows_the_traceback(capsys):
+    assert main(["run", "no_such_scene", "--debug"]) == 2
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_scenes_and_validate(tmp_path, capsys):
+    assert main(["scenes"]) == 0
+    listing = capsys.readouterr().out
+    for name in builtin_scenes():
+        assert name in listing
+    assert main(["validate", "dam_break_2d", "hydrostatic_tank"]) == 0
+    assert capsys.readouterr().out.count(": ok (") == 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[scene]\nbuilder = "dam_break"\n[output]\nfsp = 24\n')
+    msg = one_line_error(capsys, main(["validate", str(bad)]))
+    assert str(bad) in msg and "output.fsp" in msg and "did you mean 'fps'" in msg
+
+
+def test_ctrl_c_stops_cleanly_keeping_finished_frames(tmp_path, capsys, monkeypatch):
+    calls = []
+    advance = api.Run.advance_frame
+
+    def interrupted(self, fps=None):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return advance(self, fps)
+
+    monkeypatch.setattr(api.Run, "advance_frame", interrupted)
+    out = tmp_path / "k.usdc"
+    assert main(["run", *TINY_DAM, "-o", str(out), "--frames", "10"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and "keeps 2 finished frames (0-1)" in err
+    assert sorted(read_frames(out)) == [0.0, 1.0]
+
+
+def test_render_writes_a_png(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    cache = tmp_path / "r.usdc"
+    assert main(["run", *TINY_DAM, "-o", str(cache), "--frames", "2", "-q"]) == 0
+    png = tmp_path / "f.png"
+    assert main(["render", str(cache), "-o", str(png), "--time", "1", "--color-by", "skeletal", "-q"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    msg = one_line_error(capsys, main(["render", str(cache), "-o", str(png), "--time", "7"]))
+    assert "time: 7.0 is not a frame" in msg
+
+
+def test_progress_bar_only_on_a_terminal():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    info = {"index": 1, "total": 4, "elapsed": 2.0, "substeps_per_second": 1234.0, "particles": 5320, "time": 0.5}
+    quiet = io.StringIO()
+    ProgressBar(quiet)(info)
+    assert quiet.getvalue() == ""
+    tty = Tty()
+    bar = ProgressBar(tty)
+    bar(info)
+    bar.close()
+    text = tty.getvalue()
+    assert "frame 2/4" in text and "1,234 sub-steps/s" in text and "5,320 particles" in text and text.endswith("\n")
+    off = Tty()
+    ProgressBar(off, enabled=False)(info)  # --quiet
+    assert off.getvalue() == ""
+
+
+def test_console_script(tmp_path):
+    exe = shutil.which("skelsph")
+    cmd = [exe] if exe else [sys.executable, "-m", "skelsph_warp"]
+    out = tmp_path / "c.usdc"
+    done = subprocess.run([*cmd, "run", *TINY_DAM, "-o", str(out), "--frames", "2", "--device", "cpu"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "wrote" in done.stdout and "frame 1/2" not in done.stderr
+    frames = read_frames(out)
+    assert sorted(frames) == [0.0, 1.0] and np.all(np.isfinite(frames[1.0]["points"]))
+    bad = subprocess.run([*cmd, "run", "--frames", "-3"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("skelsph: error: ")
