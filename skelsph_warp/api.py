@@ -148,7 +148,8 @@ class _PoseTrack:
 class Run:
     """One simulation of a scene on one device, and its frames.
 
-    Build it with :func:`build`. Attributes:
+    Build it with :func:`build` (``Run(config, device, settle=False)`` skips the scene's
+    ``run.settle`` phase, e.g. to check a scene quickly). Attributes:
         config: the validated :class:`~skelsph_warp.config.SceneConfig`.
         name: the scene's label.
         device: the Warp device name it runs on.
@@ -165,7 +166,7 @@ class Run:
         last_substeps: sub-steps taken by the latest frame; last_frame_seconds its wall time.
     """
 
-    def __init__(self, config: SceneConfig, device=None):
+    def __init__(self, config: SceneConfig, device=None, *, settle: bool = True):
         import warp as wp
 
         from .builders import builder_function
@@ -230,9 +231,9 @@ class Run:
                         raise SceneFileError(f"{where}: control.{err}") from None
                     self.sim.add_force(self.control)
                 self._add_smoothing(where)
-                settle = config.get("run", "settle")
-                if settle > 0.0:
-                    self.sim.settle(settle, damping=config.get("run", "settle_damping"), frame_dt=1.0 / self.fps)
+                duration = config.get("run", "settle") if settle else 0.0
+                if duration > 0.0:
+                    self.sim.settle(duration, damping=config.get("run", "settle_damping"), frame_dt=1.0 / self.fps)
         except SceneFileError:
             raise
         except ValueError as err:

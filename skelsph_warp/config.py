@@ -96,7 +96,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .adaptive import MODES
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
-    from .solver import EOS_NAMES
+    from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
 
     try:
         from .control import CONTROL_MODES
@@ -122,6 +122,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "viscous_factor": _num(0.125, "viscous factor of the time step", lo=1e-6, hi=1.0),
         "max_dt": _num(None, "cap on the sub-step [s]", nullable=True, **pos),
         "initial_pressure": _choice("hydrostatic", "initial pressure of the fluid at rest", ("hydrostatic", "zero")),
+        "neighbor_search": _choice(NEIGHBOR_SEARCHES[0], "pair-pass neighbour search", NEIGHBOR_SEARCHES),
     }
     adaptive = {
         "mode": _choice("none", "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse", MODES),

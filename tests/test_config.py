@@ -166,3 +166,16 @@ def test_replace_validates_and_removes():
     with pytest.raises(SceneFileError, match=r"flud: unknown key; did you mean 'fluid'"):
         c.replace(flud={"cfl": 0.2})
     assert isinstance(c2, SceneConfig)
+
+
+def test_readme_documents_every_key():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    reference = readme.split("## Scene files", 1)[1]
+    missing = [f"{table}.{key}" for table, opts in section_options().items() for key in opts
+               if f"`{key}`" not in reference]
+    missing += [f"scene.{key} ({name})" for name in builders.BUILDERS for key in builders.builder_arguments(name)
+                if f"`{key}`" not in reference]
+    missing += [f"builder {name}" for name in builders.BUILDERS if f"`{name}`" not in reference]
+    assert not missing, f"README's scene-file reference lacks {missing}"
