@@ -1,0 +1,104 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Cost of adapting smoothing lengths: fixed h against AKDE, skeletal-only and sparse modes.
+
+One 3D dam break, N fluid particles, h = 1.2 dx; each row times full solver steps with one
+:class:`skelsph_warp.adaptive.AdaptiveSmoothing` mode (the same bounds h in [0.5, 2] h0 for
+every adaptive row, so the neighbour grid is sized alike). ``skeletal`` adapts 64 particles
+(the thesis' use: a few skeletal particles with round contours of radius 2 h0), ``sparse``
+the particles with fewer than 20 neighbours or a pilot density below half the geometric mean.
+Reports ms per step and the ratio to the fixed-h step.
+
+    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
+    python benchmarks/adaptive_overhead.py --quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+
+import numpy as np
+import warp as wp
+
+from skelsph_warp.adaptive import AdaptiveSmoothing
+from skelsph_warp.scene import dam_break
+from skelsph_warp.solver import FluidParams, Simulation
+
+BOUNDS = dict(h_min_ratio=0.5, h_max_ratio=2.0)
+
+
+def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
+    if mode == "fixed":
+        return None
+    if mode == "akde":
+        return AdaptiveSmoothing(mode="all", **BOUNDS)
+    if mode == "sparse":
+        return AdaptiveSmoothing(mode="sparse", sparse_neighbors=20, sparse_density_fraction=0.5, **BOUNDS)
+    # skeletal: 64 particles spread through the column, each with a round contour of radius 2 h0
+    x = sim.positions()
+    idx = np.linspace(0, sim.n - 1, min(64, sim.n)).astype(np.int32)
+    angles = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)
+    contours = []
+    for i in idx:
+        ring = np.zeros((32, 3))
+        ring[:, 0] = x[i, 0] + 2.0 * sim.h0 * np.cos(angles)
+        ring[:, 2] = x[i, 2] + 2.0 * sim.h0 * np.sin(angles)
+        ring[:, 1] = x[i, 1]
+        contours.append(ring)
+    return AdaptiveSmoothing(mode="skeletal", contours=contours, skeletal_particles=idx, **BOUNDS)
+
+
+def time_mode(mode: str, n_target: float, device, steps: int) -> dict:
+    side = max(4, round(n_target ** (1.0 / 3.0)))
+    sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
+    updater = make_updater(mode, sim)
+    if updater is not None:
+        sim.set_smoothing_update(updater)
+    sim.run_substeps(3)
+    wp.synchronize_device(device)
+    with wp.ScopedTimer("steps", print=False, synchronize=True) as timer:
+        sim.run_substeps(steps)
+    h = sim.smoothing_length()
+    return {"mode": mode, "n": sim.n, "ms_per_step": timer.elapsed / steps,
+            "h_min": float(h.min()), "h_mean": float(h.mean()), "h_max": float(h.max())}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default=None)
+    parser.add_argument("--n", type=float, default=None, help="target fluid particle count")
+    parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    wp.config.quiet = True
+    device = wp.get_device(args.device)
+    n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))
+    steps = args.steps or (3 if args.quick else (50 if device.is_cuda else 10))
+    rows = [time_mode(mode, n, device, steps) for mode in ("fixed", "akde", "skeletal", "sparse")]
+    base = rows[0]["ms_per_step"]
+    for r in rows:
+        r["ratio_to_fixed"] = r["ms_per_step"] / base
+    meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
+            "warp": wp.__version__, "commit": os.environ.get("SKELSPH_COMMIT", "")}
+    md = [f"Device: {meta['device']}, {meta['date']}, Warp {meta['warp']}", "",
+          "| h mode | N | ms / step | x fixed | h min / mean / max [m] |", "|---|---:|---:|---:|---|"]
+    for r in rows:
+        md.append(f"| {r['mode']} | {r['n']:,} | {r['ms_per_step']:.3f} | {r['ratio_to_fixed']:.2f} | "
+                  f"{r['h_min']:.4f} / {r['h_mean']:.4f} / {r['h_max']:.4f} |")
+    md = "\n".join(md) + "\n"
+    print(md)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        tag = "adaptive_overhead_quick" if args.quick else "adaptive_overhead"
+        with open(os.path.join(args.out, f"{tag}.json"), "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+        with open(os.path.join(args.out, f"{tag}.md"), "w") as f:
+            f.write(md)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

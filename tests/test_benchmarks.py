@@ -1,0 +1,42 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The benchmarks' --quick runs (CI smoke tests: they run, and their numbers are sane)."""
+
+import importlib.util
+import math
+import os
+
+import pytest
+
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(BENCH, f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_throughput_quick(tmp_path):
+    rows = load("throughput").main(["--quick", "--device", "cpu", "--out", str(tmp_path)])
+    names = {r["name"] for r in rows}
+    assert {"skelsph_cells", "hashgrid_density", "warp_example_sph"} <= names
+    for r in rows:
+        assert r["ms_per_step"] > 0 and math.isfinite(r["pair_interactions_per_s"])
+    assert 20 < next(r for r in rows if r["name"] == "skelsph_cells")["mean_neighbors"] < 80
+    assert (tmp_path / "throughput_quick.json").exists() and (tmp_path / "throughput_quick.md").exists()
+
+
+def test_speed_vs_error_quick(tmp_path):
+    rows = load("speed_vs_error").main(["--quick", "--device", "cpu", "--out", str(tmp_path)])
+    (row,) = rows
+    assert row["case"] == "dam_break" and 0 <= row["error"] < 0.2 and row["seconds_per_sim_second"] > 0
+    assert (tmp_path / "speed_vs_error_quick.json").exists()
+
+
+def test_adaptive_overhead_quick(tmp_path):
+    rows = load("adaptive_overhead").main(["--quick", "--device", "cpu", "--out", str(tmp_path)])
+    assert [r["mode"] for r in rows] == ["fixed", "akde", "skeletal", "sparse"]
+    assert rows[0]["ratio_to_fixed"] == pytest.approx(1.0)
+    assert rows[0]["h_min"] == rows[0]["h_max"]  # fixed h stays fixed
+    assert rows[1]["h_max"] > rows[1]["h_min"]  # AKDE adapts
