@@ -169,7 +169,7 @@ class Run:
     def __init__(self, config: SceneConfig, device=None, *, settle: bool = True):
         import warp as wp
 
-        from .builders import builder_function
+        from .builders import call_builder
         from .scene import Scene
         from .solver import Simulation
 
@@ -181,7 +181,7 @@ class Run:
         self.device = resolve_device(device if device is not None else config.get("run", "device"))
 
         try:
-            built = builder_function(config.builder)(**config.scene)
+            built = call_builder(config.builder, config.scene)
         except ValueError as err:
             raise SceneFileError(f"{where}: scene.{err}") from None
         if isinstance(built, Scene):

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import _validate
 
-__all__ = ["BUILDERS", "BuilderArg", "builder_function", "builder_arguments", "box_scene"]
+__all__ = ["BUILDERS", "BuilderArg", "builder_function", "builder_arguments", "call_builder", "box_scene"]
 
 #: scene-file name -> "module:function"
 BUILDERS = {
@@ -34,14 +34,19 @@ BUILDERS = {
 #: builder arguments that name a file; a relative path is taken from the scene file's folder
 FILE_ARGUMENTS = ("mesh",)
 
+#: builder arguments spelt differently in scene files, where ``builder`` selects the builder
+RENAMED_ARGUMENTS = {"builder": "skeleton_builder"}
+
 
 @dataclass(frozen=True)
 class BuilderArg:
-    """One argument of a builder: ``kinds`` are the scene-file value types it accepts
-    (``number``, ``integer``, ``bool``, ``string``, ``array``, ``any``); ``default`` is the
-    builder's own (``None``: the builder chooses)."""
+    """One argument of a builder: ``name`` is the Python keyword, ``key`` the scene-file key
+    (the same but for :data:`RENAMED_ARGUMENTS`); ``kinds`` are the scene-file value types it
+    accepts (``number``, ``integer``, ``bool``, ``string``, ``array``, ``any``); ``default`` is
+    the builder's own (``None``: the builder chooses)."""
 
     name: str
+    key: str
     kinds: tuple
     default: object
     nullable: bool
@@ -91,7 +96,7 @@ def _kinds_of(annotation, default) -> tuple[tuple, bool]:
 
 
 def builder_arguments(name: str) -> dict[str, BuilderArg]:
-    """The keyword arguments of builder ``name``, in signature order."""
+    """The keyword arguments of builder ``name`` by scene-file key, in signature order."""
     sig = inspect.signature(builder_function(name))
     out = {}
     for p in sig.parameters.values():
@@ -99,8 +104,15 @@ def builder_arguments(name: str) -> dict[str, BuilderArg]:
             continue
         default = None if p.default is inspect.Parameter.empty else p.default
         kinds, nullable = _kinds_of(p.annotation, p.default)
-        out[p.name] = BuilderArg(p.name, kinds, default, nullable)
+        key = RENAMED_ARGUMENTS.get(p.name, p.name)
+        out[key] = BuilderArg(p.name, key, kinds, default, nullable)
     return out
+
+
+def call_builder(name: str, scene_args: dict):
+    """Call builder ``name`` with scene-file keys ``scene_args`` (renamed keys mapped back)."""
+    args = builder_arguments(name)
+    return builder_function(name)(**{args[k].name: v for k, v in scene_args.items()})
 
 
 def box_scene(lo=(0.0, 0.0), hi=(0.2, 0.2), dx: float = 0.01, domain_lo=None, domain_hi=None,

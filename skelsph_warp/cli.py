@@ -122,6 +122,7 @@ class ProgressBar:
         self.enabled = isatty if enabled is None else (enabled and isatty)
         self.width = width
         self._shown = False
+        self._length = 0
 
     def __call__(self, info: dict) -> None:
         if not self.enabled:
@@ -129,10 +130,11 @@ class ProgressBar:
         done, total = info["index"] + 1, max(info["total"], 1)
         fill = int(round(self.width * done / total))
         eta = info["elapsed"] / done * (total - done)
-        line = (f"\rframe {done}/{total} [{'#' * fill}{'.' * (self.width - fill)}] "
+        line = (f"frame {done}/{total} [{'#' * fill}{'.' * (self.width - fill)}] "
                 f"{info['substeps_per_second']:,.0f} sub-steps/s  {info['particles']:,} particles  "
-                f"t={info['time']:.3f} s  ETA {_clock(eta)} ")
-        self.stream.write(line)
+                f"t={info['time']:.3f} s  ETA {_clock(eta)}")
+        self.stream.write("\r" + line.ljust(self._length))  # cover a longer previous line
+        self._length = len(line)
         self.stream.flush()
         self._shown = True
 

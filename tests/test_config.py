@@ -56,7 +56,7 @@ def test_tables_cover_every_api_option():
     assert set(opts["control"]) == set(inspect.signature(SkeletalControl).parameters) - {"target"}
     for name in builders.BUILDERS:  # every builder argument is a [scene] key
         sig = inspect.signature(builders.builder_function(name))
-        assert set(builders.builder_arguments(name)) == set(sig.parameters)
+        assert {a.name for a in builders.builder_arguments(name).values()} == set(sig.parameters)
     for table in opts.values():  # documented defaults pass their own checks
         for key, opt in table.items():
             assert opt.doc
@@ -179,3 +179,10 @@ def test_readme_documents_every_key():
                 if f"`{key}`" not in reference]
     missing += [f"builder {name}" for name in builders.BUILDERS if f"`{name}`" not in reference]
     assert not missing, f"README's scene-file reference lacks {missing}"
+
+
+def test_builder_argument_named_builder_is_renamed(tmp_path):
+    arg = builders.builder_arguments("keyframed_object")["skeleton_builder"]
+    assert arg.name == "builder" and "builder" not in builders.builder_arguments("keyframed_object")
+    p = write(tmp_path, '[scene]\nbuilder = "keyframed_object"\nskeleton_builder = "extended"\n')
+    assert load_scene(p).scene == {"skeleton_builder": "extended"}
