@@ -9,13 +9,21 @@ arrays: no index indirection inside the loop, and neighbouring threads read neig
 memory. ``order[k]`` maps sorted slot k back to the particle index (the index map), so
 results are scattered back to the caller's unsorted arrays and external indices stay valid.
 
+Cells are ``kappa * h0`` wide. With fixed h a particle visits the 3^d cells around its own;
+with adapted h up to ``h_max`` it visits ``(2R + 1)^d`` cells, R = ceil(h_max / h0), and skips
+every cell whose box lies farther than ``kappa * max(h_i, largest h in that cell)``: the exact
+pair rule r < kappa max(h_i, h_j) at a cost that follows the lengths actually present, not
+the worst case (``cell_h_max`` is filled by :func:`gather_positions`).
+
 Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
 
     c = cell_of(x_i, inv_cell)
-    for dz in range(z_lo, z_hi):          # z_lo, z_hi = -1, 2 in 3D; 0, 1 in 2D
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+    for dz in range(-Rz, Rz + 1):          # Rz = 0 in 2D
+        for dy in range(-R, R + 1):
+            for dx in range(-R, R + 1):
+                cc = c + wp.vec3i(dx, dy, dz)
+                key = cell_key(cc, dims)
+                # adaptive h: skip cc when cell_distance_sq(x_i, cc, cell) >= (kappa max(h_i, cell_h_max[key]))^2
                 for k in range(cell_start[key], cell_end[key]):
                     ...
 """
@@ -43,14 +51,26 @@ def cell_key(c: wp.vec3i, dims: wp.vec3i) -> int:
     return (wrap(c[0], dims[0]) * dims[1] + wrap(c[1], dims[1])) * dims[2] + wrap(c[2], dims[2])
 
 
+@wp.func
+def cell_distance_sq(x: wp.vec3, c: wp.vec3i, cell: float) -> float:
+    # squared distance from x to the box of cell c (0 inside)
+    d2 = float(0.0)
+    for a in range(3):
+        lo = float(c[a]) * cell
+        e = wp.max(wp.max(lo - x[a], x[a] - (lo + cell)), 0.0)
+        d2 += e * e
+    return d2
+
+
 @wp.kernel
 def clear_cells(keys: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
-                cell_end: wp.array(dtype=wp.int32)):
+                cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float)):
     """Empty the cells the previous build filled (cheaper than clearing the whole table)."""
     k = wp.tid()
     key = keys[k]
     cell_start[key] = 0
     cell_end[key] = 0
+    cell_h_max[key] = 0.0
 
 
 @wp.kernel
@@ -73,14 +93,18 @@ def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, cell_start: wp.arra
 
 
 @wp.kernel
-def gather_positions(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float),
-                     mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float)):
-    """Sorted copies: position and h packed in one vec4 (one 16-byte load per neighbour), mass."""
+def gather_positions(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
+                     h: wp.array(dtype=float), mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4),
+                     m_sorted: wp.array(dtype=float), cell_h_max: wp.array(dtype=float)):
+    """Sorted copies: position and h packed in one vec4 (one 16-byte load per neighbour), mass;
+    and each cell's largest h, which lets adaptive-h pair loops skip cells out of reach."""
     k = wp.tid()
     i = order[k]
     p = x[i]
-    xh[k] = wp.vec4(p[0], p[1], p[2], h[i])
+    h_i = h[i]
+    xh[k] = wp.vec4(p[0], p[1], p[2], h_i)
     m_sorted[k] = mass[i]
+    wp.atomic_max(cell_h_max, keys[k], h_i)
 
 
 @wp.kernel

@@ -14,7 +14,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of
+from .cells import cell_distance_sq, cell_key, cell_of
 from .forces import linear_pressure, tait_pressure
 from .smoothing import smoothing_kernel
 
@@ -147,16 +147,18 @@ def kernel_gradient_sum_kernel(kernel_name: str, dim: int):
 
 
 @functools.lru_cache(maxsize=None)
-def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool):
+def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
+                                  adaptive: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
-    and, through ``order``, to the caller's arrays.
+    and, through ``order``, to the caller's arrays. ``adaptive``: h varies, visit ``reach``
+    cells each way and skip cells out of reach.
     """
     sk = smoothing_kernel(kernel_name, dim)
     w, w_ij = sk.w, sk.w_ij
     pressure_of = tait_pressure if eos == "tait" else linear_pressure
-    z_lo, z_hi = (-1, 2) if dim == 3 else (0, 1)
+    three_d = dim == 3
 
     @wp.kernel(module="unique")
     def density_pressure_cells(
@@ -165,12 +167,15 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         order: wp.array(dtype=wp.int32),
         cell_start: wp.array(dtype=wp.int32),
         cell_end: wp.array(dtype=wp.int32),
+        cell_h_max: wp.array(dtype=float),
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
         wall_start: wp.array(dtype=wp.int32),
         wall_end: wp.array(dtype=wp.int32),
-        inv_cell: float,
+        cell: float,
         dims: wp.vec3i,
+        reach: int,
+        support: float,
         rho0: float,
         stiffness: float,
         gamma: float,
@@ -185,17 +190,35 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
-        c = cell_of(x_i, inv_cell)
+        c = cell_of(x_i, 1.0 / cell)
+        reach_z = int(0)
+        if wp.static(three_d):
+            reach_z = reach
         rho_i = float(0.0)
-        for dz in range(z_lo, z_hi):
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
-                    for j in range(cell_start[key], cell_end[key]):
+        for dz in range(-reach_z, reach_z + 1):
+            for dy in range(-reach, reach + 1):
+                for dx in range(-reach, reach + 1):
+                    cc = c + wp.vec3i(dx, dy, dz)
+                    key = cell_key(cc, dims)
+                    start = cell_start[key]
+                    end = cell_end[key]
+                    wall_lo = int(0)
+                    wall_hi = int(0)
+                    if wp.static(walls):
+                        wall_lo = wall_start[key]
+                        wall_hi = wall_end[key]
+                    if wp.static(adaptive):
+                        d2 = cell_distance_sq(x_i, cc, cell)
+                        r_f = support * wp.max(h_i, cell_h_max[key])
+                        if d2 >= r_f * r_f:
+                            end = start
+                        if d2 >= support * support * h_i * h_i:
+                            wall_hi = wall_lo
+                    for j in range(start, end):
                         s = xh[j]
                         rho_i += m_sorted[j] * w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3])  # eq. (2.4)
                     if wp.static(walls):
-                        for b in range(wall_start[key], wall_end[key]):
+                        for b in range(wall_lo, wall_hi):
                             rho_i += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
         p_i = pressure_of(rho_i, rho0, stiffness, gamma)
         if wp.static(clamp_negative):
@@ -206,9 +229,9 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         rho[i] = rho_i
         p[i] = p_i
         if wp.static(walls):
-            for dz in range(z_lo, z_hi):
-                for dy in range(-1, 2):
-                    for dx in range(-1, 2):
+            for dz in range(-reach_z, reach_z + 1):
+                for dy in range(-reach, reach + 1):
+                    for dx in range(-reach, reach + 1):
                         key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
                         for b in range(wall_start[key], wall_end[key]):
                             r_vec = wall_x[b] - x_i

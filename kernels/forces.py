@@ -18,7 +18,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of
+from .cells import cell_distance_sq, cell_key, cell_of
 from .smoothing import mean_smoothing_length, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -194,10 +194,10 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                                    clamp_negative: bool = True):
+                                    clamp_negative: bool = True, adaptive: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``)."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
-    z_lo, z_hi = (-1, 2) if dim == 3 else (0, 1)
+    three_d = dim == 3
 
     @wp.kernel(module="unique")
     def fluid_acceleration_cells(
@@ -209,13 +209,15 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         order: wp.array(dtype=wp.int32),
         cell_start: wp.array(dtype=wp.int32),
         cell_end: wp.array(dtype=wp.int32),
+        cell_h_max: wp.array(dtype=float),
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
         wall_start: wp.array(dtype=wp.int32),
         wall_end: wp.array(dtype=wp.int32),
-        inv_cell: float,
+        cell: float,
         dims: wp.vec3i,
+        reach: int,
         support: float,
         rho0: float,
         stiffness: float,
@@ -234,19 +236,37 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         v_i = v_sorted[k]
         rho_i = rho_sorted[k]
         pr_i = p_sorted[k] / (rho_i * rho_i)
-        c = cell_of(x_i, inv_cell)
+        c = cell_of(x_i, 1.0 / cell)
+        reach_z = int(0)
+        if wp.static(three_d):
+            reach_z = reach
         acc = gravity
-        for dz in range(z_lo, z_hi):
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
-                    for j in range(cell_start[key], cell_end[key]):
+        for dz in range(-reach_z, reach_z + 1):
+            for dy in range(-reach, reach + 1):
+                for dx in range(-reach, reach + 1):
+                    cc = c + wp.vec3i(dx, dy, dz)
+                    key = cell_key(cc, dims)
+                    start = cell_start[key]
+                    end = cell_end[key]
+                    wall_lo = int(0)
+                    wall_hi = int(0)
+                    if wp.static(walls):
+                        wall_lo = wall_start[key]
+                        wall_hi = wall_end[key]
+                    if wp.static(adaptive):
+                        d2 = cell_distance_sq(x_i, cc, cell)
+                        r_f = support * wp.max(h_i, cell_h_max[key])
+                        if d2 >= r_f * r_f:
+                            end = start
+                        if d2 >= support * support * h_i * h_i:
+                            wall_hi = wall_lo
+                    for j in range(start, end):
                         if j != k:
                             s = xh[j]
                             acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
                                               rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], support, nu, alpha, c0)
                     if wp.static(walls):
-                        for b in range(wall_start[key], wall_end[key]):
+                        for b in range(wall_lo, wall_hi):
                             acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b],
                                              support, rho0, stiffness, gamma, nu, alpha, c0)
         a[order[k]] = acc

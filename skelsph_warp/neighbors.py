@@ -91,57 +91,55 @@ class NeighborGrid:
 class CellList:
     """Particles binned and sorted by cell each build (``skelsph_warp.kernels.cells``).
 
-    Same pair rule and cell size (``support * h_max``) as :class:`NeighborGrid`; the pair
-    kernels read cell ranges of cell-sorted copies of the particle data. ``order[k]`` is the
+    Cells are ``support * cell_h`` wide, ``cell_h`` the reference smoothing length h0; pair
+    kernels visit ``reach`` cells each way, reach = ceil(h_max / h0) (1 for fixed h), and
+    with adapted h skip cells out of reach using each cell's largest h. ``order[k]`` is the
     particle index of sorted slot k.
 
     Args:
-        h_max: Upper bound of the smoothing lengths [m].
+        cell_h: Reference smoothing length h0 [m].
         dim: 2 or 3.
         capacity: Particles the buffers hold (grown on demand).
         support: kappa.
         device: Warp device.
     """
 
-    def __init__(self, h_max: float, dim: int = 3, capacity: int = 0, support: float = SUPPORT, device=None):
+    def __init__(self, cell_h: float, dim: int = 3, capacity: int = 0, support: float = SUPPORT, device=None):
         self.dim = _validate.dimension(dim)
         self.support = _validate.positive("support", support)
         self.device = wp.get_device(device)
-        self.h_max = _validate.positive("h_max", h_max)
+        self.cell = self.support * _validate.positive("cell_h", cell_h)
         self.dims = wp.vec3i(128, 128, 128) if self.dim == 3 else wp.vec3i(1024, 1024, 1)
         cells = int(self.dims[0]) * int(self.dims[1]) * int(self.dims[2])
         self.cell_start = wp.zeros(cells, dtype=wp.int32, device=self.device)
         self.cell_end = wp.zeros(cells, dtype=wp.int32, device=self.device)
+        self.cell_h_max = wp.zeros(cells, dtype=float, device=self.device)
         self.capacity = 0
         self.count = 0
         self._reserve(max(int(capacity), 1))
 
+    def _clear(self):
+        if self.count:
+            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end, self.cell_h_max),
+                      device=self.device)
+            self.count = 0
+
     def _reserve(self, capacity: int):
         if capacity <= self.capacity:
             return
-        if self.count:  # the old keys are needed to clear the table: clear it now
-            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end), device=self.device)
-            self.count = 0
+        self._clear()  # the old keys are needed to clear the table
         self.capacity = capacity
-        z = lambda dtype, size: wp.zeros(size, dtype=dtype, device=self.device)  # noqa: E731
-        self.keys = z(wp.int32, 2 * capacity)  # radix sort needs twice the length
-        self.order = z(wp.int32, 2 * capacity)
+        self.keys = wp.zeros(2 * capacity, dtype=wp.int32, device=self.device)  # radix sort needs 2x
+        self.order = wp.zeros(2 * capacity, dtype=wp.int32, device=self.device)
 
     @property
     def inv_cell(self) -> float:
-        return 1.0 / (self.support * self.h_max)
-
-    def set_h_max(self, h_max: float):
-        if self.count:
-            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end), device=self.device)
-            self.count = 0
-        self.h_max = _validate.positive("h_max", h_max)
+        return 1.0 / self.cell
 
     def build(self, x: wp.array, n: int):
-        """Bin, sort and range the first ``n`` positions of ``x``."""
+        """Bin, sort and range the first ``n`` positions of ``x`` (``cell_h_max`` is left to the gather)."""
         self._reserve(n)
-        if self.count:
-            wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end), device=self.device)
+        self._clear()
         self.count = n
         if n == 0:
             return

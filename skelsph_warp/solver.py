@@ -208,7 +208,7 @@ class Simulation:
             self.state = State.allocate(max(capacity, 1), self.device)
             self._upload(0, x0, scene.velocities, np.arange(n))
             self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
-            self.cells = CellList(self.h_max, dim=self.dim, capacity=max(capacity, 1), device=self.device)
+            self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device)
             self._allocate_sorted(max(capacity, 1))
             self._build_walls()
             self._limits = wp.zeros(2, dtype=float)
@@ -315,13 +315,12 @@ class Simulation:
         if len(xb):
             self.wall_grid.build(self.wall_x)
         self.has_walls = len(xb) > 0
-        self.wall_cells = CellList(self.h_max, dim=self.dim, capacity=len(xb), device=self.device)
+        self.wall_cells = CellList(self.h0, dim=self.dim, capacity=len(xb), device=self.device)
         self._bin_walls()
 
     def _bin_walls(self):
         """Store the (static) wall particles in cell order and range their cells."""
         nb = self.wall_x.shape[0]
-        self.wall_cells.set_h_max(self.h_max)
         if nb == 0:
             return
         self.wall_cells.build(self.wall_x, nb)
@@ -340,10 +339,13 @@ class Simulation:
             self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._use_cells = p.neighbor_search == "cells"
         if self._use_cells:
+            # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
+            self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
+            adaptive = self._reach > 1
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
-                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
+                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
-                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
+                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive)
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
@@ -380,8 +382,7 @@ class Simulation:
                 raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
             self._smoothing_update = updater
         self.grid.set_h_max(self.h_max)
-        self.cells.set_h_max(self.h_max)
-        self._bin_walls()
+        self._specialise()
         self._graphs.clear()
 
     def add_particles(self, positions, velocities=None) -> np.ndarray:
@@ -471,22 +472,22 @@ class Simulation:
     def _pair_passes_cells(self):
         s, p, n, c, wc = self.state, self.params, self.n, self.cells, self.wall_cells
         c.build(s.x, n)
-        wp.launch(ck.gather_positions, n, (c.order, s.x, s.h, s.mass, self._xh, self._m_sorted))
+        wp.launch(ck.gather_positions, n, (c.order, c.keys, s.x, s.h, s.mass, self._xh, self._m_sorted, c.cell_h_max))
         wp.launch(ck.gather_velocities, n, (c.order, s.v, self._v_sorted))
         wp.launch(
             self._density_pressure_cells,
             n,
-            (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, self.wall_x, self.wall_psi,
-             wc.cell_start, wc.cell_end, c.inv_cell, c.dims, p.rest_density, self.eos_stiffness, p.gamma,
-             self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
+            (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi,
+             wc.cell_start, wc.cell_end, c.cell, c.dims, self._reach, self.support, p.rest_density,
+             self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
         )
         wp.launch(
             self._accel_cells,
             n,
             (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
-             c.cell_end, self.wall_x, self.wall_psi, self.wall_sum, wc.cell_start, wc.cell_end, c.inv_cell, c.dims,
-             self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu, self._alpha,
-             self.c0, s.a, self._limits),
+             c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi, self.wall_sum, wc.cell_start, wc.cell_end, c.cell,
+             c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
+             self._alpha, self.c0, s.a, self._limits),
         )
 
     def step(self) -> float:

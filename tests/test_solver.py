@@ -221,13 +221,17 @@ def test_bad_scene_and_frame():
         Simulation(dam_break(a=0.1, dx=0.02, dim=2), FluidParams(gravity=(0.0, -9.81, 1.0)), device="cpu")
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_cell_list_matches_hashgrid(device, dim):
+@pytest.mark.parametrize("dim,adaptive", [(2, False), (3, False), (3, True)])
+def test_cell_list_matches_hashgrid(device, dim, adaptive):
+    from skelsph_warp.adaptive import AdaptiveSmoothing
+
     a = 0.1
     out = {}
     for search in ("cells", "hashgrid"):
         sim = Simulation(dam_break(a=a, dx=a / 8, dim=dim, jitter=0.3), FluidParams(neighbor_search=search),
                          device=device)
+        if adaptive:  # lengths between 0.5 and 2.5 h0: the cell loops reach 3 cells and prune
+            sim.set_smoothing_update(AdaptiveSmoothing(mode="all", k=1.3, h_min_ratio=0.5, h_max_ratio=2.5))
         for _ in range(20):
             sim.step()
         out[search] = (sim.density(), sim.pressure(), sim.state.a.numpy()[: sim.n], sim.positions())
