@@ -22,7 +22,8 @@ particles). Methods:
 - ``fixed``: one h for all, swept over [0.03, 2] geometrically and refined around the best;
   the best L1 is reported;
 - ``akde``: mode ``all``, eqs. (2.19)-(2.23), over a grid of (pilot h0, k, alpha), pilot h0 a
-  multiple (1, 2) of the best fixed h; bounds [0.05, 10] h0 (the report counts any clamping);
+  multiple (1 or 2) of the best fixed h, k from 0.35 to 2, alpha 0.25-0.75; bounds
+  [0.05, 10] h0 (the report counts any clamping);
 - ``akde_abramson``: the textbook choice k = 1, alpha = 1/2, pilot h0 = best fixed h (no tuning);
 - ``sparse``: mode ``sparse`` (pilot density below 1/2 g), pilot h0 = best fixed h, (k, alpha) grid;
 - ``thesis``: mode ``skeletal``: the particle nearest each critical point adapts by
@@ -30,9 +31,11 @@ particles). Methods:
   all other particles keep h0 = best fixed h.
 
 Speed: time of one particle step (grid build, length update, density recomputation), warm and
-averaged, for the best parameters of each method; and the neighbour-search comparison (fixed h
+averaged, for the best parameters of each method; the neighbour-search comparison (fixed h
 vs adapted h by a gather at the bound kappa*h_max, a gather at the measured max h, and the
-own-radius scatter) on the density cases and on an SPH-like block with a splash.
+own-radius scatter) on the density cases and on an SPH-like block with a splash; and the
+solver's step with AKDE against fixed h for several bounds h_max (its grid and pair passes
+query kappa*h_max).
 
 Usage::
 
@@ -215,16 +218,15 @@ def run_case(case, dim, n, args, device, kernel="cubic"):
     bounds = {"h_min_ratio": 0.05, "h_max_ratio": 10.0}
     for mode in ("akde", "sparse"):
         best = None
-        for pilot in args.pilot if mode == "akde" else args.pilot[:1]:
-            for k in args.k if mode == "akde" else args.k[1:]:
-                for alpha in args.alpha:
-                    upd = ad.AdaptiveSmoothing("all" if mode == "akde" else "sparse", k=k, alpha=alpha,
-                                               sparse_density_fraction=0.5, **bounds)
-                    pd = adapted(x, mass, pilot * h_best, dim, kernel, device, upd)
-                    e = evaluate(pd)
-                    if best is None or e["L1"] < best[0]:
-                        rep = upd.report()
-                        best = (e["L1"], {"pilot_h0": pilot * h_best, "k": k, "alpha": alpha}, e, rep.as_dict())
+        for pilot, k in args.pilot_k if mode == "akde" else [(1.0, k) for k in args.sparse_k]:
+            for alpha in args.alpha:
+                upd = ad.AdaptiveSmoothing("all" if mode == "akde" else "sparse", k=k, alpha=alpha,
+                                           sparse_density_fraction=0.5, **bounds)
+                pd = adapted(x, mass, pilot * h_best, dim, kernel, device, upd)
+                e = evaluate(pd)
+                if best is None or e["L1"] < best[0]:
+                    rep = upd.report()
+                    best = (e["L1"], {"pilot_h0": pilot * h_best, "k": k, "alpha": alpha}, e, rep.as_dict())
         _, params, e, rep = best
         upd = ad.AdaptiveSmoothing("all" if mode == "akde" else "sparse", k=params["k"], alpha=params["alpha"],
                                    sparse_density_fraction=0.5, **bounds)
@@ -328,11 +330,12 @@ def splash_block(dim: int, quick: bool):
 
 
 def splash_timings(dim, kernel, device, repeats, quick) -> dict:
-    """The solver's case: AKDE with the default bounds [0.5, 3] h0 on a block with spray."""
+    """The solver's case: AKDE with the default bounds on a block with spray."""
     x, dx = splash_block(dim, quick)
     h0 = 1.2 * dx
     mass = 1000.0 * dx**dim
-    out = {"dim": dim, "n": len(x), "h0": h0,
+    defaults = ad.AdaptiveSmoothing("all")
+    out = {"dim": dim, "n": len(x), "h0": h0, "h_bounds_ratio": [defaults.h_min_ratio, defaults.h_max_ratio],
            "fixed_gather_ms": time_steps(fixed_h(x, mass, h0, dim, kernel, device, "gather"), repeats)}
     rho = {}
     for search in ("gather", "scatter"):
@@ -349,12 +352,43 @@ def splash_timings(dim, kernel, device, repeats, quick) -> dict:
     return out
 
 
+def solver_timings(device, quick, repeats) -> list:
+    """Simulation.step() (with its dt read-back) with fixed h vs AKDE at several h_max ratios [ms]."""
+    from skelsph_warp.scene import Scene, fill_box
+    from skelsph_warp.solver import FluidParams, Simulation
+
+    dx = 0.02
+    top = 0.16 if quick else 0.3
+    x = fill_box([0.0, 0.0, 0.0], [0.4, top, 0.4], dx)
+    rows = []
+    for ratio in (None, 1.2, 2.0, 3.0):
+        scene = Scene(dim=3, dx=dx, positions=x, domain_lo=[0.0, 0.0, 0.0], domain_hi=[0.4, 2 * top, 0.4],
+                      walls="open_box")
+        sim = Simulation(scene, FluidParams(), device=device)
+        upd = None
+        if ratio is not None:
+            upd = ad.AdaptiveSmoothing("all", h_max_ratio=ratio)
+            sim.set_smoothing_update(upd)
+        for _ in range(3):
+            sim.step()
+        wp.synchronize_device(device)
+        t = time.perf_counter()
+        for _ in range(repeats):
+            sim.step()
+        wp.synchronize_device(device)
+        row = {"n": len(x), "h0": sim.h0, "h_max_ratio": ratio, "step_ms": 1e3 * (time.perf_counter() - t) / repeats}
+        if upd is not None:
+            row["report"] = _brief(upd.report().as_dict())
+        rows.append(row)
+    return rows
+
+
 # -------------------------------------------------------------------------------------------
 # output
 # -------------------------------------------------------------------------------------------
 
 
-def markdown(results, splash, device_name) -> str:
+def markdown(results, splash, solver, device_name) -> str:
     lines = [f"Density estimation, device `{device_name}` (L1/L2 of the sample-point estimate vs the analytic "
              "density; time = one warm particle step: grid, lengths, density)", "",
              "| dim | case | N | method | parameters | L1 | L2 | L1 / best fixed | step [ms] |",
@@ -379,13 +413,24 @@ def markdown(results, splash, device_name) -> str:
                      f"({s['gather_bound_radius']:.3g}) | {s['adaptive_gather_measured_max_ms']:.3f} "
                      f"({s['gather_measured_radius']:.3g}) | {s['adaptive_scatter_ms']:.3f} | "
                      f"{s['scatter_vs_gather_max_rel_diff']:.1e} |")
-    lines += ["", "SPH block with spray, AKDE `all` with the default bounds [0.5, 3] h0 (step time [ms])", "",
-              "| dim | N | fixed h, gather | AKDE, gather at bound 3h0 | AKDE, gather at measured max | AKDE, scatter | "
+    lo, hi = splash[0]["h_bounds_ratio"]
+    lines += ["", f"SPH block with spray, AKDE `all` with the default bounds [{lo:g}, {hi:g}] h0 (step time [ms])", "",
+              f"| dim | N | fixed h, gather | AKDE, gather at bound {hi:g} h0 | AKDE, gather at measured max | AKDE, scatter | "
               "h max / h0 | clamped at max |", "|---|---|---|---|---|---|---|---|"]
     for s in splash:
         lines.append(f"| {s['dim']}D | {s['n']} | {s['fixed_gather_ms']:.3f} | {s['adaptive_gather_ms']:.3f} | "
                      f"{s['adaptive_gather_measured_max_ms']:.3f} | {s['adaptive_scatter_ms']:.3f} | "
                      f"{s['report']['h_max'] / s['h0']:.2f} | {s['report']['clamped_at_max']} |")
+    lines += ["", f"Solver step (3D resting tank, {solver[0]['n']} particles, walls): fixed h vs AKDE `all`; the solver's "
+              "grid and pair passes use kappa * h_max", "", "| h | h_max / h0 | step [ms] | x fixed | h max reached / h0 |",
+              "|---|---|---|---|---|"]
+    base = solver[0]["step_ms"]
+    for r in solver:
+        if r["h_max_ratio"] is None:
+            lines.append(f"| fixed | 1 | {r['step_ms']:.2f} | 1.00 | 1 |")
+        else:
+            lines.append(f"| AKDE | {r['h_max_ratio']:g} | {r['step_ms']:.2f} | {r['step_ms'] / base:.2f} | "
+                         f"{r['report']['h_max'] / r['h0']:.2f} |")
     return "\n".join(lines)
 
 
@@ -433,8 +478,10 @@ def main(argv=None):
     n = args.n or (600 if quick else 2500)
     args.coarse = {2: 0.1 if quick else 0.04, 3: 0.3 if quick else 0.2}
     args.sweep = 7 if quick else 14
-    args.pilot = [1.0] if quick else [1.0, 2.0]
-    args.k = [0.7, 1.0, 1.4] if quick else [0.5, 0.7, 1.0, 1.4, 2.0]
+    # (pilot h0 / best fixed h, k): the final scale k * pilot spans 0.7 .. 2 either way
+    args.pilot_k = [(1.0, 0.7), (1.0, 1.0), (1.0, 1.4)] if quick else \
+        [(1.0, 0.7), (1.0, 1.0), (1.0, 1.4), (1.0, 2.0), (2.0, 0.35), (2.0, 0.5), (2.0, 0.7), (2.0, 1.0)]
+    args.sparse_k = [1.0] if quick else [0.7, 1.0, 1.4]
     args.alpha = [0.5] if quick else [0.25, 0.5, 0.75]
     args.thesis_alpha = [0.5] if quick else [0.25, 0.5, 1.0]
     args.repeats = 3 if quick else 10
@@ -449,10 +496,11 @@ def main(argv=None):
             results.append(run_case(case, dim, count, args, device))
             print(f"  {dim}D {case}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
     splash = [splash_timings(dim, "cubic", device, args.repeats, quick) for dim in (2, 3)]
+    solver = solver_timings(device, quick, args.repeats)
     elapsed = time.perf_counter() - t0
 
     device_name = f"{device.alias} ({device.name})"
-    table = markdown(results, splash, device_name)
+    table = markdown(results, splash, solver, device_name)
     print(table)
     bimodal = [r for r in results if r["case"] == "bimodal"]
     for r in bimodal:
@@ -468,7 +516,7 @@ def main(argv=None):
         tag = device.alias.replace(":", "")
         doc = {"device": device_name, "platform": platform.platform(), "warp": wp.__version__, "quick": quick,
                "seconds": elapsed, "estimator": "sample-point: f(y) = sum_j m_j W(|y - x_j|, h_j), cubic spline",
-               "results": results, "splash_block": splash, "table_markdown": table}
+               "results": results, "splash_block": splash, "solver_step": solver, "table_markdown": table}
         with open(os.path.join(args.out, f"density_estimation_{tag}.json"), "w") as f:
             json.dump(doc, f, indent=1)
         plot(results, os.path.join(args.out, f"density_estimation_{tag}.png"), device_name)

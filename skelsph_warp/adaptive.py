@@ -25,11 +25,12 @@ one-call wrappers returning numpy arrays. :class:`LatticeDensity` evaluates the 
 estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice (density-estimation
 benchmarks, visualisation).
 
-Neighbour search with varying h: ``ParticleDensity(neighbor_search="scatter")`` (default)
-uses a grid of cell kappa*h0 and the exact own-radius scatter of
-``kernels.adaptive.scatter_density_kernel``; ``"gather"`` queries the worst-case radius
-kappa*h_max everywhere, as the solver's pair kernels do. ``benchmarks/density_estimation.py``
-measures both.
+Neighbour search with varying h: the pilot density (all lengths h0) is a gather of radius
+kappa*h0 on the updater's own grid of that cell size, whatever h_max is. For the density with
+the adapted lengths, ``ParticleDensity(neighbor_search="scatter")`` (default) uses a grid of
+cell kappa*h0 and the exact own-radius scatter of ``kernels.adaptive.scatter_density_kernel``;
+``"gather"`` queries the worst-case radius kappa*h_max everywhere, as the solver's pair kernels
+do. ``benchmarks/density_estimation.py`` measures both, and the solver's step against h_max.
 
 Limitations: the geometric mean g is taken over all live particles (also in mode
 ``sparse``); skeletal particles without a contour use w_r = 1; contours are static until
@@ -178,8 +179,9 @@ class AdaptiveSmoothing:
             (M, dim) point sets [m], a CSR ``(points, offsets)`` pair, or a Skeleton); None
             switches the contour weight off (w_r = 1).
         skeletal_particles: Mode ``skeletal``: particle indices, one per contour (a sequence or
-            a device ``wp.array(dtype=int32)`` that control code may rewrite in place). None:
-            the particles flagged in ``sim.state.skeletal`` at the first update, in index order.
+            a device ``wp.array(dtype=int32)`` that control code may rewrite in place; indices
+            are checked once, at the first update). None: the particles flagged in
+            ``sim.state.skeletal`` at the first update, in index order.
     """
 
     def __init__(
@@ -188,7 +190,7 @@ class AdaptiveSmoothing:
         k: float = 1.0,
         alpha: float = 0.5,
         h_min_ratio: float = 0.5,
-        h_max_ratio: float = 3.0,
+        h_max_ratio: float = 2.0,
         every: int = 1,
         sparse_neighbors: int | None = None,
         sparse_density_fraction: float | None = 0.5,
@@ -226,6 +228,7 @@ class AdaptiveSmoothing:
         self._capacity = 0
         self._pilot_h0 = None
         self._skeletal_index = None
+        self._pilot_grid = None
         self._last = None
         if contours is not None:
             _contour_csr(contours, None)  # reject empty contours now, not at the first step
@@ -275,14 +278,14 @@ class AdaptiveSmoothing:
             counters = self._counters
             counters.zero_()
             s = sim.state
-            sim.compute_density(h=self._h_pilot, out=self._rho_pilot)  # pilot density, eq. (2.19)/(4.3)
+            grid = self._pilot_density(sim, n, h0)
             if self.mode == "skeletal":
                 s.h[:n].fill_(h0)
                 if self._n_skeletal:
                     wp.launch(
                         ak.skeletal_length_kernel,
                         self._n_skeletal,
-                        (sim.grid.id, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
+                        (grid.id, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
                          self._contour_points, self.k, self.alpha, lo, hi, self._slot_h, s.h, counters),
                         device=self._device,
                     )
@@ -293,7 +296,7 @@ class AdaptiveSmoothing:
                     wp.launch(
                         nk.count_neighbors,
                         n,
-                        (sim.grid.id, s.x, self._h_pilot, sim.support, sim.support * h0, self._neighbor_count),
+                        (grid.id, s.x, self._h_pilot, sim.support, grid.query_radius, self._neighbor_count),
                         device=self._device,
                     )
                 log_fraction = math.log(self.sparse_density_fraction) if self.sparse_density_fraction else 0.0
@@ -317,6 +320,31 @@ class AdaptiveSmoothing:
         h, n, counters, adapted_default, bounds = self._last
         return AdaptationReport(self, self._calls - 1, self._adapted_step, self.mode, n, bounds, h, counters, adapted_default)
 
+    def _pilot_density(self, sim, n: int, h0: float) -> NeighborGrid:
+        """rho~_i with every h = h0, eq. (2.19)/(4.3), walls included where the solver has them.
+
+        All pilot lengths are h0, so a gather of radius kappa*h0 on the updater's own grid of
+        that cell size is exact; the solver's grid is sized for kappa*h_max, (h_max/h0)^d times
+        the candidates. Returns the grid (built on the current positions).
+        """
+        s = sim.state
+        if self._pilot_grid is None or self._pilot_grid.h_max != h0 or self._pilot_grid.device != self._device:
+            self._pilot_grid = NeighborGrid(h0, dim=int(sim.dim), support=float(sim.support), device=self._device)
+        grid = self._pilot_grid
+        grid.build(s.x[:n])
+        walls = bool(getattr(sim, "has_walls", False))
+        if walls:  # the solver's wall particles (Akinci psi_b), queried at kappa*h0
+            wall_args = (sim.wall_grid.id, sim.wall_x, sim.wall_psi)
+        else:
+            wall_args = (wp.uint64(0), self._no_wall_x, self._no_wall_psi)
+        wp.launch(
+            dk.summation_density_kernel(sim.kernel, int(sim.dim), walls),
+            n,
+            (grid.id, s.x, self._h_pilot, s.mass, grid.query_radius, *wall_args, self._rho_pilot),
+            device=self._device,
+        )
+        return grid
+
     # -- device buffers ----------------------------------------------------------------------
     def _prepare(self, sim, n: int, h0: float):
         device = wp.get_device(sim.device)
@@ -327,6 +355,8 @@ class AdaptiveSmoothing:
             self._contours_dirty = self._contours_in is not None or self.mode == "skeletal"
             self._counters = wp.zeros(ak.COUNTER_SIZE, dtype=wp.int32, device=device)
             self._log_sum = wp.zeros(1, dtype=wp.float64, device=device)
+            self._no_wall_x = wp.empty(0, dtype=wp.vec3, device=device)
+            self._no_wall_psi = wp.empty(0, dtype=float, device=device)
         if self._capacity < n or self._pilot_h0 != h0:
             cap = max(n, sim.state.x.shape[0])
             self._capacity = cap
@@ -496,7 +526,7 @@ class ParticleDensity:
 
 
 def akde_smoothing_lengths(positions, mass, h0: float, k: float = 1.0, alpha: float = 0.5,
-                           h_min_ratio: float = 0.5, h_max_ratio: float = 3.0, kernel: str = "cubic", dim: int = 3,
+                           h_min_ratio: float = 0.5, h_max_ratio: float = 2.0, kernel: str = "cubic", dim: int = 3,
                            mode: str = "all", sparse_neighbors: int | None = None,
                            sparse_density_fraction: float | None = 0.5, neighbor_search: str = "scatter", device=None):
     """AKDE lengths and the density recomputed with them (eqs. 2.19-2.23), without a solver.
@@ -517,7 +547,7 @@ def akde_smoothing_lengths(positions, mass, h0: float, k: float = 1.0, alpha: fl
 
 
 def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles, contours=None, k: float = 1.0,
-                               alpha: float = 0.5, h_min_ratio: float = 0.5, h_max_ratio: float = 3.0, steps: int = 1,
+                               alpha: float = 0.5, h_min_ratio: float = 0.5, h_max_ratio: float = 2.0, steps: int = 1,
                                kernel: str = "cubic", dim: int = 3, neighbor_search: str = "scatter", device=None):
     """The thesis' rule h_new = w_r w_d h (eq. 4.6) applied ``steps`` times, without a solver.
 

@@ -185,7 +185,7 @@ def test_uniform_lattice_keeps_h(device):
     h = sim.smoothing_length()
     np.testing.assert_allclose(h, sim.h0, rtol=0.01)
     assert report.adapted == len(x) and report.clamped_at_min == report.clamped_at_max == 0
-    assert sim.h_max == pytest.approx(3.0 * sim.h0) and sim.h_min == pytest.approx(0.5 * sim.h0)
+    assert sim.h_max == pytest.approx(2.0 * sim.h0) and sim.h_min == pytest.approx(0.5 * sim.h0)
 
 
 @pytest.mark.parametrize("mode", ["all", "skeletal"])
