@@ -257,8 +257,9 @@ class Simulation:
     def _hydrostatic_positions(self, x: np.ndarray, g: float) -> np.ndarray:
         """Compress each vertical lattice column so its density matches p = rho0 g depth.
 
-        The mass above a particle fixes its pressure (rho0 g d0, d0 = uncompressed depth); its
-        height becomes the integral of rho0/rho(p) from the column's bottom.
+        The mass above a particle fixes its pressure (rho0 g d0, d0 = uncompressed depth below
+        its column's top); its height above the column's bottom becomes
+        F(H_c) - F(d0), F(d) = integral_0^d rho0 / rho(rho0 g s) ds (one quadrature table).
         """
         x = np.array(x, dtype=np.float64)
         dx = self.dx
@@ -272,15 +273,11 @@ class Simulation:
         np.maximum.at(top, column, y + 0.5 * dx)
         np.minimum.at(bottom, column, y - 0.5 * dx)
         rho0 = self.params.rest_density
-        s = np.linspace(0.0, 1.0, 257)
-        for c in range(len(top)):
-            members = column == c
-            height = top[c] - bottom[c]
-            # uncompressed height above the column bottom -> compressed height, by quadrature
-            y0 = bottom[c] + s * height
-            ratio = rho0 / self._density_at_pressure(rho0 * g * (top[c] - y0))
-            yc = bottom[c] + np.concatenate([[0.0], np.cumsum(0.5 * (ratio[1:] + ratio[:-1]) * np.diff(y0))])
-            x[members, 1] = np.interp(y[members], y0, yc)
+        depth = np.linspace(0.0, float((top - bottom).max()), 4097)
+        ratio = rho0 / self._density_at_pressure(rho0 * g * depth)
+        F = np.concatenate([[0.0], np.cumsum(0.5 * (ratio[1:] + ratio[:-1]) * np.diff(depth))])
+        height = top[column] - bottom[column]
+        x[:, 1] = bottom[column] + np.interp(height, depth, F) - np.interp(top[column] - y, depth, F)
         return x
 
     def _build_walls(self):
