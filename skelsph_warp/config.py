@@ -27,7 +27,6 @@ there ``null`` means "the default".
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import functools
 import json
@@ -517,7 +516,3 @@ def load_scene(scene="default") -> SceneConfig:
         raise SceneFileError(f"{path}: a scene file ends in .toml or .json")
     return scene_from_dict(_read(path), source=path)
 
-
-def dataclass_fields(cls) -> tuple[str, ...]:
-    """Field names of a dataclass (used by the tests to keep the tables complete)."""
-    return tuple(f.name for f in dataclasses.fields(cls))

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from skelsph_warp import api, cli
+from skelsph_warp import api
 from skelsph_warp.cli import ProgressBar, main
 from skelsph_warp.config import builtin_scenes
 from skelsph_warp.usd import cache_info, read_frames
