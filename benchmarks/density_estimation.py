@@ -154,15 +154,17 @@ class EvaluationLattice:
 
 
 def time_steps(pd: ad.ParticleDensity, repeats: int) -> float:
-    """Mean wall time of one warm ``pd.step()`` [ms]."""
+    """Median wall time of one warm ``pd.step()`` [ms] (the median resists a shared machine's spikes)."""
     pd.step()
     pd.step()
-    wp.synchronize_device(pd.device)
-    t = time.perf_counter()
+    times = []
     for _ in range(repeats):
+        wp.synchronize_device(pd.device)
+        t = time.perf_counter()
         pd.step()
-    wp.synchronize_device(pd.device)
-    return 1e3 * (time.perf_counter() - t) / repeats
+        wp.synchronize_device(pd.device)
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
 
 
 def fixed_h(x, mass, h, dim, kernel, device, search="gather"):
@@ -371,12 +373,12 @@ def solver_timings(device, quick, repeats) -> list:
             sim.set_smoothing_update(upd)
         for _ in range(3):
             sim.step()
-        wp.synchronize_device(device)
-        t = time.perf_counter()
+        times = []
         for _ in range(repeats):
+            t = time.perf_counter()
             sim.step()
-        wp.synchronize_device(device)
-        row = {"n": len(x), "h0": sim.h0, "h_max_ratio": ratio, "step_ms": 1e3 * (time.perf_counter() - t) / repeats}
+            times.append(time.perf_counter() - t)
+        row = {"n": len(x), "h0": sim.h0, "h_max_ratio": ratio, "step_ms": 1e3 * float(np.median(times))}
         if upd is not None:
             row["report"] = _brief(upd.report().as_dict())
         rows.append(row)
@@ -390,7 +392,7 @@ def solver_timings(device, quick, repeats) -> list:
 
 def markdown(results, splash, solver, device_name) -> str:
     lines = [f"Density estimation, device `{device_name}` (L1/L2 of the sample-point estimate vs the analytic "
-             "density; time = one warm particle step: grid, lengths, density)", "",
+             "density; time = median of warm particle steps: grid, lengths, density)", "",
              "| dim | case | N | method | parameters | L1 | L2 | L1 / best fixed | step [ms] |",
              "|---|---|---|---|---|---|---|---|---|"]
     for res in results:
@@ -421,8 +423,8 @@ def markdown(results, splash, solver, device_name) -> str:
         lines.append(f"| {s['dim']}D | {s['n']} | {s['fixed_gather_ms']:.3f} | {s['adaptive_gather_ms']:.3f} | "
                      f"{s['adaptive_gather_measured_max_ms']:.3f} | {s['adaptive_scatter_ms']:.3f} | "
                      f"{s['report']['h_max'] / s['h0']:.2f} | {s['report']['clamped_at_max']} |")
-    lines += ["", f"Solver step (3D resting tank, {solver[0]['n']} particles, walls): fixed h vs AKDE `all`; the solver's "
-              "grid and pair passes use kappa * h_max", "", "| h | h_max / h0 | step [ms] | x fixed | h max reached / h0 |",
+    lines += ["", f"Solver step (3D resting tank, {solver[0]['n']} particles, walls): fixed h vs AKDE `all` at several "
+              "bounds h_max (the solver's neighbour search is sized by h_max)", "", "| h | h_max / h0 | step [ms] | x fixed | h max reached / h0 |",
               "|---|---|---|---|---|"]
     base = solver[0]["step_ms"]
     for r in solver:
@@ -436,12 +438,13 @@ def markdown(results, splash, solver, device_name) -> str:
 
 def plot(results, path, device_name):
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     dims = sorted({r["dim"] for r in results})
-    fig, axes = plt.subplots(1, len(dims), figsize=(6 * len(dims), 4.5), squeeze=False)
+    fig, axes = plt.subplots(1, len(dims), figsize=(6 * len(dims) + 1.2, 4.5), squeeze=False)
     markers = {"fixed": "o", "akde": "s", "akde_abramson": "D", "sparse": "^", "thesis": "*"}
     cases = sorted({r["case"] for r in results})
     colors = dict(zip(cases, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
@@ -451,15 +454,16 @@ def plot(results, path, device_name):
                 ax.scatter(r["t_step_ms"], r["L1"], marker=markers[r["method"]], color=colors[res["case"]], s=50)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("time per density evaluation [ms]")
         ax.set_ylabel("L1 error")
         ax.set_title(f"{dim}D, {device_name}")
-        for m, mk in markers.items():
-            ax.scatter([], [], marker=mk, color="gray", label=m)
-        for c, col in colors.items():
-            ax.scatter([], [], marker="o", color=col, label=c)
-        ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+    for m, mk in markers.items():
+        axes[0][0].scatter([], [], marker=mk, color="gray", label=m)
+    for c, col in colors.items():
+        axes[0][0].scatter([], [], marker="o", color=col, label=c)
+    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="center right", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 0.89, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
