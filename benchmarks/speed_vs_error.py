@@ -144,7 +144,7 @@ def main(argv=None):
     parser.add_argument("--density", action="store_true", help="also run the density-estimation rows")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     if args.quick:
         resolutions, tank_res, kernels, h_modes = [10], [], ["cubic"], ["fixed"]

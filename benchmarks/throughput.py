@@ -215,7 +215,7 @@ def main(argv=None):
     parser.add_argument("--no-reference", action="store_true", help="skip Warp's example_sph row")
     parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
     args = parser.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     sizes = args.sizes or ([2e3] if args.quick else ([1e4, 1e5, 1e6] if device.is_cuda else [1e4, 5e4]))
     repeats = args.repeats or (3 if args.quick else (50 if device.is_cuda else 5))
