@@ -427,9 +427,8 @@ class Simulation:
         s, p, n = self.state, self.params, self.n
         with wp.ScopedDevice(self.device):
             if n:
-                hooks = self._smoothing_update is not None or self._forces
-                if not self._use_cells or hooks:
-                    self.grid.build(s.x[:n])  # hooks gather through sim.grid
+                if not self._use_cells or self._hooks_use_grid:
+                    self.grid.build(s.x[:n])  # the HashGrid passes, or hooks that gather through sim.grid
                 if self._smoothing_update is not None:
                     self._smoothing_update.update(self)
                 if self.has_walls:
@@ -494,6 +493,12 @@ class Simulation:
         self.dt = float(self._dt.numpy()[0])
         self.time = float(self._time.numpy()[0])
         return self.dt
+
+    @property
+    def _hooks_use_grid(self) -> bool:
+        """Whether a hook reads ``sim.grid`` (hooks say ``uses_sim_grid = False`` when they do not)."""
+        hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
+        return any(getattr(hook, "uses_sim_grid", True) for hook in hooks)
 
     def _graph_safe(self) -> bool:
         hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
