@@ -99,7 +99,8 @@ def bounded_length(h: float, h_min: float, h_max: float, counters: wp.array(dtyp
     return h_max
 
 
-@wp.kernel
+# module="unique": each mode compiles only the kernels it launches
+@wp.kernel(module="unique")
 def store_log_density(rho: wp.array(dtype=float), log_rho: wp.array(dtype=wp.float64)):
     """log rho~_i in float64, the summand of eq. (2.21), for ``wp.utils.array_sum``."""
     i = wp.tid()
@@ -155,7 +156,7 @@ def akde_length_kernel(select_by_neighbors: bool, select_by_density: bool):
     return akde_lengths
 
 
-@wp.kernel
+@wp.kernel(module="unique")
 def skeletal_length_kernel(
     grid: wp.uint64,
     x: wp.array(dtype=wp.vec3),
