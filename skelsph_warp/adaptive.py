@@ -237,6 +237,9 @@ class AdaptiveSmoothing:
             by_density = self.mode == "sparse" and sparse_density_fraction is not None
             self._akde_kernel = ak.akde_length_kernel(by_count, by_density)
 
+    # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build sim.grid
+    uses_sim_grid = False
+
     # -- the solver hook -----------------------------------------------------------------
     def h_bounds(self, sim) -> tuple[float, float]:
         """(lowest, highest) h any particle can have [m]: sizes the grid and the time step."""
