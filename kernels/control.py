@@ -246,9 +246,13 @@ def record_rest_offsets(
 
 @wp.func
 def arrival_factor(x_i: wp.vec3, sink: wp.vec3, flow_dir: wp.vec3, arrival_distance: float) -> float:
-    # flow speed factor: the distance left to the sink along the flow, over the arrival
-    # distance, in [0, 1]; zero once a particle is level with the sink, so the stream stops there
-    return wp.clamp(wp.dot(sink - x_i, flow_dir) / arrival_distance, 0.0, 1.0)
+    # flow speed factor near a sink: the distance left along the flow over the arrival distance
+    # (zero once a particle is level with the sink, so the stream stops there), blended to one
+    # between one and two arrival distances from the sink (far away the flow runs at full speed
+    # whatever way the path winds)
+    near = wp.clamp(wp.dot(sink - x_i, flow_dir) / arrival_distance, 0.0, 1.0)
+    far = wp.clamp(wp.length(sink - x_i) / arrival_distance - 1.0, 0.0, 1.0)
+    return near + far * (1.0 - near)
 
 
 @wp.func
@@ -264,12 +268,30 @@ def attraction_offset(attract_from: wp.vec3, target_x: wp.vec3, free_radius: flo
     return wp.vec3(0.0)
 
 
+# sum of weights at which a particle counts as fully inside the controlled region: one node's
+# weight at half its control radius, w(R/2, R) = (3/4)^3 (the tube lies within R/2 of the path)
+FULL_COVERAGE_WEIGHT = wp.constant(0.421875)
+
+
+@wp.func
+def control_coverage(w_sum: float) -> float:
+    # how fully a particle is inside the controlled region, in [0, 1]
+    return wp.min(w_sum / FULL_COVERAGE_WEIGHT, 1.0)
+
+
+@wp.func
+def gravity_cover(r: float, radius: float) -> float:
+    # share of gravity a node's region cancels at distance r: all of it within 3/4 of the
+    # control radius, fading linearly to none at the rim (a sagging rim would drip otherwise)
+    return wp.clamp(4.0 * (1.0 - r / radius), 0.0, 1.0)
+
+
 @wp.func
 def control_force(attraction: wp.vec3, v_target: wp.vec3, v_coarse: wp.vec3, coverage: float,
                   stiffness: float, damping: float) -> wp.vec3:
-    # a_c = k_a e + k_v min(1, sum w) (v_target - v~): Thuerey et al. 2006, the velocity term
-    # on the coarse (low-pass) velocity v~ so that motion below the filter scale survives
-    return stiffness * attraction + damping * wp.min(coverage, 1.0) * (v_target - v_coarse)
+    # a_c = k_a e + k_v coverage (v_target - v~): Thuerey et al. 2006, the velocity term on the
+    # coarse (low-pass) velocity v~ so that motion below the filter scale survives
+    return stiffness * attraction + damping * coverage * (v_target - v_coarse)
 
 
 @functools.lru_cache(maxsize=None)
@@ -313,8 +335,9 @@ def control_acceleration_kernel(attract_each_particle: bool):
 
         Overlapping regions do not add up: attractions are averaged over the nodes that pull,
         target velocities blended by weight, so the strength does not grow with the node
-        density; gravity is cancelled by the fraction ``gravity_reduction * min(1, sum w)``
-        near nodes (Thuerey et al. 2006). Writes max |a|^2 for the time step.
+        density; gravity is cancelled by the fraction ``gravity_reduction`` (times
+        :func:`gravity_cover`) near nodes (Thuerey et al. 2006). Writes max |a|^2 for the
+        time step.
         """
         i = wp.tid()
         x_i = x[i]
@@ -323,6 +346,7 @@ def control_acceleration_kernel(attract_each_particle: bool):
         w_attract = float(0.0)
         v_blend = wp.vec3(0.0)  # sum of w v_target
         w_sum = float(0.0)
+        g_cover = float(0.0)
         for c in range(n_nodes):
             r_c = radius[c]
             if r_c > 0.0:
@@ -347,12 +371,14 @@ def control_acceleration_kernel(attract_each_particle: bool):
                         w_attract += w
                     v_blend += w * v_target
                     w_sum += w
+                    g_cover = wp.max(g_cover, gravity_cover(r, r_c))
         if w_sum > 0.0:
             # overlapping regions: attraction averaged over the violated constraints only (a
             # satisfied tube does not dilute a sink), target velocities blended by weight
-            acc = control_force(attraction / wp.max(w_attract, 1.0), v_blend / w_sum, v_coarse, w_sum,
+            coverage = control_coverage(w_sum)
+            acc = control_force(attraction / wp.max(w_attract, 1.0), v_blend / w_sum, v_coarse, coverage,
                                 stiffness, damping)
-            acc = acc - (gravity_reduction * wp.min(w_sum, 1.0)) * gravity
+            acc = acc - (gravity_reduction * g_cover) * gravity
             mag = wp.length(acc)
             if mag > max_acceleration:
                 acc = acc * (max_acceleration / mag)

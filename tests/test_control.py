@@ -8,6 +8,7 @@ import warp as wp
 
 from skelsph_warp import metrics
 from skelsph_warp.control import SkeletalControl
+from skelsph_warp.examples import keyframed_object_scene, path_following_scene
 from skelsph_warp.sampling import Emitter, MeshInsideTest, fill_mesh, fill_polygon
 from skelsph_warp.scene import Scene
 from skelsph_warp.skeleton import KeyframedSkeleton, path_line_skeleton, reeb_graph_height
@@ -214,6 +215,20 @@ def test_object_guiding_with_a_reeb_skeleton_in_3d(device):
     assert drop[None] == pytest.approx(free_fall, rel=0.05)
     assert drop[1.0] < drop[0.0] < 0.8 * free_fall  # the spring holds; cancelling gravity holds more
     assert drop[1.0] < 0.25 * free_fall
+
+
+def test_example_scenes_build_and_run():
+    path = path_following_scene(dx=0.06, duration=0.5)
+    sim = path.simulation("cpu")
+    path.run(sim, frames=4)
+    assert sim.n > len(path.emitters[0].pattern) and np.isfinite(sim.positions()).all()
+    assert path.guide_mesh.is_watertight
+    obj = keyframed_object_scene(dx=0.06, duration=0.6)
+    sim, control = obj.build("cpu")
+    obj.run(sim, frames=3)
+    chosen = control.skeletal_particles()
+    assert np.isfinite(sim.positions()).all() and sim.skeletal_flags().sum() == len(set(chosen.tolist()))
+    assert [t for t, _ in obj.targets] == pytest.approx([0.0, 0.2, 0.4, 0.6])
 
 
 def test_control_rejects_bad_parameters():

@@ -1,0 +1,202 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Two 3D controlled scenes, ready to run: a stream following a path-line, and an object that
+moves by key-frames (seed section 4.1's two kinds of user input).
+
+Each builder returns a :class:`ControlledExample`: the scene, the fluid parameters, the
+skeleton and the control settings. ``example.simulation(device)`` builds a
+:class:`~skelsph_warp.solver.Simulation` with the control force added, and
+``example.run(sim)`` advances it frame by frame, feeding the emitters between frames::
+
+    ex = path_following_scene(dx=0.04)          # small: a CPU run in about a minute
+    sim = ex.simulation("cpu")
+    ex.run(sim, frames=30, on_frame=lambda sim, f: print(f, sim.n))
+
+``dx`` sets the size: 0.04 (path) / 0.05 (object) are small CPU runs of a few thousand
+particles; 0.01-0.015 are production sizes for CUDA (10^5-10^6 particles).
+Axes: y is up, as in the solver.
+
+Limitation: emitters release particles between frames (the solver steps a frame without host
+syncs); each layer is placed where it would be at the frame time, so streams stay evenly
+spaced, but new particles do not interact during the frame they are born in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+import trimesh.transformations as tf
+
+from . import _validate
+from .control import SkeletalControl
+from .sampling import Emitter, fill_mesh
+from .scene import Scene
+from .skeleton import KeyframedSkeleton, load_mesh, path_line_skeleton, reeb_graph_extended, tube_mesh
+from .solver import FluidParams, Simulation
+
+
+@dataclass
+class ControlledExample:
+    """A controlled scene: what to build a simulation from and how long to run it.
+
+    Attributes:
+        name: label for caches.
+        scene: initial particles and walls.
+        params: fluid parameters.
+        skeleton: the :class:`Skeleton` / :class:`KeyframedSkeleton` the control follows.
+        control: keyword arguments of :class:`SkeletalControl`.
+        emitters: emitters fed between frames.
+        duration: suggested run length [s].
+        frame_dt: output frame interval [s].
+        capacity: particle capacity to allocate (room for the emitters' output).
+        guide_mesh: the mesh to show (the path's tube, or the object at rest).
+        targets: key-framed objects: ``[(time, mesh)]``, the object at each key (for
+            :func:`skelsph_warp.metrics.fraction_inside`).
+    """
+
+    name: str
+    scene: Scene
+    params: FluidParams
+    skeleton: object
+    control: dict
+    emitters: list = field(default_factory=list)
+    duration: float = 2.0
+    frame_dt: float = 1.0 / 30.0
+    capacity: int | None = None
+    guide_mesh: trimesh.Trimesh | None = None
+    targets: list = field(default_factory=list)
+
+    def build(self, device=None) -> tuple[Simulation, SkeletalControl]:
+        """A fresh simulation of this scene on ``device`` and the control force added to it."""
+        sim = Simulation(self.scene, self.params, device=device, capacity=self.capacity)
+        for e in self.emitters:
+            e.layers_emitted = 0
+            e.particles_emitted = 0
+            e.emit_into(sim)
+        control = SkeletalControl(self.skeleton, **self.control)
+        sim.add_force(control)
+        return sim, control
+
+    def simulation(self, device=None) -> Simulation:
+        """A fresh simulation of this scene on ``device``, control force added."""
+        return self.build(device)[0]
+
+    def run(self, sim: Simulation, frames: int | None = None, on_frame=None) -> Simulation:
+        """Advance ``frames`` frames (default: the whole duration), emitting between frames;
+        ``on_frame(sim, frame)`` is called after each."""
+        if frames is None:
+            frames = int(math.ceil(self.duration / self.frame_dt - 1e-9))
+        for f in range(int(frames)):
+            for e in self.emitters:
+                e.emit_into(sim)
+            sim.advance(self.frame_dt)
+            if on_frame is not None:
+                on_frame(sim, f)
+        return sim
+
+
+def _spiral_path(n: int = 200) -> np.ndarray:
+    """A descending helical arc in the unit box (y up): 1.25 turns of radius 0.3 about the
+    box's vertical axis, from y = 0.8 down to y = 0.2 (curvature radius ~0.3 m)."""
+    a = np.linspace(0.0, 1.25 * np.pi, n)
+    return np.stack([0.5 - 0.3 * np.cos(a), 0.8 - 0.6 * a / a[-1], 0.5 + 0.3 * np.sin(a)], axis=1)
+
+
+def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | None = None, speed: float = 1.0,
+                         duration: float = 2.0, nodes: int = 16, gravity_reduction: float = 1.0) -> ControlledExample:
+    """A stream from a nozzle that follows a 3D path-line and gathers at its end.
+
+    Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
+    aimed along it; each step the particle nearest each node becomes its skeletal particle.
+    The tube radius is the nozzle radius; gravity is cancelled near the nodes
+    (``gravity_reduction``) so the stream can follow the path against it, and an open box
+    (unit cube) catches what falls off.
+
+    Args:
+        dx: particle spacing [m] (size: 0.04 small CPU run; 0.01 production).
+        path: (n, 3) polyline in the unit box; default a descending helical arc.
+        nozzle_radius: default 4 dx (and at least 0.05 m): a stream a few particles across
+            is spray, not a jet.
+        speed: exit and flow speed [m/s].
+        duration: emission and suggested run time [s].
+        nodes: K, skeleton nodes along the path.
+        gravity_reduction: fraction of gravity cancelled near nodes.
+    """
+    dx = _validate.positive("dx", dx)
+    speed = _validate.positive("speed", speed)
+    duration = _validate.positive("duration", duration)
+    pts = _spiral_path() if path is None else _validate.points("path", path, 3).astype(np.float64)
+    r = max(4.0 * dx, 0.05) if nozzle_radius is None else _validate.positive("nozzle_radius", nozzle_radius)
+    skel = path_line_skeleton(pts, nodes=nodes, radius=r)
+    emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
+                      stop=0.6 * duration)
+    capacity = int(emitter.rate * emitter.stop) + 2 * len(emitter.pattern)
+    scene = Scene(dim=3, dx=dx, positions=np.zeros((0, 3)), domain_lo=np.zeros(3), domain_hi=np.ones(3),
+                  walls="open_box", expected_max_speed=max(2.0 * speed, math.sqrt(2.0 * 9.81 * 0.8)),
+                  name="path_following")
+    params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
+    # a stiff tube (k_a = 400/s^2, k_v = 40/s): the stream turns at 1 m/s on a 0.3 m radius
+    control = {"mode": "path", "flow_speed": speed, "stiffness": 400.0, "gravity_reduction": gravity_reduction}
+    return ControlledExample("path_following", scene, params, skel, control, [emitter], duration,
+                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16))
+
+
+def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,
+                           interpolation: str = "catmull-rom", builder: str = "height",
+                           turn: float = 0.0, gravity_reduction: float = 1.0) -> ControlledExample:
+    """Fluid formed as an object that travels and turns through key-frames (object guiding).
+
+    The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane) is
+    filled with particles, its Reeb graph gives the nodes (height along y: a loop of nodes
+    around the ring), the particle nearest each node becomes its skeletal particle once, and
+    four key-frame poses (4x4 transforms) move the nodes: up and across the box while turning
+    by ``turn`` about the vertical, then down. Gravity is cancelled near nodes; a closed box
+    2 m x 1.5 m x 1 m holds the fluid.
+
+    Args:
+        dx: particle spacing [m] (0.03: ~1.3k particles, a CPU run of a few minutes;
+            0.01 production).
+        mesh: a closed mesh (anything :func:`~skelsph_warp.skeleton.load_mesh` takes); it is
+            centred at (0.5, 0.5, 0.5) at rest.
+        levels: K levels of the Reeb graph.
+        builder: ``"height"`` (along y) or ``"extended"`` (distance from the centroid; note
+            that a shape symmetric about its centroid, like the torus, puts every extended
+            node at the centre, so its rotation is not seen).
+        duration: time of the last key-frame [s].
+        interpolation: ``"linear"`` or ``"catmull-rom"``.
+        turn: rotation about the vertical over the motion [rad]. Turning is followed only
+            through the nodes' positions: nodes on the axis do not turn and their regions hold
+            back the rest (measured at dx = 0.03: 86-93 % of the fluid inside each key's mesh
+            with no turn, 50-70 % with a quarter-pi turn).
+        gravity_reduction: fraction of gravity cancelled near nodes.
+    """
+    dx = _validate.positive("dx", dx)
+    duration = _validate.positive("duration", duration)
+    if mesh is None:
+        base = trimesh.creation.torus(0.25, 0.09, major_sections=48, minor_sections=24)  # ring in the x-y plane
+    else:
+        base = load_mesh(mesh).copy()
+    base.apply_translation(np.array([0.5, 0.5, 0.5]) - base.bounds.mean(axis=0))
+    pts = fill_mesh(base, dx)
+    centre = base.bounds.mean(axis=0)
+
+    def pose(shift, angle):
+        about = tf.rotation_matrix(angle, [0, 1, 0], point=centre)
+        return tf.concatenate_matrices(tf.translation_matrix(shift), about)
+
+    times = duration * np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])
+    poses = [pose([0, 0, 0], 0.0), pose([0.4, 0.3, 0.0], 0.5 * turn), pose([0.9, 0.3, 0.0], turn),
+             pose([1.0, 0.0, 0.0], turn)]
+    keys = KeyframedSkeleton(list(zip(times, poses)), interpolation=interpolation, base=base,
+                             builder=builder, levels=levels, up_axis="y")
+    scene = Scene(dim=3, dx=dx, positions=pts, domain_lo=np.array([0.0, 0.0, 0.0]),
+                  domain_hi=np.array([2.0, 1.5, 1.0]), walls="box", expected_max_speed=2.0,
+                  name="keyframed_object")
+    params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
+    control = {"mode": "object", "gravity_reduction": gravity_reduction}
+
+    targets = [(float(t), base.copy().apply_transform(m)) for t, m in zip(times, poses)]
+    return ControlledExample("keyframed_object", scene, params, keys, control, [], duration + 0.5, 1.0 / 30.0,
+                             len(pts), base, targets)
