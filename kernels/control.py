@@ -8,16 +8,19 @@ One step of control, all on the device:
 2. ``select_nearest_particles`` (path-line guiding): the skeletal particle of node c is the
    fluid particle nearest its target within the capture radius, re-chosen every step; object
    guiding picks it once on the host.
-3. ``coarse_fluid_state``: the kernel-weighted mean position and velocity of the fluid within
-   the control radius R_c = (radius factor) * h_s of each skeletal particle s: the coarse
-   (low-pass) part of the flow, as in Thuerey et al. 2006, "Detail-preserving fluid control".
+3. ``control_regions``: each node's region, radius R_c = max((radius factor) * h_s, R_min)
+   around its skeletal particle s, and the region's kernel-weighted (coarse) centre;
+   ``smoothed_velocity``: the low-pass velocity v~ at every particle, the coarse part of the
+   flow that the velocity term acts on (Thuerey et al. 2006, "Detail-preserving fluid control").
 4. ``control_acceleration_kernel``: every fluid particle within R_c of a skeletal particle
-   gets ``w [k_a P (x_target - x_from) + k_v (v_target - v_coarse)]``. The velocity term acts
-   on the coarse velocity, so motion relative to the region's mean (small-scale detail) is
-   left alone. Object guiding attracts the coarse centre (x_from = x_coarse: the region moves
-   as a whole, keeping its shape); path guiding attracts each particle across the path
-   (x_from = x_i, P the projection off the flow direction: a tube around the path-line) and
-   each particle to a sink at the path's end. Overlapping regions are averaged.
+   gets ``k_a P (x_target - x_from) + k_v (v_target - v~_i)``, weighted by w(r). The velocity
+   term acts on the low-pass velocity v~_i, so motion below the filter scale (small-scale
+   detail) is left alone. Object guiding attracts the region's coarse centre (x_from =
+   x_coarse: the region moves as a whole, keeping its shape); path guiding pulls each particle
+   that leaves the tube back across the path (x_from = x_i, P the projection off the flow
+   direction), pushes it along at the flow speed, slowed before the path's end, where a
+   sink gathers the stream. Attractions are averaged over the nodes that pull, target
+   velocities blended by weight.
 
 Limitation: the coarse gathers run one thread per node (K is small); a node whose region
 holds very many particles is a long serial loop.
@@ -41,7 +44,8 @@ def hermite_position(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: floa
     # cubic Hermite p(u) = h00 p0 + h10 span m0 + h01 p1 + h11 span m1 (Catmull-Rom with m_i)
     u2 = u * u
     u3 = u2 * u
-    return (2.0 * u3 - 3.0 * u2 + 1.0) * p0 + (u3 - 2.0 * u2 + u) * span * m0 + (3.0 * u2 - 2.0 * u3) * p1 + (u3 - u2) * span * m1
+    return ((2.0 * u3 - 3.0 * u2 + 1.0) * p0 + (u3 - 2.0 * u2 + u) * span * m0 + (3.0 * u2 - 2.0 * u3) * p1
+            + (u3 - u2) * span * m1)
 
 
 @wp.func
@@ -160,10 +164,9 @@ def flag_particles(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(
 
 
 @wp.kernel
-def coarse_fluid_state(
+def control_regions(
     grid: wp.uint64,
     x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
     h: wp.array(dtype=float),
     skeletal_index: wp.array(dtype=wp.int32),
     radius_factor: float,
@@ -171,14 +174,13 @@ def coarse_fluid_state(
     center: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
     coarse_x: wp.array(dtype=wp.vec3),
-    coarse_v: wp.array(dtype=wp.vec3),
     weight_sum: wp.array(dtype=float),
 ):
-    """Kernel-weighted mean position and velocity of the fluid around each skeletal particle.
+    """Each node's region: centre (its skeletal particle), radius and coarse centre.
 
-    The coarse velocity v_c = sum_j w_j v_j / sum_j w_j is the low-pass part of the flow that
-    the velocity term of Thuerey et al. (2006) acts on; radius R_c = max(factor * h_s, R_min,c)
-    follows the skeletal particle's (adaptive) smoothing length. R_c = 0 marks an inactive node.
+    Radius R_c = max(factor * h_s, R_min,c) follows the skeletal particle's (adaptive)
+    smoothing length; the coarse centre sum_j w_j x_j / sum_j w_j is the region's low-pass
+    position that object guiding pulls to the target. R_c = 0 marks an inactive node.
     """
     c = wp.tid()
     s = skeletal_index[c]
@@ -190,17 +192,28 @@ def coarse_fluid_state(
     r_c = wp.max(radius_factor * h[s], min_radius[c])
     sw = float(0.0)
     sx = wp.vec3(0.0)
-    sv = wp.vec3(0.0)
     for j in wp.hash_grid_query(grid, xc, r_c):
         w = control_weight(wp.length(x[j] - xc), r_c)
         sw += w
         sx += w * x[j]
-        sv += w * v[j]
     center[c] = xc
     radius[c] = r_c
     weight_sum[c] = sw
     coarse_x[c] = sx / sw  # sw >= 1: the skeletal particle itself has w = 1
-    coarse_v[c] = sv / sw
+
+
+@wp.func
+def low_pass_velocity(grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), x_i: wp.vec3,
+                      r_i: float) -> wp.vec3:
+    # v~_i = sum_j w(r_ij, R_i) v_j / sum_j w(r_ij, R_i): the coarse velocity field of Thuerey
+    # et al. (2006) where the force acts; v - v~ is the small-scale part the control leaves alone
+    sw = float(0.0)
+    sv = wp.vec3(0.0)
+    for j in wp.hash_grid_query(grid, x_i, r_i):
+        w = control_weight(wp.length(x[j] - x_i), r_i)
+        sw += w
+        sv += w * v[j]
+    return sv / sw  # sw >= 1: the particle itself
 
 
 @wp.kernel
@@ -212,20 +225,33 @@ def smoothed_velocity(
     scale: float,
     v_smooth: wp.array(dtype=wp.vec3),
 ):
-    """Low-pass velocity at each particle: v~_i = sum_j w(r_ij, R_i) v_j / sum_j w(r_ij, R_i),
-    R_i = scale * h_i; the coarse velocity field of Thuerey et al. (2006), evaluated where the
-    force acts. v - v~ is the small-scale part the control leaves alone."""
-    tid = wp.tid()
-    i = wp.hash_grid_point_id(grid, tid)
+    """Low-pass velocity of every particle, filter radius R_i = scale * h_i (metrics)."""
+    i = wp.hash_grid_point_id(grid, wp.tid())
+    v_smooth[i] = low_pass_velocity(grid, x, v, x[i], scale * h[i])
+
+
+@wp.kernel
+def smoothed_velocity_in_regions(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    h: wp.array(dtype=float),
+    scale: float,
+    center: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    n_nodes: int,
+    v_smooth: wp.array(dtype=wp.vec3),
+):
+    """Low-pass velocity of the particles inside some control region only (the others get no
+    control force, so their gather is skipped)."""
+    i = wp.hash_grid_point_id(grid, wp.tid())
     x_i = x[i]
-    r_i = scale * h[i]
-    sw = float(0.0)
-    sv = wp.vec3(0.0)
-    for j in wp.hash_grid_query(grid, x_i, r_i):
-        w = control_weight(wp.length(x[j] - x_i), r_i)
-        sw += w
-        sv += w * v[j]
-    v_smooth[i] = sv / sw  # sw >= 1: the particle itself
+    inside = int(0)
+    for c in range(n_nodes):
+        if wp.length(x_i - center[c]) < radius[c]:
+            inside = 1
+    if inside != 0:
+        v_smooth[i] = low_pass_velocity(grid, x, v, x_i, scale * h[i])
 
 
 @wp.kernel

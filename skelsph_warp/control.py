@@ -9,16 +9,25 @@ Skeleton` or :class:`~skelsph_warp.skeleton.KeyframedSkeleton`:
   node's skeletal particle once, at :meth:`bind`; the region around it is driven to the
   node's key-framed position and velocity.
 - **path-line guiding** (``mode="path"``): particles come from an emitter; each step, the
-  particle nearest each node (within the capture radius) becomes its skeletal particle, and
-  the region around it is pushed along the path at ``flow_speed``, pulled *across* the path
-  towards it; the end of an open path is a sink (pulled to it, velocity target zero).
+  particle nearest each node (within its ring, the capture radius) becomes its skeletal
+  particle; the fluid around it is pushed along the path at ``flow_speed`` and pulled back
+  into the tube (the contour ring) when it leaves it; the flow slows down before the end of
+  an open path, a sink that gathers the stream.
 
-Forces (``skelsph_warp.kernels.control``): for the fluid within R_c = ``radius`` * h_s of a
-skeletal particle s (its adaptive smoothing length, read from ``sim.state.h`` every step),
-``w [k_a (x_target - x_coarse) + k_v (v_target - v_coarse)]`` with the kernel-weighted coarse
-position and velocity of that region (Thuerey et al. 2006, "Detail-preserving fluid control"):
-the region moves as a whole and small-scale motion inside it survives. ``k_v = 2 sqrt(k_a)``
-by default (critically damped). Optional gravity reduction near nodes.
+Forces (``skelsph_warp.kernels.control``): for the fluid within R_c = max(``radius`` * h_s,
+``min_radius``) of a skeletal particle s (h_s its adaptive smoothing length, read from
+``sim.state.h`` every step), an attraction k_a e towards the node and a velocity term
+k_v (v_target - v~_i) on the low-pass velocity v~_i of the fluid at the particle (Thuerey et
+al. 2006, "Detail-preserving fluid control"): the controlled fluid follows the node while
+motion below the filter scale survives. ``k_v = 2 sqrt(k_a)`` by default (critically
+damped). Object guiding pulls each region's coarse centre (it moves as a whole); path guiding
+pulls particles that leave the tube. Optional gravity reduction near nodes.
+
+Limitations: a region is centred on its skeletal particle, so fluid beyond every region is
+not controlled (it flies on: there is no surface tension to hold it); object guiding follows
+the nodes' positions only, so a turn about an axis through nodes is followed weakly; the
+rest offset of each region (its coarse centre minus the node, taken at the first step)
+translates with the node but does not turn.
 
 Every step runs on the device without a host sync: targets are interpolated from key-frames
 uploaded at :meth:`bind`, at the simulation's device clock.
@@ -69,9 +78,9 @@ class SkeletalControl:
     """
 
     def __init__(self, target, mode: str | None = None, stiffness: float = 100.0, damping: float | None = None,
-                 radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0, capture_radius: float | None = None,
-                 arrival_distance: float | None = None, gravity_reduction: float = 0.0, max_acceleration: float | None = None,
-                 flag_particles: bool = True):
+                 radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0,
+                 capture_radius: float | None = None, arrival_distance: float | None = None,
+                 gravity_reduction: float = 0.0, max_acceleration: float | None = None, flag_particles: bool = True):
         if not isinstance(target, (Skeleton, KeyframedSkeleton)):
             raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
         self.target = target
@@ -125,7 +134,6 @@ class SkeletalControl:
             self.center = wp.zeros(k, dtype=wp.vec3)
             self.region_radius = wp.zeros(k, dtype=float)
             self.coarse_x = wp.zeros(k, dtype=wp.vec3)
-            self.coarse_v = wp.zeros(k, dtype=wp.vec3)
             self.weight_sum = wp.zeros(k, dtype=float)
             self.skeletal_index = wp.full(k, -1, dtype=wp.int32)
             capture = (self.capture_radius if self.capture_radius is not None
@@ -162,22 +170,23 @@ class SkeletalControl:
                 flags = s.skeletal if self.flag_particles else self._scratch_flags(sim)
                 wp.launch(ck.select_nearest_particles, k,
                           (sim.grid.id, s.x, self.target_x, self._capture, self.skeletal_index, flags))
-            wp.launch(ck.coarse_fluid_state, k,
-                      (sim.grid.id, s.x, s.v, s.h, self.skeletal_index, self.radius, self._min_radius, self.center,
-                       self.region_radius, self.coarse_x, self.coarse_v, self.weight_sum))
+            wp.launch(ck.control_regions, k,
+                      (sim.grid.id, s.x, s.h, self.skeletal_index, self.radius, self._min_radius, self.center,
+                       self.region_radius, self.coarse_x, self.weight_sum))
             if self._offsets_pending:
                 wp.launch(ck.record_rest_offsets, k, (self.coarse_x, self.target_x, self.weight_sum, self.offset))
                 self._offsets_pending = False
             if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
                 self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
-            wp.launch(ck.smoothed_velocity, n, (sim.grid.id, s.x, s.v, s.h, self.coarse_scale, self.v_smooth))
+            wp.launch(ck.smoothed_velocity_in_regions, n,
+                      (sim.grid.id, s.x, s.v, s.h, self.coarse_scale, self.center, self.region_radius, k,
+                       self.v_smooth))
             g = getattr(sim, "gravity", wp.vec3(0.0))
             wp.launch(self._accel_kernel, n,
                       (s.x, self.center, self.region_radius, self.coarse_x, self.target_x,
                        self.target_v, self.target_dir, self.offset, self._tube_radius, self._sink_index,
                        self.v_smooth, k, self.flow_speed, max(self.arrival_distance, 1e-30), self.stiffness,
-                       self.damping,
-                       self.gravity_reduction, g, self.max_acceleration, s.a, self._a_max_sq(sim)))
+                       self.damping, self.gravity_reduction, g, self.max_acceleration, s.a, self._a_max_sq(sim)))
 
     # -- what other parts read -----------------------------------------------------------
     def skeletal_particles(self) -> np.ndarray:

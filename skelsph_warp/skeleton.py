@@ -905,7 +905,12 @@ class KeyframedSkeleton:
         shift = self.positions(t)[int(node)] - key.nodes[int(node)]
         return (pts + shift).astype(np.float32)
 
+    def contour_csr(self, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Contours of all nodes at time ``t``, packed as :meth:`Skeleton.contour_csr`."""
+        return self.skeleton_at(t).contour_csr()
+
     def flow_directions(self, t: float = 0.0) -> np.ndarray:
+        """(K, 3) unit flow directions at time ``t`` (see :meth:`Skeleton.flow_directions`)."""
         return self.skeleton_at(t).flow_directions()
 
     @property

@@ -230,6 +230,8 @@ def test_keyframes_hit_each_key_and_are_continuous():
     # contours travel with the nodes
     c0 = lin.contour_points(2, 0.0)
     assert np.allclose(lin.contour_points(2, 0.25), c0 + [0.5, 0.0, 0.25], atol=1e-6)
+    pts, offsets = lin.contour_csr(0.25)
+    assert np.allclose(pts[offsets[2]:offsets[3]], c0 + [0.5, 0.0, 0.25], atol=1e-6)
 
 
 def test_keyframe_matching_by_level_and_nearest_centroid():
