@@ -28,6 +28,8 @@ Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
                     ...
 """
 
+import functools
+
 import warp as wp
 
 
@@ -120,3 +122,37 @@ def gather_walls(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), ps
     i = order[k]
     x_sorted[k] = x[i]
     psi_sorted[k] = psi[i]
+
+
+@functools.lru_cache(maxsize=None)
+def cell_visit_func(walls: bool, adaptive: bool):
+    """``(start, end, wall_start, wall_end)`` of one visited cell, empty where out of reach.
+
+    Fixed h (``adaptive`` False): the cell's ranges as they are. Adapted h: the fluid range is
+    emptied when the cell's box lies beyond kappa max(h_i, largest h in the cell), the wall range
+    beyond kappa h_i.
+    """
+
+    @wp.func
+    def cell_visit(
+        x_i: wp.vec3, h_i: float, cc: wp.vec3i, key: int, cell: float, support: float,
+        cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float),
+        wall_start: wp.array(dtype=wp.int32), wall_end: wp.array(dtype=wp.int32),
+    ) -> wp.vec4i:
+        start = cell_start[key]
+        end = cell_end[key]
+        wall_lo = int(0)
+        wall_hi = int(0)
+        if wp.static(walls):
+            wall_lo = wall_start[key]
+            wall_hi = wall_end[key]
+        if wp.static(adaptive):
+            d2 = cell_distance_sq(x_i, cc, cell)
+            r_f = support * wp.max(h_i, cell_h_max[key])
+            if d2 >= r_f * r_f:
+                end = start
+            if d2 >= support * support * h_i * h_i:
+                wall_hi = wall_lo
+        return wp.vec4i(start, end, wall_lo, wall_hi)
+
+    return cell_visit

@@ -14,7 +14,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_distance_sq, cell_key, cell_of
+from .cells import cell_key, cell_of, cell_visit_func
 from .forces import linear_pressure, tait_pressure
 from .smoothing import smoothing_kernel
 
@@ -159,6 +159,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     w, w_ij = sk.w, sk.w_ij
     pressure_of = tait_pressure if eos == "tait" else linear_pressure
     three_d = dim == 3
+    cell_visit = cell_visit_func(walls, adaptive)
 
     @wp.kernel(module="unique")
     def density_pressure_cells(
@@ -199,26 +200,13 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
             for dy in range(-reach, reach + 1):
                 for dx in range(-reach, reach + 1):
                     cc = c + wp.vec3i(dx, dy, dz)
-                    key = cell_key(cc, dims)
-                    start = cell_start[key]
-                    end = cell_end[key]
-                    wall_lo = int(0)
-                    wall_hi = int(0)
-                    if wp.static(walls):
-                        wall_lo = wall_start[key]
-                        wall_hi = wall_end[key]
-                    if wp.static(adaptive):
-                        d2 = cell_distance_sq(x_i, cc, cell)
-                        r_f = support * wp.max(h_i, cell_h_max[key])
-                        if d2 >= r_f * r_f:
-                            end = start
-                        if d2 >= support * support * h_i * h_i:
-                            wall_hi = wall_lo
-                    for j in range(start, end):
+                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, cell_start, cell_end,
+                                   cell_h_max, wall_start, wall_end)
+                    for j in range(r[0], r[1]):
                         s = xh[j]
                         rho_i += m_sorted[j] * w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3])  # eq. (2.4)
                     if wp.static(walls):
-                        for b in range(wall_lo, wall_hi):
+                        for b in range(r[2], r[3]):
                             rho_i += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
         p_i = pressure_of(rho_i, rho0, stiffness, gamma)
         if wp.static(clamp_negative):

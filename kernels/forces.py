@@ -18,7 +18,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_distance_sq, cell_key, cell_of
+from .cells import cell_key, cell_of, cell_visit_func
 from .smoothing import mean_smoothing_length, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -198,6 +198,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``)."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
     three_d = dim == 3
+    cell_visit = cell_visit_func(walls, adaptive)
 
     @wp.kernel(module="unique")
     def fluid_acceleration_cells(
@@ -245,28 +246,15 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
             for dy in range(-reach, reach + 1):
                 for dx in range(-reach, reach + 1):
                     cc = c + wp.vec3i(dx, dy, dz)
-                    key = cell_key(cc, dims)
-                    start = cell_start[key]
-                    end = cell_end[key]
-                    wall_lo = int(0)
-                    wall_hi = int(0)
-                    if wp.static(walls):
-                        wall_lo = wall_start[key]
-                        wall_hi = wall_end[key]
-                    if wp.static(adaptive):
-                        d2 = cell_distance_sq(x_i, cc, cell)
-                        r_f = support * wp.max(h_i, cell_h_max[key])
-                        if d2 >= r_f * r_f:
-                            end = start
-                        if d2 >= support * support * h_i * h_i:
-                            wall_hi = wall_lo
-                    for j in range(start, end):
+                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, cell_start, cell_end,
+                                   cell_h_max, wall_start, wall_end)
+                    for j in range(r[0], r[1]):
                         if j != k:
                             s = xh[j]
                             acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
                                               rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], support, nu, alpha, c0)
                     if wp.static(walls):
-                        for b in range(wall_lo, wall_hi):
+                        for b in range(r[2], r[3]):
                             acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b],
                                              support, rho0, stiffness, gamma, nu, alpha, c0)
         a[order[k]] = acc
