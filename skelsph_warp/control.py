@@ -148,8 +148,6 @@ class SkeletalControl:
             self._tube_radius = wp.array(tube, dtype=float)
             self._min_radius = wp.array(self.min_radius.astype(np.float32), dtype=float)
             self._capture = wp.array(np.broadcast_to(capture, (k,)).astype(np.float32), dtype=float)
-            self._host_time = wp.zeros(1, dtype=wp.float64)
-            self._own_a_max = wp.zeros(1, dtype=float)
         self.v_smooth = None
         self._offsets_pending = self.mode == "object"
         if self.mode == "object":
@@ -244,20 +242,11 @@ class SkeletalControl:
 
     def _device_time(self, sim) -> wp.array:
         # the solver keeps its clock on the device (sub-steps run without host syncs)
-        t = getattr(sim, "time_array", None)
-        if t is None:
-            t = getattr(sim, "_time", None)
-        if isinstance(t, wp.array) and t.dtype == wp.float64:
-            return t
-        self._host_time.fill_(float(sim.time))
-        return self._host_time
+        return sim.time_array
 
     def _a_max_sq(self, sim) -> wp.array:
         # max |a|^2 feeds the solver's force time-step limit; control forces count too
-        lim = getattr(sim, "limits", None)
-        if lim is None:
-            lim = getattr(sim, "_limits", None)
-        return lim if isinstance(lim, wp.array) else self._own_a_max
+        return sim.limits
 
     def _scratch_flags(self, sim) -> wp.array:
         cap = sim.state.x.shape[0]

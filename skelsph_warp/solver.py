@@ -577,6 +577,17 @@ class Simulation:
         self.reset_stats()
         return stats
 
+    @property
+    def time_array(self) -> wp.array:
+        """The device clock [s] (float64[1]); inside a frame it runs ahead of :attr:`time`."""
+        return self._time
+
+    @property
+    def limits(self) -> wp.array:
+        """Device maxima for the time-step choice: ``[max |a|^2, max |v|^2]``; force terms
+        that add accelerations ``wp.atomic_max`` their |a|^2 into index 0."""
+        return self._limits
+
     # -- views and diagnostics ---------------------------------------------------------------
     def _view(self, arr, vector: bool):
         a = arr.numpy()[: self.n]
