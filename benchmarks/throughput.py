@@ -229,6 +229,10 @@ def main(argv=None):
             rows.append(bench_warp_example(n, device, repeats))
         print(f"N={solver_row['n']:,}: {solver_row['ms_per_step']:.3f} ms/step, "
               f"{solver_row['mean_neighbors']:.1f} neighbours", flush=True)
+        if args.out:  # partial results survive a time limit
+            os.makedirs(args.out, exist_ok=True)
+            with open(os.path.join(args.out, "throughput_partial.json"), "w") as f:
+                json.dump(rows, f, indent=2)
     if len([r for r in rows if r["name"] == "skelsph_cells"]) >= 2:
         rs = [r for r in rows if r["name"] == "skelsph_cells"]
         slope = np.polyfit(np.log([r["n"] for r in rs]), np.log([r["ms_per_step"] for r in rs]), 1)[0]
