@@ -28,6 +28,7 @@ def test_import_is_light():
 
 
 def test_frames_round_trip_through_usd(device, tmp_path):
+    pytest.importorskip("pxr")  # usd-core: a declared dependency, absent on bare GPU hosts
     run = build("dam_break_2d", device=device, scene=TINY_DAM)
     assert isinstance(run, Run) and run.sim.n == 200 and run.device == device
     frames = list(run.frames(3, fps=24))
