@@ -124,18 +124,30 @@ def gather_walls(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), ps
     psi_sorted[k] = psi[i]
 
 
+@wp.kernel
+def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i, reach: int, reach_z: int,
+                    near_wall: wp.array(dtype=wp.int32)):
+    """Flag every cell within ``reach`` cells of a wall particle: fluid elsewhere skips all wall work."""
+    b = wp.tid()
+    c = cell_of(wall_x[b], inv_cell)
+    for dz in range(-reach_z, reach_z + 1):
+        for dy in range(-reach, reach + 1):
+            for dx in range(-reach, reach + 1):
+                near_wall[cell_key(c + wp.vec3i(dx, dy, dz), dims)] = 1
+
+
 @functools.lru_cache(maxsize=None)
 def cell_visit_func(walls: bool, adaptive: bool):
     """``(start, end, wall_start, wall_end)`` of one visited cell, empty where out of reach.
 
     Fixed h (``adaptive`` False): the cell's ranges as they are. Adapted h: the fluid range is
     emptied when the cell's box lies beyond kappa max(h_i, largest h in the cell), the wall range
-    beyond kappa h_i.
+    beyond kappa h_i. ``near_wall`` 0 (the particle's own cell has no wall in reach): no wall range.
     """
 
     @wp.func
     def cell_visit(
-        x_i: wp.vec3, h_i: float, cc: wp.vec3i, key: int, cell: float, support: float,
+        x_i: wp.vec3, h_i: float, cc: wp.vec3i, key: int, cell: float, support: float, near_wall: int,
         cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float),
         wall_start: wp.array(dtype=wp.int32), wall_end: wp.array(dtype=wp.int32),
     ) -> wp.vec4i:
@@ -144,8 +156,9 @@ def cell_visit_func(walls: bool, adaptive: bool):
         wall_lo = int(0)
         wall_hi = int(0)
         if wp.static(walls):
-            wall_lo = wall_start[key]
-            wall_hi = wall_end[key]
+            if near_wall != 0:
+                wall_lo = wall_start[key]
+                wall_hi = wall_end[key]
         if wp.static(adaptive):
             d2 = cell_distance_sq(x_i, cc, cell)
             r_f = support * wp.max(h_i, cell_h_max[key])

@@ -16,7 +16,7 @@ import warp as wp
 
 from .cells import cell_key, cell_of, cell_visit_func
 from .forces import linear_pressure, tait_pressure
-from .smoothing import smoothing_kernel
+from .smoothing import pair_kernel_funcs, smoothing_kernel
 
 
 def _summation_density_func(kernel_name: str, dim: int, walls: bool):
@@ -155,8 +155,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     and, through ``order``, to the caller's arrays. ``adaptive``: h varies, visit ``reach``
     cells each way and skip cells out of reach.
     """
-    sk = smoothing_kernel(kernel_name, dim)
-    w, w_ij = sk.w, sk.w_ij
+    w = smoothing_kernel(kernel_name, dim).w
+    w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[0]
     pressure_of = tait_pressure if eos == "tait" else linear_pressure
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
@@ -173,6 +173,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         wall_psi: wp.array(dtype=float),
         wall_start: wp.array(dtype=wp.int32),
         wall_end: wp.array(dtype=wp.int32),
+        wall_near: wp.array(dtype=wp.int32),
         cell: float,
         dims: wp.vec3i,
         reach: int,
@@ -192,6 +193,9 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
         c = cell_of(x_i, 1.0 / cell)
+        near = int(0)
+        if wp.static(walls):
+            near = wall_near[cell_key(c, dims)]
         reach_z = int(0)
         if wp.static(three_d):
             reach_z = reach
@@ -200,7 +204,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
             for dy in range(-reach, reach + 1):
                 for dx in range(-reach, reach + 1):
                     cc = c + wp.vec3i(dx, dy, dz)
-                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, cell_start, cell_end,
+                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
                                    cell_h_max, wall_start, wall_end)
                     for j in range(r[0], r[1]):
                         s = xh[j]
@@ -217,6 +221,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         rho[i] = rho_i
         p[i] = p_i
         if wp.static(walls):
+            if near == 0:
+                return
             for dz in range(-reach_z, reach_z + 1):
                 for dy in range(-reach, reach + 1):
                     for dx in range(-reach, reach + 1):

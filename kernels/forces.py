@@ -19,7 +19,7 @@ import functools
 import warp as wp
 
 from .cells import cell_key, cell_of, cell_visit_func
-from .smoothing import mean_smoothing_length, pair_within_support, smoothing_kernel
+from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
 
@@ -93,10 +93,11 @@ def artificial_viscosity_acceleration(
 
 
 @functools.lru_cache(maxsize=None)
-def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool):
+def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool,
+                            uniform_h: bool = False):
     """The acceleration one fluid neighbour j, or one wall particle b, gives particle i."""
-    sk = smoothing_kernel(kernel_name, dim)
-    grad_w_ij, grad_w = sk.grad_w_ij, sk.grad_w
+    grad_w = smoothing_kernel(kernel_name, dim).grad_w
+    grad_w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[1]
     laminar = viscosity == "laminar"
     artificial = viscosity == "artificial"
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
@@ -196,7 +197,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                     clamp_negative: bool = True, adaptive: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``)."""
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
 
@@ -216,6 +217,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         wall_sum: wp.array(dtype=wp.vec2),
         wall_start: wp.array(dtype=wp.int32),
         wall_end: wp.array(dtype=wp.int32),
+        wall_near: wp.array(dtype=wp.int32),
         cell: float,
         dims: wp.vec3i,
         reach: int,
@@ -238,6 +240,9 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         rho_i = rho_sorted[k]
         pr_i = p_sorted[k] / (rho_i * rho_i)
         c = cell_of(x_i, 1.0 / cell)
+        near = int(0)
+        if wp.static(walls):
+            near = wall_near[cell_key(c, dims)]
         reach_z = int(0)
         if wp.static(three_d):
             reach_z = reach
@@ -246,7 +251,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
             for dy in range(-reach, reach + 1):
                 for dx in range(-reach, reach + 1):
                     cc = c + wp.vec3i(dx, dy, dz)
-                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, cell_start, cell_end,
+                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
                                    cell_h_max, wall_start, wall_end)
                     for j in range(r[0], r[1]):
                         if j != k:

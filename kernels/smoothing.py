@@ -165,6 +165,29 @@ def smoothing_kernel(name: str = "cubic", dim: int = 3) -> SmoothingKernel:
 
 
 @functools.lru_cache(maxsize=None)
+def pair_kernel_funcs(name: str, dim: int, uniform_h: bool):
+    """``(w_pair, grad_w_pair)`` with the signatures of ``w_ij`` and ``grad_w_ij``.
+
+    ``uniform_h``: every particle has the same h (no adaptation), so W_ij = W(r, h_i) and one
+    kernel evaluation per pair replaces the two of eq. (2.23) (same value: (W + W)/2 = W).
+    """
+    sk = smoothing_kernel(name, dim)
+    if not uniform_h:
+        return sk.w_ij, sk.grad_w_ij
+    w, grad_w = sk.w, sk.grad_w
+
+    @wp.func
+    def w_uniform(r: float, h_i: float, h_j: float) -> float:
+        return w(r, h_i)
+
+    @wp.func
+    def grad_w_uniform(r_vec: wp.vec3, h_i: float, h_j: float) -> wp.vec3:
+        return grad_w(r_vec, h_i)
+
+    return w_uniform, grad_w_uniform
+
+
+@functools.lru_cache(maxsize=None)
 def kernel_probe(name: str, dim: int):
     """A kernel evaluating W and grad W at offsets ``r_vec`` with lengths ``h`` (tests, plots)."""
     sk = smoothing_kernel(name, dim)

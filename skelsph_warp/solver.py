@@ -313,6 +313,7 @@ class Simulation:
             self.wall_grid.build(self.wall_x)
         self.has_walls = len(xb) > 0
         self.wall_cells = CellList(self.h0, dim=self.dim, capacity=len(xb), device=self.device)
+        self.wall_near = wp.zeros_like(self.wall_cells.cell_start)  # cells with a wall particle in reach
         self._bin_walls()
 
     def _bin_walls(self):
@@ -339,6 +340,11 @@ class Simulation:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
             adaptive = self._reach > 1
+            self.wall_near.zero_()
+            if self.has_walls:
+                wp.launch(ck.mark_wall_cells, self.wall_x.shape[0],
+                          (self.wall_x, self.wall_cells.inv_cell, self.wall_cells.dims, self._reach,
+                           self._reach if self.dim == 3 else 0, self.wall_near), device=self.device)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
@@ -474,14 +480,15 @@ class Simulation:
             self._density_pressure_cells,
             n,
             (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi,
-             wc.cell_start, wc.cell_end, c.cell, c.dims, self._reach, self.support, p.rest_density,
+             wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
              self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
         )
         wp.launch(
             self._accel_cells,
             n,
             (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
-             c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi, self.wall_sum, wc.cell_start, wc.cell_end, c.cell,
+             c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi, self.wall_sum, wc.cell_start, wc.cell_end,
+             self.wall_near, c.cell,
              c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
              self._alpha, self.c0, s.a, self._limits),
         )
