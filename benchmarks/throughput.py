@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import os
 import platform
 import subprocess
@@ -75,7 +74,7 @@ def mean_neighbors(x: wp.array, h: wp.array, h0: float, device) -> float:
     return float(counts.numpy().mean()) if x.shape[0] else 0.0
 
 
-def bench_solver(n_target: float, device, repeats: int, search: str = "cells") -> dict:
+def bench_solver(n_target: float, device, repeats: int, search: str = "cells") -> tuple[dict, dict]:
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)

@@ -33,7 +33,7 @@ from . import _validate
 from .control import SkeletalControl
 from .sampling import Emitter, fill_mesh
 from .scene import Scene
-from .skeleton import KeyframedSkeleton, load_mesh, path_line_skeleton, reeb_graph_extended, tube_mesh
+from .skeleton import KeyframedSkeleton, load_mesh, path_line_skeleton, tube_mesh
 from .solver import FluidParams, Simulation
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import trimesh
 import warp as wp
 
 from . import _validate

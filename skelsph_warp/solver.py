@@ -25,7 +25,7 @@ particles that reach a wall through the clamp are counted in :meth:`Simulation.s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
@@ -301,7 +301,6 @@ class Simulation:
         self.box_lo, self.box_hi = wp.vec3(*lo), wp.vec3(*hi)
         xb3 = np.zeros((len(xb), 3), dtype=np.float32)
         xb3[:, : self.dim] = xb
-        self._wall_points = xb3
         self.wall_x = wp.array(xb3, dtype=wp.vec3)
         # wall particles sit on the fluid's lattice, several layers deep, so each stands for one
         # lattice cell: psi_b = rho0 dx^d (Akinci's psi = rho0 / sum_k W_bk is meant for a single

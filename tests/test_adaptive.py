@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from skelsph_warp import adaptive as ad
-from skelsph_warp.kernels.smoothing import SUPPORT
 
 SIGMA = {2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}
 

@@ -4,7 +4,6 @@
 import numpy as np
 import pytest
 import trimesh
-import warp as wp
 
 from skelsph_warp import metrics
 from skelsph_warp.control import SkeletalControl
