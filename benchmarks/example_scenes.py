@@ -1,18 +1,25 @@
 # SPDX-License-Identifier: Apache-2.0
 """Run the two 3D example scenes (path-line stream, key-framed object) at a chosen size.
 
-Prints, per scene: particles, frames, sub-steps, wall seconds per frame, and the control
-metrics at the end (fraction of the fluid inside the last key's mesh; fraction within 1.5 tube
-radii of the path), plus NaN checks.
+Each scene runs for its whole duration (or ``--frames`` frames) with the control on and,
+with ``--baseline``, once more with the control off. Per run it reports particles, sub-steps,
+wall time per frame and per sub-step, NaN checks and the control metrics:
 
-    python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 --frames 30   # production size
-    python benchmarks/example_scenes.py --device cpu --dx 0.04 --frames 5       # small
+- path following: share of the fluid within 1.5 tube radii of the path-line, and the mean
+  node tracking error, sampled during the run and at its end;
+- key-framed object: share of the fluid inside the object's mesh at each key-frame time,
+  and the mean node tracking error there.
+
+    python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 0.005 --baseline --out results/h100
+    python benchmarks/example_scenes.py --device cpu --dx 0.04 --frames 5       # small smoke run
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import time
 
 import numpy as np
@@ -22,42 +29,82 @@ from skelsph_warp import metrics
 from skelsph_warp.examples import keyframed_object_scene, path_following_scene
 
 
-def run(example, device, frames: int) -> dict:
+def _mean_tracking_error(control) -> float | None:
+    if control is None:
+        return None
+    err = control.tracking_error()
+    return float(np.nanmean(err)) if np.isfinite(err).any() else None
+
+
+def _sample(example, sim, control, device) -> dict:
+    x = sim.positions()
+    out = {"time": round(sim.time, 6), "particles": int(sim.n), "tracking_error_mean": _mean_tracking_error(control)}
+    if example.path is not None:
+        out["fraction_within_1.5_tube_radii"] = metrics.fraction_near_path(x, example.path, 1.5 * example.tube_radius)
+    if example.targets:
+        key_time, mesh = min(example.targets, key=lambda tm: abs(tm[0] - sim.time))
+        out["key_time"] = key_time
+        out["fraction_inside_key_mesh"] = metrics.fraction_inside(x, mesh, device=device)
+    return out
+
+
+def run(example, device, frames: int | None, controlled: bool = True, samples: int = 4) -> dict:
+    """Run ``example`` on ``device``; metrics at each key time (object) or ``samples`` times (path)."""
+    if frames is None:
+        frames = int(math.ceil(example.duration / example.frame_dt - 1e-9))
     t0 = time.perf_counter()
-    sim, _ = example.build(device)
-    steps = 0
+    sim, control = example.build(device, controlled=controlled)
     t_setup = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for _ in range(frames):
+    if example.targets:
+        sample_frames = {max(0, round(t / example.frame_dt) - 1) for t, _ in example.targets}
+    else:
+        sample_frames = {max(0, round((s + 1) * frames / samples) - 1) for s in range(samples)}
+    sample_frames.add(frames - 1)
+    steps, wall, rows = 0, 0.0, []
+    for f in range(frames):
+        t0 = time.perf_counter()
         for e in example.emitters:
             e.emit_into(sim)
         steps += sim.advance(example.frame_dt)
-    wall = time.perf_counter() - t0
-    x = sim.positions()
-    row = {"scene": example.name, "device": str(device), "particles": int(sim.n), "frames": frames,
-           "sim_time": sim.time, "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
-           "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(sim.velocities())))}
-    if example.targets:
-        key_time, mesh = min(example.targets, key=lambda tm: abs(tm[0] - sim.time))
-        row["fraction_inside_nearest_key_mesh"] = metrics.fraction_inside(x, mesh, device=device)
-        row["nearest_key_time"] = key_time
-    return row
+        wp.synchronize_device(device)
+        wall += time.perf_counter() - t0
+        if f in sample_frames:
+            rows.append(_sample(example, sim, control, device))
+    x, v = sim.positions(), sim.velocities()
+    return {"scene": example.name, "controlled": controlled, "device": str(device),
+            "dx": example.scene.dx, "particles": int(sim.n), "frames": frames, "sim_time": sim.time,
+            "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
+            "ms_per_substep": 1e3 * wall / max(steps, 1), "max_speed": float(np.linalg.norm(v, axis=1).max(initial=0.0)),
+            "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))), "samples": rows}
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default=None)
-    parser.add_argument("--dx", type=float, default=0.04, help="particle spacing [m] (0.01: production size)")
-    parser.add_argument("--frames", type=int, default=5)
-    parser.add_argument("--scenes", nargs="+", default=["path_following", "keyframed_object"])
+    parser.add_argument("--dx", type=float, nargs="+", default=[0.04],
+                        help="particle spacings [m] (0.01 and 0.005: production sizes, 1e4-3e5 particles)")
+    parser.add_argument("--frames", type=int, default=None, help="frames per run (default: the scene's duration)")
+    parser.add_argument("--scenes", nargs="+", default=["path_following", "keyframed_object"],
+                        choices=["path_following", "keyframed_object"])
+    parser.add_argument("--baseline", action="store_true", help="also run each scene with the control off")
+    parser.add_argument("--out", default=None, help="folder for example_scenes_<device>.json")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
+    wp.config.quiet = True
     device = wp.get_device(args.device)
     builders = {"path_following": path_following_scene, "keyframed_object": keyframed_object_scene}
     rows = []
-    for name in args.scenes:
-        rows.append(run(builders[name](dx=args.dx), device, args.frames))
-        print(json.dumps(rows[-1]), flush=True)
+    for dx in args.dx:
+        for name in args.scenes:
+            for controlled in (True, False) if args.baseline else (True,):
+                rows.append(run(builders[name](dx=dx), device, args.frames, controlled))
+                print(json.dumps(rows[-1]), flush=True)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        meta = {"device": device.name if device.is_cuda else "cpu", "commit": os.environ.get("SKELSPH_COMMIT"),
+                "date": time.strftime("%Y-%m-%d"), "warp": wp.config.version}
+        with open(os.path.join(args.out, f"example_scenes_{device.alias.replace(':', '')}.json"), "w") as fh:
+            json.dump({"meta": meta, "runs": rows}, fh, indent=1)
     return rows
 
 

@@ -54,6 +54,8 @@ class ControlledExample:
         guide_mesh: the mesh to show (the path's tube, or the object at rest).
         targets: key-framed objects: ``[(time, mesh)]``, the object at each key (for
             :func:`skelsph_warp.metrics.fraction_inside`).
+        path: path guiding: the (n, 3) path-line and its tube radius [m] (for
+            :func:`skelsph_warp.metrics.fraction_near_path`).
     """
 
     name: str
@@ -67,14 +69,19 @@ class ControlledExample:
     capacity: int | None = None
     guide_mesh: trimesh.Trimesh | None = None
     targets: list = field(default_factory=list)
+    path: np.ndarray | None = None
+    tube_radius: float | None = None
 
-    def build(self, device=None) -> tuple[Simulation, SkeletalControl]:
-        """A fresh simulation of this scene on ``device`` and the control force added to it."""
+    def build(self, device=None, controlled: bool = True) -> tuple[Simulation, SkeletalControl | None]:
+        """A fresh simulation of this scene on ``device`` and the control force added to it
+        (``controlled=False``: the same scene uncontrolled, as a baseline; control is None)."""
         sim = Simulation(self.scene, self.params, device=device, capacity=self.capacity)
         for e in self.emitters:
             e.layers_emitted = 0
             e.particles_emitted = 0
             e.emit_into(sim)
+        if not controlled:
+            return sim, None
         control = SkeletalControl(self.skeleton, **self.control)
         sim.add_force(control)
         return sim, control
@@ -140,7 +147,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     # a stiff tube (k_a = 400/s^2, k_v = 40/s): the stream turns at 1 m/s on a 0.3 m radius
     control = {"mode": "path", "flow_speed": speed, "stiffness": 400.0, "gravity_reduction": gravity_reduction}
     return ControlledExample("path_following", scene, params, skel, control, [emitter], duration,
-                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16))
+                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts, tube_radius=r)
 
 
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,

@@ -4,6 +4,8 @@
 - :func:`tracking_error`: how far the fluid each node controls is from the node's target.
 - :func:`fraction_inside`: the share of the fluid inside a target mesh (object guiding at the
   end of a key-frame).
+- :func:`distance_to_path`, :func:`fraction_near_path`: how far the fluid is from a path-line
+  (path guiding: the share of a stream inside its tube).
 - :func:`small_scale_energy`: kinetic energy of v - v~, with v~ the low-pass velocity of
   ``skelsph_warp.kernels.control.smoothed_velocity`` (the field the control acts on): the
   motion the control is meant to leave alone.
@@ -59,6 +61,32 @@ def fraction_inside(positions, mesh, device=None) -> float:
     if len(pts) == 0:
         return 0.0
     return float(test.contains(pts).mean())
+
+
+def distance_to_path(positions, path, chunk: int = 8192) -> np.ndarray:
+    """(N,) distance of each position from the polyline ``path`` ((M, d), M >= 2) [m]."""
+    dim = 2 if np.ndim(path) == 2 and np.shape(path)[1] == 2 else 3
+    pts = _validate.points("path", path, dim).astype(np.float64)
+    if len(pts) < 2:
+        raise ValueError(f"path: expected at least 2 points, got {len(pts)}")
+    x = _validate.points("positions", positions, dim).astype(np.float64)
+    a, ab = pts[:-1], np.diff(pts, axis=0)
+    ab2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    out = np.empty(len(x))
+    for s in range(0, len(x), chunk):
+        ap = x[s : s + chunk, None, :] - a[None]
+        t = np.clip(np.sum(ap * ab[None], axis=2) / ab2[None], 0.0, 1.0)
+        d2 = np.sum((ap - t[..., None] * ab[None]) ** 2, axis=2)
+        out[s : s + chunk] = np.sqrt(d2.min(axis=1))
+    return out
+
+
+def fraction_near_path(positions, path, radius: float) -> float:
+    """Share of ``positions`` within ``radius`` [m] of the polyline ``path`` (0 for none)."""
+    radius = _validate.positive("radius", radius)
+    if len(positions) == 0:
+        return 0.0
+    return float(np.mean(distance_to_path(positions, path) < radius))
 
 
 def smoothed_velocities(positions, velocities, h, scale: float = 4.0, dim: int = 3, device=None) -> np.ndarray:

@@ -40,3 +40,15 @@ def test_adaptive_overhead_quick(tmp_path):
     assert rows[0]["ratio_to_fixed"] == pytest.approx(1.0)
     assert rows[0]["h_min"] == rows[0]["h_max"]  # fixed h stays fixed
     assert rows[1]["h_max"] > rows[1]["h_min"]  # AKDE adapts
+
+
+def test_example_scenes_smoke(tmp_path):
+    rows = load("example_scenes").main(["--device", "cpu", "--dx", "0.08", "--frames", "2", "--baseline",
+                                        "--out", str(tmp_path)])
+    assert [(r["scene"], r["controlled"]) for r in rows] == [
+        ("path_following", True), ("path_following", False), ("keyframed_object", True), ("keyframed_object", False)]
+    for r in rows:
+        assert r["finite"] and r["substeps"] > 0 and r["samples"]
+    assert 0.0 <= rows[0]["samples"][-1]["fraction_within_1.5_tube_radii"] <= 1.0
+    assert rows[2]["samples"][0]["fraction_inside_key_mesh"] > 0.5 and rows[3]["samples"][0]["tracking_error_mean"] is None
+    assert (tmp_path / "example_scenes_cpu.json").exists()

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Filling, emitters, skeletal-particle control and the control metrics."""
 
+import math
+
 import numpy as np
 import pytest
 import trimesh
@@ -267,6 +269,19 @@ def test_tracking_error_metric():
     err = metrics.tracking_error(x, targets=[[0.1, 0.1], [9.0, 9.0], [0.0, 0.0]],
                                  centers=[[0.0, 0.0], [9.0, 9.0], [0.0, 0.0]], radii=[0.5, 0.5, 0.0])
     assert err[0] == pytest.approx(0.1) and np.isnan(err[1]) and np.isnan(err[2])
+
+
+def test_distance_to_path_metric():
+    path = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]]
+    x = [[0.5, 0.2, 0.0], [2.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [1.5, 0.5, 0.5], [1.0, 0.0, 0.0]]
+    d = metrics.distance_to_path(x, path)
+    assert d == pytest.approx([0.2, 1.0, 1.0, math.sqrt(0.5), 0.0], abs=1e-6)
+    assert metrics.fraction_near_path(np.array([[0.5, 0.1], [3.0, 3.0]]), [[0.0, 0.0], [1.0, 0.0]], 0.2) == 0.5
+    assert metrics.fraction_near_path(np.zeros((0, 3)), path, 0.1) == 0.0
+    with pytest.raises(ValueError, match="path"):
+        metrics.distance_to_path(x, [[0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="radius"):
+        metrics.fraction_near_path(x, path, -1.0)
 
 
 def test_small_scale_energy_and_detached_groups(device):
