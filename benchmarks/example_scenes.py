@@ -10,7 +10,7 @@ wall time per frame and per sub-step, NaN checks and the control metrics:
 - key-framed object: share of the fluid inside the object's mesh at each key-frame time,
   and the mean node tracking error there.
 
-    python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 0.005 --baseline --out results/h100
+    python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 0.005 --turns 0 45 --baseline --out results/h100
     python benchmarks/example_scenes.py --device cpu --dx 0.04 --frames 5       # small smoke run
 """
 
@@ -87,18 +87,35 @@ def main(argv=None):
     parser.add_argument("--scenes", nargs="+", default=["path_following", "keyframed_object"],
                         choices=["path_following", "keyframed_object"])
     parser.add_argument("--baseline", action="store_true", help="also run each scene with the control off")
+    parser.add_argument("--turns", type=float, nargs="+", default=[0.0],
+                        help="key-framed object: turns about the vertical over its motion [deg]; a turning "
+                             "object also runs with follow_rotation off")
     parser.add_argument("--out", default=None, help="folder for example_scenes_<device>.json")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
     device = wp.get_device(args.device)
     builders = {"path_following": path_following_scene, "keyframed_object": keyframed_object_scene}
-    rows = []
+    cases = []  # (builder kwargs, controlled)
     for dx in args.dx:
         for name in args.scenes:
-            for controlled in (True, False) if args.baseline else (True,):
-                rows.append(run(builders[name](dx=dx), device, args.frames, controlled))
-                print(json.dumps(rows[-1]), flush=True)
+            variants = [{}]
+            if name == "keyframed_object":
+                variants = []
+                for turn in args.turns:
+                    variants.append({"turn": math.radians(turn)})
+                    if turn != 0.0:
+                        variants.append({"turn": math.radians(turn), "follow_rotation": False})
+            for kw in variants:
+                cases.append((name, dict(kw, dx=dx), True))
+            if args.baseline:
+                cases.append((name, {"dx": dx}, False))
+    rows = []
+    for name, kw, controlled in cases:
+        row = run(builders[name](**kw), device, args.frames, controlled)
+        row["options"] = {k: v for k, v in kw.items() if k != "dx"}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
     if args.out:
         os.makedirs(args.out, exist_ok=True)
         meta = {"device": device.name if device.is_cuda else "cpu", "commit": os.environ.get("SKELSPH_COMMIT"),

@@ -65,16 +65,30 @@ def unit_or_zero(d: wp.vec3) -> wp.vec3:
     return d / n
 
 
+@wp.func
+def frame_rotation(key_rotation: wp.mat33, omega: wp.vec3, elapsed: float) -> wp.mat33:
+    # R(t) = exp([omega] (t - t_k)) R_k: a node's frame turning at the constant rate omega
+    # [rad/s] of its key segment (the shortest way from R_k to R_k+1)
+    rate = wp.length(omega)
+    if rate * elapsed < 1.0e-9:
+        return key_rotation
+    return wp.quat_to_matrix(wp.quat_from_axis_angle(omega / rate, rate * elapsed)) * key_rotation
+
+
 @functools.lru_cache(maxsize=None)
-def keyframe_targets_kernel(interpolation: str):
+def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
     """Node targets at ``time[0]``: ``linear`` or ``catmull-rom`` (tangents ``key_tangent``).
 
     ``key_flow`` is each node's unit flow direction (zero at sinks and in object guiding);
     ``target_v`` is the node's own velocity, the flow along the path is added per particle.
+    ``rotation=True`` also writes each node frame's rotation ``target_r`` (relative to the
+    first key) and angular velocity ``target_w`` [rad/s] from ``key_rotation`` /
+    ``key_omega`` (the segments' constant rates); otherwise those arrays are not read.
     """
     if interpolation not in ("linear", "catmull-rom"):
         raise ValueError(f"interpolation: unknown value {interpolation!r}")
     cubic = interpolation == "catmull-rom"
+    turning = bool(rotation)
 
     @wp.kernel(module="unique")
     def keyframe_targets(
@@ -82,10 +96,14 @@ def keyframe_targets_kernel(interpolation: str):
         key_position: wp.array2d(dtype=wp.vec3),
         key_tangent: wp.array2d(dtype=wp.vec3),
         key_flow: wp.array2d(dtype=wp.vec3),
+        key_rotation: wp.array2d(dtype=wp.mat33),
+        key_omega: wp.array2d(dtype=wp.vec3),
         time: wp.array(dtype=wp.float64),
         target_x: wp.array(dtype=wp.vec3),
         target_v: wp.array(dtype=wp.vec3),
         target_dir: wp.array(dtype=wp.vec3),
+        target_r: wp.array(dtype=wp.mat33),
+        target_w: wp.array(dtype=wp.vec3),
     ):
         c = wp.tid()
         n_keys = key_time.shape[0]
@@ -93,10 +111,15 @@ def keyframe_targets_kernel(interpolation: str):
         x = key_position[0, c]
         v = wp.vec3(0.0)
         d = key_flow[0, c]
+        if wp.static(turning):
+            target_r[c] = key_rotation[0, c]
+            target_w[c] = wp.vec3(0.0)
         if n_keys > 1:
             if t >= key_time[n_keys - 1]:
                 x = key_position[n_keys - 1, c]
                 d = key_flow[n_keys - 1, c]
+                if wp.static(turning):
+                    target_r[c] = key_rotation[n_keys - 1, c]
             elif t > key_time[0]:
                 i = int(0)
                 for k in range(n_keys - 1):
@@ -115,6 +138,10 @@ def keyframe_targets_kernel(interpolation: str):
                     x = (1.0 - u) * p0 + u * p1
                     v = (p1 - p0) / span
                 d = (1.0 - u) * key_flow[i, c] + u * key_flow[i + 1, c]
+                if wp.static(turning):
+                    w = key_omega[i, c]
+                    target_r[c] = frame_rotation(key_rotation[i, c], w, float(t - key_time[i]))
+                    target_w[c] = w
         target_x[c] = x
         target_v[c] = v
         target_dir[c] = unit_or_zero(d)
@@ -258,14 +285,16 @@ def smoothed_velocity_in_regions(
 def record_rest_offsets(
     coarse_x: wp.array(dtype=wp.vec3),
     target_x: wp.array(dtype=wp.vec3),
+    target_r: wp.array(dtype=wp.mat33),
     weight_sum: wp.array(dtype=float),
     offset: wp.array(dtype=wp.vec3),
 ):
     """Object guiding: the coarse centre of a region cut by the free surface is not the node;
-    remember that offset at the start so the control does not pull the shape out of its rest."""
+    remember that offset at the start, in the node's frame (R^T (x~ - x_node); R = I when
+    frames do not turn), so the control does not pull the shape out of its rest."""
     c = wp.tid()
     if weight_sum[c] > 0.0:
-        offset[c] = coarse_x[c] - target_x[c]
+        offset[c] = wp.transpose(target_r[c]) * (coarse_x[c] - target_x[c])
     else:
         offset[c] = wp.vec3(0.0)
 
@@ -320,8 +349,14 @@ def control_force(attraction: wp.vec3, v_target: wp.vec3, v_coarse: wp.vec3, cov
     return stiffness * attraction + damping * coverage * (v_target - v_coarse)
 
 
+@wp.func
+def rigid_velocity(v_node: wp.vec3, omega: wp.vec3, x_i: wp.vec3, x_node: wp.vec3) -> wp.vec3:
+    # velocity of a node's frame at x_i: v_c + omega_c x (x_i - x_c), translation plus turn
+    return v_node + wp.cross(omega, x_i - x_node)
+
+
 @functools.lru_cache(maxsize=None)
-def control_acceleration_kernel(attract_each_particle: bool):
+def control_acceleration_kernel(attract_each_particle: bool, rotation: bool = False):
     """The control acceleration kernel, specialised on what the attraction pulls.
 
     ``attract_each_particle=False`` (object guiding): the region's coarse centre is pulled to
@@ -330,8 +365,12 @@ def control_acceleration_kernel(attract_each_particle: bool):
     is pulled back into the tube, and pushed along the flow at ``flow_speed``, slowed by
     :func:`arrival_factor` before the node's sink (``sink_index``, -1: none); a sink node
     (flow_dir = 0, tube radius 0) pulls each particle to itself, gathering the stream there.
+    ``rotation=True`` (object guiding of a turning object): each node's target velocity is
+    its frame's rigid velocity at the particle (:func:`rigid_velocity`) and its rest offset
+    turns with the frame (``target_r``, ``target_w``); otherwise those arrays are not read.
     """
     each = bool(attract_each_particle)
+    turning = bool(rotation)
 
     @wp.kernel(module="unique")
     def control_acceleration(
@@ -343,6 +382,8 @@ def control_acceleration_kernel(attract_each_particle: bool):
         target_v: wp.array(dtype=wp.vec3),
         target_dir: wp.array(dtype=wp.vec3),
         offset: wp.array(dtype=wp.vec3),
+        target_r: wp.array(dtype=wp.mat33),
+        target_w: wp.array(dtype=wp.vec3),
         tube_radius: wp.array(dtype=float),
         sink_index: wp.array(dtype=wp.int32),
         v_smooth: wp.array(dtype=wp.vec3),
@@ -383,6 +424,9 @@ def control_acceleration_kernel(attract_each_particle: bool):
                     attract_from = coarse_x[c] - offset[c]
                     free_radius = float(0.0)
                     v_target = target_v[c]
+                    if wp.static(turning):
+                        attract_from = coarse_x[c] - target_r[c] * offset[c]
+                        v_target = rigid_velocity(v_target, target_w[c], x_i, target_x[c])
                     if wp.static(each):
                         attract_from = x_i
                         free_radius = tube_radius[c]

@@ -24,10 +24,10 @@ damped). Object guiding pulls each region's coarse centre (it moves as a whole);
 pulls particles that leave the tube. Optional gravity reduction near nodes.
 
 Limitations: a region is centred on its skeletal particle, so fluid beyond every region is
-not controlled (it flies on: there is no surface tension to hold it); object guiding follows
-the nodes' positions only, so a turn about an axis through nodes is followed weakly; the
-rest offset of each region (its coarse centre minus the node, taken at the first step)
-translates with the node but does not turn.
+not controlled (it flies on: there is no surface tension to hold it). Object guiding of a
+turning key-framed object follows each node frame's rotation (``follow_rotation``): exact for
+transform keys, fitted from the nodes' motion for mesh keys, undetermined about the axis of
+a chain skeleton (a node line turning about itself is not seen).
 
 Every step runs on the device without a host sync: targets are interpolated from key-frames
 uploaded at :meth:`bind`, at the simulation's device clock.
@@ -73,6 +73,10 @@ class SkeletalControl:
             that the fluid arrives instead of splashing through [m]; default twice the mean
             tube radius; 0 disables the slow-down.
         gravity_reduction: fraction of gravity cancelled near nodes, in [0, 1].
+        follow_rotation: object guiding of a key-framed object whose node frames turn
+            (:meth:`KeyframedSkeleton.rotations`): each region's target velocity is its
+            frame's rigid velocity v_c + omega_c x (x - x_c) and its rest offset turns with
+            it. Scenes that only translate keep the plain kernels.
         max_acceleration: cap on the control acceleration [m/s^2] (default: none).
         flag_particles: write ``sim.state.skeletal`` (1 for skeletal particles).
     """
@@ -80,7 +84,8 @@ class SkeletalControl:
     def __init__(self, target, mode: str | None = None, stiffness: float = 100.0, damping: float | None = None,
                  radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0,
                  capture_radius: float | None = None, arrival_distance: float | None = None,
-                 gravity_reduction: float = 0.0, max_acceleration: float | None = None, flag_particles: bool = True):
+                 gravity_reduction: float = 0.0, follow_rotation: bool = True, max_acceleration: float | None = None,
+                 flag_particles: bool = True):
         if not isinstance(target, (Skeleton, KeyframedSkeleton)):
             raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
         self.target = target
@@ -104,8 +109,13 @@ class SkeletalControl:
         self.gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
         self.max_acceleration = (math.inf if max_acceleration is None
                                  else _validate.positive("max_acceleration", max_acceleration))
+        if not isinstance(follow_rotation, bool):
+            raise ValueError(f"follow_rotation: expected True or False, got {follow_rotation!r}")
+        self.follow_rotation = follow_rotation
         self.flag_particles = bool(flag_particles)
         self.n_nodes = target.n_nodes
+        self.turning = (self.mode == "object" and follow_rotation and isinstance(target, KeyframedSkeleton)
+                        and target.rotates)
         self.sim = None
 
     # -- hook interface ------------------------------------------------------------------
@@ -125,11 +135,15 @@ class SkeletalControl:
             self._key_position = wp.array(keys["position"], dtype=wp.vec3)
             self._key_tangent = wp.array(keys["tangent"], dtype=wp.vec3)
             self._key_flow = wp.array(keys["flow"], dtype=wp.vec3)
-            self._targets_kernel = ck.keyframe_targets_kernel(keys["interpolation"])
-            self._accel_kernel = ck.control_acceleration_kernel(self.mode == "path")
+            self._key_rotation = wp.array(keys["rotation"], dtype=wp.mat33)
+            self._key_omega = wp.array(keys["omega"], dtype=wp.vec3)
+            self._targets_kernel = ck.keyframe_targets_kernel(keys["interpolation"], self.turning)
+            self._accel_kernel = ck.control_acceleration_kernel(self.mode == "path", self.turning)
             self.target_x = wp.zeros(k, dtype=wp.vec3)
             self.target_v = wp.zeros(k, dtype=wp.vec3)
             self.target_dir = wp.zeros(k, dtype=wp.vec3)
+            self.target_r = wp.array(np.broadcast_to(np.eye(3, dtype=np.float32), (k, 3, 3)), dtype=wp.mat33)
+            self.target_w = wp.zeros(k, dtype=wp.vec3)
             self.offset = wp.zeros(k, dtype=wp.vec3)
             self.center = wp.zeros(k, dtype=wp.vec3)
             self.region_radius = wp.zeros(k, dtype=float)
@@ -160,8 +174,9 @@ class SkeletalControl:
             return
         with wp.ScopedDevice(self.device):
             wp.launch(self._targets_kernel, k,
-                      (self._key_time, self._key_position, self._key_tangent, self._key_flow,
-                       self._device_time(sim), self.target_x, self.target_v, self.target_dir))
+                      (self._key_time, self._key_position, self._key_tangent, self._key_flow, self._key_rotation,
+                       self._key_omega, self._device_time(sim), self.target_x, self.target_v, self.target_dir,
+                       self.target_r, self.target_w))
             if self.mode == "path":
                 if self.flag_particles:
                     wp.launch(ck.clear_skeletal_flags, k, (self.skeletal_index, s.skeletal))
@@ -172,7 +187,8 @@ class SkeletalControl:
                       (sim.grid.id, s.x, s.h, self.skeletal_index, self.radius, self._min_radius, self.center,
                        self.region_radius, self.coarse_x, self.weight_sum))
             if self._offsets_pending:
-                wp.launch(ck.record_rest_offsets, k, (self.coarse_x, self.target_x, self.weight_sum, self.offset))
+                wp.launch(ck.record_rest_offsets, k,
+                          (self.coarse_x, self.target_x, self.target_r, self.weight_sum, self.offset))
                 self._offsets_pending = False
             if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
                 self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
@@ -182,7 +198,8 @@ class SkeletalControl:
             g = getattr(sim, "gravity", wp.vec3(0.0))
             wp.launch(self._accel_kernel, n,
                       (s.x, self.center, self.region_radius, self.coarse_x, self.target_x,
-                       self.target_v, self.target_dir, self.offset, self._tube_radius, self._sink_index,
+                       self.target_v, self.target_dir, self.offset, self.target_r, self.target_w, self._tube_radius,
+                       self._sink_index,
                        self.v_smooth, k, self.flow_speed, max(self.arrival_distance, 1e-30), self.stiffness,
                        self.damping, self.gravity_reduction, g, self.max_acceleration, s.a, self._a_max_sq(sim)))
 
@@ -218,10 +235,13 @@ class SkeletalControl:
             flow = np.stack([t.skeleton_at(tk).flow_directions() for tk in t.times])
             return {"time": t.times.astype(np.float64), "position": pos.astype(np.float32),
                     "tangent": tan.astype(np.float32), "flow": flow.astype(np.float32),
+                    "rotation": t._r.astype(np.float32), "omega": t._omega.astype(np.float32),
                     "interpolation": t.interpolation}
         return {"time": np.zeros(1), "position": t.nodes[None].astype(np.float32),
                 "tangent": np.zeros((1, t.n_nodes, 3), np.float32),
-                "flow": t.flow_directions()[None].astype(np.float32), "interpolation": "linear"}
+                "flow": t.flow_directions()[None].astype(np.float32),
+                "rotation": np.broadcast_to(np.eye(3, dtype=np.float32), (1, t.n_nodes, 3, 3)).copy(),
+                "omega": np.zeros((1, t.n_nodes, 3), np.float32), "interpolation": "linear"}
 
     def _choose_once(self, sim):
         """Object guiding: the nearest particle to each node at the start, fixed thereafter."""

@@ -11,8 +11,9 @@ skeleton and the control settings. ``example.simulation(device)`` builds a
     sim = ex.simulation("cpu")
     ex.run(sim, frames=30, on_frame=lambda sim, f: print(f, sim.n))
 
-``dx`` sets the size: 0.04 (path) / 0.05 (object) are small CPU runs of a few thousand
-particles; 0.01-0.015 are production sizes for CUDA (10^5-10^6 particles).
+``dx`` sets the size: 0.04 is a small CPU run (1.6k particles in the stream, 640 in the
+object; about half a minute each); 0.01 (10k / 40k) and 0.005 (77k / 316k) are sizes for
+CUDA.
 Axes: y is up, as in the solver.
 
 Limitation: emitters release particles between frames (the solver steps a frame without host
@@ -122,7 +123,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     (unit cube) catches what falls off.
 
     Args:
-        dx: particle spacing [m] (size: 0.04 small CPU run; 0.01 production).
+        dx: particle spacing [m] (stream of 1.6k particles at 0.04, 10k at 0.01, 77k at 0.005).
         path: (n, 3) polyline in the unit box; default a descending helical arc.
         nozzle_radius: default 4 dx (and at least 0.05 m): a stream a few particles across
             is spray, not a jet.
@@ -152,7 +153,8 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
 
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,
                            interpolation: str = "catmull-rom", builder: str = "height",
-                           turn: float = 0.0, gravity_reduction: float = 1.0) -> ControlledExample:
+                           turn: float = 0.0, gravity_reduction: float = 1.0,
+                           follow_rotation: bool = True) -> ControlledExample:
     """Fluid formed as an object that travels and turns through key-frames (object guiding).
 
     The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane) is
@@ -163,8 +165,7 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     2 m x 1.5 m x 1 m holds the fluid.
 
     Args:
-        dx: particle spacing [m] (0.03: ~1.3k particles, a CPU run of a few minutes;
-            0.01 production).
+        dx: particle spacing [m] (0.04: 640 particles, 0.01: 40k, 0.005: 316k).
         mesh: a closed mesh (anything :func:`~skelsph_warp.skeleton.load_mesh` takes); it is
             centred at (0.5, 0.5, 0.5) at rest.
         levels: K levels of the Reeb graph.
@@ -173,11 +174,13 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
             node at the centre, so its rotation is not seen).
         duration: time of the last key-frame [s].
         interpolation: ``"linear"`` or ``"catmull-rom"``.
-        turn: rotation about the vertical over the motion [rad]. Turning is followed only
-            through the nodes' positions: nodes on the axis do not turn and their regions hold
-            back the rest (measured at dx = 0.03: 86-93 % of the fluid inside each key's mesh
-            with no turn, 50-70 % with a quarter-pi turn).
+        turn: rotation about the vertical over the motion [rad]. Measured at dx = 0.04 on
+            the CPU, share of the fluid inside the object at the keys t = 1, 2, 3 s: no turn
+            0.90 / 0.86 / 0.83; a quarter-pi turn 0.80 / 0.67 / 0.65 with ``follow_rotation``,
+            0.71 / 0.49 / 0.47 without.
         gravity_reduction: fraction of gravity cancelled near nodes.
+        follow_rotation: the control regions turn with the key-frames' rotation (see
+            :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.
     """
     dx = _validate.positive("dx", dx)
     duration = _validate.positive("duration", duration)
@@ -202,7 +205,7 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
                   domain_hi=np.array([2.0, 1.5, 1.0]), walls="box", expected_max_speed=2.0,
                   name="keyframed_object")
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
-    control = {"mode": "object", "gravity_reduction": gravity_reduction}
+    control = {"mode": "object", "gravity_reduction": gravity_reduction, "follow_rotation": follow_rotation}
 
     targets = [(float(t), base.copy().apply_transform(m)) for t, m in zip(times, poses)]
     return ControlledExample("keyframed_object", scene, params, keys, control, [], duration + 0.5, 1.0 / 30.0,

@@ -830,6 +830,12 @@ class KeyframedSkeleton:
         self.kind = skeletons[0].kind
         self._p = np.stack([s.nodes for s in skeletons])  # (n_keys, K, 3)
         self._m = self._tangents()
+        if all(_key_kind(item) == "transform" for _, item in keys):
+            lin = [_rotation_part(_transform_matrix(f"keys[{i}]", item)) for i, (_, item) in enumerate(keys)]
+            self._r = np.stack([np.broadcast_to(r @ lin[0].T, (self.n_nodes, 3, 3)) for r in lin])
+        else:
+            self._r = node_rotations(self._p, self.edges)
+        self._omega = self._segment_angular_velocities()
 
     @property
     def n_nodes(self) -> int:
@@ -882,6 +888,41 @@ class KeyframedSkeleton:
         d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
         return (d00 * p0 + d10 * dt * self._m[i] + d01 * p1 + d11 * dt * self._m[i + 1]) / dt
 
+    def _segment_angular_velocities(self) -> np.ndarray:
+        # (n_keys, K, 3): the constant angular velocity [rad/s] of each node's frame from key i
+        # to key i + 1 (rotations are interpolated at a constant rate, the shortest way); zero
+        # after the last key
+        w = np.zeros_like(self._p)
+        for i in range(len(self.times) - 1):
+            rel = np.einsum("kab,kcb->kac", self._r[i + 1], self._r[i])  # R_{i+1} R_i^T
+            w[i] = _rotation_vector(rel) / (self.times[i + 1] - self.times[i])
+        return w
+
+    @property
+    def rotates(self) -> bool:
+        """Whether any node's frame turns between keys (more than 1e-6 rad)."""
+        return bool(np.any(np.abs(np.diff(self.times)[:, None, None] * self._omega[:-1]) > 1e-6))
+
+    def rotations(self, t: float) -> np.ndarray:
+        """(K, 3, 3) rotation of each node's frame at time ``t`` relative to the first key.
+
+        Transform keys give the transforms' rotation (scale removed); mesh and path keys a
+        least-squares fit (Kabsch) of the motion of each node's graph neighbourhood (the
+        node and the nodes within two edges). Between keys each frame turns at a constant
+        rate about a fixed axis (the shortest way), also with ``catmull-rom`` positions.
+        """
+        i, u, clamped = self._segment(t)
+        if len(self.times) == 1 or clamped:
+            return self._r[0 if u == 0.0 else -1].copy()
+        return _rotation_matrix(self._omega[i] * (u * (self.times[i + 1] - self.times[i]))) @ self._r[i]
+
+    def angular_velocities(self, t: float) -> np.ndarray:
+        """(K, 3) angular velocity of each node's frame at time ``t`` [rad/s] (world axes)."""
+        i, _, clamped = self._segment(t)
+        if len(self.times) == 1 or clamped:
+            return np.zeros((self.n_nodes, 3))
+        return self._omega[i].copy()
+
     def nearest_key(self, t: float) -> int:
         return int(np.argmin(np.abs(self.times - float(t))))
 
@@ -916,6 +957,105 @@ class KeyframedSkeleton:
     @property
     def radius(self) -> np.ndarray:
         return self.keys[0].radius
+
+
+def _rotation_part(m: np.ndarray) -> np.ndarray:
+    # the rotation of an affine 4x4 (polar decomposition of its 3x3 part: scale and shear removed)
+    u, _, vt = np.linalg.svd(m[:3, :3])
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def _rotation_vector(r: np.ndarray) -> np.ndarray:
+    """(..., 3) axis * angle of (..., 3, 3) rotations (angle in [0, pi])."""
+    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) * 0.5, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
+    sin = np.sin(angle)
+    out = np.zeros(r.shape[:-2] + (3,))
+    small = sin > 1e-6
+    out[small] = axis[small] * (angle[small] / (2.0 * sin[small]))[:, None]
+    near_pi = ~small & (angle > 1.0)  # half-turn: the axis from the symmetric part
+    for idx in zip(*np.nonzero(near_pi)):
+        b = (r[idx] + np.eye(3)) * 0.5
+        k = int(np.argmax(np.diag(b)))
+        a = b[:, k] / math.sqrt(max(b[k, k], 1e-300))
+        out[idx] = a / np.linalg.norm(a) * angle[idx]
+    return out
+
+
+def _rotation_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations of (..., 3) axis * angle vectors (Rodrigues)."""
+    angle = np.linalg.norm(rotvec, axis=-1)
+    axis = rotvec / np.maximum(angle, 1e-300)[..., None]
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    zero = np.zeros_like(x)
+    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2)
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> np.ndarray:
+    """(n_keys, K, 3, 3) rotation of each node's neighbourhood from key 0 to each key.
+
+    For node c: the nodes within ``hops`` graph edges of c (all nodes when the graph has no
+    edges), widened hop by hop while they lie on a line, and the rotation that best maps their
+    key-0 offsets from their centroid onto the key's (Kabsch). A neighbourhood that stays on a
+    line (a chain skeleton) leaves the turn about it undetermined: it gets the smallest
+    rotation that turns the line; a single node, none.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    n_keys, k = p.shape[:2]
+    step = np.eye(k, dtype=np.int64)
+    if len(edges):
+        step[edges[:, 0], edges[:, 1]] = step[edges[:, 1], edges[:, 0]] = 1
+    else:
+        step[:] = 1
+    scale = max(float(np.ptp(p[0], axis=0).max()), 1e-300)
+
+    def spread(ring):
+        a = p[0, ring] - p[0, ring].mean(axis=0)
+        _, sa, va = np.linalg.svd(a, full_matrices=False)
+        return a, int(np.sum(sa > 1e-6 * scale)), va
+
+    out = np.broadcast_to(np.eye(3), (n_keys, k, 3, 3)).copy()
+    for c in range(k):
+        reach = np.zeros(k, dtype=np.int64)
+        reach[c] = 1
+        for _ in range(hops):
+            reach = step @ reach
+        a, rank, va = spread(np.flatnonzero(reach))
+        while rank < 2 and np.count_nonzero(reach) < k:  # a line: widen until it spans a plane
+            wider = step @ reach
+            if np.count_nonzero(wider) == np.count_nonzero(reach):
+                break
+            reach = wider
+            a, rank, va = spread(np.flatnonzero(reach))
+        ring = np.flatnonzero(reach)
+        for key in range(1, n_keys):
+            b = p[key, ring] - p[key, ring].mean(axis=0)
+            if rank >= 2:
+                u, _, vt = np.linalg.svd(a.T @ b)
+                d = np.sign(np.linalg.det(vt.T @ u.T))
+                out[key, c] = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+            elif rank == 1:
+                da = va[0]
+                db = b.T @ (a @ da)
+                if np.linalg.norm(db) > 1e-300:
+                    out[key, c] = _align(da, db / np.linalg.norm(db))
+    return out
+
+
+def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # the smallest rotation taking unit vector a to unit vector b
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0.0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return _rotation_matrix(perp / np.linalg.norm(perp) * math.pi)
+    return _rotation_matrix(axis / s * math.atan2(s, c))
 
 
 def _key_kind(item) -> str:

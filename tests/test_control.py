@@ -195,6 +195,49 @@ def test_keyframed_object_guiding_moves_the_fluid_and_keeps_its_skeletal_particl
     assert np.all(np.isfinite(err)) and err.max() < 0.08 + 2 * dx
 
 
+def rot2(angle):
+    return np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+
+
+def test_turning_keyframes_give_device_frames_equal_to_the_host(device):
+    bar = np.array([[-0.25, 0.0], [0.25, 0.0]])
+    keys = KeyframedSkeleton([(-1.0, bar), (0.5, bar @ rot2(0.6).T), (2.0, bar @ rot2(-0.4).T + [0.1, 0.0])],
+                             nodes=5, radius=0.05, interpolation="catmull-rom")
+    assert keys.rotates
+    sim = zero_g_sim(disc(0.3, 0.05), 0.05, device=device)
+    control = SkeletalControl(keys, mode="object")
+    sim.add_force(control)
+    assert control.turning
+    for t in (0.0, 1.0, 3.0):
+        sim.time_array.assign(np.array([t]))
+        control.apply(sim)
+        assert np.allclose(control.target_x.numpy(), keys.positions(t), atol=1e-5)
+        assert np.allclose(control.target_r.numpy(), keys.rotations(t), atol=1e-5)
+        assert np.allclose(control.target_w.numpy(), keys.angular_velocities(t), atol=1e-5)
+    still = SkeletalControl(KeyframedSkeleton([(0.0, bar), (1.0, bar + [0.2, 0.0])], nodes=5, radius=0.05))
+    assert not still.turning and not SkeletalControl(keys, mode="object", follow_rotation=False).turning
+
+
+def test_turning_object_is_followed_better_with_frame_rotation():
+    """A 2D bar turned by a quarter turn over 2 s: its fluid stays in the turned bar when the
+    regions follow their frames' rotation, and spreads when they only translate."""
+    dx = 0.02
+    gx, gy = np.meshgrid(np.arange(-0.25 + dx / 2, 0.25, dx), np.arange(-0.05 + dx / 2, 0.05, dx))
+    bar = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    line = np.array([[-0.25, 0.0], [0.25, 0.0]])
+    keys = KeyframedSkeleton([(0.0, line), (1.0, line @ rot2(np.pi / 4).T), (2.0, line @ rot2(np.pi / 2).T)],
+                             nodes=5, radius=0.05, interpolation="catmull-rom")
+    inside = {}
+    for follow in (True, False):
+        sim = zero_g_sim(bar, dx)
+        sim.add_force(SkeletalControl(keys, mode="object", follow_rotation=follow))
+        sim.advance(2.5)
+        local = sim.positions() @ rot2(np.pi / 2)  # back into the bar's rest frame
+        assert np.isfinite(local).all()
+        inside[follow] = np.mean((np.abs(local[:, 0]) < 0.25 + dx) & (np.abs(local[:, 1]) < 0.05 + dx))
+    assert inside[True] > 0.8 and inside[True] > inside[False] + 0.1  # measured 0.84 vs 0.63
+
+
 def test_object_guiding_with_a_reeb_skeleton_in_3d(device):
     """A filled capsule held by its height Reeb graph against gravity (gravity reduction on/off)."""
     dx = 0.05
@@ -243,6 +286,7 @@ def test_control_rejects_bad_parameters():
         ({"coarse_scale": 0.0}, "coarse_scale"),
         ({"flow_speed": np.nan}, "flow_speed"),
         ({"gravity_reduction": 1.5}, "gravity_reduction"),
+        ({"follow_rotation": "yes"}, "follow_rotation"),
         ({"mode": "follow"}, "mode"),
         ({"capture_radius": 0.0}, "capture_radius"),
         ({"max_acceleration": 0.0}, "max_acceleration"),

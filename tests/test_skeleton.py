@@ -234,6 +234,42 @@ def test_keyframes_hit_each_key_and_are_continuous():
     assert np.allclose(pts[offsets[2]:offsets[3]], c0 + [0.5, 0.0, 0.25], atol=1e-6)
 
 
+def test_keyframe_rotations_of_transform_mesh_and_chain_keys():
+    torus = standing_torus(0.25, 0.09)
+    centre = torus.bounds.mean(axis=0)
+    poses = [np.eye(4), tf.rotation_matrix(0.3, [0, 0, 1], point=centre),
+             tf.concatenate_matrices(tf.translation_matrix([1.0, 0.0, 0.0]), tf.rotation_matrix(0.8, [0, 0, 1], point=centre))]
+    times = [0.0, 1.0, 3.0]
+    by_transform = sk.KeyframedSkeleton(list(zip(times, poses)), base=torus, levels=8, up_axis="z")
+    by_mesh = sk.KeyframedSkeleton([(t, torus.copy().apply_transform(m)) for t, m in zip(times, poses)], levels=8,
+                                   up_axis="z")
+    for kf in (by_transform, by_mesh):
+        assert kf.rotates
+        for t, m in zip(times, poses):  # each key's rotation, every node (mesh keys: fitted)
+            assert np.allclose(kf.rotations(t), m[:3, :3], atol=1e-9)
+        # constant rate about the axis between keys, the shortest way; still before and after
+        assert np.allclose(kf.angular_velocities(0.5), [0.0, 0.0, 0.3])
+        assert np.allclose(kf.angular_velocities(2.0), [0.0, 0.0, 0.25])
+        assert np.allclose(kf.rotations(2.0), tf.rotation_matrix(0.55, [0, 0, 1])[:3, :3])
+        assert not np.any(kf.angular_velocities(-1.0)) and not np.any(kf.angular_velocities(5.0))
+        eps = 1e-6
+        fd = (kf.rotations(2.0 + eps) - kf.rotations(2.0 - eps)) / (2 * eps)  # dR/dt = [w] R
+        w = kf.angular_velocities(2.0)[0]
+        assert np.allclose(fd[0] @ kf.rotations(2.0)[0].T, [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]],
+                           atol=1e-6)
+    moved = sk.KeyframedSkeleton([(0.0, np.eye(4)), (1.0, tf.translation_matrix([1.0, 2.0, 0.0]))], base=torus,
+                                 levels=8, up_axis="z")
+    assert not moved.rotates
+    cyl = trimesh.creation.cylinder(radius=0.1, height=1.0, sections=24)
+    spun = sk.KeyframedSkeleton([(0.0, cyl), (1.0, cyl.copy().apply_transform(tf.rotation_matrix(0.5, [0, 0, 1])))],
+                                levels=6, up_axis="z")
+    assert not spun.rotates  # a chain turning about itself: undetermined, not followed
+    tilted = sk.KeyframedSkeleton([(0.0, cyl), (1.0, cyl.copy().apply_transform(tf.rotation_matrix(0.5, [1, 0, 0])))],
+                                  levels=6, up_axis="z")
+    w = tilted.angular_velocities(0.5)  # the node line's own turn (band centroids tilt a little less)
+    assert np.allclose(w[:, 1:], 0.0, atol=1e-9) and np.all(np.abs(w[:, 0] - 0.5) < 0.05)
+
+
 def test_keyframe_matching_by_level_and_nearest_centroid():
     a = trimesh.creation.icosphere(3, radius=0.5)
     pair = trimesh.util.concatenate([a, a.copy().apply_translation([2.0, 0, 0])])
