@@ -110,18 +110,18 @@ def main(argv=None):
                 cases.append((name, dict(kw, dx=dx), True))
             if args.baseline:
                 cases.append((name, {"dx": dx}, False))
+    meta = {"device": device.name if device.is_cuda else "cpu", "commit": os.environ.get("SKELSPH_COMMIT"),
+            "date": time.strftime("%Y-%m-%d"), "warp": wp.config.version}
     rows = []
     for name, kw, controlled in cases:
         row = run(builders[name](**kw), device, args.frames, controlled)
         row["options"] = {k: v for k, v in kw.items() if k != "dx"}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        meta = {"device": device.name if device.is_cuda else "cpu", "commit": os.environ.get("SKELSPH_COMMIT"),
-                "date": time.strftime("%Y-%m-%d"), "warp": wp.config.version}
-        with open(os.path.join(args.out, f"example_scenes_{device.alias.replace(':', '')}.json"), "w") as fh:
-            json.dump({"meta": meta, "runs": rows}, fh, indent=1)
+        if args.out:  # after every run: a long series cut short keeps what it measured
+            os.makedirs(args.out, exist_ok=True)
+            with open(os.path.join(args.out, f"example_scenes_{device.alias.replace(':', '')}.json"), "w") as fh:
+                json.dump({"meta": meta, "runs": rows}, fh, indent=1)
     return rows
 
 
