@@ -40,20 +40,32 @@ def control_weight(r: float, radius: float) -> float:
 
 
 @wp.func
-def hermite_position(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
-    # cubic Hermite p(u) = h00 p0 + h10 span m0 + h01 p1 + h11 span m1 (Catmull-Rom with m_i)
+def hermite_weights(u: float) -> wp.vec4:
+    # cubic Hermite basis (h00, h10, h01, h11) at u in [0, 1]
     u2 = u * u
     u3 = u2 * u
-    return ((2.0 * u3 - 3.0 * u2 + 1.0) * p0 + (u3 - 2.0 * u2 + u) * span * m0 + (3.0 * u2 - 2.0 * u3) * p1
-            + (u3 - u2) * span * m1)
+    return wp.vec4(2.0 * u3 - 3.0 * u2 + 1.0, u3 - 2.0 * u2 + u, 3.0 * u2 - 2.0 * u3, u3 - u2)
+
+
+@wp.func
+def hermite_rate_weights(u: float) -> wp.vec4:
+    # d/du of hermite_weights
+    u2 = u * u
+    return wp.vec4(6.0 * u2 - 6.0 * u, 3.0 * u2 - 4.0 * u + 1.0, 6.0 * u - 6.0 * u2, 3.0 * u2 - 2.0 * u)
+
+
+@wp.func
+def hermite_position(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
+    # cubic Hermite p(u) = h00 p0 + h10 span m0 + h01 p1 + h11 span m1 (Catmull-Rom with m_i)
+    h = hermite_weights(u)
+    return h[0] * p0 + h[1] * span * m0 + h[2] * p1 + h[3] * span * m1
 
 
 @wp.func
 def hermite_velocity(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
     # dp/dt of hermite_position: the h_ij'(u) / span
-    u2 = u * u
-    return ((6.0 * u2 - 6.0 * u) * p0 + (3.0 * u2 - 4.0 * u + 1.0) * span * m0 + (6.0 * u - 6.0 * u2) * p1
-            + (3.0 * u2 - 2.0 * u) * span * m1) / span
+    d = hermite_rate_weights(u)
+    return (d[0] * p0 + d[1] * span * m0 + d[2] * p1 + d[3] * span * m1) / span
 
 
 @wp.func
@@ -66,13 +78,16 @@ def unit_or_zero(d: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def frame_rotation(key_rotation: wp.mat33, omega: wp.vec3, elapsed: float) -> wp.mat33:
-    # R(t) = exp([omega] (t - t_k)) R_k: a node's frame turning at the constant rate omega
-    # [rad/s] of its key segment (the shortest way from R_k to R_k+1)
-    rate = wp.length(omega)
-    if rate * elapsed < 1.0e-9:
-        return key_rotation
-    return wp.quat_to_matrix(wp.quat_from_axis_angle(omega / rate, rate * elapsed)) * key_rotation
+def segment_turn_angle(turn: wp.vec3, u: float, span: float, cubic: int) -> wp.vec2:
+    # angle [rad] turned into a key segment and its rate [rad/s]; turn = (rate at the start,
+    # rate at the end, the segment's whole angle): constant rate, or a cubic Hermite angle
+    # with those end rates (Catmull-Rom rates: smooth starts and stops)
+    if cubic == 0:
+        return wp.vec2(u * turn[2], turn[2] / span)
+    h = hermite_weights(u)
+    d = hermite_rate_weights(u)
+    angle = h[1] * span * turn[0] + h[2] * turn[2] + h[3] * span * turn[1]
+    return wp.vec2(angle, (d[1] * span * turn[0] + d[2] * turn[2] + d[3] * span * turn[1]) / span)
 
 
 @functools.lru_cache(maxsize=None)
@@ -81,9 +96,14 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
 
     ``key_flow`` is each node's unit flow direction (zero at sinks and in object guiding);
     ``target_v`` is the node's own velocity, the flow along the path is added per particle.
-    ``rotation=True`` also writes each node frame's rotation ``target_r`` (relative to the
-    first key) and angular velocity ``target_w`` [rad/s] from ``key_rotation`` /
-    ``key_omega`` (the segments' constant rates); otherwise those arrays are not read.
+    ``rotation=True`` (a turning skeleton) also writes each node frame's rotation
+    ``target_r`` (relative to the first key) and angular velocity ``target_w`` [rad/s] from
+    ``key_rotation``, the segments' turn axes ``key_axis`` and :func:`segment_turn_angle`
+    parameters ``key_turn``, and moves each node on an
+    arc: its neighbourhood centre ``key_centre`` (tangents
+    ``key_centre_tangent``) interpolated, its offset from it turned, ``key_residual`` added
+    linearly. Otherwise those arrays are not read. Host twin:
+    :meth:`skelsph_warp.skeleton.KeyframedSkeleton.positions`.
     """
     if interpolation not in ("linear", "catmull-rom"):
         raise ValueError(f"interpolation: unknown value {interpolation!r}")
@@ -97,7 +117,11 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
         key_tangent: wp.array2d(dtype=wp.vec3),
         key_flow: wp.array2d(dtype=wp.vec3),
         key_rotation: wp.array2d(dtype=wp.mat33),
-        key_omega: wp.array2d(dtype=wp.vec3),
+        key_axis: wp.array2d(dtype=wp.vec3),
+        key_turn: wp.array2d(dtype=wp.vec3),
+        key_centre: wp.array2d(dtype=wp.vec3),
+        key_centre_tangent: wp.array2d(dtype=wp.vec3),
+        key_residual: wp.array2d(dtype=wp.vec3),
         time: wp.array(dtype=wp.float64),
         target_x: wp.array(dtype=wp.vec3),
         target_v: wp.array(dtype=wp.vec3),
@@ -129,9 +153,14 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
                 u = float((t - key_time[i]) / (key_time[i + 1] - key_time[i]))
                 p0 = key_position[i, c]
                 p1 = key_position[i + 1, c]
+                m0 = key_tangent[i, c]
+                m1 = key_tangent[i + 1, c]
+                if wp.static(turning):  # the interpolated quantity is the node's centre
+                    p0 = key_centre[i, c]
+                    p1 = key_centre[i + 1, c]
+                    m0 = key_centre_tangent[i, c]
+                    m1 = key_centre_tangent[i + 1, c]
                 if wp.static(cubic):
-                    m0 = key_tangent[i, c]
-                    m1 = key_tangent[i + 1, c]
                     x = hermite_position(p0, m0, p1, m1, u, span)
                     v = hermite_velocity(p0, m0, p1, m1, u, span)
                 else:
@@ -139,8 +168,14 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
                     v = (p1 - p0) / span
                 d = (1.0 - u) * key_flow[i, c] + u * key_flow[i + 1, c]
                 if wp.static(turning):
-                    w = key_omega[i, c]
-                    target_r[c] = frame_rotation(key_rotation[i, c], w, float(t - key_time[i]))
+                    axis = key_axis[i, c]
+                    angle = segment_turn_angle(key_turn[i, c], u, span, wp.static(int(cubic)))
+                    turn = wp.quat_to_matrix(wp.quat_from_axis_angle(axis, angle[0]))
+                    w = axis * angle[1]
+                    arm = turn * (key_position[i, c] - key_centre[i, c])  # the offset turns: an arc
+                    x = x + arm + u * key_residual[i, c]
+                    v = v + wp.cross(w, arm) + key_residual[i, c] / span
+                    target_r[c] = turn * key_rotation[i, c]
                     target_w[c] = w
         target_x[c] = x
         target_v[c] = v

@@ -114,8 +114,10 @@ class SkeletalControl:
         self.follow_rotation = follow_rotation
         self.flag_particles = bool(flag_particles)
         self.n_nodes = target.n_nodes
-        self.turning = (self.mode == "object" and follow_rotation and isinstance(target, KeyframedSkeleton)
-                        and target.rotates)
+        # a turning skeleton's targets move on arcs (whatever follow_rotation says), and with
+        # follow_rotation object guiding turns its regions with them
+        self._arcs = isinstance(target, KeyframedSkeleton) and target.rotates
+        self.turning = self.mode == "object" and follow_rotation and self._arcs
         self.sim = None
 
     # -- hook interface ------------------------------------------------------------------
@@ -136,8 +138,12 @@ class SkeletalControl:
             self._key_tangent = wp.array(keys["tangent"], dtype=wp.vec3)
             self._key_flow = wp.array(keys["flow"], dtype=wp.vec3)
             self._key_rotation = wp.array(keys["rotation"], dtype=wp.mat33)
-            self._key_omega = wp.array(keys["omega"], dtype=wp.vec3)
-            self._targets_kernel = ck.keyframe_targets_kernel(keys["interpolation"], self.turning)
+            self._key_axis = wp.array(keys["axis"], dtype=wp.vec3)
+            self._key_turn = wp.array(keys["turn"], dtype=wp.vec3)
+            self._key_centre = wp.array(keys["centre"], dtype=wp.vec3)
+            self._key_centre_tangent = wp.array(keys["centre_tangent"], dtype=wp.vec3)
+            self._key_residual = wp.array(keys["residual"], dtype=wp.vec3)
+            self._targets_kernel = ck.keyframe_targets_kernel(keys["interpolation"], self._arcs)
             self._accel_kernel = ck.control_acceleration_kernel(self.mode == "path", self.turning)
             self.target_x = wp.zeros(k, dtype=wp.vec3)
             self.target_v = wp.zeros(k, dtype=wp.vec3)
@@ -175,7 +181,8 @@ class SkeletalControl:
         with wp.ScopedDevice(self.device):
             wp.launch(self._targets_kernel, k,
                       (self._key_time, self._key_position, self._key_tangent, self._key_flow, self._key_rotation,
-                       self._key_omega, self._device_time(sim), self.target_x, self.target_v, self.target_dir,
+                       self._key_axis, self._key_turn, self._key_centre, self._key_centre_tangent, self._key_residual,
+                       self._device_time(sim), self.target_x, self.target_v, self.target_dir,
                        self.target_r, self.target_w))
             if self.mode == "path":
                 if self.flag_particles:
@@ -235,13 +242,19 @@ class SkeletalControl:
             flow = np.stack([t.skeleton_at(tk).flow_directions() for tk in t.times])
             return {"time": t.times.astype(np.float64), "position": pos.astype(np.float32),
                     "tangent": tan.astype(np.float32), "flow": flow.astype(np.float32),
-                    "rotation": t._r.astype(np.float32), "omega": t._omega.astype(np.float32),
+                    "rotation": t._r.astype(np.float32), "axis": t._axis.astype(np.float32),
+                    "turn": t._turns.astype(np.float32),
+                    "centre": t._c.astype(np.float32), "residual": t._residual.astype(np.float32),
+                    "centre_tangent": (t._mc if t.interpolation == "catmull-rom" else np.zeros_like(pos)).astype(np.float32),
                     "interpolation": t.interpolation}
         return {"time": np.zeros(1), "position": t.nodes[None].astype(np.float32),
                 "tangent": np.zeros((1, t.n_nodes, 3), np.float32),
                 "flow": t.flow_directions()[None].astype(np.float32),
                 "rotation": np.broadcast_to(np.eye(3, dtype=np.float32), (1, t.n_nodes, 3, 3)).copy(),
-                "omega": np.zeros((1, t.n_nodes, 3), np.float32), "interpolation": "linear"}
+                "axis": np.zeros((1, t.n_nodes, 3), np.float32), "turn": np.zeros((1, t.n_nodes, 3), np.float32),
+                "centre": t.nodes[None].astype(np.float32),
+                "centre_tangent": np.zeros((1, t.n_nodes, 3), np.float32),
+                "residual": np.zeros((1, t.n_nodes, 3), np.float32), "interpolation": "linear"}
 
     def _choose_once(self, sim):
         """Object guiding: the nearest particle to each node at the start, fixed thereafter."""

@@ -764,6 +764,12 @@ class KeyframedSkeleton:
     velocities are the interpolant's exact derivative. Each key is hit exactly; before the
     first and after the last key the skeleton stands still. Linear interpolation is C0 (the
     velocity jumps at keys, taking the following segment's value there), Catmull-Rom is C1.
+
+    Each node also has a frame (:meth:`rotations`, :meth:`angular_velocities`). When frames
+    turn (:attr:`rotates`), a node travels on an arc: its neighbourhood's centre follows the
+    interpolation above, its offset from that centre turns with its frame at a constant rate,
+    and what a non-rigid key leaves over is added linearly; a rigid motion keyed as
+    transforms is then reproduced exactly between keys (a chord would cut the turn short).
     """
 
     is_static = False
@@ -829,20 +835,30 @@ class KeyframedSkeleton:
         self.dim = skeletons[0].dim
         self.kind = skeletons[0].kind
         self._p = np.stack([s.nodes for s in skeletons])  # (n_keys, K, 3)
-        self._m = self._tangents()
+        self._m = self._tangents(self._p)
         if all(_key_kind(item) == "transform" for _, item in keys):
             lin = [_rotation_part(_transform_matrix(f"keys[{i}]", item)) for i, (_, item) in enumerate(keys)]
             self._r = np.stack([np.broadcast_to(r @ lin[0].T, (self.n_nodes, 3, 3)) for r in lin])
+            self._c = np.broadcast_to(self._p.mean(axis=1, keepdims=True), self._p.shape).copy()
         else:
-            self._r = node_rotations(self._p, self.edges)
+            self._r, self._c = node_rotations(self._p, self.edges)
         self._omega = self._segment_angular_velocities()
+        self.rotates = bool(np.any(np.abs(np.diff(self.times)[:, None, None] * self._omega[:-1]) > 1e-6))
+        self._axis, self._turn_rates = self._segment_turn_rates()
+        # (n_keys, K, 3): rate at the start, rate at the end [rad/s], whole angle [rad] of each
+        # segment's turn (the device's segment_turn_angle reads the same table)
+        spans = np.append(np.diff(self.times), 0.0)
+        self._turns = np.concatenate([self._turn_rates, (np.linalg.norm(self._omega, axis=2) * spans[:, None])[..., None]],
+                                     axis=2)
+        self._mc = self._tangents(self._c)
+        self._residual = self._arc_residuals()
 
     @property
     def n_nodes(self) -> int:
         return int(self._p.shape[1])
 
-    def _tangents(self) -> np.ndarray:
-        p, t = self._p, self.times
+    def _tangents(self, p) -> np.ndarray:
+        t = self.times
         m = np.zeros_like(p)
         if len(t) < 2:
             return m
@@ -862,31 +878,49 @@ class KeyframedSkeleton:
         dt = self.times[i + 1] - self.times[i]
         return i, (t - self.times[i]) / dt, False
 
+    def _interpolate(self, p, m, i: int, u: float):
+        # position and velocity of the linear / cubic Hermite interpolant of p (tangents m)
+        p0, p1 = p[i], p[i + 1]
+        dt = self.times[i + 1] - self.times[i]
+        if self.interpolation == "linear":
+            return (1.0 - u) * p0 + u * p1, (p1 - p0) / dt
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+        x = h00 * p0 + h10 * dt * m[i] + h01 * p1 + h11 * dt * m[i + 1]
+        v = (d00 * p0 + d10 * dt * m[i] + d01 * p1 + d11 * dt * m[i + 1]) / dt
+        return x, v
+
+    def _arc_residuals(self) -> np.ndarray:
+        # (n_keys, K, 3): what turning each node's offset from its centre over a segment leaves
+        # to the next key (zero for a rigid motion), spread linearly over the segment
+        out = np.zeros_like(self._p)
+        for i in range(len(self.times) - 1):
+            turn = _rotation_matrix(self._omega[i] * (self.times[i + 1] - self.times[i]))
+            out[i] = (self._p[i + 1] - self._c[i + 1]) - np.einsum("kab,kb->ka", turn, self._p[i] - self._c[i])
+        return out
+
+    def _state(self, t: float):
+        i, u, clamped = self._segment(t)
+        if len(self.times) == 1 or clamped:
+            return self._p[0 if u == 0.0 else -1].copy(), np.zeros((self.n_nodes, 3))
+        if not self.rotates:
+            return self._interpolate(self._p, self._m, i, u)
+        # a turning skeleton: each node's offset from its neighbourhood centre turns with its
+        # frame (arcs, not chords), the centre follows the chosen interpolation
+        dt = self.times[i + 1] - self.times[i]
+        c, vc = self._interpolate(self._c, self._mc, i, u)
+        turn, omega = self._turn(i, u)
+        arm = np.einsum("kab,kb->ka", turn, self._p[i] - self._c[i])
+        x = self._p[i].copy() if u == 0.0 else c + arm + u * self._residual[i]  # keys exactly
+        return x, vc + np.cross(omega, arm) + self._residual[i] / dt
+
     def positions(self, t: float) -> np.ndarray:
         """(K, 3) node positions at time ``t`` [m]."""
-        i, u, clamped = self._segment(t)
-        if len(self.times) == 1:
-            return self._p[0].copy()
-        if clamped:
-            return self._p[0 if u == 0.0 else -1].copy()
-        p0, p1 = self._p[i], self._p[i + 1]
-        if self.interpolation == "linear":
-            return (1.0 - u) * p0 + u * p1
-        dt = self.times[i + 1] - self.times[i]
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        return h00 * p0 + h10 * dt * self._m[i] + h01 * p1 + h11 * dt * self._m[i + 1]
+        return self._state(t)[0]
 
     def velocities(self, t: float) -> np.ndarray:
         """(K, 3) node velocities at time ``t`` [m/s]: d/dt of :meth:`positions`."""
-        i, u, clamped = self._segment(t)
-        if len(self.times) == 1 or clamped:
-            return np.zeros((self.n_nodes, 3))
-        p0, p1 = self._p[i], self._p[i + 1]
-        dt = self.times[i + 1] - self.times[i]
-        if self.interpolation == "linear":
-            return (p1 - p0) / dt
-        d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-        return (d00 * p0 + d10 * dt * self._m[i] + d01 * p1 + d11 * dt * self._m[i + 1]) / dt
+        return self._state(t)[1]
 
     def _segment_angular_velocities(self) -> np.ndarray:
         # (n_keys, K, 3): the constant angular velocity [rad/s] of each node's frame from key i
@@ -898,30 +932,67 @@ class KeyframedSkeleton:
             w[i] = _rotation_vector(rel) / (self.times[i + 1] - self.times[i])
         return w
 
-    @property
-    def rotates(self) -> bool:
-        """Whether any node's frame turns between keys (more than 1e-6 rad)."""
-        return bool(np.any(np.abs(np.diff(self.times)[:, None, None] * self._omega[:-1]) > 1e-6))
+    def _segment_turn_rates(self):
+        # per segment and node: the turn axis and the turn rates [rad/s] along it at the two
+        # ends (n_keys, K, 2). Linear: the segment's constant rate at both ends. Catmull-Rom:
+        # the rate at a key is the span-weighted mean of its two segments' rates (one-sided at
+        # the ends), as for positions, so a turn about a fixed axis starts and stops smoothly
+        # (C1); a turn whose axis changes at a key stays C0 there.
+        n, k = len(self.times), self.n_nodes
+        axis, rates = np.zeros((n, k, 3)), np.zeros((n, k, 2))
+        if n < 2:
+            return axis, rates
+        spans = np.diff(self.times)
+        phi = self._omega[:-1] * spans[:, None, None]  # the segments' rotation vectors
+        at_key = np.empty((n, k, 3))  # rate vector at each key
+        at_key[0], at_key[-1] = self._omega[0], self._omega[n - 2]
+        if n > 2:
+            at_key[1:-1] = (phi[:-1] + phi[1:]) / (spans[:-1] + spans[1:])[:, None, None]
+        for i in range(n - 1):
+            ref = phi[i]
+            weak = np.linalg.norm(ref, axis=1) < 1e-9
+            ref[weak] = (at_key[i] + at_key[i + 1])[weak]
+            length = np.linalg.norm(ref, axis=1)
+            axis[i] = np.where(length[:, None] > 1e-12, ref / np.maximum(length, 1e-300)[:, None], 0.0)
+            if self.interpolation == "linear":
+                rates[i] = np.linalg.norm(self._omega[i], axis=1)[:, None]
+            else:
+                rates[i, :, 0] = np.sum(axis[i] * at_key[i], axis=1)
+                rates[i, :, 1] = np.sum(axis[i] * at_key[i + 1], axis=1)
+        return axis, rates
+
+    def _turn(self, i: int, u: float):
+        # each frame's turn into segment i (K, 3, 3) and its angular velocity (K, 3): the
+        # angle is the Hermite interpolant from 0 to the segment's angle with the end rates
+        dt = self.times[i + 1] - self.times[i]
+        r0, r1, total = self._turns[i, :, 0], self._turns[i, :, 1], self._turns[i, :, 2]
+        h10, h01, h11 = u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        d10, d01, d11 = 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+        angle = h10 * dt * r0 + h01 * total + h11 * dt * r1
+        rate = (d10 * dt * r0 + d01 * total + d11 * dt * r1) / dt
+        axis = self._axis[i]
+        return _rotation_matrix(axis * angle[:, None]), axis * rate[:, None]
 
     def rotations(self, t: float) -> np.ndarray:
         """(K, 3, 3) rotation of each node's frame at time ``t`` relative to the first key.
 
         Transform keys give the transforms' rotation (scale removed); mesh and path keys a
         least-squares fit (Kabsch) of the motion of each node's graph neighbourhood (the
-        node and the nodes within two edges). Between keys each frame turns at a constant
-        rate about a fixed axis (the shortest way), also with ``catmull-rom`` positions.
+        node and the nodes within two edges). Between keys each frame turns about a fixed
+        axis, the shortest way: at a constant rate (``linear``) or with the angle a cubic
+        Hermite whose rates at the keys are Catmull-Rom's (``catmull-rom``).
         """
         i, u, clamped = self._segment(t)
         if len(self.times) == 1 or clamped:
             return self._r[0 if u == 0.0 else -1].copy()
-        return _rotation_matrix(self._omega[i] * (u * (self.times[i + 1] - self.times[i]))) @ self._r[i]
+        return self._turn(i, u)[0] @ self._r[i]
 
     def angular_velocities(self, t: float) -> np.ndarray:
         """(K, 3) angular velocity of each node's frame at time ``t`` [rad/s] (world axes)."""
-        i, _, clamped = self._segment(t)
+        i, u, clamped = self._segment(t)
         if len(self.times) == 1 or clamped:
             return np.zeros((self.n_nodes, 3))
-        return self._omega[i].copy()
+        return self._turn(i, u)[1]
 
     def nearest_key(self, t: float) -> int:
         return int(np.argmin(np.abs(self.times - float(t))))
@@ -995,8 +1066,9 @@ def _rotation_matrix(rotvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
-def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> np.ndarray:
-    """(n_keys, K, 3, 3) rotation of each node's neighbourhood from key 0 to each key.
+def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """(n_keys, K, 3, 3) rotation of each node's neighbourhood from key 0 to each key, and
+    (n_keys, K, 3) the neighbourhood's centroid at each key.
 
     For node c: the nodes within ``hops`` graph edges of c (all nodes when the graph has no
     edges), widened hop by hop while they lie on a line, and the rotation that best maps their
@@ -1019,6 +1091,7 @@ def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> n
         return a, int(np.sum(sa > 1e-6 * scale)), va
 
     out = np.broadcast_to(np.eye(3), (n_keys, k, 3, 3)).copy()
+    centres = np.empty_like(p)
     for c in range(k):
         reach = np.zeros(k, dtype=np.int64)
         reach[c] = 1
@@ -1032,6 +1105,7 @@ def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> n
             reach = wider
             a, rank, va = spread(np.flatnonzero(reach))
         ring = np.flatnonzero(reach)
+        centres[:, c] = p[:, ring].mean(axis=1)
         for key in range(1, n_keys):
             b = p[key, ring] - p[key, ring].mean(axis=0)
             if rank >= 2:
@@ -1043,7 +1117,7 @@ def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> n
                 db = b.T @ (a @ da)
                 if np.linalg.norm(db) > 1e-300:
                     out[key, c] = _align(da, db / np.linalg.norm(db))
-    return out
+    return out, centres
 
 
 def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
