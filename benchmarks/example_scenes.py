@@ -5,8 +5,10 @@ Each scene runs for its whole duration (or ``--frames`` frames) with the control
 with ``--baseline``, once more with the control off. Per run it reports particles, sub-steps,
 wall time per frame and per sub-step, NaN checks and the control metrics:
 
-- path following: share of the fluid within 1.5 tube radii of the path-line, and the mean
-  node tracking error, sampled during the run and at its end;
+- path following: share of the fluid within 1.5 tube radii of the path-line, share that is
+  there or in the pool gathered at the path's end (within 1.25 pool radii plus 1.5 tube radii
+  of it; the pool radius is that of a ball of the emitted volume), and the mean node
+  tracking error, sampled during the run and at its end;
 - key-framed object: share of the fluid inside the object's mesh at each key-frame time,
   and the mean node tracking error there.
 
@@ -40,7 +42,10 @@ def _sample(example, sim, control, device) -> dict:
     x = sim.positions()
     out = {"time": round(sim.time, 6), "particles": int(sim.n), "tracking_error_mean": _mean_tracking_error(control)}
     if example.path is not None:
-        out["fraction_within_1.5_tube_radii"] = metrics.fraction_near_path(x, example.path, 1.5 * example.tube_radius)
+        near = metrics.distance_to_path(x, example.path) < 1.5 * example.tube_radius if len(x) else np.zeros(0, bool)
+        pooled = np.linalg.norm(x - example.path[-1], axis=1) < 1.25 * example.pool_radius + 1.5 * example.tube_radius
+        out["fraction_within_1.5_tube_radii"] = float(near.mean()) if len(x) else 0.0
+        out["fraction_on_path_or_pooled"] = float((near | pooled).mean()) if len(x) else 0.0
     if example.targets:
         key_time, mesh = min(example.targets, key=lambda tm: abs(tm[0] - sim.time))
         out["key_time"] = key_time

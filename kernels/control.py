@@ -5,11 +5,12 @@ One step of control, all on the device:
 
 1. ``keyframe_targets_kernel``: node targets (position, velocity, flow direction) at the
    simulation's device time, interpolated between key-frames (one key: a static skeleton).
-2. ``select_nearest_particles`` (path-line guiding): the skeletal particle of node c is the
-   fluid particle nearest its target within the capture radius, re-chosen every step; object
-   guiding picks it once on the host.
-3. ``control_regions``: each node's region, radius R_c = max((radius factor) * h_s, R_min)
-   around its skeletal particle s, and the region's kernel-weighted (coarse) centre;
+2. ``nearest_distance_pass`` / ``nearest_index_pass`` (path-line guiding): the skeletal
+   particle of node c is the fluid particle nearest its target within the capture radius,
+   re-chosen every step; object guiding picks it once on the host.
+3. ``region_extents`` / ``accumulate_regions`` / ``coarse_centres``: each node's region,
+   radius R_c = max((radius factor) * h_s, R_min) around its skeletal particle s, and the
+   region's kernel-weighted (coarse) centre;
    ``smoothed_velocity``: the low-pass velocity v~ at every particle, the coarse part of the
    flow that the velocity term acts on (Thuerey et al. 2006, "Detail-preserving fluid control").
 4. ``control_acceleration_kernel``: every fluid particle within R_c of a skeletal particle
@@ -22,8 +23,9 @@ One step of control, all on the device:
    sink gathers the stream. Attractions are averaged over the nodes that pull, target
    velocities blended by weight.
 
-Limitation: the coarse gathers run one thread per node (K is small); a node whose region
-holds very many particles is a long serial loop.
+Per-node sums run one thread per particle with atomics (a node's region may hold thousands
+of particles; K threads with a serial loop each stalled the GPU), so a step costs O(N K).
+Float atomics make the coarse centres' last bits depend on the order on a GPU.
 """
 
 import functools
@@ -192,30 +194,83 @@ def clear_skeletal_flags(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.
         skeletal[s] = 0
 
 
+# nearest-particle search: distances within the capture radius quantised to 2^30 steps, so that
+# an int32 atomic_min finds the nearest (and a second pass the lowest index at that distance)
+NEAREST_STEPS = wp.constant(1073741824.0)
+NOT_FOUND = wp.constant(2147483647)
+
+
 @wp.kernel
-def select_nearest_particles(
-    grid: wp.uint64,
+def reset_nearest(best_distance: wp.array(dtype=wp.int32), best_index: wp.array(dtype=wp.int32)):
+    c = wp.tid()
+    best_distance[c] = NOT_FOUND
+    best_index[c] = NOT_FOUND
+
+
+@wp.func
+def quantised_distance(x_i: wp.vec3, target: wp.vec3, radius: float) -> int:
+    # floor(d / radius * 2^30) for d < radius, else NOT_FOUND
+    d = wp.length(x_i - target)
+    if d < radius:
+        return int(wp.min(d / radius * NEAREST_STEPS, NEAREST_STEPS - 1.0))
+    return NOT_FOUND
+
+
+@wp.kernel
+def nearest_distance_pass(
     x: wp.array(dtype=wp.vec3),
     target_x: wp.array(dtype=wp.vec3),
     capture_radius: wp.array(dtype=float),
-    skeletal_index: wp.array(dtype=wp.int32),
-    skeletal: wp.array(dtype=wp.int32),
+    n_nodes: int,
+    best_distance: wp.array(dtype=wp.int32),
 ):
-    """Skeletal particle of node c: the fluid particle nearest its target within the capture
-    radius (ties to the lower index, so the choice is deterministic); -1 if none is that close."""
+    """Pass 1 of the skeletal-particle choice (path guiding), one thread per particle: each
+    node's smallest (quantised) distance to a particle within its capture radius."""
+    i = wp.tid()
+    x_i = x[i]
+    for c in range(n_nodes):
+        q = quantised_distance(x_i, target_x[c], capture_radius[c])
+        if q < NOT_FOUND:
+            wp.atomic_min(best_distance, c, q)
+
+
+@wp.kernel
+def nearest_index_pass(
+    x: wp.array(dtype=wp.vec3),
+    target_x: wp.array(dtype=wp.vec3),
+    capture_radius: wp.array(dtype=float),
+    n_nodes: int,
+    best_distance: wp.array(dtype=wp.int32),
+    best_index: wp.array(dtype=wp.int32),
+):
+    """Pass 2: the lowest particle index at that distance (a deterministic choice)."""
+    i = wp.tid()
+    x_i = x[i]
+    for c in range(n_nodes):
+        q = quantised_distance(x_i, target_x[c], capture_radius[c])
+        if q < NOT_FOUND and q == best_distance[c]:
+            wp.atomic_min(best_index, c, i)
+
+
+@wp.kernel
+def clear_skeletal_flags(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(dtype=wp.int32)):
+    """Unflag last step's skeletal particles (before the new choice flags its own)."""
+    s = skeletal_index[wp.tid()]
+    if s >= 0:
+        skeletal[s] = 0
+
+
+@wp.kernel
+def store_nearest(best_index: wp.array(dtype=wp.int32), skeletal_index: wp.array(dtype=wp.int32),
+                  skeletal: wp.array(dtype=wp.int32)):
+    """Skeletal particle of node c: the particle the two passes found, -1 if none is that close."""
     c = wp.tid()
-    p = target_x[c]
-    radius = capture_radius[c]
-    best = int(-1)
-    best_d = radius
-    for j in wp.hash_grid_query(grid, p, radius):
-        d = wp.length(x[j] - p)
-        if d < best_d or (d == best_d and best >= 0 and j < best):
-            best_d = d
-            best = j
-    skeletal_index[c] = best
-    if best >= 0:
-        skeletal[best] = 1
+    s = best_index[c]
+    if s == NOT_FOUND:
+        skeletal_index[c] = -1
+    else:
+        skeletal_index[c] = s
+        skeletal[s] = 1
 
 
 @wp.kernel
@@ -226,8 +281,7 @@ def flag_particles(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(
 
 
 @wp.kernel
-def control_regions(
-    grid: wp.uint64,
+def region_extents(
     x: wp.array(dtype=wp.vec3),
     h: wp.array(dtype=float),
     skeletal_index: wp.array(dtype=wp.int32),
@@ -235,33 +289,53 @@ def control_regions(
     min_radius: wp.array(dtype=float),
     center: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
-    coarse_x: wp.array(dtype=wp.vec3),
     weight_sum: wp.array(dtype=float),
+    weighted_x: wp.array(dtype=wp.vec3),
 ):
-    """Each node's region: centre (its skeletal particle), radius and coarse centre.
-
-    Radius R_c = max(factor * h_s, R_min,c) follows the skeletal particle's (adaptive)
-    smoothing length; the coarse centre sum_j w_j x_j / sum_j w_j is the region's low-pass
-    position that object guiding pulls to the target. R_c = 0 marks an inactive node.
-    """
+    """Each node's region, one thread per node: centre (its skeletal particle) and radius
+    R_c = max(factor * h_s, R_min,c), which follows the skeletal particle's (adaptive)
+    smoothing length; R_c = 0 marks an inactive node. Clears the coarse-centre sums."""
     c = wp.tid()
     s = skeletal_index[c]
+    weight_sum[c] = 0.0
+    weighted_x[c] = wp.vec3(0.0)
     if s < 0:
         radius[c] = 0.0
-        weight_sum[c] = 0.0
         return
-    xc = x[s]
-    r_c = wp.max(radius_factor * h[s], min_radius[c])
-    sw = float(0.0)
-    sx = wp.vec3(0.0)
-    for j in wp.hash_grid_query(grid, xc, r_c):
-        w = control_weight(wp.length(x[j] - xc), r_c)
-        sw += w
-        sx += w * x[j]
-    center[c] = xc
-    radius[c] = r_c
-    weight_sum[c] = sw
-    coarse_x[c] = sx / sw  # sw >= 1: the skeletal particle itself has w = 1
+    center[c] = x[s]
+    radius[c] = wp.max(radius_factor * h[s], min_radius[c])
+
+
+@wp.kernel
+def accumulate_regions(
+    x: wp.array(dtype=wp.vec3),
+    center: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    n_nodes: int,
+    weight_sum: wp.array(dtype=float),
+    weighted_x: wp.array(dtype=wp.vec3),
+):
+    """The regions' weight sums sum_j w_j and sum_j w_j x_j, one thread per particle."""
+    i = wp.tid()
+    x_i = x[i]
+    for c in range(n_nodes):
+        r_c = radius[c]
+        if r_c > 0.0:
+            r = wp.length(x_i - center[c])
+            if r < r_c:
+                w = control_weight(r, r_c)
+                wp.atomic_add(weight_sum, c, w)
+                wp.atomic_add(weighted_x, c, w * x_i)
+
+
+@wp.kernel
+def coarse_centres(weight_sum: wp.array(dtype=float), weighted_x: wp.array(dtype=wp.vec3),
+                   coarse_x: wp.array(dtype=wp.vec3)):
+    """The region's low-pass position sum_j w_j x_j / sum_j w_j that object guiding pulls to
+    the target (sum_j w_j >= 1: the skeletal particle itself has w = 1)."""
+    c = wp.tid()
+    if weight_sum[c] > 0.0:
+        coarse_x[c] = weighted_x[c] / weight_sum[c]
 
 
 @wp.func

@@ -32,3 +32,32 @@ def classify_points_against_mesh(
             s = 1
     inside[i] = s
     surface_distance[i] = d
+
+
+@wp.kernel
+def hold_inflow_particles(
+    x: wp.array(dtype=wp.vec3),
+    zone_position: wp.array(dtype=wp.vec3),
+    zone_direction: wp.array(dtype=wp.vec3),
+    zone_speed: wp.array(dtype=float),
+    zone_radius: wp.array(dtype=float),
+    zone_length: wp.array(dtype=float),
+    n_zones: int,
+    v: wp.array(dtype=wp.vec3),
+    a: wp.array(dtype=wp.vec3),
+):
+    """Particles inside an emitter's nozzle (a cylinder from half a ``length`` behind the exit
+    plane to ``length`` [m] ahead of it, radius ``radius`` [m]) move at the exit velocity: v = speed * direction,
+    a = 0. The stream's rear free surface would otherwise expand back into the nozzle and meet
+    the next layer being placed there (particles 1e-3 spacings apart: a blast)."""
+    i = wp.tid()
+    x_i = x[i]
+    for z in range(n_zones):
+        d = zone_direction[z]
+        rel = x_i - zone_position[z]
+        along = wp.dot(rel, d)
+        length = zone_length[z]
+        if along > -0.5 * length and along < length:
+            if wp.length(rel - along * d) < zone_radius[z]:
+                v[i] = zone_speed[z] * d
+                a[i] = wp.vec3(0.0)

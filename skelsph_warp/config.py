@@ -146,6 +146,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "capture_radius": _num(None, "path guiding: node capture distance [m]", nullable=True, **pos),
         "arrival_distance": _num(None, "path guiding: slow-down distance before a sink [m]", lo=0.0, nullable=True),
         "gravity_reduction": _num(0.0, "fraction of gravity cancelled near nodes", lo=0.0, hi=1.0),
+        "sink_volume": _num(None, "path guiding: fluid volume the path's end gathers [m^3]", nullable=True, **pos),
         "follow_rotation": Option(("bool",), True, "object guiding: control regions turn with key-framed rotation"),
         "max_acceleration": _num(None, "cap on the control acceleration [m/s^2]", nullable=True, **pos),
         "flag_particles": Option(("bool",), True, "write the skeletal flag of the skeletal particles"),

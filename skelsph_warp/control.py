@@ -73,6 +73,10 @@ class SkeletalControl:
             that the fluid arrives instead of splashing through [m]; default twice the mean
             tube radius; 0 disables the slow-down.
         gravity_reduction: fraction of gravity cancelled near nodes, in [0, 1].
+        sink_volume: path guiding: the volume of fluid [m^3] a sink (the end of an open path)
+            gathers, e.g. what the emitter releases; the sink's region is widened to hold it
+            as a ball (radius at least 1.25 (3 V / 4 pi)^(1/3)). Default: the region stays
+            ``min_radius`` wide, and a larger pool spills out of it.
         follow_rotation: object guiding of a key-framed object whose node frames turn
             (:meth:`KeyframedSkeleton.rotations`): each region's target velocity is its
             frame's rigid velocity v_c + omega_c x (x - x_c) and its rest offset turns with
@@ -84,7 +88,7 @@ class SkeletalControl:
     def __init__(self, target, mode: str | None = None, stiffness: float = 100.0, damping: float | None = None,
                  radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0,
                  capture_radius: float | None = None, arrival_distance: float | None = None,
-                 gravity_reduction: float = 0.0, follow_rotation: bool = True, max_acceleration: float | None = None,
+                 gravity_reduction: float = 0.0, sink_volume: float | None = None, follow_rotation: bool = True, max_acceleration: float | None = None,
                  flag_particles: bool = True):
         if not isinstance(target, (Skeleton, KeyframedSkeleton)):
             raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
@@ -107,6 +111,7 @@ class SkeletalControl:
         self.arrival_distance = (2.0 * float(np.mean(target.radius)) if arrival_distance is None
                                  else _validate.positive("arrival_distance", arrival_distance, allow_zero=True))
         self.gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
+        self.sink_volume = None if sink_volume is None else _validate.positive("sink_volume", sink_volume)
         self.max_acceleration = (math.inf if max_acceleration is None
                                  else _validate.positive("max_acceleration", max_acceleration))
         if not isinstance(follow_rotation, bool):
@@ -156,17 +161,25 @@ class SkeletalControl:
             self.coarse_x = wp.zeros(k, dtype=wp.vec3)
             self.weight_sum = wp.zeros(k, dtype=float)
             self.skeletal_index = wp.full(k, -1, dtype=wp.int32)
+            self._weighted_x = wp.zeros(k, dtype=wp.vec3)
+            self._best_distance = wp.zeros(k, dtype=wp.int32)
+            self._best_index = wp.zeros(k, dtype=wp.int32)
             capture = (self.capture_radius if self.capture_radius is not None
                        else np.maximum(np.asarray(self.target.radius, dtype=np.float64), sim.h0))
             base = self.target.keys[0] if isinstance(self.target, KeyframedSkeleton) else self.target
             sink, _ = base.downstream_sinks()
             tube = np.asarray(self.target.radius, dtype=np.float32).copy()
-            tube[sink == np.arange(k)] = 0.0  # a sink gathers the stream to its point
+            is_sink = sink == np.arange(k)
+            tube[is_sink] = 0.0  # a sink gathers the stream to its point
+            min_radius = self.min_radius.copy()
+            if self.sink_volume is not None and self.mode == "path":
+                pool = 1.25 * (3.0 * self.sink_volume / (4.0 * math.pi)) ** (1.0 / 3.0)
+                min_radius[is_sink] = np.maximum(min_radius[is_sink], pool)
             if self.arrival_distance == 0.0:
                 sink[:] = -1
             self._sink_index = wp.array(sink.astype(np.int32), dtype=wp.int32)
             self._tube_radius = wp.array(tube, dtype=float)
-            self._min_radius = wp.array(self.min_radius.astype(np.float32), dtype=float)
+            self._min_radius = wp.array(min_radius.astype(np.float32), dtype=float)
             self._capture = wp.array(np.broadcast_to(capture, (k,)).astype(np.float32), dtype=float)
         self.v_smooth = None
         self._offsets_pending = self.mode == "object"
@@ -188,11 +201,17 @@ class SkeletalControl:
                 if self.flag_particles:
                     wp.launch(ck.clear_skeletal_flags, k, (self.skeletal_index, s.skeletal))
                 flags = s.skeletal if self.flag_particles else self._scratch_flags(sim)
-                wp.launch(ck.select_nearest_particles, k,
-                          (sim.grid.id, s.x, self.target_x, self._capture, self.skeletal_index, flags))
-            wp.launch(ck.control_regions, k,
-                      (sim.grid.id, s.x, s.h, self.skeletal_index, self.radius, self._min_radius, self.center,
-                       self.region_radius, self.coarse_x, self.weight_sum))
+                wp.launch(ck.reset_nearest, k, (self._best_distance, self._best_index))
+                wp.launch(ck.nearest_distance_pass, n, (s.x, self.target_x, self._capture, k, self._best_distance))
+                wp.launch(ck.nearest_index_pass, n,
+                          (s.x, self.target_x, self._capture, k, self._best_distance, self._best_index))
+                wp.launch(ck.store_nearest, k, (self._best_index, self.skeletal_index, flags))
+            wp.launch(ck.region_extents, k,
+                      (s.x, s.h, self.skeletal_index, self.radius, self._min_radius, self.center, self.region_radius,
+                       self.weight_sum, self._weighted_x))
+            wp.launch(ck.accumulate_regions, n,
+                      (s.x, self.center, self.region_radius, k, self.weight_sum, self._weighted_x))
+            wp.launch(ck.coarse_centres, k, (self.weight_sum, self._weighted_x, self.coarse_x))
             if self._offsets_pending:
                 wp.launch(ck.record_rest_offsets, k,
                           (self.coarse_x, self.target_x, self.target_r, self.weight_sum, self.offset))

@@ -55,8 +55,9 @@ class ControlledExample:
         guide_mesh: the mesh to show (the path's tube, or the object at rest).
         targets: key-framed objects: ``[(time, mesh)]``, the object at each key (for
             :func:`skelsph_warp.metrics.fraction_inside`).
-        path: path guiding: the (n, 3) path-line and its tube radius [m] (for
-            :func:`skelsph_warp.metrics.fraction_near_path`).
+        path: path guiding: the (n, 3) path-line, its tube radius [m] (for
+            :func:`skelsph_warp.metrics.fraction_near_path`) and the radius [m] of the ball
+            the emitted fluid makes at the path's end (where the control gathers it).
     """
 
     name: str
@@ -72,6 +73,7 @@ class ControlledExample:
     targets: list = field(default_factory=list)
     path: np.ndarray | None = None
     tube_radius: float | None = None
+    pool_radius: float | None = None
 
     def build(self, device=None, controlled: bool = True) -> tuple[Simulation, SkeletalControl | None]:
         """A fresh simulation of this scene on ``device`` and the control force added to it
@@ -113,7 +115,8 @@ def _spiral_path(n: int = 200) -> np.ndarray:
 
 
 def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | None = None, speed: float = 1.0,
-                         duration: float = 2.0, nodes: int = 16, gravity_reduction: float = 1.0) -> ControlledExample:
+                         duration: float = 2.0, nodes: int | None = None,
+                         gravity_reduction: float = 1.0) -> ControlledExample:
     """A stream from a nozzle that follows a 3D path-line and gathers at its end.
 
     Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
@@ -129,7 +132,9 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
             is spray, not a jet.
         speed: exit and flow speed [m/s].
         duration: emission and suggested run time [s].
-        nodes: K, skeleton nodes along the path.
+        nodes: K, skeleton nodes along the path; default one per tube radius of path length
+            (at least 16), so that neighbouring control regions (radius two tube radii)
+            overlap and no stretch of the stream between nodes goes uncontrolled.
         gravity_reduction: fraction of gravity cancelled near nodes.
     """
     dx = _validate.positive("dx", dx)
@@ -137,6 +142,9 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     duration = _validate.positive("duration", duration)
     pts = _spiral_path() if path is None else _validate.points("path", path, 3).astype(np.float64)
     r = max(4.0 * dx, 0.05) if nozzle_radius is None else _validate.positive("nozzle_radius", nozzle_radius)
+    if nodes is None:
+        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        nodes = max(16, int(math.ceil(length / r)) + 1)
     skel = path_line_skeleton(pts, nodes=nodes, radius=r)
     emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
                       stop=0.6 * duration)
@@ -146,9 +154,12 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                   name="path_following")
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     # a stiff tube (k_a = 400/s^2, k_v = 40/s): the stream turns at 1 m/s on a 0.3 m radius
-    control = {"mode": "path", "flow_speed": speed, "stiffness": 400.0, "gravity_reduction": gravity_reduction}
+    volume = emitter.rate * emitter.stop * dx**3  # what the stream brings to the path's end
+    control = {"mode": "path", "flow_speed": speed, "stiffness": 400.0, "gravity_reduction": gravity_reduction,
+               "sink_volume": volume}
     return ControlledExample("path_following", scene, params, skel, control, [emitter], duration,
-                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts, tube_radius=r)
+                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts, tube_radius=r,
+                             pool_radius=(3.0 * volume / (4.0 * math.pi)) ** (1.0 / 3.0))
 
 
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,

@@ -167,11 +167,16 @@ class Emitter:
         dim: 2 or 3.
         start, stop: emission window [s].
         max_particles: stop after this many particles (None: no limit).
+        nozzle_length: the particles within this distance [m] past the exit plane (and the
+            nozzle radius plus half a spacing of its axis) are held at the exit velocity
+            (:meth:`Simulation.add_inflow`, registered on the first :meth:`emit_into`); default
+            two spacings. Without it the stream's back spreads into the nozzle and the next
+            layer lands on top of it. 0: not held.
     """
 
     def __init__(self, position, direction, speed: float, spacing: float, radius: float,
                  shape: str = "disc", rate: float | None = None, dim: int = 3, start: float = 0.0,
-                 stop: float = math.inf, max_particles: int | None = None):
+                 stop: float = math.inf, max_particles: int | None = None, nozzle_length: float | None = None):
         self.dim = _validate.dimension(dim)
         self.position = _validate.points("position", np.reshape(position, (1, -1)), self.dim)[0].astype(np.float64)
         d = _validate.points("direction", np.reshape(direction, (1, -1)), self.dim)[0].astype(np.float64)
@@ -190,6 +195,9 @@ class Emitter:
                                           or max_particles < 0):
             raise ValueError(f"max_particles: expected an integer >= 0 or None, got {max_particles!r}")
         self.max_particles = None if max_particles is None else int(max_particles)
+        self.nozzle_length = (2.0 * self.spacing if nozzle_length is None
+                              else _validate.positive("nozzle_length", nozzle_length, allow_zero=True))
+        self._held_in = set()  # ids of the simulations holding this nozzle
         self.pattern = self._nozzle_pattern()
         continuous = self.speed / self.spacing  # layers per second without gaps or overlap
         if rate is None:
@@ -245,7 +253,12 @@ class Emitter:
         return x.astype(np.float32), np.ascontiguousarray(v, dtype=np.float32)
 
     def emit_into(self, sim) -> int:
-        """Append the particles due by ``sim.time`` through ``sim.add_particles``; returns how many."""
+        """Append the particles due by ``sim.time`` through ``sim.add_particles``; returns how
+        many. The first call on ``sim`` also registers the nozzle (see ``nozzle_length``)."""
+        if self.nozzle_length > 0.0 and id(sim) not in self._held_in and hasattr(sim, "add_inflow"):
+            sim.add_inflow(self.position, self.direction, self.speed, self.radius + 0.5 * self.spacing,
+                           self.nozzle_length)
+            self._held_in.add(id(sim))
         x, v = self.emit(sim.time)
         if len(x):
             sim.add_particles(x, v)

@@ -34,6 +34,7 @@ from . import _validate
 from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
+from .kernels import sampling as sk
 from .kernels.smoothing import KERNEL_NAMES, SUPPORT
 from .kernels import cells as ck
 from .neighbors import CellList, NeighborGrid
@@ -196,6 +197,8 @@ class Simulation:
         self.dt = 0.0
         self._next_id = n
         self._forces = []
+        self._inflows = []  # emitter nozzles: (position, direction, speed, radius, length)
+        self._inflow_arrays = None
         self._smoothing_update = None
         self._graphs = {}
         self.use_graphs = True  # CUDA: replay a frame's sub-steps as CUDA graphs where the hooks allow
@@ -368,6 +371,28 @@ class Simulation:
         self._forces.append(term)
         self._graphs.clear()
 
+    def add_inflow(self, position, direction, speed: float, radius: float, length: float):
+        """Hold the particles inside a nozzle at its exit velocity (emitters register theirs).
+
+        The nozzle is the cylinder from ``length / 2`` behind ``position`` [m] (the exit plane)
+        to ``length`` [m] ahead of it along the unit ``direction``, ``radius`` [m] wide; particles in it move at ``speed`` [m/s] along
+        ``direction`` with no other acceleration, so a stream's back cannot flow into the
+        nozzle where the next layer is placed."""
+        pos = _validate.points("position", np.reshape(position, (1, -1)), self.dim)[0]
+        d = _validate.points("direction", np.reshape(direction, (1, -1)), self.dim)[0].astype(np.float64)
+        if np.linalg.norm(d) == 0.0:
+            raise ValueError("direction: must be non-zero")
+        zone = (pos, (d / np.linalg.norm(d)).astype(np.float32), _validate.positive("speed", speed),
+                _validate.positive("radius", radius), _validate.positive("length", length))
+        self._inflows.append(zone)
+        cols = list(zip(*self._inflows))
+        with wp.ScopedDevice(self.device):
+            self._inflow_arrays = (wp.array(np.stack(cols[0]), dtype=wp.vec3), wp.array(np.stack(cols[1]), dtype=wp.vec3),
+                                   wp.array(np.array(cols[2], np.float32), dtype=float),
+                                   wp.array(np.array(cols[3], np.float32), dtype=float),
+                                   wp.array(np.array(cols[4], np.float32), dtype=float))
+        self._graphs.clear()
+
     def set_smoothing_update(self, updater):
         """Adapt h every step with ``updater`` (``h_bounds(sim)``, ``update(sim)``); None: fixed h."""
         if updater is None:
@@ -444,6 +469,8 @@ class Simulation:
                     self._pair_passes_hashgrid()
                 for term in self._forces:
                     term.apply(self)
+                if self._inflow_arrays is not None:
+                    wp.launch(sk.hold_inflow_particles, n, (s.x, *self._inflow_arrays, len(self._inflows), s.v, s.a))
             wp.launch(
                 ik.choose_time_step,
                 1,

@@ -102,6 +102,27 @@ def test_emitter_layers_are_evenly_spaced_whatever_the_step():
     assert len(late.emit(0.5)[0]) == 0 and len(late.emit(5.0)[0]) == 3 * 3
 
 
+def test_emitter_nozzle_keeps_a_3d_stream_calm():
+    """A 3D jet (zero g): the back of the stream spreads into the nozzle unless the nozzle
+    holds its particles at the exit velocity; the next layer then lands on it and blasts."""
+    dx = 0.02
+    result = {}
+    for length in (None, 0.0):
+        e = Emitter([0.0, 0.0, 0.0], [0.0, -0.45, 0.89], speed=1.0, spacing=dx, radius=4 * dx, nozzle_length=length)
+        scene = Scene(dim=3, dx=dx, positions=np.zeros((0, 3)), walls="none", expected_max_speed=4.0)
+        sim = Simulation(scene, FluidParams(gravity=(0.0, 0.0, 0.0), initial_pressure="zero"), capacity=1000)
+        top = 0.0
+        for _ in range(9):
+            e.emit_into(sim)
+            sim.advance(1.0 / 30.0)
+            top = max(top, float(np.linalg.norm(sim.velocities(), axis=1).max()))
+        x = sim.positions()
+        gap = np.linalg.norm(x[:, None] - x[None], axis=2) + 9.0 * np.eye(len(x))
+        result[length] = (top, gap.min() / dx)
+    assert result[None][0] < 1.05 and result[None][1] > 0.9  # measured 1.014 m/s, 0.986 dx
+    assert result[0.0][0] > 3.0 and result[0.0][1] < 0.5  # measured 7.1 m/s, 0.22 dx
+
+
 def test_emitter_rejects_bad_arguments():
     with pytest.raises(ValueError, match="rate"):
         Emitter([0, 0], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2, rate=1000.0)
@@ -115,6 +136,13 @@ def test_emitter_rejects_bad_arguments():
         Emitter([0, np.nan], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2)
     with pytest.raises(ValueError, match="stop"):
         Emitter([0, 0], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2, start=1.0, stop=0.5)
+    with pytest.raises(ValueError, match="nozzle_length"):
+        Emitter([0, 0], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2, nozzle_length=-0.1)
+    sim = zero_g_sim(disc(0.1, 0.05), 0.05)
+    with pytest.raises(ValueError, match="direction"):
+        sim.add_inflow([0.0, 0.0], [0.0, 0.0], speed=1.0, radius=0.1, length=0.1)
+    with pytest.raises(ValueError, match="radius"):
+        sim.add_inflow([0.0, 0.0], [1.0, 0.0], speed=1.0, radius=0.0, length=0.1)
 
 
 # ---------------------------------------------------------------- control
