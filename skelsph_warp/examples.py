@@ -119,6 +119,11 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                          gravity_reduction: float = 1.0) -> ControlledExample:
     """A stream from a nozzle that follows a 3D path-line and gathers at its end.
 
+    Measured share of the fluid within 1.5 tube radii of the path at t = 0.5 / 1 / 1.5 / 2 s
+    (``benchmarks/example_scenes.py``): dx = 0.04 (CPU) 1.00 / 1.00 / 1.00 / 0.99; dx = 0.01
+    (H100) 1.00 / 0.93 / 0.77 / 0.49 (0.65 counting the pool at the end): a stream five
+    particles in radius sheds fluid the tube's pull does not bring back.
+
     Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
     aimed along it; each step the particle nearest each node becomes its skeletal particle.
     The tube radius is the nozzle radius; gravity is cancelled near the nodes
@@ -185,10 +190,11 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
             node at the centre, so its rotation is not seen).
         duration: time of the last key-frame [s].
         interpolation: ``"linear"`` or ``"catmull-rom"``.
-        turn: rotation about the vertical over the motion [rad]. Measured at dx = 0.04 on
-            the CPU, share of the fluid inside the object at the keys t = 1, 2, 3 s: no turn
-            0.90 / 0.86 / 0.83; a quarter-pi turn 0.80 / 0.67 / 0.65 with ``follow_rotation``,
-            0.71 / 0.49 / 0.47 without.
+        turn: rotation about the vertical over the motion [rad]. Measured share of the fluid
+            inside the object at the keys t = 1, 2, 3 s (``benchmarks/example_scenes.py``):
+            dx = 0.04 (CPU) no turn 0.90 / 0.86 / 0.83, a quarter-pi turn 0.80 / 0.67 / 0.66
+            with ``follow_rotation`` and 0.71 / 0.49 / 0.47 without; dx = 0.01 (H100) no turn
+            0.94 / 0.92 / 0.92, quarter-pi turn 0.91 / 0.88 / 0.86.
         gravity_reduction: fraction of gravity cancelled near nodes.
         follow_rotation: the control regions turn with the key-frames' rotation (see
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.
