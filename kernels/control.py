@@ -101,10 +101,9 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
     ``rotation=True`` (a turning skeleton) also writes each node frame's rotation
     ``target_r`` (relative to the first key) and angular velocity ``target_w`` [rad/s] from
     ``key_rotation``, the segments' turn axes ``key_axis`` and :func:`segment_turn_angle`
-    parameters ``key_turn``, and moves each node on an
-    arc: its neighbourhood centre ``key_centre`` (tangents
-    ``key_centre_tangent``) interpolated, its offset from it turned, ``key_residual`` added
-    linearly. Otherwise those arrays are not read. Host twin:
+    parameters ``key_turn``, and moves each node on an arc: its neighbourhood centre
+    ``key_centre`` (tangents ``key_centre_tangent``) interpolated, its offset from it turned,
+    ``key_residual`` added linearly. Otherwise those arrays are not read. Host twin:
     :meth:`skelsph_warp.skeleton.KeyframedSkeleton.positions`.
     """
     if interpolation not in ("linear", "catmull-rom"):

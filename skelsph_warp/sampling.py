@@ -257,7 +257,7 @@ class Emitter:
         many. The first call on ``sim`` also registers the nozzle (see ``nozzle_length``)."""
         if self.nozzle_length > 0.0 and id(sim) not in self._held_in and hasattr(sim, "add_inflow"):
             sim.add_inflow(self.position, self.direction, self.speed, self.radius + 0.5 * self.spacing,
-                           self.nozzle_length)
+                           self.nozzle_length, until=self.stop + self.nozzle_length / self.speed)
             self._held_in.add(id(sim))
         x, v = self.emit(sim.time)
         if len(x):

@@ -371,26 +371,31 @@ class Simulation:
         self._forces.append(term)
         self._graphs.clear()
 
-    def add_inflow(self, position, direction, speed: float, radius: float, length: float):
+    def add_inflow(self, position, direction, speed: float, radius: float, length: float,
+                   until: float = math.inf):
         """Hold the particles inside a nozzle at its exit velocity (emitters register theirs).
 
         The nozzle is the cylinder from ``length / 2`` behind ``position`` [m] (the exit plane)
         to ``length`` [m] ahead of it along the unit ``direction``, ``radius`` [m] wide; particles in it move at ``speed`` [m/s] along
         ``direction`` with no other acceleration, so a stream's back cannot flow into the
-        nozzle where the next layer is placed."""
+        nozzle where the next layer is placed; from time ``until`` [s] on (the emitter's stop
+        plus the time its last layer takes to leave) the nozzle holds nothing."""
         pos = _validate.points("position", np.reshape(position, (1, -1)), self.dim)[0]
         d = _validate.points("direction", np.reshape(direction, (1, -1)), self.dim)[0].astype(np.float64)
         if np.linalg.norm(d) == 0.0:
             raise ValueError("direction: must be non-zero")
         zone = (pos, (d / np.linalg.norm(d)).astype(np.float32), _validate.positive("speed", speed),
-                _validate.positive("radius", radius), _validate.positive("length", length))
+                _validate.positive("radius", radius), _validate.positive("length", length), float(until))
+        if math.isnan(zone[-1]):
+            raise ValueError("until: must be a time [s] or inf, got nan")
         self._inflows.append(zone)
         cols = list(zip(*self._inflows))
         with wp.ScopedDevice(self.device):
             self._inflow_arrays = (wp.array(np.stack(cols[0]), dtype=wp.vec3), wp.array(np.stack(cols[1]), dtype=wp.vec3),
                                    wp.array(np.array(cols[2], np.float32), dtype=float),
                                    wp.array(np.array(cols[3], np.float32), dtype=float),
-                                   wp.array(np.array(cols[4], np.float32), dtype=float))
+                                   wp.array(np.array(cols[4], np.float32), dtype=float),
+                                   wp.array(np.minimum(np.array(cols[5], np.float64), 1.0e300), dtype=wp.float64))
         self._graphs.clear()
 
     def set_smoothing_update(self, updater):
@@ -470,7 +475,8 @@ class Simulation:
                 for term in self._forces:
                     term.apply(self)
                 if self._inflow_arrays is not None:
-                    wp.launch(sk.hold_inflow_particles, n, (s.x, *self._inflow_arrays, len(self._inflows), s.v, s.a))
+                    wp.launch(sk.hold_inflow_particles, n,
+                              (s.x, *self._inflow_arrays, len(self._inflows), self._time, s.v, s.a))
             wp.launch(
                 ik.choose_time_step,
                 1,

@@ -123,6 +123,17 @@ def test_emitter_nozzle_keeps_a_3d_stream_calm():
     assert result[0.0][0] > 3.0 and result[0.0][1] < 0.5  # measured 7.1 m/s, 0.22 dx
 
 
+def test_nozzle_holds_particles_at_exit_velocity_until_it_lets_go():
+    scene = Scene(dim=2, dx=0.05, positions=np.array([[0.1, 0.0]]), walls="none", expected_max_speed=2.0)
+    sim = Simulation(scene, FluidParams(gravity=(0.0, -10.0)))
+    sim.add_inflow([0.0, 0.0], [1.0, 0.0], speed=1.0, radius=0.2, length=1.0, until=0.05)
+    sim.advance(0.04)
+    assert np.allclose(sim.velocities()[0], [1.0, 0.0], atol=1e-6)  # held: no gravity either
+    sim.advance(0.1)
+    v = sim.velocities()[0]
+    assert v[0] == pytest.approx(1.0, abs=1e-5) and v[1] == pytest.approx(-10.0 * 0.09, abs=0.02)  # free from 0.05
+
+
 def test_emitter_rejects_bad_arguments():
     with pytest.raises(ValueError, match="rate"):
         Emitter([0, 0], [1, 0], speed=1.0, spacing=0.1, radius=0.1, dim=2, rate=1000.0)
@@ -143,6 +154,8 @@ def test_emitter_rejects_bad_arguments():
         sim.add_inflow([0.0, 0.0], [0.0, 0.0], speed=1.0, radius=0.1, length=0.1)
     with pytest.raises(ValueError, match="radius"):
         sim.add_inflow([0.0, 0.0], [1.0, 0.0], speed=1.0, radius=0.0, length=0.1)
+    with pytest.raises(ValueError, match="until"):
+        sim.add_inflow([0.0, 0.0], [1.0, 0.0], speed=1.0, radius=0.1, length=0.1, until=float("nan"))
 
 
 # ---------------------------------------------------------------- control
