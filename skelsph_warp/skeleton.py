@@ -766,10 +766,12 @@ class KeyframedSkeleton:
     velocity jumps at keys, taking the following segment's value there), Catmull-Rom is C1.
 
     Each node also has a frame (:meth:`rotations`, :meth:`angular_velocities`). When frames
-    turn (:attr:`rotates`), a node travels on an arc: its neighbourhood's centre follows the
-    interpolation above, its offset from that centre turns with its frame at a constant rate,
-    and what a non-rigid key leaves over is added linearly; a rigid motion keyed as
-    transforms is then reproduced exactly between keys (a chord would cut the turn short).
+    turn (``rotates`` is True), a node travels on an arc: its neighbourhood's centre follows
+    the interpolation above, its offset from that centre turns with its frame (see
+    :meth:`rotations`), and what a non-rigid key leaves over is added linearly. An object
+    that spins about its nodes' centre while it travels is reproduced exactly between keys
+    (a chord would cut the turn short); a turn about a far point moves the centre on the
+    chosen interpolation, not on the arc.
     """
 
     is_static = False

@@ -257,6 +257,14 @@ def test_keyframe_rotations_of_transform_mesh_and_chain_keys():
         w = kf.angular_velocities(2.0)[0]
         assert np.allclose(fd[0] @ kf.rotations(2.0)[0].T, [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]],
                            atol=1e-6)
+    # a spin about the nodes' centre while travelling: nodes on arcs, exactly the rigid motion
+    hub = sk.reeb_graph_height(torus, levels=8, up_axis="z").nodes.mean(axis=0)
+    spin = [tf.concatenate_matrices(tf.translation_matrix([0.5 * k, 0.0, 0.0]),
+                                    tf.rotation_matrix(np.pi / 2 * k, [0, 1, 0], point=hub)) for k in (0, 1)]
+    spun_keys = sk.KeyframedSkeleton([(0.0, spin[0]), (1.0, spin[1])], base=torus, levels=8, up_axis="z")
+    half = tf.concatenate_matrices(tf.translation_matrix([0.25, 0.0, 0.0]), tf.rotation_matrix(np.pi / 4, [0, 1, 0], point=hub))
+    rest = spun_keys.positions(0.0)
+    assert np.allclose(spun_keys.positions(0.5), rest @ half[:3, :3].T + half[:3, 3], atol=1e-9)
     moved = sk.KeyframedSkeleton([(0.0, np.eye(4)), (1.0, tf.translation_matrix([1.0, 2.0, 0.0]))], base=torus,
                                  levels=8, up_axis="z")
     assert not moved.rotates
