@@ -158,9 +158,13 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                   walls="open_box", expected_max_speed=max(2.0 * speed, math.sqrt(2.0 * 9.81 * 0.8)),
                   name="path_following")
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
-    # a stiff tube (k_a = 400/s^2, k_v = 40/s): the stream turns at 1 m/s on a 0.3 m radius
+    # a stiff tube (k_a >= 400/s^2, k_v = 2 sqrt(k_a)): the stream turns at 1 m/s on a 0.3 m
+    # radius. A thinner tube pulls harder, k_a = 80 m/s^2 / r: a stream a few particles across
+    # sheds surface particles faster than 400/s^2 brings them back (measured at dx = 0.01,
+    # r = 0.05: 1600/s^2 keeps all of it on the path or in the pool, 400/s^2 keeps 0.65)
+    stiffness = max(400.0, 80.0 / r)
     volume = emitter.rate * emitter.stop * dx**3  # what the stream brings to the path's end
-    control = {"mode": "path", "flow_speed": speed, "stiffness": 400.0, "gravity_reduction": gravity_reduction,
+    control = {"mode": "path", "flow_speed": speed, "stiffness": stiffness, "gravity_reduction": gravity_reduction,
                "sink_volume": volume}
     return ControlledExample("path_following", scene, params, skel, control, [emitter], duration,
                              1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts, tube_radius=r,
