@@ -120,9 +120,10 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     """A stream from a nozzle that follows a 3D path-line and gathers at its end.
 
     Measured share of the fluid within 1.5 tube radii of the path at t = 0.5 / 1 / 1.5 / 2 s
-    (``benchmarks/example_scenes.py``): dx = 0.04 (CPU) 1.00 / 1.00 / 1.00 / 0.99; dx = 0.01
-    (H100) 1.00 / 0.93 / 0.77 / 0.49 (0.65 counting the pool at the end): a stream five
-    particles in radius sheds fluid the tube's pull does not bring back.
+    (``benchmarks/example_scenes.py``; at 2 s most of it is in the pool at the end): dx = 0.04
+    (CPU) 1.00 / 1.00 / 1.00 / 0.99; dx = 0.01 (CPU, k_a = 1600/s^2) 1.00 / 1.00 / 1.00 /
+    0.65, all of it on the path or in the pool; dx = 0.01 with k_a = 400/s^2 (H100) 1.00 /
+    0.93 / 0.77 / 0.49, 0.65 with the pool.
 
     Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
     aimed along it; each step the particle nearest each node becomes its skeletal particle.
