@@ -42,8 +42,10 @@ def _sample(example, sim, control, device) -> dict:
     x = sim.positions()
     out = {"time": round(sim.time, 6), "particles": int(sim.n), "tracking_error_mean": _mean_tracking_error(control)}
     if example.path is not None:
-        near = metrics.distance_to_path(x, example.path) < 1.5 * example.tube_radius if len(x) else np.zeros(0, bool)
-        pooled = np.linalg.norm(x - example.path[-1], axis=1) < 1.25 * example.pool_radius + 1.5 * example.tube_radius
+        tube = float(np.max(example.skeleton.radius))
+        pool = (3.0 * example.control["sink_volume"] / (4.0 * math.pi)) ** (1.0 / 3.0)  # ball of the emitted fluid
+        near = metrics.distance_to_path(x, example.path) < 1.5 * tube
+        pooled = np.linalg.norm(x - example.path[-1], axis=1) < 1.25 * pool + 1.5 * tube
         out["fraction_within_1.5_tube_radii"] = float(near.mean()) if len(x) else 0.0
         out["fraction_on_path_or_pooled"] = float((near | pooled).mean()) if len(x) else 0.0
     if example.targets:

@@ -529,12 +529,13 @@ def control_acceleration_kernel(attract_each_particle: bool, rotation: bool = Fa
                 if r < r_c:
                     w = control_weight(r, r_c)
                     d = target_dir[c]
-                    attract_from = coarse_x[c] - offset[c]
-                    free_radius = float(0.0)
+                    rest_offset = offset[c]
                     v_target = target_v[c]
                     if wp.static(turning):
-                        attract_from = coarse_x[c] - target_r[c] * offset[c]
+                        rest_offset = target_r[c] * rest_offset
                         v_target = rigid_velocity(v_target, target_w[c], x_i, target_x[c])
+                    attract_from = coarse_x[c] - rest_offset
+                    free_radius = float(0.0)
                     if wp.static(each):
                         attract_from = x_i
                         free_radius = tube_radius[c]

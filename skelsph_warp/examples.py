@@ -55,9 +55,8 @@ class ControlledExample:
         guide_mesh: the mesh to show (the path's tube, or the object at rest).
         targets: key-framed objects: ``[(time, mesh)]``, the object at each key (for
             :func:`skelsph_warp.metrics.fraction_inside`).
-        path: path guiding: the (n, 3) path-line, its tube radius [m] (for
-            :func:`skelsph_warp.metrics.fraction_near_path`) and the radius [m] of the ball
-            the emitted fluid makes at the path's end (where the control gathers it).
+        path: path guiding: the (n, 3) path-line (its tube radius is the skeleton's
+            ``radius``; for :func:`skelsph_warp.metrics.fraction_near_path`).
     """
 
     name: str
@@ -72,8 +71,6 @@ class ControlledExample:
     guide_mesh: trimesh.Trimesh | None = None
     targets: list = field(default_factory=list)
     path: np.ndarray | None = None
-    tube_radius: float | None = None
-    pool_radius: float | None = None
 
     def build(self, device=None, controlled: bool = True) -> tuple[Simulation, SkeletalControl | None]:
         """A fresh simulation of this scene on ``device`` and the control force added to it
@@ -168,8 +165,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     control = {"mode": "path", "flow_speed": speed, "stiffness": stiffness, "gravity_reduction": gravity_reduction,
                "sink_volume": volume}
     return ControlledExample("path_following", scene, params, skel, control, [emitter], duration,
-                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts, tube_radius=r,
-                             pool_radius=(3.0 * volume / (4.0 * math.pi)) ** (1.0 / 3.0))
+                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts)
 
 
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,

@@ -197,7 +197,6 @@ class Emitter:
         self.max_particles = None if max_particles is None else int(max_particles)
         self.nozzle_length = (2.0 * self.spacing if nozzle_length is None
                               else _validate.positive("nozzle_length", nozzle_length, allow_zero=True))
-        self._held_in = set()  # ids of the simulations holding this nozzle
         self.pattern = self._nozzle_pattern()
         continuous = self.speed / self.spacing  # layers per second without gaps or overlap
         if rate is None:
@@ -255,10 +254,9 @@ class Emitter:
     def emit_into(self, sim) -> int:
         """Append the particles due by ``sim.time`` through ``sim.add_particles``; returns how
         many. The first call on ``sim`` also registers the nozzle (see ``nozzle_length``)."""
-        if self.nozzle_length > 0.0 and id(sim) not in self._held_in and hasattr(sim, "add_inflow"):
+        if self.nozzle_length > 0.0 and hasattr(sim, "add_inflow") and not sim.has_inflow(self):
             sim.add_inflow(self.position, self.direction, self.speed, self.radius + 0.5 * self.spacing,
-                           self.nozzle_length, until=self.stop + self.nozzle_length / self.speed)
-            self._held_in.add(id(sim))
+                           self.nozzle_length, until=self.stop + self.nozzle_length / self.speed, source=self)
         x, v = self.emit(sim.time)
         if len(x):
             sim.add_particles(x, v)

@@ -846,12 +846,7 @@ class KeyframedSkeleton:
             self._r, self._c = node_rotations(self._p, self.edges)
         self._omega = self._segment_angular_velocities()
         self.rotates = bool(np.any(np.abs(np.diff(self.times)[:, None, None] * self._omega[:-1]) > 1e-6))
-        self._axis, self._turn_rates = self._segment_turn_rates()
-        # (n_keys, K, 3): rate at the start, rate at the end [rad/s], whole angle [rad] of each
-        # segment's turn (the device's segment_turn_angle reads the same table)
-        spans = np.append(np.diff(self.times), 0.0)
-        self._turns = np.concatenate([self._turn_rates, (np.linalg.norm(self._omega, axis=2) * spans[:, None])[..., None]],
-                                     axis=2)
+        self._axis, self._turns = self._segment_turns()
         self._mc = self._tangents(self._c)
         self._residual = self._arc_residuals()
 
@@ -934,16 +929,17 @@ class KeyframedSkeleton:
             w[i] = _rotation_vector(rel) / (self.times[i + 1] - self.times[i])
         return w
 
-    def _segment_turn_rates(self):
-        # per segment and node: the turn axis and the turn rates [rad/s] along it at the two
-        # ends (n_keys, K, 2). Linear: the segment's constant rate at both ends. Catmull-Rom:
+    def _segment_turns(self):
+        # per segment and node: the turn axis, and (n_keys, K, 3) the turn rates [rad/s] along
+        # it at the two ends and the segment's whole angle [rad] (the table the device's
+        # segment_turn_angle reads). Linear: the segment's constant rate at both ends. Catmull-Rom:
         # the rate at a key is the span-weighted mean of its two segments' rates (one-sided at
         # the ends), as for positions, so a turn about a fixed axis starts and stops smoothly
         # (C1); a turn whose axis changes at a key stays C0 there.
         n, k = len(self.times), self.n_nodes
-        axis, rates = np.zeros((n, k, 3)), np.zeros((n, k, 2))
+        axis, turns = np.zeros((n, k, 3)), np.zeros((n, k, 3))
         if n < 2:
-            return axis, rates
+            return axis, turns
         spans = np.diff(self.times)
         phi = self._omega[:-1] * spans[:, None, None]  # the segments' rotation vectors
         at_key = np.empty((n, k, 3))  # rate vector at each key
@@ -951,17 +947,18 @@ class KeyframedSkeleton:
         if n > 2:
             at_key[1:-1] = (phi[:-1] + phi[1:]) / (spans[:-1] + spans[1:])[:, None, None]
         for i in range(n - 1):
-            ref = phi[i]
+            ref = phi[i].copy()
             weak = np.linalg.norm(ref, axis=1) < 1e-9
             ref[weak] = (at_key[i] + at_key[i + 1])[weak]
             length = np.linalg.norm(ref, axis=1)
             axis[i] = np.where(length[:, None] > 1e-12, ref / np.maximum(length, 1e-300)[:, None], 0.0)
+            turns[i, :, 2] = np.linalg.norm(phi[i], axis=1)
             if self.interpolation == "linear":
-                rates[i] = np.linalg.norm(self._omega[i], axis=1)[:, None]
+                turns[i, :, :2] = np.linalg.norm(self._omega[i], axis=1)[:, None]
             else:
-                rates[i, :, 0] = np.sum(axis[i] * at_key[i], axis=1)
-                rates[i, :, 1] = np.sum(axis[i] * at_key[i + 1], axis=1)
-        return axis, rates
+                turns[i, :, 0] = np.sum(axis[i] * at_key[i], axis=1)
+                turns[i, :, 1] = np.sum(axis[i] * at_key[i + 1], axis=1)
+        return axis, turns
 
     def _turn(self, i: int, u: float):
         # each frame's turn into segment i (K, 3, 3) and its angular velocity (K, 3): the

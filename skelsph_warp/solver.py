@@ -197,7 +197,8 @@ class Simulation:
         self.dt = 0.0
         self._next_id = n
         self._forces = []
-        self._inflows = []  # emitter nozzles: (position, direction, speed, radius, length)
+        self._inflows = []  # emitter nozzles: (position, direction, speed, radius, length, until)
+        self._inflow_sources = []  # what registered each nozzle (emitters), to register once
         self._inflow_arrays = None
         self._smoothing_update = None
         self._graphs = {}
@@ -371,15 +372,20 @@ class Simulation:
         self._forces.append(term)
         self._graphs.clear()
 
+    def has_inflow(self, source) -> bool:
+        """Whether ``source`` (an emitter) has registered its nozzle with :meth:`add_inflow`."""
+        return any(s is source for s in self._inflow_sources)
+
     def add_inflow(self, position, direction, speed: float, radius: float, length: float,
-                   until: float = math.inf):
+                   until: float = math.inf, source=None):
         """Hold the particles inside a nozzle at its exit velocity (emitters register theirs).
 
         The nozzle is the cylinder from ``length / 2`` behind ``position`` [m] (the exit plane)
         to ``length`` [m] ahead of it along the unit ``direction``, ``radius`` [m] wide; particles in it move at ``speed`` [m/s] along
         ``direction`` with no other acceleration, so a stream's back cannot flow into the
         nozzle where the next layer is placed; from time ``until`` [s] on (the emitter's stop
-        plus the time its last layer takes to leave) the nozzle holds nothing."""
+        plus the time its last layer takes to leave) the nozzle holds nothing. ``source``: what
+        registers it (see :meth:`has_inflow`)."""
         pos = _validate.points("position", np.reshape(position, (1, -1)), self.dim)[0]
         d = _validate.points("direction", np.reshape(direction, (1, -1)), self.dim)[0].astype(np.float64)
         if np.linalg.norm(d) == 0.0:
@@ -389,6 +395,7 @@ class Simulation:
         if math.isnan(zone[-1]):
             raise ValueError("until: must be a time [s] or inf, got nan")
         self._inflows.append(zone)
+        self._inflow_sources.append(source)
         cols = list(zip(*self._inflows))
         with wp.ScopedDevice(self.device):
             self._inflow_arrays = (wp.array(np.stack(cols[0]), dtype=wp.vec3), wp.array(np.stack(cols[1]), dtype=wp.vec3),

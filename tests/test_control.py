@@ -132,6 +132,15 @@ def test_nozzle_holds_particles_at_exit_velocity_until_it_lets_go():
     sim.advance(0.1)
     v = sim.velocities()[0]
     assert v[0] == pytest.approx(1.0, abs=1e-5) and v[1] == pytest.approx(-10.0 * 0.09, abs=0.02)  # free from 0.05
+    # an emitter registers its nozzle once per simulation, and again with each new one
+    e = Emitter([0.0, 0.0], [1.0, 0.0], speed=1.0, spacing=0.05, radius=0.1, dim=2)
+    for _ in range(2):
+        fresh = Simulation(Scene(dim=2, dx=0.05, positions=np.zeros((0, 2)), walls="none", expected_max_speed=2.0),
+                           FluidParams(gravity=(0.0, 0.0)))
+        assert not fresh.has_inflow(e)
+        e.emit_into(fresh)
+        e.emit_into(fresh)
+        assert fresh.has_inflow(e) and len(fresh._inflows) == 1
 
 
 def test_emitter_rejects_bad_arguments():
@@ -276,7 +285,7 @@ def test_turning_object_is_followed_better_with_frame_rotation():
         local = sim.positions() @ rot2(np.pi / 2)  # back into the bar's rest frame
         assert np.isfinite(local).all()
         inside[follow] = np.mean((np.abs(local[:, 0]) < 0.25 + dx) & (np.abs(local[:, 1]) < 0.05 + dx))
-    assert inside[True] > 0.8 and inside[True] > inside[False] + 0.1  # measured 0.84 vs 0.63
+    assert inside[True] > 0.8 and inside[True] > inside[False] + 0.1  # measured 0.81 vs 0.68
 
 
 def test_object_guiding_with_a_reeb_skeleton_in_3d(device):
