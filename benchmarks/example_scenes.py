@@ -10,9 +10,17 @@ wall time per frame and per sub-step, NaN checks and the control metrics:
   of it; the pool radius is that of a ball of the emitted volume), and the mean node
   tracking error, sampled during the run and at its end;
 - key-framed object: share of the fluid inside the object's mesh at each key-frame time,
-  and the mean node tracking error there.
+  and the mean node tracking error there;
+- both: the detail kept (issue 5's metric 8), measured on the reference length h0 so that runs
+  with fixed and adapted h compare on one scale: the share of kinetic energy in v - v~
+  (v~ the low-pass velocity over 4 h0), the number of particle groups, and how many
+  particles sit in small detached groups (at most 8 particles).
 
-    python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 0.005 --turns 0 45 --baseline --out results/h100
+``--adaptive none skeletal`` runs each controlled case with fixed h and with the skeletal
+particles' lengths adapted (thesis eq. 4.6, contours of the skeleton); ``all`` and ``sparse``
+are AKDE on every / on sparse particles.
+
+    python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 0.005 --turns 0 45 --baseline --adaptive none skeletal --out results/h100
     python benchmarks/example_scenes.py --device cpu --dx 0.04 --frames 5       # small smoke run
 """
 
@@ -52,15 +60,22 @@ def _sample(example, sim, control, device) -> dict:
         key_time, mesh = min(example.targets, key=lambda tm: abs(tm[0] - sim.time))
         out["key_time"] = key_time
         out["fraction_inside_key_mesh"] = metrics.fraction_inside(x, mesh, device=device)
+    if len(x):
+        detail = metrics.detail_metrics(sim, h=sim.h0)
+        out["small_scale_energy_fraction"] = detail["fraction"]
+        out.update({k: detail[k] for k in ("groups", "largest", "small_groups", "small_group_particles")})
+        h = sim.smoothing_length()
+        out["h_over_h0_max"] = float(h.max() / sim.h0)
     return out
 
 
-def run(example, device, frames: int | None, controlled: bool = True, samples: int = 4) -> dict:
+def run(example, device, frames: int | None, controlled: bool = True, samples: int = 4,
+        adaptive: str = "none") -> dict:
     """Run ``example`` on ``device``; metrics at each key time (object) or ``samples`` times (path)."""
     if frames is None:
         frames = int(math.ceil(example.duration / example.frame_dt - 1e-9))
     t0 = time.perf_counter()
-    sim, control = example.build(device, controlled=controlled)
+    sim, control = example.build(device, controlled=controlled, adaptive=ADAPTIVE[adaptive])
     t_setup = time.perf_counter() - t0
     if example.targets:
         sample_frames = {max(0, round(t / example.frame_dt) - 1) for t, _ in example.targets}
@@ -70,19 +85,22 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
     steps, wall, rows = 0, 0.0, []
     for f in range(frames):
         t0 = time.perf_counter()
-        for e in example.emitters:
-            e.emit_into(sim)
-        steps += sim.advance(example.frame_dt)
+        steps += example.advance_frame(sim)
         wp.synchronize_device(device)
         wall += time.perf_counter() - t0
         if f in sample_frames:
             rows.append(_sample(example, sim, control, device))
     x, v = sim.positions(), sim.velocities()
-    return {"scene": example.name, "controlled": controlled, "device": str(device),
+    return {"scene": example.name, "controlled": controlled, "adaptive": adaptive, "device": str(device),
             "dx": example.scene.dx, "particles": int(sim.n), "frames": frames, "sim_time": sim.time,
             "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
             "ms_per_substep": 1e3 * wall / max(steps, 1), "max_speed": float(np.linalg.norm(v, axis=1).max(initial=0.0)),
             "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))), "samples": rows}
+
+
+# AdaptiveSmoothing options per --adaptive choice (the solver's defaults otherwise)
+ADAPTIVE = {"none": None, "skeletal": {"mode": "skeletal"}, "all": {"mode": "all"},
+            "sparse": {"mode": "sparse"}}
 
 
 def main(argv=None):
@@ -97,13 +115,15 @@ def main(argv=None):
     parser.add_argument("--turns", type=float, nargs="+", default=[0.0],
                         help="key-framed object: turns about the vertical over its motion [deg]; a turning "
                              "object also runs with follow_rotation off")
+    parser.add_argument("--adaptive", nargs="+", default=["none"], choices=list(ADAPTIVE),
+                        help="smoothing-length modes of the controlled runs (none: fixed h)")
     parser.add_argument("--out", default=None, help="folder for example_scenes_<device>.json")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
     device = wp.get_device(args.device)
     builders = {"path_following": path_following_scene, "keyframed_object": keyframed_object_scene}
-    cases = []  # (builder kwargs, controlled)
+    cases = []  # (scene, builder kwargs, controlled, adaptive mode)
     for dx in args.dx:
         for name in args.scenes:
             variants = [{}]
@@ -113,15 +133,16 @@ def main(argv=None):
                     variants.append({"turn": math.radians(turn)})
                     if turn != 0.0:
                         variants.append({"turn": math.radians(turn), "follow_rotation": False})
-            for kw in variants:
-                cases.append((name, dict(kw, dx=dx), True))
+            for mode in args.adaptive:
+                for kw in variants:
+                    cases.append((name, dict(kw, dx=dx), True, mode))
             if args.baseline:
-                cases.append((name, {"dx": dx}, False))
+                cases.append((name, {"dx": dx}, False, "none"))
     meta = {"device": device.name if device.is_cuda else "cpu", "commit": os.environ.get("SKELSPH_COMMIT"),
             "date": time.strftime("%Y-%m-%d"), "warp": wp.config.version}
     rows = []
-    for name, kw, controlled in cases:
-        row = run(builders[name](**kw), device, args.frames, controlled)
+    for name, kw, controlled, mode in cases:
+        row = run(builders[name](**kw), device, args.frames, controlled, adaptive=mode)
         row["options"] = {k: v for k, v in kw.items() if k != "dx"}
         rows.append(row)
         print(json.dumps(row), flush=True)

@@ -178,9 +178,12 @@ def skeletal_length_kernel(
     ``slot_h[s]`` carries the length from step to step (it belongs to the skeleton node, so a
     re-chosen particle inherits it); the neighbours of eq. (4.5) are the particles j != i within
     the current support kappa*h. Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
+    A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length.
     """
     s = wp.tid()
     i = skeletal_index[s]
+    if i < 0:
+        return
     x_i = x[i]
     h_i = slot_h[s]
     rho_i = pilot_density[i]

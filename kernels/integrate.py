@@ -12,6 +12,8 @@ import warp as wp
 # indices into the `limits` array
 A_MAX_SQ = wp.constant(0)  # max |a|^2 over fluid particles this step [m^2/s^4]
 V_MAX_SQ = wp.constant(1)  # max |v|^2 after the last integration [m^2/s^2]
+H_MIN = wp.constant(2)  # smallest smoothing length this step [m] (h0 while h is fixed)
+LIMITS_SIZE = 3
 
 # indices into the `dt_stats` array
 DT_MIN = wp.constant(0)
@@ -45,9 +47,14 @@ def viscous_time_step(h: float, nu: float, factor: float) -> float:
 
 
 @wp.kernel
+def smallest_length(h: wp.array(dtype=float), limits: wp.array(dtype=float)):
+    """limits[H_MIN] = min_i h_i (reset it first); adapted lengths set the step, not their bound."""
+    wp.atomic_min(limits, H_MIN, h[wp.tid()])
+
+
+@wp.kernel
 def choose_time_step(
     limits: wp.array(dtype=float),
-    h_min: float,
     c0: float,
     nu: float,
     cfl: float,
@@ -59,7 +66,9 @@ def choose_time_step(
     dt: wp.array(dtype=float),
     dt_stats: wp.array(dtype=float),
 ):
-    """One thread: dt = min(CFL, force, viscous, user cap, time left in the frame)."""
+    """One thread: dt = min(CFL, force, viscous, user cap, time left in the frame), each
+    limit at the smallest smoothing length of the step."""
+    h_min = limits[H_MIN]
     dt_cfl = cfl_time_step(h_min, c0, wp.sqrt(limits[V_MAX_SQ]), cfl)
     dt_force = force_time_step(h_min, wp.sqrt(limits[A_MAX_SQ]), force_factor)
     dt_visc = viscous_time_step(h_min, nu, viscous_factor)

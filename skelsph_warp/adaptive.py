@@ -179,9 +179,11 @@ class AdaptiveSmoothing:
             (M, dim) point sets [m], a CSR ``(points, offsets)`` pair, or a Skeleton); None
             switches the contour weight off (w_r = 1).
         skeletal_particles: Mode ``skeletal``: particle indices, one per contour (a sequence or
-            a device ``wp.array(dtype=int32)`` that control code may rewrite in place; indices
-            are checked once, at the first update). None: the particles flagged in
-            ``sim.state.skeletal`` at the first update, in index order.
+            a device ``wp.array(dtype=int32)`` that control code may rewrite in place, as path
+            guiding does every step; there -1 marks a node holding no particle yet, and that
+            slot keeps its length until one is captured; indices are checked once, at the first
+            update). None: the particles flagged in ``sim.state.skeletal`` at the first update,
+            in index order.
     """
 
     def __init__(
@@ -230,12 +232,34 @@ class AdaptiveSmoothing:
         self._skeletal_index = None
         self._pilot_grid = None
         self._last = None
+        self._control = None
         if contours is not None:
             _contour_csr(contours, None)  # reject empty contours now, not at the first step
         if self.mode in ("all", "sparse"):
             by_count = self.mode == "sparse" and sparse_neighbors is not None
             by_density = self.mode == "sparse" and sparse_density_fraction is not None
             self._akde_kernel = ak.akde_length_kernel(by_count, by_density)
+
+    @classmethod
+    def for_control(cls, control, mode: str = "skeletal", **options) -> "AdaptiveSmoothing":
+        """An updater for a controlled scene; mode ``skeletal`` adapts the control's skeletal
+        particles (its device index array, which path guiding rewrites every step) against its
+        nodes' level contours. ``control`` must be bound (added to its simulation). Call
+        :meth:`sync_contours` after each frame so key-framed contours follow their nodes."""
+        if mode != "skeletal":
+            return cls(mode, **options)
+        if getattr(control, "sim", None) is None:
+            raise ValueError("control: add the control to its simulation before adapting its skeletal particles")
+        updater = cls("skeletal", skeletal_particles=control.skeletal_index,
+                      contours=control.level_contours(control.sim.time), **options)
+        updater._control = control
+        return updater
+
+    def sync_contours(self, t: float):
+        """Move the contours to time ``t`` [s] where they come from a key-framed control (else nothing)."""
+        control = self._control
+        if control is not None and control.contours_move:
+            self.set_contours(control.level_contours(t))
 
     # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build sim.grid
     uses_sim_grid = False
@@ -394,13 +418,17 @@ class AdaptiveSmoothing:
             if idx is not None:
                 check = idx
                 self._skeletal_index = wp.array(idx, dtype=wp.int32, device=device)
-            if check.size and (check.min() < 0 or check.max() >= n):
-                raise ValueError(f"skeletal_particles: indices must lie in [0, {n}), got {check.min()}..{check.max()}")
-            if np.unique(check).size != check.size:
+            lowest = -1 if isinstance(src, wp.array) else 0  # control rewrites a device array; -1: no particle yet
+            if check.size and (check.min() < lowest or check.max() >= n):
+                raise ValueError(f"skeletal_particles: indices must lie in [{lowest}, {n}), got {check.min()}..{check.max()}")
+            held = check[check >= 0]
+            if np.unique(held).size != held.size:
                 raise ValueError("skeletal_particles: repeated particle index")
             self._n_skeletal = int(check.size)
-            # the slots start from the particles' current lengths (the thesis' "previous step")
-            self._slot_h = wp.array(sim.state.h.numpy()[check].astype(np.float32), dtype=float, device=device)
+            # the slots start from the particles' current lengths (the thesis' "previous step"), h0 where none is held
+            start = np.full(check.size, sim.h0, np.float32)
+            start[check >= 0] = sim.state.h.numpy()[held]
+            self._slot_h = wp.array(start, dtype=float, device=device)
             self._contours_dirty = True
         if self._contours_dirty:
             if self._contours_in is None:

@@ -266,29 +266,19 @@ class Run:
 
     def _add_smoothing(self, where):
         from .adaptive import AdaptiveSmoothing
-        from .skeleton import KeyframedSkeleton
 
         options = dict(self.config.adaptive)
         mode = options.get("mode", "none")
         if mode == "none":
             return
-        if mode == "skeletal":
-            if self.control is None:
-                raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' adapts the skeletal particles' lengths; "
-                                     f"scene builder {self.config.builder!r} has none (use 'all' or 'sparse')")
-            if self.control.mode != "object":
-                raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' needs object guiding; under path guiding a "
-                                     "node may hold no particle yet (use 'all' or 'sparse')")
-            options["skeletal_particles"] = self.control.skeletal_index
-            options["contours"] = self._contours(0.0) if isinstance(self.skeleton, KeyframedSkeleton) else self.skeleton
+        if mode == "skeletal" and self.control is None:
+            raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' adapts the skeletal particles' lengths; "
+                                 f"scene builder {self.config.builder!r} has none (use 'all' or 'sparse')")
         try:
-            self.smoothing = AdaptiveSmoothing(**options)
+            self.smoothing = AdaptiveSmoothing.for_control(self.control, **options)
         except ValueError as err:
             raise SceneFileError(f"{where}: adaptive.{err}") from None
         self.sim.set_smoothing_update(self.smoothing)
-
-    def _contours(self, t: float) -> list:
-        return [self.skeleton.contour_points(k, t) for k in range(self.skeleton.n_nodes)]
 
     # -- stepping and frames ----------------------------------------------------------------
     def _use_fps(self, fps) -> float:
@@ -302,7 +292,6 @@ class Run:
         """Step the simulation by one frame interval 1/fps [s] (emitters first); returns the
         number of sub-steps."""
         fps = self._use_fps(fps)
-        from .skeleton import KeyframedSkeleton
 
         start = _time.perf_counter()
         for e in self.emitters:
@@ -311,8 +300,8 @@ class Run:
         steps = self.sim.advance(1.0 / fps)
         self.frame += 1
         self._frame_taken = False
-        if self.smoothing is not None and self.smoothing.mode == "skeletal" and isinstance(self.skeleton, KeyframedSkeleton):
-            self.smoothing.set_contours(self._contours(self.sim.time))  # contours move with their nodes
+        if self.smoothing is not None:
+            self.smoothing.sync_contours(self.sim.time)  # key-framed contours move with their nodes
         self.last_substeps = steps
         self.total_substeps += steps
         self.last_frame_seconds = _time.perf_counter() - start

@@ -241,6 +241,15 @@ class SkeletalControl:
             t = self.sim.time if self.sim is not None else 0.0
         return self.target.contour_points(node, t)
 
+    def level_contours(self, t: float | None = None) -> list:
+        """Every node's :meth:`contour_points` at time ``t``, in node order."""
+        return [self.contour_points(k, t) for k in range(self.n_nodes)]
+
+    @property
+    def contours_move(self) -> bool:
+        """True where the target is key-framed, so its contours change with time."""
+        return isinstance(self.target, KeyframedSkeleton)
+
     def tracking_error(self) -> np.ndarray:
         """(K,) distance between each node's target and the centroid of the fluid in its region
         at the last step [m]; NaN for a node without a region. A region cut by the free surface

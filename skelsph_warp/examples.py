@@ -31,6 +31,7 @@ import trimesh
 import trimesh.transformations as tf
 
 from . import _validate
+from .adaptive import AdaptiveSmoothing
 from .control import SkeletalControl
 from .sampling import Emitter, fill_mesh
 from .scene import Scene
@@ -72,23 +73,43 @@ class ControlledExample:
     targets: list = field(default_factory=list)
     path: np.ndarray | None = None
 
-    def build(self, device=None, controlled: bool = True) -> tuple[Simulation, SkeletalControl | None]:
+    def build(self, device=None, controlled: bool = True,
+              adaptive: dict | None = None) -> tuple[Simulation, SkeletalControl | None]:
         """A fresh simulation of this scene on ``device`` and the control force added to it
-        (``controlled=False``: the same scene uncontrolled, as a baseline; control is None)."""
+        (``controlled=False``: the same scene uncontrolled, as a baseline; control is None).
+
+        ``adaptive``: keyword arguments of :class:`~skelsph_warp.adaptive.AdaptiveSmoothing`
+        (e.g. ``{"mode": "skeletal"}``, which adapts the skeletal particles against their
+        nodes' contours); None keeps h fixed. The updater is ``sim.smoothing_update``.
+        """
         sim = Simulation(self.scene, self.params, device=device, capacity=self.capacity)
         for e in self.emitters:
             e.layers_emitted = 0
             e.particles_emitted = 0
             e.emit_into(sim)
-        if not controlled:
-            return sim, None
-        control = SkeletalControl(self.skeleton, **self.control)
-        sim.add_force(control)
+        control = None
+        if controlled:
+            control = SkeletalControl(self.skeleton, **self.control)
+            sim.add_force(control)
+        if adaptive and adaptive.get("mode", "none") != "none":
+            if adaptive.get("mode") == "skeletal" and control is None:
+                raise ValueError("adaptive: mode 'skeletal' adapts skeletal particles; an uncontrolled run has none")
+            sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, **adaptive))
         return sim, control
 
     def simulation(self, device=None) -> Simulation:
         """A fresh simulation of this scene on ``device``, control force added."""
         return self.build(device)[0]
+
+    def advance_frame(self, sim: Simulation) -> int:
+        """One output frame: emit, advance ``frame_dt``, move key-framed contours; returns sub-steps."""
+        for e in self.emitters:
+            e.emit_into(sim)
+        steps = sim.advance(self.frame_dt)
+        sync = getattr(sim.smoothing_update, "sync_contours", None)
+        if sync is not None:
+            sync(sim.time)
+        return steps
 
     def run(self, sim: Simulation, frames: int | None = None, on_frame=None) -> Simulation:
         """Advance ``frames`` frames (default: the whole duration), emitting between frames;
@@ -96,9 +117,7 @@ class ControlledExample:
         if frames is None:
             frames = int(math.ceil(self.duration / self.frame_dt - 1e-9))
         for f in range(int(frames)):
-            for e in self.emitters:
-                e.emit_into(sim)
-            sim.advance(self.frame_dt)
+            self.advance_frame(sim)
             if on_frame is not None:
                 on_frame(sim, f)
         return sim

@@ -155,10 +155,16 @@ def detached_groups(positions, h, dim: int = 3, small_group_size: int = 8, devic
             "small_group_particles": int(small.sum()), "sizes": sizes.tolist()}
 
 
-def detail_metrics(sim, scale: float = 4.0, small_group_size: int = 8) -> dict:
-    """:func:`small_scale_energy` and :func:`detached_groups` of a simulation's current state."""
+def detail_metrics(sim, scale: float = 4.0, small_group_size: int = 8, h=None) -> dict:
+    """:func:`small_scale_energy` and :func:`detached_groups` of a simulation's current state.
+
+    ``h``: the lengths [m] both measures use; default the particles' own. Pass ``sim.h0`` to
+    compare runs with fixed and adapted h on one scale (a grown kernel would otherwise merge
+    groups and widen the low-pass by itself).
+    """
     x, v = sim.positions(), sim.velocities()
-    h, m = sim.smoothing_length(), sim.masses()
+    m = sim.masses()
+    h = sim.smoothing_length() if h is None else np.broadcast_to(np.asarray(h, np.float32), (len(x),))
     out = small_scale_energy(x, v, m, h, scale, sim.dim, sim.device)
     groups = detached_groups(x, h, sim.dim, small_group_size, sim.device)
     out.update({k: groups[k] for k in ("groups", "largest", "small_groups", "small_group_particles")})

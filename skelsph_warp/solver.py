@@ -215,7 +215,7 @@ class Simulation:
             self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device)
             self._allocate_sorted(max(capacity, 1))
             self._build_walls()
-            self._limits = wp.zeros(2, dtype=float)
+            self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
             self._t_end = wp.full(1, 1.0e300, dtype=wp.float64)
             self._dt = wp.zeros(1, dtype=float)
@@ -405,12 +405,17 @@ class Simulation:
                                    wp.array(np.minimum(np.array(cols[5], np.float64), 1.0e300), dtype=wp.float64))
         self._graphs.clear()
 
+    @property
+    def smoothing_update(self):
+        """The smoothing-length updater set by :meth:`set_smoothing_update` (None: fixed h)."""
+        return self._smoothing_update
+
     def set_smoothing_update(self, updater):
         """Adapt h every step with ``updater`` (``h_bounds(sim)``, ``update(sim)``); None: fixed h."""
         if updater is None:
             self._smoothing_update = None
             self.h_min = self.h_max = self.h0
-            self._smoothing_update = None
+            self._limits[ik.H_MIN:].fill_(self.h0)
         else:
             if not (hasattr(updater, "h_bounds") and hasattr(updater, "update")):
                 raise ValueError("updater: needs h_bounds(sim) and update(sim) methods")
@@ -473,6 +478,8 @@ class Simulation:
                     self.grid.build(s.x[:n])  # the HashGrid passes, or hooks that gather through sim.grid
                 if self._smoothing_update is not None:
                     self._smoothing_update.update(self)
+                    self._limits[ik.H_MIN:].fill_(self.h_max)
+                    wp.launch(ik.smallest_length, n, (s.h, self._limits))
                 if self.has_walls:
                     self.wall_sum.zero_()
                 if self._use_cells:
@@ -487,7 +494,7 @@ class Simulation:
             wp.launch(
                 ik.choose_time_step,
                 1,
-                (self._limits, self.h_min, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
+                (self._limits, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
                  self._time, self._t_end, self._dt, self._dt_stats),
             )
             if n:

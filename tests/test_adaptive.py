@@ -221,3 +221,58 @@ def test_momentum_conserved_with_adapted_h(device, mode):
     assert np.all(np.isfinite(sim.positions()))
     assert spread > 1.3  # the lengths really varied during the run
     assert np.abs(p1 - p0).max() < 2e-6 * scale
+
+
+def test_unassigned_skeletal_slot_is_skipped_until_captured(device):
+    # path guiding hands the updater its device index array; -1 marks a node with no particle
+    import warp as wp
+
+    from skelsph_warp.scene import Scene
+    from skelsph_warp.solver import FluidParams, Simulation
+
+    dx = 0.02
+    x = lattice(21, 2, dx) - 10 * dx
+    sim = Simulation(Scene(dim=2, dx=dx, positions=x, walls="none", expected_max_speed=1.0),
+                     FluidParams(gravity=(0, 0)), device=device)
+    h0 = sim.h0
+    centre, other = int(np.argmin(np.linalg.norm(x, axis=1))), 0
+    t = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+    ring = 2.0 * h0 * np.stack([np.cos(t), np.sin(t)], 1)
+    index = wp.array([centre, -1], dtype=wp.int32, device=sim.device)
+    updater = ad.AdaptiveSmoothing("skeletal", alpha=0.0, skeletal_particles=index, h_max_ratio=4.0,
+                                   contours=[ring + x[centre], ring + x[other]])
+    sim.set_smoothing_update(updater)
+    sim.step()
+    h = sim.smoothing_length()
+    assert updater.report().adapted == 1
+    assert h[centre] == pytest.approx(2.0 * h0, rel=1e-4)  # the ring's radius, in one step (alpha = 0)
+    assert np.all(np.delete(h, centre) == np.float32(h0))
+    index.assign(np.array([centre, other], np.int32))  # the second node captures a particle
+    sim.step()
+    assert updater.report().adapted == 2
+    assert sim.smoothing_length()[other] > 1.2 * h0
+    with pytest.raises(ValueError, match=r"skeletal_particles: indices must lie in \[0, "):
+        ad.AdaptiveSmoothing("skeletal", skeletal_particles=[centre, -1]).update(sim)
+
+
+def test_time_step_follows_the_smallest_adapted_length(device):
+    # the CFL/force/viscous limits use min_i h_i of the step, not the updater's lower bound
+    from skelsph_warp.scene import Scene
+    from skelsph_warp.solver import FluidParams, Simulation
+
+    dx = 0.02
+    x = lattice(15, 2, dx)
+    scene = Scene(dim=2, dx=dx, positions=x, walls="none", expected_max_speed=1.0)
+    fixed = Simulation(scene, FluidParams(gravity=(0, 0)), device=device)
+    dt_fixed = fixed.step()
+    skeletal = Simulation(scene, FluidParams(gravity=(0, 0)), device=device)
+    t = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+    ring = 2.0 * skeletal.h0 * np.stack([np.cos(t), np.sin(t)], 1) + x[112]
+    skeletal.set_smoothing_update(ad.AdaptiveSmoothing("skeletal", alpha=0.0, skeletal_particles=[112],
+                                                       contours=[ring], h_min_ratio=0.5))
+    assert skeletal.step() == pytest.approx(dt_fixed, rel=1e-6)  # one grown length leaves dt alone
+    shrunk = Simulation(scene, FluidParams(gravity=(0, 0)), device=device)
+    shrunk.set_smoothing_update(ad.AdaptiveSmoothing("all", k=0.7, alpha=0.0, h_min_ratio=0.5))
+    dt = shrunk.step()
+    assert shrunk.smoothing_length().min() == pytest.approx(0.7 * shrunk.h0, rel=1e-6)
+    assert dt == pytest.approx(0.7 * dt_fixed, rel=1e-5)

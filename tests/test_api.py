@@ -133,13 +133,29 @@ def test_adaptive_scene_adapts_lengths():
     assert h.min() >= 0.75 * run.sim.h0 * (1 - 1e-6) and h.max() <= 2.0 * run.sim.h0 * (1 + 1e-6)
 
 
+def test_skeletal_lengths_under_path_guiding():
+    # path guiding re-chooses the skeletal particles every step; each node's length carries over
+    # to its new particle and the ring contour (tube radius r) draws it towards r (eq. 4.2)
+    run = build("default", device="cpu", adaptive={"mode": "skeletal", "h_max_ratio": 4.0})
+    h0, r = run.sim.h0, float(run.skeleton.radius[0])
+    frames = list(run.frames(6))
+    assert run.control.skeletal_particles()[-1] == -1  # the path's far end holds no particle yet
+    f = frames[-1]
+    held = np.unique(run.control.skeletal_particles())
+    held = held[held >= 0]
+    assert held.size >= 3 and np.all(np.isfinite(f["positions"]))
+    h = f["smoothing_length"]
+    others = np.delete(h, held)
+    assert np.allclose(others, h0)  # only skeletal particles adapt
+    assert np.all(h[held] > 1.5 * h0) and np.all(h[held] <= 4.0 * h0 * (1 + 1e-6))
+    assert abs(np.median(h[held]) - r) < 0.2 * r
+
+
 def test_build_errors_name_the_key():
     with pytest.raises(SceneFileError, match=r"dam_break_2d\.toml.*: scene\.dx: must be finite and > 0"):
         build("dam_break_2d", scene={"dx": -1.0})
     with pytest.raises(SceneFileError, match=r"control: scene builder 'dam_break' has no skeleton"):
         build("dam_break_2d", control={"stiffness": 10.0})
-    with pytest.raises(SceneFileError, match=r"adaptive\.mode: 'skeletal' needs object guiding"):
-        build("default", adaptive={"mode": "skeletal"})
     with pytest.raises(ValueError, match=r"device: 'cuda:99' is not available"):
         build("dam_break_2d", device="cuda:99")
     with pytest.raises(SceneFileError, match=r"fluid\.gravity: a 2D scene needs gz = 0"):
