@@ -218,6 +218,29 @@ def skeletal_length_kernel(
     h[i] = h_new
 
 
+@wp.kernel(module="unique")
+def mark_skeletal_neighborhoods(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    skeletal_index: wp.array(dtype=wp.int32),
+    slot_h: wp.array(dtype=float),
+    support: float,
+    need: wp.array(dtype=wp.int32),
+):
+    """need[j] = 1 for each skeletal particle and the particles within its support: the only
+    pilot densities ``skeletal_length_kernel`` reads (``need`` zeroed before the launch)."""
+    s = wp.tid()
+    i = skeletal_index[s]
+    if i < 0:
+        return
+    need[i] = 1
+    x_i = x[i]
+    radius = support * slot_h[s]
+    for j in wp.hash_grid_query(grid, x_i, radius):
+        if wp.length(x[j] - x_i) < radius:
+            need[j] = 1
+
+
 @functools.lru_cache(maxsize=None)
 def scatter_density_kernel(kernel_name: str, dim: int):
     """rho_i = sum_j m_j W_ij (eq. 2.23) by own-radius queries and mirror-half scatter.

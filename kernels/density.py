@@ -50,9 +50,34 @@ def _summation_density_func(kernel_name: str, dim: int, walls: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False):
-    """``rho_i = sum_j m_j W_ij (+ sum_b psi_b W(r_ib, h_i))``, self term included."""
+def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False, masked: bool = False):
+    """``rho_i = sum_j m_j W_ij (+ sum_b psi_b W(r_ib, h_i))``, self term included.
+
+    ``masked``: the kernel takes a ``need`` (N,) int32 array before ``rho`` and writes only
+    where it is non-zero (a few particles' densities without a pass over all of them).
+    """
     density_at = _summation_density_func(kernel_name, dim, walls)
+
+    if masked:
+
+        @wp.kernel(module="unique")
+        def summation_density_where(
+            grid: wp.uint64,
+            x: wp.array(dtype=wp.vec3),
+            h: wp.array(dtype=float),
+            mass: wp.array(dtype=float),
+            query_radius: float,
+            wall_grid: wp.uint64,
+            wall_x: wp.array(dtype=wp.vec3),
+            wall_psi: wp.array(dtype=float),
+            need: wp.array(dtype=wp.int32),
+            rho: wp.array(dtype=float),
+        ):
+            i = wp.tid()
+            if need[i] != 0:
+                rho[i] = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
+
+        return summation_density_where
 
     @wp.kernel(module="unique")
     def summation_density(

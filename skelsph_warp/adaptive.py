@@ -352,7 +352,9 @@ class AdaptiveSmoothing:
 
         All pilot lengths are h0, so a gather of radius kappa*h0 on the updater's own grid of
         that cell size is exact; the solver's grid is sized for kappa*h_max, (h_max/h0)^d times
-        the candidates. Returns the grid (built on the current positions).
+        the candidates. Mode ``skeletal`` needs rho~ only at the skeletal particles and within
+        their supports (eq. 4.5), so only those are computed. Returns the grid (built on the
+        current positions).
         """
         s = sim.state
         if self._pilot_grid is None or self._pilot_grid.h_max != h0 or self._pilot_grid.device != self._device:
@@ -364,12 +366,18 @@ class AdaptiveSmoothing:
             wall_args = (sim.wall_grid.id, sim.wall_x, sim.wall_psi)
         else:
             wall_args = (wp.uint64(0), self._no_wall_x, self._no_wall_psi)
-        wp.launch(
-            dk.summation_density_kernel(sim.kernel, int(sim.dim), walls),
-            n,
-            (grid.id, s.x, self._h_pilot, s.mass, grid.query_radius, *wall_args, self._rho_pilot),
-            device=self._device,
-        )
+        args = (grid.id, s.x, self._h_pilot, s.mass, grid.query_radius, *wall_args)
+        if self.mode == "skeletal":
+            self._need.zero_()
+            if self._n_skeletal:
+                wp.launch(ak.mark_skeletal_neighborhoods, self._n_skeletal,
+                          (grid.id, s.x, self._skeletal_index, self._slot_h, sim.support, self._need),
+                          device=self._device)
+            wp.launch(dk.summation_density_kernel(sim.kernel, int(sim.dim), walls, masked=True), n,
+                      (*args, self._need, self._rho_pilot), device=self._device)
+        else:
+            wp.launch(dk.summation_density_kernel(sim.kernel, int(sim.dim), walls), n,
+                      (*args, self._rho_pilot), device=self._device)
         return grid
 
     # -- device buffers ----------------------------------------------------------------------
@@ -390,6 +398,8 @@ class AdaptiveSmoothing:
             self._pilot_h0 = h0
             self._h_pilot = wp.full(cap, h0, dtype=float, device=device)
             self._rho_pilot = wp.zeros(cap, dtype=float, device=device)
+            if self.mode == "skeletal":
+                self._need = wp.zeros(cap, dtype=wp.int32, device=device)
             if self.mode in ("all", "sparse"):
                 self._log_rho = wp.zeros(cap, dtype=wp.float64, device=device)
                 count_len = cap if self.sparse_neighbors is not None else 1

@@ -18,7 +18,10 @@ class NeighborGrid:
     A pair (i, j) is a neighbour when ``r_ij < support * max(h_i, h_j)``. Queries use the
     radius ``support * h_max``, so ``h_max`` must bound every h in the set; the kernels
     then filter candidates by the pair rule. The cell size equals the query radius
-    (measured fastest on an H100: smaller cells were slower).
+    (measured fastest on an H100: smaller cells were slower). The hash table grows with the
+    point count (about 8 slots per point, at most 128^3 / 512^2): aliased cells only add
+    candidates, and a table far larger than the set costs its clearing at every build
+    (0.71 ms for 128^3 against 0.11 ms for 32^3 on this machine's CPU, 1,225 points).
 
     Args:
         h_max: Upper bound of the smoothing lengths [m].
@@ -32,9 +35,20 @@ class NeighborGrid:
         self.support = _validate.positive("support", support)
         self.device = wp.get_device(device)
         self.h_max = _validate.positive("h_max", h_max)
-        res = (128, 128, 128) if self.dim == 3 else (512, 512, 1)
-        self.grid = wp.HashGrid(*res, device=self.device)
+        self.side = 0
+        self.grid = None
+        self._fit_table(1)
         self.count = 0
+
+    def _fit_table(self, n: int):
+        """(Re)create the hash table when ``n`` points want a larger one (it never shrinks)."""
+        root = n ** (1.0 / self.dim)
+        lo, hi = (16, 128) if self.dim == 3 else (32, 512)
+        side = min(hi, max(lo, 2 * (1 << max(0, int(np.ceil(root)) - 1).bit_length())))
+        if side > self.side:
+            self.side = side
+            res = (side, side, side) if self.dim == 3 else (side, side, 1)
+            self.grid = wp.HashGrid(*res, device=self.device)
 
     @property
     def query_radius(self) -> float:
@@ -52,6 +66,7 @@ class NeighborGrid:
         """Rebuild the grid over positions ``x`` (``wp.array(dtype=wp.vec3)``)."""
         self.count = x.shape[0]
         if self.count:
+            self._fit_table(self.count)
             self.grid.build(x, self.query_radius)
 
     def neighbor_counts(self, x: wp.array, h: wp.array) -> wp.array:

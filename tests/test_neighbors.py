@@ -89,3 +89,26 @@ def test_one_large_h_reaches_small_neighbours(device):
 def test_bad_input(x, h, dim, match):
     with pytest.raises(ValueError, match=match):
         neighbor_pairs(x, h, dim=dim, device="cpu")
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_grid_table_grows_with_the_set(device, dim):
+    # the hash table is sized from the point count; a grid reused for a larger set (emitters)
+    # gets a larger table, and both sets give the brute-force pairs (aliasing stays exact)
+    import warp as wp
+
+    from skelsph_warp.neighbors import NeighborGrid
+
+    rng = np.random.default_rng(7)
+    grid = NeighborGrid(0.05, dim=dim, device=device)
+    sides = []
+    for n in (30, 3000):
+        x = np.zeros((n, 3), np.float32)
+        x[:, :dim] = rng.uniform(0.0, 1.0, size=(n, dim))
+        h = np.full(n, 0.05 if n == 30 else 0.02, np.float32)
+        pi, pj = grid.pairs(wp.array(x, dtype=wp.vec3, device=device), wp.array(h, dtype=float, device=device))
+        sides.append(grid.side)
+        sure, ambiguous = brute_force_pairs(x[:, :dim], h)
+        found = set(zip(pi.tolist(), pj.tolist()))
+        assert sure <= found and found - sure <= ambiguous
+    assert sides[0] < sides[1]  # 16 -> 32 (3D), 32 -> 128 (2D)
