@@ -137,9 +137,9 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
 
     Measured share of the fluid within 1.5 tube radii of the path at t = 0.5 / 1 / 1.5 / 2 s
     (``benchmarks/example_scenes.py``; at 2 s most of it is in the pool at the end): dx = 0.04
-    (CPU) 1.00 / 1.00 / 1.00 / 0.99; dx = 0.01 (CPU, k_a = 1600/s^2) 1.00 / 1.00 / 1.00 /
-    0.65, all of it on the path or in the pool; dx = 0.01 with k_a = 400/s^2 (H100) 1.00 /
-    0.93 / 0.77 / 0.49, 0.65 with the pool.
+    (CPU) 1.00 / 1.00 / 1.00 / 0.99; dx = 0.01 (H100, 9.8k particles) 1.00 / 1.00 / 1.00 /
+    0.65, all of it on the path or in the pool; dx = 0.005 (H100, 76k) 0.98 / 0.98 / 0.98 /
+    0.64, 0.98 with the pool; uncontrolled at dx = 0.01, 0.23 / 0.11 / 0.00 / 0.00.
 
     Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
     aimed along it; each step the particle nearest each node becomes its skeletal particle.
@@ -212,9 +212,10 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
         interpolation: ``"linear"`` or ``"catmull-rom"``.
         turn: rotation about the vertical over the motion [rad]. Measured share of the fluid
             inside the object at the keys t = 1, 2, 3 s (``benchmarks/example_scenes.py``):
-            dx = 0.04 (CPU) no turn 0.90 / 0.86 / 0.83, a quarter-pi turn 0.80 / 0.67 / 0.66
+            dx = 0.04 (CPU) no turn 0.90 / 0.86 / 0.82, a quarter-pi turn 0.80 / 0.67 / 0.65
             with ``follow_rotation`` and 0.71 / 0.49 / 0.47 without; dx = 0.01 (H100) no turn
-            0.94 / 0.92 / 0.92, quarter-pi turn 0.91 / 0.88 / 0.86.
+            0.94 / 0.92 / 0.92, quarter-pi turn 0.91 / 0.88 / 0.86 with ``follow_rotation``
+            and 0.73 / 0.54 / 0.54 without.
         gravity_reduction: fraction of gravity cancelled near nodes.
         follow_rotation: the control regions turn with the key-frames' rotation (see
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.

@@ -44,11 +44,15 @@ def test_adaptive_overhead_quick(tmp_path):
 
 def test_example_scenes_smoke(tmp_path):
     rows = load("example_scenes").main(["--device", "cpu", "--dx", "0.08", "--frames", "2", "--baseline",
-                                        "--out", str(tmp_path)])
-    assert [(r["scene"], r["controlled"]) for r in rows] == [
-        ("path_following", True), ("path_following", False), ("keyframed_object", True), ("keyframed_object", False)]
+                                        "--adaptive", "none", "skeletal", "--out", str(tmp_path)])
+    assert [(r["scene"], r["controlled"], r["adaptive"]) for r in rows] == [
+        ("path_following", True, "none"), ("path_following", True, "skeletal"), ("path_following", False, "none"),
+        ("keyframed_object", True, "none"), ("keyframed_object", True, "skeletal"), ("keyframed_object", False, "none")]
     for r in rows:
         assert r["finite"] and r["substeps"] > 0 and r["samples"]
+        last = r["samples"][-1]
+        assert 0.0 <= last["small_scale_energy_fraction"] <= 1.0 and last["groups"] >= 1
     assert 0.0 <= rows[0]["samples"][-1]["fraction_within_1.5_tube_radii"] <= 1.0
-    assert rows[2]["samples"][0]["fraction_inside_key_mesh"] > 0.5 and rows[3]["samples"][0]["tracking_error_mean"] is None
+    assert rows[4]["samples"][-1]["h_over_h0_max"] > 1.0 and rows[3]["samples"][-1]["h_over_h0_max"] == 1.0
+    assert rows[3]["samples"][0]["fraction_inside_key_mesh"] > 0.5 and rows[5]["samples"][0]["tracking_error_mean"] is None
     assert (tmp_path / "example_scenes_cpu.json").exists()
