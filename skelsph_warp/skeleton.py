@@ -996,12 +996,26 @@ class KeyframedSkeleton:
     def nearest_key(self, t: float) -> int:
         return int(np.argmin(np.abs(self.times - float(t))))
 
-    def skeleton_at(self, t: float) -> Skeleton:
-        """The nearest key's skeleton with its nodes (and contours, translated along) at ``t``."""
-        key = self.keys[self.nearest_key(t)]
+    def _contour_motion(self, t: float):
+        """(nearest key, node positions at t, per-node rotation from that key's pose to t)."""
+        j = self.nearest_key(t)
         p = self.positions(t)
-        shift = p - key.nodes
-        contours = [[c + shift[i] for c in cl] for i, cl in enumerate(key.contours)]
+        if not self.rotates:
+            return self.keys[j], p, None
+        turn = np.einsum("kab,kcb->kac", self.rotations(t), self._r[j])  # R(t) R_j^T per node
+        return self.keys[j], p, turn
+
+    def _moved_contour(self, key, node: int, pts: np.ndarray, p: np.ndarray, turn) -> np.ndarray:
+        rel = np.asarray(pts, dtype=np.float64) - key.nodes[node]
+        if turn is not None:
+            rel = rel @ turn[node].T
+        return rel + p[node]
+
+    def skeleton_at(self, t: float) -> Skeleton:
+        """The nearest key's skeleton with its nodes at ``t`` and its contours carried along
+        (moved with their node and turned with its frame, :meth:`rotations`)."""
+        key, p, turn = self._contour_motion(t)
+        contours = [[self._moved_contour(key, i, c, p, turn) for c in cl] for i, cl in enumerate(key.contours)]
         tangents = None
         if key.tangents is not None:
             tangents = _polyline_tangents(p, key.closed)
@@ -1010,11 +1024,9 @@ class KeyframedSkeleton:
 
     def contour_points(self, node: int, t: float = 0.0) -> np.ndarray:
         """(M, 3) float32 contour points of ``node`` at time ``t``: the nearest key's contour
-        translated with the node (rotation between keys is not followed)."""
-        key = self.keys[self.nearest_key(t)]
-        pts = key.contour_points(node)
-        shift = self.positions(t)[int(node)] - key.nodes[int(node)]
-        return (pts + shift).astype(np.float32)
+        moved with the node and turned with its frame (exactly the key's contour at a key)."""
+        key, p, turn = self._contour_motion(t)
+        return self._moved_contour(key, int(node), key.contour_points(node), p, turn).astype(np.float32)
 
     def contour_csr(self, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Contours of all nodes at time ``t``, packed as :meth:`Skeleton.contour_csr`."""

@@ -262,9 +262,20 @@ def test_keyframe_rotations_of_transform_mesh_and_chain_keys():
     spin = [tf.concatenate_matrices(tf.translation_matrix([0.5 * k, 0.0, 0.0]),
                                     tf.rotation_matrix(np.pi / 2 * k, [0, 1, 0], point=hub)) for k in (0, 1)]
     spun_keys = sk.KeyframedSkeleton([(0.0, spin[0]), (1.0, spin[1])], base=torus, levels=8, up_axis="z")
-    half = tf.concatenate_matrices(tf.translation_matrix([0.25, 0.0, 0.0]), tf.rotation_matrix(np.pi / 4, [0, 1, 0], point=hub))
+    def half_at(t):  # the rigid pose at time t of the linear spin-and-travel
+        return tf.concatenate_matrices(tf.translation_matrix([0.5 * t, 0.0, 0.0]),
+                                       tf.rotation_matrix(np.pi / 2 * t, [0, 1, 0], point=hub))
+
+    half = half_at(0.5)
     rest = spun_keys.positions(0.0)
     assert np.allclose(spun_keys.positions(0.5), rest @ half[:3, :3].T + half[:3, 3], atol=1e-9)
+    for k in range(spun_keys.n_nodes):  # contours (the adaptive weight's w_r) turn with their node
+        c0 = spun_keys.contour_points(k, 0.0).astype(np.float64)
+        assert np.allclose(spun_keys.contour_points(k, 0.45), c0 @ half_at(0.45)[:3, :3].T + half_at(0.45)[:3, 3],
+                           atol=1e-5)
+        assert np.allclose(spun_keys.contour_points(k, 1.0), spun_keys.keys[1].contour_points(k), atol=1e-6)
+    pts, offsets = spun_keys.contour_csr(0.45)
+    assert np.allclose(pts[offsets[1]:offsets[2]], spun_keys.contour_points(1, 0.45), atol=1e-6)
     moved = sk.KeyframedSkeleton([(0.0, np.eye(4)), (1.0, tf.translation_matrix([1.0, 2.0, 0.0]))], base=torus,
                                  levels=8, up_axis="z")
     assert not moved.rotates
