@@ -34,7 +34,9 @@ do. ``benchmarks/density_estimation.py`` measures both, and the solver's step ag
 
 Limitations: the geometric mean g is taken over all live particles (also in mode
 ``sparse``); skeletal particles without a contour use w_r = 1; contours are static until
-:meth:`AdaptiveSmoothing.set_contours` is called again.
+:meth:`AdaptiveSmoothing.set_contours` (or :meth:`AdaptiveSmoothing.sync_contours`) is called
+again; the updater is not ``graph_safe`` (host-side step counting for ``every``), so on CUDA
+sub-steps with adapted h are launched one by one.
 """
 
 from __future__ import annotations

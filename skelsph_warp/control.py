@@ -27,7 +27,9 @@ Limitations: a region is centred on its skeletal particle, so fluid beyond every
 not controlled (it flies on: there is no surface tension to hold it). Object guiding of a
 turning key-framed object follows each node frame's rotation (``follow_rotation``): exact for
 transform keys, fitted from the nodes' motion for mesh keys, undetermined about the axis of
-a chain skeleton (a node line turning about itself is not seen).
+a chain skeleton (a node line turning about itself is not seen). The hook does not declare
+itself ``graph_safe``: on CUDA a controlled simulation launches its sub-steps one by one
+instead of replaying captured graphs (not yet audited for capture).
 
 Every step runs on the device without a host sync: targets are interpolated from key-frames
 uploaded at :meth:`bind`, at the simulation's device clock.
