@@ -15,6 +15,12 @@ every cell whose box lies farther than ``kappa * max(h_i, largest h in that cell
 pair rule r < kappa max(h_i, h_j) at a cost that follows the lengths actually present, not
 the worst case (``cell_h_max`` is filled by :func:`gather_positions`).
 
+Only a particle whose support passes one cell (kappa h > cell) can reach beyond the 3^d
+cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells such particles
+reach, and a particle with kappa h_i <= cell in an unflagged cell visits 3^d cells. Where
+few lengths grow (skeletal particles, sparse AKDE) the wide traversal stays near them; where
+most do (AKDE on all particles) the marks cost more than they save and are left off.
+
 Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
 
     c = cell_of(x_i, inv_cell)
@@ -73,6 +79,45 @@ def clear_cells(keys: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.in
     cell_start[key] = 0
     cell_end[key] = 0
     cell_h_max[key] = 0.0
+
+
+@wp.kernel
+def clear_far_marks(keys: wp.array(dtype=wp.int32), cell_far: wp.array(dtype=wp.int32)):
+    """Clear the far flags of the cells the previous build filled (only filled cells are flagged)."""
+    cell_far[keys[wp.tid()]] = 0
+
+
+@wp.kernel
+def mark_far_cells(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.int32),
+                   cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, support: float,
+                   reach: int, reach_z: int, cell_far: wp.array(dtype=wp.int32)):
+    """cell_far[key] = 1 for each non-empty cell within kappa h_j of a particle j whose support
+    passes one cell: particles there need the wide traversal to find j."""
+    q = xh[wp.tid()]
+    radius = support * q[3]
+    if radius <= cell:
+        return
+    x = wp.vec3(q[0], q[1], q[2])
+    c = cell_of(x, 1.0 / cell)
+    for dz in range(-reach_z, reach_z + 1):
+        for dy in range(-reach, reach + 1):
+            for dx in range(-reach, reach + 1):
+                cc = c + wp.vec3i(dx, dy, dz)
+                key = cell_key(cc, dims)
+                if cell_end[key] > cell_start[key]:
+                    if cell_distance_sq(x, cc, cell) < radius * radius:
+                        cell_far[key] = 1
+
+
+@wp.func
+def particle_reach(h_i: float, key: int, cell: float, support: float, reach: int, far_marks: int,
+                   cell_far: wp.array(dtype=wp.int32)) -> int:
+    # cells each way particle i must visit: with far marks, 1 when its own support fits one
+    # cell and no longer-reaching particle flagged its cell; else the bound's reach
+    if far_marks != 0:
+        if support * h_i <= cell and cell_far[key] == 0:
+            return 1
+    return reach
 
 
 @wp.kernel

@@ -14,7 +14,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of, cell_visit_func
+from .cells import cell_key, cell_of, cell_visit_func, particle_reach
 from .forces import linear_pressure, tait_pressure
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 
@@ -194,6 +194,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         cell_start: wp.array(dtype=wp.int32),
         cell_end: wp.array(dtype=wp.int32),
         cell_h_max: wp.array(dtype=float),
+        cell_far: wp.array(dtype=wp.int32),
+        far_marks: int,
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
         wall_start: wp.array(dtype=wp.int32),
@@ -221,13 +223,16 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         near = int(0)
         if wp.static(walls):
             near = wall_near[cell_key(c, dims)]
+        reach_i = reach
+        if wp.static(adaptive):
+            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, far_marks, cell_far)
         reach_z = int(0)
         if wp.static(three_d):
-            reach_z = reach
+            reach_z = reach_i
         rho_i = float(0.0)
         for dz in range(-reach_z, reach_z + 1):
-            for dy in range(-reach, reach + 1):
-                for dx in range(-reach, reach + 1):
+            for dy in range(-reach_i, reach_i + 1):
+                for dx in range(-reach_i, reach_i + 1):
                     cc = c + wp.vec3i(dx, dy, dz)
                     r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
                                    cell_h_max, wall_start, wall_end)
@@ -249,8 +254,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
             if near == 0:
                 return
             for dz in range(-reach_z, reach_z + 1):
-                for dy in range(-reach, reach + 1):
-                    for dx in range(-reach, reach + 1):
+                for dy in range(-reach_i, reach_i + 1):
+                    for dx in range(-reach_i, reach_i + 1):
                         key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
                         for b in range(wall_start[key], wall_end[key]):
                             r_vec = wall_x[b] - x_i

@@ -18,7 +18,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of, cell_visit_func
+from .cells import cell_key, cell_of, cell_visit_func, particle_reach
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -212,6 +212,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         cell_start: wp.array(dtype=wp.int32),
         cell_end: wp.array(dtype=wp.int32),
         cell_h_max: wp.array(dtype=float),
+        cell_far: wp.array(dtype=wp.int32),
+        far_marks: int,
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
@@ -243,13 +245,16 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         near = int(0)
         if wp.static(walls):
             near = wall_near[cell_key(c, dims)]
+        reach_i = reach
+        if wp.static(adaptive):
+            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, far_marks, cell_far)
         reach_z = int(0)
         if wp.static(three_d):
-            reach_z = reach
+            reach_z = reach_i
         acc = gravity
         for dz in range(-reach_z, reach_z + 1):
-            for dy in range(-reach, reach + 1):
-                for dx in range(-reach, reach + 1):
+            for dy in range(-reach_i, reach_i + 1):
+                for dx in range(-reach_i, reach_i + 1):
                     cc = c + wp.vec3i(dx, dy, dz)
                     r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
                                    cell_h_max, wall_start, wall_end)

@@ -153,12 +153,17 @@ def smoothing_kernel(name: str = "cubic", dim: int = 3) -> SmoothingKernel:
 
     @wp.func
     def w_ij(r: float, h_i: float, h_j: float) -> float:
-        # W_ij = (W(r, h_i) + W(r, h_j)) / 2, seed eq. (2.23)
+        # W_ij = (W(r, h_i) + W(r, h_j)) / 2, seed eq. (2.23); equal lengths: one evaluation,
+        # bit for bit the same value (where few lengths adapt, most pairs have h_i = h_j)
+        if h_i == h_j:
+            return w(r, h_i)
         return 0.5 * (w(r, h_i) + w(r, h_j))
 
     @wp.func
     def grad_w_ij(r_vec: wp.vec3, h_i: float, h_j: float) -> wp.vec3:
-        # grad W_ij = (grad W(r, h_i) + grad W(r, h_j)) / 2, seed eq. (2.23)
+        # grad W_ij = (grad W(r, h_i) + grad W(r, h_j)) / 2, seed eq. (2.23); one evaluation if h_i = h_j
+        if h_i == h_j:
+            return grad_w(r_vec, h_i)
         return 0.5 * (grad_w(r_vec, h_i) + grad_w(r_vec, h_j))
 
     return SmoothingKernel(name, dim, SUPPORT, sigma, w, grad_w, w_ij, grad_w_ij)

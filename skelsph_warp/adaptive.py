@@ -263,6 +263,12 @@ class AdaptiveSmoothing:
         if control is not None and control.contours_move:
             self.set_contours(control.level_contours(t))
 
+    @property
+    def grows_few_lengths(self) -> bool:
+        """True where only some lengths adapt (modes ``skeletal``, ``sparse``): the solver then
+        flags the cells the grown ones reach and keeps the rest on the 3^d-cell traversal."""
+        return self.mode in ("skeletal", "sparse")
+
     # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build sim.grid
     uses_sim_grid = False
 

@@ -129,14 +129,25 @@ class CellList:
         self.cell_start = wp.zeros(cells, dtype=wp.int32, device=self.device)
         self.cell_end = wp.zeros(cells, dtype=wp.int32, device=self.device)
         self.cell_h_max = wp.zeros(cells, dtype=float, device=self.device)
+        self.cell_far = wp.zeros(1, dtype=wp.int32, device=self.device)  # sized by enable_far_marks()
+        self._far_marks = False
         self.capacity = 0
         self.count = 0
         self._reserve(max(int(capacity), 1))
+
+    def enable_far_marks(self):
+        """Allocate the per-cell far flags adapted-h traversals use (``kernels.cells.mark_far_cells``)."""
+        if not self._far_marks:
+            self._clear()
+            self.cell_far = wp.zeros(self.cell_start.shape[0], dtype=wp.int32, device=self.device)
+            self._far_marks = True
 
     def _clear(self):
         if self.count:
             wp.launch(ck.clear_cells, self.count, (self.keys, self.cell_start, self.cell_end, self.cell_h_max),
                       device=self.device)
+            if self._far_marks:
+                wp.launch(ck.clear_far_marks, self.count, (self.keys, self.cell_far), device=self.device)
             self.count = 0
 
     def _reserve(self, capacity: int):

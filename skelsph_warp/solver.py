@@ -201,6 +201,7 @@ class Simulation:
         self._inflow_sources = []  # what registered each nozzle (emitters), to register once
         self._inflow_arrays = None
         self._smoothing_update = None
+        self._far_marks = False
         self._graphs = {}
         self.use_graphs = True  # CUDA: replay a frame's sub-steps as CUDA graphs where the hooks allow
         self.h_min, self.h_max = self.h0, self.h0
@@ -343,6 +344,10 @@ class Simulation:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
             adaptive = self._reach > 1
+            # far marks pay where few lengths grow past one cell (the updater says so)
+            self._far_marks = adaptive and bool(getattr(self._smoothing_update, "grows_few_lengths", False))
+            if self._far_marks:
+                self.cells.enable_far_marks()
             self.wall_near.zero_()
             if self.has_walls:
                 wp.launch(ck.mark_wall_cells, self.wall_x.shape[0],
@@ -522,10 +527,14 @@ class Simulation:
         c.build(s.x, n)
         wp.launch(ck.gather_positions, n, (c.order, c.keys, s.x, s.h, s.mass, self._xh, self._m_sorted, c.cell_h_max))
         wp.launch(ck.gather_velocities, n, (c.order, s.v, self._v_sorted))
+        if self._far_marks:  # flag the cells that lengths beyond one cell reach
+            wp.launch(ck.mark_far_cells, n, (self._xh, c.cell_start, c.cell_end, c.cell, c.dims, self.support,
+                                             self._reach, self._reach if self.dim == 3 else 0, c.cell_far))
         wp.launch(
             self._density_pressure_cells,
             n,
-            (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi,
+            (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far,
+             int(self._far_marks), self.wall_x, self.wall_psi,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
              self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
         )
@@ -533,8 +542,8 @@ class Simulation:
             self._accel_cells,
             n,
             (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
-             c.cell_end, c.cell_h_max, self.wall_x, self.wall_psi, self.wall_sum, wc.cell_start, wc.cell_end,
-             self.wall_near, c.cell,
+             c.cell_end, c.cell_h_max, c.cell_far, int(self._far_marks), self.wall_x, self.wall_psi, self.wall_sum,
+             wc.cell_start, wc.cell_end, self.wall_near, c.cell,
              c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
              self._alpha, self.c0, s.a, self._limits),
         )

@@ -221,7 +221,7 @@ def test_bad_scene_and_frame():
         Simulation(dam_break(a=0.1, dx=0.02, dim=2), FluidParams(gravity=(0.0, -9.81, 1.0)), device="cpu")
 
 
-@pytest.mark.parametrize("dim,adaptive", [(2, False), (3, False), (3, True)])
+@pytest.mark.parametrize("dim,adaptive", [(2, None), (3, None), (3, "all"), (3, "skeletal")])
 def test_cell_list_matches_hashgrid(device, dim, adaptive):
     from skelsph_warp.adaptive import AdaptiveSmoothing
 
@@ -230,8 +230,15 @@ def test_cell_list_matches_hashgrid(device, dim, adaptive):
     for search in ("cells", "hashgrid"):
         sim = Simulation(dam_break(a=a, dx=a / 8, dim=dim, jitter=0.3), FluidParams(neighbor_search=search),
                          device=device)
-        if adaptive:  # lengths between 0.5 and 2.5 h0: the cell loops reach 3 cells and prune
+        if adaptive == "all":  # lengths between 0.5 and 2.5 h0: the cell loops reach 3 cells and prune
             sim.set_smoothing_update(AdaptiveSmoothing(mode="all", k=1.3, h_min_ratio=0.5, h_max_ratio=2.5))
+        elif adaptive == "skeletal":  # three long lengths among h0: only the cells they reach go wide
+            x = sim.positions()
+            picks = [0, len(x) // 2, len(x) - 1]
+            t = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)
+            ring = 2.4 * sim.h0 * np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], 1)
+            sim.set_smoothing_update(AdaptiveSmoothing(mode="skeletal", alpha=0.0, skeletal_particles=picks,
+                                                       contours=[ring + x[i] for i in picks], h_max_ratio=2.5))
         for _ in range(20):
             sim.step()
         out[search] = (sim.density(), sim.pressure(), sim.state.a.numpy()[: sim.n], sim.positions())
