@@ -110,13 +110,12 @@ def mark_far_cells(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.in
 
 
 @wp.func
-def particle_reach(h_i: float, key: int, cell: float, support: float, reach: int, far_marks: int,
+def particle_reach(h_i: float, key: int, cell: float, support: float, reach: int,
                    cell_far: wp.array(dtype=wp.int32)) -> int:
-    # cells each way particle i must visit: with far marks, 1 when its own support fits one
-    # cell and no longer-reaching particle flagged its cell; else the bound's reach
-    if far_marks != 0:
-        if support * h_i <= cell and cell_far[key] == 0:
-            return 1
+    # cells each way particle i must visit: 1 when its own support fits one cell and no
+    # longer-reaching particle flagged its cell, else the bound's reach
+    if support * h_i <= cell and cell_far[key] == 0:
+        return 1
     return reach
 
 

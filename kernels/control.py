@@ -186,11 +186,12 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
 
 
 @wp.kernel
-def clear_skeletal_flags(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(dtype=wp.int32)):
-    """Unflag last step's skeletal particles (before the new choice flags its own)."""
+def set_skeletal_flags(skeletal_index: wp.array(dtype=wp.int32), value: wp.int32,
+                       skeletal: wp.array(dtype=wp.int32)):
+    """skeletal[i] = value for each node's skeletal particle i (0 unflags last step's choice)."""
     s = skeletal_index[wp.tid()]
     if s >= 0:
-        skeletal[s] = 0
+        skeletal[s] = value
 
 
 # nearest-particle search: distances within the capture radius quantised to 2^30 steps, so that
@@ -252,14 +253,6 @@ def nearest_index_pass(
 
 
 @wp.kernel
-def clear_skeletal_flags(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(dtype=wp.int32)):
-    """Unflag last step's skeletal particles (before the new choice flags its own)."""
-    s = skeletal_index[wp.tid()]
-    if s >= 0:
-        skeletal[s] = 0
-
-
-@wp.kernel
 def store_nearest(best_index: wp.array(dtype=wp.int32), skeletal_index: wp.array(dtype=wp.int32),
                   skeletal: wp.array(dtype=wp.int32)):
     """Skeletal particle of node c: the particle the two passes found, -1 if none is that close."""
@@ -269,13 +262,6 @@ def store_nearest(best_index: wp.array(dtype=wp.int32), skeletal_index: wp.array
         skeletal_index[c] = -1
     else:
         skeletal_index[c] = s
-        skeletal[s] = 1
-
-
-@wp.kernel
-def flag_particles(skeletal_index: wp.array(dtype=wp.int32), skeletal: wp.array(dtype=wp.int32)):
-    s = skeletal_index[wp.tid()]
-    if s >= 0:
         skeletal[s] = 1
 
 

@@ -173,12 +173,13 @@ def kernel_gradient_sum_kernel(kernel_name: str, dim: int):
 
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
-                                  adaptive: bool = False):
+                                  adaptive: bool = False, far_marks: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
     and, through ``order``, to the caller's arrays. ``adaptive``: h varies, visit ``reach``
-    cells each way and skip cells out of reach.
+    cells each way and skip cells out of reach. ``far_marks`` (with ``adaptive``): only
+    particles that ``cell_far`` or their own length send wide visit ``reach`` cells.
     """
     w = smoothing_kernel(kernel_name, dim).w
     w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[0]
@@ -195,7 +196,6 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         cell_end: wp.array(dtype=wp.int32),
         cell_h_max: wp.array(dtype=float),
         cell_far: wp.array(dtype=wp.int32),
-        far_marks: int,
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
         wall_start: wp.array(dtype=wp.int32),
@@ -224,8 +224,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         if wp.static(walls):
             near = wall_near[cell_key(c, dims)]
         reach_i = reach
-        if wp.static(adaptive):
-            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, far_marks, cell_far)
+        if wp.static(adaptive and far_marks):
+            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
         reach_z = int(0)
         if wp.static(three_d):
             reach_z = reach_i

@@ -195,8 +195,9 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                                    clamp_negative: bool = True, adaptive: bool = False):
-    """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``)."""
+                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False):
+    """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
+    ``adaptive`` and ``far_marks`` as in :func:`density_pressure_cells_kernel`."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
@@ -213,7 +214,6 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         cell_end: wp.array(dtype=wp.int32),
         cell_h_max: wp.array(dtype=float),
         cell_far: wp.array(dtype=wp.int32),
-        far_marks: int,
         wall_x: wp.array(dtype=wp.vec3),
         wall_psi: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
@@ -246,8 +246,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         if wp.static(walls):
             near = wall_near[cell_key(c, dims)]
         reach_i = reach
-        if wp.static(adaptive):
-            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, far_marks, cell_far)
+        if wp.static(adaptive and far_marks):
+            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
         reach_z = int(0)
         if wp.static(three_d):
             reach_z = reach_i

@@ -250,7 +250,9 @@ class AdaptiveSmoothing:
         :meth:`sync_contours` after each frame so key-framed contours follow their nodes."""
         if mode != "skeletal":
             return cls(mode, **options)
-        if getattr(control, "sim", None) is None:
+        if control is None:
+            raise ValueError("control: mode 'skeletal' adapts a control's skeletal particles; an uncontrolled run has none")
+        if control.sim is None:
             raise ValueError("control: add the control to its simulation before adapting its skeletal particles")
         updater = cls("skeletal", skeletal_particles=control.skeletal_index,
                       contours=control.level_contours(control.sim.time), **options)

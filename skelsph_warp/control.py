@@ -90,8 +90,8 @@ class SkeletalControl:
     def __init__(self, target, mode: str | None = None, stiffness: float = 100.0, damping: float | None = None,
                  radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0,
                  capture_radius: float | None = None, arrival_distance: float | None = None,
-                 gravity_reduction: float = 0.0, sink_volume: float | None = None, follow_rotation: bool = True, max_acceleration: float | None = None,
-                 flag_particles: bool = True):
+                 gravity_reduction: float = 0.0, sink_volume: float | None = None, follow_rotation: bool = True,
+                 max_acceleration: float | None = None, flag_particles: bool = True):
         if not isinstance(target, (Skeleton, KeyframedSkeleton)):
             raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
         self.target = target
@@ -201,7 +201,7 @@ class SkeletalControl:
                        self.target_r, self.target_w))
             if self.mode == "path":
                 if self.flag_particles:
-                    wp.launch(ck.clear_skeletal_flags, k, (self.skeletal_index, s.skeletal))
+                    wp.launch(ck.set_skeletal_flags, k, (self.skeletal_index, 0, s.skeletal))
                 flags = s.skeletal if self.flag_particles else self._scratch_flags(sim)
                 wp.launch(ck.reset_nearest, k, (self._best_distance, self._best_index))
                 wp.launch(ck.nearest_distance_pass, n, (s.x, self.target_x, self._capture, k, self._best_distance))
@@ -266,17 +266,7 @@ class SkeletalControl:
     def _key_arrays(self) -> dict:
         t = self.target
         if isinstance(t, KeyframedSkeleton):
-            pos = np.stack([key.nodes for key in t.keys])
-            tan = t._m if t.interpolation == "catmull-rom" else np.zeros_like(pos)
-            # a moving path's tangents follow each key's nodes
-            flow = np.stack([t.skeleton_at(tk).flow_directions() for tk in t.times])
-            return {"time": t.times.astype(np.float64), "position": pos.astype(np.float32),
-                    "tangent": tan.astype(np.float32), "flow": flow.astype(np.float32),
-                    "rotation": t._r.astype(np.float32), "axis": t._axis.astype(np.float32),
-                    "turn": t._turns.astype(np.float32),
-                    "centre": t._c.astype(np.float32), "residual": t._residual.astype(np.float32),
-                    "centre_tangent": (t._mc if t.interpolation == "catmull-rom" else np.zeros_like(pos)).astype(np.float32),
-                    "interpolation": t.interpolation}
+            return t.key_tables()
         return {"time": np.zeros(1), "position": t.nodes[None].astype(np.float32),
                 "tangent": np.zeros((1, t.n_nodes, 3), np.float32),
                 "flow": t.flow_directions()[None].astype(np.float32),
@@ -301,7 +291,8 @@ class SkeletalControl:
             idx[c] = int(np.argmin(np.sum((x - p) ** 2, axis=1)))
         self.skeletal_index.assign(idx)
         if self.flag_particles:
-            wp.launch(ck.flag_particles, self.n_nodes, (self.skeletal_index, sim.state.skeletal), device=self.device)
+            wp.launch(ck.set_skeletal_flags, self.n_nodes, (self.skeletal_index, 1, sim.state.skeletal),
+                      device=self.device)
 
     def _device_time(self, sim) -> wp.array:
         # the solver keeps its clock on the device (sub-steps run without host syncs)

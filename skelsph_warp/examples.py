@@ -92,8 +92,6 @@ class ControlledExample:
             control = SkeletalControl(self.skeleton, **self.control)
             sim.add_force(control)
         if adaptive and adaptive.get("mode", "none") != "none":
-            if adaptive.get("mode") == "skeletal" and control is None:
-                raise ValueError("adaptive: mode 'skeletal' adapts skeletal particles; an uncontrolled run has none")
             sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, **adaptive))
         return sim, control
 

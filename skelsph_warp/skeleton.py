@@ -972,6 +972,25 @@ class KeyframedSkeleton:
         axis = self._axis[i]
         return _rotation_matrix(axis * angle[:, None]), axis * rate[:, None]
 
+    def key_tables(self) -> dict:
+        """Per-key arrays for a device upload (the control's target kernel): times, node
+        positions, tangents and flow directions, node frames, turn axes and angles, arc centres
+        with their tangents and residuals, float32 except the float64 times."""
+        pos = np.stack([key.nodes for key in self.keys])
+        spline = self.interpolation == "catmull-rom"
+        f32 = {
+            "position": pos,
+            "tangent": self._m if spline else np.zeros_like(pos),
+            # a moving path's tangents follow each key's nodes
+            "flow": np.stack([self.skeleton_at(tk).flow_directions() for tk in self.times]),
+            "rotation": self._r, "axis": self._axis, "turn": self._turns, "centre": self._c,
+            "residual": self._residual,
+            "centre_tangent": self._mc if spline else np.zeros_like(pos),
+        }
+        out = {k: np.asarray(v, dtype=np.float32) for k, v in f32.items()}
+        out.update(time=self.times.astype(np.float64), interpolation=self.interpolation)
+        return out
+
     def rotations(self, t: float) -> np.ndarray:
         """(K, 3, 3) rotation of each node's frame at time ``t`` relative to the first key.
 

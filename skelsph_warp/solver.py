@@ -354,9 +354,10 @@ class Simulation:
                           (self.wall_x, self.wall_cells.inv_cell, self.wall_cells.dims, self._reach,
                            self._reach if self.dim == 3 else 0, self.wall_near), device=self.device)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
-                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive)
+                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
-                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive)
+                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
+                self._far_marks)
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
@@ -534,7 +535,7 @@ class Simulation:
             self._density_pressure_cells,
             n,
             (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far,
-             int(self._far_marks), self.wall_x, self.wall_psi,
+             self.wall_x, self.wall_psi,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
              self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
         )
@@ -542,7 +543,7 @@ class Simulation:
             self._accel_cells,
             n,
             (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
-             c.cell_end, c.cell_h_max, c.cell_far, int(self._far_marks), self.wall_x, self.wall_psi, self.wall_sum,
+             c.cell_end, c.cell_h_max, c.cell_far, self.wall_x, self.wall_psi, self.wall_sum,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell,
              c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
              self._alpha, self.c0, s.a, self._limits),
