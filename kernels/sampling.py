@@ -49,8 +49,8 @@ def hold_inflow_particles(
     a: wp.array(dtype=wp.vec3),
 ):
     """Particles inside an emitter's nozzle (a cylinder from half a ``length`` behind the exit
-    plane to ``length`` [m] ahead of it, radius ``radius`` [m]) move at the exit velocity: v = speed * direction,
-    a = 0. The stream's rear free surface would otherwise expand back into the nozzle and meet
+    plane to ``length`` [m] ahead of it, radius ``radius`` [m]) move at the exit velocity:
+    v = speed * direction, a = 0. The stream's rear free surface would otherwise expand back into the nozzle and meet
     the next layer being placed there (particles 1e-3 spacings apart: a blast). A nozzle lets
     go at ``zone_until`` [s] (its last layer has left), so fluid coming back later is free."""
     i = wp.tid()

@@ -167,8 +167,9 @@ class Emitter:
         dim: 2 or 3.
         start, stop: emission window [s].
         max_particles: stop after this many particles (None: no limit).
-        nozzle_length: the particles within this distance [m] past the exit plane (and the
-            nozzle radius plus half a spacing of its axis) are held at the exit velocity
+        nozzle_length: the particles from half this distance [m] behind the exit plane to
+            this distance past it (and within the nozzle radius plus half a spacing of its
+            axis) are held at the exit velocity
             (:meth:`Simulation.add_inflow`, registered on the first :meth:`emit_into`); default
             two spacings. Without it the stream's back spreads into the nozzle and the next
             layer lands on top of it. 0: not held.

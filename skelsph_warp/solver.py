@@ -387,8 +387,9 @@ class Simulation:
         """Hold the particles inside a nozzle at its exit velocity (emitters register theirs).
 
         The nozzle is the cylinder from ``length / 2`` behind ``position`` [m] (the exit plane)
-        to ``length`` [m] ahead of it along the unit ``direction``, ``radius`` [m] wide; particles in it move at ``speed`` [m/s] along
-        ``direction`` with no other acceleration, so a stream's back cannot flow into the
+        to ``length`` [m] ahead of it along the unit ``direction``, ``radius`` [m] wide;
+        particles in it move at ``speed`` [m/s] along ``direction`` with no other
+        acceleration, so a stream's back cannot flow into the
         nozzle where the next layer is placed; from time ``until`` [s] on (the emitter's stop
         plus the time its last layer takes to leave) the nozzle holds nothing. ``source``: what
         registers it (see :meth:`has_inflow`)."""
