@@ -168,17 +168,16 @@ def test_replace_validates_and_removes():
     assert isinstance(c2, SceneConfig)
 
 
-def test_readme_documents_every_key():
+def test_scene_file_reference_documents_every_key():
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    reference = readme.split("## Scene files", 1)[1]
+    reference = (Path(__file__).resolve().parents[1] / "docs" / "scene_files.md").read_text()
     missing = [f"{table}.{key}" for table, opts in section_options().items() for key in opts
                if f"`{key}`" not in reference]
     missing += [f"scene.{key} ({name})" for name in builders.BUILDERS for key in builders.builder_arguments(name)
                 if f"`{key}`" not in reference]
     missing += [f"builder {name}" for name in builders.BUILDERS if f"`{name}`" not in reference]
-    assert not missing, f"README's scene-file reference lacks {missing}"
+    assert not missing, f"docs/scene_files.md lacks {missing}"
 
 
 def test_builder_argument_named_builder_is_renamed(tmp_path):
