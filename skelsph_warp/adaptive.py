@@ -19,9 +19,10 @@ and the symmetrised kernel of eqs. (2.22)-(2.23). Modes, a scene choice:
 Every adapted length is clamped to ``[h_min_ratio h0, h_max_ratio h0]``; :meth:`report` tells
 how many hit a bound and the min/mean/max of h, lazily (reading it back is a host sync).
 
-Without a solver: :class:`ParticleDensity` holds a particle set with the solver's density
-interface, and :func:`akde_smoothing_lengths` / :func:`skeletal_smoothing_lengths` are
-one-call wrappers returning numpy arrays. :class:`LatticeDensity` evaluates the sample-point
+Without a solver: :class:`ParticleDensity` holds a particle set and implements
+:class:`~skelsph_warp.contracts.ParticleView` (what a smoothing update reads), and
+:func:`akde_smoothing_lengths` / :func:`skeletal_smoothing_lengths` are one-call wrappers
+returning numpy arrays. :class:`LatticeDensity` evaluates the sample-point
 estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice (density-estimation
 benchmarks, visualisation).
 
@@ -48,6 +49,7 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .contracts import ParticleView, SmoothingUpdate, SmoothingUpdateBase, WallView, check_plugin
 from .kernels import adaptive as ak
 from .kernels import density as dk
 from .kernels import neighbors as nk
@@ -162,7 +164,7 @@ class AdaptationReport:
         return f"AdaptationReport({self.as_dict() if self._values is not None else f'step={self.step}, unread'})"
 
 
-class AdaptiveSmoothing:
+class AdaptiveSmoothing(SmoothingUpdateBase):
     """Per-step smoothing-length update (the solver's ``set_smoothing_update`` hook).
 
     Args:
@@ -271,20 +273,17 @@ class AdaptiveSmoothing:
         flags the cells the grown ones reach and keeps the rest on the 3^d-cell traversal."""
         return self.mode in ("skeletal", "sparse")
 
-    # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build sim.grid
+    # -- the solver hook (contracts.SmoothingUpdate) --------------------------------------
+    # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build its grid
     uses_sim_grid = False
+    graph_safe = False  # host-side step counting for ``every``
 
-    # -- the solver hook -----------------------------------------------------------------
-    def h_bounds(self, sim) -> tuple[float, float]:
+    def h_bounds(self, sim: ParticleView) -> tuple[float, float]:
         """(lowest, highest) h any particle can have [m]: sizes the grid and the time step."""
         h0 = float(sim.h0)
         if self.mode == "none":
             return h0, h0
         return min(self.h_min_ratio, 1.0) * h0, max(self.h_max_ratio, 1.0) * h0
-
-    def h_upper_bound(self, sim) -> float:
-        """Largest h any particle can have [m] (host value, no device sync)."""
-        return self.h_bounds(sim)[1]
 
     def set_contours(self, contours):
         """Replace the skeletal particles' contours (uploaded at the next update)."""
@@ -295,14 +294,7 @@ class AdaptiveSmoothing:
         self._contours_in = contours
         self._contours_dirty = True
 
-    def set_skeletal_particles(self, indices):
-        """Replace the skeletal particles (indices into the fluid; a device array is kept by reference)."""
-        if self.mode != "skeletal":
-            raise ValueError(f"skeletal_particles: only used by mode 'skeletal', not {self.mode!r}")
-        self._skeletal_in = indices
-        self._skeletal_index = None
-
-    def update(self, sim):
+    def update(self, sim: ParticleView):
         """Write adapted lengths into ``sim.state.h[0:sim.n]`` (device launches only, no sync)."""
         step = self._calls
         self._calls += 1
@@ -371,9 +363,10 @@ class AdaptiveSmoothing:
             self._pilot_grid = NeighborGrid(h0, dim=int(sim.dim), support=float(sim.support), device=self._device)
         grid = self._pilot_grid
         grid.build(s.x[:n])
-        walls = bool(getattr(sim, "has_walls", False))
+        wall_view = sim.walls
+        walls = wall_view is not None
         if walls:  # the solver's wall particles (Akinci psi_b), queried at kappa*h0
-            wall_args = (sim.wall_grid.id, sim.wall_x, sim.wall_psi)
+            wall_args = (wall_view.grid_id, wall_view.x, wall_view.psi)
         else:
             wall_args = (wp.uint64(0), self._no_wall_x, self._no_wall_psi)
         args = (grid.id, s.x, self._h_pilot, s.mass, grid.query_radius, *wall_args)
@@ -482,7 +475,9 @@ class ParticleState:
 
 
 class ParticleDensity:
-    """A particle set with the solver's density interface, for density estimation alone.
+    """A particle set for density estimation alone; it implements
+    :class:`~skelsph_warp.contracts.ParticleView`, so a smoothing update runs on it as on a
+    :class:`~skelsph_warp.solver.Simulation`.
 
     ``step()`` builds the neighbour grid, lets the smoothing update (if any) write h, and
     recomputes rho with the symmetrised kernel, eqs. (2.22)-(2.23) — the solver's order.
@@ -530,8 +525,18 @@ class ParticleDensity:
         self._gather = dk.summation_density_kernel(self.kernel, self.dim)
         self._scatter = ak.scatter_density_kernel(self.kernel, self.dim) if self.neighbor_search == "scatter" else None
 
+    # -- contracts.ParticleView (device, dim, kernel, support, h0, n, state are attributes) ----
+    @property
+    def grid_id(self) -> wp.uint64:
+        """Id of the grid built on the positions at each :meth:`step`."""
+        return self.grid.id
+
+    walls: WallView | None = None  # a bare particle set has no wall particles
+
     def set_smoothing_update(self, updater):
         """As ``Simulation.set_smoothing_update``: ``updater.h_bounds(self)`` sizes the gather grid."""
+        if updater is not None:
+            check_plugin("updater", updater, SmoothingUpdate)
         if updater is None:
             self.h_min = self.h_max = self.h0
         else:
@@ -665,17 +670,3 @@ class LatticeDensity:
             wp.launch(self._kernel, n, (x, h, mass, self.origin, self.spacing, *self._shape3, self.values),
                       device=self.device)
         return self.values
-
-
-def sample_point_density_on_lattice(positions, h, mass, origin, spacing: float, shape, kernel: str = "cubic",
-                                    dim: int = 3, device=None) -> np.ndarray:
-    """One-call :class:`LatticeDensity`: the estimate at every node, as an array of ``shape``."""
-    dim = _validate.dimension(dim)
-    x = _validate.points("positions", positions, dim)
-    n = len(x)
-    lat = LatticeDensity(origin, spacing, shape, kernel, dim, device)
-    with wp.ScopedDevice(lat.device):
-        xs = wp.array(x if n else np.zeros((1, 3), np.float32), dtype=wp.vec3)
-        hs = wp.array(_validate.per_particle("h", h, n) if n else np.ones(1, np.float32), dtype=float)
-        ms = wp.array(_validate.per_particle("mass", mass, n) if n else np.ones(1, np.float32), dtype=float)
-    return lat.evaluate(xs, hs, ms, n).numpy().reshape(lat.shape)

@@ -233,7 +233,7 @@ class Run:
                 self._add_smoothing(where)
                 duration = config.get("run", "settle") if settle else 0.0
                 if duration > 0.0:
-                    self.sim.settle(duration, damping=config.get("run", "settle_damping"), frame_dt=1.0 / self.fps)
+                    self.sim.settle(duration, damping=config.get("run", "settle_damping"))
         except SceneFileError:
             raise
         except ValueError as err:

@@ -43,13 +43,14 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .contracts import ForceTermBase, SolverView
 from .kernels import control as ck
 from .skeleton import KeyframedSkeleton, Skeleton
 
 CONTROL_MODES = ("object", "path")
 
 
-class SkeletalControl:
+class SkeletalControl(ForceTermBase):
     """Control force term: ``sim.add_force(SkeletalControl(skeleton, ...))``.
 
     Args:
@@ -127,8 +128,11 @@ class SkeletalControl:
         self.turning = self.mode == "object" and follow_rotation and self._arcs
         self.sim = None
 
-    # -- hook interface ------------------------------------------------------------------
-    def bind(self, sim):
+    # -- hook interface (contracts.ForceTerm) ----------------------------------------------
+    graph_safe = False  # not yet audited for CUDA-graph capture (host-side first-step offsets)
+    uses_sim_grid = True  # the smoothed velocity v~ gathers through sim.grid_id
+
+    def bind(self, sim: SolverView):
         """Upload the key-frames, allocate the per-node arrays; object guiding picks its
         skeletal particles (nearest fluid particle to each node at ``sim.time``)."""
         if sim.dim != self.target.dim and not (sim.dim == 3 and self.target.dim == 2):
@@ -188,7 +192,7 @@ class SkeletalControl:
         if self.mode == "object":
             self._choose_once(sim)
 
-    def apply(self, sim):
+    def apply(self, sim: SolverView):
         """Add the control accelerations into ``sim.state.a[0:sim.n]`` (no host sync)."""
         s, n, k = sim.state, sim.n, self.n_nodes
         if n == 0:
@@ -221,15 +225,14 @@ class SkeletalControl:
             if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
                 self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
             wp.launch(ck.smoothed_velocity_in_regions, n,
-                      (sim.grid.id, s.x, s.v, s.h, self.coarse_scale, self.center, self.region_radius, k,
+                      (sim.grid_id, s.x, s.v, s.h, self.coarse_scale, self.center, self.region_radius, k,
                        self.v_smooth))
-            g = getattr(sim, "gravity", wp.vec3(0.0))
             wp.launch(self._accel_kernel, n,
                       (s.x, self.center, self.region_radius, self.coarse_x, self.target_x,
                        self.target_v, self.target_dir, self.offset, self.target_r, self.target_w, self._tube_radius,
                        self._sink_index,
                        self.v_smooth, k, self.flow_speed, max(self.arrival_distance, 1e-30), self.stiffness,
-                       self.damping, self.gravity_reduction, g, self.max_acceleration, s.a, self._a_max_sq(sim)))
+                       self.damping, self.gravity_reduction, sim.gravity, self.max_acceleration, s.a, self._a_max_sq(sim)))
 
     # -- what other parts read -----------------------------------------------------------
     def skeletal_particles(self) -> np.ndarray:

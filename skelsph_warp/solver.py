@@ -31,6 +31,7 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .contracts import ForceTerm, SmoothingUpdate, WallView, check_plugin
 from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
@@ -334,7 +335,6 @@ class Simulation:
 
     def _specialise(self):
         p = self.params
-        self._density_kernel = dk.summation_density_kernel(self.kernel, self.dim, self.has_walls)
         self._density_pressure_kernel = dk.density_pressure_kernel(
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
@@ -345,7 +345,8 @@ class Simulation:
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
             adaptive = self._reach > 1
             # far marks pay where few lengths grow past one cell (the updater says so)
-            self._far_marks = adaptive and bool(getattr(self._smoothing_update, "grows_few_lengths", False))
+            self._far_marks = adaptive and self._smoothing_update is not None and bool(
+                self._smoothing_update.grows_few_lengths)
             if self._far_marks:
                 self.cells.enable_far_marks()
             self.wall_near.zero_()
@@ -370,10 +371,10 @@ class Simulation:
         self._limits.assign(lim)
 
     # -- hooks ------------------------------------------------------------------------------
-    def add_force(self, term):
-        """Add an external force term: ``term.bind(sim)`` now, ``term.apply(sim)`` every step."""
-        if not (hasattr(term, "bind") and hasattr(term, "apply")):
-            raise ValueError("term: a force term needs bind(sim) and apply(sim) methods")
+    def add_force(self, term: ForceTerm):
+        """Add an external force term (:class:`~skelsph_warp.contracts.ForceTerm`):
+        ``term.bind(sim)`` now, ``term.apply(sim)`` every step."""
+        check_plugin("term", term, ForceTerm)
         term.bind(self)
         self._forces.append(term)
         self._graphs.clear()
@@ -417,15 +418,15 @@ class Simulation:
         """The smoothing-length updater set by :meth:`set_smoothing_update` (None: fixed h)."""
         return self._smoothing_update
 
-    def set_smoothing_update(self, updater):
-        """Adapt h every step with ``updater`` (``h_bounds(sim)``, ``update(sim)``); None: fixed h."""
+    def set_smoothing_update(self, updater: SmoothingUpdate | None):
+        """Adapt h every step with ``updater`` (a :class:`~skelsph_warp.contracts.SmoothingUpdate`:
+        ``h_bounds(sim)``, ``update(sim)``); None: fixed h."""
         if updater is None:
             self._smoothing_update = None
             self.h_min = self.h_max = self.h0
             self._limits[ik.H_MIN:].fill_(self.h0)
         else:
-            if not (hasattr(updater, "h_bounds") and hasattr(updater, "update")):
-                raise ValueError("updater: needs h_bounds(sim) and update(sim) methods")
+            check_plugin("updater", updater, SmoothingUpdate)
             lo, hi = updater.h_bounds(self)
             self.h_min = _validate.positive("h_bounds()[0]", lo)
             self.h_max = _validate.positive("h_bounds()[1]", hi)
@@ -450,8 +451,7 @@ class Simulation:
                 self.state = self.state.grown(max(2 * self.state.x.shape[0], self.n + k), self.n, self.device)
                 self._allocate_sorted(self.state.x.shape[0])
                 for term in self._forces:
-                    if hasattr(term, "on_resize"):
-                        term.on_resize(self)
+                    term.on_resize(self)
             ids = np.arange(self._next_id, self._next_id + k)
             self._upload(self.n, x, v, ids)
             self.n += k
@@ -461,22 +461,6 @@ class Simulation:
         return ids.astype(np.int32)
 
     # -- stepping ----------------------------------------------------------------------------
-    def compute_density(self, h: wp.array | None = None, out: wp.array | None = None):
-        """Summation density with walls into ``out`` (default ``state.rho``) using lengths ``h``.
-
-        The grid must be built on the current positions (it is, inside a step).
-        """
-        s = self.state
-        h = s.h if h is None else h
-        out = s.rho if out is None else out
-        if self.n:
-            wp.launch(
-                self._density_kernel,
-                self.n,
-                (self.grid.id, s.x, h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x, self.wall_psi, out),
-                device=self.device,
-            )
-
     def _substep(self):
         s, p, n = self.state, self.params, self.n
         with wp.ScopedDevice(self.device):
@@ -560,14 +544,14 @@ class Simulation:
 
     @property
     def _hooks_use_grid(self) -> bool:
-        """Whether a hook reads ``sim.grid`` (hooks say ``uses_sim_grid = False`` when they do not)."""
+        """Whether a hook reads :attr:`grid_id` (each declares ``uses_sim_grid``)."""
         hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
-        return any(getattr(hook, "uses_sim_grid", True) for hook in hooks)
+        return any(bool(hook.uses_sim_grid) for hook in hooks)
 
     def _graph_safe(self) -> bool:
         hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
         return (self.device.is_cuda and self.use_graphs and self.n > 0
-                and all(getattr(hook, "graph_safe", False) for hook in hooks))
+                and all(bool(hook.graph_safe) for hook in hooks))
 
     def _launch_substeps(self, count: int):
         """``count`` sub-steps, replayed from a captured CUDA graph where the hooks allow."""
@@ -618,7 +602,7 @@ class Simulation:
         self._time.fill_(t_end)
         return int(float(self._dt_stats.numpy()[ik.STEPS]) - steps_before)
 
-    def settle(self, duration: float, damping: float = 0.02, frame_dt: float = 1.0 / 60.0) -> dict:
+    def settle(self, duration: float, damping: float = 0.02) -> dict:
         """Bring a resting body to equilibrium before the shot, then restart the clock at 0.
 
         Runs ``duration`` [s] of simulation with every velocity scaled by ``1 - damping`` after
@@ -645,6 +629,17 @@ class Simulation:
     def time_array(self) -> wp.array:
         """The device clock [s] (float64[1]); inside a frame it runs ahead of :attr:`time`."""
         return self._time
+
+    @property
+    def grid_id(self) -> wp.uint64:
+        """Id of the solver's ``wp.HashGrid`` (cells kappa*h_max), built on the current
+        positions each sub-step where the pair passes or a hook (``uses_sim_grid``) need it."""
+        return self.grid.id
+
+    @property
+    def walls(self) -> WallView | None:
+        """The static wall particles (grid, positions, psi), None where the scene has none."""
+        return WallView(self.wall_grid.id, self.wall_x, self.wall_psi) if self.has_walls else None
 
     @property
     def limits(self) -> wp.array:
@@ -680,9 +675,6 @@ class Simulation:
 
     def skeletal_flags(self) -> np.ndarray:
         return self._view(self.state.skeletal, False)
-
-    def wall_positions(self) -> np.ndarray:
-        return self.wall_x.numpy()[:, : self.dim].copy()
 
     def reset_stats(self):
         stats = np.zeros(ik.DT_STATS_SIZE, dtype=np.float32)

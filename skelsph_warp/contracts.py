@@ -1,0 +1,192 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The plug-in contract: what force terms and smoothing updates implement, and what they may
+read of the solver.
+
+A :class:`~skelsph_warp.solver.Simulation` takes two kinds of plug-in, in the manner of
+SPlisHSPlasH's ``NonPressureForceBase`` (one explicit interface per kind, not duck typing):
+
+- a :class:`ForceTerm` (``sim.add_force(term)``), e.g.
+  :class:`~skelsph_warp.control.SkeletalControl`: ``bind`` once, ``apply`` every sub-step after
+  the pair passes (it adds accelerations into ``state.a``), ``on_resize`` when the state grows;
+- a :class:`SmoothingUpdate` (``sim.set_smoothing_update(updater)``), e.g.
+  :class:`~skelsph_warp.adaptive.AdaptiveSmoothing`: ``h_bounds`` once (it sizes the grid and
+  the time step), ``update`` every sub-step before the pair passes (it writes ``state.h``).
+
+Each declares three flags the solver reads instead of probing for attributes:
+
+- ``graph_safe``: its per-step call launches device work only (no host reads, no host-side
+  state that changes per step), so CUDA may replay a frame's sub-steps as a captured graph;
+- ``uses_sim_grid``: it gathers through :attr:`ParticleView.grid_id`, so the solver must build
+  its HashGrid on the current positions every sub-step even where the pair passes use cells;
+- ``grows_few_lengths`` (smoothing updates only): only some lengths grow past h0, so the cell
+  passes flag the cells those reach (far marks) instead of widening every traversal.
+
+Plug-ins see the solver through a read-only view, never its private fields:
+:class:`ParticleView` (particles, lengths, walls: what a smoothing update reads; also
+implemented by :class:`~skelsph_warp.adaptive.ParticleDensity`, which runs an updater without a
+solver) and :class:`SolverView` (adds the clock, gravity, the time-step limits: what a force
+term reads). The view's arrays are the solver's live device arrays: a plug-in writes only the
+ones its kind owns (``state.a[0:n]`` for a force term, ``state.h[0:n]`` for a smoothing update,
+``state.skeletal`` where a control flags particles), and holds no reference across
+``on_resize`` (the state is reallocated then).
+
+:class:`ForceTermBase` and :class:`SmoothingUpdateBase` give the conservative defaults
+(not graph-safe, uses the solver's grid, no resize work), so a new plug-in states only what
+differs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import warp as wp
+
+
+@dataclass(frozen=True)
+class WallView:
+    """The solver's static wall particles (Akinci et al. 2012 boundary particles).
+
+    Attributes:
+        grid_id: id of a ``wp.HashGrid`` over ``x`` with cells kappa*h0 wide (query it at a
+            radius <= kappa*h0).
+        x: (Nb,) wall positions [m] (vec3; z = 0 in 2D).
+        psi: (Nb,) boundary volume weights psi_b [kg] (rho0 dx^d each).
+    """
+
+    grid_id: wp.uint64
+    x: wp.array
+    psi: wp.array
+
+
+@runtime_checkable
+class ParticleArrays(Protocol):
+    """Device arrays of a particle set (the first ``n`` entries are live)."""
+
+    x: wp.array  # positions [m] (vec3)
+    h: wp.array  # smoothing lengths [m]
+    mass: wp.array  # [kg]
+    rho: wp.array  # density [kg/m^d]
+    skeletal: wp.array  # 1 for skeletal particles (int32)
+
+
+@runtime_checkable
+class ParticleView(Protocol):
+    """What a smoothing update may read: a particle set, its lengths and its walls."""
+
+    @property
+    def device(self) -> wp.context.Device: ...  # Warp device the arrays live on
+
+    @property
+    def dim(self) -> int: ...  # 2 or 3
+
+    @property
+    def kernel(self) -> str: ...  # smoothing kernel name ("cubic", "wendland")
+
+    @property
+    def support(self) -> float: ...  # kernel support radius kappa, in units of h
+
+    @property
+    def h0(self) -> float: ...  # reference smoothing length [m]
+
+    @property
+    def n(self) -> int: ...  # live particle count
+
+    @property
+    def state(self) -> ParticleArrays: ...  # device arrays (first n live)
+
+    @property
+    def grid_id(self) -> wp.uint64: ...  # HashGrid over state.x[:n], built this step when uses_sim_grid
+
+    @property
+    def walls(self) -> WallView | None: ...  # wall particles, None where there are none
+
+
+@runtime_checkable
+class SolverView(ParticleView, Protocol):
+    """What a force term may read: :class:`ParticleView` plus the clock, gravity and limits.
+
+    ``state`` here also has ``v`` [m/s], ``a`` [m/s^2], ``p`` [Pa] and ``ids``.
+    """
+
+    @property
+    def time(self) -> float: ...  # host time at the last frame boundary [s]
+
+    @property
+    def time_array(self) -> wp.array: ...  # device clock (float64[1]) [s], runs ahead inside a frame
+
+    @property
+    def gravity(self) -> wp.vec3: ...  # [m/s^2]
+
+    @property
+    def limits(self) -> wp.array: ...  # device maxima for dt; index 0: max |a|^2, atomic_max into it
+
+
+@runtime_checkable
+class ForceTerm(Protocol):
+    """An external acceleration added every sub-step (``Simulation.add_force``)."""
+
+    graph_safe: bool
+    uses_sim_grid: bool
+
+    def bind(self, sim: SolverView) -> None:
+        """Called once by ``add_force``: allocate, upload, validate against the simulation."""
+
+    def apply(self, sim: SolverView) -> None:
+        """Add accelerations into ``sim.state.a[0:sim.n]`` (device launches only)."""
+
+    def on_resize(self, sim: SolverView) -> None:
+        """The state was reallocated to a larger capacity: re-allocate what is sized by it."""
+
+
+@runtime_checkable
+class SmoothingUpdate(Protocol):
+    """A per-step smoothing-length update (``Simulation.set_smoothing_update``)."""
+
+    graph_safe: bool
+    uses_sim_grid: bool
+    grows_few_lengths: bool
+
+    def h_bounds(self, sim: ParticleView) -> tuple[float, float]:
+        """(lowest, highest) length any particle can get [m]; sizes the grid and the time step."""
+
+    def update(self, sim: ParticleView) -> None:
+        """Write new lengths into ``sim.state.h[0:sim.n]`` (device launches only)."""
+
+
+class ForceTermBase:
+    """Defaults for a :class:`ForceTerm`: not graph-safe, reads the solver's grid, no resize work."""
+
+    graph_safe = False
+    uses_sim_grid = True
+
+    def on_resize(self, sim: SolverView) -> None:
+        pass
+
+
+class SmoothingUpdateBase:
+    """Defaults for a :class:`SmoothingUpdate`: not graph-safe, reads the solver's grid, every
+    length may grow."""
+
+    graph_safe = False
+    uses_sim_grid = True
+    grows_few_lengths = False
+
+
+def check_plugin(name: str, obj, protocol) -> None:
+    """Raise a ValueError naming ``name`` and each member of ``protocol`` that ``obj`` lacks."""
+    members = [m for m in _members(protocol) if not hasattr(obj, m)]
+    if members:
+        raise ValueError(f"{name}: {type(obj).__name__} does not implement {protocol.__name__}; missing "
+                         f"{', '.join(members)} (see skelsph_warp.contracts; {protocol.__name__}Base gives defaults)")
+
+
+def _members(protocol) -> list[str]:
+    names = []
+    for klass in reversed(protocol.__mro__):
+        if klass is object or klass is Protocol or not getattr(klass, "_is_protocol", False):
+            continue
+        for m in list(getattr(klass, "__annotations__", {})) + [k for k in vars(klass) if not k.startswith("_")]:
+            if m not in names:
+                names.append(m)
+    return names
