@@ -160,15 +160,6 @@ def gather_velocities(order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3
 
 
 @wp.kernel
-def gather_walls(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                 x_sorted: wp.array(dtype=wp.vec3), psi_sorted: wp.array(dtype=float)):
-    k = wp.tid()
-    i = order[k]
-    x_sorted[k] = x[i]
-    psi_sorted[k] = psi[i]
-
-
-@wp.kernel
 def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i, reach: int, reach_z: int,
                     near_wall: wp.array(dtype=wp.int32)):
     """Flag every cell within ``reach`` cells of a wall particle: fluid elsewhere skips all wall work."""

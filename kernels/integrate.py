@@ -13,7 +13,6 @@ import warp as wp
 A_MAX_SQ = wp.constant(0)  # max |a|^2 over fluid particles this step [m^2/s^4]
 V_MAX_SQ = wp.constant(1)  # max |v|^2 after the last integration [m^2/s^2]
 H_MIN = wp.constant(2)  # smallest smoothing length this step [m] (h0 while h is fixed)
-LIMITS_SIZE = 3
 
 # indices into the `dt_stats` array
 DT_MIN = wp.constant(0)

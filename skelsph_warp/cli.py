@@ -179,14 +179,14 @@ def _overrides(pairs: list[str]) -> dict:
 
 
 def _check_output_free(path: Path, force: bool) -> None:
-    from .usd import _ROOT_SUFFIXES, _frames_dir
+    from .usd import ROOT_SUFFIXES, frames_dir
 
-    if path.suffix.lower() not in _ROOT_SUFFIXES:
-        raise UsageError(f"-o: {path} must end in {', '.join(_ROOT_SUFFIXES)}")
+    if path.suffix.lower() not in ROOT_SUFFIXES:
+        raise UsageError(f"-o: {path} must end in {', '.join(ROOT_SUFFIXES)}")
     if path.is_dir():
         raise UsageError(f"-o: {path} is a directory")
     if not force:
-        for p in (path, _frames_dir(path)):
+        for p in (path, frames_dir(path)):
             if p.exists():
                 raise FileExistsError(f"{p}: already exists; pass --force to replace it")
 

@@ -68,6 +68,8 @@ __all__ = [
     "cache_info",
     "FLUID_PATH",
     "SKELETON_PATH",
+    "ROOT_SUFFIXES",
+    "frames_dir",
 ]
 
 FLUID_PATH = "/World/Fluid"
@@ -76,7 +78,7 @@ EDGES_PATH = SKELETON_PATH + "/Edges"
 CRITICAL_PATH = SKELETON_PATH + "/CriticalPoints"
 MESH_PATH = SKELETON_PATH + "/GuideMesh"
 
-_ROOT_SUFFIXES = (".usd", ".usda", ".usdc")
+ROOT_SUFFIXES = (".usd", ".usda", ".usdc")  # what a cache's root file may end in
 _OWN_FILE = re.compile(
     r"^(chunk_\d+\.usdc|frame_\d+\.usdc|manifest\.usdc|static\.usdc|\.tmp-.*\.usdc)$"
 )
@@ -94,7 +96,9 @@ def _pxr():
     return Gf, Sdf, Usd, UsdGeom, Vt
 
 
-def _frames_dir(path: Path) -> Path:
+def frames_dir(path: Path) -> Path:
+    """The folder of a cache's per-frame and chunk layers, beside its root: ``shot.usdc`` ->
+    ``shot.frames``."""
     return path.with_name(path.name.rsplit(".", 1)[0] + ".frames")
 
 
@@ -219,8 +223,8 @@ class UsdCacheWriter:
     ):
         Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
         self.path = Path(os.fspath(path)).absolute()
-        if self.path.suffix.lower() not in _ROOT_SUFFIXES:
-            raise ValueError(f"path: {self.path} must end in one of {', '.join(_ROOT_SUFFIXES)}")
+        if self.path.suffix.lower() not in ROOT_SUFFIXES:
+            raise ValueError(f"path: {self.path} must end in one of {', '.join(ROOT_SUFFIXES)}")
         if self.path.is_dir():
             raise ValueError(f"path: {self.path} is a directory")
         self.fps = _validate.positive("fps", fps)
@@ -232,7 +236,7 @@ class UsdCacheWriter:
         self.frames_per_chunk = self._count("frames_per_chunk", frames_per_chunk)
         self.chunk_bytes = self._count("chunk_bytes", chunk_bytes)
         self.overwrite = overwrite
-        self.frames_dir = _frames_dir(self.path)
+        self.frames_dir = frames_dir(self.path)
         self._check_output()
 
         self._units = 1.0 / self.meters_per_unit
@@ -242,7 +246,6 @@ class UsdCacheWriter:
         self._chunk = Sdf.Layer.CreateAnonymous(".usdc")
         self._chunk_frames: list[tuple[float, str | None]] = []  # (time, per-frame file)
         self._chunk_payload = 0
-        self._frame_count = 0
         self._clip_seq = 0  # numbers the per-frame files
         self._first_time: float | None = None
         self._last_time: float | None = None
@@ -356,11 +359,6 @@ class UsdCacheWriter:
             self._closed = True  # nothing written: leave whatever is on disk untouched
             return
         self.close()
-
-    @property
-    def frame_count(self) -> int:
-        """Frames written so far."""
-        return self._frame_count
 
     def write_frame(
         self,
@@ -715,7 +713,6 @@ class UsdCacheWriter:
             self._last_time = time
             if is_frame:
                 self._last_frame_time = time
-                self._frame_count += 1
             if pending:
                 self._chunk_frames = pending
                 self._chunk_payload += payload
