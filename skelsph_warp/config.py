@@ -27,8 +27,10 @@ there ``null`` means "the default".
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import functools
+import inspect
 import json
 import math
 import os
@@ -78,6 +80,9 @@ class Option:
     nullable: bool = False
 
 
+FROM_CODE = object()  # an Option's default taken from the constructor the table configures
+
+
 def _num(default, doc, lo=None, hi=None, lo_open=False, nullable=False):
     return Option(("number",), default, doc, lo=lo, hi=hi, lo_open=lo_open, nullable=nullable)
 
@@ -104,74 +109,121 @@ def _section_options() -> dict[str, dict[str, Option]]:
 
     pos = dict(lo=0.0, lo_open=True)
     fluid = {
-        "kernel": _choice("cubic", "smoothing kernel", KERNEL_NAMES),
-        "smoothing_ratio": _num(None, "h0/dx (default 1.2 cubic, 1.5 wendland)", nullable=True, **pos),
-        "rest_density": _num(1000.0, "rho0 [kg/m^d]", **pos),
-        "eos": _choice("tait", "equation of state, eq. (2.16) tait or (2.15) linear", EOS_NAMES),
-        "gamma": _num(7.0, "Tait exponent", **pos),
-        "sound_speed": _num(None, "c0 [m/s] (default 10x the scene's expected top speed)", nullable=True, **pos),
-        "linear_stiffness": _num(None, "k of the linear EOS [m^2/s^2] (default c0^2)", nullable=True, **pos),
-        "viscosity": _choice("artificial", "viscosity model", VISCOSITY_MODELS),
-        "kinematic_viscosity": _num(1.0e-6, "nu [m^2/s] for laminar viscosity", lo=0.0),
-        "artificial_viscosity": _num(0.1, "Monaghan alpha for artificial viscosity", lo=0.0),
-        "gravity": Option(("array",), [0.0, -9.81, 0.0], "gravity [m/s^2], y up (2 or 3 numbers)", lengths=(2, 3)),
-        "clamp_negative_pressure": Option(("bool",), True, "clamp p >= 0 at the free surface"),
-        "cfl": _num(0.25, "Courant factor of the time step", lo=1e-6, hi=1.0),
-        "force_factor": _num(0.25, "force factor of the time step", lo=1e-6, hi=1.0),
-        "viscous_factor": _num(0.125, "viscous factor of the time step", lo=1e-6, hi=1.0),
-        "max_dt": _num(None, "cap on the sub-step [s]", nullable=True, **pos),
-        "initial_pressure": _choice("hydrostatic", "initial pressure of the fluid at rest", ("hydrostatic", "zero")),
-        "neighbor_search": _choice(NEIGHBOR_SEARCHES[0], "pair-pass neighbour search", NEIGHBOR_SEARCHES),
+        "kernel": _choice(FROM_CODE, "smoothing kernel", KERNEL_NAMES),
+        "smoothing_ratio": _num(FROM_CODE, "h0/dx (default 1.2 cubic, 1.5 wendland)", nullable=True, **pos),
+        "rest_density": _num(FROM_CODE, "rho0 [kg/m^d]", **pos),
+        "eos": _choice(FROM_CODE, "equation of state, eq. (2.16) tait or (2.15) linear", EOS_NAMES),
+        "gamma": _num(FROM_CODE, "Tait exponent", **pos),
+        "sound_speed": _num(FROM_CODE, "c0 [m/s] (default 10x the scene's expected top speed)", nullable=True, **pos),
+        "linear_stiffness": _num(FROM_CODE, "k of the linear EOS [m^2/s^2] (default c0^2)", nullable=True, **pos),
+        "viscosity": _choice(FROM_CODE, "viscosity model", VISCOSITY_MODELS),
+        "kinematic_viscosity": _num(FROM_CODE, "nu [m^2/s] for laminar viscosity", lo=0.0),
+        "artificial_viscosity": _num(FROM_CODE, "Monaghan alpha for artificial viscosity", lo=0.0),
+        "gravity": Option(("array",), FROM_CODE, "gravity [m/s^2], y up (2 or 3 numbers)", lengths=(2, 3)),
+        "clamp_negative_pressure": Option(("bool",), FROM_CODE, "clamp p >= 0 at the free surface"),
+        "cfl": _num(FROM_CODE, "Courant factor of the time step", lo=1e-6, hi=1.0),
+        "force_factor": _num(FROM_CODE, "force factor of the time step", lo=1e-6, hi=1.0),
+        "viscous_factor": _num(FROM_CODE, "viscous factor of the time step", lo=1e-6, hi=1.0),
+        "max_dt": _num(FROM_CODE, "cap on the sub-step [s]", nullable=True, **pos),
+        "initial_pressure": _choice(FROM_CODE, "initial pressure of the fluid at rest", ("hydrostatic", "zero")),
+        "neighbor_search": _choice(FROM_CODE, "pair-pass neighbour search", NEIGHBOR_SEARCHES),
     }
     adaptive = {
-        "mode": _choice("none", "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse", MODES),
-        "k": _num(1.0, "scaling factor k of lambda (eq. 2.20) and w_d (eq. 4.4)", **pos),
-        "alpha": _num(0.5, "sensitivity alpha (eq. 2.20)", lo=0.0, hi=1.0),
-        "h_min_ratio": _num(0.5, "lower bound of adapted h, in units of h0", **pos),
-        "h_max_ratio": _num(3.0, "upper bound of adapted h, in units of h0", **pos),
-        "every": _int(1, "adapt every n-th sub-step", lo=1),
-        "sparse_neighbors": _int(None, "mode sparse: adapt particles with fewer neighbours", lo=1, nullable=True),
-        "sparse_density_fraction": _num(0.5, "mode sparse: adapt below this fraction of the mean density",
+        "mode": _choice(FROM_CODE, "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse",
+                        MODES),
+        "k": _num(FROM_CODE, "scaling factor k of lambda (eq. 2.20) and w_d (eq. 4.4)", **pos),
+        "alpha": _num(FROM_CODE, "sensitivity alpha (eq. 2.20)", lo=0.0, hi=1.0),
+        "h_min_ratio": _num(FROM_CODE, "lower bound of adapted h, in units of h0", **pos),
+        "h_max_ratio": _num(FROM_CODE, "upper bound of adapted h, in units of h0", **pos),
+        "every": _int(FROM_CODE, "adapt every n-th sub-step", lo=1),
+        "sparse_neighbors": _int(FROM_CODE, "mode sparse: adapt particles with fewer neighbours", lo=1, nullable=True),
+        "sparse_density_fraction": _num(FROM_CODE, "mode sparse: adapt below this fraction of the mean density",
                                         nullable=True, **pos),
     }
     control = {
-        "mode": _choice(None, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),
-        "stiffness": _num(100.0, "k_a, attraction to the target [1/s^2]", lo=0.0),
-        "damping": _num(None, "k_v, velocity term [1/s] (default 2 sqrt(k_a))", lo=0.0, nullable=True),
-        "radius": _num(4.0, "control radius in units of the skeletal particle's h", **pos),
-        "min_radius": Option(("number", "string"), "tube", "floor of the control radius [m], or \"tube\"",
+        "mode": _choice(FROM_CODE, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),
+        "stiffness": _num(FROM_CODE, "k_a, attraction to the target [1/s^2]", lo=0.0),
+        "damping": _num(FROM_CODE, "k_v, velocity term [1/s] (default 2 sqrt(k_a))", lo=0.0, nullable=True),
+        "radius": _num(FROM_CODE, "control radius in units of the skeletal particle's h", **pos),
+        "min_radius": Option(("number", "string"), FROM_CODE, "floor of the control radius [m], or \"tube\"",
                              choices=("tube",), lo=0.0),
-        "coarse_scale": _num(4.0, "coarse-velocity filter radius, in units of h", **pos),
-        "flow_speed": _num(1.0, "path guiding: flow speed along the path [m/s]", lo=0.0),
-        "capture_radius": _num(None, "path guiding: node capture distance [m]", nullable=True, **pos),
-        "arrival_distance": _num(None, "path guiding: slow-down distance before a sink [m]", lo=0.0, nullable=True),
-        "gravity_reduction": _num(0.0, "fraction of gravity cancelled near nodes", lo=0.0, hi=1.0),
-        "sink_volume": _num(None, "path guiding: fluid volume the path's end gathers [m^3]", nullable=True, **pos),
-        "follow_rotation": Option(("bool",), True, "object guiding: control regions turn with key-framed rotation"),
-        "max_acceleration": _num(None, "cap on the control acceleration [m/s^2]", nullable=True, **pos),
-        "flag_particles": Option(("bool",), True, "write the skeletal flag of the skeletal particles"),
+        "coarse_scale": _num(FROM_CODE, "coarse-velocity filter radius, in units of h", **pos),
+        "flow_speed": _num(FROM_CODE, "path guiding: flow speed along the path [m/s]", lo=0.0),
+        "capture_radius": _num(FROM_CODE, "path guiding: node capture distance [m]", nullable=True, **pos),
+        "arrival_distance": _num(FROM_CODE, "path guiding: slow-down distance before a sink [m]", lo=0.0, nullable=True),
+        "gravity_reduction": _num(FROM_CODE, "fraction of gravity cancelled near nodes", lo=0.0, hi=1.0),
+        "sink_volume": _num(FROM_CODE, "path guiding: fluid volume the path's end gathers [m^3]", nullable=True, **pos),
+        "follow_rotation": Option(("bool",), FROM_CODE, "object guiding: control regions turn with key-framed rotation"),
+        "max_acceleration": _num(FROM_CODE, "cap on the control acceleration [m/s^2]", nullable=True, **pos),
+        "flag_particles": Option(("bool",), FROM_CODE, "write the skeletal flag of the skeletal particles"),
     }
     output = {
         "path": Option(("string",), None, "USD cache to write (default out/<name>.usdc)", nullable=True),
         "frames": _int(None, "frames to write (default: the scene's duration, else 48)", lo=1, nullable=True),
         "fps": _num(None, "frames per second (default: the scene's, else 24)", nullable=True, **pos),
-        "up_axis": _choice("Y", "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
-        "meters_per_unit": _num(1.0, "stage metersPerUnit; lengths are divided by it", **pos),
-        "frames_per_chunk": _int(24, "frames per value-clip file", lo=1),
+        "up_axis": _choice(FROM_CODE, "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
+        "meters_per_unit": _num(FROM_CODE, "stage metersPerUnit; lengths are divided by it", **pos),
+        "frames_per_chunk": _int(FROM_CODE, "frames per value-clip file", lo=1),
     }
     run = {
         "device": Option(("string",), "auto", "Warp device: auto (cuda:0 if present), cpu, cuda, cuda:N"),
         "settle": _num(0.0, "damped settling time before frame 0 [s] (resting bodies)", lo=0.0),
-        "settle_damping": _num(0.02, "velocity damping per sub-step while settling", lo=0.0, hi=1.0),
+        "settle_damping": _num(FROM_CODE, "velocity damping per sub-step while settling", lo=0.0, hi=1.0),
     }
-    return {"fluid": fluid, "adaptive": adaptive, "control": control, "output": output, "run": run}
+    from .adaptive import AdaptiveSmoothing
+    from .control import SkeletalControl
+    from .solver import FluidParams, Simulation
+    from .usd import UsdCacheWriter
+
+    # the documented defaults are the constructors' own (the objects each table configures)
+    tables = {
+        "fluid": _defaults_from_code(fluid, FluidParams),
+        "adaptive": _defaults_from_code(adaptive, AdaptiveSmoothing),
+        "control": _defaults_from_code(control, SkeletalControl),
+        "output": _defaults_from_code(output, UsdCacheWriter),
+        "run": _defaults_from_code(run, Simulation.settle, {"settle_damping": "damping"}),
+    }
+    return tables
+
+
+def code_defaults(target) -> dict:
+    """Parameter name -> default of a dataclass's fields or a callable's signature (tuples as
+    lists, the scene-file form); parameters without a default are left out."""
+    if dataclasses.is_dataclass(target):
+        out = {}
+        for f in dataclasses.fields(target):
+            if f.default is not dataclasses.MISSING:
+                out[f.name] = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                out[f.name] = f.default_factory()
+    else:
+        out = {name: p.default for name, p in inspect.signature(target).parameters.items()
+               if p.default is not inspect.Parameter.empty}
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def _defaults_from_code(options: dict, target, renamed: dict | None = None) -> dict:
+    """``options`` with every ``FROM_CODE`` default replaced by ``target``'s own default."""
+    defaults = code_defaults(target)
+    out = {}
+    for key, opt in options.items():
+        if opt.default is FROM_CODE:
+            name = (renamed or {}).get(key, key)
+            if name not in defaults:  # pragma: no cover - a table key the code lacks is a bug here
+                raise RuntimeError(f"{key}: documented as the default of {target.__qualname__}.{name}, which has none")
+            opt = dataclasses.replace(opt, default=defaults[name])
+        out[key] = opt
+    return out
 
 
 @functools.lru_cache(maxsize=None)
 def section_options() -> dict[str, dict[str, Option]]:
     """Section name -> key -> :class:`Option` for every table except ``[scene]`` (whose keys
     are the chosen builder's arguments, :func:`skelsph_warp.builders.builder_arguments`).
-    Built on first use: it imports the solver (and Warp) for the allowed values."""
+    The defaults are read from the constructors each table configures (``FluidParams``,
+    ``AdaptiveSmoothing``, ``SkeletalControl``, ``UsdCacheWriter``, ``Simulation.settle``), so
+    the documented and the used default cannot differ. Built on first use: it imports the
+    solver (and Warp) for the allowed values."""
     return _section_options()
 
 

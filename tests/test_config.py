@@ -2,12 +2,13 @@
 """Scene files: every example loads; typos, wrong types and out-of-range values are errors
 that name the key and the file."""
 
+import dataclasses
 import inspect
 import json
 
 import pytest
 
-from skelsph_warp import builders
+from skelsph_warp import builders, config
 from skelsph_warp.config import (
     SceneConfig,
     SceneFileError,
@@ -57,9 +58,50 @@ def test_tables_cover_every_api_option():
     for name in builders.BUILDERS:  # every builder argument is a [scene] key
         sig = inspect.signature(builders.builder_function(name))
         assert {a.name for a in builders.builder_arguments(name).values()} == set(sig.parameters)
-    for table in opts.values():  # documented defaults pass their own checks
+    for section, table in opts.items():  # documented defaults pass their own checks
         for key, opt in table.items():
-            assert opt.doc
+            assert opt.doc, f"{section}.{key}"
+            assert opt.default is not config.FROM_CODE, f"{section}.{key}"
+            config._check("defaults", f"{section}.{key}", opt.default, opt.kinds, opt.nullable or opt.default is None,
+                          opt)
+
+
+def _own_defaults(target) -> dict:
+    """The defaults written in a constructor, read independently of config.code_defaults."""
+    if dataclasses.is_dataclass(target):
+        return {f.name: f.default for f in dataclasses.fields(target)}
+    return {n: p.default for n, p in inspect.signature(target).parameters.items()}
+
+
+def test_documented_defaults_are_the_codes():
+    """Every documented scene-file default is the default of the constructor its table
+    configures; the keys only the run knows have the defaults ``Run`` reads."""
+    from skelsph_warp import api
+    from skelsph_warp.adaptive import AdaptiveSmoothing
+    from skelsph_warp.control import SkeletalControl
+    from skelsph_warp.solver import DEFAULT_SMOOTHING_RATIO, FluidParams, Simulation
+    from skelsph_warp.usd import UsdCacheWriter
+
+    opts = section_options()
+    targets = {"fluid": (FluidParams, {}), "adaptive": (AdaptiveSmoothing, {}), "control": (SkeletalControl, {}),
+               "output": (UsdCacheWriter, {}), "run": (Simulation.settle, {"settle_damping": "damping"})}
+    run_only = {("output", "path"): None, ("output", "frames"): None, ("output", "fps"): None,
+                ("run", "device"): "auto", ("run", "settle"): 0.0}
+    for section, (target, renamed) in targets.items():
+        code = _own_defaults(target)
+        for key, opt in opts[section].items():
+            if (section, key) in run_only:
+                assert opt.default == run_only[section, key], f"{section}.{key}"
+                continue
+            want = code[renamed.get(key, key)]
+            want = list(want) if isinstance(want, tuple) else want
+            assert opt.default == want, f"{section}.{key}: documented {opt.default!r}, code {want!r}"
+    assert opts["adaptive"]["h_max_ratio"].default == 2.0
+    # what the docs say the run falls back to
+    assert f"else {api.DEFAULT_FRAMES:g}" in opts["output"]["frames"].doc
+    assert f"else {api.DEFAULT_FPS:g}" in opts["output"]["fps"].doc
+    ratio = opts["fluid"]["smoothing_ratio"].doc
+    assert all(f"{v:g} {k}" in ratio for k, v in DEFAULT_SMOOTHING_RATIO.items()), ratio
 
 
 def test_misspelt_keys_name_the_key_and_suggest(tmp_path):

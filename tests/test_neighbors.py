@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Variable-h neighbour search against a brute-force numpy search, pair for pair."""
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -34,7 +36,7 @@ def sample(kind, n, dim, rng):
 @pytest.mark.parametrize("h_ratio", [1.0, 8.0])
 @pytest.mark.parametrize("offset", [0.0, -3.0, 1e4])
 def test_matches_brute_force(device, dim, kind, h_ratio, offset):
-    rng = np.random.default_rng(abs(hash((dim, kind, h_ratio, offset))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(repr((dim, kind, h_ratio, offset)).encode()))  # not hash(): salted per run
     n = 400
     x = (sample(kind, n, dim, rng) + offset).astype(np.float32)
     h_small = 0.12 if dim == 3 else 0.06  # ~10-20 neighbours at h_ratio 1
