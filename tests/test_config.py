@@ -5,6 +5,7 @@ that name the key and the file."""
 import dataclasses
 import inspect
 import json
+import re
 
 import pytest
 
@@ -102,6 +103,17 @@ def test_documented_defaults_are_the_codes():
     assert f"else {api.DEFAULT_FPS:g}" in opts["output"]["fps"].doc
     ratio = opts["fluid"]["smoothing_ratio"].doc
     assert all(f"{v:g} {k}" in ratio for k, v in DEFAULT_SMOOTHING_RATIO.items()), ratio
+    # defaults the reference page states: "`key` (..., default VALUE)"
+    from pathlib import Path
+
+    reference = (Path(__file__).resolve().parents[1] / "docs" / "scene_files.md").read_text()
+    stated = re.findall(r"`(\w+)` \([^)`]*default ([-\w.]+)\)", reference)
+    assert ("frames_per_chunk", "24") in stated
+    for key, value in stated:
+        found = [t[key].default for t in opts.values() if key in t]
+        assert found, f"docs/scene_files.md states a default for unknown key {key}"
+        code = f"{found[0]:g}" if isinstance(found[0], (int, float)) and not isinstance(found[0], bool) else str(found[0])
+        assert code == value, f"docs/scene_files.md: {key} default {value}, code {code}"
 
 
 def test_misspelt_keys_name_the_key_and_suggest(tmp_path):
