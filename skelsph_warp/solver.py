@@ -35,7 +35,7 @@ from .contracts import ForceTerm, SmoothingUpdate, WallView, check_plugin
 from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
-from .kernels import sampling as sk
+from .kernels import emitters as ek
 from .kernels.smoothing import KERNEL_NAMES, SUPPORT
 from .kernels import cells as ck
 from .neighbors import CellList, NeighborGrid
@@ -480,7 +480,7 @@ class Simulation:
                 for term in self._forces:
                     term.apply(self)
                 if self._inflow_arrays is not None:
-                    wp.launch(sk.hold_inflow_particles, n,
+                    wp.launch(ek.hold_inflow_particles, n,
                               (s.x, *self._inflow_arrays, len(self._inflows), self._time, s.v, s.a))
             wp.launch(
                 ik.choose_time_step,
