@@ -28,6 +28,7 @@ import functools
 
 import warp as wp
 
+from .density import density_contribution
 from .smoothing import smoothing_kernel
 
 # slots of the int32 counter array every adaptation kernel writes
@@ -273,8 +274,8 @@ def scatter_density_kernel(kernel_name: str, dim: int):
             r = wp.length(x_i - x[j])
             if r < radius:
                 half = 0.5 * w(r, h_i)
-                own += mass[j] * half
-                wp.atomic_add(rho, j, m_i * half)
+                own += density_contribution(mass[j], half)
+                wp.atomic_add(rho, j, density_contribution(m_i, half))
         wp.atomic_add(rho, i, own)
 
     return scatter_density
@@ -325,6 +326,6 @@ def lattice_density_kernel(kernel_name: str, dim: int):
                     y = origin + spacing * wp.vec3(float(a), float(b), float(c))
                     r = wp.length(y - x_j)
                     if r < radius:
-                        wp.atomic_add(out, (a * shape_y + b) * shape_z + c, m_j * w(r, h_j))
+                        wp.atomic_add(out, (a * shape_y + b) * shape_z + c, density_contribution(m_j, w(r, h_j)))
 
     return lattice_density

@@ -19,6 +19,12 @@ from .forces import linear_pressure, tait_pressure
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 
 
+@wp.func
+def density_contribution(m_j: float, w_ij: float) -> float:
+    # m_j W_ij: particle j's share of rho_i = sum_j m_j W_ij, seed eq. (2.4) [kg/m^d]
+    return m_j * w_ij
+
+
 def _summation_density_func(kernel_name: str, dim: int, walls: bool):
     sk = smoothing_kernel(kernel_name, dim)
     w, w_ij = sk.w, sk.w_ij
@@ -40,10 +46,10 @@ def _summation_density_func(kernel_name: str, dim: int, walls: bool):
         rho_i = float(0.0)
         for j in wp.hash_grid_query(grid, x_i, query_radius):
             # pairs beyond kappa*max(h_i, h_j) contribute W_ij = 0: no branch needed
-            rho_i += mass[j] * w_ij(wp.length(x_i - x[j]), h_i, h[j])  # eq. (2.4)
+            rho_i += density_contribution(mass[j], w_ij(wp.length(x_i - x[j]), h_i, h[j]))
         if wp.static(walls):
             for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                rho_i += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
+                rho_i += density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
         return rho_i
 
     return density_at

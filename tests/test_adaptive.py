@@ -276,3 +276,24 @@ def test_time_step_follows_the_smallest_adapted_length(device):
     dt = shrunk.step()
     assert shrunk.smoothing_length().min() == pytest.approx(0.7 * shrunk.h0, rel=1e-6)
     assert dt == pytest.approx(0.7 * dt_fixed, rel=1e-5)
+
+
+def test_lattice_estimator_matches_numpy_sum(device):
+    """LatticeDensity's f(y) = sum_j m_j W(|y - x_j|, h_j) (eq. 2.4 at sample points, each
+    sample its own h) equals the float64 brute-force sum on every node (float32: rtol 1e-5)."""
+    import warp as wp
+
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0.1, 0.9, (40, 2))
+    h = rng.uniform(0.05, 0.15, 40)
+    m = rng.uniform(0.5, 1.5, 40)
+    lattice = ad.LatticeDensity([0.0, 0.0], 0.05, [21, 21], kernel="cubic", dim=2, device=device)
+    x3 = np.zeros((40, 3))
+    x3[:, :2] = x
+    f = lattice.evaluate(wp.array(x3, dtype=wp.vec3, device=device), wp.array(h, dtype=float, device=device),
+                         wp.array(m, dtype=float, device=device), 40).numpy()
+    y = lattice.nodes()
+    r = np.linalg.norm(y[:, None, :] - x[None, :, :], axis=-1)
+    ref = (m[None, :] * cubic_w(r, h[None, :], 2)).sum(1)
+    assert ref.max() > 10.0 and np.count_nonzero(ref) > 100
+    np.testing.assert_allclose(f, ref, rtol=1e-5, atol=1e-5 * ref.max())
