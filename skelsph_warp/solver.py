@@ -31,7 +31,9 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from . import eos as eos_host
 from .contracts import ForceTerm, SmoothingUpdate, WallView, check_plugin
+from .eos import EOS_NAMES
 from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
@@ -41,7 +43,6 @@ from .kernels import cells as ck
 from .neighbors import CellList, NeighborGrid
 from .scene import Scene, wall_particles
 
-EOS_NAMES = ("tait", "linear")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
@@ -179,10 +180,7 @@ class Simulation:
         self.h0 = p.smoothing_ratio * scene.dx
         self.particle_mass = p.rest_density * scene.dx**self.dim
         self.c0 = p.sound_speed if p.sound_speed is not None else 10.0 * scene.expected_max_speed
-        if p.eos == "tait":
-            self.eos_stiffness = p.rest_density * self.c0**2 / p.gamma
-        else:
-            self.eos_stiffness = p.linear_stiffness if p.linear_stiffness is not None else self.c0**2
+        self.eos_stiffness = eos_host.eos_stiffness(p.eos, p.rest_density, self.c0, p.gamma, p.linear_stiffness)
         g = np.zeros(3)
         g[: len(p.gravity)] = p.gravity
         if self.dim == 2 and g[2] != 0.0:
@@ -253,13 +251,6 @@ class Simulation:
         self._xh, self._m_sorted, self._v_sorted = z(wp.vec4), z(float), z(wp.vec3)
         self._rho_sorted, self._p_sorted = z(float), z(float)
 
-    def _density_at_pressure(self, pressure: np.ndarray) -> np.ndarray:
-        """Inverse of the equation of state: rho(p) [kg/m^d]."""
-        rho0 = self.params.rest_density
-        if self.params.eos == "tait":
-            return rho0 * (1.0 + pressure / self.eos_stiffness) ** (1.0 / self.params.gamma)
-        return rho0 + pressure / self.eos_stiffness
-
     def _hydrostatic_positions(self, x: np.ndarray, g: float) -> np.ndarray:
         """Compress each vertical lattice column so its density matches p = rho0 g depth.
 
@@ -280,7 +271,7 @@ class Simulation:
         np.minimum.at(bottom, column, y - 0.5 * dx)
         rho0 = self.params.rest_density
         depth = np.linspace(0.0, float((top - bottom).max()), 4097)
-        ratio = rho0 / self._density_at_pressure(rho0 * g * depth)
+        ratio = rho0 / eos_host.density(self.params.eos, rho0 * g * depth, rho0, self.eos_stiffness, self.params.gamma)
         F = np.concatenate([[0.0], np.cumsum(0.5 * (ratio[1:] + ratio[:-1]) * np.diff(depth))])
         height = top[column] - bottom[column]
         x[:, 1] = bottom[column] + np.interp(height, depth, F) - np.interp(top[column] - y, depth, F)
