@@ -32,6 +32,8 @@ import functools
 
 import warp as wp
 
+from .keyframes import hermite_position, hermite_velocity, segment_turn_angle
+
 
 @wp.func
 def control_weight(r: float, radius: float) -> float:
@@ -42,54 +44,12 @@ def control_weight(r: float, radius: float) -> float:
 
 
 @wp.func
-def hermite_weights(u: float) -> wp.vec4:
-    # cubic Hermite basis (h00, h10, h01, h11) at u in [0, 1]
-    u2 = u * u
-    u3 = u2 * u
-    return wp.vec4(2.0 * u3 - 3.0 * u2 + 1.0, u3 - 2.0 * u2 + u, 3.0 * u2 - 2.0 * u3, u3 - u2)
-
-
-@wp.func
-def hermite_rate_weights(u: float) -> wp.vec4:
-    # d/du of hermite_weights
-    u2 = u * u
-    return wp.vec4(6.0 * u2 - 6.0 * u, 3.0 * u2 - 4.0 * u + 1.0, 6.0 * u - 6.0 * u2, 3.0 * u2 - 2.0 * u)
-
-
-@wp.func
-def hermite_position(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
-    # cubic Hermite p(u) = h00 p0 + h10 span m0 + h01 p1 + h11 span m1 (Catmull-Rom with m_i)
-    h = hermite_weights(u)
-    return h[0] * p0 + h[1] * span * m0 + h[2] * p1 + h[3] * span * m1
-
-
-@wp.func
-def hermite_velocity(p0: wp.vec3, m0: wp.vec3, p1: wp.vec3, m1: wp.vec3, u: float, span: float) -> wp.vec3:
-    # dp/dt of hermite_position: the h_ij'(u) / span
-    d = hermite_rate_weights(u)
-    return (d[0] * p0 + d[1] * span * m0 + d[2] * p1 + d[3] * span * m1) / span
-
-
-@wp.func
 def unit_or_zero(d: wp.vec3) -> wp.vec3:
     # flow direction blended between keys, renormalised; a sink (zero) stays a sink
     n = wp.length(d)
     if n < 1.0e-6:
         return wp.vec3(0.0)
     return d / n
-
-
-@wp.func
-def segment_turn_angle(turn: wp.vec3, u: float, span: float, cubic: int) -> wp.vec2:
-    # angle [rad] turned into a key segment and its rate [rad/s]; turn = (rate at the start,
-    # rate at the end, the segment's whole angle): constant rate, or a cubic Hermite angle
-    # with those end rates (Catmull-Rom rates: smooth starts and stops)
-    if cubic == 0:
-        return wp.vec2(u * turn[2], turn[2] / span)
-    h = hermite_weights(u)
-    d = hermite_rate_weights(u)
-    angle = h[1] * span * turn[0] + h[2] * turn[2] + h[3] * span * turn[1]
-    return wp.vec2(angle, (d[1] * span * turn[0] + d[2] * turn[2] + d[3] * span * turn[1]) / span)
 
 
 @functools.lru_cache(maxsize=None)

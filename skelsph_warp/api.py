@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _validate
+from . import _validate, motion
 from .config import SceneConfig, SceneFileError, load_scene
 
 __all__ = ["build", "Run", "resolve_device", "FRAME_KEYS"]
@@ -79,70 +79,6 @@ def build(config="default", device=None, **tables) -> "Run":
     if tables:
         config = config.replace(**tables)
     return Run(config, device=device)
-
-
-def _rigid_fit(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-    """4x4 rigid transform (column vectors) taking points ``p0`` closest to ``p1`` (Kabsch);
-    only the translation of the centroid where ``p0`` is (nearly) collinear, as a rotation
-    about the line would be a guess."""
-    p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
-    c0, c1 = p0.mean(axis=0), p1.mean(axis=0)
-    r = np.eye(3)
-    if len(p0) >= 3:
-        spread = np.linalg.svd(p0 - c0, compute_uv=False)
-        if spread[1] > 1e-6 * max(spread[0], 1e-300):
-            u, _, vt = np.linalg.svd((p0 - c0).T @ (p1 - c1))
-            d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-            r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    m = np.eye(4)
-    m[:3, :3] = r
-    m[:3, 3] = c1 - r @ c0
-    return m
-
-
-class _PoseTrack:
-    """Rigid poses of the guide mesh at key times, interpolated in between: the rotation by
-    quaternion slerp, the path of the mesh's centre like the skeleton's nodes (linear, or
-    Catmull-Rom as cubic Hermite). Before the first and after the last key it stands still."""
-
-    def __init__(self, times, poses, centre, interpolation: str):
-        import trimesh.transformations as tf
-
-        self.tf = tf
-        self.times = np.asarray(times, dtype=np.float64)
-        self.quats = [tf.quaternion_from_matrix(m) for m in poses]
-        self.centre = np.asarray(centre, dtype=np.float64)
-        self.points = np.array([m[:3, :3] @ self.centre + m[:3, 3] for m in poses])
-        self.cubic = interpolation == "catmull-rom" and len(self.times) > 2
-        p, t = self.points, self.times
-        self.tangents = np.zeros_like(p)
-        if len(t) >= 2:
-            self.tangents[0] = (p[1] - p[0]) / (t[1] - t[0])
-            self.tangents[-1] = (p[-1] - p[-2]) / (t[-1] - t[-2])
-            if len(t) > 2:
-                self.tangents[1:-1] = (p[2:] - p[:-2]) / (t[2:] - t[:-2])[:, None]
-
-    def at(self, t: float) -> np.ndarray:
-        tf, ts = self.tf, self.times
-        if len(ts) == 1 or t <= ts[0]:
-            i, u = 0, 0.0
-        elif t >= ts[-1]:
-            i, u = len(ts) - 2, 1.0
-        else:
-            i = int(np.searchsorted(ts, t, side="right")) - 1
-            u = (t - ts[i]) / (ts[i + 1] - ts[i])
-        j = min(i + 1, len(ts) - 1)
-        r = tf.quaternion_matrix(tf.quaternion_slerp(self.quats[i], self.quats[j], u))[:3, :3]
-        if self.cubic:
-            dt = ts[j] - ts[i]
-            h = (2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2)
-            c = h[0] * self.points[i] + h[1] * dt * self.tangents[i] + h[2] * self.points[j] + h[3] * dt * self.tangents[j]
-        else:
-            c = (1.0 - u) * self.points[i] + u * self.points[j]
-        m = np.eye(4)
-        m[:3, :3] = r
-        m[:3, 3] = c - r @ self.centre
-        return m
 
 
 class Run:
@@ -493,16 +429,16 @@ class Run:
         if self._pose_track:
             return self._pose_track.at(float(t))
         nodes = self.skeleton.positions(t) if nodes is None else nodes
-        return _rigid_fit(self.skeleton.positions(self.skeleton.times[0]), nodes)
+        return motion.rigid_fit(self.skeleton.positions(self.skeleton.times[0]), nodes)
 
     def _make_pose_track(self):
         rest = np.asarray(self.guide_mesh.vertices, dtype=np.float64)
         targets = getattr(self.builder_result, "targets", None) or []
         if not targets or any(len(m.vertices) != len(rest) for _, m in targets):
             return None
-        poses = [_rigid_fit(rest, np.asarray(m.vertices, dtype=np.float64)) for _, m in targets]
+        poses = [motion.rigid_fit(rest, np.asarray(m.vertices, dtype=np.float64)) for _, m in targets]
         interpolation = getattr(self.skeleton, "interpolation", "linear")
-        return _PoseTrack([t for t, _ in targets], poses, rest.mean(axis=0), interpolation)
+        return motion.RigidPoseTrack([t for t, _ in targets], poses, rest.mean(axis=0), interpolation)
 
     def __repr__(self):
         return (f"Run({self.name!r}, builder={self.config.builder!r}, device={self.device!r}, dim={self.sim.dim}, "

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from . import _validate
+from . import _validate, motion
 from ._components import connected_components
 
 MESH_FILE_TYPES = ("obj", "stl", "ply", "glb", "gltf", "off")
@@ -855,44 +855,24 @@ class KeyframedSkeleton:
         return int(self._p.shape[1])
 
     def _tangents(self, p) -> np.ndarray:
-        t = self.times
-        m = np.zeros_like(p)
-        if len(t) < 2:
-            return m
-        m[0] = (p[1] - p[0]) / (t[1] - t[0])
-        m[-1] = (p[-1] - p[-2]) / (t[-1] - t[-2])
-        if len(t) > 2:
-            m[1:-1] = (p[2:] - p[:-2]) / (t[2:] - t[:-2])[:, None, None]
-        return m
+        return motion.catmull_rom_tangents(self.times, p)
 
     def _segment(self, t: float):
-        t = float(t)
-        if len(self.times) == 1 or t <= self.times[0]:
-            return 0, 0.0, True
-        if t >= self.times[-1]:
-            return len(self.times) - 2, 1.0, True
-        i = int(np.searchsorted(self.times, t, side="right")) - 1
-        dt = self.times[i + 1] - self.times[i]
-        return i, (t - self.times[i]) / dt, False
+        return motion.key_segment(self.times, t)
 
     def _interpolate(self, p, m, i: int, u: float):
         # position and velocity of the linear / cubic Hermite interpolant of p (tangents m)
-        p0, p1 = p[i], p[i + 1]
         dt = self.times[i + 1] - self.times[i]
         if self.interpolation == "linear":
-            return (1.0 - u) * p0 + u * p1, (p1 - p0) / dt
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-        x = h00 * p0 + h10 * dt * m[i] + h01 * p1 + h11 * dt * m[i + 1]
-        v = (d00 * p0 + d10 * dt * m[i] + d01 * p1 + d11 * dt * m[i + 1]) / dt
-        return x, v
+            return motion.lerp(p[i], p[i + 1], u, dt)
+        return motion.hermite(p[i], m[i], p[i + 1], m[i + 1], u, dt)
 
     def _arc_residuals(self) -> np.ndarray:
         # (n_keys, K, 3): what turning each node's offset from its centre over a segment leaves
         # to the next key (zero for a rigid motion), spread linearly over the segment
         out = np.zeros_like(self._p)
         for i in range(len(self.times) - 1):
-            turn = _rotation_matrix(self._omega[i] * (self.times[i + 1] - self.times[i]))
+            turn = motion.rotation_matrix(self._omega[i] * (self.times[i + 1] - self.times[i]))
             out[i] = (self._p[i + 1] - self._c[i + 1]) - np.einsum("kab,kb->ka", turn, self._p[i] - self._c[i])
         return out
 
@@ -926,7 +906,7 @@ class KeyframedSkeleton:
         w = np.zeros_like(self._p)
         for i in range(len(self.times) - 1):
             rel = np.einsum("kab,kcb->kac", self._r[i + 1], self._r[i])  # R_{i+1} R_i^T
-            w[i] = _rotation_vector(rel) / (self.times[i + 1] - self.times[i])
+            w[i] = motion.rotation_vector(rel) / (self.times[i + 1] - self.times[i])
         return w
 
     def _segment_turns(self):
@@ -965,12 +945,12 @@ class KeyframedSkeleton:
         # angle is the Hermite interpolant from 0 to the segment's angle with the end rates
         dt = self.times[i + 1] - self.times[i]
         r0, r1, total = self._turns[i, :, 0], self._turns[i, :, 1], self._turns[i, :, 2]
-        h10, h01, h11 = u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        d10, d01, d11 = 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+        _, h10, h01, h11 = motion.hermite_basis(u)
+        _, d10, d01, d11 = motion.hermite_rate_basis(u)
         angle = h10 * dt * r0 + h01 * total + h11 * dt * r1
         rate = (d10 * dt * r0 + d01 * total + d11 * dt * r1) / dt
         axis = self._axis[i]
-        return _rotation_matrix(axis * angle[:, None]), axis * rate[:, None]
+        return motion.rotation_matrix(axis * angle[:, None]), axis * rate[:, None]
 
     def key_tables(self) -> dict:
         """Per-key arrays for a device upload (the control's target kernel): times, node
@@ -1067,35 +1047,6 @@ def _rotation_part(m: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
-def _rotation_vector(r: np.ndarray) -> np.ndarray:
-    """(..., 3) axis * angle of (..., 3, 3) rotations (angle in [0, pi])."""
-    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) * 0.5, -1.0, 1.0)
-    angle = np.arccos(cos)
-    axis = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
-    sin = np.sin(angle)
-    out = np.zeros(r.shape[:-2] + (3,))
-    small = sin > 1e-6
-    out[small] = axis[small] * (angle[small] / (2.0 * sin[small]))[:, None]
-    near_pi = ~small & (angle > 1.0)  # half-turn: the axis from the symmetric part
-    for idx in zip(*np.nonzero(near_pi)):
-        b = (r[idx] + np.eye(3)) * 0.5
-        k = int(np.argmax(np.diag(b)))
-        a = b[:, k] / math.sqrt(max(b[k, k], 1e-300))
-        out[idx] = a / np.linalg.norm(a) * angle[idx]
-    return out
-
-
-def _rotation_matrix(rotvec: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotations of (..., 3) axis * angle vectors (Rodrigues)."""
-    angle = np.linalg.norm(rotvec, axis=-1)
-    axis = rotvec / np.maximum(angle, 1e-300)[..., None]
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2)
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
-
-
 def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """(n_keys, K, 3, 3) rotation of each node's neighbourhood from key 0 to each key, and
     (n_keys, K, 3) the neighbourhood's centroid at each key.
@@ -1139,9 +1090,7 @@ def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> t
         for key in range(1, n_keys):
             b = p[key, ring] - p[key, ring].mean(axis=0)
             if rank >= 2:
-                u, _, vt = np.linalg.svd(a.T @ b)
-                d = np.sign(np.linalg.det(vt.T @ u.T))
-                out[key, c] = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+                out[key, c] = motion.kabsch_rotation(a, b)
             elif rank == 1:
                 da = va[0]
                 db = b.T @ (a @ da)
@@ -1158,8 +1107,8 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         if c > 0.0:
             return np.eye(3)
         perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return _rotation_matrix(perp / np.linalg.norm(perp) * math.pi)
-    return _rotation_matrix(axis / s * math.atan2(s, c))
+        return motion.rotation_matrix(perp / np.linalg.norm(perp) * math.pi)
+    return motion.rotation_matrix(axis / s * math.atan2(s, c))
 
 
 def _key_kind(item) -> str:
