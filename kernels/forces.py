@@ -9,9 +9,8 @@ share of the fluid density) whose pressure is extrapolated from the fluid around
 step, Adami, Hu & Adams (2012) "A generalized wall boundary condition for SPH", eq. (27):
 p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, rho_b from the EOS.
 The fluid-wall pair then uses the same symmetric pressure term as fluid pairs.
-Measured alternatives: mirroring p_b = p_i pumps energy in (a closed box without gravity went
-from 0.2 J to 0.8 J of kinetic energy in 0.4 s); Akinci's one-sided -psi p_i/rho_i^2 grad W
-is energy-consistent but doubles the pressure of the fluid layer on the floor (2.0x rho0 g H).
+Mirrored wall pressure (p_b = p_i) and Akinci's one-sided term were tried and rejected (energy
+gain, doubled floor pressure): see benchmarks/NOTES.md, "Measurements moved from docstrings".
 """
 
 import functools

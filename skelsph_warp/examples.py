@@ -7,13 +7,13 @@ skeleton and the control settings. ``example.simulation(device)`` builds a
 :class:`~skelsph_warp.solver.Simulation` with the control force added, and
 ``example.run(sim)`` advances it frame by frame, feeding the emitters between frames::
 
-    ex = path_following_scene(dx=0.04)          # small: a CPU run in about a minute
+    ex = path_following_scene(dx=0.04)          # small: sized for a CPU run
     sim = ex.simulation("cpu")
     ex.run(sim, frames=30, on_frame=lambda sim, f: print(f, sim.n))
 
 ``dx`` sets the size: 0.04 is a small CPU run (1.6k particles in the stream, 640 in the
-object; about half a minute each); 0.01 (10k / 40k) and 0.005 (77k / 316k) are sizes for
-CUDA.
+object); 0.01 (10k / 40k) and 0.005 (77k / 316k) are sizes for CUDA. Run times and how well
+each scene follows its guide are in benchmarks/NOTES.md (``benchmarks/example_scenes.py``).
 Axes: y is up, as in the solver.
 
 Limitation: emitters release particles between frames (the solver steps a frame without host
@@ -133,11 +133,8 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                          gravity_reduction: float = 1.0) -> ControlledExample:
     """A stream from a nozzle that follows a 3D path-line and gathers at its end.
 
-    Measured share of the fluid within 1.5 tube radii of the path at t = 0.5 / 1 / 1.5 / 2 s
-    (``benchmarks/example_scenes.py``; at 2 s most of it is in the pool at the end): dx = 0.04
-    (CPU) 1.00 / 1.00 / 1.00 / 0.99; dx = 0.01 (H100, 9.8k particles) 1.00 / 1.00 / 1.00 /
-    0.65, all of it on the path or in the pool; dx = 0.005 (H100, 76k) 0.98 / 0.98 / 0.98 /
-    0.64, 0.98 with the pool; uncontrolled at dx = 0.01, 0.23 / 0.11 / 0.00 / 0.00.
+    The share of the fluid kept near the path, controlled and not, is measured by
+    ``benchmarks/example_scenes.py`` (benchmarks/NOTES.md).
 
     Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
     aimed along it; each step the particle nearest each node becomes its skeletal particle.
@@ -175,8 +172,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     # a stiff tube (k_a >= 400/s^2, k_v = 2 sqrt(k_a)): the stream turns at 1 m/s on a 0.3 m
     # radius. A thinner tube pulls harder, k_a = 80 m/s^2 / r: a stream a few particles across
-    # sheds surface particles faster than 400/s^2 brings them back (measured at dx = 0.01,
-    # r = 0.05: 1600/s^2 keeps all of it on the path or in the pool, 400/s^2 keeps 0.65)
+    # sheds surface particles faster than 400/s^2 brings them back (benchmarks/NOTES.md)
     stiffness = max(400.0, 80.0 / r)
     volume = emitter.rate * emitter.stop * dx**3  # what the stream brings to the path's end
     control = {"mode": "path", "flow_speed": speed, "stiffness": stiffness, "gravity_reduction": gravity_reduction,
@@ -208,12 +204,9 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
             node at the centre, so its rotation is not seen).
         duration: time of the last key-frame [s].
         interpolation: ``"linear"`` or ``"catmull-rom"``.
-        turn: rotation about the vertical over the motion [rad]. Measured share of the fluid
-            inside the object at the keys t = 1, 2, 3 s (``benchmarks/example_scenes.py``):
-            dx = 0.04 (CPU) no turn 0.90 / 0.86 / 0.82, a quarter-pi turn 0.80 / 0.67 / 0.65
-            with ``follow_rotation`` and 0.71 / 0.49 / 0.47 without; dx = 0.01 (H100) no turn
-            0.94 / 0.92 / 0.92, quarter-pi turn 0.91 / 0.88 / 0.86 with ``follow_rotation``
-            and 0.73 / 0.54 / 0.54 without.
+        turn: rotation about the vertical over the motion [rad]; the share of the fluid
+            kept inside the turning object, with and without ``follow_rotation``, is in
+            benchmarks/NOTES.md (``benchmarks/example_scenes.py``).
         gravity_reduction: fraction of gravity cancelled near nodes.
         follow_rotation: the control regions turn with the key-frames' rotation (see
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.

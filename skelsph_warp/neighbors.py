@@ -17,11 +17,10 @@ class NeighborGrid:
 
     A pair (i, j) is a neighbour when ``r_ij < support * max(h_i, h_j)``. Queries use the
     radius ``support * h_max``, so ``h_max`` must bound every h in the set; the kernels
-    then filter candidates by the pair rule. The cell size equals the query radius
-    (measured fastest on an H100: smaller cells were slower). The hash table grows with the
-    point count (about 8 slots per point, at most 128^3 / 512^2): aliased cells only add
-    candidates, and a table far larger than the set costs its clearing at every build
-    (0.71 ms for 128^3 against 0.11 ms for 32^3 on this machine's CPU, 1,225 points).
+    then filter candidates by the pair rule. The cell size equals the query radius (the
+    fastest choice measured; benchmarks/NOTES.md). The hash table grows with the point count
+    (about 8 slots per point, at most 128^3 / 512^2): aliased cells only add candidates, and a
+    table far larger than the set costs its clearing at every build.
 
     Args:
         h_max: Upper bound of the smoothing lengths [m].

@@ -62,8 +62,8 @@ class FluidParams:
         linear_stiffness: k of eq. (2.15) [m^2/s^2]; default c0^2.
         viscosity: ``"none"``, ``"laminar"`` (eq. 2.17, kinematic nu) or ``"artificial"`` (Monaghan alpha).
         kinematic_viscosity: nu [m^2/s] for ``"laminar"``.
-        artificial_viscosity: alpha for ``"artificial"``; 0.1 (2D dam break: front error 4% mean,
-            8% max at a/dx = 20; 0.05 gives 6% / 11%).
+        artificial_viscosity: alpha for ``"artificial"``; 0.1, chosen by the 2D dam-break
+            front error (benchmarks/NOTES.md).
         gravity: (gx, gy[, gz]) [m/s^2]; y is up.
         clamp_negative_pressure: Clamp p >= 0 (free-surface treatment, see module doc).
         cfl: Courant factor of dt <= cfl h/(c0 + |v|).
