@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -82,3 +83,64 @@ def per_particle(name: str, value, n: int, positive_only: bool = True) -> np.nda
         bad = int(np.argmax(a <= 0.0))
         raise ValueError(f"{name}: must be > 0 everywhere, got {a[bad]!r} at index {bad}")
     return a.astype(np.float32)
+
+
+#: lengths a scene may use [m]: float32 positions and kernel sums (W ~ h^-d, grad W ~ h^-(d+1))
+#: stay finite and resolved within this range
+MIN_LENGTH, MAX_LENGTH = 1.0e-6, 1.0e6
+
+
+def length(name: str, value) -> float:
+    """A length in [MIN_LENGTH, MAX_LENGTH] metres (finite, > 0)."""
+    v = positive(name, value)
+    if not (MIN_LENGTH <= v <= MAX_LENGTH):
+        raise ValueError(f"{name}: {v:g} m is outside the lengths float32 positions resolve "
+                         f"[{MIN_LENGTH:g}, {MAX_LENGTH:g}] m")
+    return v
+
+
+def distance_outside(points, lo, hi) -> np.ndarray:
+    """Per point, how far it lies outside the box ``[lo, hi]`` [m] (0 inside or on it;
+    +-inf bounds for open sides). ``points`` (N, d) or (N, 3); ``lo``, ``hi`` length d."""
+    p = np.asarray(points, dtype=np.float64)
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    p = p[:, : lo.size]
+    gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+    return np.sqrt((gap**2).sum(axis=1)) if len(p) else np.zeros(0)
+
+
+def inside_domain(name: str, points, lo, hi, what: str = "point", tol: float = 0.0, domain: str | None = None):
+    """Refuse points farther than ``tol`` [m] outside the box ``[lo, hi]``: the error names
+    ``name``, the farthest point and its distance. ``domain`` describes the box in the message."""
+    d = distance_outside(points, lo, hi)
+    if len(d) and float(d.max()) > tol:
+        k = int(np.argmax(d))
+        p = np.asarray(points, dtype=np.float64)[k, : np.asarray(lo).size]
+        where = domain or f"the walled domain {box_text(lo, hi)}"
+        which = what if len(d) == 1 else f"{what} {k}"
+        raise ValueError(f"{name}: {which} at {vec_text(p)} lies {float(d[k]):.3g} m outside {where}")
+
+
+def vec_text(v) -> str:
+    """``(x, y, z)`` with 4 significant digits, for messages."""
+    return "(" + ", ".join(f"{float(c):.4g}" for c in v) + ")"
+
+
+def box_text(lo, hi) -> str:
+    """``(lo)-(hi)`` for messages; an infinite bound (an open side) reads ``open``."""
+    return f"{vec_text(lo)}-{vec_text(hi)}".replace("-inf", "open").replace("inf", "open")
+
+
+@contextlib.contextmanager
+def renamed(**names):
+    """Inside the block, a ValueError whose message starts with ``inner:`` is re-raised as
+    ``outer:`` for ``names = {inner: outer}``: a builder passes its arguments on to functions
+    that name their own parameters, and the error must name the argument the user wrote."""
+    try:
+        yield
+    except ValueError as err:
+        field, sep, rest = str(err).partition(":")
+        if sep and field in names:
+            raise ValueError(f"{names[field]}:{rest}") from err
+        raise

@@ -119,7 +119,7 @@ class Run:
         try:
             built = call_builder(config.builder, config.scene)
         except ValueError as err:
-            raise SceneFileError(f"{where}: scene.{err}") from None
+            raise SceneFileError(f"{where}: {err}") from None  # call_builder names the scene key
         if isinstance(built, Scene):
             self.scene, base_params, base_control = built, None, None
             self.skeleton, self.emitters, capacity, self.guide_mesh = None, [], None, None

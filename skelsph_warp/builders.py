@@ -110,9 +110,37 @@ def builder_arguments(name: str) -> dict[str, BuilderArg]:
 
 
 def call_builder(name: str, scene_args: dict):
-    """Call builder ``name`` with scene-file keys ``scene_args`` (renamed keys mapped back)."""
+    """Call builder ``name`` with scene-file keys ``scene_args`` (renamed keys mapped back).
+
+    Raises:
+        ValueError: the builder refused an argument; the message starts with the scene-file key
+            (``scene.path: ...``). A refusal that names no argument of the builder (a check deeper
+            down naming its own parameter) is reported against the ``scene`` table as a whole,
+            never under a key the user did not write.
+    """
     args = builder_arguments(name)
-    return builder_function(name)(**{args[k].name: v for k, v in scene_args.items()})
+    key_of = {a.name: a.key for a in args.values()}
+    try:
+        return builder_function(name)(**{args[k].name: v for k, v in scene_args.items()})
+    except ValueError as err:
+        field, sep, rest = str(err).partition(":")
+        names = [f.strip() for f in field.split(",")]
+        if sep and all(f in key_of for f in names):
+            raise ValueError(", ".join(f"scene.{key_of[f]}" for f in names) + ":" + rest) from err
+        raise ValueError(f"scene: builder {name!r} refused the scene: {err}") from err
+
+
+def _corner(name: str, value, dim: int | None = None) -> np.ndarray:
+    """A point or vector of the box scene: ``dim`` (2 or 3) finite numbers."""
+    a = np.asarray(value, dtype=object).ravel() if value is not None else np.zeros(0, dtype=object)
+    if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in a):
+        raise ValueError(f"{name}: expected numbers, got {value!r}")
+    a = a.astype(np.float64)
+    if dim is not None and a.size != dim:
+        raise ValueError(f"{name}: expected {dim} numbers like lo, got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: expected finite numbers, got {value!r}")
+    return a
 
 
 def box_scene(lo=(0.0, 0.0), hi=(0.2, 0.2), dx: float = 0.01, domain_lo=None, domain_hi=None,
@@ -132,19 +160,29 @@ def box_scene(lo=(0.0, 0.0), hi=(0.2, 0.2), dx: float = 0.01, domain_lo=None, do
             over the domain's height.
         name: label written into caches.
     """
-    from .scene import Scene, fill_box
+    from .scene import WALL_KINDS, Scene, fill_box
 
-    lo = np.asarray(lo, dtype=np.float64).ravel()
-    hi = np.asarray(hi, dtype=np.float64).ravel()
-    dim = _validate.dimension(lo.size)
+    lo = _corner("lo", lo)
+    if lo.size not in (2, 3):
+        raise ValueError(f"lo: expected 2 numbers (2D) or 3 (3D), got {lo.size}")
+    dim = lo.size
+    hi = _corner("hi", hi, dim)
+    if not np.all(hi > lo):
+        raise ValueError(f"hi: every coordinate must exceed lo's, got lo = {lo.tolist()}, hi = {hi.tolist()}")
+    dx = _validate.length("dx", dx)
+    d_lo = lo if domain_lo is None else _corner("domain_lo", domain_lo, dim)
+    d_hi = hi if domain_hi is None else _corner("domain_hi", domain_hi, dim)
+    if not np.all(d_hi > d_lo):
+        raise ValueError(f"domain_hi: every coordinate must exceed domain_lo's, got domain_lo = {d_lo.tolist()}, "
+                         f"domain_hi = {d_hi.tolist()}")
+    _validate.choice("walls", walls, WALL_KINDS)
+    probe = Scene(dim=dim, dx=dx, positions=np.zeros((0, dim)), domain_lo=d_lo, domain_hi=d_hi, walls=walls)
+    region = probe.fluid_region()
+    for key, corner in (("lo", lo), ("hi", hi)):  # the fluid box must start inside the walls
+        _validate.inside_domain(key, corner[None], *region, what="corner", tol=1e-6 * max(1.0, np.abs(corner).max()),
+                                domain=f"the walled domain {_validate.box_text(*region)} ({walls})")
     x = fill_box(lo, hi, dx, jitter=jitter)
-    d_lo = lo if domain_lo is None else np.asarray(domain_lo, dtype=np.float64).ravel()
-    d_hi = hi if domain_hi is None else np.asarray(domain_hi, dtype=np.float64).ravel()
-    if d_lo.shape != (dim,) or d_hi.shape != (dim,):
-        raise ValueError(f"domain_lo, domain_hi: expected {dim} numbers each, like lo and hi")
-    v = np.zeros(dim) if velocity is None else np.asarray(velocity, dtype=np.float64).ravel()
-    if v.shape != (dim,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"velocity: expected {dim} finite numbers, got {velocity!r}")
+    v = np.zeros(dim) if velocity is None else _corner("velocity", velocity, dim)
     if expected_max_speed is None:
         height = float(d_hi[1] - d_lo[1]) if walls != "none" else float(hi[1] - lo[1])
         expected_max_speed = float(np.linalg.norm(v)) + math.sqrt(2.0 * 9.81 * max(height, dx))

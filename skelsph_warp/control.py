@@ -137,10 +137,11 @@ class SkeletalControl(ForceTermBase):
         skeletal particles (nearest fluid particle to each node at ``sim.time``)."""
         if sim.dim != self.target.dim and not (sim.dim == 3 and self.target.dim == 2):
             raise ValueError(f"target: a {self.target.dim}D skeleton cannot steer a {sim.dim}D simulation")
+        keys = self._key_arrays()
+        self._check_inside(sim, keys)
         self.sim = sim
         self.device = sim.device
         k = self.n_nodes
-        keys = self._key_arrays()
         if self.mode == "object":  # full attraction, no flow along the skeleton
             keys["flow"] = np.zeros_like(keys["flow"])
         with wp.ScopedDevice(self.device):
@@ -278,6 +279,20 @@ class SkeletalControl(ForceTermBase):
                 "centre": t.nodes[None].astype(np.float32),
                 "centre_tangent": np.zeros((1, t.n_nodes, 3), np.float32),
                 "residual": np.zeros((1, t.n_nodes, 3), np.float32), "interpolation": "linear"}
+
+    @staticmethod
+    def _check_inside(sim, keys):
+        """Refuse key-framed nodes outside the walls: the fluid cannot reach them, and the
+        control would press it onto the wall's clamp."""
+        lo, hi = sim.scene.fluid_region()
+        pos = np.asarray(keys["position"], dtype=np.float64)  # (keys, nodes, 3)
+        gap = _validate.distance_outside(pos.reshape(-1, 3), lo, hi)
+        tol = 1e-6 * max(1.0, float(np.abs(pos).max()) if pos.size else 1.0)
+        if gap.size and gap.max() > tol:
+            key, node = divmod(int(np.argmax(gap)), pos.shape[1])
+            raise ValueError(f"target: node {node} of key-frame {key} (t = {float(keys['time'][key]):g} s) at "
+                             f"{_validate.vec_text(pos[key, node, : sim.dim])} lies {gap.max():.3g} m outside the "
+                             f"walled domain {_validate.box_text(lo, hi)}")
 
     def _choose_once(self, sim):
         """Object guiding: the nearest particle to each node at the start, fixed thereafter."""

@@ -24,6 +24,7 @@ spaced, but new particles do not interact during the frame they are born in.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -154,21 +155,29 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
             overlap and no stretch of the stream between nodes goes uncontrolled.
         gravity_reduction: fraction of gravity cancelled near nodes.
     """
-    dx = _validate.positive("dx", dx)
+    dx = _validate.length("dx", dx)
     speed = _validate.positive("speed", speed)
     duration = _validate.positive("duration", duration)
+    gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
     pts = _spiral_path() if path is None else _validate.points("path", path, 3).astype(np.float64)
-    r = max(4.0 * dx, 0.05) if nozzle_radius is None else _validate.positive("nozzle_radius", nozzle_radius)
-    if nodes is None:
-        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-        nodes = max(16, int(math.ceil(length / r)) + 1)
-    skel = path_line_skeleton(pts, nodes=nodes, radius=r)
-    emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
-                      stop=0.6 * duration)
-    capacity = int(emitter.rate * emitter.stop) + 2 * len(emitter.pattern)
+    r = max(4.0 * dx, 0.05) if nozzle_radius is None else _validate.length("nozzle_radius", nozzle_radius)
     scene = Scene(dim=3, dx=dx, positions=np.zeros((0, 3)), domain_lo=np.zeros(3), domain_hi=np.ones(3),
                   walls="open_box", expected_max_speed=max(2.0 * speed, math.sqrt(2.0 * 9.81 * 0.8)),
                   name="path_following")
+    region = scene.fluid_region()
+    domain = f"the walled domain {_validate.box_text(*region)} (an open box)"
+    _validate.inside_domain("path", pts, *region, domain=domain)  # a control the fluid cannot reach
+    if nodes is None:
+        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        nodes = max(16, int(math.ceil(length / r)) + 1)
+    with _validate.renamed(points="path"):
+        skel = path_line_skeleton(pts, nodes=nodes, radius=r)
+    emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
+                      stop=0.6 * duration)
+    _validate.inside_domain("nozzle_radius" if nozzle_radius is not None else "path",
+                            skel.nodes[0] + emitter.pattern, *region, what="nozzle particle",
+                            domain=f"{domain}: the nozzle of radius {r:g} m at the path's start does not fit")
+    capacity = int(emitter.rate * emitter.stop) + 2 * len(emitter.pattern)
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     # a stiff tube (k_a >= 400/s^2, k_v = 2 sqrt(k_a)): the stream turns at 1 m/s on a 0.3 m
     # radius. A thinner tube pulls harder, k_a = 80 m/s^2 / r: a stream a few particles across
@@ -211,14 +220,15 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
         follow_rotation: the control regions turn with the key-frames' rotation (see
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.
     """
-    dx = _validate.positive("dx", dx)
+    dx = _validate.length("dx", dx)
     duration = _validate.positive("duration", duration)
+    gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
+    turn = _validate.in_range("turn", turn, -1.0e6, 1.0e6)
     if mesh is None:
         base = trimesh.creation.torus(0.25, 0.09, major_sections=48, minor_sections=24)  # ring in the x-y plane
     else:
         base = load_mesh(mesh).copy()
     base.apply_translation(np.array([0.5, 0.5, 0.5]) - base.bounds.mean(axis=0))
-    pts = fill_mesh(base, dx)
     centre = base.bounds.mean(axis=0)
 
     def pose(shift, angle):
@@ -228,14 +238,25 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     times = duration * np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])
     poses = [pose([0, 0, 0], 0.0), pose([0.4, 0.3, 0.0], 0.5 * turn), pose([0.9, 0.3, 0.0], turn),
              pose([1.0, 0.0, 0.0], turn)]
+    domain_lo, domain_hi = np.zeros(3), np.array([2.0, 1.5, 1.0])
+    targets = [(float(t), base.copy().apply_transform(m)) for t, m in zip(times, poses)]
+    for k, (t, m) in enumerate(targets):  # the object, where the key-frames put it, must fit the box
+        gap = _validate.distance_outside(m.vertices, domain_lo, domain_hi)
+        if gap.max() > 0.5 * dx:
+            size = " x ".join(f"{e:.3g}" for e in base.extents)
+            what = f"{mesh!r}" if isinstance(mesh, (str, os.PathLike)) else "the mesh"
+            raise ValueError(
+                f"mesh: {what} is {size} m; centred at (0.5, 0.5, 0.5) and moved by key-frame {k} (t = {t:g} s) "
+                f"it reaches {gap.max():.3g} m outside the walled domain {_validate.box_text(domain_lo, domain_hi)}; "
+                "scale it down: the object must fit the box at every key-frame")
+    with _validate.renamed(spacing="dx"):
+        pts = fill_mesh(base, dx)
     keys = KeyframedSkeleton(list(zip(times, poses)), interpolation=interpolation, base=base,
                              builder=builder, levels=levels, up_axis="y")
-    scene = Scene(dim=3, dx=dx, positions=pts, domain_lo=np.array([0.0, 0.0, 0.0]),
-                  domain_hi=np.array([2.0, 1.5, 1.0]), walls="box", expected_max_speed=2.0,
-                  name="keyframed_object")
+    scene = Scene(dim=3, dx=dx, positions=pts, domain_lo=domain_lo, domain_hi=domain_hi, walls="box",
+                  expected_max_speed=2.0, name="keyframed_object")
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     control = {"mode": "object", "gravity_reduction": gravity_reduction, "follow_rotation": follow_rotation}
 
-    targets = [(float(t), base.copy().apply_transform(m)) for t, m in zip(times, poses)]
     return ControlledExample("keyframed_object", scene, params, keys, control, [], duration + 0.5, 1.0 / 30.0,
                              len(pts), base, targets)

@@ -17,6 +17,7 @@ import numpy as np
 from . import _validate
 
 WALL_KINDS = ("box", "open_box", "floor", "none")
+MAX_PARTICLES = 2**31 - 1  # particle ids and Warp launch indices are int32
 
 
 def fill_box(lo, hi, dx: float, jitter: float = 0.0, seed: int = 0) -> np.ndarray:
@@ -33,13 +34,20 @@ def fill_box(lo, hi, dx: float, jitter: float = 0.0, seed: int = 0) -> np.ndarra
     """
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
-    dx = _validate.positive("dx", dx)
+    dx = _validate.length("dx", dx)
     _validate.in_range("jitter", jitter, 0.0, 0.9)
     if lo.shape != hi.shape or lo.ndim != 1 or lo.size not in (2, 3):
         raise ValueError(f"lo, hi: expected two points of the same dimension 2 or 3, got {lo.shape} and {hi.shape}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"lo, hi: expected finite corners, got lo={lo.tolist()} hi={hi.tolist()}")
     if not np.all(hi > lo):
         raise ValueError(f"hi: every coordinate must exceed lo, got lo={lo.tolist()} hi={hi.tolist()}")
-    counts = np.maximum(np.round((hi - lo) / dx).astype(int), 1)
+    counts_f = np.maximum(np.round((hi - lo) / dx), 1.0)
+    total = float(np.prod(counts_f))
+    if total > MAX_PARTICLES:  # before anything is allocated (and before int overflow)
+        raise ValueError(f"dx: {dx:g} m fills the box {(hi - lo).tolist()} m with {total:.3g} particles, more than "
+                         f"the {MAX_PARTICLES:,} a simulation holds (int32 ids); use a larger dx")
+    counts = counts_f.astype(np.int64)
     axes = [lo[k] + (np.arange(counts[k]) + 0.5) * dx for k in range(lo.size)]
     x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, lo.size)
     if jitter > 0.0:
@@ -100,7 +108,7 @@ class Scene:
 
     def __post_init__(self):
         self.dim = _validate.dimension(self.dim)
-        self.dx = _validate.positive("dx", self.dx)
+        self.dx = _validate.length("dx", self.dx)
         self.positions = _validate.points("positions", self.positions, self.dim)[:, : self.dim].astype(np.float64)
         n = len(self.positions)
         if self.velocities is None:
@@ -118,15 +126,12 @@ class Scene:
             self.domain_hi = np.asarray(self.domain_hi, dtype=np.float64)
             if self.domain_lo.shape != (self.dim,) or self.domain_hi.shape != (self.dim,):
                 raise ValueError(f"domain_lo, domain_hi: expected length {self.dim}")
+            if not (np.all(np.isfinite(self.domain_lo)) and np.all(np.isfinite(self.domain_hi))):
+                raise ValueError(f"domain_lo, domain_hi: expected finite corners, got {self.domain_lo.tolist()} "
+                                 f"and {self.domain_hi.tolist()}")
             if not np.all(self.domain_hi > self.domain_lo):
                 raise ValueError("domain_hi: must exceed domain_lo on every axis")
-            lo, hi = self.domain_lo.copy(), self.domain_hi.copy()
-            if self.walls == "open_box":
-                hi[1] = np.inf
-            elif self.walls == "floor":
-                lo = np.full(self.dim, -np.inf)
-                lo[1] = self.domain_lo[1]
-                hi = np.full(self.dim, np.inf)
+            lo, hi = self.fluid_region()
             tol = 1e-6 * max(1.0, float(np.abs(self.domain_hi).max()), float(np.abs(self.domain_lo).max()))
             outside = ~np.all((self.positions >= lo - tol) & (self.positions <= hi + tol), axis=1)
             if np.any(outside):
@@ -135,6 +140,31 @@ class Scene:
                     f"positions: particle {k} at {self.positions[k].tolist()} starts outside the walled domain "
                     f"[{self.domain_lo.tolist()}, {self.domain_hi.tolist()}]"
                 )
+
+
+    def fluid_region(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box the fluid may occupy, ``(lo, hi)`` of length dim [m]: the walled domain,
+        with +-inf on open sides (the open box's top, every side but the floor's bottom,
+        everything without walls)."""
+        if self.walls == "none" or self.domain_lo is None:
+            return np.full(self.dim, -np.inf), np.full(self.dim, np.inf)
+        lo, hi = np.array(self.domain_lo, dtype=np.float64), np.array(self.domain_hi, dtype=np.float64)
+        if self.walls == "open_box":
+            hi[1] = np.inf
+        elif self.walls == "floor":
+            lo = np.full(self.dim, -np.inf)
+            lo[1] = self.domain_lo[1]
+            hi = np.full(self.dim, np.inf)
+        return lo, hi
+
+
+def _scaled_length(name: str, factor, unit: float) -> float:
+    """A factor > 0 of the length ``unit`` [m] whose product is a length the solver resolves."""
+    factor = _validate.positive(name, factor)
+    if not (_validate.MIN_LENGTH <= factor * unit <= _validate.MAX_LENGTH):
+        raise ValueError(f"{name}: {factor:g} x {unit:g} m = {factor * unit:g} m is outside the lengths float32 "
+                         f"positions resolve [{_validate.MIN_LENGTH:g}, {_validate.MAX_LENGTH:g}] m")
+    return factor
 
 
 def dam_break(a: float = 0.146, dx: float | None = None, dim: int = 2, n2: float = 2.0, tank_length: float = 4.0,
@@ -146,16 +176,20 @@ def dam_break(a: float = 0.146, dx: float | None = None, dim: int = 2, n2: float
     ``tank_height * a`` (open top); in 3D the tank is ``depth`` deep (default a/2) with the
     column spanning it.
     """
-    a = _validate.positive("a", a)
+    a = _validate.length("a", a)
     dim = _validate.dimension(dim)
-    dx = a / 20.0 if dx is None else _validate.positive("dx", dx)
-    n2 = _validate.positive("n2", n2)
+    dx = a / 20.0 if dx is None else _validate.length("dx", dx)
+    n2 = _scaled_length("n2", n2, a)
+    tank_length = _scaled_length("tank_length", tank_length, a)
+    tank_height = _scaled_length("tank_height", tank_height, a)
+    if tank_length < 1.0:
+        raise ValueError(f"tank_length: {tank_length:g} a is shorter than the column (1 a wide); use >= 1")
     height = n2 * a
     if dim == 2:
         lo, col_hi = np.zeros(2), np.array([a, height])
         dom_hi = np.array([tank_length * a, tank_height * a])
     else:
-        depth = 0.5 * a if depth is None else _validate.positive("depth", depth)
+        depth = 0.5 * a if depth is None else _validate.length("depth", depth)
         lo, col_hi = np.zeros(3), np.array([a, height, depth])
         dom_hi = np.array([tank_length * a, tank_height * a, depth])
     x = fill_box(lo, col_hi, dx, jitter=jitter)
@@ -167,15 +201,15 @@ def dam_break(a: float = 0.146, dx: float | None = None, dim: int = 2, n2: float
 def hydrostatic_tank(width: float = 0.4, height: float = 0.4, dx: float | None = None, dim: int = 2,
                      depth: float | None = None) -> Scene:
     """A tank filled to ``height`` at rest; analytic pressure p = rho0 g (H - y)."""
-    width = _validate.positive("width", width)
-    height = _validate.positive("height", height)
+    width = _validate.length("width", width)
+    height = _validate.length("height", height)
     dim = _validate.dimension(dim)
-    dx = height / 40.0 if dx is None else _validate.positive("dx", dx)
+    dx = height / 40.0 if dx is None else _validate.length("dx", dx)
     if dim == 2:
         hi = np.array([width, height])
         dom_hi = np.array([width, 1.5 * height])
     else:
-        depth = width if depth is None else _validate.positive("depth", depth)
+        depth = width if depth is None else _validate.length("depth", depth)
         hi = np.array([width, height, depth])
         dom_hi = np.array([width, 1.5 * height, depth])
     x = fill_box(np.zeros(dim), hi, dx)

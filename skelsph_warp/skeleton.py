@@ -261,14 +261,17 @@ def load_mesh(source) -> trimesh.Trimesh:
             raise FileNotFoundError(f"mesh file not found: {path!r}")
         ext = os.path.splitext(path)[1].lower().lstrip(".")
         if ext not in MESH_FILE_TYPES:
-            raise ValueError(f"mesh file {path!r}: unknown file type {ext!r}; supported: {', '.join(MESH_FILE_TYPES)}")
+            raise ValueError(f"mesh: file {path!r}: unknown file type {ext!r}; supported: {', '.join(MESH_FILE_TYPES)}")
+        invalid = f"mesh: file {path!r} is not a valid {ext.upper()} mesh"
+        if ext == "stl":
+            _check_stl(path, invalid)
         try:
             loaded = trimesh.load(path, force="mesh", process=False)
         except Exception as exc:  # trimesh raises many types on broken files
-            raise ValueError(f"mesh file {path!r}: could not be read as a triangle mesh ({exc})") from exc
-        if not isinstance(loaded, trimesh.Trimesh):
-            raise ValueError(f"mesh file {path!r}: holds no triangle mesh")
-        vertices, faces, what = loaded.vertices, loaded.faces, f"mesh file {path!r}"
+            raise ValueError(f"{invalid} (trimesh: {' '.join(str(exc).split()) or type(exc).__name__})") from exc
+        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+            raise ValueError(f"{invalid}: it holds no triangles")
+        vertices, faces, what = loaded.vertices, loaded.faces, f"mesh: file {path!r}"
     elif isinstance(source, trimesh.Trimesh):
         vertices, faces, what = source.vertices, source.faces, "mesh"
     elif isinstance(source, (tuple, list)) and len(source) == 2:
@@ -293,6 +296,25 @@ def load_mesh(source) -> trimesh.Trimesh:
     if len(mesh.faces) == 0:
         raise ValueError(f"{what}: every face is degenerate (zero area)")
     return mesh
+
+
+def _check_stl(path: str, invalid: str) -> None:
+    """Refuse a file that is neither a binary STL (80-byte header, triangle count, 50 bytes per
+    triangle: the size must match) nor an ASCII STL (text starting with ``solid`` and holding
+    ``facet`` records). trimesh would guess instead, and on non-UTF-8 bytes reach for an
+    optional text-encoding detector whose absence then becomes the error."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        head = f.read(84)
+        if size >= 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == size:
+            return  # binary STL
+        text = head + f.read(1 << 16)
+    if any(b < 9 or 13 < b < 32 or b == 127 for b in text):  # control bytes: not text
+        raise ValueError(f"{invalid}: neither a binary STL (its size, {size} bytes, does not match the triangle "
+                         "count in its header) nor text") from None
+    start = text.decode("latin-1").lower()
+    if not start.lstrip().startswith("solid") or "facet" not in start:
+        raise ValueError(f"{invalid}: an ASCII STL starts with 'solid' and lists 'facet' records")
 
 
 def open_edge_count(mesh: trimesh.Trimesh) -> int:
