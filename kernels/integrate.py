@@ -24,7 +24,8 @@ FORCE_LIMITED = wp.constant(5)
 VISCOUS_LIMITED = wp.constant(6)
 FRAME_LIMITED = wp.constant(7)
 USER_LIMITED = wp.constant(8)
-DT_STATS_SIZE = 9
+V_PEAK_SQ = wp.constant(9)  # max |v|^2 over the sub-steps since the statistics were reset [m^2/s^2]
+DT_STATS_SIZE = 10
 
 
 @wp.func
@@ -97,6 +98,7 @@ def choose_time_step(
         dt_stats[DT_SUM] = dt_stats[DT_SUM] + step
         dt_stats[STEPS] = dt_stats[STEPS] + 1.0
         dt_stats[CFL_LIMITED + which] = dt_stats[CFL_LIMITED + which] + 1.0
+    dt_stats[V_PEAK_SQ] = wp.max(dt_stats[V_PEAK_SQ], limits[V_MAX_SQ])
     limits[A_MAX_SQ] = 0.0
     limits[V_MAX_SQ] = 0.0
 

@@ -32,7 +32,14 @@ import numpy as np
 from . import _validate, motion
 from .config import SceneConfig, SceneFileError, load_scene
 
-__all__ = ["build", "Run", "resolve_device", "FRAME_KEYS"]
+__all__ = ["build", "Run", "resolve_device", "FRAME_KEYS", "CompressibilityWarning", "MACH_LIMIT"]
+
+#: weakly-compressible SPH holds while |v| <= MACH_LIMIT * c0 (density errors ~ (|v|/c0)^2, 11% here)
+MACH_LIMIT = 1.0 / 3.0
+
+
+class CompressibilityWarning(UserWarning):
+    """The flow got faster than c0/3: density errors of weakly-compressible SPH are no longer small."""
 
 #: keys of every frame dict (plus ``skeleton_nodes`` where the skeleton moves)
 FRAME_KEYS = ("frame", "time", "positions", "velocities", "ids", "density", "pressure", "smoothing_length",
@@ -100,6 +107,9 @@ class Run:
         fps, frames: the scene's frame rate and suggested frame count.
         frame: index of the frame the state is at (0 after building).
         last_substeps: sub-steps taken by the latest frame; last_frame_seconds its wall time.
+        max_speed: the largest |v| any sub-step has ended with so far [m/s].
+        warnings: one line per problem seen while running (each also issued once as a Python
+            warning), e.g. :class:`CompressibilityWarning` when max_speed passes c0/3.
     """
 
     def __init__(self, config: SceneConfig, device=None, *, settle: bool = True):
@@ -181,6 +191,8 @@ class Run:
         self.last_substeps = 0
         self.last_frame_seconds = 0.0
         self.total_substeps = 0
+        self.max_speed = 0.0
+        self.warnings: list[str] = []
 
     # -- construction --------------------------------------------------------------------
     def _fluid_params(self, base, where):
@@ -240,8 +252,29 @@ class Run:
             self.smoothing.sync_contours(self.sim.time)  # key-framed contours move with their nodes
         self.last_substeps = steps
         self.total_substeps += steps
+        self._check_regime()
         self.last_frame_seconds = _time.perf_counter() - start
         return steps
+
+    def _check_regime(self) -> None:
+        """Warn once (:class:`CompressibilityWarning`, also kept in :attr:`warnings`) when the
+        fastest particle passes c0/3: the weakly-compressible model assumes |v| << c0."""
+        import warnings
+
+        self.max_speed = max(self.max_speed, self.sim.stats()["max_speed"])
+        c0 = float(self.sim.c0)
+        if self.max_speed <= MACH_LIMIT * c0 or any("c0/3" in w for w in self.warnings):
+            return
+        fixes = [f"raise fluid.sound_speed (now {c0:.3g} m/s; about 10x the top speed, {10.0 * self.max_speed:.3g} "
+                 "m/s) or the scene's speed scale"]
+        if self.control is not None:
+            fixes.append(f"lower control.stiffness (now {self.control.stiffness:.3g} /s^2) or set "
+                         "control.max_acceleration")
+        text = (f"max |v| = {self.max_speed:.3g} m/s passed c0/3 = {MACH_LIMIT * c0:.3g} m/s by t = "
+                f"{self.sim.time:.3g} s (frame {self.frame}): the flow left the weakly-compressible regime "
+                f"(density errors grow as (|v|/c0)^2); {'; or '.join(fixes)}")
+        self.warnings.append(text)
+        warnings.warn(text, CompressibilityWarning, stacklevel=3)
 
     def snapshot(self) -> dict:
         """The current state as a frame dict of numpy arrays (one device-to-host copy each).
@@ -348,7 +381,10 @@ class Run:
         :meth:`guide_mesh_transform`). Stopping (Ctrl-C, an exception) keeps every finished frame on disk.
 
         Returns:
-            ``{"path", "frames", "first", "last", "particles", "seconds"}``.
+            ``{"path", "frames", "first", "last", "particles", "seconds", "max_speed",
+            "sound_speed", "warnings"}``: ``max_speed`` is the largest |v| of the run so far
+            [m/s], ``sound_speed`` c0 [m/s], ``warnings`` what :attr:`warnings` holds (e.g.
+            the flow passing c0/3, see :class:`CompressibilityWarning`).
         """
         from .usd import UsdCacheWriter
 
@@ -389,7 +425,8 @@ class Run:
                     info.update(frame=code, time=float(frame["time"]), particles=particles)
                     progress(info)
         return {"path": str(path), "frames": written, "first": first, "last": last, "particles": particles,
-                "seconds": _time.perf_counter() - start}
+                "seconds": _time.perf_counter() - start, "max_speed": self.max_speed,
+                "sound_speed": float(self.sim.c0), "warnings": list(self.warnings)}
 
     def _display_width(self) -> float:
         return float(self.scene.dx)

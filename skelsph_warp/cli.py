@@ -18,6 +18,7 @@ import os
 import sys
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 __all__ = ["main"]
@@ -62,7 +63,7 @@ def _parser() -> _Parser:
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show tracebacks and Warp's messages")
     common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
-                        help="print nothing but errors (and no progress bar)")
+                        help="print nothing but errors and warnings (and no progress bar)")
 
     p = _Parser(prog="skelsph", description="Controllable SPH fluid animation on NVIDIA Warp: run scenes, "
                 "write USD caches, render frames.", parents=[common])
@@ -189,6 +190,20 @@ def _check_output_free(path: Path, force: bool) -> None:
         for p in (path, frames_dir(path)):
             if p.exists():
                 raise FileExistsError(f"{p}: already exists; pass --force to replace it")
+    frames = _frames_dir(path)
+    if frames.is_dir() and not os.access(frames, os.W_OK | os.X_OK):
+        raise UsageError(f"-o: {frames}: not writable, so the old cache cannot be replaced")
+
+
+def _claim_output(path: Path):
+    """Lock ``path`` for this run (``OUT.usdc.lock``): a second run on the same output, or an
+    output folder that cannot be written, is refused here, before the scene is built."""
+    from .outlock import OutputLock, OutputLockedError, OutputNotWritableError
+
+    try:
+        return OutputLock(path).acquire()
+    except (OutputLockedError, OutputNotWritableError) as err:
+        raise UsageError(f"-o: {err}") from None
 
 
 def _cmd_run(args) -> int:
@@ -207,6 +222,15 @@ def _cmd_run(args) -> int:
         config = config.replace(where=f"{config._where()} with the command line's overrides", **tables)
     out = Path(args.output) if args.output else Path(config.get("output", "path") or os.path.join("out", f"{config.name}.usdc"))
     _check_output_free(out, args.force)  # before anything is built or stepped
+    lock = _claim_output(out)
+    try:
+        return _run_locked(args, config, out)
+    finally:
+        lock.release()
+
+
+def _run_locked(args, config, out: Path) -> int:
+    from . import api
 
     device = api.resolve_device(config.get("run", "device"))
     started = time.perf_counter()
@@ -216,14 +240,22 @@ def _cmd_run(args) -> int:
     bar = ProgressBar(enabled=not args.quiet)
     done = {"frames": 0, "first": None, "last": None}
 
+    shown = []
+
     def progress(info):
         done["frames"] += 1
         done["first"] = info["frame"] if done["first"] is None else done["first"]
         done["last"] = info["frame"]
         bar(info)
+        for text in run.warnings[len(shown):]:  # as soon as the run sees it, even with --quiet
+            bar.close()
+            print(f"skelsph: warning: {text}", file=sys.stderr, flush=True)
+            shown.append(text)
 
     try:
-        result = run.write_usd(out, run.frames_default, run.fps, overwrite=args.force, progress=progress)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", api.CompressibilityWarning)  # printed above as one line
+            result = run.write_usd(out, run.frames_default, run.fps, overwrite=args.force, progress=progress)
     except KeyboardInterrupt:
         bar.close()
         kept = (f"{done['frames']} finished frames ({done['first']}-{done['last']})" if done["frames"]
@@ -235,7 +267,9 @@ def _cmd_run(args) -> int:
     steps = run.total_substeps
     seconds = time.perf_counter() - started
     _say(args, f"skelsph: wrote {result['path']}: {result['frames']} frames ({result['first']}-{result['last']}), "
-               f"{result['particles']:,} particles, {steps:,} sub-steps in {seconds:.1f} s")
+               f"{result['particles']:,} particles, {steps:,} sub-steps in {seconds:.1f} s; max |v| "
+               f"{result['max_speed']:.3g} m/s (c0 {result['sound_speed']:.3g} m/s)"
+               + (f", {len(result['warnings'])} warning(s) above" if result["warnings"] else ""))
     return EXIT_OK
 
 

@@ -674,7 +674,8 @@ class Simulation:
         self._wall_hits.zero_()
 
     def stats(self) -> dict:
-        """Time-step statistics since the last :meth:`reset_stats` (a host sync)."""
+        """Time-step statistics since the last :meth:`reset_stats` (a host sync); ``max_speed``
+        is the largest |v| a sub-step ended with [m/s] (compare with :attr:`c0`)."""
         s = self._dt_stats.numpy().astype(np.float64)
         steps = int(s[ik.STEPS])
         return {
@@ -690,4 +691,5 @@ class Simulation:
                 "max_dt": int(s[ik.USER_LIMITED]),
             },
             "wall_clamps": int(self._wall_hits.numpy()[0]),
+            "max_speed": math.sqrt(max(float(s[ik.V_PEAK_SQ]), 0.0)),
         }
