@@ -14,6 +14,8 @@ def positive(name: str, value, allow_zero: bool = False) -> float:
     """A finite float > 0 (or >= 0 with ``allow_zero``)."""
     try:
         v = float(value)
+    except OverflowError:
+        v = math.inf
     except (TypeError, ValueError):
         raise ValueError(f"{name}: expected a number, got {value!r}") from None
     if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
@@ -25,6 +27,8 @@ def positive(name: str, value, allow_zero: bool = False) -> float:
 def in_range(name: str, value, lo: float, hi: float) -> float:
     try:
         v = float(value)
+    except OverflowError:
+        v = math.inf
     except (TypeError, ValueError):
         raise ValueError(f"{name}: expected a number, got {value!r}") from None
     if not (lo <= v <= hi):

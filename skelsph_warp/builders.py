@@ -122,7 +122,7 @@ def call_builder(name: str, scene_args: dict):
     key_of = {a.name: a.key for a in args.values()}
     try:
         return builder_function(name)(**{args[k].name: v for k, v in scene_args.items()})
-    except ValueError as err:
+    except (ValueError, FileNotFoundError) as err:  # a missing mesh file is the scene's error too
         field, sep, rest = str(err).partition(":")
         names = [f.strip() for f in field.split(",")]
         if sep and all(f in key_of for f in names):

@@ -329,15 +329,29 @@ def _type_name(value) -> str:
     return type(value).__name__
 
 
+def _shown(value, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters for a one-line message."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 _KIND_WORDS = {"number": "a number", "integer": "an integer", "bool": "true or false", "string": "a string",
                "array": "an array of numbers", "any": "a value"}
+
+
+def _finite(value) -> bool:
+    """A finite number, as a float (an integer beyond float's range is not)."""
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
 
 
 def _numeric_array(value) -> bool:
     """A (nested) list of finite numbers."""
     if isinstance(value, (list, tuple)):
         return all(_numeric_array(v) for v in value)
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and _finite(value)
 
 
 def _check(where: str, key: str, value, kinds, nullable: bool, option: Option | None = None):
@@ -356,8 +370,8 @@ def _check(where: str, key: str, value, kinds, nullable: bool, option: Option | 
         if kind == "integer" and isinstance(value, int):
             return _range(where, key, value, option)
         if kind == "number" and isinstance(value, (int, float)):
-            if not math.isfinite(value):
-                raise SceneFileError(f"{where}: {key}: must be finite, got {value!r}")
+            if not _finite(value):
+                raise SceneFileError(f"{where}: {key}: must be finite, got {_shown(value)}")
             return _range(where, key, float(value), option)
         if kind == "string" and isinstance(value, str):
             if option is not None and option.choices is not None and value not in option.choices:
@@ -369,7 +383,7 @@ def _check(where: str, key: str, value, kinds, nullable: bool, option: Option | 
             return value
         if kind == "array" and isinstance(value, (list, tuple)):
             if not _numeric_array(value):
-                raise SceneFileError(f"{where}: {key}: expected an array of finite numbers, got {value!r}")
+                raise SceneFileError(f"{where}: {key}: expected an array of finite numbers, got {_shown(value)}")
             if option is not None and option.lengths is not None and len(value) not in option.lengths:
                 raise SceneFileError(
                     f"{where}: {key}: expected {' or '.join(map(str, option.lengths))} numbers, got {len(value)}"
@@ -378,7 +392,7 @@ def _check(where: str, key: str, value, kinds, nullable: bool, option: Option | 
     want = " or ".join(_KIND_WORDS[k] for k in kinds)
     if option is not None and option.choices is not None and "string" in kinds:
         want += f" ({', '.join(map(repr, option.choices))})"
-    raise SceneFileError(f"{where}: {key}: expected {want}, got {_type_name(value)} {value!r}")
+    raise SceneFileError(f"{where}: {key}: expected {want}, got {_type_name(value)} {_shown(value)}")
 
 
 def _range(where, key, v, option):
@@ -414,11 +428,18 @@ def _check_section(where: str, section: str, values: dict) -> dict:
     return out
 
 
-def _constructor_check(where: str, section: str, make):
-    """Run a constructor for its own (cross-field) checks; its ValueError names the argument."""
+def _constructor_check(where: str, section: str, make, given=()):
+    """Run a constructor for its own (cross-field) checks; its ValueError names the argument.
+    Where that argument was left at its default but the message names one of the ``given``
+    keys, the error is reported against the key the user wrote."""
     try:
         make()
     except ValueError as err:
+        field, sep, rest = str(err).partition(":")
+        if sep and field not in given:
+            written = next((k for k in given if k in rest), None)
+            if written is not None:
+                raise SceneFileError(f"{where}: {section}.{written}: conflicts with the default {field}:{rest}") from None
         raise SceneFileError(f"{where}: {section}.{err}") from None
 
 
@@ -491,15 +512,15 @@ def _cross_checks(where: str, t: dict) -> None:
 
     fluid = t["fluid"]
     if fluid:
-        _constructor_check(where, "fluid", lambda: FluidParams(**fluid))
+        _constructor_check(where, "fluid", lambda: FluidParams(**fluid), tuple(fluid))
     if t["adaptive"]:
-        _constructor_check(where, "adaptive", lambda: AdaptiveSmoothing(**t["adaptive"]))
+        _constructor_check(where, "adaptive", lambda: AdaptiveSmoothing(**t["adaptive"]), tuple(t["adaptive"]))
     if t["control"]:
         from .control import SkeletalControl
         from .skeleton import path_line_skeleton
 
         probe = path_line_skeleton([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], nodes=2, radius=0.1)
-        _constructor_check(where, "control", lambda: SkeletalControl(probe, **t["control"]))
+        _constructor_check(where, "control", lambda: SkeletalControl(probe, **t["control"]), tuple(t["control"]))
     device = t["run"].get("device")
     if device is not None and not _device_name_ok(device):
         raise SceneFileError(f"{where}: run.device: {device!r} is not a device name (allowed: auto, cpu, cuda, cuda:N)")

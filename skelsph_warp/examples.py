@@ -174,9 +174,10 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
         skel = path_line_skeleton(pts, nodes=nodes, radius=r)
     emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
                       stop=0.6 * duration)
-    _validate.inside_domain("nozzle_radius" if nozzle_radius is not None else "path",
-                            skel.nodes[0] + emitter.pattern, *region, what="nozzle particle",
-                            domain=f"{domain}: the nozzle of radius {r:g} m at the path's start does not fit")
+    key = "nozzle_radius" if nozzle_radius is not None else "path" if path is not None else "dx"
+    told = "" if nozzle_radius is not None else " (nozzle_radius defaults to max(4 dx, 0.05 m))"
+    _validate.inside_domain(key, skel.nodes[0] + emitter.pattern, *region, what="nozzle particle",
+                            domain=f"{domain}: the nozzle of radius {r:g} m{told} at the path's start does not fit")
     capacity = int(emitter.rate * emitter.stop) + 2 * len(emitter.pattern)
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     # a stiff tube (k_a >= 400/s^2, k_v = 2 sqrt(k_a)): the stream turns at 1 m/s on a 0.3 m

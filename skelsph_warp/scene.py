@@ -10,6 +10,7 @@ mass ``rho0 * dx^d`` per particle sums to ``rho0 * volume``.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +19,14 @@ from . import _validate
 
 WALL_KINDS = ("box", "open_box", "floor", "none")
 MAX_PARTICLES = 2**31 - 1  # particle ids and Warp launch indices are int32
+
+
+def _physical_memory() -> int:
+    """Bytes of physical memory, 0 where the platform does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return 0
 
 
 def fill_box(lo, hi, dx: float, jitter: float = 0.0, seed: int = 0) -> np.ndarray:
@@ -47,6 +56,12 @@ def fill_box(lo, hi, dx: float, jitter: float = 0.0, seed: int = 0) -> np.ndarra
     if total > MAX_PARTICLES:  # before anything is allocated (and before int overflow)
         raise ValueError(f"dx: {dx:g} m fills the box {(hi - lo).tolist()} m with {total:.3g} particles, more than "
                          f"the {MAX_PARTICLES:,} a simulation holds (int32 ids); use a larger dx")
+    need = total * lo.size * 8 * 3  # float64 coordinates, meshgrid and stack copies [bytes]
+    have = _physical_memory()
+    if have and need > have:
+        raise ValueError(f"dx: {dx:g} m fills the box {(hi - lo).tolist()} m with {total:.3g} particles, whose "
+                         f"lattice alone needs {need / 2**30:.3g} GiB, more than this machine's {have / 2**30:.3g} GiB; "
+                         "use a larger dx")
     counts = counts_f.astype(np.int64)
     axes = [lo[k] + (np.arange(counts[k]) + 0.5) * dx for k in range(lo.size)]
     x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, lo.size)

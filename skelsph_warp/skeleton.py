@@ -258,7 +258,7 @@ def load_mesh(source) -> trimesh.Trimesh:
     if isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
         if not os.path.isfile(path):
-            raise FileNotFoundError(f"mesh file not found: {path!r}")
+            raise FileNotFoundError(f"mesh: file not found: {path!r}")
         ext = os.path.splitext(path)[1].lower().lstrip(".")
         if ext not in MESH_FILE_TYPES:
             raise ValueError(f"mesh: file {path!r}: unknown file type {ext!r}; supported: {', '.join(MESH_FILE_TYPES)}")
