@@ -170,3 +170,111 @@ def test_console_script(tmp_path):
     assert sorted(frames) == [0.0, 1.0] and np.all(np.isfinite(frames[1.0]["points"]))
     bad = subprocess.run([*cmd, "run", "--frames", "-3"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("skelsph: error: ")
+
+
+# -- output lock, writability, regime warning ---------------------------------------------------
+
+
+def _refuse_building(monkeypatch):
+    built = []
+    monkeypatch.setattr(api.Run, "__init__", lambda self, *a, **k: built.append(1) or None)
+    return built
+
+
+def test_second_writer_on_one_output_is_refused_before_building(tmp_path, capsys, monkeypatch):
+    import os
+
+    from skelsph_warp.outlock import OutputLock
+
+    out = tmp_path / "shared.usdc"
+    built = _refuse_building(monkeypatch)
+    with OutputLock(out):  # another run holds it (flock: a second descriptor conflicts even in-process)
+        msg = one_line_error(capsys, main(["run", *TINY_DAM, "-o", str(out), "--force"]))
+        assert "another skelsph run" in msg and f"pid {os.getpid()}" in msg and "shared.usdc.lock" in msg
+    assert built == [] and not out.exists()
+    assert not (tmp_path / "shared.usdc.lock").exists()  # released and removed
+    with OutputLock(out) as again:
+        assert again.held
+
+
+def test_lock_of_a_killed_run_does_not_block(tmp_path):
+    import os
+    import signal
+
+    from skelsph_warp.outlock import OutputLock, OutputLockedError
+
+    out = tmp_path / "k.usdc"
+    code = ("import sys, time; from skelsph_warp.outlock import OutputLock; "
+            "OutputLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(120)")
+    child = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "held"
+        with pytest.raises(OutputLockedError, match=f"pid {child.pid} "):
+            OutputLock(out).acquire()
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert (tmp_path / "k.usdc.lock").exists()  # left behind by the killed run ...
+    with OutputLock(out) as lock:  # ... and taken over
+        assert lock.held
+
+
+def test_lock_without_fcntl_checks_the_pid(tmp_path, monkeypatch):
+    import os
+    import socket
+
+    from skelsph_warp import outlock
+    from skelsph_warp.outlock import OutputLock, OutputLockedError
+
+    monkeypatch.setattr(outlock, "fcntl", None)  # the Windows path: exclusive create + pid check
+    out = tmp_path / "w.usdc"
+    lock_file = tmp_path / "w.usdc.lock"
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    lock_file.write_text(f"{int(gone.stdout)} {socket.gethostname()} 2026-01-01T00:00:00\n")  # a dead process
+    with OutputLock(out):
+        assert lock_file.read_text().split()[0] == str(os.getpid())
+        with pytest.raises(OutputLockedError, match=f"pid {os.getpid()} "):
+            OutputLock(out).acquire()  # a live one
+    assert not lock_file.exists()
+
+
+def test_unwritable_output_is_refused_before_building(tmp_path, capsys, monkeypatch):
+    import errno
+    import os
+
+    from skelsph_warp import outlock
+
+    built = _refuse_building(monkeypatch)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    msg = one_line_error(capsys, main(["run", *TINY_DAM, "-o", str(blocker / "sub" / "x.usdc")]))
+    assert "a_file is a file, not a folder" in msg
+    real_open = os.open
+
+    def denied(path, *a, **k):
+        if str(path).endswith(".lock"):
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real_open(path, *a, **k)
+
+    monkeypatch.setattr(outlock.os, "open", denied)  # also as root, who ignores chmod
+    msg = one_line_error(capsys, main(["run", *TINY_DAM, "-o", str(tmp_path / "ro" / "x.usdc")]))
+    assert "cannot write in" in msg and "Permission denied" in msg and "Traceback" not in msg
+    assert built == []
+
+
+def test_leaving_the_weakly_compressible_regime_is_reported(tmp_path, capsys):
+    from skelsph_warp.api import CompressibilityWarning
+
+    slow_sound = ["--set", "fluid.sound_speed=1.5"]  # c0/3 = 0.5 m/s; the collapsing column is faster
+    run = api.build("dam_break_2d", device="cpu", scene={"dx": 0.0146}, fluid={"sound_speed": 1.5})
+    with pytest.warns(CompressibilityWarning, match=r"passed c0/3 = 0.5 m/s.*raise fluid\.sound_speed"):
+        result = run.write_usd(tmp_path / "api.usdc", 3)
+    assert result["max_speed"] > 0.5 and result["sound_speed"] == 1.5 and len(result["warnings"]) == 1
+    assert main(["run", *TINY_DAM, *slow_sound, "-o", str(tmp_path / "w.usdc"), "--frames", "3", "-q"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("skelsph: warning: max |v| = ") and "c0/3" in err[0], err
+    assert main(["run", *TINY_DAM, "-o", str(tmp_path / "ok.usdc"), "--frames", "3"]) == 0
+    text = capsys.readouterr()
+    assert "warning" not in text.err and "max |v|" in text.out and "(c0 23.9 m/s)" in text.out
