@@ -239,3 +239,68 @@ def test_builder_argument_named_builder_is_renamed(tmp_path):
     assert arg.name == "builder" and "builder" not in builders.builder_arguments("keyframed_object")
     p = write(tmp_path, '[scene]\nbuilder = "keyframed_object"\nskeleton_builder = "extended"\n')
     assert load_scene(p).scene == {"skeleton_builder": "extended"}
+
+
+# -- hard inputs: the error names the key the user wrote -----------------------------------------
+
+
+def test_garbage_stl_is_not_a_valid_mesh(tmp_path, monkeypatch):
+    import sys
+
+    from skelsph_warp.skeleton import load_mesh
+
+    # trimesh decodes non-UTF-8 bytes with charset_normalizer when it is installed; without it its
+    # ImportError used to be the whole message
+    monkeypatch.setitem(sys.modules, "charset_normalizer", None)
+    for name, data in (("noise.stl", bytes(range(256)) * 7), ("words.stl", b"hello, not a mesh\n" * 9),
+                       ("cut.stl", b"\0" * 80 + (5).to_bytes(4, "little") + b"\0" * 100)):
+        path = tmp_path / name
+        path.write_bytes(data)
+        with pytest.raises(ValueError) as e:
+            load_mesh(path)
+        msg = str(e.value)
+        assert msg.startswith(f"mesh: file '{path}' is not a valid STL mesh"), msg
+        assert "charset" not in msg
+    p = write(tmp_path, '[scene]\nbuilder = "keyframed_object"\nmesh = "noise.stl"\n')
+    with pytest.raises(SceneFileError, match=r"shot\.toml: scene\.mesh: file .*noise\.stl' is not a valid STL"):
+        api_build(p)
+
+
+def api_build(path):
+    from skelsph_warp.api import Run
+
+    return Run(load_scene(path), device="cpu", settle=False)
+
+
+def test_control_outside_the_walls_is_refused_with_the_distance():
+    import numpy as np
+
+    from skelsph_warp.control import SkeletalControl
+    from skelsph_warp.scene import Scene
+    from skelsph_warp.skeleton import path_line_skeleton
+    from skelsph_warp.solver import Simulation
+
+    scene = Scene(dim=3, dx=0.1, positions=np.full((1, 3), 0.5), domain_lo=np.zeros(3), domain_hi=np.ones(3))
+    sim = Simulation(scene, device="cpu")
+    far = path_line_skeleton([[0.5, 0.5, 0.5], [0.5, 0.5, 3.5]], nodes=4, radius=0.1)
+    with pytest.raises(ValueError, match=r"target: node 3 of key-frame 0 \(t = 0 s\) at \(0\.5, 0\.5, 3\.5\) lies 2\.5 m "
+                                         r"outside the walled domain \(0, 0, 0\)-\(1, open, 1\)"):
+        sim.add_force(SkeletalControl(far, mode="path"))
+    above = path_line_skeleton([[0.5, 0.5, 0.5], [0.5, 3.0, 0.5]], nodes=3, radius=0.1)
+    sim.add_force(SkeletalControl(above, mode="path"))  # the open box has no lid
+
+
+def test_a_default_in_conflict_is_blamed_on_the_written_key(tmp_path):
+    p = write(tmp_path, MINIMAL + "[adaptive]\nh_max_ratio = 0.3\n")
+    with pytest.raises(SceneFileError, match=r"adaptive\.h_max_ratio: conflicts with the default h_min_ratio: 0\.5 "
+                                             r"exceeds h_max_ratio 0\.3"):
+        load_scene(p)
+
+
+def test_integers_beyond_float_range_are_refused(tmp_path):
+    p = write(tmp_path, MINIMAL + "[fluid]\nkinematic_viscosity = " + "9" * 400 + "\n")
+    with pytest.raises(SceneFileError, match=r"fluid\.kinematic_viscosity: must be finite, got 9{57}\.\.\.$"):
+        load_scene(p)
+    p = write(tmp_path, MINIMAL + "n2 = " + "9" * 400 + "\n")
+    with pytest.raises(SceneFileError, match=r"scene\.n2: must be finite"):
+        load_scene(p)
