@@ -465,7 +465,7 @@ def scene_from_dict(data: dict, source=None, where: str | None = None) -> SceneC
     description = data.get("description", "")
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
-            raise SceneFileError(f"{where}: {key}: expected a string, got {_type_name(value)} {value!r}")
+            raise SceneFileError(f"{where}: {key}: expected a string, got {_type_name(value)} {_shown(value)}")
     if not name or any(c in name for c in "/\\") or name.startswith("."):
         raise SceneFileError(f"{where}: name: {name!r} must be a plain label (it names the output file)")
 
@@ -476,7 +476,7 @@ def scene_from_dict(data: dict, source=None, where: str | None = None) -> SceneC
         raise SceneFileError(f"{where}: scene.builder: missing (allowed: {', '.join(BUILDERS)})")
     builder = scene.pop("builder")
     if not isinstance(builder, str):
-        raise SceneFileError(f"{where}: scene.builder: expected a string, got {_type_name(builder)} {builder!r}")
+        raise SceneFileError(f"{where}: scene.builder: expected a string, got {_type_name(builder)} {_shown(builder)}")
     if builder not in BUILDERS:
         close = difflib.get_close_matches(builder, list(BUILDERS), n=1, cutoff=0.6)
         hint = f"; did you mean '{close[0]}'?" if close else ""

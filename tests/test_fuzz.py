@@ -38,18 +38,19 @@ trimesh.creation.box(extents=(0.4, 0.3, 0.3)).export(ASSETS / "small.obj")
 MESHES = [str(ASSETS / n) for n in ("small.stl", "huge.stl", "small.obj", "garbage.stl", "text.obj", "folder.stl",
                                     "missing.stl", "mesh.xyz")] + ["small.stl", ""]
 
-BAD_NUMBERS = [0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf, 2**63, -(2**63), 10**400]
+BAD_NUMBERS = [10**400, -(10**400), 0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf, 2**63]
 LENGTHS = [0.3, 0.5, 1.0]
 SPACINGS = [0.05, 0.1, 0.15, 0.3, 1.0]
 JUNK_KEYS = ["", "x", "dxx", "Fluid", "scene", "builder", "fluids", "🌊", "a.b"]
 
-numbers = st.one_of(st.sampled_from(BAD_NUMBERS + LENGTHS + SPACINGS + [2, 3, 8, 0.99]),
+bad_numbers = st.sampled_from(BAD_NUMBERS)
+numbers = st.one_of(bad_numbers, bad_numbers, st.sampled_from(LENGTHS + SPACINGS + [2, 3, 8, 0.99]),
                     st.floats(0.3, 1.0), st.integers(-3, 3))
 points = st.lists(st.lists(st.sampled_from([0.1, 0.5, 0.9, -1.0, 2.0, 100.0, math.nan]), min_size=2, max_size=4),
                   min_size=0, max_size=5)
 scalars = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=8), st.sampled_from(MESHES))
-values = st.one_of(scalars, st.lists(numbers, max_size=4), points, st.dictionaries(st.text(max_size=3), scalars,
-                                                                                      max_size=2))
+values = st.one_of(numbers, numbers, scalars, st.lists(numbers, max_size=4), points,
+                   st.dictionaries(st.text(max_size=3), scalars, max_size=2))
 
 
 #: small valid scenes of every builder; each example mutates one of them
@@ -138,7 +139,7 @@ def _check(data):
     assert all(k in _named_keys(data) for k in keys), (data, lines[0])
 
 
-@settings(max_examples=150, deadline=None, derandomize=True, database=None,
+@settings(max_examples=200, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(scenes())
 def test_fuzzed_scene_files_end_in_ok_or_one_line_naming_a_key(data):
@@ -147,6 +148,7 @@ def test_fuzzed_scene_files_end_in_ok_or_one_line_naming_a_key(data):
 
 @pytest.mark.parametrize("key, data", [
     ("path", {"builder": "path_following", "path": [[100.0, 100.0, 100.0], [101.0, 100.0, 100.0]], "dx": 0.3}),
+    ("path", {"builder": "path_following", "path": [[0.5, 0.5, 0.5], [0.5, 0.5, 50.0]], "dx": 0.05}),
     ("path", {"builder": "path_following", "path": [[0.5, 0.5, 0.5]], "dx": 0.3}),
     ("nozzle_radius", {"builder": "path_following", "path": [[0.1, 0.5, 0.5], [0.1, 0.5, 0.9]], "nozzle_radius": 0.3}),
     ("gravity_reduction", {"builder": "path_following", "gravity_reduction": 2, "dx": 0.3}),
