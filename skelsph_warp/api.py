@@ -124,7 +124,13 @@ class Run:
         self.config = config
         self.name = config.name
         where = config._where()
-        self.device = resolve_device(device if device is not None else config.get("run", "device"))
+        if device is not None:
+            self.device = resolve_device(device)
+        else:  # the scene's own run.device: its error names the file and the key
+            try:
+                self.device = resolve_device(config.get("run", "device"))
+            except ValueError as err:
+                raise SceneFileError(f"{where}: run.{err}") from None
 
         try:
             built = call_builder(config.builder, config.scene)

@@ -232,9 +232,8 @@ def _cmd_run(args) -> int:
 def _run_locked(args, config, out: Path) -> int:
     from . import api
 
-    device = api.resolve_device(config.get("run", "device"))
     started = time.perf_counter()
-    run = api.Run(config, device=device)
+    run = api.Run(config)  # on the scene's run.device (--device sets it); a bad one names the key
     _say(args, f"skelsph: {run.name} ({config.builder}, {run.sim.dim}D, {run.sim.n:,} particles at frame 0) "
                f"on {run.device}: {run.frames_default} frames at {run.fps:g} fps -> {out}")
     bar = ProgressBar(enabled=not args.quiet)

@@ -304,3 +304,9 @@ def test_integers_beyond_float_range_are_refused(tmp_path):
     p = write(tmp_path, MINIMAL + "n2 = " + "9" * 400 + "\n")
     with pytest.raises(SceneFileError, match=r"scene\.n2: must be finite"):
         load_scene(p)
+
+
+def test_an_unavailable_device_in_the_file_names_run_device(tmp_path):
+    p = write(tmp_path, MINIMAL + "[run]\ndevice = 'cuda:77'\n")
+    with pytest.raises(SceneFileError, match=r"shot\.toml: run\.device: 'cuda:77' is not available here"):
+        api_build(p)
