@@ -266,10 +266,10 @@ def test_garbage_stl_is_not_a_valid_mesh(tmp_path, monkeypatch):
         api_build(p)
 
 
-def api_build(path):
+def api_build(path, device="cpu"):
     from skelsph_warp.api import Run
 
-    return Run(load_scene(path), device="cpu", settle=False)
+    return Run(load_scene(path), device=device, settle=False)
 
 
 def test_control_outside_the_walls_is_refused_with_the_distance():
@@ -309,4 +309,4 @@ def test_integers_beyond_float_range_are_refused(tmp_path):
 def test_an_unavailable_device_in_the_file_names_run_device(tmp_path):
     p = write(tmp_path, MINIMAL + "[run]\ndevice = 'cuda:77'\n")
     with pytest.raises(SceneFileError, match=r"shot\.toml: run\.device: 'cuda:77' is not available here"):
-        api_build(p)
+        api_build(p, device=None)  # the scene's own run.device
