@@ -190,7 +190,7 @@ def _check_output_free(path: Path, force: bool) -> None:
         for p in (path, frames_dir(path)):
             if p.exists():
                 raise FileExistsError(f"{p}: already exists; pass --force to replace it")
-    frames = _frames_dir(path)
+    frames = frames_dir(path)
     if frames.is_dir() and not os.access(frames, os.W_OK | os.X_OK):
         raise UsageError(f"-o: {frames}: not writable, so the old cache cannot be replaced")
 
