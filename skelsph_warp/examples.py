@@ -176,8 +176,11 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                       stop=0.6 * duration)
     key = "nozzle_radius" if nozzle_radius is not None else "path" if path is not None else "dx"
     told = "" if nozzle_radius is not None else " (nozzle_radius defaults to max(4 dx, 0.05 m))"
-    _validate.inside_domain(key, skel.nodes[0] + emitter.pattern, *region, what="nozzle particle",
-                            domain=f"{domain}: the nozzle of radius {r:g} m{told} at the path's start does not fit")
+    # up to one spacing beyond a wall the no-leak clamp puts a nozzle particle back on its first
+    # step (the default scene at dx = 0.06 overlaps by 0.04 m); farther, the nozzle is in the wall
+    _validate.inside_domain(key, skel.nodes[0] + emitter.pattern, *region, what="nozzle particle", tol=dx,
+                            domain=f"{domain} by more than dx: the nozzle of radius {r:g} m{told} at the path's "
+                                   "start does not fit")
     capacity = int(emitter.rate * emitter.stop) + 2 * len(emitter.pattern)
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     # a stiff tube (k_a >= 400/s^2, k_v = 2 sqrt(k_a)): the stream turns at 1 m/s on a 0.3 m
