@@ -129,6 +129,18 @@ def _spiral_path(n: int = 200) -> np.ndarray:
     return np.stack([0.5 - 0.3 * np.cos(a), 0.8 - 0.6 * a / a[-1], 0.5 + 0.3 * np.sin(a)], axis=1)
 
 
+def _disc_room(centre, normal, lo, hi) -> float:
+    """The largest radius of a disc at ``centre`` perpendicular to the unit ``normal`` that stays
+    in the box ``[lo, hi]`` (+-inf for open sides) [m]: along axis k it reaches
+    r sqrt(1 - normal_k^2)."""
+    room = math.inf
+    for k in range(len(lo)):
+        spread = math.sqrt(max(1.0 - float(normal[k]) ** 2, 0.0))
+        if spread > 1e-9:
+            room = min(room, (centre[k] - lo[k]) / spread, (hi[k] - centre[k]) / spread)
+    return max(room, 0.0)
+
+
 def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | None = None, speed: float = 1.0,
                          duration: float = 2.0, nodes: int | None = None,
                          gravity_reduction: float = 1.0) -> ControlledExample:
@@ -147,7 +159,8 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
         dx: particle spacing [m] (stream of 1.6k particles at 0.04, 10k at 0.01, 77k at 0.005).
         path: (n, 3) polyline in the unit box; default a descending helical arc.
         nozzle_radius: default 4 dx (and at least 0.05 m): a stream a few particles across
-            is spray, not a jet.
+            is spray, not a jet; at most the room the walls leave around the path's start (at
+            least dx/2). A nozzle given here that does not fit is refused.
         speed: exit and flow speed [m/s].
         duration: emission and suggested run time [s].
         nodes: K, skeleton nodes along the path; default one per tube radius of path length
@@ -167,20 +180,26 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     region = scene.fluid_region()
     domain = f"the walled domain {_validate.box_text(*region)} (an open box)"
     _validate.inside_domain("path", pts, *region, domain=domain)  # a control the fluid cannot reach
-    if nodes is None:
-        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-        nodes = max(16, int(math.ceil(length / r)) + 1)
-    with _validate.renamed(points="path"):
-        skel = path_line_skeleton(pts, nodes=nodes, radius=r)
+    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+
+    def skeleton(radius):
+        k = max(16, int(math.ceil(length / radius)) + 1) if nodes is None else nodes
+        with _validate.renamed(points="path"):
+            return path_line_skeleton(pts, nodes=k, radius=radius)
+
+    skel = skeleton(r)
+    if nozzle_radius is None:  # the default nozzle shrinks to the room the walls leave at the start
+        room = _disc_room(skel.nodes[0], skel.tangents[0], *region)
+        if room < r:
+            r = max(room, 0.5 * dx)
+            skel = skeleton(r)
     emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
                       stop=0.6 * duration)
-    key = "nozzle_radius" if nozzle_radius is not None else "path" if path is not None else "dx"
-    told = "" if nozzle_radius is not None else " (nozzle_radius defaults to max(4 dx, 0.05 m))"
-    # up to one spacing beyond a wall the no-leak clamp puts a nozzle particle back on its first
-    # step (the default scene at dx = 0.06 overlaps by 0.04 m); farther, the nozzle is in the wall
-    _validate.inside_domain(key, skel.nodes[0] + emitter.pattern, *region, what="nozzle particle", tol=dx,
-                            domain=f"{domain} by more than dx: the nozzle of radius {r:g} m{told} at the path's "
-                                   "start does not fit")
+    # a nozzle particle less than a quarter spacing beyond a wall is put back by the clamp on its
+    # first step; farther, the nozzle lies in the wall
+    _validate.inside_domain("nozzle_radius" if nozzle_radius is not None else "path",
+                            skel.nodes[0] + emitter.pattern, *region, what="nozzle particle", tol=0.25 * dx,
+                            domain=f"{domain}: the nozzle of radius {r:g} m at the path's start does not fit")
     capacity = int(emitter.rate * emitter.stop) + 2 * len(emitter.pattern)
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     # a stiff tube (k_a >= 400/s^2, k_v = 2 sqrt(k_a)): the stream turns at 1 m/s on a 0.3 m
