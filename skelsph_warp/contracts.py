@@ -121,6 +121,9 @@ class SolverView(ParticleView, Protocol):
     @property
     def limits(self) -> wp.array: ...  # device maxima for dt; index 0: max |a|^2, atomic_max into it
 
+    @property
+    def fluid_region(self) -> tuple: ...  # (lo, hi) of length dim [m]: where the walls let fluid be, +-inf open
+
 
 @runtime_checkable
 class ForceTerm(Protocol):

@@ -284,7 +284,7 @@ class SkeletalControl(ForceTermBase):
     def _check_inside(sim, keys):
         """Refuse key-framed nodes outside the walls: the fluid cannot reach them, and the
         control would press it onto the wall's clamp."""
-        lo, hi = sim.scene.fluid_region()
+        lo, hi = sim.fluid_region
         pos = np.asarray(keys["position"], dtype=np.float64)  # (keys, nodes, 3)
         gap = _validate.distance_outside(pos.reshape(-1, 3), lo, hi)
         tol = 1e-6 * max(1.0, float(np.abs(pos).max()) if pos.size else 1.0)

@@ -628,6 +628,12 @@ class Simulation:
         return self.grid.id
 
     @property
+    def fluid_region(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` [m], length dim: the box the walls let the fluid occupy (+-inf on open
+        sides; see :meth:`Scene.fluid_region`)."""
+        return self.scene.fluid_region()
+
+    @property
     def walls(self) -> WallView | None:
         """The static wall particles (grid, positions, psi), None where the scene has none."""
         return WallView(self.wall_grid.id, self.wall_x, self.wall_psi) if self.has_walls else None
