@@ -265,7 +265,7 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     targets = [(float(t), base.copy().apply_transform(m)) for t, m in zip(times, poses)]
     for k, (t, m) in enumerate(targets):  # the object, where the key-frames put it, must fit the box
         gap = _validate.distance_outside(m.vertices, domain_lo, domain_hi)
-        if gap.max() > 0.5 * dx:
+        if gap.max() > 1e-9:  # its particles would start in the wall
             size = " x ".join(f"{e:.3g}" for e in base.extents)
             what = f"{mesh!r}" if isinstance(mesh, (str, os.PathLike)) else "the mesh"
             raise ValueError(
