@@ -48,8 +48,9 @@ def choice(name: str, value, allowed) -> str:
     return value
 
 
-def points(name: str, value, dim: int) -> np.ndarray:
-    """(N, dim) finite float array -> (N, 3) float32 (z = 0 in 2D)."""
+def points(name: str, value, dim: int, dtype=np.float32) -> np.ndarray:
+    """(N, dim) finite float array -> (N, 3) ``dtype`` (z = 0 in 2D); float64 keeps world
+    coordinates far from the origin exact (float32 resolves 1 mm at 1e4 m)."""
     if isinstance(value, wp.array):
         value = value.numpy()
     a = np.asarray(value)
@@ -64,7 +65,7 @@ def points(name: str, value, dim: int) -> np.ndarray:
         raise ValueError(f"{name}: non-finite coordinate (NaN or inf) at row {bad}")
     if a.shape[1] == 3 and dim == 2 and np.any(a[:, 2] != 0.0):
         raise ValueError(f"{name}: 2D points given as (N, 3) must have z = 0")
-    out = np.zeros((a.shape[0], 3), dtype=np.float32)
+    out = np.zeros((a.shape[0], 3), dtype=dtype)
     out[:, : a.shape[1]] = a[:, :3]
     return out
 

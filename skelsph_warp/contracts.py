@@ -21,6 +21,12 @@ Each declares three flags the solver reads instead of probing for attributes:
 - ``grows_few_lengths`` (smoothing updates only): only some lengths grow past h0, so the cell
   passes flag the cells those reach (far marks) instead of widening every traversal.
 
+and one optional flag (``False`` where it is missing):
+
+- ``local_frame``: it reads ``state.x`` only relative to other particles, or converts its own
+  world points with ``sim.to_local``; far from the origin the solver keeps positions relative
+  to ``sim.origin`` (float32 precision) and refuses plug-ins without it.
+
 Plug-ins see the solver through a read-only view, never its private fields:
 :class:`ParticleView` (particles, lengths, walls: what a smoothing update reads; also
 implemented by :class:`~skelsph_warp.adaptive.ParticleDensity`, which runs an updater without a
@@ -51,7 +57,9 @@ class WallView:
         grid_id: id of a ``wp.HashGrid`` over ``x`` with cells kappa*h0 wide (query it at a
             radius <= kappa*h0).
         x: (Nb,) wall positions [m] (vec3; z = 0 in 2D).
-        psi: (Nb,) boundary volume weights psi_b [kg] (rho0 dx^d each).
+        psi: (Nb,) boundary masses psi_b [kg]: rho_b dx^d / S, rho_b the density of the wall's
+            extrapolated pressure (Adami et al. 2012), updated every sub-step
+            (``skelsph_warp.kernels.boundary``).
     """
 
     grid_id: wp.uint64
@@ -162,6 +170,7 @@ class ForceTermBase:
 
     graph_safe = False
     uses_sim_grid = True
+    local_frame = False
 
     def on_resize(self, sim: SolverView) -> None:
         pass
@@ -174,6 +183,7 @@ class SmoothingUpdateBase:
     graph_safe = False
     uses_sim_grid = True
     grows_few_lengths = False
+    local_frame = False
 
 
 def check_plugin(name: str, obj, protocol) -> None:

@@ -108,6 +108,15 @@ class Scene:
         walls: One of ``WALL_KINDS``.
         expected_max_speed: Largest speed the flow should reach [m/s] (sets c0 = 10x it).
         name: Label written into caches.
+        origin: Origin of the solver's frame [m] (length d): the solver keeps positions
+            relative to it in float32 and writes world coordinates. None (default): (0, 0, 0)
+            unless float32 would resolve the scene to less than 1e-3 dx, then the domain's
+            centre (``skelsph_warp.solver.scene_origin``).
+
+    Fluid particles must start at least dx/4 inside every wall face: the first wall layer
+    lies dx/2 outside the domain, and a particle on a face overlaps it (its summation density
+    starts about 31% above rest in 2D and the block explodes). A lattice filled with
+    :func:`fill_box` (cell-centred) starts dx/2 inside.
     """
 
     dim: int
@@ -120,11 +129,12 @@ class Scene:
     expected_max_speed: float = 1.0
     name: str = "scene"
     extras: dict = field(default_factory=dict)
+    origin: np.ndarray | None = None
 
     def __post_init__(self):
         self.dim = _validate.dimension(self.dim)
         self.dx = _validate.length("dx", self.dx)
-        self.positions = _validate.points("positions", self.positions, self.dim)[:, : self.dim].astype(np.float64)
+        self.positions = _validate.points("positions", self.positions, self.dim, np.float64)[:, : self.dim]
         n = len(self.positions)
         if self.velocities is None:
             self.velocities = np.zeros((n, self.dim))
@@ -155,7 +165,33 @@ class Scene:
                     f"positions: particle {k} at {self.positions[k].tolist()} starts outside the walled domain "
                     f"[{self.domain_lo.tolist()}, {self.domain_hi.tolist()}]"
                 )
+            self._refuse_fluid_on_walls(lo, hi)
+        if self.origin is not None:
+            origin = np.asarray(self.origin, dtype=np.float64).ravel()
+            if origin.shape != (self.dim,) or not np.all(np.isfinite(origin)):
+                raise ValueError(f"origin: expected {self.dim} finite coordinates [m], got {self.origin!r}")
+            self.origin = origin
 
+    def _refuse_fluid_on_walls(self, lo: np.ndarray, hi: np.ndarray):
+        """Particles closer than dx/4 to a wall face overlap the first wall layer (dx/2 outside)."""
+        if len(self.positions) == 0:
+            return
+        gap = np.minimum(self.positions - lo, hi - self.positions)  # distance to the nearest face per axis
+        near = gap < 0.25 * self.dx
+        bad = np.any(near, axis=1)
+        if not np.any(bad):
+            return
+        k = int(np.argmax(bad))
+        axis = int(np.argmax(near[k]))
+        face = lo[axis] if self.positions[k, axis] - lo[axis] <= hi[axis] - self.positions[k, axis] else hi[axis]
+        name = "xyz"[axis]
+        raise ValueError(
+            f"positions: {int(bad.sum())} particles start within dx/4 = {0.25 * self.dx:g} m of a wall face, e.g. "
+            f"particle {k} at {self.positions[k].tolist()}, {abs(self.positions[k, axis] - face):.3g} m from the wall "
+            f"{name} = {face:g}. The first wall layer lies dx/2 outside the domain, so a particle on a wall overlaps "
+            f"it (its density starts ~30% above rest and the fluid explodes): fill the block cell-centred "
+            f"(skelsph_warp.scene.fill_box), i.e. keep particles dx/2 inside the domain"
+        )
 
     def fluid_region(self) -> tuple[np.ndarray, np.ndarray]:
         """The box the fluid may occupy, ``(lo, hi)`` of length dim [m]: the walled domain,

@@ -34,6 +34,7 @@ from . import _validate
 from . import eos as eos_host
 from .contracts import ForceTerm, SmoothingUpdate, WallView, check_plugin
 from .eos import EOS_NAMES
+from .kernels import boundary as bk
 from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
@@ -72,8 +73,14 @@ class FluidParams:
         max_dt: Optional user cap on dt [s].
         initial_pressure: ``"hydrostatic"`` (default) compresses each vertical column of the
             initial fluid to the density its weight gives under the EOS, so a resting body
-            starts in equilibrium; ``"zero"`` starts at rest density (the column then falls
+            starts in equilibrium (with a ``gravity_ramp`` the weight at t = 0 is zero, so
+            nothing is compressed); ``"zero"`` starts at rest density (the column then falls
             by ~g H/c0^2 of its height and rings acoustically).
+        gravity_ramp: T [s]: gravity rises smoothly from 0 to g over the first T seconds,
+            g (1 + sin(pi (t/T - 1/2))) / 2 (Adami et al. 2012; PySPH's hydrostatic tank), so a
+            body at rest settles without a start-up shock or damping; 0 (default): full g
+            from t = 0. Use it with ``initial_pressure="zero"`` (the ramp compresses the
+            fluid itself). Control forces that cancel gravity see the full g during the ramp.
         neighbor_search: ``"cells"`` (default): the pair passes read cell-sorted copies of the
             particle data (``kernels/cells.py``); ``"hashgrid"``: they gather through
             ``wp.HashGrid`` queries (the reference). Same pairs, same results up to summation order.
@@ -96,6 +103,7 @@ class FluidParams:
     viscous_factor: float = 0.125
     max_dt: float | None = None
     initial_pressure: str = "hydrostatic"
+    gravity_ramp: float = 0.0
     neighbor_search: str = "cells"
 
     def __post_init__(self):
@@ -123,6 +131,7 @@ class FluidParams:
         if self.max_dt is not None:
             self.max_dt = _validate.positive("max_dt", self.max_dt)
         _validate.choice("initial_pressure", self.initial_pressure, ("hydrostatic", "zero"))
+        self.gravity_ramp = _validate.positive("gravity_ramp", self.gravity_ramp, allow_zero=True)
         _validate.choice("neighbor_search", self.neighbor_search, NEIGHBOR_SEARCHES)
 
 
@@ -154,6 +163,52 @@ class State:
         return new
 
 
+def lattice_density_factor(kernel: str, dim: int, smoothing_ratio: float) -> float:
+    """S = dx^d sum_j W(|x_j|, h) over an infinite lattice of spacing dx, h = ratio dx: what
+    a lattice of rest mass rho0 dx^d sums to, in units of rho0 (kernels/boundary.py)."""
+    reach = bk.lattice_offsets_extent(smoothing_ratio, SUPPORT)
+    axes = [np.arange(-reach, reach + 1, dtype=np.float64)] * dim
+    offsets = np.zeros(((2 * reach + 1) ** dim, 3), np.float32)
+    offsets[:, :dim] = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+    cpu = wp.get_device("cpu")
+    out = wp.zeros(1, dtype=float, device=cpu)
+    wp.launch(bk.lattice_sum_kernel(kernel, dim), len(offsets),
+              (wp.array(offsets, dtype=wp.vec3, device=cpu), float(smoothing_ratio), 1.0, out), device=cpu)
+    return float(out.numpy()[0])
+
+
+# the solver works in a frame around the scene when float32 positions would resolve less
+# than this fraction of dx at the scene's farthest coordinate
+FRAME_PRECISION = 1.0e-3
+
+
+def scene_origin(scene: Scene) -> np.ndarray:
+    """(3,) float64 origin of the solver's frame [m]: ``scene.origin`` if given, else 0 when
+    float32 resolves the scene to ``FRAME_PRECISION`` dx, else the domain centre (or the
+    initial fluid's bounding-box centre without walls)."""
+    origin = np.zeros(3)
+    if getattr(scene, "origin", None) is not None:
+        origin[: scene.dim] = scene.origin
+        return origin
+    pts = [scene.positions]
+    if scene.walls != "none":
+        pts += [scene.domain_lo[None], scene.domain_hi[None]]
+    pts = np.concatenate(pts) if sum(len(q) for q in pts) else np.zeros((1, scene.dim))
+    far = float(np.abs(pts).max())
+    if far * np.finfo(np.float32).eps <= FRAME_PRECISION * scene.dx:
+        return origin
+    if scene.walls != "none":
+        centre = 0.5 * (scene.domain_lo + scene.domain_hi)
+        if scene.walls != "box":
+            centre[1] = scene.domain_lo[1]  # an open box or floor: the floor height
+        if scene.walls == "floor":
+            centre = np.where(np.arange(scene.dim) == 1, centre, 0.5 * (pts.min(0) + pts.max(0)))
+    else:
+        centre = 0.5 * (pts.min(0) + pts.max(0))
+    origin[: scene.dim] = centre
+    return origin
+
+
 class Simulation:
     """A WCSPH simulation of one :class:`Scene` with :class:`FluidParams` on one device.
 
@@ -178,7 +233,10 @@ class Simulation:
         self.support = SUPPORT
         self.dx = scene.dx
         self.h0 = p.smoothing_ratio * scene.dx
-        self.particle_mass = p.rest_density * scene.dx**self.dim
+        # m = rho0 dx^d / S: the lattice of spacing dx then sums to rho0 exactly (kernels/boundary.py)
+        self.lattice_sum = lattice_density_factor(self.kernel, self.dim, p.smoothing_ratio)
+        self.particle_mass = p.rest_density * scene.dx**self.dim / self.lattice_sum
+        self.origin = scene_origin(scene)
         self.c0 = p.sound_speed if p.sound_speed is not None else 10.0 * scene.expected_max_speed
         self.eos_stiffness = eos_host.eos_stiffness(p.eos, p.rest_density, self.c0, p.gamma, p.linear_stiffness)
         g = np.zeros(3)
@@ -206,7 +264,7 @@ class Simulation:
         self.h_min, self.h_max = self.h0, self.h0
 
         x0 = scene.positions
-        if p.initial_pressure == "hydrostatic" and n and g[1] < 0.0:
+        if p.initial_pressure == "hydrostatic" and n and g[1] < 0.0 and p.gravity_ramp == 0.0:
             x0 = self._hydrostatic_positions(x0, -g[1])
         with wp.ScopedDevice(self.device):
             self.state = State.allocate(max(capacity, 1), self.device)
@@ -224,6 +282,7 @@ class Simulation:
             self.reset_stats()
             self._set_velocity_limit(scene.velocities)
         self._specialise()
+        self._prime_walls()
 
     # -- construction -------------------------------------------------------------------
     def _upload(self, start: int, x, v, ids):
@@ -232,7 +291,7 @@ class Simulation:
             return
         x3 = np.zeros((count, 3), dtype=np.float32)
         v3 = np.zeros((count, 3), dtype=np.float32)
-        x3[:, : self.dim] = x
+        x3[:, : self.dim] = np.asarray(x, dtype=np.float64) - self.origin[: self.dim]  # the local frame
         v3[:, : self.dim] = v
         s = self.state
         for dst, src, dtype in (
@@ -286,8 +345,8 @@ class Simulation:
             lo[2], hi[2] = 0.0, 0.0
         if self.has_walls:
             layers = int(math.ceil(self.support * self.h0 / self.dx))
-            xb = wall_particles(sc.domain_lo, sc.domain_hi, self.dx, layers, sc.walls)
-            lo[: self.dim], hi[: self.dim] = sc.domain_lo, sc.domain_hi
+            xb = wall_particles(sc.domain_lo, sc.domain_hi, self.dx, layers, sc.walls) - self.origin[: self.dim]
+            lo[: self.dim], hi[: self.dim] = sc.domain_lo - self.origin[: self.dim], sc.domain_hi - self.origin[: self.dim]
             if sc.walls == "open_box":
                 hi[1] = inf
             elif sc.walls == "floor":
@@ -353,6 +412,8 @@ class Simulation:
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
+        self._face_range = 0.25 * self.dx  # d0 of the wall-face repulsion: resting fluid sits dx/2 from a face
+        self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure)
 
     def _set_velocity_limit(self, v):
         v = np.asarray(v, dtype=np.float64)
@@ -366,9 +427,19 @@ class Simulation:
         """Add an external force term (:class:`~skelsph_warp.contracts.ForceTerm`):
         ``term.bind(sim)`` now, ``term.apply(sim)`` every step."""
         check_plugin("term", term, ForceTerm)
+        self._check_frame("term", term)
         term.bind(self)
         self._forces.append(term)
         self._graphs.clear()
+
+    def _check_frame(self, name: str, hook):
+        """Refuse a hook that reads ``state.x`` as world coordinates when the frame is shifted."""
+        if np.any(self.origin) and not getattr(hook, "local_frame", False):
+            raise ValueError(
+                f"{name}: this simulation works in a local frame around origin {self.origin[: self.dim].tolist()} m "
+                f"(the scene lies far from (0, 0, 0), where float32 positions lose precision), and "
+                f"{type(hook).__name__} does not declare local_frame = True (it may compare state.x with world "
+                f"points). Build the scene near the origin, or pass Scene(origin=[0, 0, 0]) to keep world coordinates")
 
     def has_inflow(self, source) -> bool:
         """Whether ``source`` (an emitter) has registered its nozzle with :meth:`add_inflow`."""
@@ -385,7 +456,8 @@ class Simulation:
         nozzle where the next layer is placed; from time ``until`` [s] on (the emitter's stop
         plus the time its last layer takes to leave) the nozzle holds nothing. ``source``: what
         registers it (see :meth:`has_inflow`)."""
-        pos = _validate.points("position", np.reshape(position, (1, -1)), self.dim)[0]
+        pos = (_validate.points("position", np.reshape(position, (1, -1)), self.dim, np.float64)[0]
+               - self.origin).astype(np.float32)
         d = _validate.points("direction", np.reshape(direction, (1, -1)), self.dim)[0].astype(np.float64)
         if np.linalg.norm(d) == 0.0:
             raise ValueError("direction: must be non-zero")
@@ -418,6 +490,7 @@ class Simulation:
             self._limits[ik.H_MIN:].fill_(self.h0)
         else:
             check_plugin("updater", updater, SmoothingUpdate)
+            self._check_frame("updater", updater)
             lo, hi = updater.h_bounds(self)
             self.h_min = _validate.positive("h_bounds()[0]", lo)
             self.h_max = _validate.positive("h_bounds()[1]", hi)
@@ -430,7 +503,7 @@ class Simulation:
 
     def add_particles(self, positions, velocities=None) -> np.ndarray:
         """Append fluid particles (emitters); returns their ids. Grows capacity as needed."""
-        x = _validate.points("positions", positions, self.dim)[:, : self.dim]
+        x = _validate.points("positions", positions, self.dim, np.float64)[:, : self.dim]
         k = len(x)
         v = np.zeros((k, self.dim)) if velocities is None else _validate.points("velocities", velocities, self.dim)[:, : self.dim]
         if len(v) != k:
@@ -468,6 +541,7 @@ class Simulation:
                     self._pair_passes_cells()
                 else:
                     self._pair_passes_hashgrid()
+                self._boundary_terms()
                 for term in self._forces:
                     term.apply(self)
                 if self._inflow_arrays is not None:
@@ -482,6 +556,37 @@ class Simulation:
             if n:
                 wp.launch(ik.symplectic_euler, n,
                           (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
+
+    def _boundary_terms(self):
+        """After the pair passes: wall-face repulsion, the walls' mass for the next step, the
+        gravity ramp (``kernels/boundary.py`` says why each is there)."""
+        s, p, n = self.state, self.params, self.n
+        if self.has_walls:
+            wp.launch(bk.wall_face_acceleration, n, (s.x, self.box_lo, self.box_hi, self._face_range, self.c0, s.a,
+                                                      self._limits))
+            wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
+                      (self.wall_sum, p.rest_density, self.eos_stiffness, p.gamma, self.particle_mass, self.wall_psi))
+        if p.gravity_ramp > 0.0:
+            wp.launch(bk.ramp_gravity, n, (self._time, float(p.gravity_ramp), self.gravity, s.a))
+
+    def _prime_walls(self):
+        """Give the walls their mass from the initial fluid's pressure before the first step
+        (the step itself uses the walls' mass of the step before)."""
+        if not (self.has_walls and self.n):
+            return
+        s = self.state
+        with wp.ScopedDevice(self.device):
+            if not self._use_cells:
+                self.grid.build(s.x[: self.n])
+            self.wall_sum.zero_()
+            if self._use_cells:
+                self._pair_passes_cells()
+            else:
+                self._pair_passes_hashgrid()
+            wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
+                      (self.wall_sum, self.params.rest_density, self.eos_stiffness, self.params.gamma,
+                       self.particle_mass, self.wall_psi))
+            self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
 
     def _pair_passes_hashgrid(self):
         s, p, n = self.state, self.params, self.n
@@ -650,7 +755,19 @@ class Simulation:
         return a[:, : self.dim].copy() if vector else a.copy()
 
     def positions(self) -> np.ndarray:
-        return self._view(self.state.x, True)
+        """(n, d) positions in world coordinates [m] (float64 where the frame is shifted)."""
+        x = self._view(self.state.x, True)
+        return x + self.origin[: self.dim] if np.any(self.origin) else x
+
+    def to_local(self, points) -> np.ndarray:
+        """World points (..., d or 3) [m] in the solver's frame (the frame of ``state.x``)."""
+        pts = np.asarray(points, dtype=np.float64)
+        return pts - self.origin[: pts.shape[-1]]
+
+    def to_world(self, points) -> np.ndarray:
+        """Points (..., d or 3) of the solver's frame (``state.x``) in world coordinates [m]."""
+        pts = np.asarray(points, dtype=np.float64)
+        return pts + self.origin[: pts.shape[-1]]
 
     def velocities(self) -> np.ndarray:
         return self._view(self.state.v, True)

@@ -1,0 +1,138 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Wall and start-up terms that act after the pair passes: a wall-face repulsion for sparse
+fluid, the wall particles' density from their extrapolated pressure, a gravity ramp, and the
+lattice sum that calibrates the particle mass.
+
+Why each exists (measured causes, ``docs/validation.md``):
+
+- **Wall-face repulsion.** The Adami et al. (2012) wall pressure is extrapolated from the
+  fluid around a wall particle. A lone particle, a coincident pair or a one-particle sheet has
+  a deficient neighbourhood: its summation density is below rho0, its pressure is clamped to
+  zero, and the wall sees only the hydrostatic term rho_f g.(x_b - x_f) of a single particle,
+  far too little to hold it: it sinks through the wall layers onto the no-leak clamp. A
+  short-range repulsion from the wall faces themselves, in the manner of the boundary forces
+  of Monaghan & Kajtar (2009) but against the (axis-aligned) face plane, acts only within
+  d0 = dx/4 of a face; resting fluid sits dx/2 from it (the first lattice layer), so a tank at
+  rest never feels it. Its potential per unit mass is (c0^2 / 12)(1 - d/d0)^3: it stops a
+  particle arriving at up to c0/sqrt(6), far above the weakly-compressible regime.
+- **Wall density.** Adami et al. (2012) give a wall particle the density rho_b of its
+  extrapolated pressure (EOS inverse) and the mass rho_b V_b; with the rest mass rho0 V_b the
+  wall under a compressed column reads as uncompressed water and the fluid layers next to it
+  are pulled into it (measured: bottom layers at -35 m/s^2 at the start of a 30-deep tank).
+  The wall mass is updated from each step's sums and used in the next (a one-step lag).
+- **Gravity ramp.** g(t) = g (1 + sin(pi (t/T - 1/2))) / 2 for t < T (Adami et al. 2012,
+  section 4.1; PySPH's ``hydrostatic_tank``), added as the correction (ramp - 1) g to the
+  accelerations that the pair passes built with the full g. Limitation: the wall-pressure
+  extrapolation keeps the full g during the ramp (an error of order rho0 g dx in p_b).
+- **Lattice sum.** A perfect lattice of spacing dx sums to S rho0, not rho0, with m = rho0 dx^d
+  (cubic, h = 1.2 dx, 2D: S = 0.99976; Wendland, h = 1.5 dx, 2D: S = 1.00514). Under a Tait EOS
+  with c0 = 10 v_max, 0.5% of density is about rho0 g H of pressure: a Wendland tank starts with
+  its hydrostatic pressure doubled and rings. The solver divides the mass by S.
+"""
+
+import functools
+import math
+
+import warp as wp
+
+from .forces import linear_density, tait_density
+from .smoothing import smoothing_kernel
+
+
+@wp.func
+def wall_face_repulsion(d: float, d0: float, c0: float) -> float:
+    # (c0^2 / (4 d0)) (1 - d/d0)^2 for 0 <= d < d0: short-range wall force [m/s^2], after
+    # Monaghan & Kajtar (2009), against the face plane; its work over d0 is c0^2/12
+    if d >= d0:
+        return 0.0
+    t = 1.0 - wp.max(d, 0.0) / d0
+    return 0.25 * c0 * c0 / d0 * t * t
+
+
+@wp.kernel
+def wall_face_acceleration(
+    x: wp.array(dtype=wp.vec3),
+    box_lo: wp.vec3,
+    box_hi: wp.vec3,
+    d0: float,
+    c0: float,
+    a: wp.array(dtype=wp.vec3),
+    a_max_sq: wp.array(dtype=float),
+):
+    """Add the face repulsion of every wall face within ``d0`` [m] to ``a`` (open sides have
+    +-inf bounds and never act); max |a|^2 feeds the force time-step limit."""
+    i = wp.tid()
+    x_i = x[i]
+    push = wp.vec3(0.0)
+    for k in range(3):
+        push[k] = wall_face_repulsion(x_i[k] - box_lo[k], d0, c0) - wall_face_repulsion(box_hi[k] - x_i[k], d0, c0)
+    if wp.dot(push, push) > 0.0:
+        acc = a[i] + push
+        a[i] = acc
+        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+
+
+@functools.lru_cache(maxsize=None)
+def wall_mass_kernel(eos: str, clamp_negative: bool):
+    """psi_b = rho_b V_b / S from the wall's Adami sums (rest mass where no fluid reaches it)."""
+    density_of = tait_density if eos == "tait" else linear_density
+
+    @wp.kernel(module="unique")
+    def wall_mass_from_pressure(
+        wall_sum: wp.array(dtype=wp.vec2),
+        rho0: float,
+        stiffness: float,
+        gamma: float,
+        rest_mass: float,
+        psi: wp.array(dtype=float),
+    ):
+        b = wp.tid()
+        s = wall_sum[b]
+        rho_b = rho0
+        if s[1] > 0.0:
+            p_b = s[0] / s[1]  # Adami et al. (2012) eq. (27)
+            if wp.static(clamp_negative):
+                p_b = wp.max(p_b, 0.0)
+            rho_b = density_of(p_b, rho0, stiffness, gamma)
+        psi[b] = rest_mass * rho_b / rho0
+
+    return wall_mass_from_pressure
+
+
+@wp.func
+def gravity_ramp_factor(t: float, duration: float) -> float:
+    # (1 + sin(pi (t/T - 1/2))) / 2 for t < T, else 1: Adami et al. (2012), section 4.1
+    if t >= duration:
+        return 1.0
+    return 0.5 * (1.0 + wp.sin(wp.pi * (t / duration - 0.5)))
+
+
+@wp.kernel
+def ramp_gravity(
+    time: wp.array(dtype=wp.float64),
+    duration: float,
+    gravity: wp.vec3,
+    a: wp.array(dtype=wp.vec3),
+):
+    """a += (ramp(t) - 1) g: the pair passes added the full g."""
+    i = wp.tid()
+    f = gravity_ramp_factor(float(time[0]), duration)
+    if f < 1.0:
+        a[i] = a[i] + (f - 1.0) * gravity
+
+
+@functools.lru_cache(maxsize=None)
+def lattice_sum_kernel(kernel_name: str, dim: int):
+    """dx^d sum_j W(|x_j|, h) over lattice offsets x_j (atomic into ``out[0]``)."""
+    w = smoothing_kernel(kernel_name, dim).w
+
+    @wp.kernel(module="unique")
+    def lattice_sum(offsets: wp.array(dtype=wp.vec3), h: float, cell_volume: float, out: wp.array(dtype=float)):
+        wp.atomic_add(out, 0, cell_volume * w(wp.length(offsets[wp.tid()]), h))
+
+    return lattice_sum
+
+
+def lattice_offsets_extent(smoothing_ratio: float, support: float) -> int:
+    """How many lattice cells each way the support kappa*h reaches (h = ratio*dx)."""
+    return int(math.ceil(support * smoothing_ratio)) + 1

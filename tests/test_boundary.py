@@ -1,0 +1,158 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Walls and start-up (issue 16): fluid on the walls, sparse fluid at the walls, a resting
+box far from the origin, the lattice-calibrated mass, the wall mass and the gravity ramp."""
+
+import numpy as np
+import pytest
+
+from skelsph_warp.scene import Scene, fill_box, hydrostatic_tank
+from skelsph_warp.solver import FluidParams, Simulation, lattice_density_factor
+
+G = 9.81
+
+
+def node_lattice(lo, hi, dx):
+    """A lattice with particles ON the box faces (what a user gets from np.arange(lo, hi + dx, dx))."""
+    axes = [np.arange(a, b + 0.5 * dx, dx) for a, b in zip(lo, hi)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(lo))
+
+
+def test_block_on_the_walls_is_refused():
+    """Particles on x = 0, x = W and y = 0 overlap the first wall layer (dx/2 outside): their
+    density starts 31% above rest and the column explodes (7 m/s in 0.25 s before the check)."""
+    dx = 0.01
+    x = node_lattice([0.0, 0.0], [0.2, 0.1], dx)
+    with pytest.raises(ValueError, match=r"positions: 41 particles start within dx/4 .* wall x = 0"):
+        Scene(dim=2, dx=dx, positions=x, domain_lo=[0, 0], domain_hi=[0.2, 0.3], walls="open_box")
+    # the same water cell-centred is accepted, and so is a block dx/2 in from a lidless top
+    Scene(dim=2, dx=dx, positions=fill_box([0, 0], [0.2, 0.1], dx), domain_lo=[0, 0], domain_hi=[0.2, 0.3])
+    top = [[0.1, 0.05], [0.1, 0.099]]
+    Scene(dim=2, dx=dx, positions=top, domain_lo=[0, 0], domain_hi=[0.2, 0.1], walls="open_box")  # no lid
+    with pytest.raises(ValueError, match=r"particle 1 at \[0\.1, 0\.099\], 0\.001 m from the wall y = 0\.1"):
+        Scene(dim=2, dx=dx, positions=top, domain_lo=[0, 0], domain_hi=[0.2, 0.1], walls="box")
+
+
+@pytest.mark.parametrize("case", ["isolated_2d", "coincident_pair_3d", "sheet_2d", "sheet_3d"])
+def test_sparse_fluid_stays_out_of_the_walls(device, case):
+    """Lone particles, a coincident pair and one-particle sheets used to sink through the wall
+    layers onto the no-leak clamp (their pressure is clamped to zero, so the extrapolated wall
+    pressure cannot hold them); the wall-face repulsion keeps them out: no clamp at all."""
+    dx = 0.01
+    if case == "isolated_2d":
+        x = [[0.05, 0.15], [0.1, 0.05], [0.15, 0.1], [0.195, 0.006]]
+        scene = Scene(dim=2, dx=dx, positions=x, domain_lo=[0, 0], domain_hi=[0.2, 0.2], walls="box",
+                      expected_max_speed=2.0)
+    elif case == "coincident_pair_3d":
+        scene = Scene(dim=3, dx=dx, positions=[[0.05, 0.05, 0.05]] * 2, domain_lo=[0, 0, 0],
+                      domain_hi=[0.1, 0.1, 0.1], walls="box", expected_max_speed=2.0)
+    elif case == "sheet_2d":
+        scene = Scene(dim=2, dx=dx, positions=fill_box([0, 0.1], [0.2, 0.11], dx), domain_lo=[0, 0],
+                      domain_hi=[0.2, 0.2], expected_max_speed=2.0)
+    else:
+        scene = Scene(dim=3, dx=dx, positions=fill_box([0, 0.04, 0], [0.06, 0.05, 0.06], dx), domain_lo=[0, 0, 0],
+                      domain_hi=[0.06, 0.1, 0.06], expected_max_speed=2.0)
+    sim = Simulation(scene, device=device)
+    for _ in range(6):
+        sim.advance(0.05)
+    x = sim.positions()
+    assert sim.stats()["wall_clamps"] == 0
+    assert np.all(np.isfinite(x))
+    assert x[:, 1].min() > 0.2 * dx  # resting on the floor, out of the wall layers
+    assert x[:, 1].min() < 0.5 * dx  # (and it did fall: 0.3 s from 0.04 m or more)
+
+
+@pytest.mark.parametrize("offset", [0.0, 1.0e4])
+def test_resting_box_far_from_the_origin(device, offset):
+    """The solver keeps positions relative to the scene (float32 spacing at 1e4 m is 5% of
+    dx = 0.02): a resting box at (1e4, 1e4, 1e4) m moves as at the origin, and
+    positions() comes back in world coordinates."""
+    dx = 0.02
+    o = np.full(3, offset)
+
+    def run(o):
+        x = fill_box([0, 0, 0], [0.12, 0.1, 0.12], dx) + o
+        scene = Scene(dim=3, dx=dx, positions=x, domain_lo=o, domain_hi=o + [0.12, 0.2, 0.12],
+                      expected_max_speed=1.0)
+        sim = Simulation(scene, device=device)
+        speed = []
+        for _ in range(3):
+            sim.advance(0.04)
+            speed.append(np.linalg.norm(sim.velocities(), axis=1).max())
+        return sim, max(speed)
+
+    sim, speed = run(o)
+    _, speed_at_origin = run(np.zeros(3))
+    assert speed <= 2.0 * speed_at_origin
+    x = sim.positions()
+    assert np.all(x >= o) and np.all(x[:, [0, 2]] <= o[[0, 2]] + 0.12)
+    assert abs(x[:, 1].min() - offset - 0.5 * dx) < 0.1 * dx  # world coordinates, float64
+    if offset:
+        assert np.all(sim.origin > 0.99 * offset)
+        with pytest.raises(ValueError, match="term: this simulation works in a local frame"):
+            sim.add_force(type("WorldForce", (), {"bind": lambda self, sim: None, "apply": lambda self, sim: None})())
+
+
+@pytest.mark.parametrize("kernel", ["cubic", "wendland"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_lattice_sums_to_rest_density(kernel, dim):
+    """m = rho0 dx^d / S: the interior of a cell-centred block reads rho0 (Wendland at
+    h = 1.5 dx read +0.5% before, about rho0 g H of pressure in a tank at c0 = 10 v_max)."""
+    dx = 0.02
+    size = 0.2 if dim == 2 else 0.16
+    x = fill_box([0.0] * dim, [size] * dim, dx)
+    scene = Scene(dim=dim, dx=dx, positions=x, walls="none")
+    sim = Simulation(scene, FluidParams(kernel=kernel, gravity=(0.0, 0.0, 0.0)[:dim]), device="cpu")
+    s = lattice_density_factor(kernel, dim, sim.params.smoothing_ratio)
+    assert abs(s - 1.0) < 0.01
+    sim.step()  # no gravity, no walls: the density it reads is the lattice's
+    inner = np.all(np.abs(sim.positions() - 0.5 * size) < 0.5 * size - 3.5 * dx, axis=1)
+    assert inner.sum() > 0
+    np.testing.assert_allclose(sim.density()[inner], 1000.0, rtol=2e-5)
+
+
+@pytest.mark.parametrize("kernel", ["cubic", "wendland"])
+def test_tank_bottom_starts_in_balance(kernel):
+    """Hydrostatic start: the wall particles under the column carry the extrapolated
+    pressure's density (Adami et al. 2012), not rho0, so the bottom layers are not pulled
+    into the floor (they started at -35 m/s^2 with rest-mass walls)."""
+    sim = Simulation(hydrostatic_tank(width=0.2, height=0.3, dx=0.01, dim=2), FluidParams(kernel=kernel),
+                     device="cpu")
+    sim.step()
+    x, a = sim.positions(), sim.state.a.numpy()[: sim.n, 1]
+    bottom = x[:, 1] < 2.0 * sim.dx
+    assert np.abs(a[bottom].mean()) < 2.0 * G
+
+
+def bottom_and_profile_error(sim):
+    """|mean p / rho0 g (H - y) - 1| over the bottom layer, and the RMS of p - rho0 g (H - y)
+    over the particles deeper than the support 2h below the surface, / rho0 g H."""
+    H = sim.scene.extras["fluid_height"]
+    x, p = sim.positions(), sim.pressure()
+    rho0 = sim.params.rest_density
+    bottom = x[:, 1] < sim.dx
+    err_b = abs(p[bottom].mean() / (rho0 * G * (H - x[bottom, 1])).mean() - 1.0)
+    deep = x[:, 1] < H - 2.0 * sim.h0
+    err_p = np.sqrt(np.mean((p[deep] - rho0 * G * (H - x[deep, 1])) ** 2)) / (rho0 * G * H)
+    return err_b, err_p
+
+
+def test_gravity_ramp_rests_without_damping(device):
+    """A tank 20 particles deep under a 0.3 s gravity ramp, no settling, no damping."""
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.2, dx=0.01, dim=2),
+                     FluidParams(initial_pressure="zero", gravity_ramp=0.3), device=device)
+    sim.advance(0.15)
+    a = sim.state.a.numpy()[: sim.n, 1]
+    assert np.abs(a.mean()) < 0.5 * G  # half-way up the ramp: the fluid holds about half of g
+    errors = []
+    for _ in range(6):
+        sim.advance(0.1)
+        errors.append(bottom_and_profile_error(sim))
+    err_b, err_p = np.max(errors[2:], axis=0)
+    print(f"ramp tank, 20 deep: bottom {err_b:.4f} profile {err_p:.4f}")
+    assert err_b < 0.02 and err_p < 0.02
+    assert sim.stats()["wall_clamps"] == 0
+
+
+def test_gravity_ramp_is_validated():
+    with pytest.raises(ValueError, match="gravity_ramp"):
+        FluidParams(gravity_ramp=-1.0)
