@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Wall and start-up terms that act after the pair passes: a wall-face repulsion for sparse
-fluid, the wall particles' density from their extrapolated pressure, a gravity ramp, and the
-lattice sum that calibrates the particle mass.
+"""Wall and start-up terms: a wall-face repulsion for sparse fluid and the wall particles'
+density from their extrapolated pressure (both after the pair passes), and the lattice sum
+that calibrates the particle mass.
 
 Why each exists (measured causes, ``docs/validation.md``):
 
@@ -20,10 +20,6 @@ Why each exists (measured causes, ``docs/validation.md``):
   wall under a compressed column reads as uncompressed water and the fluid layers next to it
   are pulled into it (measured: bottom layers at -35 m/s^2 at the start of a 30-deep tank).
   The wall mass is updated from each step's sums and used in the next (a one-step lag).
-- **Gravity ramp.** g(t) = g (1 + sin(pi (t/T - 1/2))) / 2 for t < T (Adami et al. 2012,
-  section 4.1; PySPH's ``hydrostatic_tank``), added as the correction (ramp - 1) g to the
-  accelerations that the pair passes built with the full g. Limitation: the wall-pressure
-  extrapolation keeps the full g during the ramp (an error of order rho0 g dx in p_b).
 - **Lattice sum.** A perfect lattice of spacing dx sums to S rho0, not rho0, with m = rho0 dx^d
   (cubic, h = 1.2 dx, 2D: S = 0.99976; Wendland, h = 1.5 dx, 2D: S = 1.00514). Under a Tait EOS
   with c0 = 10 v_max, 0.5% of density is about rho0 g H of pressure: a Wendland tank starts with
@@ -97,28 +93,6 @@ def wall_mass_kernel(eos: str, clamp_negative: bool):
         psi[b] = rest_mass * rho_b / rho0
 
     return wall_mass_from_pressure
-
-
-@wp.func
-def gravity_ramp_factor(t: float, duration: float) -> float:
-    # (1 + sin(pi (t/T - 1/2))) / 2 for t < T, else 1: Adami et al. (2012), section 4.1
-    if t >= duration:
-        return 1.0
-    return 0.5 * (1.0 + wp.sin(wp.pi * (t / duration - 0.5)))
-
-
-@wp.kernel
-def ramp_gravity(
-    time: wp.array(dtype=wp.float64),
-    duration: float,
-    gravity: wp.vec3,
-    a: wp.array(dtype=wp.vec3),
-):
-    """a += (ramp(t) - 1) g: the pair passes added the full g."""
-    i = wp.tid()
-    f = gravity_ramp_factor(float(time[0]), duration)
-    if f < 1.0:
-        a[i] = a[i] + (f - 1.0) * gravity
 
 
 @functools.lru_cache(maxsize=None)

@@ -163,6 +163,13 @@ class State:
         return new
 
 
+def gravity_ramp_factor(t: float, duration: float) -> float:
+    """g(t)/g = (1 + sin(pi (t/T - 1/2))) / 2 for t < T, else 1 (Adami et al. 2012, section 4.1)."""
+    if t >= duration:
+        return 1.0
+    return 0.5 * (1.0 + math.sin(math.pi * (max(t, 0.0) / duration - 0.5)))
+
+
 def lattice_density_factor(kernel: str, dim: int, smoothing_ratio: float) -> float:
     """S = dx^d sum_j W(|x_j|, h) over an infinite lattice of spacing dx, h = ratio dx: what
     a lattice of rest mass rho0 dx^d sums to, in units of rho0 (kernels/boundary.py)."""
@@ -243,7 +250,9 @@ class Simulation:
         g[: len(p.gravity)] = p.gravity
         if self.dim == 2 and g[2] != 0.0:
             raise ValueError(f"gravity: a 2D scene needs gz = 0, got {p.gravity!r}")
-        self.gravity = wp.vec3(*g)
+        self._gravity_full = g.copy()
+        self._ramping = p.gravity_ramp > 0.0
+        self.gravity = wp.vec3(*(g * (gravity_ramp_factor(0.0, p.gravity_ramp) if self._ramping else 1.0)))
 
         n = len(scene.positions)
         capacity = n if capacity is None else int(capacity)
@@ -525,8 +534,19 @@ class Simulation:
         return ids.astype(np.int32)
 
     # -- stepping ----------------------------------------------------------------------------
+    def _ramp_gravity(self):
+        """While the gravity ramp runs, set g for this sub-step from the device clock (a host
+        read per sub-step; the ramp's sub-steps are not captured in CUDA graphs)."""
+        t = float(self._time.numpy()[0])
+        f = gravity_ramp_factor(t, self.params.gravity_ramp)
+        self.gravity = wp.vec3(*(self._gravity_full * f))
+        if f >= 1.0:
+            self._ramping = False
+
     def _substep(self):
         s, p, n = self.state, self.params, self.n
+        if self._ramping:
+            self._ramp_gravity()
         with wp.ScopedDevice(self.device):
             if n:
                 if not self._use_cells or self._hooks_use_grid:
@@ -558,16 +578,14 @@ class Simulation:
                           (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
 
     def _boundary_terms(self):
-        """After the pair passes: wall-face repulsion, the walls' mass for the next step, the
-        gravity ramp (``kernels/boundary.py`` says why each is there)."""
+        """After the pair passes: wall-face repulsion and the walls' mass for the next step
+        (``kernels/boundary.py`` says why each is there)."""
         s, p, n = self.state, self.params, self.n
         if self.has_walls:
             wp.launch(bk.wall_face_acceleration, n, (s.x, self.box_lo, self.box_hi, self._face_range, self.c0, s.a,
                                                       self._limits))
             wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
                       (self.wall_sum, p.rest_density, self.eos_stiffness, p.gamma, self.particle_mass, self.wall_psi))
-        if p.gravity_ramp > 0.0:
-            wp.launch(bk.ramp_gravity, n, (self._time, float(p.gravity_ramp), self.gravity, s.a))
 
     def _prime_walls(self):
         """Give the walls their mass from the initial fluid's pressure before the first step
@@ -646,7 +664,7 @@ class Simulation:
 
     def _graph_safe(self) -> bool:
         hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
-        return (self.device.is_cuda and self.use_graphs and self.n > 0
+        return (self.device.is_cuda and self.use_graphs and self.n > 0 and not self._ramping
                 and all(bool(hook.graph_safe) for hook in hooks))
 
     def _launch_substeps(self, count: int):
