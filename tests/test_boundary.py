@@ -149,7 +149,7 @@ def test_gravity_ramp_rests_without_damping(device):
         errors.append(bottom_and_profile_error(sim))
     err_b, err_p = np.max(errors[2:], axis=0)
     print(f"ramp tank, 20 deep: bottom {err_b:.4f} profile {err_p:.4f}")
-    assert err_b < 0.02 and err_p < 0.02
+    assert err_b < 0.015 and err_p < 0.02  # 3.3% / 2.7% when the wall extrapolation kept the full g
     assert sim.stats()["wall_clamps"] == 0
 
 

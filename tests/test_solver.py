@@ -133,7 +133,7 @@ def test_dt_respects_limits_and_frames_land_exactly(device):
 
 @pytest.mark.parametrize(
     "case",
-    ["coincident_pair", "coincident_in_tank", "one_particle", "zero_particles", "on_the_wall", "offset_1e4", "cfl_limit"],
+    ["coincident_pair", "coincident_in_tank", "one_particle", "zero_particles", "near_the_wall", "offset_1e4", "cfl_limit"],
 )
 def test_hard_cases(device, case):
     dx = 0.01
@@ -149,9 +149,9 @@ def test_hard_cases(device, case):
         scene = Scene(dim=2, dx=dx, positions=[[0.1, 0.05]], **tank)
     elif case == "zero_particles":
         scene = Scene(dim=2, dx=dx, positions=np.zeros((0, 2)), **tank)
-    elif case == "on_the_wall":
+    elif case == "near_the_wall":  # just over dx/4 from a face (closer is refused: test_boundary.py)
         x = fill_box([0, 0], [0.1, 0.1], dx)
-        x = np.vstack([x, [[0.0, 0.05], [0.2, 0.0], [0.1, 0.0]]])
+        x = np.vstack([x, [[0.0026, 0.05], [0.1974, 0.0026], [0.15, 0.0026]]])
         scene = Scene(dim=2, dx=dx, positions=x, **tank)
     elif case == "offset_1e4":
         off = np.array([1e4, -1e4])
@@ -169,7 +169,7 @@ def test_hard_cases(device, case):
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(sim.velocities()))
     assert np.all(np.isfinite(sim.density())) and np.all(sim.density() > 0)
     if scene.walls != "none":
-        assert np.all(inside_walls(sim, tol=1e-3 if case == "offset_1e4" else 1e-6))
+        assert np.all(inside_walls(sim, tol=1e-6))  # far away too: the solver works in a local frame
     assert sim.time == pytest.approx(0.1)
 
 
