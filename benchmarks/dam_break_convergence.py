@@ -143,6 +143,13 @@ def main(argv=None):
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
     device = wp.get_device(args.device)
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    except OSError:
+        commit = ""
+    meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
+            "warp": wp.__version__, "commit": commit, "a": A, "T_end": T_END, "frame_dt": FRAME}
     rows, histories = [], {}
     for variant in variants:
         for res in sorted(args.resolutions):
@@ -152,23 +159,20 @@ def main(argv=None):
             ko = row["tip_T2.5"]["koshizuka_oka"]
             print(f"{variant} a/dx={res}: K&O tip mean {100 * ko['mean']:.2f}% max {100 * ko['max']:.2f}%, "
                   f"{row['seconds']:.0f} s", flush=True)
-    self_convergence(rows, histories)
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
-    except OSError:
-        commit = ""
-    meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
-            "warp": wp.__version__, "commit": commit, "a": A, "T_end": T_END, "frame_dt": FRAME}
-    md = table(rows)
-    print(md)
-    if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "rows": rows,
-                       "histories": [{"variant": v, "resolution": r, **h} for (v, r), h in histories.items()]},
-                      f, indent=1, default=float)
+            self_convergence(rows, histories)
+            write(args.out, meta, rows, histories)  # after every run: a stopped study keeps its rows
+    print(table(rows))
     return rows
+
+
+def write(path, meta, rows, histories):
+    if not path:
+        return
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump({"meta": meta, "rows": rows,
+                   "histories": [{"variant": v, "resolution": r, **h} for (v, r), h in histories.items()]},
+                  f, indent=1, default=float)
 
 
 if __name__ == "__main__":

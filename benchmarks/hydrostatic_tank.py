@@ -77,6 +77,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     wp.config.quiet = True
     device = wp.get_device(args.device)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
+            "warp": wp.__version__, "commit": commit, "width": 0.4, "height": 0.4}
     rows = []
     for kernel in args.kernels:
         for start in args.starts:
@@ -87,14 +91,10 @@ def main(argv=None):
                   f"{100 * e['profile']:.2f}% (all {100 * e['profile_all']:.2f}%); last 0.1 s mean bottom "
                   f"{100 * m['bottom']:.2f}% profile {100 * m['profile']:.2f}%; v_max {e['v_max']:.4f} m/s; "
                   f"{r['seconds']:.0f} s", flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
-    meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
-            "warp": wp.__version__, "commit": commit, "width": 0.4, "height": 0.4}
-    if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "rows": rows}, f, indent=1)
+            if args.out:  # after every row: a long run stopped part way keeps what it measured
+                os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+                with open(args.out, "w") as f:
+                    json.dump({"meta": meta, "rows": rows}, f, indent=1)
     return rows
 
 

@@ -302,7 +302,8 @@ class Run:
         frame = {
             "frame": self.frame,
             "time": float(sim.time),
-            "positions": host(s.x, 3)[:, : sim.dim],
+            "positions": (sim.to_world(host(s.x, 3)).astype(np.float32) if np.any(sim.origin)
+                          else host(s.x, 3))[:, : sim.dim],  # the solver's frame -> world
             "velocities": host(s.v, 3)[:, : sim.dim],
             "ids": host(s.ids),
             "density": host(s.rho),
