@@ -6,6 +6,9 @@ Cases:
   surge-front error against both experiments for T <= 2.5 (max also reported).
 - ``tank``: 2D hydrostatic tank settled (0.25 s free, 1 s damped settling, 0.5 s free);
   error = |mean bottom pressure / (rho0 g (H - y)) - 1| over the last free frames.
+- ``tank_ramp``: the 0.4 m x 0.4 m tank with no damping and no settling, gravity ramped over
+  1 s (``benchmarks/hydrostatic_tank.py``); error = bottom-pressure error at t = 2 s
+  (``error_profile``: the RMS profile error below the top 2h).
 - ``density``: (with ``--density``) the density-estimation benchmark's rows
   (``benchmarks/density_estimation.py``), which report their own time per evaluation.
 
@@ -89,6 +92,19 @@ def run_tank(height_particles: int, kernel: str, h_mode: str, device) -> dict:
             "steps": sim.stats()["steps"]}
 
 
+def run_tank_ramp(height_particles: int, kernel: str, device) -> dict:
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hydrostatic_tank.py")
+    spec = importlib.util.spec_from_file_location("hydrostatic_tank", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    r = mod.run(kernel, "ramp", height_particles, 1.0, 2.0, device)
+    return {"case": "tank_ramp", "resolution": height_particles, "kernel": kernel, "h_mode": "fixed", "n": r["n"],
+            "error": r["at_t_end"]["bottom"], "error_profile": r["at_t_end"]["profile"],
+            "seconds_per_sim_second": r["seconds"] / 2.0, "steps": r["steps"]}
+
+
 def run_density(device, quick: bool) -> list:
     import importlib.util
 
@@ -116,7 +132,7 @@ def pareto_plot(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cases = [c for c in ("dam_break", "tank") if any(r["case"] == c for r in rows)]
+    cases = [c for c in ("dam_break", "tank", "tank_ramp") if any(r["case"] == c for r in rows)]
     fig, axes = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4), squeeze=False)
     for ax, case in zip(axes[0], cases):
         for (kernel, h_mode) in sorted({(r["kernel"], r["h_mode"]) for r in rows if r["case"] == case}):
@@ -162,6 +178,9 @@ def main(argv=None):
             if h_mode == "fixed":
                 for res in tank_res:
                     rows.append(run_tank(res, kernel, h_mode, device))
+                    print(rows[-1], flush=True)
+                for res in tank_res:
+                    rows.append(run_tank_ramp(int(round(res * 45 / 40)), kernel, device))
                     print(rows[-1], flush=True)
     if args.density:
         rows += run_density(device, args.quick)
