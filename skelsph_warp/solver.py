@@ -80,7 +80,8 @@ class FluidParams:
             g (1 + sin(pi (t/T - 1/2))) / 2 (Adami et al. 2012; PySPH's hydrostatic tank), so a
             body at rest settles without a start-up shock or damping; 0 (default): full g
             from t = 0. Use it with ``initial_pressure="zero"`` (the ramp compresses the
-            fluid itself). Control forces that cancel gravity see the full g during the ramp.
+            fluid itself). ``sim.gravity`` follows the ramp (plug-ins see the ramped g); the
+            ramp's sub-steps read the clock on the host and are not captured in CUDA graphs.
         neighbor_search: ``"cells"`` (default): the pair passes read cell-sorted copies of the
             particle data (``kernels/cells.py``); ``"hashgrid"``: they gather through
             ``wp.HashGrid`` queries (the reference). Same pairs, same results up to summation order.
