@@ -6,8 +6,7 @@ tank 4a long. For each variant (viscosity, kernel, ...) and each resolution a/dx
 to T = t sqrt(2 g / a) = 3.0 and records, every 0.005 s:
 
 - the surge front Z = z / a, two ways: ``tip`` (largest x + dx/2, as the experiments' "leading
-  edge") and ``bulk`` (the largest x with at least ``BULK_LAYER`` particles of the floor layer
-  behind it within one h: single particles shot ahead along the floor do not count);
+  edge") and ``bulk`` (the third largest x + dx/2: two particles shot ahead do not count);
 - the residual column height at the left wall, H / (2a) (top of the fluid within a/4 of x = 0),
   and the water height at x = 2a, h / (2a).
 
@@ -43,7 +42,7 @@ from skelsph_warp.validation import dimensionless_time, surge_front, surge_front
 A = 0.146
 T_END = 3.0
 FRAME = 0.005  # [s] between records
-BULK_LAYER = 3
+BULK_SKIP = 3
 
 VARIANTS = {
     "artificial_0.1": {},  # the solver's default: Monaghan alpha = 0.1, cubic spline
@@ -55,15 +54,12 @@ VARIANTS = {
 DEFAULT_VARIANTS = ["artificial_0.1", "artificial_0.02", "wendland"]
 
 
-def bulk_front(x: np.ndarray, dx: float, h: float) -> float:
-    """Largest x [m] whose floor-layer particles (y < 2 dx) have ``BULK_LAYER`` or more of the
-    floor layer within h behind them (plus dx/2, as :func:`surge_front`)."""
-    floor = np.sort(x[x[:, 1] < 2.0 * dx, 0])
-    if len(floor) <= BULK_LAYER:
+def bulk_front(x: np.ndarray, dx: float, k: int = BULK_SKIP) -> float:
+    """The ``k``-th largest x [m] plus dx/2: :func:`surge_front` without the ``k - 1`` particles
+    furthest ahead (single particles shot along the floor)."""
+    if len(x) <= k:
         return surge_front(x, dx)
-    behind = np.searchsorted(floor, floor - h)  # index of the first particle within h behind
-    ok = (np.arange(len(floor)) - behind) >= BULK_LAYER
-    return float(floor[ok].max() + 0.5 * dx) if np.any(ok) else surge_front(x, dx)
+    return float(np.partition(x[:, 0], len(x) - k)[len(x) - k] + 0.5 * dx)
 
 
 def heights(x: np.ndarray, a: float) -> tuple[float, float]:
@@ -85,7 +81,7 @@ def run(resolution: int, variant: str, device) -> dict:
         x = sim.positions()
         hist["T"].append(float(dimensionless_time(sim.time, A)))
         hist["tip"].append(surge_front(x, sim.dx) / A)
-        hist["bulk"].append(bulk_front(x, sim.dx, sim.h0) / A)
+        hist["bulk"].append(bulk_front(x, sim.dx) / A)
         H, h = heights(x, A)
         hist["H_left"].append(H / (2.0 * A))
         hist["h_2a"].append(h / (2.0 * A))
