@@ -5,6 +5,7 @@ box far from the origin, the lattice-calibrated mass, the wall mass and the grav
 import numpy as np
 import pytest
 
+from skelsph_warp.contracts import ForceTermBase
 from skelsph_warp.scene import Scene, fill_box, hydrostatic_tank
 from skelsph_warp.solver import FluidParams, Simulation, lattice_density_factor
 
@@ -88,8 +89,17 @@ def test_resting_box_far_from_the_origin(device, offset):
     assert abs(x[:, 1].min() - offset - 0.5 * dx) < 0.1 * dx  # world coordinates, float64
     if offset:
         assert np.all(sim.origin > 0.99 * offset)
+        class WorldForce(ForceTermBase):  # reads state.x as world points: refused far away
+            def bind(self, sim):
+                pass
+
+            def apply(self, sim):
+                pass
+
         with pytest.raises(ValueError, match="term: this simulation works in a local frame"):
-            sim.add_force(type("WorldForce", (), {"bind": lambda self, sim: None, "apply": lambda self, sim: None})())
+            sim.add_force(WorldForce())
+        LocalForce = type("LocalForce", (WorldForce,), {"local_frame": True})
+        sim.add_force(LocalForce())  # declares that it reads positions only relative to each other
 
 
 @pytest.mark.parametrize("kernel", ["cubic", "wendland"])
