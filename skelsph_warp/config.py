@@ -126,6 +126,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "viscous_factor": _num(FROM_CODE, "viscous factor of the time step", lo=1e-6, hi=1.0),
         "max_dt": _num(FROM_CODE, "cap on the sub-step [s]", nullable=True, **pos),
         "initial_pressure": _choice(FROM_CODE, "initial pressure of the fluid at rest", ("hydrostatic", "zero")),
+        "gravity_ramp": _num(FROM_CODE, "gravity ramp-up time [s] (0: full g from t = 0)", lo=0.0),
         "neighbor_search": _choice(FROM_CODE, "pair-pass neighbour search", NEIGHBOR_SEARCHES),
     }
     adaptive = {

@@ -103,8 +103,8 @@ def test_emitter_layers_are_evenly_spaced_whatever_the_step():
 
 
 def test_emitter_nozzle_keeps_a_3d_stream_calm():
-    """A 3D jet (zero g): the back of the stream spreads into the nozzle unless the nozzle
-    holds its particles at the exit velocity; the next layer then lands on it and blasts."""
+    """A 3D jet (zero g): the nozzle holds its particles at the exit velocity, so the back of
+    the stream cannot spread into it where the next layer lands."""
     dx = 0.02
     result = {}
     for length in (None, 0.0):
@@ -119,8 +119,11 @@ def test_emitter_nozzle_keeps_a_3d_stream_calm():
         x = sim.positions()
         gap = np.linalg.norm(x[:, None] - x[None], axis=2) + 9.0 * np.eye(len(x))
         result[length] = (top, gap.min() / dx)
-    assert result[None][0] < 1.05 and result[None][1] > 0.9  # measured 1.014 m/s, 0.986 dx
-    assert result[0.0][0] > 3.0 and result[0.0][1] < 0.5  # measured 7.1 m/s, 0.22 dx
+    assert result[None][0] < 1.01 and result[None][1] > 0.99  # measured 1.000 m/s, 1.000 dx
+    # without the hold: with m = rho0 dx^3 the emitted lattice read 1.0008 rho0, its back spread
+    # into the nozzle and the next layer blasted it (7.1 m/s, 0.22 dx); with the mass calibrated
+    # to the lattice sum (solver.lattice_density_factor) it reads rho0 and stays calm here too
+    assert result[0.0][0] < 1.1 and result[0.0][1] > 0.9  # measured 1.023 m/s, 0.971 dx
 
 
 def test_nozzle_holds_particles_at_exit_velocity_until_it_lets_go():
