@@ -3,7 +3,7 @@
 density from their extrapolated pressure (both after the pair passes), and the lattice sum
 that calibrates the particle mass.
 
-Why each exists (measured causes, ``docs/validation.md``):
+Why each exists (causes: ``docs/validation.md``):
 
 - **Wall-face repulsion.** The Adami et al. (2012) wall pressure is extrapolated from the
   fluid around a wall particle. A lone particle, a coincident pair or a one-particle sheet has
@@ -18,12 +18,12 @@ Why each exists (measured causes, ``docs/validation.md``):
 - **Wall density.** Adami et al. (2012) give a wall particle the density rho_b of its
   extrapolated pressure (EOS inverse) and the mass rho_b V_b; with the rest mass rho0 V_b the
   wall under a compressed column reads as uncompressed water and the fluid layers next to it
-  are pulled into it (measured: bottom layers at -35 m/s^2 at the start of a 30-deep tank).
+  are pulled into it (measured in benchmarks/NOTES.md, issue 16).
   The wall mass is updated from each step's sums and used in the next (a one-step lag).
 - **Lattice sum.** A perfect lattice of spacing dx sums to S rho0, not rho0, with m = rho0 dx^d
-  (cubic, h = 1.2 dx, 2D: S = 0.99976; Wendland, h = 1.5 dx, 2D: S = 1.00514). Under a Tait EOS
-  with c0 = 10 v_max, 0.5% of density is about rho0 g H of pressure: a Wendland tank starts with
-  its hydrostatic pressure doubled and rings. The solver divides the mass by S.
+  (S for each kernel and ratio: benchmarks/NOTES.md). Under a Tait EOS with c0 = 10 v_max, 0.5%
+  of density is about rho0 g H of pressure, enough to set a resting tank ringing. The solver
+  divides the mass by S.
 """
 
 import functools
