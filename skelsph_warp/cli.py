@@ -5,10 +5,11 @@
     skelsph scenes
     skelsph validate SCENE [SCENE ...]
     skelsph render CACHE -o frame.png [--time T]
+    skelsph sweep SCENE --vary TABLE.KEY=A,B,C [--vary ...] [--wedge 'K=V K=V'] -o OUT_DIR [--address ADDR]
 
 Errors print one line (``skelsph: error: ...``) and exit non-zero: 2 for a bad argument or
-scene, 1 for a failure while running, 130 after Ctrl-C (the cache keeps every finished
-frame). ``--debug`` shows the traceback and Warp's own messages.
+scene, 1 for a failure while running (a sweep: any wedge failed), 130 after Ctrl-C (the cache
+keeps every finished frame; a sweep keeps every finished wedge). ``--debug`` shows the traceback and Warp's own messages.
 """
 
 from __future__ import annotations
@@ -107,6 +108,35 @@ def _parser() -> _Parser:
                    help="colour particles by density or by the skeletal flag (default: density)")
     g.add_argument("--axes", metavar="AB", help="two of x, y, z: horizontal then vertical (default: x and up)")
     g.add_argument("--dpi", type=_positive_int, default=150, help="resolution (default: 150)")
+
+    w = sub.add_parser("sweep", parents=[common], help="run a wedge of a scene (varied keys) on Ray",
+                       description="Run SCENE once per wedge: every combination of the --vary values (and each "
+                       "--wedge), each a Ray task writing OUT_DIR/<wedge>/cache.usdc and its metrics; then "
+                       "OUT_DIR/results.csv, results.json and contact_sheet.png. A rerun of the same sweep skips "
+                       "finished wedges. Needs the extra: pip install 'skelsph_warp[sweep]'.")
+    w.add_argument("scene", metavar="SCENE", help="scene file (.toml/.json) or built-in name")
+    w.add_argument("--vary", action="append", default=[], metavar="TABLE.KEY=A,B,...",
+                   help="values of one key, e.g. --vary control.stiffness=200,400,800 (TOML values split at "
+                   "commas outside brackets; repeatable: the wedges are every combination)")
+    w.add_argument("--wedge", action="append", default=[], metavar="'TABLE.KEY=V ...'",
+                   help="one explicit wedge, its TABLE.KEY=VALUE pairs separated by spaces (repeatable; "
+                   "crossed with --vary)")
+    w.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="override a key for every wedge (as run --set)")
+    w.add_argument("-o", "--output", required=True, metavar="OUT_DIR", help="the sweep's folder")
+    w.add_argument("--frames", type=_positive_int, metavar="N", help="frames per wedge (default: the scene's)")
+    w.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (default: the scene's)")
+    w.add_argument("--device", choices=("auto", "cpu", "cuda"), help="auto: one GPU per wedge where the cluster "
+                   "has GPUs, else one CPU (default: the scene's run.device)")
+    w.add_argument("--address", metavar="ADDRESS", help="join this Ray cluster (auto, HOST:PORT, ray://HOST:PORT); "
+                   "default: $RAY_ADDRESS if set, else a new local cluster")
+    w.add_argument("--cpus", type=_positive_int, metavar="N", help="CPUs of the local cluster (default: all)")
+    w.add_argument("--cpus-per-wedge", type=_positive_float, default=1.0, metavar="N",
+                   help="Ray num_cpus of a wedge (default: 1; Warp runs CPU kernels on one thread)")
+    w.add_argument("--gpus-per-wedge", type=_positive_float, default=1.0, metavar="N",
+                   help="Ray num_gpus of a GPU wedge (default: 1; e.g. 0.25 packs four small wedges on a GPU)")
+    w.add_argument("--no-contact-sheet", action="store_true", help="skip the contact sheet")
+    w.add_argument("--dry-run", action="store_true", help="list the wedges (checked) and exit")
     return p
 
 
@@ -159,20 +189,25 @@ def _say(args, text: str) -> None:
         print(text, flush=True)
 
 
-def _overrides(pairs: list[str]) -> dict:
-    """``--set table.key=value`` -> {table: {key: value}}; values in TOML syntax, bare words as strings."""
+def _toml_value(text: str):
+    """A command-line value: TOML syntax (``400``, ``true``, ``[0, -9.81, 0]``), a bare word as a string."""
     from .config import tomllib
 
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """``--set table.key=value`` -> {table: {key: value}}; values in TOML syntax, bare words as strings."""
     tables: dict = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
         if not sep or "." not in key:
             raise UsageError(f"--set: expected TABLE.KEY=VALUE, got {pair!r}")
         table, _, name = key.strip().partition(".")
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text  # a bare word: a string
+        value = _toml_value(text)
         if table in ("name", "description"):
             raise UsageError(f"--set: {table} is not a table; use --set with TABLE.KEY")
         tables.setdefault(table, {})[name] = value
@@ -310,7 +345,129 @@ def _cmd_render(args) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate, "render": _cmd_render}
+def _split_values(text: str) -> list[str]:
+    """``a,b,[1,2],"x,y"`` -> ["a", "b", "[1,2]", '"x,y"']: commas outside brackets and quotes."""
+    parts, depth, quote, start = [], 0, None, 0
+    for i, c in enumerate(text):
+        if quote:
+            quote = None if c == quote else quote
+        elif c in "\"'":
+            quote = c
+        elif c in "[{":
+            depth += 1
+        elif c in "]}":
+            depth -= 1
+        elif c == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return [p.strip() for p in parts]
+
+
+def _sweep_arguments(args) -> tuple[dict, list | None]:
+    """``--vary`` -> {key: [values]}, ``--wedge`` -> [{key: value}] (None without any)."""
+    import shlex
+
+    vary = {}
+    for item in args.vary:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or "." not in key or not text.strip():
+            raise UsageError(f"--vary: expected TABLE.KEY=A,B,..., got {item!r}")
+        if key in vary:
+            raise UsageError(f"--vary: {key} is given twice; list all its values in one --vary")
+        values = _split_values(text)
+        if any(v == "" for v in values):
+            raise UsageError(f"--vary: {key}: an empty value in {text!r}")
+        vary[key] = [_toml_value(v) for v in values]
+    wedges = []
+    for item in args.wedge:
+        try:
+            pairs = shlex.split(item)
+        except ValueError as err:
+            raise UsageError(f"--wedge: {item!r}: {err}") from None
+        wedge = {}
+        for pair in pairs or [""]:
+            key, sep, text = pair.partition("=")
+            if not sep or "." not in key:
+                raise UsageError(f"--wedge: expected 'TABLE.KEY=VALUE ...', got {item!r}")
+            wedge[key.strip()] = _toml_value(text)
+        wedges.append(wedge)
+    return vary, (wedges or None)
+
+
+def _sweep_call(fn, *a, **k):
+    """``fn`` with its errors about ``vary`` / ``wedges[i]`` named as the flags the user wrote."""
+    import re
+
+    try:
+        return fn(*a, **k)
+    except ValueError as err:
+        text = str(err)
+        m = re.match(r"(vary|wedges\[(\d+)\]|wedges):", text)
+        if not m:
+            raise
+        flag = "--vary" if m.group(1) == "vary" else (f"--wedge #{int(m.group(2)) + 1}" if m.group(2) else "--wedge")
+        raise UsageError(flag + text[m.end(1):]) from None
+
+
+def _cmd_sweep(args) -> int:
+    from . import sweep as sw
+
+    vary, wedges = _sweep_arguments(args)
+    tables = _overrides(args.set)
+    if args.dry_run:
+        plan = _sweep_call(sw.plan, args.scene, vary, wedges, tables, args.frames, args.fps, args.device)
+        for w in plan.wedges:
+            print(f"{w.name}: {w.label}" + (f"  (invalid: {w.error})" if w.error else ""))
+        return EXIT_OK
+    sw._ray()  # says how to install the engine before anything else
+    started = time.perf_counter()
+
+    def progress(event):
+        if "planned" in event:
+            plan, todo, skipped = event["planned"], event["todo"], event["skipped"]
+            for w in plan.wedges:
+                if w.error:
+                    print(f"skelsph: {w.name}: invalid override, not run: {' '.join(w.error.split())}",
+                          file=sys.stderr, flush=True)
+            cluster = event["cluster"]
+            on = (f" on Ray ({cluster['CPU']:g} CPUs, {cluster['GPU']:g} GPUs)" if cluster else "")
+            _say(args, f"skelsph: sweep of {plan.base.name}: {len(plan.wedges)} wedges, {len(todo)} to run, "
+                       f"{len(skipped)} finished earlier{on} -> {args.output}")
+            return
+        row, done, total = event["row"], event["done"], event["total"]
+        if row["status"] == "ok":
+            bits = [f"{row.get('substeps', 0):,} sub-steps", f"{row.get('wall_seconds', 0.0):.1f} s",
+                    str(row.get("device"))]
+            if row.get("tracking_share") is not None:
+                bits.insert(0, f"tracking {row['tracking_share']:.2f}")
+            _say(args, f"[{done}/{total}] {row['wedge']}: ok ({', '.join(bits)})")
+        else:
+            print(f"[{done}/{total}] {row['wedge']}: failed: {row['error']}", file=sys.stderr, flush=True)
+
+    try:
+        result = _sweep_call(sw.sweep, args.scene, args.output, vary, wedges, tables, args.frames, args.fps,
+                             args.device,
+                          address=args.address, cpus=args.cpus, cpus_per_wedge=args.cpus_per_wedge,
+                          gpus_per_wedge=args.gpus_per_wedge, sheet=not args.no_contact_sheet, progress=progress,
+                          debug=args.debug)
+    except sw.SweepInterrupted as stop:
+        r = stop.result
+        kept = len(r.ran) + len(r.skipped)
+        print(f"skelsph: interrupted; {r.out_dir} keeps {kept} finished wedges of {len(r.rows)}; run the same "
+              "command again to do the rest", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    if result.contact_sheet_error:
+        print(f"skelsph: no contact sheet: {result.contact_sheet_error}", file=sys.stderr, flush=True)
+    sheet = f", {result.contact_sheet}" if result.contact_sheet else ""
+    _say(args, f"skelsph: sweep done in {time.perf_counter() - started:.1f} s: {len(result.ran)} ran, "
+               f"{len(result.skipped)} finished earlier, {len(result.failed)} failed -> {result.table_csv}{sheet}")
+    return EXIT_OK if result.ok else EXIT_FAILURE
+
+
+_COMMANDS = {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate, "render": _cmd_render,
+             "sweep": _cmd_sweep}
 
 
 def main(argv=None) -> int:
