@@ -455,7 +455,7 @@ def _cmd_sweep(args) -> int:
     except sw.SweepInterrupted as stop:
         r = stop.result
         kept = len(r.ran) + len(r.skipped)
-        print(f"skelsph: interrupted; {r.out_dir} keeps {kept} finished wedges of {len(r.rows)}; run the same "
+        print(f"skelsph: interrupted; {r.out_dir} keeps {kept} of {len(r.rows)} wedges finished; run the same "
               "command again to do the rest", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     if result.contact_sheet_error:

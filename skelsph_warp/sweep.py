@@ -194,11 +194,11 @@ def _show(value) -> str:
         return value
     if isinstance(value, bool):
         return "true" if value else "false"
-    if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
-        return str(int(value)) if abs(value) >= 1 else repr(value)
+    if isinstance(value, (int, float)):
+        return f"{value:g}"
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_show(v) for v in value) + "]"
-    return repr(value) if not isinstance(value, (int, float)) else f"{value:g}"
+    return repr(value)
 
 
 def _jsonable(obj):
