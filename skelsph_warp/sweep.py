@@ -454,6 +454,8 @@ def run_wedge(task: dict) -> dict:
         run = api.Run(config, device=device)
         record["device"] = run.device
         record["device_name"] = wp.get_device(run.device).name
+        if task["gpu"]:
+            record["cuda_visible_devices"] = os.environ.get("CUDA_VISIBLE_DEVICES")
         setup = time.perf_counter() - started
         written = run.write_usd(folder / CACHE_FILE, run.frames_default, run.fps, overwrite=True)
         wp.synchronize_device(run.device)
@@ -807,8 +809,11 @@ def _schedule(ray, the_plan, todo, out_dir, rows, result, meta, cpus_per_wedge, 
               progress):
     """Submit every wedge still to do, then collect them as they finish (tables rewritten after
     each); on Ctrl-C cancel what is queued or running (force: the worker is stopped)."""
-    remote = ray.remote(run_wedge)
     gpus = result.cluster.get("GPU", 0.0)
+    # Ray gives a GPU task its GPU through CUDA_VISIBLE_DEVICES, which a process that already
+    # initialised CUDA (or Warp without it) does not see again: where the cluster has GPUs,
+    # every wedge gets a fresh worker process (max_calls=1); CPU-only clusters reuse workers
+    remote = ray.remote(max_calls=1)(run_wedge) if gpus else ray.remote(run_wedge)
     total, done = len(rows), len(result.skipped) + len(result.failed)
     refs = {}
 

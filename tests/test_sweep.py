@@ -160,8 +160,11 @@ class _FakeRay:
     def __init__(self):
         self.options, self.tasks = [], []
 
-    def remote(self, fn):
+    def remote(self, fn=None, **decorator):
+        if fn is None:
+            return lambda f: self.remote(f, **decorator)
         fake = self
+        self.decorator = decorator
 
         class Remote:
             def options(self, **o):
@@ -189,6 +192,7 @@ def test_one_gpu_per_wedge_where_the_cluster_has_gpus(gpus, device, want, tmp_pa
     rows = [sweep._row(w, None, "pending") for w in the_plan.wedges]
     sweep._schedule(fake, the_plan, the_plan.wedges, tmp_path, rows, result, {}, 1.0, 0.5, 1, None)
     assert [o["num_gpus"] for o in fake.options] == [want, want] and all(o["num_cpus"] == 1.0 for o in fake.options)
+    assert fake.decorator == ({"max_calls": 1} if gpus else {})  # a fresh process per wedge where GPUs exist
     assert [r["device"] for r in rows] == ["cuda:0" if want else "cpu"] * 2
 
 
