@@ -8,7 +8,8 @@ GPU; 0.25: four small wedges share a GPU), and CPU wedges (``--device cpu``, or
 the sum of the wedges' own run times (what one process running them one after another would
 take, less its start-up), their ratio (the parallel speed-up), and the start of the local
 cluster (``ray.init``). ``--serial-baseline`` also runs the same wedges one after another in
-this process on the main device, without Ray (the loop a user would write by hand). Before timing, one short run of each adaptive mode on each device
+this process on the main device, without Ray (the loop a user would write by hand, doing what a
+wedge task does: cache, metrics, preview). Before timing, one short run of each adaptive mode on each device
 fills Warp's kernel cache, so compile time is reported apart and not inside the sweeps.
 
     python benchmarks/sweep_wall_time.py --device cpu --out benchmarks/results/cpu/sweep_wall_time.json
@@ -43,23 +44,17 @@ def _warm(scene: str, dx: float, modes, device: str) -> float:
 
 
 def _serial(args, vary, device, folder) -> dict:
-    """The same wedges one after another in this process: build, write the cache, no Ray."""
-    import itertools
+    """The same wedges one after another in this process, without Ray: each is
+    ``sweep.run_wedge`` (cache, metrics, preview), the body of a sweep's Ray task."""
+    from skelsph_warp import sweep
 
-    from skelsph_warp import api
-
+    the_plan = sweep.plan(args.scene, vary, overrides={"scene": {"dx": args.dx}}, frames=args.frames,
+                          device="cpu" if device == "cpu" else "cuda")
     t = time.perf_counter()
-    keys = list(vary)
-    n = 0
-    for values in itertools.product(*(vary[k] for k in keys)):
-        tables = {"scene": {"dx": args.dx}, "output": {"frames": args.frames}}
-        for k, v in zip(keys, values):
-            table, _, name = k.partition(".")
-            tables.setdefault(table, {})[name] = v
-        run = api.build(args.scene, device=device, **tables)
-        run.write_usd(folder / f"w{n:03d}.usdc", run.frames_default, run.fps)
-        n += 1
-    return {"device": device, "wedges": n, "wall_seconds": time.perf_counter() - t}
+    for w in the_plan.wedges:
+        sweep.run_wedge({"index": w.index, "name": w.name, "folder": str(folder / w.name), "overrides": w.overrides,
+                         "config": w.config.to_dict(), "source": None, "where": w.where, "gpu": device != "cpu"})
+    return {"device": device, "wedges": len(the_plan.wedges), "wall_seconds": time.perf_counter() - t}
 
 
 def main(argv=None) -> int:

@@ -136,7 +136,8 @@ def _parser() -> _Parser:
     w.add_argument("--gpus-per-wedge", type=_positive_float, default=1.0, metavar="N",
                    help="Ray num_gpus of a GPU wedge (default: 1; e.g. 0.25 packs four small wedges on a GPU)")
     w.add_argument("--no-contact-sheet", action="store_true", help="skip the contact sheet")
-    w.add_argument("--dry-run", action="store_true", help="list the wedges (checked) and exit")
+    w.add_argument("--dry-run", action="store_true", help="list the wedges, check them and exit (1 if one is "
+                   "invalid); needs no Ray")
     return p
 
 
@@ -419,9 +420,8 @@ def _cmd_sweep(args) -> int:
     if args.dry_run:
         plan = _sweep_call(sw.plan, args.scene, vary, wedges, tables, args.frames, args.fps, args.device)
         for w in plan.wedges:
-            print(f"{w.name}: {w.label}" + (f"  (invalid: {w.error})" if w.error else ""))
-        return EXIT_OK
-    sw._ray()  # says how to install the engine before anything else
+            print(f"{w.name}: {w.label}" + (f"  (invalid: {' '.join(w.error.split())})" if w.error else ""))
+        return EXIT_FAILURE if any(w.error for w in plan.wedges) else EXIT_OK
     started = time.perf_counter()
 
     def progress(event):

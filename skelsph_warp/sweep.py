@@ -125,7 +125,7 @@ class Wedge:
     @property
     def label(self) -> str:
         """``key=value`` pairs, the way a contact sheet names the wedge."""
-        return " ".join(f"{k}={_show(v)}" for k, v in self.overrides.items())
+        return _label(self.overrides)
 
     @property
     def uses_gpu(self) -> bool | None:
@@ -629,7 +629,7 @@ def contact_sheet(rows: list, png, title: str = "", columns: int | None = None) 
     for ax in axes.flat:
         ax.set_axis_off()
     for ax, row in zip(axes.flat, rows):
-        label = " ".join(f"{k}={_show(v)}" for k, v in row["overrides"].items())
+        label = _label(row["overrides"])
         preview = row.get("preview")
         if row["status"] == "ok" and preview and Path(preview).is_file():
             ax.imshow(imread(preview))
@@ -677,7 +677,7 @@ def _connect(ray, address: str | None, cpus: int | None, debug: bool) -> bool:
     if address == "local":
         kwargs.update(num_cpus=cpus, include_dashboard=False, object_store_memory=LOCAL_OBJECT_STORE)
     elif cpus is not None:
-        raise ValueError("cpus: sizes a local cluster; an existing cluster has its own")
+        raise ValueError("cpus: sizes a new local cluster; the cluster at --address has its own")
     try:
         ray.init(address=address, **kwargs)
     except ConnectionError as err:

@@ -132,6 +132,14 @@ def test_dry_run_lists_the_wedges_and_splits_values_at_top_level_commas(capsys):
     assert lines[0].startswith("w000_fluid.cfl=0.2_fluid.gravity=") and lines[0].endswith(
         "fluid.cfl=0.2 fluid.gravity=[0,-9.81]")
     assert lines[3].endswith("fluid.cfl=0.3 fluid.viscosity=laminar fluid.gravity=[0,-4.9]")
+    assert main(["sweep", *TINY, "--vary", "fluid.cfl=0.2,7", "-o", "unused", "--dry-run"]) == 1
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "invalid" not in lines[0] and "invalid" in lines[1] and "fluid.cfl: out of range" in lines[1]
+    assert main(["sweep", "--help"]) == 0
+    text = capsys.readouterr().out
+    for opt in ("SCENE", "--vary", "--wedge", "--set", "--output", "--frames", "--device", "--address", "--cpus",
+                "--cpus-per-wedge", "--gpus-per-wedge", "--no-contact-sheet", "--dry-run", "skelsph_warp[sweep]"):
+        assert opt in text, opt
 
 
 def test_without_ray_the_command_says_how_to_install_it(tmp_path, capsys, monkeypatch):
