@@ -100,7 +100,9 @@ def main(argv=None) -> int:
     if gpu:
         report["gpu_name"] = wp.get_device("cuda:0").name
     t = time.perf_counter()
-    ray.init(address="local", num_cpus=args.cpus, include_dashboard=False, log_to_driver=False,
+    # the GPUs Warp sees, given to Ray explicitly (its own detection needs NVML)
+    ray.init(address="local", num_cpus=args.cpus, num_gpus=wp.get_cuda_device_count() if gpu else 0,
+             include_dashboard=False, log_to_driver=False,
              logging_level=logging.WARNING, object_store_memory=sweep.LOCAL_OBJECT_STORE)
     report["ray_init_seconds"] = time.perf_counter() - t
     report["cluster"] = {k: v for k, v in ray.cluster_resources().items() if k in ("CPU", "GPU")}
