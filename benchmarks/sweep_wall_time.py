@@ -85,9 +85,10 @@ def main(argv=None) -> int:
     if not gpu or args.cpu_baseline:
         configs.append(("cpu", 1.0))
     vary = {"control.stiffness": args.stiffness, "adaptive.mode": args.adaptive}
-    report = {"scene": args.scene, "dx": args.dx, "frames": args.frames, "wedges": len(args.stiffness) * len(args.adaptive),
-              "vary": vary, "host": socket.gethostname(), "cpu_count": os.cpu_count(), "warp": wp.config.version,
-              "ray": ray.__version__, "commit": os.environ.get("SKELSPH_COMMIT"), "date": time.strftime("%Y-%m-%d %H:%M"),
+    report = {"scene": args.scene, "dx": args.dx, "frames": args.frames,
+              "wedges": len(args.stiffness) * len(args.adaptive), "vary": vary, "host": socket.gethostname(),
+              "cpu_count": os.cpu_count(), "warp": wp.config.version, "ray": ray.__version__,
+              "commit": os.environ.get("SKELSPH_COMMIT"), "date": time.strftime("%Y-%m-%d %H:%M"),
               "load_average": os.getloadavg(), "runs": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,8 @@
 
 Errors print one line (``skelsph: error: ...``) and exit non-zero: 2 for a bad argument or
 scene, 1 for a failure while running (a sweep: any wedge failed), 130 after Ctrl-C (the cache
-keeps every finished frame; a sweep keeps every finished wedge). ``--debug`` shows the traceback and Warp's own messages.
+keeps every finished frame; a sweep keeps every finished wedge). ``--debug`` shows the
+traceback and Warp's own messages.
 """
 
 from __future__ import annotations

@@ -62,7 +62,6 @@ import math
 import os
 import re
 import socket
-import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -536,8 +535,8 @@ def _claim(out_dir: Path, definition: dict) -> None:
     if not path.exists():
         others = [p.name for p in out_dir.iterdir() if p.name != LOCK_FILE]
         if others:
-            raise FileExistsError(f"{out_dir}: exists and is not a sweep folder (holds {', '.join(sorted(others)[:3])}); "
-                                  "choose another -o")
+            held = ", ".join(sorted(others)[:3])
+            raise FileExistsError(f"{out_dir}: exists and is not a sweep folder (holds {held}); choose another -o")
         _write_json(path, definition)
         return
     try:
