@@ -673,6 +673,7 @@ def _connect(ray, address: str | None, cpus: int | None, debug: bool) -> bool:
     if address is None:
         address = os.environ.get("RAY_ADDRESS") or "local"
     kwargs = {"logging_level": logging.INFO if debug else logging.WARNING, "log_to_driver": debug}
+    _check_reachable(address)
     if address == "local":
         kwargs.update(num_cpus=cpus, include_dashboard=False, object_store_memory=LOCAL_OBJECT_STORE)
     elif cpus is not None:
@@ -682,6 +683,20 @@ def _connect(ray, address: str | None, cpus: int | None, debug: bool) -> bool:
     except ConnectionError as err:
         raise ValueError(f"address: no Ray cluster at {address!r} ({' '.join(str(err).split())})") from None
     return address == "local"
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """A HOST:PORT (or ray://HOST:PORT) address must answer a TCP connect: Ray itself retries an
+    address where nothing listens for minutes, printing a warning every few seconds."""
+    target = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = target.rpartition(":")
+    if address in ("local", "auto") or not sep or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as err:
+        raise ValueError(f"address: nothing answers at {address} ({err.strerror or err}); is the Ray cluster "
+                         "running (ray start --head) and is that its GCS address?") from None
 
 
 # -- the sweep -----------------------------------------------------------------------------------------

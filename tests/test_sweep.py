@@ -162,6 +162,22 @@ def test_a_second_sweep_into_a_folder_in_use_is_refused(tmp_path, capsys, monkey
     assert "not a sweep folder" in msg and (other / "notes.txt").read_text() == "mine"
 
 
+def test_an_address_where_nothing_listens_is_one_line_not_a_hang(tmp_path, capsys, monkeypatch):
+    import socket
+    import types
+
+    # a Ray not yet initialised in this process, whose init must not be reached
+    fake = types.SimpleNamespace(is_initialized=lambda: False, init=lambda **k: pytest.fail("ray.init was called"))
+    monkeypatch.setattr(sweep, "_ray", lambda: fake)
+
+    with socket.socket() as s:  # a free port on loopback, closed again
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    msg = one_line_error(capsys, main(["sweep", *TINY, *GRID, "--address", f"127.0.0.1:{port}",
+                                       "-o", str(tmp_path / "w")]))
+    assert f"address: nothing answers at 127.0.0.1:{port}" in msg
+
+
 class _FakeRay:
     """Enough of Ray to see the resources each wedge asks for."""
 
