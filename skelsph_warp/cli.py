@@ -399,17 +399,20 @@ def _sweep_arguments(args) -> tuple[dict, list | None]:
 
 
 def _sweep_call(fn, *a, **k):
-    """``fn`` with its errors about ``vary`` / ``wedges[i]`` named as the flags the user wrote."""
+    """``fn`` with its errors about ``vary``, ``wedges[i]``, ``address``, ... named as the flags the user wrote."""
     import re
 
     try:
         return fn(*a, **k)
     except ValueError as err:
         text = str(err)
-        m = re.match(r"(vary|wedges\[(\d+)\]|wedges):", text)
+        m = re.match(r"(vary|wedges\[(\d+)\]|wedges|address|cpus|device):", text)
         if not m:
             raise
-        flag = "--vary" if m.group(1) == "vary" else (f"--wedge #{int(m.group(2)) + 1}" if m.group(2) else "--wedge")
+        if m.group(1).startswith("wedges"):
+            flag = f"--wedge #{int(m.group(2)) + 1}" if m.group(2) else "--wedge"
+        else:
+            flag = "--" + m.group(1)
         raise UsageError(flag + text[m.end(1):]) from None
 
 

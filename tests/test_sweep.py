@@ -175,7 +175,7 @@ def test_an_address_where_nothing_listens_is_one_line_not_a_hang(tmp_path, capsy
         port = s.getsockname()[1]
     msg = one_line_error(capsys, main(["sweep", *TINY, *GRID, "--address", f"127.0.0.1:{port}",
                                        "-o", str(tmp_path / "w")]))
-    assert f"address: nothing answers at 127.0.0.1:{port}" in msg
+    assert f"--address: nothing answers at 127.0.0.1:{port}" in msg
 
 
 class _FakeRay:
