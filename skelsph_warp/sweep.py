@@ -675,7 +675,9 @@ def _connect(ray, address: str | None, cpus: int | None, debug: bool) -> bool:
     kwargs = {"logging_level": logging.INFO if debug else logging.WARNING, "log_to_driver": debug}
     _check_reachable(address)
     if address == "local":
-        kwargs.update(num_cpus=cpus, include_dashboard=False, object_store_memory=LOCAL_OBJECT_STORE)
+        # a local cluster serves this machine only: its services listen on loopback
+        kwargs.update(num_cpus=cpus, include_dashboard=False, object_store_memory=LOCAL_OBJECT_STORE,
+                      _node_ip_address="127.0.0.1")
     elif cpus is not None:
         raise ValueError("cpus: sizes a new local cluster; the cluster at --address has its own")
     try:
