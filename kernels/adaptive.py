@@ -12,10 +12,13 @@ AKDE, one pass each, all on the device (no host read inside a step):
    lambda_i = k (rho~_i / g)^(-alpha), eq. (2.20), counting the clamped particles;
 4. the density is recomputed with the new lengths and the symmetrised kernel, eqs. (2.22)-(2.23).
 
-Skeletal particles (the thesis' own rule): ``skeletal_length_kernel`` sets
-h_new = w_r w_d h, eq. (4.6), with the density weight w_d = k (rho~_i / rho~_s)^(-alpha),
-eqs. (4.4)-(4.5), and the contour weight w_r of eq. (4.2) from the signed distances between
-the kernel circle/sphere of radius h and the particle's level contour (packed CSR on device).
+Skeletal particles (the thesis' own rule): ``skeletal_length_kernel(reading)`` sets
+h_new = w_r w_d h (reading A) or (w_r + w_d) h (reading B, the literal text), eq. (4.6), with the
+density weight w_d = k (rho~_i / rho~_s)^(-alpha), eqs. (4.4)-(4.5), and the contour weight w_r
+of eq. (4.2) from the signed distances between the kernel's circumference (radius kappa*h by
+default) and the particle's level contour (packed CSR on device); then relaxes,
+h <- h + beta (h_new - h). The bare map (beta = 1) has slope -1 in h wherever the contour has
+points on both sides of the circumference and cycles; see ``skelsph_warp/adaptive.py``.
 
 Neighbour search with varying h: :func:`scatter_density_kernel` is the exact alternative to
 the fixed-radius gather (design option (a)): particle i queries its own support kappa*h_i only,
@@ -65,27 +68,51 @@ def density_weight(density: float, neighbor_mean: float, k: float, alpha: float)
 
 
 @wp.func
-def signed_contour_distance(center: wp.vec3, contour_point: wp.vec3, h: float) -> float:
-    # r > 0 where the contour lies outside the kernel circle/sphere of radius h, r < 0 inside (eq. 4.2)
-    return wp.length(contour_point - center) - h
+def signed_contour_distance(center: wp.vec3, contour_point: wp.vec3, circumference: float) -> float:
+    # r_i > 0 where the contour lies outside the kernel's circumference, r_i < 0 inside (eq. 4.2)
+    return wp.length(contour_point - center) - circumference
 
 
 @wp.func
-def contour_weight(positive_sum: float, positive_count: int, negative_sum: float, negative_count: int, h: float) -> float:
-    # w_r = 1 + (1/h) (mean_{r>0} r + mean_{r<0} r), eq. (4.2) as read in DESIGN.md; an empty side adds 0
+def mean_contour_offset(positive_sum: float, positive_count: int, negative_sum: float, negative_count: int) -> float:
+    # (1/P) sum_{r>0} r + (1/N) sum_{r<0} r, the bracket of eq. (4.2); an empty side adds 0
     mean_positive = float(0.0)
     mean_negative = float(0.0)
     if positive_count > 0:
         mean_positive = positive_sum / float(positive_count)
     if negative_count > 0:
         mean_negative = negative_sum / float(negative_count)
-    return 1.0 + (mean_positive + mean_negative) / h
+    return mean_positive + mean_negative
 
 
 @wp.func
-def adapted_length(w_r: float, w_d: float, h: float) -> float:
-    # h_new = w_r w_d h, eq. (4.6)
+def contour_weight_product(offset: float, circumference: float) -> float:
+    # w_r = 1 + (1/h) (mean_P r + mean_N r), eq. (4.2) reading A; h the thesis' influence radius
+    return 1.0 + offset / circumference
+
+
+@wp.func
+def contour_weight_sum(offset: float, circumference: float) -> float:
+    # w_r = (1/h) (mean_P r + mean_N r), eq. (4.2) reading B (the literal one); h the influence radius
+    return offset / circumference
+
+
+@wp.func
+def adapted_length_product(w_r: float, w_d: float, h: float) -> float:
+    # h_new = w_r w_d h, eq. (4.6) reading A
     return w_r * w_d * h
+
+
+@wp.func
+def adapted_length_sum(w_r: float, w_d: float, h: float) -> float:
+    # h_new = (w_r + w_d) h, eq. (4.6) reading B
+    return (w_r + w_d) * h
+
+
+@wp.func
+def relaxed_length(h: float, h_new: float, beta: float) -> float:
+    # h <- h + beta (h_new - h): damped eq. (4.6) (our departure: the bare map cycles, slope -1)
+    return h + beta * (h_new - h)
 
 
 @wp.func
@@ -157,66 +184,92 @@ def akde_length_kernel(select_by_neighbors: bool, select_by_density: bool):
     return akde_lengths
 
 
-@wp.kernel(module="unique")
-def skeletal_length_kernel(
-    grid: wp.uint64,
-    x: wp.array(dtype=wp.vec3),
-    pilot_density: wp.array(dtype=float),
-    support: float,
-    skeletal_index: wp.array(dtype=wp.int32),
-    contour_start: wp.array(dtype=wp.int32),
-    contour_points: wp.array(dtype=wp.vec3),
-    k: float,
-    alpha: float,
-    h_min: float,
-    h_max: float,
-    slot_h: wp.array(dtype=float),
-    h: wp.array(dtype=float),
-    counters: wp.array(dtype=wp.int32),
-):
-    """One thread per skeletal particle s: h_new = w_r w_d h (eq. 4.6), h of the previous step.
+READINGS = ("product", "sum")
+
+
+@functools.lru_cache(maxsize=None)
+def skeletal_length_kernel(reading: str):
+    """One thread per skeletal particle s: the relaxed eq. (4.6), h of the previous step.
+
+    ``reading`` picks how the garbled eqs. (4.2)/(4.6) are read (compile time, no branch per
+    particle): ``"product"`` (A) h_new = w_r w_d h with w_r = 1 + (1/H)(mean_P r + mean_N r);
+    ``"sum"`` (B, the literal text) h_new = (w_r + w_d) h with w_r = (1/H)(mean_P r + mean_N r).
+    H = ``circumference`` * h is the radius of the kernel's circumference (the thesis' h is the
+    influence radius: kappa*h for our kernels, or h itself with factor 1), r_i = |c_i - x_s| - H.
+    The length then moves part way, h <- h + ``beta`` (h_new - h), and is clamped.
 
     ``slot_h[s]`` carries the length from step to step (it belongs to the skeleton node, so a
     re-chosen particle inherits it); the neighbours of eq. (4.5) are the particles j != i within
     the current support kappa*h. Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
     A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length.
     """
-    s = wp.tid()
-    i = skeletal_index[s]
-    if i < 0:
-        return
-    x_i = x[i]
-    h_i = slot_h[s]
-    rho_i = pilot_density[i]
+    if reading not in READINGS:
+        raise ValueError(f"reading: expected one of {READINGS}, got {reading!r}")
+    product = reading == "product"
 
-    radius = support * h_i
-    density_sum = float(0.0)
-    neighbors = int(0)
-    for j in wp.hash_grid_query(grid, x_i, radius):
-        if j != i:
-            if wp.length(x[j] - x_i) < radius:
-                density_sum += pilot_density[j]
-                neighbors += 1
-    w_d = density_weight(rho_i, neighbor_mean_density(density_sum, neighbors, rho_i), k, alpha)
+    @wp.kernel(module="unique")
+    def skeletal_lengths(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        pilot_density: wp.array(dtype=float),
+        support: float,
+        skeletal_index: wp.array(dtype=wp.int32),
+        contour_start: wp.array(dtype=wp.int32),
+        contour_points: wp.array(dtype=wp.vec3),
+        k: float,
+        alpha: float,
+        circumference: float,
+        beta: float,
+        h_min: float,
+        h_max: float,
+        slot_h: wp.array(dtype=float),
+        h: wp.array(dtype=float),
+        counters: wp.array(dtype=wp.int32),
+    ):
+        s = wp.tid()
+        i = skeletal_index[s]
+        if i < 0:
+            return
+        x_i = x[i]
+        h_i = slot_h[s]
+        rho_i = pilot_density[i]
 
-    positive_sum = float(0.0)
-    negative_sum = float(0.0)
-    positive_count = int(0)
-    negative_count = int(0)
-    for m in range(contour_start[s], contour_start[s + 1]):
-        r = signed_contour_distance(x_i, contour_points[m], h_i)
-        if r > 0.0:
-            positive_sum += r
-            positive_count += 1
-        elif r < 0.0:
-            negative_sum += r
-            negative_count += 1
-    w_r = contour_weight(positive_sum, positive_count, negative_sum, negative_count, h_i)
+        radius = support * h_i
+        density_sum = float(0.0)
+        neighbors = int(0)
+        for j in wp.hash_grid_query(grid, x_i, radius):
+            if j != i:
+                if wp.length(x[j] - x_i) < radius:
+                    density_sum += pilot_density[j]
+                    neighbors += 1
+        w_d = density_weight(rho_i, neighbor_mean_density(density_sum, neighbors, rho_i), k, alpha)
 
-    h_new = bounded_length(adapted_length(w_r, w_d, h_i), h_min, h_max, counters)
-    wp.atomic_add(counters, ADAPTED, 1)
-    slot_h[s] = h_new
-    h[i] = h_new
+        big_h = circumference * h_i
+        positive_sum = float(0.0)
+        negative_sum = float(0.0)
+        positive_count = int(0)
+        negative_count = int(0)
+        for m in range(contour_start[s], contour_start[s + 1]):
+            r = signed_contour_distance(x_i, contour_points[m], big_h)
+            if r > 0.0:
+                positive_sum += r
+                positive_count += 1
+            elif r < 0.0:
+                negative_sum += r
+                negative_count += 1
+        h_new = w_d * h_i  # no contour: the neutral w_r (1 in A, 0 in B) leaves w_d alone
+        if contour_start[s + 1] > contour_start[s]:
+            offset = mean_contour_offset(positive_sum, positive_count, negative_sum, negative_count)
+            if wp.static(product):
+                h_new = adapted_length_product(contour_weight_product(offset, big_h), w_d, h_i)
+            else:
+                h_new = adapted_length_sum(contour_weight_sum(offset, big_h), w_d, h_i)
+        h_next = bounded_length(relaxed_length(h_i, h_new, beta), h_min, h_max, counters)
+        wp.atomic_add(counters, ADAPTED, 1)
+        slot_h[s] = h_next
+        h[i] = h_next
+
+    return skeletal_lengths
 
 
 @wp.kernel(module="unique")

@@ -11,10 +11,41 @@ and the symmetrised kernel of eqs. (2.22)-(2.23). Modes, a scene choice:
 - ``"sparse"``: the same AKDE length, only for particles with fewer than ``sparse_neighbors``
   neighbours within kappa*h0 and/or a pilot density below ``sparse_density_fraction * g``;
   the rest keep h0.
-- ``"skeletal"``: the thesis (Table 4-3): each skeletal particle's length follows
-  h_new = w_r w_d h (eq. 4.6) from its previous length, with the density weight
-  w_d = k (rho~_i/rho~_s)^(-alpha) (eqs. 4.4-4.5) and the contour weight w_r of eq. (4.2); all
-  other particles keep h0.
+- ``"skeletal"``: the thesis (Table 4-3): each skeletal particle's length follows eq. (4.6)
+  from its previous length, with the density weight w_d = k (rho~_i/rho~_s)^(-alpha)
+  (eqs. 4.4-4.5) and the contour weight w_r of eq. (4.2), relaxed (below); all other particles
+  keep h0.
+
+The skeletal update, and where it departs from the thesis. Let H = c h be the radius of the
+kernel's circumference (``contour_reference="support"``, the default: c = kappa, the support,
+because the thesis' h is the kernel's *influence radius*; ``"h"``: c = 1, the circle of radius h
+that earlier versions used), d_m the distances from the skeletal particle to its contour points,
+r_m = d_m - H (eq. 4.2) and o = mean(r | r > 0) + mean(r | r < 0) (an empty side adds 0). The
+PDF text lost the +, - and = of eqs. (4.2)/(4.6); two readings fit and both are offered:
+
+- ``reading="product"`` (A): w_r = 1 + o/H, h_new = w_r w_d h;
+- ``reading="sum"`` (B, the literal glyphs: three "1"s and a parenthesis): w_r = o/H,
+  h_new = (w_r + w_d) h.
+
+They agree where w_d = 1. Applied as written (h <- h_new) either is, in H, the map
+H -> mean(d | d > H) + mean(d | d < H) - H wherever the contour has points on both sides of the
+circumference: slope -1, so it cycles for ever on elongated, concave and C-shaped contours
+(measured: 1.88 <-> 1.80 h0 on a 3:0.5 ellipse, 1.6 <-> 1.0 h0 on a C). The thesis names concave
+contours its open problem (Fig. 6-1). Here the length moves part way,
+h <- h + beta (h_new - h) with beta = ``relaxation`` in (0, 1] (beta = 1 is the thesis' bare map).
+The relaxation leaves the fixed points unchanged:
+
+- with w_d = 1 (alpha = 0, or a uniform neighbourhood): kappa h* = R on a round contour of
+  radius R (and on any contour whose points all lie on one side: H* = mean d); with points on
+  both sides, H* = (mean(d | d > H*) + mean(d | d < H*)) / 2, the midpoint of the outer and the
+  inner mean distance;
+- in general, w_r(H*) w_d = 1 (A) or w_r(H*) + w_d = 1 (B), then clamped to the bounds.
+
+On a contour with points on both sides the relaxed map has slope 1 - 2 beta (w_d = 1): beta = 1/2
+lands on the fixed point in one step of a two-level contour, and the half-step map
+H -> (mean(d|d>H) + mean(d|d<H))/2 is non-decreasing and piecewise constant, so it settles in a
+few steps; on a round contour it halves the distance to R each step. ``benchmarks/
+thesis_experiments.py`` measures the steps to settle against beta (docs/adaptive_kernels.md).
 
 Every adapted length is clamped to ``[h_min_ratio h0, h_max_ratio h0]``; :meth:`report` tells
 how many hit a bound and the min/mean/max of h, lazily (reading it back is a host sync).
@@ -57,6 +88,11 @@ from .kernels.smoothing import KERNEL_NAMES, SUPPORT
 from .neighbors import NeighborGrid
 
 MODES = ("none", "all", "skeletal", "sparse")
+READINGS = ak.READINGS  # eqs. (4.2)/(4.6): "product" (A) or "sum" (B)
+CONTOUR_REFERENCES = ("support", "h")  # r_i measured from the circle of radius kappa*h or h
+DEFAULT_RELAXATION = 0.5
+DEFAULT_READING = "product"
+DEFAULT_CONTOUR_REFERENCE = "support"
 NEIGHBOR_SEARCHES = ("scatter", "gather")
 
 
@@ -84,21 +120,30 @@ def _contour_csr(contours, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
         and np.asarray(contours[1]).ndim == 1
         and np.asarray(contours[1]).dtype.kind in "iu"
     ):
-        points = _validate.points("contours", contours[0], _point_columns(contours[0], dim))
         offsets = np.asarray(contours[1], dtype=np.int64)
+        raw = np.asarray(contours[0].numpy() if isinstance(contours[0], wp.array) else contours[0])
+        if raw.dtype.kind in "fiu" and raw.ndim == 2 and not np.all(np.isfinite(raw)):
+            row = int(np.argwhere(~np.isfinite(raw))[0][0])
+            node = int(np.searchsorted(offsets, row, side="right") - 1)
+            raise ValueError(f"contours[{node}] (node {node}): non-finite coordinate (NaN or inf) at point row {row}")
+        points = _validate.points("contours", raw, _point_columns(raw, dim))
         if offsets.size < 2 or offsets[0] != 0 or offsets[-1] != len(points) or np.any(np.diff(offsets) < 0):
             raise ValueError(f"contours: offsets must rise from 0 to {len(points)}, got {offsets.tolist()}")
         parts = [points[offsets[s] : offsets[s + 1]] for s in range(offsets.size - 1)]
     else:
         try:
-            parts = [_validate.points(f"contours[{s}]", c, _point_columns(c, dim)) for s, c in enumerate(contours)]
+            parts = [_validate.points(f"contours[{s}] (node {s})", c, _point_columns(c, dim))
+                     for s, c in enumerate(contours)]
         except TypeError:
             raise ValueError(f"contours: expected a sequence of (M, {dim}) point sets, got {type(contours).__name__}") from None
     if not parts:
         raise ValueError("contours: no contour given (pass None to switch the contour weight off)")
     for s, p in enumerate(parts):
         if len(p) == 0:
-            raise ValueError(f"contours[{s}]: empty contour; every skeletal particle needs at least one point")
+            raise ValueError(f"contours[{s}] (node {s}): empty contour; every skeletal particle needs at least one point")
+        if np.all(p == p[0]):
+            raise ValueError(f"contours[{s}] (node {s}): degenerate contour, all {len(p)} point(s) coincide at "
+                             f"{p[0].tolist()}; a level contour needs an extent for the contour weight w_r (eq. 4.2)")
     offsets = np.zeros(len(parts) + 1, dtype=np.int32)
     offsets[1:] = np.cumsum([len(p) for p in parts])
     return np.concatenate(parts, axis=0).astype(np.float32), offsets
@@ -182,6 +227,13 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         contours: Mode ``skeletal``: one level contour per skeletal particle (a sequence of
             (M, dim) point sets [m], a CSR ``(points, offsets)`` pair, or a Skeleton); None
             switches the contour weight off (w_r = 1).
+        relaxation: Mode ``skeletal``: beta in (0, 1] of h <- h + beta (h_new - h) (1: the
+            thesis' bare eq. 4.6, which cycles off round contours; see the module docs).
+        reading: Mode ``skeletal``: ``"product"`` (A, h_new = w_r w_d h) or ``"sum"`` (B,
+            h_new = (w_r + w_d) h) reading of eqs. (4.2)/(4.6).
+        contour_reference: Mode ``skeletal``: ``"support"`` measures the contour distances r_i
+            from the kernel's circumference at kappa*h (the thesis' influence radius),
+            ``"h"`` from the circle of radius h.
         skeletal_particles: Mode ``skeletal``: particle indices, one per contour (a sequence or
             a device ``wp.array(dtype=int32)`` that control code may rewrite in place, as path
             guiding does every step; there -1 marks a node holding no particle yet, and that
@@ -202,8 +254,19 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         sparse_density_fraction: float | None = 0.5,
         contours=None,
         skeletal_particles=None,
+        relaxation: float = DEFAULT_RELAXATION,
+        reading: str = DEFAULT_READING,
+        contour_reference: str = DEFAULT_CONTOUR_REFERENCE,
     ):
         self.mode = _validate.choice("mode", mode, MODES)
+        try:
+            self.relaxation = float(relaxation)
+        except (TypeError, ValueError):
+            raise ValueError(f"relaxation: expected a number in (0, 1], got {relaxation!r}") from None
+        if not 0.0 < self.relaxation <= 1.0:
+            raise ValueError(f"relaxation: must lie in (0, 1] (1: the thesis' bare eq. 4.6), got {relaxation!r}")
+        self.reading = _validate.choice("reading", reading, READINGS)
+        self.contour_reference = _validate.choice("contour_reference", contour_reference, CONTOUR_REFERENCES)
         self.k = _validate.positive("k", k)
         self.alpha = _validate.in_range("alpha", alpha, 0.0, 1.0)
         self.h_min_ratio = _validate.positive("h_min_ratio", h_min_ratio)
@@ -311,11 +374,13 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             if self.mode == "skeletal":
                 s.h[:n].fill_(h0)
                 if self._n_skeletal:
+                    circumference = float(sim.support) if self.contour_reference == "support" else 1.0
                     wp.launch(
-                        ak.skeletal_length_kernel,
+                        ak.skeletal_length_kernel(self.reading),
                         self._n_skeletal,
                         (grid.id, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
-                         self._contour_points, self.k, self.alpha, lo, hi, self._slot_h, s.h, counters),
+                         self._contour_points, self.k, self.alpha, circumference, self.relaxation, lo, hi,
+                         self._slot_h, s.h, counters),
                         device=self._device,
                     )
             else:
@@ -604,11 +669,15 @@ def akde_smoothing_lengths(positions, mass, h0: float, k: float = 1.0, alpha: fl
 
 def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles, contours=None, k: float = 1.0,
                                alpha: float = 0.5, h_min_ratio: float = 0.5, h_max_ratio: float = 2.0, steps: int = 1,
-                               kernel: str = "cubic", dim: int = 3, neighbor_search: str = "scatter", device=None):
-    """The thesis' rule h_new = w_r w_d h (eq. 4.6) applied ``steps`` times, without a solver.
+                               kernel: str = "cubic", dim: int = 3, neighbor_search: str = "scatter",
+                               relaxation: float = DEFAULT_RELAXATION, reading: str = DEFAULT_READING,
+                               contour_reference: str = DEFAULT_CONTOUR_REFERENCE, history: bool = False,
+                               device=None):
+    """The thesis' rule, eq. (4.6) relaxed (see the module docs), applied ``steps`` times, without a solver.
 
     ``h`` gives the skeletal particles' starting lengths (scalar or (N,)); every other particle
-    has h0. Particles do not move between the steps.
+    has h0. Particles do not move between the steps. ``history=True`` appends a (steps, N)
+    float32 array of h after every step to the returned tuple (one host read per step).
 
     Returns:
         ``(h, rho, report)`` as :func:`akde_smoothing_lengths`.
@@ -616,15 +685,21 @@ def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"steps: must be an integer >= 1, got {steps!r}")
     updater = AdaptiveSmoothing("skeletal", k, alpha, h_min_ratio, h_max_ratio, 1, contours=contours,
-                                skeletal_particles=skeletal_particles)
+                                skeletal_particles=skeletal_particles, relaxation=relaxation, reading=reading,
+                                contour_reference=contour_reference)
     pd = ParticleDensity(positions, mass, h0, dim, kernel, neighbor_search, device=device)
     if pd.n:
         pd.state.h.assign(_validate.per_particle("h", h, pd.n))
     pd.set_smoothing_update(updater)
+    seen = []
     for _ in range(int(steps)):
         pd.step()
+        if history:
+            seen.append(pd.smoothing_length())
     report = updater.report()
     report.as_dict()
+    if history:
+        return pd.smoothing_length(), pd.density(), report, np.array(seen)
     return pd.smoothing_length(), pd.density(), report
 
 

@@ -65,41 +65,120 @@ def test_akde_lengths_match_numpy_reference(device, dim, neighbor_search):
     assert report.clamped_at_min > 0 and report.clamped_at_max > 0
 
 
-@pytest.mark.parametrize("shape", ["circle", "ellipse", "concave"])
-def test_round_contour_drives_h_to_its_radius(device, shape):
+KAPPA = 2.0  # support of the cubic spline, in units of h
+
+
+def ring(radius, count, a0=0.0, a1=2.0 * np.pi):
+    t = np.linspace(a0, a1, count, endpoint=False)
+    return np.stack([radius * np.cos(t), radius * np.sin(t)], 1)
+
+
+def contour_shape(name, h0):
+    """Level contours around the origin [m]: 2D outlines and sections of 3D solids (z = 0)."""
+    t = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
+    flat = lambda p: np.concatenate([p, np.zeros((len(p), 1))], 1)  # noqa: E731
+    if name == "round":
+        return ring(3.0 * h0, 96)
+    if name == "ellipse":  # the issue's 3 h0 x 0.5 h0 (bare map: 1.88 <-> 1.80 h0)
+        return np.stack([3.0 * h0 * np.cos(t), 0.5 * h0 * np.sin(t)], 1)
+    if name == "concave":  # a five-pointed star outline
+        return 3.0 * h0 * (1.0 + 0.4 * np.cos(5.0 * t))[:, None] * np.stack([np.cos(t), np.sin(t)], 1)
+    if name == "C":  # outer arc 2 h0, inner arc 0.6 h0, open on one side
+        return np.concatenate([ring(2.0 * h0, 64, 0.3, 2 * np.pi - 0.3), ring(0.6 * h0, 32, 0.3, 2 * np.pi - 0.3)])
+    if name == "sphere":  # section of a sphere of radius 3 h0, one h0 off its centre
+        return flat(ring(math.sqrt(8.0) * h0, 64))
+    if name == "ellipsoid":  # equatorial section of a 3 h0 x 1 h0 x 1 h0 ellipsoid
+        return flat(np.stack([3.0 * h0 * np.cos(t), h0 * np.sin(t)], 1))
+    if name == "torus":  # section through a flat torus: the annulus' two rims, 1 h0 and 3.5 h0
+        return np.concatenate([flat(ring(h0, 48)), flat(ring(3.5 * h0, 96))])
+    raise KeyError(name)
+
+
+def stated_fixed_point(d, big_h):
+    """The docstring's fixed point (w_d = 1): H* = mean d on one side, else the midpoint of the
+    outer and inner means; returns the right-hand side at H."""
+    out, inside = d[d > big_h], d[d < big_h]
+    if len(out) == 0 or len(inside) == 0:
+        return d.mean()
+    return 0.5 * (out.mean() + inside.mean())
+
+
+@pytest.mark.parametrize("shape,dim", [("round", 2), ("ellipse", 2), ("concave", 2), ("C", 2),
+                                       ("sphere", 3), ("ellipsoid", 3), ("torus", 3)])
+def test_skeletal_update_settles_on_its_fixed_point(device, shape, dim):
     dx = 0.02
     h0 = 1.2 * dx
-    x = lattice(41, 2, dx) - 20 * dx  # centre particle at the origin
+    n = 25 if dim == 2 else 13
+    x = lattice(n, dim, dx)
+    x = x - x[int(np.argmin(np.linalg.norm(x - x.mean(0), axis=1)))]  # a lattice particle at the origin
     centre = int(np.argmin(np.linalg.norm(x, axis=1)))
-    radius = 3.0 * h0
-    t = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
-    if shape == "circle":
-        contour = radius * np.stack([np.cos(t), np.sin(t)], 1)
-    elif shape == "ellipse":
-        contour = radius * np.stack([1.5 * np.cos(t), 0.6 * np.sin(t)], 1)
-    else:  # a star-shaped concave outline
-        contour = radius * (1.0 + 0.4 * np.cos(5.0 * t))[:, None] * np.stack([np.cos(t), np.sin(t)], 1)
-    # alpha = 0: w_d = k = 1, so one step is w_r alone; start below and above the contour
-    for h_start in (h0, 2.5 * radius):
-        h, rho, report = ad.skeletal_smoothing_lengths(
-            x, 1.0, h_start, h0, [centre], [contour], alpha=0.0, h_min_ratio=0.1, h_max_ratio=20.0, dim=2, device=device
-        )
-        d = np.linalg.norm(contour, axis=1) - h_start  # signed distances of eq. (4.2)
-        w_r = 1.0 + (d[d > 0].mean() if np.any(d > 0) else 0.0) / h_start + (d[d < 0].mean() if np.any(d < 0) else 0.0) / h_start
-        assert h[centre] == pytest.approx(w_r * h_start, rel=1e-5)
-        others = np.arange(len(x)) != centre
-        assert np.all(h[others] == np.float32(h0))
-        assert report.adapted == 1 and np.all(rho > 0)
-        if shape == "circle":
-            assert h[centre] == pytest.approx(radius, rel=1e-5)  # the fixed point, in one step
-    if shape == "circle":
-        # with the density weight on (alpha = 1/2) the lattice keeps w_d ~ 1: h settles at R
-        h, _, report = ad.skeletal_smoothing_lengths(
-            x, 1.0, h0, h0, [centre], [contour], alpha=0.5, h_min_ratio=0.1, h_max_ratio=20.0, steps=6, dim=2,
-            device=device,
-        )
-        assert h[centre] == pytest.approx(radius, rel=0.01)
+    contour = contour_shape(shape, h0)
+    d = np.linalg.norm(contour, axis=1)
+    for h_start in (0.5 * h0, 3.0 * h0):  # from below and from above
+        # alpha = 0: w_d = 1, so the limit is the contour's own fixed point
+        h, _, report, seen = ad.skeletal_smoothing_lengths(
+            x, 1.0, h_start, h0, [centre], [contour], alpha=0.0, h_min_ratio=0.05, h_max_ratio=20.0, steps=10,
+            dim=dim, history=True, device=device)
+        path = seen[:, centre].astype(np.float64)
+        assert abs(path[-1] - path[-2]) <= 0.01 * path[-1], (shape, h_start, path / h0)
+        big_h = KAPPA * path[-1]
+        assert big_h == pytest.approx(stated_fixed_point(d, big_h), rel=0.01), (shape, h_start, path / h0)
         assert report.clamped_at_min == 0 and report.clamped_at_max == 0
+        if shape == "round":
+            assert KAPPA * path[-1] == pytest.approx(3.0 * h0, rel=0.01)  # kappa h = R
+    if shape in ("C", "torus"):
+        # the thesis' bare map (beta = 1) does not settle here (the C cycles 0.50 <-> 0.53 h0): the
+        # reason for the relaxation
+        for h_start in (0.5 * h0, 3.0 * h0):
+            _, _, _, seen = ad.skeletal_smoothing_lengths(
+                x, 1.0, h_start, h0, [centre], [contour], alpha=0.0, h_min_ratio=0.05, h_max_ratio=20.0, steps=10,
+                dim=dim, relaxation=1.0, history=True, device=device)
+            path = seen[:, centre]
+            assert abs(path[-1] - path[-2]) > 0.02 * path[-1], (shape, h_start, path / h0)
+
+
+def reference_skeletal_step(x, m, h_start, h0, centre, contour, k, alpha, beta, reading, circumference, dim):
+    """Float64 numpy of one relaxed skeletal step, eqs. (4.2)-(4.6), for the particle ``centre``."""
+    r = np.linalg.norm(x - x[centre], axis=1)
+    pilot = (m[None, :] * cubic_w(np.linalg.norm(x[:, None] - x[None], axis=-1), h0, dim)).sum(1)  # eq. (4.3)
+    near = (r < KAPPA * h_start) & (np.arange(len(x)) != centre)
+    rho_s = pilot[near].mean() if near.any() else pilot[centre]  # eq. (4.5)
+    w_d = k * (pilot[centre] / rho_s) ** (-alpha)  # eq. (4.4)
+    big_h = circumference * h_start
+    dist = np.linalg.norm(contour - x[centre], axis=1) - big_h  # r_i of eq. (4.2)
+    offset = (dist[dist > 0].mean() if np.any(dist > 0) else 0.0) + (dist[dist < 0].mean() if np.any(dist < 0) else 0.0)
+    if reading == "product":
+        h_new = (1.0 + offset / big_h) * w_d * h_start
+    else:
+        h_new = (offset / big_h + w_d) * h_start
+    return h_start + beta * (h_new - h_start), w_d
+
+
+@pytest.mark.parametrize("reading", ["product", "sum"])
+@pytest.mark.parametrize("contour_reference", ["support", "h"])
+def test_skeletal_step_matches_float64_reference(device, reading, contour_reference):
+    rng = np.random.default_rng(11)
+    dim, h0 = 2, 0.05
+    # a dense core and a sparse skirt, so w_d != 1 at the chosen particles
+    x = np.concatenate([rng.normal(0.0, 0.04, (150, dim)), rng.normal(0.0, 0.2, (60, dim))])
+    m = rng.uniform(0.5, 1.5, len(x)) * 1e-3
+    picks = [int(np.argmin(np.linalg.norm(x, axis=1))), 160, 190]
+    t = np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)
+    contours = [x[p] + np.stack([0.15 * np.cos(t), 0.06 * np.sin(t)], 1) for p in picks]
+    h_start = np.full(len(x), h0)
+    h_start[picks] = [0.8 * h0, 1.3 * h0, 1.0 * h0]
+    k, alpha, beta = 1.1, 0.5, 0.7
+    h, _, report = ad.skeletal_smoothing_lengths(
+        x, m, h_start, h0, picks, contours, k=k, alpha=alpha, h_min_ratio=0.01, h_max_ratio=100.0, dim=dim,
+        relaxation=beta, reading=reading, contour_reference=contour_reference, device=device)
+    c = KAPPA if contour_reference == "support" else 1.0
+    w_ds = []
+    for p, contour in zip(picks, contours):
+        ref, w_d = reference_skeletal_step(x, m, h_start[p], h0, p, contour, k, alpha, beta, reading, c, dim)
+        assert h[p] == pytest.approx(ref, rel=2e-5), (p, reading, contour_reference)
+        w_ds.append(w_d)
+    assert max(abs(w - 1.0) for w in w_ds) > 0.1  # the readings differ here: the test can tell them apart
+    assert report.adapted == len(picks)
 
 
 def test_sparse_sets_stay_finite_and_bounded(device):
@@ -152,8 +231,21 @@ def test_bad_parameters_are_rejected():
         ad.AdaptiveSmoothing("all", every=0)
     with pytest.raises(ValueError, match="sparse_neighbors"):
         ad.AdaptiveSmoothing("sparse", sparse_neighbors=None, sparse_density_fraction=None)
-    with pytest.raises(ValueError, match=r"contours\[1\]: empty contour"):
-        ad.AdaptiveSmoothing("skeletal", contours=[np.ones((3, 3)), np.zeros((0, 3))])
+    with pytest.raises(ValueError, match=r"contours\[1\] \(node 1\): empty contour"):
+        ad.AdaptiveSmoothing("skeletal", contours=[np.eye(3), np.zeros((0, 3))])
+    with pytest.raises(ValueError, match=r"contours\[1\] \(node 1\): degenerate contour"):
+        ad.AdaptiveSmoothing("skeletal", contours=[np.eye(3), np.ones((4, 3))])
+    with pytest.raises(ValueError, match=r"contours\[2\] \(node 2\): non-finite"):
+        pts = np.concatenate([np.eye(3), np.eye(3), np.eye(3)])
+        pts[7, 1] = np.inf
+        ad.AdaptiveSmoothing("skeletal", contours=(pts, np.array([0, 3, 6, 9])))
+    for beta in (0.0, -0.5, 1.5, float("nan"), "half"):
+        with pytest.raises(ValueError, match=r"relaxation: .*\(0, 1\]"):
+            ad.AdaptiveSmoothing("skeletal", relaxation=beta)
+    with pytest.raises(ValueError, match="reading"):
+        ad.AdaptiveSmoothing("skeletal", reading="ratio")
+    with pytest.raises(ValueError, match="contour_reference"):
+        ad.AdaptiveSmoothing("skeletal", contour_reference="radius")
     with pytest.raises(ValueError, match="contours"):
         ad.AdaptiveSmoothing("all", contours=[np.ones((3, 3))])
     with pytest.raises(ValueError, match="contours"):
@@ -161,9 +253,9 @@ def test_bad_parameters_are_rejected():
     x = np.zeros((4, 3))
     x[:, 0] = np.arange(4) * 0.01
     with pytest.raises(ValueError, match="contours: 1 contours for 2 skeletal"):
-        ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [0, 1], [np.ones((3, 3))], device="cpu")
+        ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [0, 1], [np.eye(3)], device="cpu")
     with pytest.raises(ValueError, match="skeletal_particles"):
-        ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [7], [np.ones((3, 3))], device="cpu")
+        ad.skeletal_smoothing_lengths(x, 1.0, 0.01, 0.01, [7], [np.eye(3)], device="cpu")
     with pytest.raises(ValueError, match="h0"):
         ad.akde_smoothing_lengths(x, 1.0, -0.01, device="cpu")
 
@@ -237,15 +329,15 @@ def test_unassigned_skeletal_slot_is_skipped_until_captured(device):
     h0 = sim.h0
     centre, other = int(np.argmin(np.linalg.norm(x, axis=1))), 0
     t = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-    ring = 2.0 * h0 * np.stack([np.cos(t), np.sin(t)], 1)
+    ring = 4.0 * h0 * np.stack([np.cos(t), np.sin(t)], 1)
     index = wp.array([centre, -1], dtype=wp.int32, device=sim.device)
     updater = ad.AdaptiveSmoothing("skeletal", alpha=0.0, skeletal_particles=index, h_max_ratio=4.0,
-                                   contours=[ring + x[centre], ring + x[other]])
+                                   contours=[ring + x[centre], ring + x[other]], relaxation=1.0)
     sim.set_smoothing_update(updater)
     sim.step()
     h = sim.smoothing_length()
     assert updater.report().adapted == 1
-    assert h[centre] == pytest.approx(2.0 * h0, rel=1e-4)  # the ring's radius, in one step (alpha = 0)
+    assert h[centre] == pytest.approx(2.0 * h0, rel=1e-4)  # kappa h = the ring's radius, one bare step (alpha = 0)
     assert np.all(np.delete(h, centre) == np.float32(h0))
     index.assign(np.array([centre, other], np.int32))  # the second node captures a particle
     sim.step()
@@ -267,7 +359,7 @@ def test_time_step_follows_the_smallest_adapted_length(device):
     dt_fixed = fixed.step()
     skeletal = Simulation(scene, FluidParams(gravity=(0, 0)), device=device)
     t = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-    ring = 2.0 * skeletal.h0 * np.stack([np.cos(t), np.sin(t)], 1) + x[112]
+    ring = 4.0 * skeletal.h0 * np.stack([np.cos(t), np.sin(t)], 1) + x[112]
     skeletal.set_smoothing_update(ad.AdaptiveSmoothing("skeletal", alpha=0.0, skeletal_particles=[112],
                                                        contours=[ring], h_min_ratio=0.5))
     assert skeletal.step() == pytest.approx(dt_fixed, rel=1e-6)  # one grown length leaves dt alone
