@@ -97,7 +97,7 @@ def _choice(default, doc, choices, nullable=False):
 
 def _section_options() -> dict[str, dict[str, Option]]:
     # the allowed values come from the modules that use them, so the two cannot drift apart
-    from .adaptive import MODES
+    from .adaptive import CONTOUR_REFERENCES, DEFAULT_CONTOUR_REFERENCE, DEFAULT_READING, DEFAULT_RELAXATION, MODES, READINGS
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
@@ -140,6 +140,12 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "sparse_neighbors": _int(FROM_CODE, "mode sparse: adapt particles with fewer neighbours", lo=1, nullable=True),
         "sparse_density_fraction": _num(FROM_CODE, "mode sparse: adapt below this fraction of the mean density",
                                         nullable=True, **pos),
+        "relaxation": _num(DEFAULT_RELAXATION, "mode skeletal: beta of h <- h + beta (h_new - h), in (0, 1]",
+                           lo=0.0, lo_open=True, hi=1.0),
+        "reading": _choice(DEFAULT_READING, "mode skeletal: eq. 4.6 read as product (w_r w_d h) or sum ((w_r + w_d) h)",
+                           READINGS),
+        "contour_reference": _choice(DEFAULT_CONTOUR_REFERENCE, "mode skeletal: contour distances from the "
+                                     "circle of radius kappa*h (support) or h", CONTOUR_REFERENCES),
     }
     control = {
         "mode": _choice(FROM_CODE, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),
