@@ -9,8 +9,11 @@ One step of control, all on the device:
    particle of node c is the fluid particle nearest its target within the capture radius,
    re-chosen every step; object guiding picks it once on the host.
 3. ``region_extents`` / ``accumulate_regions`` / ``coarse_centres``: each node's region,
-   radius R_c = max((radius factor) * h_s, R_min) around its skeletal particle s, and the
-   region's kernel-weighted (coarse) centre;
+   radius R_c = max((radius factor) * h0, R_min) around its skeletal particle s, and the
+   region's kernel-weighted (coarse) centre. The reach is set by the reference length h0 and
+   the contour (R_min), never by the skeletal particle's adapted h: adapting h changes the SPH
+   sums (and so the detail), not how far the control pulls (thesis Fig. 5-7: the outer particles
+   are to splash, not to be gathered by a wider region);
    ``smoothed_velocity``: the low-pass velocity v~ at every particle, the coarse part of the
    flow that the velocity term acts on (Thuerey et al. 2006, "Detail-preserving fluid control").
 4. ``control_acceleration_kernel``: every fluid particle within R_c of a skeletal particle
@@ -228,7 +231,7 @@ def store_nearest(best_index: wp.array(dtype=wp.int32), skeletal_index: wp.array
 @wp.kernel
 def region_extents(
     x: wp.array(dtype=wp.vec3),
-    h: wp.array(dtype=float),
+    h0: float,
     skeletal_index: wp.array(dtype=wp.int32),
     radius_factor: float,
     min_radius: wp.array(dtype=float),
@@ -238,8 +241,8 @@ def region_extents(
     weighted_x: wp.array(dtype=wp.vec3),
 ):
     """Each node's region, one thread per node: centre (its skeletal particle) and radius
-    R_c = max(factor * h_s, R_min,c), which follows the skeletal particle's (adaptive)
-    smoothing length; R_c = 0 marks an inactive node. Clears the coarse-centre sums."""
+    R_c = max(factor * h0, R_min,c) from the reference length h0 [m] and the contour, not the
+    skeletal particle's adapted h; R_c = 0 marks an inactive node. Clears the coarse-centre sums."""
     c = wp.tid()
     s = skeletal_index[c]
     weight_sum[c] = 0.0
@@ -248,7 +251,7 @@ def region_extents(
         radius[c] = 0.0
         return
     center[c] = x[s]
-    radius[c] = wp.max(radius_factor * h[s], min_radius[c])
+    radius[c] = wp.max(radius_factor * h0, min_radius[c])
 
 
 @wp.kernel
@@ -316,15 +319,15 @@ def smoothed_velocity_in_regions(
     grid: wp.uint64,
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
-    h: wp.array(dtype=float),
-    scale: float,
+    filter_radius: float,
     center: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
     n_nodes: int,
     v_smooth: wp.array(dtype=wp.vec3),
 ):
     """Low-pass velocity of the particles inside some control region only (the others get no
-    control force, so their gather is skipped)."""
+    control force, so their gather is skipped); one filter radius [m] for all (scale * h0), so
+    an adapted h does not change what the control counts as coarse motion."""
     i = wp.hash_grid_point_id(grid, wp.tid())
     x_i = x[i]
     inside = int(0)
@@ -332,7 +335,7 @@ def smoothed_velocity_in_regions(
         if wp.length(x_i - center[c]) < radius[c]:
             inside = 1
     if inside != 0:
-        v_smooth[i] = low_pass_velocity(grid, x, v, x_i, scale * h[i])
+        v_smooth[i] = low_pass_velocity(grid, x, v, x_i, filter_radius)
 
 
 @wp.kernel

@@ -97,7 +97,7 @@ def _choice(default, doc, choices, nullable=False):
 
 def _section_options() -> dict[str, dict[str, Option]]:
     # the allowed values come from the modules that use them, so the two cannot drift apart
-    from .adaptive import CONTOUR_REFERENCES, DEFAULT_CONTOUR_REFERENCE, DEFAULT_READING, DEFAULT_RELAXATION, MODES, READINGS
+    from .adaptive import CONTOUR_REFERENCES, MODES, READINGS
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
@@ -140,21 +140,21 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "sparse_neighbors": _int(FROM_CODE, "mode sparse: adapt particles with fewer neighbours", lo=1, nullable=True),
         "sparse_density_fraction": _num(FROM_CODE, "mode sparse: adapt below this fraction of the mean density",
                                         nullable=True, **pos),
-        "relaxation": _num(DEFAULT_RELAXATION, "mode skeletal: beta of h <- h + beta (h_new - h), in (0, 1]",
+        "relaxation": _num(FROM_CODE, "mode skeletal: beta of h <- h + beta (h_new - h), in (0, 1]",
                            lo=0.0, lo_open=True, hi=1.0),
-        "reading": _choice(DEFAULT_READING, "mode skeletal: eq. 4.6 read as product (w_r w_d h) or sum ((w_r + w_d) h)",
+        "reading": _choice(FROM_CODE, "mode skeletal: eq. 4.6 read as product (w_r w_d h) or sum ((w_r + w_d) h)",
                            READINGS),
-        "contour_reference": _choice(DEFAULT_CONTOUR_REFERENCE, "mode skeletal: contour distances from the "
+        "contour_reference": _choice(FROM_CODE, "mode skeletal: contour distances from the "
                                      "circle of radius kappa*h (support) or h", CONTOUR_REFERENCES),
     }
     control = {
         "mode": _choice(FROM_CODE, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),
         "stiffness": _num(FROM_CODE, "k_a, attraction to the target [1/s^2]", lo=0.0),
         "damping": _num(FROM_CODE, "k_v, velocity term [1/s] (default 2 sqrt(k_a))", lo=0.0, nullable=True),
-        "radius": _num(FROM_CODE, "control radius in units of the skeletal particle's h", **pos),
+        "radius": _num(FROM_CODE, "control radius in units of h0 (not the adapted h)", **pos),
         "min_radius": Option(("number", "string"), FROM_CODE, "floor of the control radius [m], or \"tube\"",
                              choices=("tube",), lo=0.0),
-        "coarse_scale": _num(FROM_CODE, "coarse-velocity filter radius, in units of h", **pos),
+        "coarse_scale": _num(FROM_CODE, "coarse-velocity filter radius, in units of h0", **pos),
         "flow_speed": _num(FROM_CODE, "path guiding: flow speed along the path [m/s]", lo=0.0),
         "capture_radius": _num(FROM_CODE, "path guiding: node capture distance [m]", nullable=True, **pos),
         "arrival_distance": _num(FROM_CODE, "path guiding: slow-down distance before a sink [m]", lo=0.0, nullable=True),

@@ -14,11 +14,15 @@ Skeleton` or :class:`~skelsph_warp.skeleton.KeyframedSkeleton`:
   into the tube (the contour ring) when it leaves it; the flow slows down before the end of
   an open path, a sink that gathers the stream.
 
-Forces (``skelsph_warp.kernels.control``): for the fluid within R_c = max(``radius`` * h_s,
-``min_radius``) of a skeletal particle s (h_s its adaptive smoothing length, read from
-``sim.state.h`` every step), an attraction k_a e towards the node and a velocity term
-k_v (v_target - v~_i) on the low-pass velocity v~_i of the fluid at the particle (Thuerey et
-al. 2006, "Detail-preserving fluid control"): the controlled fluid follows the node while
+Forces (``skelsph_warp.kernels.control``): for the fluid within R_c = max(``radius`` * h0,
+``min_radius``) of a skeletal particle s, an attraction k_a e towards the node and a velocity
+term k_v (v_target - v~_i) on the low-pass velocity v~_i (filter radius ``coarse_scale`` * h0)
+of the fluid at the particle (Thuerey et al. 2006, "Detail-preserving fluid control"). The
+reach and the filter come from the reference length h0 and the contour, not from the adapted
+smoothing lengths: adaptation (``skelsph_warp.adaptive``) changes the SPH sums and so the
+detail, not how far or how hard the control pulls (the thesis' Fig. 5-7 wants the outer
+particles free to splash; a region that grew with h_s gathered them instead, issue 12). The
+controlled fluid follows the node while
 motion below the filter scale survives. ``k_v = 2 sqrt(k_a)`` by default (critically
 damped). Object guiding pulls each region's coarse centre (it moves as a whole); path guiding
 pulls particles that leave the tube. Optional gravity reduction near nodes.
@@ -60,13 +64,13 @@ class SkeletalControl(ForceTermBase):
         stiffness: k_a, attraction of the coarse position to the target [1/s^2], >= 0.
         damping: k_v, velocity term towards the target velocity [1/s], >= 0; default
             2 sqrt(k_a) (critical damping of the coarse motion).
-        radius: control radius in units of the skeletal particle's smoothing length (> 0):
-            R_c = max(radius * h_s, min_radius_c), so an adapted h widens the region.
+        radius: control radius in units of the reference smoothing length h0 (> 0):
+            R_c = max(radius * h0, min_radius_c), whatever the adapted lengths are.
         min_radius: floor of the control radius [m], a number or ``"tube"`` (default): twice
             each node's tube/contour radius, so that the region spans the fluid the node's
             contour encloses even while h stays at h0; 0 leaves R_c to h alone.
         coarse_scale: radius of the low-pass filter giving the coarse velocity, in units of
-            each particle's smoothing length (> 0); motion below this scale is left alone.
+            the reference length h0 (> 0); motion below this scale is left alone.
         flow_speed: path guiding: speed of the flow along the path [m/s], >= 0.
         capture_radius: path guiding: a node takes the nearest particle within this distance
             [m], so it acts once the fluid reaches its ring; default the node's tube radius
@@ -214,7 +218,8 @@ class SkeletalControl(ForceTermBase):
                           (s.x, self.target_x, self._capture, k, self._best_distance, self._best_index))
                 wp.launch(ck.store_nearest, k, (self._best_index, self.skeletal_index, flags))
             wp.launch(ck.region_extents, k,
-                      (s.x, s.h, self.skeletal_index, self.radius, self._min_radius, self.center, self.region_radius,
+                      (s.x, float(sim.h0), self.skeletal_index, self.radius, self._min_radius, self.center,
+                       self.region_radius,
                        self.weight_sum, self._weighted_x))
             wp.launch(ck.accumulate_regions, n,
                       (s.x, self.center, self.region_radius, k, self.weight_sum, self._weighted_x))
@@ -226,7 +231,7 @@ class SkeletalControl(ForceTermBase):
             if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
                 self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
             wp.launch(ck.smoothed_velocity_in_regions, n,
-                      (sim.grid_id, s.x, s.v, s.h, self.coarse_scale, self.center, self.region_radius, k,
+                      (sim.grid_id, s.x, s.v, self.coarse_scale * float(sim.h0), self.center, self.region_radius, k,
                        self.v_smooth))
             wp.launch(self._accel_kernel, n,
                       (s.x, self.center, self.region_radius, self.coarse_x, self.target_x,

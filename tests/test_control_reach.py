@@ -1,0 +1,45 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The control's reach does not follow the adapted smoothing lengths (issue 12, item 4).
+
+Adapting h is meant to change the SPH sums (and so the detail: thesis Fig. 5-7, "the outside
+particles splash"), not how far or how hard the control pulls.
+"""
+
+import numpy as np
+import pytest
+
+from skelsph_warp.adaptive import AdaptiveSmoothing
+from skelsph_warp.control import SkeletalControl
+from skelsph_warp.scene import Scene
+from skelsph_warp.skeleton import KeyframedSkeleton
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+def disc(radius, dx):
+    g = np.stack(np.meshgrid(np.arange(-30, 31), np.arange(-30, 31)), axis=-1).reshape(-1, 2) * dx
+    return g[np.linalg.norm(g, axis=1) <= radius + 1e-9]
+
+
+def test_region_radius_comes_from_h0_not_the_adapted_length(device):
+    dx, blob_r = 0.02, 0.12
+    blob = disc(blob_r, dx)
+    bar = np.array([[0.0, -0.08], [0.0, 0.08]])
+    keys = KeyframedSkeleton([(0.0, bar), (1.0, bar + [0.2, 0.0])], nodes=3, radius=blob_r)
+    sim = Simulation(Scene(dim=2, dx=dx, positions=blob, walls="none", expected_max_speed=1.0),
+                     FluidParams(gravity=(0.0, 0.0)), device=device)
+    control = SkeletalControl(keys, mode="object", radius=3.0, min_radius=0.0)
+    sim.add_force(control)
+    sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, h_max_ratio=3.0, relaxation=1.0))
+    sim.step()
+    h = sim.smoothing_length()
+    picks = control.skeletal_particles()
+    assert np.all(h[picks] > 1.5 * sim.h0)  # the contours (radius 0.12 m) grew the skeletal lengths
+    np.testing.assert_allclose(control.region_radius.numpy(), 3.0 * sim.h0, rtol=1e-6)
+    # with the floor on, the reach is the contour's: twice the tube radius
+    tube = SkeletalControl(keys, mode="object")
+    sim2 = Simulation(Scene(dim=2, dx=dx, positions=blob, walls="none", expected_max_speed=1.0),
+                      FluidParams(gravity=(0.0, 0.0)), device=device)
+    sim2.add_force(tube)
+    sim2.set_smoothing_update(AdaptiveSmoothing.for_control(tube, h_max_ratio=3.0, relaxation=1.0))
+    sim2.step()
+    np.testing.assert_allclose(tube.region_radius.numpy(), max(4.0 * sim2.h0, 2.0 * blob_r), rtol=1e-6)
