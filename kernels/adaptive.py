@@ -201,7 +201,8 @@ def skeletal_length_kernel(reading: str):
     ``slot_h[s]`` carries the length from step to step (it belongs to the skeleton node, so a
     re-chosen particle inherits it); the neighbours of eq. (4.5) are the particles j != i within
     the current support kappa*h. Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
-    A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length.
+    A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length;
+    where two slots hold one particle, the lower slot's length is the particle's.
     """
     if reading not in READINGS:
         raise ValueError(f"reading: expected one of {READINGS}, got {reading!r}")
@@ -267,7 +268,14 @@ def skeletal_length_kernel(reading: str):
         h_next = bounded_length(relaxed_length(h_i, h_new, beta), h_min, h_max, counters)
         wp.atomic_add(counters, ADAPTED, 1)
         slot_h[s] = h_next
-        h[i] = h_next
+        # two nodes may hold one particle (a control's nearest-particle choice on a coarse
+        # fluid): the lowest slot writes h, so the result does not depend on thread order
+        first = int(1)
+        for e in range(s):
+            if skeletal_index[e] == i:
+                first = 0
+        if first == 1:
+            h[i] = h_next
 
     return skeletal_lengths
 

@@ -93,6 +93,8 @@ CONTOUR_REFERENCES = ("support", "h")  # r_i measured from the circle of radius 
 DEFAULT_RELAXATION = 0.5
 DEFAULT_READING = "product"
 DEFAULT_CONTOUR_REFERENCE = "support"
+# lower bound of adapted h in units of h0, per mode (see AdaptiveSmoothing's h_min_ratio)
+DEFAULT_H_MIN_RATIO = {"none": 0.5, "all": 0.5, "sparse": 0.5, "skeletal": 0.8}
 NEIGHBOR_SEARCHES = ("scatter", "gather")
 
 
@@ -216,7 +218,13 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         mode: ``"none"``, ``"all"``, ``"skeletal"`` or ``"sparse"`` (see the module docs).
         k: Scaling factor k > 0 of lambda (eq. 2.20) and of w_d (eq. 4.4).
         alpha: Sensitivity 0 <= alpha <= 1 (alpha = 1/2 is Abramson's choice).
-        h_min_ratio: Lower bound of every adapted length, in units of h0.
+        h_min_ratio: Lower bound of every adapted length, in units of h0; None (default):
+            ``DEFAULT_H_MIN_RATIO[mode]``, 0.5 for AKDE and 0.8 for mode ``skeletal``. A skeletal
+            particle's length shrinks where its contour lies inside kappa*h0; below ~0.8 h0
+            (h ~ dx at h0 = 1.2 dx) the symmetrised kernel's self term 1/2 m W(0, h_i), which
+            grows as (h0/h_i)^d, dominates its density and the pressure spike scatters its
+            neighbours (measured on the key-framed example at dx 0.06: share inside the key mesh
+            0.80 vs 0.92 fixed with bound 0.5, equal to fixed with 0.8; docs/adaptive_kernels.md).
         h_max_ratio: Upper bound of every adapted length, in units of h0 (it also sizes the
             solver's neighbour grid, so a large ratio makes every pair pass dearer).
         every: Adapt every ``every``-th step; the lengths stay in between.
@@ -237,7 +245,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         skeletal_particles: Mode ``skeletal``: particle indices, one per contour (a sequence or
             a device ``wp.array(dtype=int32)`` that control code may rewrite in place, as path
             guiding does every step; there -1 marks a node holding no particle yet, and that
-            slot keeps its length until one is captured; indices are checked once, at the first
+            slot keeps its length until one is captured, and two nodes may hold one particle (the
+            lower slot's length is the particle's); indices are checked once, at the first
             update). None: the particles flagged in ``sim.state.skeletal`` at the first update,
             in index order.
     """
@@ -247,7 +256,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         mode: str = "none",
         k: float = 1.0,
         alpha: float = 0.5,
-        h_min_ratio: float = 0.5,
+        h_min_ratio: float | None = None,
         h_max_ratio: float = 2.0,
         every: int = 1,
         sparse_neighbors: int | None = None,
@@ -269,6 +278,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         self.contour_reference = _validate.choice("contour_reference", contour_reference, CONTOUR_REFERENCES)
         self.k = _validate.positive("k", k)
         self.alpha = _validate.in_range("alpha", alpha, 0.0, 1.0)
+        if h_min_ratio is None:
+            h_min_ratio = DEFAULT_H_MIN_RATIO[self.mode]
         self.h_min_ratio = _validate.positive("h_min_ratio", h_min_ratio)
         self.h_max_ratio = _validate.positive("h_max_ratio", h_max_ratio)
         if self.h_min_ratio > self.h_max_ratio:
@@ -500,7 +511,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             if check.size and (check.min() < lowest or check.max() >= n):
                 raise ValueError(f"skeletal_particles: indices must lie in [{lowest}, {n}), got {check.min()}..{check.max()}")
             held = check[check >= 0]
-            if np.unique(held).size != held.size:
+            if idx is not None and np.unique(held).size != held.size:  # a control's device array may repeat
                 raise ValueError("skeletal_particles: repeated particle index")
             self._n_skeletal = int(check.size)
             # the slots start from the particles' current lengths (the thesis' "previous step"), h0 where none is held
@@ -668,7 +679,8 @@ def akde_smoothing_lengths(positions, mass, h0: float, k: float = 1.0, alpha: fl
 
 
 def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles, contours=None, k: float = 1.0,
-                               alpha: float = 0.5, h_min_ratio: float = 0.5, h_max_ratio: float = 2.0, steps: int = 1,
+                               alpha: float = 0.5, h_min_ratio: float | None = None, h_max_ratio: float = 2.0,
+                               steps: int = 1,
                                kernel: str = "cubic", dim: int = 3, neighbor_search: str = "scatter",
                                relaxation: float = DEFAULT_RELAXATION, reading: str = DEFAULT_READING,
                                contour_reference: str = DEFAULT_CONTOUR_REFERENCE, history: bool = False,

@@ -97,7 +97,7 @@ def _choice(default, doc, choices, nullable=False):
 
 def _section_options() -> dict[str, dict[str, Option]]:
     # the allowed values come from the modules that use them, so the two cannot drift apart
-    from .adaptive import CONTOUR_REFERENCES, MODES, READINGS
+    from .adaptive import CONTOUR_REFERENCES, DEFAULT_H_MIN_RATIO, MODES, READINGS
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
@@ -134,7 +134,9 @@ def _section_options() -> dict[str, dict[str, Option]]:
                         MODES),
         "k": _num(FROM_CODE, "scaling factor k of lambda (eq. 2.20) and w_d (eq. 4.4)", **pos),
         "alpha": _num(FROM_CODE, "sensitivity alpha (eq. 2.20)", lo=0.0, hi=1.0),
-        "h_min_ratio": _num(FROM_CODE, "lower bound of adapted h, in units of h0", **pos),
+        "h_min_ratio": _num(FROM_CODE, "lower bound of adapted h, in units of h0 (default per mode: "
+                            + ", ".join(f"{m} {v}" for m, v in DEFAULT_H_MIN_RATIO.items() if m != "none") + ")",
+                            nullable=True, **pos),
         "h_max_ratio": _num(FROM_CODE, "upper bound of adapted h, in units of h0", **pos),
         "every": _int(FROM_CODE, "adapt every n-th sub-step", lo=1),
         "sparse_neighbors": _int(FROM_CODE, "mode sparse: adapt particles with fewer neighbours", lo=1, nullable=True),
