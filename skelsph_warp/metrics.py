@@ -11,6 +11,14 @@
   motion the control is meant to leave alone.
 - :func:`detached_groups`: connected groups of particles under the neighbour rule (drops,
   splashes); the count of small ones is the detail a fixed h tends to average away.
+- :func:`detail_metrics`: the detail measure the benchmarks compare runs by, on one length
+  scale (h0) for fixed and adapted runs alike: (1) the *detached mass fraction*, the share of
+  the fluid's mass outside its largest connected body (drops, spray, tails: everything the
+  neighbour rule r < 2 h0 no longer joins to the main body); (2) the number of detached groups
+  and of small ones (<= 8 particles); (3) the share of kinetic energy in v - v~, v~ the
+  low-pass velocity over 4 h0 (motion below the control's filter scale). (1) is the headline
+  number: it counts what the eye sees as splash, in mass, independent of the particle count.
+  Limitation: a body that the control splits on purpose (two key-framed parts) counts as detached.
 
 All take host arrays (or a :class:`~skelsph_warp.solver.Simulation` through
 :func:`detail_metrics`) and are diagnostics: they copy to the host.
@@ -126,13 +134,14 @@ def small_scale_energy(positions, velocities, masses, h, scale: float = 4.0, dim
     return {"total": total, "small_scale": small, "fraction": small / total if total > 0.0 else 0.0}
 
 
-def detached_groups(positions, h, dim: int = 3, small_group_size: int = 8, device=None) -> dict:
+def detached_groups(positions, h, dim: int = 3, small_group_size: int = 8, device=None, masses=None) -> dict:
     """Connected groups of particles under the neighbour rule r_ij < 2 max(h_i, h_j).
 
-    Returns ``{"groups", "largest", "small_groups", "small_group_particles", "sizes"}``: the
-    number of groups, the largest's size, how many other groups hold at most
-    ``small_group_size`` particles (drops and splash spray) and how many particles they hold,
-    and all sizes in decreasing order.
+    Returns ``{"groups", "largest", "small_groups", "small_group_particles", "sizes",
+    "detached_mass_fraction"}``: the number of groups, the largest's size, how many other groups
+    hold at most ``small_group_size`` particles (drops and splash spray) and how many particles
+    they hold, all sizes in decreasing order, and the share of the mass (``masses``, scalar or
+    (N,) [kg]; default equal masses) outside the largest group.
     """
     dim = _validate.dimension(dim)
     x = _validate.points("positions", positions, dim)
@@ -141,18 +150,23 @@ def detached_groups(positions, h, dim: int = 3, small_group_size: int = 8, devic
     if isinstance(small_group_size, bool) or int(small_group_size) != small_group_size or small_group_size < 1:
         raise ValueError(f"small_group_size: expected an integer >= 1, got {small_group_size!r}")
     if n == 0:
-        return {"groups": 0, "largest": 0, "small_groups": 0, "small_group_particles": 0, "sizes": []}
+        return {"groups": 0, "largest": 0, "small_groups": 0, "small_group_particles": 0, "sizes": [],
+                "detached_mass_fraction": 0.0}
+    m = np.ones(n) if masses is None else _validate.per_particle("masses", masses, n).astype(np.float64)
     device = wp.get_device(device)
     with wp.ScopedDevice(device):
         xw = wp.array(x, dtype=wp.vec3)
         hw = wp.array(hh, dtype=float)
         pi, pj = NeighborGrid(float(hh.max()), dim=dim).pairs(xw, hw)
     count, labels = connected_components(n, pi, pj)
-    sizes = np.sort(np.bincount(labels, minlength=count))[::-1]
+    counts = np.bincount(labels, minlength=count)
+    sizes = np.sort(counts)[::-1]
     others = sizes[1:]
     small = others[others <= small_group_size]
+    main = int(np.argmax(counts))
+    detached = float(m[labels != main].sum() / m.sum()) if m.sum() > 0 else 0.0
     return {"groups": int(count), "largest": int(sizes[0]), "small_groups": int(len(small)),
-            "small_group_particles": int(small.sum()), "sizes": sizes.tolist()}
+            "small_group_particles": int(small.sum()), "sizes": sizes.tolist(), "detached_mass_fraction": detached}
 
 
 def detail_metrics(sim, scale: float = 4.0, small_group_size: int = 8, h=None) -> dict:
@@ -166,6 +180,7 @@ def detail_metrics(sim, scale: float = 4.0, small_group_size: int = 8, h=None) -
     m = sim.masses()
     h = sim.smoothing_length() if h is None else np.broadcast_to(np.asarray(h, np.float32), (len(x),))
     out = small_scale_energy(x, v, m, h, scale, sim.dim, sim.device)
-    groups = detached_groups(x, h, sim.dim, small_group_size, sim.device)
-    out.update({k: groups[k] for k in ("groups", "largest", "small_groups", "small_group_particles")})
+    groups = detached_groups(x, h, sim.dim, small_group_size, sim.device, masses=m)
+    out.update({k: groups[k] for k in ("groups", "largest", "small_groups", "small_group_particles",
+                                        "detached_mass_fraction")})
     return out
