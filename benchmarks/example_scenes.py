@@ -63,7 +63,8 @@ def _sample(example, sim, control, device) -> dict:
     if len(x):
         detail = metrics.detail_metrics(sim, h=sim.h0)
         out["small_scale_energy_fraction"] = detail["fraction"]
-        out.update({k: detail[k] for k in ("groups", "largest", "small_groups", "small_group_particles")})
+        out.update({k: detail[k] for k in ("groups", "largest", "small_groups", "small_group_particles",
+                                            "detached_mass_fraction")})
         h = sim.smoothing_length()
         out["h_over_h0_max"] = float(h.max() / sim.h0)
     return out
@@ -98,6 +99,46 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
             "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))), "samples": rows}
 
 
+def _mean(rows, key):
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def headline(rows) -> list:
+    """Each adapted controlled run against the fixed-h run of the same scene and options.
+
+    Per pair: the detail ratio (mean detached mass fraction over the samples, adapted / fixed;
+    also the small-scale energy share), the tracking-error ratio (mean node tracking error) and
+    the tracking shares (within the tube / inside the key mesh), and the cost ratio (wall
+    seconds per frame). Goal of issue 12: detail >= 1.5x at tracking error <= 1.1x and cost <= 1.3x.
+    """
+    out = []
+    fixed = {(r["scene"], r["dx"], json.dumps(r["options"], sort_keys=True)): r
+             for r in rows if r["controlled"] and r["adaptive"] == "none"}
+    share_keys = ("fraction_within_1.5_tube_radii", "fraction_inside_key_mesh")
+    for r in rows:
+        base = fixed.get((r["scene"], r["dx"], json.dumps(r["options"], sort_keys=True)))
+        if not r["controlled"] or r["adaptive"] == "none" or base is None:
+            continue
+        item = {"scene": r["scene"], "dx": r["dx"], "options": r["options"], "adaptive": r["adaptive"],
+                "particles": r["particles"]}
+        for key, name in (("detached_mass_fraction", "detached_mass_fraction"),
+                          ("small_scale_energy_fraction", "small_scale_energy_fraction"),
+                          ("tracking_error_mean", "tracking_error")):
+            a, b = _mean(r["samples"], key), _mean(base["samples"], key)
+            item[name] = {"fixed": b, "adapted": a, "ratio": (a / b) if a is not None and b else None}
+        for key in share_keys:
+            a, b = _mean(r["samples"], key), _mean(base["samples"], key)
+            if a is not None:
+                item[key] = {"fixed": b, "adapted": a, "difference": a - b}
+        item["cost"] = {"fixed_s_per_frame": base["seconds_per_frame"], "adapted_s_per_frame": r["seconds_per_frame"],
+                        "ratio": r["seconds_per_frame"] / base["seconds_per_frame"]}
+        d, t, c = item["detached_mass_fraction"]["ratio"], item["tracking_error"]["ratio"], item["cost"]["ratio"]
+        item["goal_met"] = bool(d is not None and t is not None and d >= 1.5 and t <= 1.1 and c <= 1.3)
+        out.append(item)
+    return out
+
+
 # AdaptiveSmoothing options per --adaptive choice (the solver's defaults otherwise)
 ADAPTIVE = {"none": None, "skeletal": {"mode": "skeletal"}, "all": {"mode": "all"},
             "sparse": {"mode": "sparse"}}
@@ -115,9 +156,15 @@ def main(argv=None):
     parser.add_argument("--turns", type=float, nargs="+", default=[0.0],
                         help="key-framed object: turns about the vertical over its motion [deg]; a turning "
                              "object also runs with follow_rotation off")
+    parser.add_argument("--no-unfollowed", action="store_true",
+                        help="a turning object runs with follow_rotation on only")
     parser.add_argument("--adaptive", nargs="+", default=["none"], choices=list(ADAPTIVE),
                         help="smoothing-length modes of the controlled runs (none: fixed h)")
-    parser.add_argument("--out", default=None, help="folder for example_scenes_<device>.json")
+    parser.add_argument("--out", default=None, help="folder for example_scenes<tag>_<device>.json")
+    parser.add_argument("--tag", default="", help="file-name tag, e.g. _headline")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="key-framed object: seconds of key-framed motion (a short one with --turns "
+                             "makes the fast-turning detail scene)")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
@@ -129,10 +176,11 @@ def main(argv=None):
             variants = [{}]
             if name == "keyframed_object":
                 variants = []
+                extra = {} if args.duration is None else {"duration": args.duration}
                 for turn in args.turns:
-                    variants.append({"turn": math.radians(turn)})
-                    if turn != 0.0:
-                        variants.append({"turn": math.radians(turn), "follow_rotation": False})
+                    variants.append({"turn": math.radians(turn), **extra})
+                    if turn != 0.0 and not args.no_unfollowed:
+                        variants.append({"turn": math.radians(turn), "follow_rotation": False, **extra})
             for mode in args.adaptive:
                 for kw in variants:
                     cases.append((name, dict(kw, dx=dx), True, mode))
@@ -148,8 +196,11 @@ def main(argv=None):
         print(json.dumps(row), flush=True)
         if args.out:  # after every run: a long series cut short keeps what it measured
             os.makedirs(args.out, exist_ok=True)
-            with open(os.path.join(args.out, f"example_scenes_{device.alias.replace(':', '')}.json"), "w") as fh:
-                json.dump({"meta": meta, "runs": rows}, fh, indent=1)
+            name = f"example_scenes{args.tag}_{device.alias.replace(':', '')}.json"
+            with open(os.path.join(args.out, name), "w") as fh:
+                json.dump({"meta": meta, "headline": headline(rows), "runs": rows}, fh, indent=1)
+    for item in headline(rows):
+        print("headline", json.dumps(item), flush=True)
     return rows
 
 
