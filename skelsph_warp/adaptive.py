@@ -94,7 +94,7 @@ DEFAULT_RELAXATION = 0.5
 DEFAULT_READING = "product"
 DEFAULT_CONTOUR_REFERENCE = "support"
 # lower bound of adapted h in units of h0, per mode (see AdaptiveSmoothing's h_min_ratio)
-DEFAULT_H_MIN_RATIO = {"none": 0.5, "all": 0.5, "sparse": 0.5, "skeletal": 0.8}
+DEFAULT_H_MIN_RATIO = {"none": 0.5, "all": 0.5, "sparse": 0.5, "skeletal": 1.0}
 NEIGHBOR_SEARCHES = ("scatter", "gather")
 
 
@@ -219,12 +219,14 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         k: Scaling factor k > 0 of lambda (eq. 2.20) and of w_d (eq. 4.4).
         alpha: Sensitivity 0 <= alpha <= 1 (alpha = 1/2 is Abramson's choice).
         h_min_ratio: Lower bound of every adapted length, in units of h0; None (default):
-            ``DEFAULT_H_MIN_RATIO[mode]``, 0.5 for AKDE and 0.8 for mode ``skeletal``. A skeletal
-            particle's length shrinks where its contour lies inside kappa*h0; below ~0.8 h0
-            (h ~ dx at h0 = 1.2 dx) the symmetrised kernel's self term 1/2 m W(0, h_i), which
-            grows as (h0/h_i)^d, dominates its density and the pressure spike scatters its
-            neighbours (measured on the key-framed example at dx 0.06: share inside the key mesh
-            0.80 vs 0.92 fixed with bound 0.5, equal to fixed with 0.8; docs/adaptive_kernels.md).
+            ``DEFAULT_H_MIN_RATIO[mode]``, 0.5 for AKDE and 1.0 for mode ``skeletal``, where a
+            length shrinks when its contour lies inside kappa*h0 (the thesis' small region,
+            Fig. 5-6 (e)). Shrunk skeletal lengths cost tracking: the symmetrised kernel's self term
+            1/2 m W(0, h_i) grows as (h0/h_i)^d and the skeletal particle, the centre of its
+            control region, drifts off its fluid. Measured on the key-framed example (CPU,
+            dx 0.06): share inside the key mesh 0.80 vs 0.92 fixed after one frame with bound
+            0.5, and 0.707 vs 0.739 at t = 0.4 s with bound 0.8; equal to fixed (every digit) with
+            1.0 (docs/adaptive_kernels.md). Pass a ratio < 1 for the thesis' shrinking.
         h_max_ratio: Upper bound of every adapted length, in units of h0 (it also sizes the
             solver's neighbour grid, so a large ratio makes every pair pass dearer).
         every: Adapt every ``every``-th step; the lengths stay in between.

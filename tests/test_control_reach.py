@@ -43,3 +43,38 @@ def test_region_radius_comes_from_h0_not_the_adapted_length(device):
     sim2.set_smoothing_update(AdaptiveSmoothing.for_control(tube, h_max_ratio=3.0, relaxation=1.0))
     sim2.step()
     np.testing.assert_allclose(tube.region_radius.numpy(), max(4.0 * sim2.h0, 2.0 * blob_r), rtol=1e-6)
+
+
+def _tracking_shares(example, adaptive, device):
+    """Tracking share at each sample: inside the key mesh (object) or within 1.5 tube radii
+    of the path (path), as benchmarks/example_scenes.py measures it."""
+    from skelsph_warp import metrics
+
+    sim, _ = example.build(device, adaptive=adaptive)
+    shares = []
+    frames = int(round(example.duration / example.frame_dt))
+    for f in range(frames):
+        example.advance_frame(sim)
+        if (f + 1) % 6 == 0:
+            x = sim.positions()
+            if example.path is not None:
+                tube = float(np.max(example.skeleton.radius))
+                shares.append(float(np.mean(metrics.distance_to_path(x, example.path) < 1.5 * tube)))
+            else:
+                _, mesh = min(example.targets, key=lambda tm: abs(tm[0] - sim.time))
+                shares.append(metrics.fraction_inside(x, mesh, device=device))
+    return np.array(shares), sim
+
+
+@pytest.mark.parametrize("scene", ["path_following", "keyframed_object"])
+def test_adapted_skeletal_h_keeps_the_tracking_share(scene):
+    # issue 12: with control on, adapting the skeletal lengths must not change how well the
+    # fluid follows the control (small CPU size; benchmarks/example_scenes.py runs the rest)
+    from skelsph_warp.examples import keyframed_object_scene, path_following_scene
+
+    build = {"path_following": lambda: path_following_scene(dx=0.06, duration=0.4),
+             "keyframed_object": lambda: keyframed_object_scene(dx=0.06, duration=0.6)}[scene]
+    fixed, _ = _tracking_shares(build(), None, "cpu")
+    adapted, sim = _tracking_shares(build(), {"mode": "skeletal"}, "cpu")
+    assert sim.smoothing_length().max() > 1.3 * sim.h0  # the skeletal lengths did adapt
+    assert np.all(np.abs(adapted - fixed) <= 0.02), (fixed, adapted)
