@@ -190,7 +190,7 @@ def fig5_9(device):
     return out
 
 
-def _fig5_7_run(adaptive, device, frames, dx=0.02):
+def _fig5_7_run(adaptive, device, frames, dx=0.02, smoothing_ratio=None):
     from skelsph_warp.control import SkeletalControl
     from skelsph_warp.scene import Scene
     from skelsph_warp.skeleton import KeyframedSkeleton
@@ -206,15 +206,16 @@ def _fig5_7_run(adaptive, device, frames, dx=0.02):
     keys = KeyframedSkeleton([(0.0, bar), (0.25, turned(0.0, [0.15, 0.0])), (0.5, turned(math.pi / 2, [0.25, 0.1])),
                               (0.75, turned(math.pi, [0.15, 0.2])), (1.0, turned(math.pi, [0.0, 0.2]))],
                              nodes=3, radius=3.5 * dx)
-    sim = Simulation(Scene(dim=2, dx=dx, positions=block, walls="none", expected_max_speed=2.0),
-                     FluidParams(gravity=(0.0, 0.0)), device=device)
-    control = SkeletalControl(keys, mode="object")
+    params = FluidParams(gravity=(0.0, 0.0)) if smoothing_ratio is None else FluidParams(
+        gravity=(0.0, 0.0), smoothing_ratio=smoothing_ratio)
+    sim = Simulation(Scene(dim=2, dx=dx, positions=block, walls="none", expected_max_speed=2.0), params, device=device)
+    control = SkeletalControl(keys, mode="object", radius=4.0 * 1.2 * dx / sim.h0)  # one reach for every case
     sim.add_force(control)
     if adaptive is not None:
         from skelsph_warp.adaptive import AdaptiveSmoothing
 
         sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, **adaptive))
-    h0 = sim.h0
+    h0 = 1.2 * dx  # the measures use the reference length of the default kernel in every case
     rows = []
     t0 = time.perf_counter()
     steps = 0
@@ -233,15 +234,20 @@ def _fig5_7_run(adaptive, device, frames, dx=0.02):
                      "tracking_error": float(np.nanmean(err)), "h_over_h0_max": float(sim.smoothing_length().max() / h0)})
     wall = time.perf_counter() - t0
     mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "time"}
-    return {"adaptive": adaptive, "particles": int(sim.n), "frames": frames, "substeps": steps, "seconds": wall,
+    return {"adaptive": adaptive, "h0": sim.h0, "particles": int(sim.n), "frames": frames, "substeps": steps,
+            "seconds": wall,
             "mean": mean, "frames_data": rows, "final_positions": sim.positions().round(5).tolist()}
 
 
 def fig5_7(device, frames=30):
-    cases = {"fixed": None,
-             "adapted_product": {"mode": "skeletal", "reading": "product", "h_max_ratio": 3.0},
-             "adapted_sum": {"mode": "skeletal", "reading": "sum", "h_max_ratio": 3.0}}
-    return {"frames": frames, "runs": {name: _fig5_7_run(a, device, frames) for name, a in cases.items()}}
+    # fixed_large: the thesis' baseline, "a fixed kernel length with large size" (h = 2 x 1.2 dx);
+    # adapted_shrinking: the thesis' rule with lengths free to shrink below h0 (h_min_ratio 0.5)
+    cases = {"fixed": (None, None), "fixed_large": (None, 2.4),
+             "adapted_product": ({"mode": "skeletal", "reading": "product", "h_max_ratio": 3.0}, None),
+             "adapted_sum": ({"mode": "skeletal", "reading": "sum", "h_max_ratio": 3.0}, None),
+             "adapted_shrinking": ({"mode": "skeletal", "h_max_ratio": 3.0, "h_min_ratio": 0.5}, None)}
+    return {"frames": frames, "runs": {name: _fig5_7_run(a, device, frames, smoothing_ratio=r)
+                                       for name, (a, r) in cases.items()}}
 
 
 # ---------------------------------------------------------------------------------- figures
