@@ -44,8 +44,11 @@ The relaxation leaves the fixed points unchanged:
 On a contour with points on both sides the relaxed map has slope 1 - 2 beta (w_d = 1): beta = 1/2
 lands on the fixed point in one step of a two-level contour, and the half-step map
 H -> (mean(d|d>H) + mean(d|d<H))/2 is non-decreasing and piecewise constant, so it settles in a
-few steps; on a round contour it halves the distance to R each step. ``benchmarks/
-thesis_experiments.py`` measures the steps to settle against beta (docs/adaptive_kernels.md).
+few steps; where all points lie on one side (a round contour) the slope is 1 - beta, so beta = 1/2
+only halves the distance to R each step. The default beta = 0.6 is the measured compromise:
+``benchmarks/thesis_experiments.py`` (28 cases: 7 contours x 2 readings x 2 starts) settles to 1%
+in at most 7 updates at 0.6, 8 at 0.5, 9 at 0.75, 10 at 0.4, 16 at 0.25, and never in 16 of 28
+cases at beta = 1 (docs/adaptive_kernels.md).
 
 Every adapted length is clamped to ``[h_min_ratio h0, h_max_ratio h0]``; :meth:`report` tells
 how many hit a bound and the min/mean/max of h, lazily (reading it back is a host sync).
@@ -90,7 +93,7 @@ from .neighbors import NeighborGrid
 MODES = ("none", "all", "skeletal", "sparse")
 READINGS = ak.READINGS  # eqs. (4.2)/(4.6): "product" (A) or "sum" (B)
 CONTOUR_REFERENCES = ("support", "h")  # r_i measured from the circle of radius kappa*h or h
-DEFAULT_RELAXATION = 0.5
+DEFAULT_RELAXATION = 0.6  # measured: fewest updates to settle in the worst case (docs/adaptive_kernels.md)
 DEFAULT_READING = "product"
 DEFAULT_CONTOUR_REFERENCE = "support"
 # lower bound of adapted h in units of h0, per mode (see AdaptiveSmoothing's h_min_ratio)
