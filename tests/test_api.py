@@ -135,7 +135,8 @@ def test_adaptive_scene_adapts_lengths():
 
 def test_skeletal_lengths_under_path_guiding():
     # path guiding re-chooses the skeletal particles every step; each node's length carries over
-    # to its new particle and the ring contour (tube radius r) draws it towards r (eq. 4.2)
+    # to its new particle and the ring contour (tube radius r) draws its circumference kappa*h
+    # towards r (eq. 4.2)
     run = build("default", device="cpu", adaptive={"mode": "skeletal", "h_max_ratio": 4.0})
     h0, r = run.sim.h0, float(run.skeleton.radius[0])
     frames = list(run.frames(6))
@@ -148,7 +149,8 @@ def test_skeletal_lengths_under_path_guiding():
     others = np.delete(h, held)
     assert np.allclose(others, h0)  # only skeletal particles adapt
     assert np.all(h[held] > 1.5 * h0) and np.all(h[held] <= 4.0 * h0 * (1 + 1e-6))
-    assert abs(np.median(h[held]) - r) < 0.2 * r
+    fixed_point = r / run.sim.support  # kappa h = r
+    assert abs(np.median(h[held]) - fixed_point) < 0.2 * fixed_point
 
 
 def test_build_errors_name_the_key():
