@@ -30,8 +30,7 @@ PDF text lost the +, - and = of eqs. (4.2)/(4.6); two readings fit and both are 
 They agree where w_d = 1. Applied as written (h <- h_new) either is, in H, the map
 H -> mean(d | d > H) + mean(d | d < H) - H wherever the contour has points on both sides of the
 circumference: slope -1, so it cycles for ever on elongated, concave and C-shaped contours
-(measured: 1.88 <-> 1.80 h0 on a 3:0.5 ellipse, 1.6 <-> 1.0 h0 on a C). The thesis names concave
-contours its open problem (Fig. 6-1). Here the length moves part way,
+(docs/adaptive_kernels.md). The thesis names concave contours its open problem (Fig. 6-1). Here the length moves part way,
 h <- h + beta (h_new - h) with beta = ``relaxation`` in (0, 1] (beta = 1 is the thesis' bare map).
 The relaxation leaves the fixed points unchanged:
 
@@ -45,10 +44,10 @@ On a contour with points on both sides the relaxed map has slope 1 - 2 beta (w_d
 lands on the fixed point in one step of a two-level contour, and the half-step map
 H -> (mean(d|d>H) + mean(d|d<H))/2 is non-decreasing and piecewise constant, so it settles in a
 few steps; where all points lie on one side (a round contour) the slope is 1 - beta, so beta = 1/2
-only halves the distance to R each step. The default beta = 0.6 is the measured compromise:
-``benchmarks/thesis_experiments.py`` (28 cases: 7 contours x 2 readings x 2 starts) settles to 1%
-in at most 7 updates at 0.6, 8 at 0.5, 9 at 0.75, 10 at 0.4, 16 at 0.25, and never in 16 of 28
-cases at beta = 1 (docs/adaptive_kernels.md).
+only halves the distance to R each step. The default beta = 0.6 is the compromise that
+``benchmarks/thesis_experiments.py`` measured over round, elongated, concave and C-shaped
+contours and 3D sections (fewest updates to settle in the worst case; numbers in
+docs/adaptive_kernels.md and benchmarks/NOTES.md).
 
 Every adapted length is clamped to ``[h_min_ratio h0, h_max_ratio h0]``; :meth:`report` tells
 how many hit a bound and the min/mean/max of h, lazily (reading it back is a host sync).
@@ -93,7 +92,7 @@ from .neighbors import NeighborGrid
 MODES = ("none", "all", "skeletal", "sparse")
 READINGS = ak.READINGS  # eqs. (4.2)/(4.6): "product" (A) or "sum" (B)
 CONTOUR_REFERENCES = ("support", "h")  # r_i measured from the circle of radius kappa*h or h
-DEFAULT_RELAXATION = 0.6  # measured: fewest updates to settle in the worst case (docs/adaptive_kernels.md)
+DEFAULT_RELAXATION = 0.6  # fewest updates to settle in the worst case (docs/adaptive_kernels.md)
 DEFAULT_READING = "product"
 DEFAULT_CONTOUR_REFERENCE = "support"
 # lower bound of adapted h in units of h0, per mode (see AdaptiveSmoothing's h_min_ratio)
@@ -226,10 +225,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             length shrinks when its contour lies inside kappa*h0 (the thesis' small region,
             Fig. 5-6 (e)). Shrunk skeletal lengths cost tracking: the symmetrised kernel's self term
             1/2 m W(0, h_i) grows as (h0/h_i)^d and the skeletal particle, the centre of its
-            control region, drifts off its fluid. Measured on the key-framed example (CPU,
-            dx 0.06): share inside the key mesh 0.80 vs 0.92 fixed after one frame with bound
-            0.5, and 0.707 vs 0.739 at t = 0.4 s with bound 0.8; equal to fixed (every digit) with
-            1.0 (docs/adaptive_kernels.md). Pass a ratio < 1 for the thesis' shrinking.
+            control region, drifts off its fluid (measured in docs/adaptive_kernels.md). Pass a
+            ratio < 1 for the thesis' shrinking.
         h_max_ratio: Upper bound of every adapted length, in units of h0 (it also sizes the
             solver's neighbour grid, so a large ratio makes every pair pass dearer).
         every: Adapt every ``every``-th step; the lengths stay in between.
