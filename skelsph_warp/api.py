@@ -102,6 +102,8 @@ class Run:
         skeleton: the control skeleton (static or key-framed), or None.
         control: the :class:`~skelsph_warp.control.SkeletalControl` force term, or None.
         smoothing: the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` hook, or None.
+        surface: the :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface``,
+            or None.
         emitters: emitters fed before each frame's sub-steps.
         guide_mesh: the mesh shown with the skeleton (a trimesh), or None.
         fps, frames: the scene's frame rate and suggested frame count.
@@ -183,6 +185,7 @@ class Run:
                         raise SceneFileError(f"{where}: control.{err}") from None
                     self.sim.add_force(self.control)
                 self._add_smoothing(where)
+                self.surface = self._surface_reconstructor(where)
                 duration = config.get("run", "settle") if settle else 0.0
                 if duration > 0.0:
                     self.sim.settle(duration, damping=config.get("run", "settle_damping"))
@@ -217,6 +220,32 @@ class Run:
             return FluidParams(**merged)
         except ValueError as err:
             raise SceneFileError(f"{where}: fluid.{err}") from None
+
+    def _surface_reconstructor(self, where):
+        """The :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface``, or None."""
+        if not self.config.get("output", "surface"):
+            return None
+        from .surface import SurfaceReconstructor
+
+        if self.sim.dim != 3:
+            raise SceneFileError(f"{where}: output.surface: a liquid surface needs a 3D scene; this one is 2D "
+                                 "(its free surface is a curve: render the particles, or leave surface off)")
+        try:
+            return SurfaceReconstructor(
+                self.scene.dx, self.sim.h0, cube_size=self.config.get("output", "surface_cube_size"),
+                iso=self.config.get("output", "surface_iso"), smoothing=self.config.get("output", "surface_smoothing"),
+                kernel=self.params.kernel, domain_lo=self.scene.domain_lo, domain_hi=self.scene.domain_hi,
+                device=self.device)
+        except ValueError as err:
+            raise SceneFileError(f"{where}: output.surface_{err}") from None
+
+    def surface_mesh(self, frame: dict):
+        """The liquid surface (:class:`~skelsph_warp.surface.SurfaceMesh`) of a frame dict, with
+        the ``[output]`` surface settings; None where ``output.surface`` is off."""
+        if self.surface is None:
+            return None
+        return self.surface.reconstruct(frame["positions"], frame["velocities"], frame["mass"], frame["density"],
+                                        frame["smoothing_length"])
 
     def _add_smoothing(self, where):
         from .adaptive import AdaptiveSmoothing
@@ -381,6 +410,9 @@ class Run:
             progress: called after each frame is on disk (see :meth:`frames`).
             up_axis, meters_per_unit, frames_per_chunk: default the scene's ``[output]``.
 
+        With ``[output] surface = true`` each frame also gets its liquid surface mesh
+        (``/World/Surface``, :meth:`surface_mesh`), written in the same commit as the particles.
+
         The skeleton is written where the scene has one: its edges, its nodes as the critical
         points (every node carries a skeletal particle, the thesis' critical points) and the
         guide mesh;
@@ -423,7 +455,8 @@ class Run:
                 code = frame["frame"]
                 self._write_moving_skeleton(writer, frame, code)
                 writer.write_frame(code, frame["positions"], frame["velocities"], frame["ids"], frame["density"],
-                                   frame["pressure"], frame["smoothing_length"], frame["mass"], frame["skeletal"])
+                                   frame["pressure"], frame["smoothing_length"], frame["mass"], frame["skeletal"],
+                                   surface=self.surface_mesh(frame))
                 written += 1
                 first = code if first is None else first
                 last, particles = code, len(frame["ids"])

@@ -5,6 +5,7 @@
     skelsph scenes
     skelsph validate SCENE [SCENE ...]
     skelsph render CACHE -o frame.png [--time T]
+    skelsph render CACHE -o movie.gif|movie.mp4 [--frames A:B]
     skelsph sweep SCENE --vary TABLE.KEY=A,B,C [--vary ...] [--wedge 'K=V K=V'] -o OUT_DIR [--address ADDR]
 
 Errors print one line (``skelsph: error: ...``) and exit non-zero: 2 for a bad argument or
@@ -90,6 +91,9 @@ def _parser() -> _Parser:
                    help="override a scene-file key, e.g. --set fluid.viscosity=laminar --set scene.dx=0.02 "
                    "(VALUE in TOML syntax; repeatable)")
     r.add_argument("-f", "--force", action="store_true", help="replace an existing cache")
+    r.add_argument("--surface", action="store_true", help="also write a liquid surface mesh per frame "
+                   "(/World/Surface; 3D scenes; same as --set output.surface=true, tuned by output.surface_cube_size, "
+                   "surface_iso, surface_smoothing)")
 
     sub.add_parser("scenes", parents=[common], help="list the built-in scenes",
                    description="List the built-in scenes (skelsph_warp/scenes/*.toml).")
@@ -99,16 +103,23 @@ def _parser() -> _Parser:
                        "particles on the CPU without stepping.")
     v.add_argument("scenes", nargs="+", metavar="SCENE", help="scene file or built-in name")
 
-    g = sub.add_parser("render", parents=[common], help="draw a cache frame to a PNG",
-                       description="Draw one frame of a cache to a PNG with matplotlib (side view; particles "
-                       "as discs of their own width, skeleton on top). Overwrites the PNG.")
+    g = sub.add_parser("render", parents=[common], help="draw a cache frame to a PNG, or frames to a movie",
+                       description="Draw one frame of a cache to a PNG, or a frame range to a GIF or MP4, with "
+                       "matplotlib (side view; the liquid surface where the cache has one, else particles as discs "
+                       "of their own width; skeleton on top). Overwrites the output. MP4 needs ffmpeg on the PATH.")
     g.add_argument("cache", metavar="CACHE", help="USD cache written by skelsph")
-    g.add_argument("-o", "--output", metavar="PNG", help="image to write (default: <cache name>.png)")
+    g.add_argument("-o", "--output", metavar="OUT", help="image (.png) or movie (.gif, .mp4) to write "
+                   "(default: <cache name>.png, or .gif with --frames)")
     g.add_argument("--time", type=float, metavar="T", help="time code (= frame number) to draw (default: the last)")
+    g.add_argument("--frames", metavar="A:B", help="frame range of a movie, both ends included (A: or :B leaves "
+                   "one end open; default: every frame)")
+    g.add_argument("--fps", type=_positive_float, metavar="F", help="movie playback rate (default: the cache's fps)")
+    g.add_argument("--show", choices=("auto", "particles", "surface"), default="auto",
+                   help="draw the liquid surface or the particles (default auto: the surface where there is one)")
     g.add_argument("--color-by", choices=("density", "skeletal"), default="density",
                    help="colour particles by density or by the skeletal flag (default: density)")
     g.add_argument("--axes", metavar="AB", help="two of x, y, z: horizontal then vertical (default: x and up)")
-    g.add_argument("--dpi", type=_positive_int, default=150, help="resolution (default: 150)")
+    g.add_argument("--dpi", type=_positive_int, help="resolution (default: 150 for a PNG, 100 for a movie)")
 
     w = sub.add_parser("sweep", parents=[common], help="run a wedge of a scene (varied keys) on Ray",
                        description="Run SCENE once per wedge: every combination of the --vary values (and each "
@@ -255,6 +266,8 @@ def _cmd_run(args) -> int:
         tables.setdefault("output", {})["fps"] = args.fps
     if args.device is not None:
         tables.setdefault("run", {})["device"] = args.device
+    if args.surface:
+        tables.setdefault("output", {})["surface"] = True
     if tables:
         config = config.replace(where=f"{config._where()} with the command line's overrides", **tables)
     out = Path(args.output) if args.output else Path(config.get("output", "path") or os.path.join("out", f"{config.name}.usdc"))
@@ -336,13 +349,24 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_render(args) -> int:
-    from .render import render_frame
+    from .render import MOVIE_SUFFIXES, render_frame, render_movie
 
     cache = Path(args.cache)
     if not cache.is_file():
         raise FileNotFoundError(f"{cache}: no such USD cache")
-    png = Path(args.output) if args.output else Path(cache.stem + ".png")
-    out = render_frame(cache, png, time=args.time, color_by=args.color_by, axes=args.axes, dpi=args.dpi)
+    default = ".gif" if args.frames is not None else ".png"
+    target = Path(args.output) if args.output else Path(cache.stem + default)
+    if target.suffix.lower() in MOVIE_SUFFIXES:
+        if args.time is not None:
+            raise UsageError("--time: draws one frame to a PNG; a movie takes --frames A:B")
+        out = render_movie(cache, target, frames=args.frames, fps=args.fps, color_by=args.color_by, axes=args.axes,
+                           show=args.show, dpi=args.dpi or 100)
+    else:
+        if args.frames is not None or args.fps is not None:
+            raise UsageError(f"--frames/--fps: make a movie; give -o with {' or '.join(MOVIE_SUFFIXES)} "
+                             f"(got {target.name})")
+        out = render_frame(cache, target, time=args.time, color_by=args.color_by, axes=args.axes, show=args.show,
+                           dpi=args.dpi or 150)
     _say(args, str(out))
     return EXIT_OK
 

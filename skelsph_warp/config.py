@@ -14,7 +14,8 @@ A scene file has up to six tables; only ``[scene]`` (with its ``builder``) is re
     [fluid]                          # skelsph_warp.solver.FluidParams fields
     [adaptive]                       # skelsph_warp.adaptive.AdaptiveSmoothing arguments
     [control]                        # skelsph_warp.control.SkeletalControl arguments
-    [output]                         # path, frames, fps, up_axis, meters_per_unit, frames_per_chunk
+    [output]                         # path, frames, fps, up_axis, meters_per_unit, frames_per_chunk,
+                                     # surface, surface_cube_size, surface_iso, surface_smoothing
     [run]                            # device, settle, settle_damping
 
 Every key is checked when the file is loaded: an unknown key is an error that names it and
@@ -101,6 +102,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
+    from .surface import DEFAULT_CUBE_FRACTION, DEFAULT_ISO, DEFAULT_SMOOTHING
 
     try:
         from .control import CONTROL_MODES
@@ -165,6 +167,12 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "up_axis": _choice(FROM_CODE, "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
         "meters_per_unit": _num(FROM_CODE, "stage metersPerUnit; lengths are divided by it", **pos),
         "frames_per_chunk": _int(FROM_CODE, "frames per value-clip file", lo=1),
+        # the liquid surface (skelsph_warp.surface), a /World/Surface mesh per frame; 3D scenes only
+        "surface": Option(("bool",), False, "write a liquid surface mesh per frame (3D; CLI --surface)"),
+        "surface_cube_size": _num(None, f"surface grid spacing [m] (default {DEFAULT_CUBE_FRACTION:g} dx)",
+                                  nullable=True, **pos),
+        "surface_iso": _num(DEFAULT_ISO, "colour-field level of the surface, in (0, 1)", lo=0.0, hi=1.0, lo_open=True),
+        "surface_smoothing": _num(DEFAULT_SMOOTHING, "surface splat length in units of each particle's h", **pos),
     }
     run = {
         "device": Option(("string",), "auto", "Warp device: auto (cuda:0 if present), cpu, cuda, cuda:N"),

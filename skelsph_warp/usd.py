@@ -12,6 +12,11 @@ Stage layout (``/World`` is the default prim)::
     /World/Skeleton/Edges      BasisCurves  type = linear, one 2-vertex curve per Reeb-graph edge
     /World/Skeleton/CriticalPoints  Points
     /World/Skeleton/GuideMesh  Mesh     subdivisionScheme = none, optional xformOp:transform
+    /World/Surface             Mesh     the liquid surface, where one is written (see
+                                        skelsph_warp.surface): points, faceVertexCounts,
+                                        faceVertexIndices, normals (vertex), velocities
+                                        [units/s], extent; subdivisionScheme = none;
+                                        topology changes every frame
 
 Inputs are SI: lengths [m] are divided by ``meters_per_unit`` on the way out, so points,
 velocities, widths and smoothing lengths are in stage units; density and pressure stay SI.
@@ -70,6 +75,7 @@ __all__ = [
     "SKELETON_PATH",
     "ROOT_SUFFIXES",
     "frames_dir",
+    "SURFACE_PATH",
 ]
 
 FLUID_PATH = "/World/Fluid"
@@ -77,6 +83,7 @@ SKELETON_PATH = "/World/Skeleton"
 EDGES_PATH = SKELETON_PATH + "/Edges"
 CRITICAL_PATH = SKELETON_PATH + "/CriticalPoints"
 MESH_PATH = SKELETON_PATH + "/GuideMesh"
+SURFACE_PATH = "/World/Surface"
 
 ROOT_SUFFIXES = (".usd", ".usda", ".usdc")  # what a cache's root file may end in
 _OWN_FILE = re.compile(
@@ -150,7 +157,7 @@ class _Sample:
 
 def _to_vt(type_name: str, value):
     Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
-    if type_name in ("point3f[]", "vector3f[]", "float3[]"):
+    if type_name in ("point3f[]", "vector3f[]", "normal3f[]", "float3[]"):
         return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(value, dtype=np.float32).reshape(-1, 3))
     if type_name == "float[]":
         return Vt.FloatArray.FromNumpy(np.ascontiguousarray(value, dtype=np.float32))
@@ -349,6 +356,25 @@ class UsdCacheWriter:
                 )
                 order.default = Vt.TokenArray(["xformOp:transform"])
 
+    def _declare_surface(self) -> None:
+        """Declare the liquid-surface Mesh prim and its attributes in the root (once)."""
+        Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+        if self._root.GetPrimAtPath(SURFACE_PATH):
+            return
+        mesh = Sdf.PrimSpec(self._root.GetPrimAtPath("/World"), "Surface", Sdf.SpecifierDef, "Mesh")
+        scheme = Sdf.AttributeSpec(mesh, "subdivisionScheme", Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform)
+        scheme.default = "none"
+        for name, type_name in (
+            ("points", "point3f[]"),
+            ("faceVertexCounts", "int[]"),
+            ("faceVertexIndices", "int[]"),
+            ("normals", "normal3f[]"),
+            ("velocities", "vector3f[]"),
+            ("extent", "float3[]"),
+        ):
+            Sdf.AttributeSpec(mesh, name, Sdf.ValueTypeNames.Find(type_name))
+        mesh.attributes["normals"].SetInfo("interpolation", "vertex")
+
     # -- public API -----------------------------------------------------------------------
 
     def __enter__(self) -> "UsdCacheWriter":
@@ -371,6 +397,7 @@ class UsdCacheWriter:
         smoothing_length,
         mass,
         skeletal=None,
+        surface=None,
     ) -> None:
         """Append the fluid state at time code ``frame`` (strictly increasing).
 
@@ -384,6 +411,12 @@ class UsdCacheWriter:
             smoothing_length: (N,) [m], > 0 (the adapted h).
             mass: scalar or (N,) [kg], > 0; sets widths = (mass/density)^(1/dim).
             skeletal: (N,) 0/1 flags (bool or int), or None for all 0.
+            surface: the liquid surface of this frame, or None: an object with ``points``
+                (V, 3) [m], ``faces`` (F, 3) vertex indices, ``normals`` (V, 3) and
+                ``velocities`` (V, 3) [m/s] (a :class:`skelsph_warp.surface.SurfaceMesh`),
+                written to ``/World/Surface`` in the same commit as the particles. 3D only.
+                Give one with every frame once started (a frame without one shows the
+                nearest frame's mesh).
 
         numpy or Warp arrays; Warp arrays are copied to the host here.
         Returns when the frame is on disk (a kill after this keeps it).
@@ -403,9 +436,13 @@ class UsdCacheWriter:
         samples = self._fluid_samples(
             positions, velocities, ids, density, pressure, smoothing_length, mass, skeletal
         )
+        if surface is not None:
+            samples += self._surface_samples(surface)
         if pending is not None:
             samples += pending[1]
         self._start()
+        if surface is not None:
+            self._declare_surface()
         self._commit(time, samples, is_frame=True)
 
     def write_skeleton(
@@ -577,6 +614,30 @@ class UsdCacheWriter:
             _Sample(f, "primvars:pressure", "float[]", p),
             _Sample(f, "primvars:smoothing_length", "float[]", h),
             _Sample(f, "primvars:skeletal", "int[]", flags),
+        ]
+
+    def _surface_samples(self, surface) -> list[_Sample]:
+        if self.dim != 3:
+            raise ValueError("surface: a liquid surface mesh needs a 3D cache; this one is 2D")
+        missing = [a for a in ("points", "faces", "normals", "velocities") if not hasattr(surface, a)]
+        if missing:
+            raise ValueError(f"surface: expected a SurfaceMesh (points, faces, normals, velocities); "
+                             f"{type(surface).__name__} lacks {', '.join(missing)}")
+        pts = self._lengths("surface.points", surface.points)
+        nv = len(pts)
+        vel = self._lengths("surface.velocities", surface.velocities, rows=nv)
+        nrm = _validate.points("surface.normals", surface.normals, 3)
+        if len(nrm) != nv:
+            raise ValueError(f"surface.normals: expected {nv} rows, got {len(nrm)}")
+        faces = self._indices("surface.faces", surface.faces, 3, nv)
+        s = SURFACE_PATH
+        return [
+            _Sample(s, "points", "point3f[]", pts),
+            _Sample(s, "faceVertexCounts", "int[]", np.full(len(faces), 3, np.int32)),
+            _Sample(s, "faceVertexIndices", "int[]", faces.ravel()),
+            _Sample(s, "normals", "normal3f[]", nrm),
+            _Sample(s, "velocities", "vector3f[]", vel),
+            _Sample(s, "extent", "float3[]", _extent(pts, 0.0)),
         ]
 
     def _skeleton_samples(
@@ -872,7 +933,9 @@ def read_frames(path, times=None) -> dict[float, dict[str, np.ndarray]]:
         ``extent`` (2, 3), ``density``, ``pressure``, ``smoothing_length`` (N,) float32 and
         ``skeletal`` (N,) int32; where a skeleton exists also ``skeleton_segments`` (E, 2, 3),
         ``critical_points`` (C, 3), ``mesh_points`` (V, 3), ``mesh_face_vertex_counts``,
-        ``mesh_face_vertex_indices`` and ``mesh_transform`` (4, 4, column-vector convention).
+        ``mesh_face_vertex_indices`` and ``mesh_transform`` (4, 4, column-vector convention);
+        where a liquid surface exists ``surface_points`` (V, 3), ``surface_faces`` (F, 3) int32,
+        ``surface_normals`` (V, 3) and ``surface_velocities`` (V, 3).
     """
     Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
     stage = _open(path)
@@ -882,6 +945,7 @@ def read_frames(path, times=None) -> dict[float, dict[str, np.ndarray]]:
     if times is None:
         times = fluid.GetAttribute("points").GetTimeSamples()
     edges, crit, mesh = (stage.GetPrimAtPath(p) for p in (EDGES_PATH, CRITICAL_PATH, MESH_PATH))
+    surface = stage.GetPrimAtPath(SURFACE_PATH)
     out: dict[float, dict[str, np.ndarray]] = {}
     for t in times:
         tc = Usd.TimeCode(float(t))
@@ -913,5 +977,13 @@ def read_frames(path, times=None) -> dict[float, dict[str, np.ndarray]]:
             matrix = _get(mesh, "xformOp:transform", tc, np.float64)
             if matrix is not None:
                 frame["mesh_transform"] = matrix.T
+        if surface:
+            points = _get(surface, "points", tc, np.float32)
+            if points is not None:
+                frame["surface_points"] = points.reshape(-1, 3)
+                frame["surface_faces"] = _get(surface, "faceVertexIndices", tc, np.int32).reshape(-1, 3)
+                for key in ("normals", "velocities"):
+                    value = _get(surface, key, tc, np.float32)
+                    frame["surface_" + key] = value.reshape(-1, 3) if value is not None else None
         out[float(t)] = frame
     return out
