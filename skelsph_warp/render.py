@@ -257,7 +257,8 @@ def render_movie(
     Args:
         cache: a cache written by :class:`skelsph_warp.usd.UsdCacheWriter`.
         out: ``.gif`` (Pillow, every frame held in memory as 8-bit palette images, about
-            width x height bytes each) or ``.mp4`` (H.264 through ``ffmpeg`` on the PATH).
+            width x height bytes each; GIF delays are whole 1/100 s, so frames get 40 or
+            50 ms at 24 fps, adding up to the true time) or ``.mp4`` (H.264 through ``ffmpeg`` on the PATH).
             Written to a temporary name and moved into place, so a failure never leaves a
             half movie (nor removes an older one).
         frames: ``"A:B"`` (both included) or a ``(A, B)`` pair of time codes; None for all.
@@ -345,8 +346,10 @@ def render_movie(
                         stdin=subprocess.PIPE, stderr=subprocess.PIPE)
                 proc.stdin.write(rgb.tobytes())
         if suffix == ".gif":
-            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                           duration=max(1, int(round(1000.0 / fps))), loop=0)
+            # GIF delays are whole 1/100 s: per-frame delays that add up to the true clock
+            ticks = [int(np.floor(100.0 * k / fps + 0.5)) for k in range(len(images) + 1)]
+            delays = [10 * max(1, b - a) for a, b in zip(ticks, ticks[1:])]
+            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=delays, loop=0)
         else:
             proc.stdin.close()
             err = proc.stderr.read().decode(errors="replace")
