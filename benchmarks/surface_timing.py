@@ -1,0 +1,179 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Time the liquid-surface step per frame: this library's Warp path against splashsurf.
+
+Rows, one subprocess each (so peak memory is the row's own):
+- ``warp``: :class:`skelsph_warp.surface.SurfaceReconstructor` (colour field splatted with each
+  particle's own h, Warp marching cubes, vertex normals and velocities), host copies included,
+  on ``--device``; the first call (kernel compilation) is excluded, the median of ``--repeat``
+  warm calls reported.
+- ``splashsurf``: ``pysplashsurf.reconstruction_pipeline`` (PyPI ``pysplashsurf``, CPU, all
+  cores) with the same kernel radius (2 h0 = 2.4 dx) and cube size, its default iso level 0.6
+  and its normals; one particle radius for all particles (it takes no per-particle h).
+
+The particles are a synthetic frame of N particles: 90 % a jittered lattice block (2:1:1, the
+pool) and 10 % a loose splash above it (spacing about 1.6 dx, adapted h = 2 h0, as the adaptive
+length gives sparse particles), densities by summation (``skelsph_warp.density``) so the
+colour field is what a run would give. Reports ms per frame, triangles, vertices, whether the
+mesh is closed (every edge shared by exactly two triangles, trimesh), its area, peak RSS above
+the process's baseline [MiB] and, on CUDA, the Warp mempool high-water mark [MiB].
+
+    python benchmarks/surface_timing.py --sizes 1e4 1e5 --out benchmarks/results/cpu/surface_timing.json
+    python benchmarks/surface_timing.py --device cuda:0 --sizes 1e4 1e5 1e6 --methods warp \\
+        --out benchmarks/results/h100/surface_timing_cuda0.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RHO0 = 1000.0
+DX = 0.01
+H0 = 1.2 * DX
+
+
+def synthetic_frame(n: int, seed: int = 0):
+    """``(positions, h, mass)`` of a pool and a splash, ``n`` particles in all."""
+    rng = np.random.default_rng(seed)
+    n_pool = int(0.9 * n)
+    side = (n_pool / 2.0) ** (1.0 / 3.0)
+    nx, ny, nz = int(round(2 * side)), int(round(side)), int(round(side))
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+    pool = (g[:n_pool] + 0.5 + rng.uniform(-0.1, 0.1, (min(n_pool, len(g)), 3))) * DX
+    n_splash = n - len(pool)
+    lo = np.array([0.3 * nx, ny + 2.0, 0.2 * nz]) * DX
+    span = np.array([0.4 * nx, 0.6 * ny, 0.6 * nz]) * DX
+    # volume for a mean spacing of 1.6 dx
+    scale = (n_splash * (1.6 * DX) ** 3 / np.prod(span)) ** (1.0 / 3.0)
+    splash = lo + rng.random((n_splash, 3)) * span * scale
+    x = np.concatenate([pool, splash]).astype(np.float32)
+    h = np.concatenate([np.full(len(pool), H0), np.full(n_splash, 2.0 * H0)]).astype(np.float32)
+    return x, h, np.float32(RHO0 * DX**3)
+
+
+def rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def closed(points, faces) -> tuple[bool, int]:
+    """(every edge shared by exactly two faces, edges used once)."""
+    if len(faces) == 0:
+        return False, 0
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    return bool(np.all(counts == 2)), int(np.sum(counts == 1))
+
+
+def area(points, faces) -> float:
+    t = points[faces].astype(np.float64)
+    return float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+
+
+def one_case(method: str, n: int, device: str, repeat: int) -> dict:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    from skelsph_warp.density import summation_density
+
+    x, h, m = synthetic_frame(n)
+    rho = summation_density(x, h, m, device=device)
+    v = np.zeros_like(x)
+    v[:, 1] = -1.0
+    base = rss_mib()
+    row = {"method": method, "n": int(n), "device": device if method == "warp" else "cpu"}
+    times = []
+    if method == "warp":
+        from skelsph_warp.surface import SurfaceReconstructor
+
+        dev = wp.get_device(device)
+        rec = SurfaceReconstructor(DX, H0, device=device)
+        t0 = time.perf_counter()
+        mesh = rec.reconstruct(x, v, m, rho, h)
+        row["first_call_s"] = time.perf_counter() - t0
+        if dev.is_cuda:
+            mem0 = wp.get_mempool_used_mem_current(dev)
+        for _ in range(repeat):
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            mesh = rec.reconstruct(x, v, m, rho, h)
+            wp.synchronize_device(dev)
+            times.append(time.perf_counter() - t0)
+        if dev.is_cuda:
+            row["gpu_mempool_high_mib"] = (wp.get_mempool_used_mem_high(dev) - mem0) / 2**20
+        points, faces = mesh.points, mesh.faces
+        row["cube_size"] = mesh.cube_size
+    else:
+        import pysplashsurf
+
+        r = DX / 2.0
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = pysplashsurf.reconstruction_pipeline(
+                # lengths in particle radii; support 2 x smoothing_length = 2 h0, as ours
+                x, particle_radius=r, rest_density=RHO0, smoothing_length=H0 / r, cube_size=0.5 * DX / r,
+                iso_surface_threshold=0.6, compute_normals=True)
+            times.append(time.perf_counter() - t0)
+        mesh = out[0].mesh
+        points, faces = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+        row["cube_size"] = 0.5 * DX
+    row["ms_per_frame"] = 1000.0 * statistics.median(times)
+    row["ms_all"] = [1000.0 * t for t in times]
+    row["triangles"] = int(len(faces))
+    row["vertices"] = int(len(points))
+    row["closed"], row["open_edges"] = closed(points, faces)
+    row["area_m2"] = area(points, faces)
+    row["peak_rss_above_baseline_mib"] = rss_mib() - base
+    return row
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--device", default="cpu", help="Warp device of the warp rows (default: cpu)")
+    parser.add_argument("--sizes", nargs="+", type=float, default=[1e4, 1e5], help="particle counts")
+    parser.add_argument("--methods", nargs="+", default=["warp", "splashsurf"], choices=("warp", "splashsurf"))
+    parser.add_argument("--repeat", type=int, default=3, help="warm calls per row (median reported)")
+    parser.add_argument("--out", help="JSON file to write")
+    parser.add_argument("--case", nargs=2, metavar=("METHOD", "N"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.case:
+        print(json.dumps(one_case(args.case[0], int(float(args.case[1])), args.device, args.repeat)))
+        return 0
+    rows = []
+    for n in args.sizes:
+        for method in args.methods:
+            cmd = [sys.executable, __file__, "--case", method, str(int(n)), "--device", args.device,
+                   "--repeat", str(args.repeat if n < 5e5 else 1)]
+            done = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ})
+            if done.returncode != 0:
+                row = {"method": method, "n": int(n), "error": done.stderr.strip().splitlines()[-1:]}
+            else:
+                row = json.loads(done.stdout.strip().splitlines()[-1])
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    result = {"benchmark": "surface_timing", "commit": commit, "machine": platform.processor() or platform.machine(),
+              "cpu_count": os.cpu_count(), "device": args.device, "rows": rows}
+    if args.device.startswith("cuda"):
+        import warp as wp
+
+        result["gpu"] = wp.get_device(args.device).name
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
