@@ -6,6 +6,8 @@ Rows, one subprocess each (so peak memory is the row's own):
   particle's own h, Warp marching cubes, vertex normals and velocities), host copies included,
   on ``--device``; the first call (kernel compilation) is excluded, the median of ``--repeat``
   warm calls reported.
+- ``warp_uniform_h``: the same with every particle at h0 (densities recomputed with h0): the
+  input splashsurf sees, so its triangles and area compare like for like.
 - ``splashsurf``: ``pysplashsurf.reconstruction_pipeline`` (PyPI ``pysplashsurf``, CPU, all
   cores) with the same kernel radius (2 h0 = 2.4 dx) and cube size, its default iso level 0.6
   and its normals; one particle radius for all particles (it takes no per-particle h).
@@ -88,13 +90,15 @@ def one_case(method: str, n: int, device: str, repeat: int) -> dict:
     from skelsph_warp.density import summation_density
 
     x, h, m = synthetic_frame(n)
+    if method == "warp_uniform_h":
+        h = np.full_like(h, H0)
     rho = summation_density(x, h, m, device=device)
     v = np.zeros_like(x)
     v[:, 1] = -1.0
     base = rss_mib()
-    row = {"method": method, "n": int(n), "device": device if method == "warp" else "cpu"}
+    row = {"method": method, "n": int(n), "device": device if method.startswith("warp") else "cpu"}
     times = []
-    if method == "warp":
+    if method.startswith("warp"):
         from skelsph_warp.surface import SurfaceReconstructor
 
         dev = wp.get_device(device)
@@ -142,7 +146,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--device", default="cpu", help="Warp device of the warp rows (default: cpu)")
     parser.add_argument("--sizes", nargs="+", type=float, default=[1e4, 1e5], help="particle counts")
-    parser.add_argument("--methods", nargs="+", default=["warp", "splashsurf"], choices=("warp", "splashsurf"))
+    parser.add_argument("--methods", nargs="+", default=["warp", "warp_uniform_h", "splashsurf"],
+                        choices=("warp", "warp_uniform_h", "splashsurf"))
     parser.add_argument("--repeat", type=int, default=3, help="warm calls per row (median reported)")
     parser.add_argument("--out", help="JSON file to write")
     parser.add_argument("--case", nargs=2, metavar=("METHOD", "N"), help=argparse.SUPPRESS)

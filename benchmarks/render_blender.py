@@ -1,0 +1,213 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Render a skelsph_warp cache in Blender (bpy from PyPI): the README picture, and a short movie.
+
+    pip install 'skelsph_warp[render]'        # bpy 5.0 (Python 3.11 only; pins numpy < 2)
+    skelsph run dam_break_3d --surface -o out/dam3d.usdc
+    python benchmarks/render_blender.py out/dam3d.usdc -o docs/render.png [--frame 20]
+    python benchmarks/render_blender.py out/dam3d.usdc --movie out/dam3d.mp4 --frames 0:24
+
+What it does, in order: starts an empty Blender scene; imports the cache with Blender's own USD
+importer (guides, i.e. the skeleton rig, are not imported; the importer turns a Y-up stage
+upright in Blender's Z-up world and sets the frame range from the stage); sets the scene's fps
+from the stage's framesPerSecond (Blender keeps 24 otherwise); gives ``/World/Surface`` a water
+material (Principled BSDF: transmission 1, IOR 1.33, roughness 0.03) and hides the particles
+from the render where a surface exists (else it renders the particles as water spheres); adds
+a floor under the liquid, a sun, a sky-coloured world and a camera framing the liquid of the
+rendered frame; renders with Cycles on the CPU.
+
+Limitations: a preview setup, not a look-development one (no foam, spray or caustics); motion
+blur is off (the surface's topology changes every frame, and Cycles reads mesh velocities only
+through the MeshSequenceCache's velocity attribute, which this script does not wire); the
+camera looks along the horizontal axis the liquid is thinnest in.
+
+The stage's metadata (fps, range, up axis) is read by ``skelsph_warp.usd.cache_info`` in a
+child process, so USD's Python module (usd-core) and Blender's own USD never share a process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def stage_info(cache: Path) -> dict:
+    """``skelsph_warp.usd.cache_info`` of ``cache``, from a child process."""
+    code = "import json, sys; from skelsph_warp.usd import cache_info; print(json.dumps(cache_info(sys.argv[1])))"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", code, str(cache)], capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        raise SystemExit(f"render_blender: cannot read {cache}: {done.stderr.strip().splitlines()[-1:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def water_material(bpy):
+    mat = bpy.data.materials.new("skelsph_water")
+    mat.use_nodes = True
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Base Color"].default_value = (0.75, 0.9, 1.0, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.03
+    bsdf.inputs["IOR"].default_value = 1.33
+    bsdf.inputs["Transmission Weight"].default_value = 1.0
+    return mat
+
+
+def world_bounds(bpy, obj):
+    """Axis-aligned bounds of ``obj``'s evaluated geometry in world space (current frame)."""
+    from mathutils import Vector
+
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(depsgraph)
+    corners = [ev.matrix_world @ Vector(c) for c in ev.bound_box]
+    lo = Vector([min(c[k] for c in corners) for k in range(3)])
+    hi = Vector([max(c[k] for c in corners) for k in range(3)])
+    return lo, hi
+
+
+def build_scene(bpy, cache: Path, info: dict, args):
+    from mathutils import Vector
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.usd_import(filepath=str(cache), set_frame_range=True, import_guide=False, import_proxy=False)
+    scene = bpy.context.scene
+    scene.render.fps = max(1, int(round(info["fps"])))
+    scene.render.fps_base = scene.render.fps / info["fps"]  # exact for fractional rates (23.976)
+    scene.frame_start, scene.frame_end = int(info["start"]), int(info["end"])
+    surface = bpy.data.objects.get("Surface")
+    fluid = bpy.data.objects.get("Fluid")
+    water = water_material(bpy)
+    if surface is not None:
+        surface.data.materials.append(water)
+        for poly in surface.data.polygons:
+            poly.use_smooth = True
+        if fluid is not None:
+            fluid.hide_render = True
+            fluid.hide_viewport = True
+        target = surface
+    elif fluid is not None:
+        fluid.data.materials.append(water)
+        target = fluid
+    else:
+        raise SystemExit(f"render_blender: {cache} has neither /World/Surface nor /World/Fluid")
+    for obj in bpy.data.objects:  # anything else imported (a guide that was not flagged) is rig
+        if obj not in (surface, fluid) and obj.type != "EMPTY":
+            obj.hide_render = True
+
+    scene.frame_set(args.frame if args.frame is not None else int(info["end"]))
+    lo, hi = world_bounds(bpy, target)
+    centre, size = (lo + hi) / 2, hi - lo
+    radius = max(0.5 * size.length, 1e-3)
+
+    bpy.ops.mesh.primitive_plane_add(size=8.0 * radius, location=(centre.x, centre.y, lo.z - 1e-4 * radius))
+    floor = bpy.context.active_object
+    floor.name = "floor"
+    fmat = bpy.data.materials.new("floor")
+    fmat.use_nodes = True
+    fb = fmat.node_tree.nodes.get("Principled BSDF")
+    fb.inputs["Base Color"].default_value = (0.55, 0.55, 0.58, 1.0)
+    fb.inputs["Roughness"].default_value = 0.6
+    floor.data.materials.append(fmat)
+
+    bpy.ops.object.light_add(type="SUN", rotation=(math.radians(50), math.radians(10), math.radians(30)))
+    bpy.context.active_object.data.energy = 3.0
+    world = bpy.data.worlds.new("sky")
+    world.use_nodes = True
+    bg = world.node_tree.nodes.get("Background")
+    bg.inputs["Color"].default_value = (0.55, 0.7, 0.9, 1.0)
+    bg.inputs["Strength"].default_value = 0.8
+    scene.world = world
+
+    # look along the thinner horizontal axis, from above at 25 degrees
+    side = Vector((0.0, -1.0, 0.0)) if size.y <= size.x else Vector((1.0, 0.0, 0.0))
+    direction = (side * math.cos(math.radians(25)) + Vector((0, 0, math.sin(math.radians(25))))).normalized()
+    cam_data = bpy.data.cameras.new("camera")
+    cam_data.lens = 50.0
+    cam = bpy.data.objects.new("camera", cam_data)
+    scene.collection.objects.link(cam)
+    fov = 2.0 * math.atan(0.5 * cam_data.sensor_width / cam_data.lens)
+    distance = 1.15 * radius / math.sin(0.5 * fov * min(1.0, args.resolution[1] / args.resolution[0]))
+    cam.location = centre + direction * distance
+    cam.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
+    cam_data.clip_start, cam_data.clip_end = distance * 1e-3, distance * 10.0
+    scene.camera = cam
+
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = args.samples
+    scene.cycles.use_denoising = True
+    scene.cycles.max_bounces = 16
+    scene.cycles.transmission_bounces = 16
+    scene.render.resolution_x, scene.render.resolution_y = args.resolution
+    scene.render.resolution_percentage = 100
+    scene.render.film_transparent = False
+    return scene
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("cache", help="USD cache written by skelsph (best with --surface)")
+    parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "render.png"), help="PNG of one frame")
+    parser.add_argument("--frame", type=int, help="frame to render (default: the last)")
+    parser.add_argument("--movie", help="also render --frames to this .mp4 (Blender's FFmpeg)")
+    parser.add_argument("--frames", help="movie range A:B, both ends included (default: the whole cache)")
+    parser.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel (default: 32)")
+    parser.add_argument("--resolution", type=int, nargs=2, default=(960, 540), metavar=("W", "H"))
+    parser.add_argument("--blend", help="also save the set-up scene as this .blend")
+    args = parser.parse_args(argv)
+    cache = Path(args.cache).resolve()
+    if not cache.is_file():
+        parser.error(f"{cache}: no such USD cache")
+    try:
+        import warnings
+
+        import bpy
+
+        # Blender 5.0 flags use_nodes (nodes are always on from 6.0); setting it stays harmless
+        warnings.filterwarnings("ignore", message=".*use_nodes.*", category=DeprecationWarning)
+    except ImportError:
+        parser.error("needs Blender's Python module: pip install 'skelsph_warp[render]' (bpy, Python 3.11)")
+    info = stage_info(cache)
+    if info.get("dim") == 2:
+        print("render_blender: a 2D cache: rendering its particles in the z = 0 plane", file=sys.stderr)
+    scene = build_scene(bpy, cache, info, args)
+    if args.blend:
+        bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.blend).resolve()))
+
+    out = Path(args.output).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(out)
+    started = time.perf_counter()
+    bpy.ops.render.render(write_still=True)
+    print(f"render_blender: frame {scene.frame_current} of {cache.name} at {info['fps']:g} fps -> {out} "
+          f"({time.perf_counter() - started:.1f} s, {args.samples} samples, Blender {bpy.app.version_string})")
+
+    if args.movie:
+        first, last = scene.frame_start, scene.frame_end
+        if args.frames:
+            a, _, b = args.frames.partition(":")
+            first, last = int(a or first), int(b or last)
+        movie = Path(args.movie).resolve()
+        movie.parent.mkdir(parents=True, exist_ok=True)
+        scene.frame_start, scene.frame_end = first, last
+        scene.render.image_settings.media_type = "VIDEO"
+        scene.render.image_settings.file_format = "FFMPEG"
+        scene.render.ffmpeg.format = "MPEG4"
+        scene.render.ffmpeg.codec = "H264"
+        scene.render.filepath = str(movie.with_suffix(""))
+        scene.render.use_file_extension = True
+        started = time.perf_counter()
+        bpy.ops.render.render(animation=True)
+        print(f"render_blender: frames {first}-{last} -> {movie.parent} ({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
