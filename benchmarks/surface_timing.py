@@ -10,7 +10,8 @@ Rows, one subprocess each (so peak memory is the row's own):
   input splashsurf sees, so its triangles and area compare like for like.
 - ``splashsurf``: ``pysplashsurf.reconstruction_pipeline`` (PyPI ``pysplashsurf``, CPU, all
   cores) with the same kernel radius (2 h0 = 2.4 dx) and cube size, its default iso level 0.6
-  and its normals; one particle radius for all particles (it takes no per-particle h).
+  and its normals; one particle radius for all particles (it takes no per-particle h). Needs
+  ``pip install pysplashsurf`` (not a dependency of the library); without it the row says so.
 
 The particles are a synthetic frame of N particles: 90 % a jittered lattice block (2:1:1, the
 pool) and 10 % a loose splash above it (spacing about 1.6 dx, adapted h = 2 h0, as the adaptive
@@ -142,7 +143,7 @@ def one_case(method: str, n: int, device: str, repeat: int) -> dict:
     return row
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--device", default="cpu", help="Warp device of the warp rows (default: cpu)")
     parser.add_argument("--sizes", nargs="+", type=float, default=[1e4, 1e5], help="particle counts")
@@ -154,7 +155,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.case:
         print(json.dumps(one_case(args.case[0], int(float(args.case[1])), args.device, args.repeat)))
-        return 0
+        return []
     rows = []
     for n in args.sizes:
         for method in args.methods:
@@ -177,8 +178,8 @@ def main(argv=None) -> int:
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
-    return 0
+    return rows
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

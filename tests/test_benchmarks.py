@@ -56,3 +56,13 @@ def test_example_scenes_smoke(tmp_path):
     assert rows[4]["samples"][-1]["h_over_h0_max"] > 1.0 and rows[3]["samples"][-1]["h_over_h0_max"] == 1.0
     assert rows[3]["samples"][0]["fraction_inside_key_mesh"] > 0.5 and rows[5]["samples"][0]["tracking_error_mean"] is None
     assert (tmp_path / "example_scenes_cpu.json").exists()
+
+
+def test_surface_timing_smoke(tmp_path):
+    out = tmp_path / "surface.json"
+    rows = load("surface_timing").main(["--sizes", "1500", "--methods", "warp", "warp_uniform_h", "--repeat", "1",
+                                        "--out", str(out)])
+    assert [r["method"] for r in rows] == ["warp", "warp_uniform_h"]
+    for r in rows:
+        assert r["ms_per_frame"] > 0 and r["triangles"] > 100 and r["closed"] and r["open_edges"] == 0
+    assert out.exists()
