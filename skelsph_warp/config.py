@@ -102,7 +102,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
-    from .surface import DEFAULT_CUBE_FRACTION, DEFAULT_ISO, DEFAULT_SMOOTHING
+    from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
         from .control import CONTROL_MODES
@@ -167,12 +167,14 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "up_axis": _choice(FROM_CODE, "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
         "meters_per_unit": _num(FROM_CODE, "stage metersPerUnit; lengths are divided by it", **pos),
         "frames_per_chunk": _int(FROM_CODE, "frames per value-clip file", lo=1),
-        # the liquid surface (skelsph_warp.surface), a /World/Surface mesh per frame; 3D scenes only
         "surface": Option(("bool",), False, "write a liquid surface mesh per frame (3D; CLI --surface)"),
-        "surface_cube_size": _num(None, f"surface grid spacing [m] (default {DEFAULT_CUBE_FRACTION:g} dx)",
+    }
+    # the liquid surface (skelsph_warp.surface.SurfaceReconstructor), a /World/Surface mesh per frame
+    surface = {
+        "surface_cube_size": _num(FROM_CODE, f"surface grid spacing [m] (default {DEFAULT_CUBE_FRACTION:g} dx)",
                                   nullable=True, **pos),
-        "surface_iso": _num(DEFAULT_ISO, "colour-field level of the surface, in (0, 1)", lo=0.0, hi=1.0, lo_open=True),
-        "surface_smoothing": _num(DEFAULT_SMOOTHING, "surface splat length in units of each particle's h", **pos),
+        "surface_iso": _num(FROM_CODE, "colour-field level of the surface, in (0, 1)", lo=0.0, hi=1.0, lo_open=True),
+        "surface_smoothing": _num(FROM_CODE, "surface splat length in units of each particle's h", **pos),
     }
     run = {
         "device": Option(("string",), "auto", "Warp device: auto (cuda:0 if present), cpu, cuda, cuda:N"),
@@ -189,7 +191,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "fluid": _defaults_from_code(fluid, FluidParams),
         "adaptive": _defaults_from_code(adaptive, AdaptiveSmoothing),
         "control": _defaults_from_code(control, SkeletalControl),
-        "output": _defaults_from_code(output, UsdCacheWriter),
+        "output": {**_defaults_from_code(output, UsdCacheWriter),
+                   **_defaults_from_code(surface, SurfaceReconstructor, {k: k[len("surface_"):] for k in surface})},
         "run": _defaults_from_code(run, Simulation.settle, {"settle_damping": "damping"}),
     }
     return tables

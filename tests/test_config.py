@@ -81,20 +81,24 @@ def test_documented_defaults_are_the_codes():
     from skelsph_warp.adaptive import AdaptiveSmoothing
     from skelsph_warp.control import SkeletalControl
     from skelsph_warp.solver import DEFAULT_SMOOTHING_RATIO, FluidParams, Simulation
+    from skelsph_warp.surface import SurfaceReconstructor
     from skelsph_warp.usd import UsdCacheWriter
 
     opts = section_options()
     targets = {"fluid": (FluidParams, {}), "adaptive": (AdaptiveSmoothing, {}), "control": (SkeletalControl, {}),
                "output": (UsdCacheWriter, {}), "run": (Simulation.settle, {"settle_damping": "damping"})}
     run_only = {("output", "path"): None, ("output", "frames"): None, ("output", "fps"): None,
-                ("run", "device"): "auto", ("run", "settle"): 0.0}
+                ("run", "device"): "auto", ("run", "settle"): 0.0, ("output", "surface"): False}
     for section, (target, renamed) in targets.items():
         code = _own_defaults(target)
         for key, opt in opts[section].items():
             if (section, key) in run_only:
                 assert opt.default == run_only[section, key], f"{section}.{key}"
                 continue
-            want = code[renamed.get(key, key)]
+            if key.startswith("surface_"):  # [output] surface_* are SurfaceReconstructor's
+                want = _own_defaults(SurfaceReconstructor)[key[len("surface_"):]]
+            else:
+                want = code[renamed.get(key, key)]
             want = list(want) if isinstance(want, tuple) else want
             assert opt.default == want, f"{section}.{key}: documented {opt.default!r}, code {want!r}"
     assert opts["adaptive"]["h_max_ratio"].default == 2.0
