@@ -316,7 +316,8 @@ def _run_locked(args, config, out: Path) -> int:
     steps = run.total_substeps
     seconds = time.perf_counter() - started
     _say(args, f"skelsph: wrote {result['path']}: {result['frames']} frames ({result['first']}-{result['last']}), "
-               f"{result['particles']:,} particles, {steps:,} sub-steps in {seconds:.1f} s; max |v| "
+               f"{result['particles']:,} particles{' and a surface mesh' if run.surface else ''}, "
+               f"{steps:,} sub-steps in {seconds:.1f} s; max |v| "
                f"{result['max_speed']:.3g} m/s (c0 {result['sound_speed']:.3g} m/s)"
                + (f", {len(result['warnings'])} warning(s) above" if result["warnings"] else ""))
     return EXIT_OK
