@@ -2,8 +2,9 @@
 """Render a skelsph_warp cache in Blender (bpy from PyPI): the README picture, and a short movie.
 
     pip install 'skelsph_warp[render]'        # bpy 5.0 (Python 3.11 only; pins numpy < 2)
-    skelsph run dam_break_3d --surface -o out/dam3d.usdc
-    python benchmarks/render_blender.py out/dam3d.usdc -o docs/render.png [--frame 20]
+    # docs/render_dam_break_3d.png, the README picture:
+    skelsph run dam_break_3d --set scene.dx=0.01 --frames 25 --surface -o out/dam3d.usdc --device cpu
+    python benchmarks/render_blender.py out/dam3d.usdc -o docs/render_dam_break_3d.png --frame 13
     python benchmarks/render_blender.py out/dam3d.usdc --movie out/dam3d.mp4 --frames 0:24
 
 What it does, in order: starts an empty Blender scene; imports the cache with Blender's own USD
@@ -52,7 +53,7 @@ def water_material(bpy):
     mat = bpy.data.materials.new("skelsph_water")
     mat.use_nodes = True
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
-    bsdf.inputs["Base Color"].default_value = (0.75, 0.9, 1.0, 1.0)
+    bsdf.inputs["Base Color"].default_value = (0.45, 0.72, 0.95, 1.0)
     bsdf.inputs["Roughness"].default_value = 0.03
     bsdf.inputs["IOR"].default_value = 1.33
     bsdf.inputs["Transmission Weight"].default_value = 1.0
@@ -111,8 +112,8 @@ def build_scene(bpy, cache: Path, info: dict, args):
     fmat = bpy.data.materials.new("floor")
     fmat.use_nodes = True
     fb = fmat.node_tree.nodes.get("Principled BSDF")
-    fb.inputs["Base Color"].default_value = (0.55, 0.55, 0.58, 1.0)
-    fb.inputs["Roughness"].default_value = 0.6
+    fb.inputs["Base Color"].default_value = (0.12, 0.13, 0.15, 1.0)
+    fb.inputs["Roughness"].default_value = 0.35
     floor.data.materials.append(fmat)
 
     bpy.ops.object.light_add(type="SUN", rotation=(math.radians(50), math.radians(10), math.radians(30)))
@@ -120,19 +121,26 @@ def build_scene(bpy, cache: Path, info: dict, args):
     world = bpy.data.worlds.new("sky")
     world.use_nodes = True
     bg = world.node_tree.nodes.get("Background")
-    bg.inputs["Color"].default_value = (0.55, 0.7, 0.9, 1.0)
-    bg.inputs["Strength"].default_value = 0.8
+    bg.inputs["Color"].default_value = (0.35, 0.48, 0.65, 1.0)
+    bg.inputs["Strength"].default_value = 1.0
     scene.world = world
 
-    # look along the thinner horizontal axis, from above at 25 degrees
-    side = Vector((0.0, -1.0, 0.0)) if size.y <= size.x else Vector((1.0, 0.0, 0.0))
-    direction = (side * math.cos(math.radians(25)) + Vector((0, 0, math.sin(math.radians(25))))).normalized()
+    # look along the thinner horizontal axis, from above at 20 degrees, the liquid filling
+    # about 80 % of the picture's width or height
+    thin_y = size.y <= size.x
+    side = Vector((0.0, -1.0, 0.0)) if thin_y else Vector((1.0, 0.0, 0.0))
+    elevation = math.radians(20)
+    direction = (side * math.cos(elevation) + Vector((0, 0, math.sin(elevation)))).normalized()
     cam_data = bpy.data.cameras.new("camera")
-    cam_data.lens = 50.0
+    cam_data.lens = 40.0
     cam = bpy.data.objects.new("camera", cam_data)
     scene.collection.objects.link(cam)
-    fov = 2.0 * math.atan(0.5 * cam_data.sensor_width / cam_data.lens)
-    distance = 1.15 * radius / math.sin(0.5 * fov * min(1.0, args.resolution[1] / args.resolution[0]))
+    fov_w = 2.0 * math.atan(0.5 * cam_data.sensor_width / cam_data.lens)
+    fov_h = 2.0 * math.atan(math.tan(0.5 * fov_w) * args.resolution[1] / args.resolution[0])
+    half_w = 0.5 * (size.x if thin_y else size.y)
+    half_h = 0.5 * (size.z * math.cos(elevation) + (size.y if thin_y else size.x) * math.sin(elevation))
+    depth = 0.5 * (size.y if thin_y else size.x)
+    distance = depth + max(half_w / 0.8 / math.tan(0.5 * fov_w), half_h / 0.8 / math.tan(0.5 * fov_h))
     cam.location = centre + direction * distance
     cam.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
     cam_data.clip_start, cam_data.clip_end = distance * 1e-3, distance * 10.0
