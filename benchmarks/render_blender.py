@@ -213,7 +213,10 @@ def main(argv=None) -> int:
         scene.render.use_file_extension = True
         started = time.perf_counter()
         bpy.ops.render.render(animation=True)
-        print(f"render_blender: frames {first}-{last} -> {movie.parent} ({time.perf_counter() - started:.1f} s)")
+        made = Path(scene.render.frame_path(frame=first))  # Blender appends the frame range
+        if made != movie:
+            os.replace(made, movie)
+        print(f"render_blender: frames {first}-{last} -> {movie} ({time.perf_counter() - started:.1f} s)")
     return 0
 
 
