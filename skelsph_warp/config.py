@@ -14,7 +14,8 @@ A scene file has up to six tables; only ``[scene]`` (with its ``builder``) is re
     [fluid]                          # skelsph_warp.solver.FluidParams fields
     [adaptive]                       # skelsph_warp.adaptive.AdaptiveSmoothing arguments
     [control]                        # skelsph_warp.control.SkeletalControl arguments
-    [output]                         # path, frames, fps, up_axis, meters_per_unit, frames_per_chunk
+    [output]                         # path, frames, fps, up_axis, meters_per_unit, frames_per_chunk,
+                                     # surface, surface_cube_size, surface_iso, surface_smoothing
     [run]                            # device, settle, settle_damping
 
 Every key is checked when the file is loaded: an unknown key is an error that names it and
@@ -101,6 +102,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
+    from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
         from .control import CONTROL_MODES
@@ -173,6 +175,14 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "up_axis": _choice(FROM_CODE, "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
         "meters_per_unit": _num(FROM_CODE, "stage metersPerUnit; lengths are divided by it", **pos),
         "frames_per_chunk": _int(FROM_CODE, "frames per value-clip file", lo=1),
+        "surface": Option(("bool",), False, "write a liquid surface mesh per frame (3D; CLI --surface)"),
+    }
+    # the liquid surface (skelsph_warp.surface.SurfaceReconstructor), a /World/Surface mesh per frame
+    surface = {
+        "surface_cube_size": _num(FROM_CODE, f"surface grid spacing [m] (default {DEFAULT_CUBE_FRACTION:g} dx)",
+                                  nullable=True, **pos),
+        "surface_iso": _num(FROM_CODE, "colour-field level of the surface, in (0, 1)", lo=0.0, hi=1.0, lo_open=True),
+        "surface_smoothing": _num(FROM_CODE, "surface splat length in units of each particle's h", **pos),
     }
     run = {
         "device": Option(("string",), "auto", "Warp device: auto (cuda:0 if present), cpu, cuda, cuda:N"),
@@ -189,7 +199,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "fluid": _defaults_from_code(fluid, FluidParams),
         "adaptive": _defaults_from_code(adaptive, AdaptiveSmoothing),
         "control": _defaults_from_code(control, SkeletalControl),
-        "output": _defaults_from_code(output, UsdCacheWriter),
+        "output": {**_defaults_from_code(output, UsdCacheWriter),
+                   **_defaults_from_code(surface, SurfaceReconstructor, {k: k[len("surface_"):] for k in surface})},
         "run": _defaults_from_code(run, Simulation.settle, {"settle_damping": "damping"}),
     }
     return tables
