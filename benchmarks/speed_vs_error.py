@@ -38,22 +38,22 @@ from skelsph_warp.validation import dimensionless_time, surge_front, surge_front
 G = 9.81
 
 
-def _make(scene, kernel, h_mode, device):
-    sim = Simulation(scene, FluidParams(kernel=kernel), device=device)
+def _make(scene, kernel, h_mode, device, density="summation"):
+    sim = Simulation(scene, FluidParams(kernel=kernel, density=density), device=device)
     if h_mode == "akde":
         sim.set_smoothing_update(AdaptiveSmoothing(mode="all", k=1.0, alpha=0.5))
     return sim
 
 
-def _warm(kernel, h_mode, device, dim=2):
+def _warm(kernel, h_mode, device, dim=2, density="summation"):
     """Compile every kernel of a configuration on a tiny scene so timings exclude compilation."""
-    sim = _make(dam_break(a=0.1, dx=0.025, dim=dim), kernel, h_mode, device)
+    sim = _make(dam_break(a=0.1, dx=0.025, dim=dim), kernel, h_mode, device, density)
     sim.advance(0.002)
 
 
-def run_dam_break(resolution: int, kernel: str, h_mode: str, device) -> dict:
+def run_dam_break(resolution: int, kernel: str, h_mode: str, device, density: str = "summation") -> dict:
     a = 0.146
-    sim = _make(dam_break(a=a, dx=a / resolution, dim=2), kernel, h_mode, device)
+    sim = _make(dam_break(a=a, dx=a / resolution, dim=2), kernel, h_mode, device, density)
     T, Z = [0.0], [1.0]
     t_end = 2.55 / dimensionless_time(1.0, a)
     wp.synchronize_device(device)
@@ -64,15 +64,16 @@ def run_dam_break(resolution: int, kernel: str, h_mode: str, device) -> dict:
         Z.append(surge_front(sim.positions(), sim.dx) / a)
     wall = time.perf_counter() - t0
     err = surge_front_error(T, Z, T_max=2.5)
-    return {"case": "dam_break", "resolution": resolution, "kernel": kernel, "h_mode": h_mode, "n": sim.n,
+    return {"case": "dam_break", "resolution": resolution, "kernel": kernel, "h_mode": h_mode, "density": density,
+            "n": sim.n,
             "error": err["mean"], "error_max": err["max"], "seconds_per_sim_second": wall / sim.time,
             "steps": sim.stats()["steps"]}
 
 
-def run_tank(height_particles: int, kernel: str, h_mode: str, device) -> dict:
+def run_tank(height_particles: int, kernel: str, h_mode: str, device, density: str = "summation") -> dict:
     H = 0.4
     dx = H / height_particles
-    sim = _make(hydrostatic_tank(width=0.1, height=H, dx=dx, dim=2), kernel, h_mode, device)
+    sim = _make(hydrostatic_tank(width=0.1, height=H, dx=dx, dim=2), kernel, h_mode, device, density)
     sim.params.initial_pressure = "zero"
     for _ in range(10):
         sim.advance(0.025)
@@ -87,7 +88,8 @@ def run_tank(height_particles: int, kernel: str, h_mode: str, device) -> dict:
         bottom = x[:, 1] < sim.dx
         ratios.append(p[bottom].mean() / (sim.params.rest_density * G * (H - x[bottom, 1])).mean())
     wall = time.perf_counter() - t0
-    return {"case": "tank", "resolution": height_particles, "kernel": kernel, "h_mode": h_mode, "n": sim.n,
+    return {"case": "tank", "resolution": height_particles, "kernel": kernel, "h_mode": h_mode, "density": density,
+            "n": sim.n,
             "error": abs(float(np.mean(ratios[8:])) - 1.0), "seconds_per_sim_second": wall / 0.5,
             "steps": sim.stats()["steps"]}
 
@@ -117,11 +119,13 @@ def run_density(device, quick: bool) -> list:
 
 
 def table(rows) -> str:
-    lines = ["| case | resolution | kernel | h | N | error | s per simulated s |", "|---|---:|---|---|---:|---:|---:|"]
+    lines = ["| case | resolution | kernel | h | density | N | error | s per simulated s |",
+             "|---|---:|---|---|---|---:|---:|---:|"]
     for r in rows:
         if r["case"] == "density":
             continue
-        lines.append(f"| {r['case']} | {r['resolution']} | {r['kernel']} | {r['h_mode']} | {r['n']:,} | "
+        lines.append(f"| {r['case']} | {r['resolution']} | {r['kernel']} | {r['h_mode']} | "
+                     f"{r.get('density', 'summation')} | {r['n']:,} | "
                      f"{100 * r['error']:.2f}% | {r['seconds_per_sim_second']:.2f} |")
     return "\n".join(lines)
 
@@ -135,11 +139,12 @@ def pareto_plot(rows, path):
     cases = [c for c in ("dam_break", "tank", "tank_ramp") if any(r["case"] == c for r in rows)]
     fig, axes = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4), squeeze=False)
     for ax, case in zip(axes[0], cases):
-        for (kernel, h_mode) in sorted({(r["kernel"], r["h_mode"]) for r in rows if r["case"] == case}):
-            rs = sorted((r for r in rows if r["case"] == case and r["kernel"] == kernel and r["h_mode"] == h_mode),
-                        key=lambda r: r["resolution"])
+        for (kernel, h_mode, dens) in sorted({(r["kernel"], r["h_mode"], r.get("density", "summation"))
+                                              for r in rows if r["case"] == case}):
+            rs = sorted((r for r in rows if r["case"] == case and r["kernel"] == kernel and r["h_mode"] == h_mode
+                         and r.get("density", "summation") == dens), key=lambda r: r["resolution"])
             ax.loglog([r["seconds_per_sim_second"] for r in rs], [max(r["error"], 1e-5) for r in rs], "o-",
-                      label=f"{kernel}, h {h_mode}")
+                      label=f"{kernel}, h {h_mode}, {dens}")
             for r in rs:
                 ax.annotate(str(r["resolution"]), (r["seconds_per_sim_second"], max(r["error"], 1e-5)), fontsize=7)
         ax.set_xlabel("wall seconds per simulated second")
@@ -157,13 +162,18 @@ def main(argv=None):
     parser.add_argument("--resolutions", type=int, nargs="+", default=None, help="dam break a/dx values")
     parser.add_argument("--kernels", nargs="+", default=["cubic", "wendland"])
     parser.add_argument("--h-modes", nargs="+", default=["fixed", "akde"])
+    parser.add_argument("--densities", nargs="+", default=["summation", "continuity"],
+                        choices=["summation", "continuity"],
+                        help="fluid density modes (continuity rows run with fixed h only)")
     parser.add_argument("--density", action="store_true", help="also run the density-estimation rows")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
+    densities = args.densities
     if args.quick:
         resolutions, tank_res, kernels, h_modes = [10], [], ["cubic"], ["fixed"]
+        densities = densities[:1]
     else:
         resolutions = args.resolutions or ([20, 40, 80] if device.is_cuda else [10, 20, 30])
         tank_res = [20, 40, 80] if device.is_cuda else [20, 40]
@@ -171,17 +181,21 @@ def main(argv=None):
     rows = []
     for kernel in kernels:
         for h_mode in h_modes:
-            _warm(kernel, h_mode, device)
-            for res in resolutions:
-                rows.append(run_dam_break(res, kernel, h_mode, device))
-                print(rows[-1], flush=True)
-            if h_mode == "fixed":
-                for res in tank_res:
-                    rows.append(run_tank(res, kernel, h_mode, device))
+            for dens in densities:
+                if dens == "continuity" and h_mode != "fixed":
+                    continue
+                _warm(kernel, h_mode, device, density=dens)
+                for res in resolutions:
+                    rows.append(run_dam_break(res, kernel, h_mode, device, dens))
                     print(rows[-1], flush=True)
-                for res in tank_res:
-                    rows.append(run_tank_ramp(int(round(res * 45 / 40)), kernel, device))
-                    print(rows[-1], flush=True)
+                if h_mode == "fixed":
+                    for res in tank_res:
+                        rows.append(run_tank(res, kernel, h_mode, device, dens))
+                        print(rows[-1], flush=True)
+                    if dens == "summation":  # the ramped tank's script builds its own (summation) runs
+                        for res in tank_res:
+                            rows.append(run_tank_ramp(int(round(res * 45 / 40)), kernel, device))
+                            print(rows[-1], flush=True)
     if args.density:
         rows += run_density(device, args.quick)
     meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),

@@ -74,14 +74,31 @@ def mean_neighbors(x: wp.array, h: wp.array, h0: float, device) -> float:
     return float(counts.numpy().mean()) if x.shape[0] else 0.0
 
 
-def bench_solver(n_target: float, device, repeats: int, search: str = "cells") -> tuple[dict, dict]:
+def candidates_per_neighbor(sim) -> dict:
+    """Candidates the fixed-h traversal visits per neighbour found: 3^d cells against merged,
+    pruned rows (``kernels.cells.row_visit_func``), on the simulation's current cell list."""
+    from skelsph_warp.kernels import cells as ck
+
+    c, n = sim.cells, sim.n
+    out = {}
+    for rows in (False, True):
+        counts = wp.zeros(n, dtype=wp.vec2i, device=sim.device)
+        wp.launch(ck.candidate_count_kernel(sim.dim, rows), n,
+                  (sim._xh, c.cell_start, c.cell_end, c.cell, c.dims, sim.support * sim.h0, counts), device=sim.device)
+        v = counts.numpy().astype(np.float64)
+        out["rows" if rows else "cells"] = float(v[:, 0].sum() / max(v[:, 1].sum(), 1.0))
+    return out
+
+
+def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
+                 density: str = "summation") -> tuple[dict, dict]:
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)
     if wp.get_device(device).is_cuda:
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
-    sim = Simulation(scene, FluidParams(neighbor_search=search), device=device)
+    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density), device=device)
     batch = 10
     step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
     for _ in range(2):
@@ -89,7 +106,7 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells") -
     seconds = time_calls(step, device, max(1, repeats // batch)) / batch
     nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
     row = {
-        "name": f"skelsph_{search}",
+        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else ""),
         "n": sim.n,
         "wall_particles": int(sim.wall_x.shape[0]),
         "ms_per_step": seconds * 1e3,
@@ -99,6 +116,8 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells") -
         "kernels_ms": kernel_breakdown(lambda: sim._substep(), device, min(repeats, 20)),
         "cuda_graphs": bool(sim._graphs),
     }
+    if search == "cells":
+        row["candidates_per_neighbor"] = candidates_per_neighbor(sim)
     if wp.get_device(device).is_cuda:
         row["bytes_per_particle"] = (wp.get_mempool_used_mem_high(device) - mem0) / sim.n
 
@@ -212,6 +231,9 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=None, help="timed steps per size")
     parser.add_argument("--quick", action="store_true", help="tiny CPU-sized run (CI smoke test)")
     parser.add_argument("--no-reference", action="store_true", help="skip Warp's example_sph row")
+    parser.add_argument("--densities", nargs="+", default=["summation", "continuity"],
+                        choices=["summation", "continuity"], help="density modes of the cells rows")
+    parser.add_argument("--no-hashgrid", action="store_true", help="skip the HashGrid solver rows")
     parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
@@ -220,9 +242,11 @@ def main(argv=None):
     repeats = args.repeats or (3 if args.quick else (50 if device.is_cuda else 5))
     rows = []
     for n in sizes:
-        solver_row, ref_row = bench_solver(n, device, repeats, "cells")
+        solver_row, ref_row = bench_solver(n, device, repeats, "cells", args.densities[0])
         rows += [solver_row, ref_row]
-        if not args.quick:
+        for density in args.densities[1:]:
+            rows.append(bench_solver(n, device, repeats, "cells", density)[0])
+        if not args.quick and not args.no_hashgrid:
             rows.append(bench_solver(n, device, repeats, "hashgrid")[0])
         if not args.no_reference:
             rows.append(bench_warp_example(n, device, repeats))
@@ -243,8 +267,11 @@ def main(argv=None):
     md += f"\n\nFitted exponent of ms/step vs N (skelsph_cells rows): {slope:.3f}\n"
     for r in rows:
         if r.get("kernels_ms"):
-            md += f"\nKernel breakdown at N={r['n']:,} (ms per step): " + ", ".join(
+            md += f"\nKernel breakdown, {r['name']} at N={r['n']:,} (ms per step): " + ", ".join(
                 f"{k} {v:.3f}" for k, v in list(r["kernels_ms"].items())[:10])
+            if "candidates_per_neighbor" in r:
+                cpn = r["candidates_per_neighbor"]
+                md += f"; candidates per neighbour {cpn['cells']:.2f} (27 cells) -> {cpn['rows']:.2f} (9 rows)"
             if "bytes_per_particle" in r:
                 md += f"; GPU memory {r['bytes_per_particle']:.0f} B/particle"
             md += "\n"

@@ -160,6 +160,16 @@ def gather_velocities(order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3
 
 
 @wp.kernel
+def gather_velocity_density(order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                            vr: wp.array(dtype=wp.vec4)):
+    """Sorted (v, rho) packed in one vec4: what the one-pass continuity step loads per neighbour."""
+    k = wp.tid()
+    i = order[k]
+    u = v[i]
+    vr[k] = wp.vec4(u[0], u[1], u[2], rho[i])
+
+
+@wp.kernel
 def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i, reach: int, reach_z: int,
                     near_wall: wp.array(dtype=wp.int32)):
     """Flag every cell within ``reach`` cells of a wall particle: fluid elsewhere skips all wall work."""
@@ -204,3 +214,132 @@ def cell_visit_func(walls: bool, adaptive: bool):
         return wp.vec4i(start, end, wall_lo, wall_hi)
 
     return cell_visit
+
+
+@wp.func
+def merged_row(k0: int, k1: int, k2: int, cell_start: wp.array(dtype=wp.int32),
+               cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
+    # three cells adjacent along the key's fastest axis hold one contiguous range of the sorted
+    # arrays (empty cells have start = end = 0, so the ends come from the outer non-empty cells);
+    # where the table wraps between two of them, two ranges: (lo_a, hi_a, lo_b, hi_b)
+    s0 = cell_start[k0]
+    e0 = cell_end[k0]
+    s1 = cell_start[k1]
+    e1 = cell_end[k1]
+    s2 = cell_start[k2]
+    e2 = cell_end[k2]
+    if k2 == k0 + 2:
+        lo = s2
+        if e1 > s1:
+            lo = s1
+        if e0 > s0:
+            lo = s0
+        hi = e0
+        if e1 > s1:
+            hi = e1
+        if e2 > s2:
+            hi = e2
+        return wp.vec4i(lo, hi, 0, 0)
+    if k1 == k0 + 1:  # the table wraps between k1 and k2
+        lo = s1
+        if e0 > s0:
+            lo = s0
+        hi = e0
+        if e1 > s1:
+            hi = e1
+        return wp.vec4i(lo, hi, s2, e2)
+    lo = s2  # the table wraps between k0 and k1
+    if e1 > s1:
+        lo = s1
+    hi = e1
+    if e2 > s2:
+        hi = e2
+    return wp.vec4i(s0, e0, lo, hi)
+
+
+@functools.lru_cache(maxsize=None)
+def row_visit_func(dim: int):
+    """The fixed-h traversal as rows: ``(lo_a, hi_a, lo_b, hi_b)`` of the row ``(a, b)``.
+
+    A row is the three cells around a particle's own along the key's fastest axis (z in 3D,
+    y in 2D): their particles sit next to each other in the sorted arrays, so one loop covers
+    them (two where the hash table wraps inside the row). The 3^d cells become 3^(d-1) rows
+    (9 in 3D, 3 in 2D): the same candidates, a third of the range look-ups and loops. A row whose
+    cross-section lies beyond ``radius`` of ``x_i`` is skipped (returned empty): with cells
+    kappa h wide, a corner row of 3D is out of reach for about 21% of the particles.
+    ``b`` is unused in 2D (loop it over 0 only).
+    """
+    three_d = dim == 3
+
+    @wp.func
+    def row_visit(x_i: wp.vec3, c: wp.vec3i, a: int, b: int, cell: float, dims: wp.vec3i, radius_sq: float,
+                  cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
+        if wp.static(three_d):
+            # slow axes x, y; the row runs along z
+            lo_x = float(c[0] + a) * cell
+            lo_y = float(c[1] + b) * cell
+            ex = wp.max(wp.max(lo_x - x_i[0], x_i[0] - (lo_x + cell)), 0.0)
+            ey = wp.max(wp.max(lo_y - x_i[1], x_i[1] - (lo_y + cell)), 0.0)
+            if ex * ex + ey * ey >= radius_sq:
+                return wp.vec4i(0, 0, 0, 0)
+            k0 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] - 1), dims)
+            k1 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2]), dims)
+            k2 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] + 1), dims)
+            return merged_row(k0, k1, k2, cell_start, cell_end)
+        else:
+            # 2D: slow axis x; the row runs along y (z is one cell)
+            k0 = cell_key(wp.vec3i(c[0] + a, c[1] - 1, c[2]), dims)
+            k1 = cell_key(wp.vec3i(c[0] + a, c[1], c[2]), dims)
+            k2 = cell_key(wp.vec3i(c[0] + a, c[1] + 1, c[2]), dims)
+            return merged_row(k0, k1, k2, cell_start, cell_end)
+
+    return row_visit
+
+
+@functools.lru_cache(maxsize=None)
+def candidate_count_kernel(dim: int, rows: bool):
+    """Candidates each particle's fixed-h traversal visits (3^d cells, or the pruned rows of
+    :func:`row_visit_func`) and how many of them lie within ``radius``: the benchmark's
+    candidates-per-neighbour figure."""
+    row_visit = row_visit_func(dim)
+    three_d = dim == 3
+
+    @wp.kernel(module="unique")
+    def candidate_count(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.int32),
+                        cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, radius: float,
+                        counts: wp.array(dtype=wp.vec2i)):
+        k = wp.tid()
+        q = xh[k]
+        x_i = wp.vec3(q[0], q[1], q[2])
+        c = cell_of(x_i, 1.0 / cell)
+        visited = int(0)
+        inside = int(0)
+        rb = int(0)
+        if wp.static(three_d):
+            rb = 1
+        if wp.static(rows):
+            for a in range(-1, 2):
+                for b in range(-rb, rb + 1):
+                    r = row_visit(x_i, c, a, b, cell, dims, radius * radius, cell_start, cell_end)
+                    visited += (r[1] - r[0]) + (r[3] - r[2])
+                    for j in range(r[0], r[1]):
+                        s = xh[j]
+                        if wp.length(x_i - wp.vec3(s[0], s[1], s[2])) < radius:
+                            inside += 1
+                    for j in range(r[2], r[3]):
+                        s = xh[j]
+                        if wp.length(x_i - wp.vec3(s[0], s[1], s[2])) < radius:
+                            inside += 1
+        else:
+            for dz in range(-rb, rb + 1):
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+                        visited += cell_end[key] - cell_start[key]
+                        for j in range(cell_start[key], cell_end[key]):
+                            s = xh[j]
+                            if wp.length(x_i - wp.vec3(s[0], s[1], s[2])) < radius:
+                                inside += 1
+        counts[k] = wp.vec2i(visited, inside)
+
+    return candidate_count

@@ -17,7 +17,7 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of, cell_visit_func, particle_reach
+from .cells import cell_key, cell_of, cell_visit_func, particle_reach, row_visit_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -26,7 +26,11 @@ VISCOSITY_MODELS = ("none", "laminar", "artificial")
 @wp.func
 def tait_pressure(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
     # p = rho0 c0^2 / gamma ((rho/rho0)^gamma - 1), seed eq. (2.16); stiffness = rho0 c0^2 / gamma
-    return stiffness * (wp.pow(rho / rho0, gamma) - 1.0)
+    r = rho / rho0
+    if gamma == 7.0:  # water: four multiplications instead of pow's exp(log) (the pair loops call it per pair)
+        r2 = r * r
+        return stiffness * (r2 * r2 * r2 * r - 1.0)
+    return stiffness * (wp.pow(r, gamma) - 1.0)
 
 
 @wp.func
@@ -193,13 +197,57 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
 
 
 @functools.lru_cache(maxsize=None)
+def wall_scatter_func(kernel_name: str, dim: int):
+    """Fluid particle i's share of the wall sums of Adami et al. (2012), eq. 27, for the wall
+    particles in ``[lo, hi)``: ``wall_sum[b] += ((p_i + rho_i g.(x_b - x_i)) W_bi, W_bi)``."""
+    w = smoothing_kernel(kernel_name, dim).w
+
+    @wp.func
+    def wall_scatter_range(x_i: wp.vec3, h_i: float, rho_i: float, p_i: float, gravity: wp.vec3, lo: int, hi: int,
+                           wall_x: wp.array(dtype=wp.vec3), wall_sum: wp.array(dtype=wp.vec2)):
+        for b in range(lo, hi):
+            r_vec = wall_x[b] - x_i
+            w_bf = w(wp.length(r_vec), h_i)
+            if w_bf > 0.0:
+                wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
+
+    return wall_scatter_range
+
+
+@functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
-    ``adaptive`` and ``far_marks`` as in :func:`density_pressure_cells_kernel`."""
+    fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
+    :func:`density_pressure_cells_kernel`."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
+    row_visit = row_visit_func(dim)
+
+    @wp.func
+    def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
+                    xh: wp.array(dtype=wp.vec4), v_sorted: wp.array(dtype=wp.vec3), rho_sorted: wp.array(dtype=float),
+                    p_sorted: wp.array(dtype=float), m_sorted: wp.array(dtype=float), support: float, nu: float,
+                    alpha: float, c0: float) -> wp.vec3:
+        acc = wp.vec3(0.0)
+        for j in range(lo, hi):
+            if j != k:
+                s = xh[j]
+                acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
+                                  rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], support, nu, alpha, c0)
+        return acc
+
+    @wp.func
+    def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
+                   wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
+                   support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
+                   c0: float) -> wp.vec3:
+        acc = wp.vec3(0.0)
+        for b in range(lo, hi):
+            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+                             stiffness, gamma, nu, alpha, c0)
+        return acc
 
     @wp.kernel(module="unique")
     def fluid_acceleration_cells(
@@ -251,22 +299,249 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         if wp.static(three_d):
             reach_z = reach_i
         acc = gravity
-        for dz in range(-reach_z, reach_z + 1):
-            for dy in range(-reach_i, reach_i + 1):
-                for dx in range(-reach_i, reach_i + 1):
-                    cc = c + wp.vec3i(dx, dy, dz)
-                    r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
-                                   cell_h_max, wall_start, wall_end)
-                    for j in range(r[0], r[1]):
-                        if j != k:
-                            s = xh[j]
-                            acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
-                                              rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], support, nu, alpha, c0)
+        if wp.static(not adaptive):
+            radius_sq = support * support * h_i * h_i
+            for ra in range(-1, 2):
+                for rb in range(-reach_z, reach_z + 1):
+                    r = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, cell_start, cell_end)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, v_sorted, rho_sorted, p_sorted,
+                                       m_sorted, support, nu, alpha, c0)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], xh, v_sorted, rho_sorted, p_sorted,
+                                       m_sorted, support, nu, alpha, c0)
                     if wp.static(walls):
-                        for b in range(r[2], r[3]):
-                            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b],
-                                             support, rho0, stiffness, gamma, nu, alpha, c0)
+                        if near != 0:
+                            rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
+                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
+                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+        else:
+            for dz in range(-reach_z, reach_z + 1):
+                for dy in range(-reach_i, reach_i + 1):
+                    for dx in range(-reach_i, reach_i + 1):
+                        cc = c + wp.vec3i(dx, dy, dz)
+                        r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
+                                       cell_h_max, wall_start, wall_end)
+                        acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, v_sorted, rho_sorted,
+                                           p_sorted, m_sorted, support, nu, alpha, c0)
+                        if wp.static(walls):
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
+                                              support, rho0, stiffness, gamma, nu, alpha, c0)
         a[order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return fluid_acceleration_cells
+
+
+@wp.func
+def continuity_density_rate(volume_j: float, v_ij: wp.vec3, grad_w: wp.vec3) -> float:
+    # neighbour j's term of d rho_i/dt = rho_i sum_j (m_j/rho_j) (u_i - u_j).grad_i W_ij, seed eq. (2.18);
+    # the caller multiplies the sum by rho_i
+    return volume_j * wp.dot(v_ij, grad_w)
+
+
+@wp.func
+def density_diffusion_rate(volume_j: float, rho_i: float, rho_j: float, rho_h_ji: float, r_vec: wp.vec3,
+                           grad_w: wp.vec3, h_ij: float) -> float:
+    # delta-SPH density diffusion (Molteni & Colagrossi 2009), its hydrostatic part removed (Fourtakas et al.
+    # 2019): 2 (rho_j - rho_i - rho^H_ji) (x_j - x_i).grad_i W_ij / (r^2 + 0.01 h^2) V_j; the caller scales
+    # the sum by delta h c0
+    return 2.0 * (rho_j - rho_i - rho_h_ji) * wp.dot(-r_vec, grad_w) / (wp.dot(r_vec, r_vec) + 0.01 * h_ij * h_ij) * volume_j
+
+
+@functools.lru_cache(maxsize=None)
+def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
+                                 clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
+                                 far_marks: bool = False):
+    """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
+
+    Reads each particle's density from the state (integrated with the positions) instead of
+    summing it, so a step needs no density pass: pressure follows from rho in the kernel
+    (eq. 2.15/2.16), accelerations as :func:`fluid_acceleration_cells_kernel`, and
+    ``drho[i] = rho_i sum_j (m_j/rho_j) u_ij.grad W_ij + delta h_i c0 D_i`` (``diffusion``: the
+    delta-SPH term of :func:`density_diffusion_rate`; the wall particles, at rest, add
+    ``rho_i (psi_b/rho0) u_i.grad W_ib`` and take no part in the diffusion).
+
+    Walls: the wall pressure (Adami eq. 27) reads ``wall_sum``, filled the step before, and this
+    pass scatters the current sums into ``wall_sum_next`` (zeroed before the launch; the solver
+    copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
+    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour.
+    """
+    grad_w = smoothing_kernel(kernel_name, dim).grad_w
+    grad_w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[1]
+    pressure_of = tait_pressure if eos == "tait" else linear_pressure
+    laminar = viscosity == "laminar"
+    artificial = viscosity == "artificial"
+    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)[1]
+    wall_scatter = wall_scatter_func(kernel_name, dim)
+    three_d = dim == 3
+    cell_visit = cell_visit_func(walls, adaptive)
+    row_visit = row_visit_func(dim)
+
+    @wp.func
+    def pressure_over_rho2(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
+        p = pressure_of(rho, rho0, stiffness, gamma)
+        if wp.static(clamp_negative):
+            p = wp.max(p, 0.0)
+        return p / (rho * rho)
+
+    @wp.func
+    def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
+                    xh: wp.array(dtype=wp.vec4), vr: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float),
+                    support: float, rho0: float, stiffness: float, gamma: float, gravity: wp.vec3, inv_cs2: float,
+                    nu: float, alpha: float, c0: float) -> wp.spatial_vector:
+        # (acceleration, (continuity sum, diffusion sum, 0))
+        acc = wp.vec3(0.0)
+        cont = float(0.0)
+        diff = float(0.0)
+        for j in range(lo, hi):
+            if j != k:
+                s = xh[j]
+                r_vec = x_i - wp.vec3(s[0], s[1], s[2])
+                h_j = s[3]
+                if pair_within_support(wp.length(r_vec), h_i, h_j, support):
+                    u = vr[j]
+                    rho_j = u[3]
+                    m_j = m_sorted[j]
+                    v_ij = v_i - wp.vec3(u[0], u[1], u[2])
+                    gw = grad_w_ij(r_vec, h_i, h_j)
+                    acc += pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw)
+                    rho_ij = 0.5 * (rho_i + rho_j)
+                    h_ij = mean_smoothing_length(h_i, h_j)
+                    if wp.static(laminar):
+                        acc += laminar_viscosity_acceleration(m_j, rho_ij, nu, v_ij, r_vec, gw, h_ij)
+                    if wp.static(artificial):
+                        acc += artificial_viscosity_acceleration(m_j, rho_ij, alpha, c0, v_ij, r_vec, gw, h_ij)
+                    volume_j = m_j / rho_j
+                    cont += continuity_density_rate(volume_j, v_ij, gw)
+                    if wp.static(diffusion):
+                        rho_h_ji = -rho0 * wp.dot(gravity, r_vec) * inv_cs2
+                        diff += density_diffusion_rate(volume_j, rho_i, rho_j, rho_h_ji, r_vec, gw, h_ij)
+        return wp.spatial_vector(acc, wp.vec3(cont, diff, 0.0))
+
+    @wp.func
+    def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
+                   wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
+                   support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
+                   c0: float) -> wp.vec4:
+        # (acceleration, continuity sum)
+        acc = wp.vec3(0.0)
+        cont = float(0.0)
+        for b in range(lo, hi):
+            r_vec = x_i - wall_x[b]
+            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+                             stiffness, gamma, nu, alpha, c0)
+            if wp.length(r_vec) < support * h_i:
+                cont += continuity_density_rate(wall_psi[b] / rho0, v_i, grad_w(r_vec, h_i))
+        return wp.vec4(acc[0], acc[1], acc[2], cont)
+
+    @wp.kernel(module="unique")
+    def continuity_pass_cells(
+        xh: wp.array(dtype=wp.vec4),
+        vr: wp.array(dtype=wp.vec4),
+        m_sorted: wp.array(dtype=float),
+        order: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_end: wp.array(dtype=wp.int32),
+        cell_h_max: wp.array(dtype=float),
+        cell_far: wp.array(dtype=wp.int32),
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
+        wall_start: wp.array(dtype=wp.int32),
+        wall_end: wp.array(dtype=wp.int32),
+        wall_near: wp.array(dtype=wp.int32),
+        cell: float,
+        dims: wp.vec3i,
+        reach: int,
+        support: float,
+        rho0: float,
+        stiffness: float,
+        gamma: float,
+        gravity: wp.vec3,
+        inv_cs2: float,
+        delta: float,
+        nu: float,
+        alpha: float,
+        c0: float,
+        a: wp.array(dtype=wp.vec3),
+        drho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        a_max_sq: wp.array(dtype=float),
+        wall_sum_next: wp.array(dtype=wp.vec2),
+    ):
+        k = wp.tid()
+        q = xh[k]
+        x_i = wp.vec3(q[0], q[1], q[2])
+        h_i = q[3]
+        u_i = vr[k]
+        v_i = wp.vec3(u_i[0], u_i[1], u_i[2])
+        rho_i = u_i[3]
+        p_i = pressure_of(rho_i, rho0, stiffness, gamma)
+        if wp.static(clamp_negative):
+            p_i = wp.max(p_i, 0.0)
+        pr_i = p_i / (rho_i * rho_i)
+        c = cell_of(x_i, 1.0 / cell)
+        near = int(0)
+        if wp.static(walls):
+            near = wall_near[cell_key(c, dims)]
+        reach_i = reach
+        if wp.static(adaptive and far_marks):
+            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
+        reach_z = int(0)
+        if wp.static(three_d):
+            reach_z = reach_i
+        acc = gravity
+        cont = float(0.0)
+        diff = float(0.0)
+        radius_sq = support * support * h_i * h_i
+        if wp.static(not adaptive):
+            for ra in range(-1, 2):
+                for rb in range(-reach_z, reach_z + 1):
+                    r = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, cell_start, cell_end)
+                    f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, vr, m_sorted, support, rho0,
+                                    stiffness, gamma, gravity, inv_cs2, nu, alpha, c0)
+                    f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], xh, vr, m_sorted, support, rho0,
+                                     stiffness, gamma, gravity, inv_cs2, nu, alpha, c0)
+                    acc += wp.spatial_top(f)
+                    cont += wp.spatial_bottom(f)[0]
+                    diff += wp.spatial_bottom(f)[1]
+                    if wp.static(walls):
+                        if near != 0:
+                            rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
+                            g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
+                                           support, rho0, stiffness, gamma, nu, alpha, c0)
+                            g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
+                                            support, rho0, stiffness, gamma, nu, alpha, c0)
+                            acc += wp.vec3(g[0], g[1], g[2])
+                            cont += g[3]
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], wall_x, wall_sum_next)
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], wall_x, wall_sum_next)
+        else:
+            for dz in range(-reach_z, reach_z + 1):
+                for dy in range(-reach_i, reach_i + 1):
+                    for dx in range(-reach_i, reach_i + 1):
+                        cc = c + wp.vec3i(dx, dy, dz)
+                        r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
+                                       cell_h_max, wall_start, wall_end)
+                        f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, vr, m_sorted, support, rho0,
+                                        stiffness, gamma, gravity, inv_cs2, nu, alpha, c0)
+                        acc += wp.spatial_top(f)
+                        cont += wp.spatial_bottom(f)[0]
+                        diff += wp.spatial_bottom(f)[1]
+                        if wp.static(walls):
+                            g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
+                                           support, rho0, stiffness, gamma, nu, alpha, c0)
+                            acc += wp.vec3(g[0], g[1], g[2])
+                            cont += g[3]
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, r[2], r[3], wall_x, wall_sum_next)
+        i = order[k]
+        a[i] = acc
+        rate = rho_i * cont
+        if wp.static(diffusion):
+            rate += delta * h_i * c0 * diff
+        drho[i] = rate
+        p[i] = p_i
+        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+
+    return continuity_pass_cells

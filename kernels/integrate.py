@@ -146,3 +146,25 @@ def damp_velocities(factor: float, v: wp.array(dtype=wp.vec3)):
     """v *= factor (settling a resting body before a shot)."""
     i = wp.tid()
     v[i] = v[i] * factor
+
+
+@wp.kernel
+def integrate_density(drho: wp.array(dtype=float), dt: wp.array(dtype=float), rho: wp.array(dtype=float)):
+    """rho += (d rho/dt) dt, the continuity density integrated with the positions (explicit Euler,
+    rates from the step's start); bounded below by 1e-3 of its value so a violent step cannot
+    make it zero or negative."""
+    i = wp.tid()
+    r = rho[i]
+    rho[i] = wp.max(r + drho[i] * dt[0], 1.0e-3 * r)
+
+
+@wp.kernel
+def reinit_flag(counter: wp.array(dtype=wp.int32), every: int, flag: wp.array(dtype=wp.int32)):
+    """flag[0] = 1 on every ``every``-th call (the density re-initialisation's sub-steps), else 0;
+    the count lives on the device so captured graphs keep the rhythm."""
+    n = counter[0]
+    flag[0] = 0
+    if every > 0:
+        if n % every == 0:
+            flag[0] = 1
+    counter[0] = n + 1

@@ -44,6 +44,7 @@ from .kernels import cells as ck
 from .neighbors import CellList, NeighborGrid
 from .scene import Scene, wall_particles
 
+DENSITY_MODES = ("summation", "continuity")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
@@ -85,6 +86,15 @@ class FluidParams:
         neighbor_search: ``"cells"`` (default): the pair passes read cell-sorted copies of the
             particle data (``kernels/cells.py``); ``"hashgrid"``: they gather through
             ``wp.HashGrid`` queries (the reference). Same pairs, same results up to summation order.
+        density: ``"summation"`` (default): rho from eq. (2.4) each step, in a pass of its own
+            before the forces; ``"continuity"``: rho integrated from eq. (2.18) in the force pass
+            (one pair pass per step, ``neighbor_search="cells"`` only), with delta-SPH diffusion
+            and optional re-initialisation. See ``docs/density.md`` for when each is right.
+        density_diffusion: delta of the delta-SPH term (Molteni & Colagrossi 2009, hydrostatic
+            part removed as Fourtakas et al. 2019) for ``"continuity"``; 0.1 as DualSPHysics; 0 off.
+        density_reinit_every: ``"continuity"``: every n-th sub-step (the first included) the
+            densities are reset by a Shepard filter (Colagrossi & Landrini 2003); 0 = only at the
+            first sub-step.
     """
 
     kernel: str = "cubic"
@@ -106,6 +116,9 @@ class FluidParams:
     initial_pressure: str = "hydrostatic"
     gravity_ramp: float = 0.0
     neighbor_search: str = "cells"
+    density: str = "summation"
+    density_diffusion: float = 0.1
+    density_reinit_every: int = 0
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -134,6 +147,16 @@ class FluidParams:
         _validate.choice("initial_pressure", self.initial_pressure, ("hydrostatic", "zero"))
         self.gravity_ramp = _validate.positive("gravity_ramp", self.gravity_ramp, allow_zero=True)
         _validate.choice("neighbor_search", self.neighbor_search, NEIGHBOR_SEARCHES)
+        _validate.choice("density", self.density, DENSITY_MODES)
+        if self.density == "continuity" and self.neighbor_search != "cells":
+            raise ValueError('density: "continuity" runs in the cell-list pair pass only; '
+                             f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
+        self.density_diffusion = _validate.positive("density_diffusion", self.density_diffusion, allow_zero=True)
+        every = self.density_reinit_every
+        if isinstance(every, bool) or not isinstance(every, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(every) or not float(every).is_integer() or every < 0:
+            raise ValueError(f"density_reinit_every: expected an integer >= 0, got {self.density_reinit_every!r}")
+        self.density_reinit_every = int(self.density_reinit_every)
 
 
 @dataclass
@@ -269,16 +292,21 @@ class Simulation:
         self._inflow_arrays = None
         self._smoothing_update = None
         self._far_marks = False
+        self._continuity_started = False
         self._graphs = {}
         self.use_graphs = True  # CUDA: replay a frame's sub-steps as CUDA graphs where the hooks allow
         self.h_min, self.h_max = self.h0, self.h0
 
         x0 = scene.positions
+        rho_init = None
         if p.initial_pressure == "hydrostatic" and n and g[1] < 0.0 and p.gravity_ramp == 0.0:
-            x0 = self._hydrostatic_positions(x0, -g[1])
+            x0, rho_init = self._hydrostatic_positions(x0, -g[1])
         with wp.ScopedDevice(self.device):
             self.state = State.allocate(max(capacity, 1), self.device)
             self._upload(0, x0, scene.velocities, np.arange(n))
+            if rho_init is not None:  # the density the compression gives: where continuity density starts
+                self.state.rho.assign(np.concatenate([rho_init, np.full(self.state.rho.shape[0] - n,
+                                                                        p.rest_density)]).astype(np.float32))
             self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
             self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device)
             self._allocate_sorted(max(capacity, 1))
@@ -289,6 +317,8 @@ class Simulation:
             self._dt = wp.zeros(1, dtype=float)
             self._dt_stats = wp.zeros(ik.DT_STATS_SIZE, dtype=float)
             self._wall_hits = wp.zeros(1, dtype=wp.int32)
+            self._reinit_counter = wp.zeros(1, dtype=wp.int32)  # continuity: sub-steps since the start
+            self._reinit_flag = wp.zeros(1, dtype=wp.int32)
             self.reset_stats()
             self._set_velocity_limit(scene.velocities)
         self._specialise()
@@ -319,9 +349,12 @@ class Simulation:
         z = lambda dtype: wp.zeros(capacity, dtype=dtype, device=self.device)  # noqa: E731
         self._xh, self._m_sorted, self._v_sorted = z(wp.vec4), z(float), z(wp.vec3)
         self._rho_sorted, self._p_sorted = z(float), z(float)
+        if self.params.density == "continuity":  # (v, rho) sorted, d rho/dt
+            self._vr, self._drho = z(wp.vec4), z(float)
 
-    def _hydrostatic_positions(self, x: np.ndarray, g: float) -> np.ndarray:
-        """Compress each vertical lattice column so its density matches p = rho0 g depth.
+    def _hydrostatic_positions(self, x: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
+        """Compress each vertical lattice column so its density matches p = rho0 g depth;
+        returns the positions and each particle's density at that pressure.
 
         The mass above a particle fixes its pressure (rho0 g d0, d0 = uncompressed depth below
         its column's top); its height above the column's bottom becomes
@@ -343,8 +376,9 @@ class Simulation:
         ratio = rho0 / eos_host.density(self.params.eos, rho0 * g * depth, rho0, self.eos_stiffness, self.params.gamma)
         F = np.concatenate([[0.0], np.cumsum(0.5 * (ratio[1:] + ratio[:-1]) * np.diff(depth))])
         height = top[column] - bottom[column]
-        x[:, 1] = bottom[column] + np.interp(height, depth, F) - np.interp(top[column] - y, depth, F)
-        return x
+        d0 = top[column] - y
+        x[:, 1] = bottom[column] + np.interp(height, depth, F) - np.interp(d0, depth, F)
+        return x, eos_host.density(self.params.eos, rho0 * g * d0, rho0, self.eos_stiffness, self.params.gamma)
 
     def _build_walls(self):
         sc = self.scene
@@ -373,6 +407,7 @@ class Simulation:
         # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
         self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
         self.wall_sum = wp.zeros(len(xb), dtype=wp.vec2)  # Adami eq. 27 numerator, denominator
+        self._wall_sum_next = wp.zeros(len(xb), dtype=wp.vec2)  # continuity: filled for the next step
         self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
         if len(xb):
             self.wall_grid.build(self.wall_x)
@@ -419,6 +454,15 @@ class Simulation:
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
                 self._far_marks)
+            if p.density == "continuity":
+                self._continuity_pass = fk.continuity_pass_cells_kernel(
+                    self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
+                    p.density_diffusion > 0.0, adaptive, self._far_marks)
+                self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, self.has_walls, adaptive,
+                                                                self._far_marks)
+        self._continuity = p.density == "continuity"
+        # dp/drho at rho0: c0^2 for Tait (gamma B / rho0), k for the linear form
+        self._sound_speed_sq = self.c0**2 if p.eos == "tait" else self.eos_stiffness
         self._nu = p.kinematic_viscosity if p.viscosity == "laminar" else 0.0
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
@@ -556,11 +600,15 @@ class Simulation:
                     self._smoothing_update.update(self)
                     self._limits[ik.H_MIN:].fill_(self.h_max)
                     wp.launch(ik.smallest_length, n, (s.h, self._limits))
-                if self.has_walls:
-                    self.wall_sum.zero_()
-                if self._use_cells:
+                if self._continuity:
+                    self._pair_pass_continuity()
+                elif self._use_cells:
+                    if self.has_walls:
+                        self.wall_sum.zero_()
                     self._pair_passes_cells()
                 else:
+                    if self.has_walls:
+                        self.wall_sum.zero_()
                     self._pair_passes_hashgrid()
                 self._boundary_terms()
                 for term in self._forces:
@@ -577,6 +625,8 @@ class Simulation:
             if n:
                 wp.launch(ik.symplectic_euler, n,
                           (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
+                if self._continuity:
+                    wp.launch(ik.integrate_density, n, (self._drho, self._dt, s.rho))
 
     def _boundary_terms(self):
         """After the pair passes: wall-face repulsion and the walls' mass for the next step
@@ -648,6 +698,44 @@ class Simulation:
              c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
              self._alpha, self.c0, s.a, self._limits),
         )
+
+    def _pair_pass_continuity(self):
+        """One pair pass: accelerations and d rho/dt (eq. 2.18), pressure from the integrated rho.
+
+        Every ``density_reinit_every``-th sub-step (and the first) a Shepard pass resets rho first;
+        the choice is made on the device (``wp.capture_if``), so captured graphs keep it."""
+        s, p, n, c, wc = self.state, self.params, self.n, self.cells, self.wall_cells
+        c.build(s.x, n)
+        wp.launch(ck.gather_positions, n, (c.order, c.keys, s.x, s.h, s.mass, self._xh, self._m_sorted, c.cell_h_max))
+        wp.launch(ck.gather_velocity_density, n, (c.order, s.v, s.rho, self._vr))
+        if self._far_marks:
+            wp.launch(ck.mark_far_cells, n, (self._xh, c.cell_start, c.cell_end, c.cell, c.dims, self.support,
+                                             self._reach, self._reach if self.dim == 3 else 0, c.cell_far))
+        cells = (c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far)
+        wp.launch(ik.reinit_flag, 1, (self._reinit_counter, max(p.density_reinit_every, 0), self._reinit_flag))
+
+        def reinitialise():
+            wp.launch(self._shepard, n, (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi,
+                                         wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach,
+                                         self.support, p.rest_density, s.rho))
+            wp.launch(ck.gather_velocity_density, n, (c.order, s.v, s.rho, self._vr))
+
+        if p.density_reinit_every > 0:
+            wp.capture_if(self._reinit_flag, on_true=reinitialise)
+        elif not self._continuity_started:  # the first sub-step only: a host flag, set before any capture
+            reinitialise()
+            self._continuity_started = True
+        wp.launch(
+            self._continuity_pass,
+            n,
+            (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi, self.wall_sum,
+             wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
+             self.eos_stiffness, p.gamma, self.gravity, 1.0 / self._sound_speed_sq, p.density_diffusion, self._nu,
+             self._alpha, self.c0, s.a, self._drho, s.p, self._limits, self._wall_sum_next),
+        )
+        if self.has_walls:
+            wp.copy(self.wall_sum, self._wall_sum_next)
+            self._wall_sum_next.zero_()
 
     def step(self) -> float:
         """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""
