@@ -458,7 +458,9 @@ class Simulation:
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
                     p.density_diffusion > 0.0, adaptive, self._far_marks)
-                self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, self.has_walls, adaptive,
+                # fluid neighbours only: wall particles would pull the filtered density near a wall
+                # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
+                self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
                                                                 self._far_marks)
         self._continuity = p.density == "continuity"
         # dp/drho at rho0: c0^2 for Tait (gamma B / rho0), k for the linear form
