@@ -183,6 +183,8 @@ def bench_warp_example(n_target: float, device, repeats: int) -> dict:
 
 
 def git_commit() -> str:
+    if os.environ.get("SKELSPH_COMMIT"):  # an installed copy run from another checkout names its commit
+        return os.environ["SKELSPH_COMMIT"]
     try:
         return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
                                        stderr=subprocess.DEVNULL).strip()

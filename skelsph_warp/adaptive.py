@@ -36,8 +36,12 @@ do. ``benchmarks/density_estimation.py`` measures both, and the solver's step ag
 Limitations: the geometric mean g is taken over all live particles (also in mode
 ``sparse``); skeletal particles without a contour use w_r = 1; contours are static until
 :meth:`AdaptiveSmoothing.set_contours` (or :meth:`AdaptiveSmoothing.sync_contours`) is called
-again; the updater is not ``graph_safe`` (host-side step counting for ``every``), so on CUDA
-sub-steps with adapted h are launched one by one.
+again. CUDA graphs: :attr:`AdaptiveSmoothing.graph_safe` is True with ``every = 1`` once the
+first update has sized its buffers and uploaded the skeletal particles and contours (contours
+of the same sizes are later copied into the same arrays, so captured graphs stay valid; a
+reallocation bumps :attr:`AdaptiveSmoothing.graph_epoch`); with ``every > 1`` the step count is
+kept on the host and sub-steps launch one by one. Under graph replay :meth:`report` counts only
+the updates the host ran.
 """
 
 from __future__ import annotations
@@ -229,6 +233,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         self._contours_dirty = contours is not None
         self._skeletal_in = skeletal_particles
         self._calls = 0
+        self.graph_epoch = 0  # bumped when an array captured launches refer to is replaced
+        self._dim = None
         self._adapted_step = -1
         self._device = None
         self._capacity = 0
@@ -276,7 +282,17 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
     # -- the solver hook (contracts.SmoothingUpdate) --------------------------------------
     # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build its grid
     uses_sim_grid = False
-    graph_safe = False  # host-side step counting for ``every``
+
+    @property
+    def graph_safe(self) -> bool:
+        """Whether :meth:`update` is device launches only on arrays that stay put (CUDA graphs):
+        ``every = 1`` (the adapt-or-not choice is counted on the host) and the buffers, skeletal
+        particles and contours uploaded by an earlier update."""
+        if self.mode == "none":
+            return True
+        if self.every != 1 or self._device is None or self._contours_dirty:
+            return False
+        return self.mode != "skeletal" or self._skeletal_index is not None
 
     def h_bounds(self, sim: ParticleView) -> tuple[float, float]:
         """(lowest, highest) h any particle can have [m]: sizes the grid and the time step."""
@@ -292,6 +308,15 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         if contours is not None:
             _contour_csr(contours, None)
         self._contours_in = contours
+        if contours is not None and self._device is not None and self._skeletal_index is not None \
+                and getattr(self, "_contour_points", None) is not None:
+            points, offsets = _contour_csr(contours, None if self._dim is None else self._dim)
+            if points.shape[0] == self._contour_points.shape[0] and offsets.size == self._contour_start.shape[0]:
+                # same sizes: copy into the arrays captured graphs read (a key-framed control's
+                # contours move every frame)
+                self._contour_points.assign(points)
+                self._contour_start.assign(offsets)
+                return
         self._contours_dirty = True
 
     def update(self, sim: ParticleView):
@@ -386,7 +411,9 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
     # -- device buffers ----------------------------------------------------------------------
     def _prepare(self, sim, n: int, h0: float):
         device = wp.get_device(sim.device)
+        self._dim = int(sim.dim)
         if self._device != device:
+            self.graph_epoch += 1
             self._device = device
             self._capacity = 0
             self._skeletal_index = None
@@ -398,6 +425,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         if self._capacity < n or self._pilot_h0 != h0:
             cap = max(n, sim.state.x.shape[0])
             self._capacity = cap
+            self.graph_epoch += 1
             self._pilot_h0 = h0
             self._h_pilot = wp.full(cap, h0, dtype=float, device=device)
             self._rho_pilot = wp.zeros(cap, dtype=float, device=device)
@@ -443,6 +471,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             start[check >= 0] = sim.state.h.numpy()[held]
             self._slot_h = wp.array(start, dtype=float, device=device)
             self._contours_dirty = True
+            self.graph_epoch += 1
         if self._contours_dirty:
             if self._contours_in is None:
                 points = np.zeros((1, 3), np.float32)
@@ -456,6 +485,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             self._contour_points = wp.array(points, dtype=wp.vec3, device=device)
             self._contour_start = wp.array(offsets, dtype=wp.int32, device=device)
             self._contours_dirty = False
+            self.graph_epoch += 1
 
 
 # ------------------------------------------------------------------------------------------

@@ -18,6 +18,9 @@ Each declares three flags the solver reads instead of probing for attributes:
   state that changes per step), so CUDA may replay a frame's sub-steps as a captured graph;
 - ``uses_sim_grid``: it gathers through :attr:`ParticleView.grid_id`, so the solver must build
   its HashGrid on the current positions every sub-step even where the pair passes use cells;
+- ``graph_epoch`` (optional, an int, default 0): a graph-safe plug-in that replaces an array
+  its launches read (a buffer that grew, re-uploaded contours) bumps it; the solver keys its
+  captured graphs by the plug-ins' epochs, so a graph holding the old array is not replayed;
 - ``grows_few_lengths`` (smoothing updates only): only some lengths grow past h0, so the cell
   passes flag the cells those reach (far marks) instead of widening every traversal.
 

@@ -27,9 +27,14 @@ Limitations: a region is centred on its skeletal particle, so fluid beyond every
 not controlled (it flies on: there is no surface tension to hold it). Object guiding of a
 turning key-framed object follows each node frame's rotation (``follow_rotation``): exact for
 transform keys, fitted from the nodes' motion for mesh keys, undetermined about the axis of
-a chain skeleton (a node line turning about itself is not seen). The hook does not declare
-itself ``graph_safe``: on CUDA a controlled simulation launches its sub-steps one by one
-instead of replaying captured graphs (not yet audited for capture).
+a chain skeleton (a node line turning about itself is not seen).
+
+CUDA graphs: :attr:`SkeletalControl.graph_safe` is True once the one-off work of the first
+:meth:`~SkeletalControl.apply` is done (the rest offsets of object guiding, the buffers sized to
+the state): every later apply is device launches on arrays that stay put, so the solver replays
+a controlled frame's sub-steps as captured graphs like an uncontrolled one. A buffer that has
+to grow (the state grew) bumps :attr:`SkeletalControl.graph_epoch`, which retires the graphs
+that hold the old one.
 
 Every step runs on the device without a host sync: targets are interpolated from key-frames
 uploaded at :meth:`bind`, at the simulation's device clock.
@@ -127,9 +132,26 @@ class SkeletalControl(ForceTermBase):
         self._arcs = isinstance(target, KeyframedSkeleton) and target.rotates
         self.turning = self.mode == "object" and follow_rotation and self._arcs
         self.sim = None
+        self.v_smooth = None
+        self._flags = None
+        self._offsets_pending = False
+        self.graph_epoch = 0  # bumped when an array captured launches refer to is replaced
+
+    @property
+    def graph_safe(self) -> bool:
+        """Whether :meth:`apply` is device launches only on arrays that stay put (CUDA graphs):
+        True from the second sub-step on, while the buffers fit the simulation's state."""
+        sim = self.sim
+        if sim is None or self._offsets_pending or self.v_smooth is None:
+            return False
+        cap = sim.state.x.shape[0]
+        if self.v_smooth.shape[0] < cap:
+            return False
+        if self.mode == "path" and not self.flag_particles and (self._flags is None or self._flags.shape[0] < cap):
+            return False
+        return True
 
     # -- hook interface (contracts.ForceTerm) ----------------------------------------------
-    graph_safe = False  # not yet audited for CUDA-graph capture (host-side first-step offsets)
     uses_sim_grid = True  # the smoothed velocity v~ gathers through sim.grid_id
 
     def bind(self, sim: SolverView):
@@ -225,6 +247,7 @@ class SkeletalControl(ForceTermBase):
                 self._offsets_pending = False
             if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
                 self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
+                self.graph_epoch += 1
             wp.launch(ck.smoothed_velocity_in_regions, n,
                       (sim.grid_id, s.x, s.v, s.h, self.coarse_scale, self.center, self.region_radius, k,
                        self.v_smooth))
@@ -322,6 +345,7 @@ class SkeletalControl(ForceTermBase):
 
     def _scratch_flags(self, sim) -> wp.array:
         cap = sim.state.x.shape[0]
-        if getattr(self, "_flags", None) is None or self._flags.shape[0] < cap:
+        if self._flags is None or self._flags.shape[0] < cap:
             self._flags = wp.zeros(cap, dtype=wp.int32, device=self.device)
+            self.graph_epoch += 1
         return self._flags

@@ -750,13 +750,20 @@ class Simulation:
     @property
     def _hooks_use_grid(self) -> bool:
         """Whether a hook reads :attr:`grid_id` (each declares ``uses_sim_grid``)."""
-        hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
-        return any(bool(hook.uses_sim_grid) for hook in hooks)
+        return any(bool(hook.uses_sim_grid) for hook in self._hooks())
+
+    def _hooks(self) -> list:
+        return list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
 
     def _graph_safe(self) -> bool:
-        hooks = list(self._forces) + ([self._smoothing_update] if self._smoothing_update is not None else [])
+        """Capture where every hook declares ``graph_safe`` (an attribute or property of its own)."""
         return (self.device.is_cuda and self.use_graphs and self.n > 0 and not self._ramping
-                and all(bool(hook.graph_safe) for hook in hooks))
+                and all(bool(hook.graph_safe) for hook in self._hooks()))
+
+    def _graph_key(self, count: int) -> tuple:
+        # a hook that replaces an array its launches read bumps its ``graph_epoch``: graphs
+        # captured before hold the old array and are not replayed
+        return (count,) + tuple(int(getattr(hook, "graph_epoch", 0)) for hook in self._hooks())
 
     def _launch_substeps(self, count: int):
         """``count`` sub-steps, replayed from a captured CUDA graph where the hooks allow."""
@@ -764,9 +771,15 @@ class Simulation:
             for _ in range(count):
                 self._substep()
             return
-        graph = self._graphs.get(count)
+        graph = self._graphs.get(self._graph_key(count))
         if graph is None:
             self._substep()  # an eager sub-step first: every module loads outside the capture
+            if not self._graph_safe():  # the eager step changed a hook's mind
+                for _ in range(count - 1):
+                    self._substep()
+                return
+            if len(self._graphs) > 16:  # retired epochs
+                self._graphs.clear()
             try:
                 with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
                     for _ in range(count):
@@ -774,7 +787,7 @@ class Simulation:
             except Exception:  # noqa: BLE001 - something in the step cannot be captured: stay eager
                 self.use_graphs = False
                 return
-            graph = self._graphs[count] = capture.graph
+            graph = self._graphs[self._graph_key(count)] = capture.graph
         wp.capture_launch(graph)
 
     def run_substeps(self, count: int):

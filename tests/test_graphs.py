@@ -1,0 +1,64 @@
+# SPDX-License-Identifier: Apache-2.0
+"""CUDA-graph safety declared by the hooks themselves (control, adaptive h)."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from skelsph_warp.adaptive import AdaptiveSmoothing
+from skelsph_warp.control import SkeletalControl
+from skelsph_warp.scene import Scene
+from skelsph_warp.skeleton import KeyframedSkeleton
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+def disc_sim(device, capacity=None):
+    dx = 0.02
+    g = np.stack(np.meshgrid(np.arange(-6, 7), np.arange(-6, 7)), axis=-1).reshape(-1, 2) * dx
+    x = g[np.linalg.norm(g, axis=1) <= 0.12] + [0.5, 0.5]
+    scene = Scene(dim=2, dx=dx, positions=x, walls="none", expected_max_speed=1.0)
+    return Simulation(scene, FluidParams(gravity=(0.0, 0.0)), device=device, capacity=capacity)
+
+
+def moving_keys():
+    bar = np.array([[0.4, 0.5], [0.6, 0.5]])
+    return KeyframedSkeleton([(0.0, bar), (1.0, bar + [0.2, 0.0])], nodes=3, radius=0.1)
+
+
+def test_hooks_declare_when_they_are_graph_safe():
+    sim = disc_sim("cpu", capacity=200)
+    control = SkeletalControl(moving_keys(), mode="object")
+    sim.add_force(control)
+    assert not control.graph_safe  # the rest offsets are recorded by the first apply
+    sim.step()
+    assert control.graph_safe
+    epoch = control.graph_epoch
+    sim.add_particles(np.array([[0.9, 0.9]] * 1) + np.arange(150)[:, None] * [0.0, 0.02] * 0.01)  # outgrows 200
+    assert not control.graph_safe  # its low-pass buffer no longer fits the state
+    sim.step()
+    assert control.graph_safe and control.graph_epoch > epoch
+
+    updater = AdaptiveSmoothing(mode="all")
+    assert not updater.graph_safe
+    sim.set_smoothing_update(updater)
+    sim.step()
+    assert updater.graph_safe
+    assert not AdaptiveSmoothing(mode="all", every=2).graph_safe  # host-side step count
+    assert AdaptiveSmoothing(mode="none").graph_safe
+
+
+def test_controlled_run_replays_graphs_like_eager(device):
+    if not wp.get_device(device).is_cuda:
+        pytest.skip("CUDA graphs need a CUDA device")
+    out = {}
+    for graphs in (True, False):
+        sim = disc_sim(device)
+        sim.use_graphs = graphs
+        sim.add_force(SkeletalControl(moving_keys(), mode="object"))
+        sim.set_smoothing_update(AdaptiveSmoothing(mode="all"))
+        for _ in range(6):
+            sim.advance(1.0 / 48.0)
+        out[graphs] = sim.positions()
+        if graphs:
+            assert sim._graphs, "a controlled, adapted run should replay captured graphs"
+    np.testing.assert_allclose(out[True], out[False], atol=1e-4)
