@@ -83,18 +83,26 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
         sample_frames = {max(0, round((s + 1) * frames / samples) - 1) for s in range(samples)}
     sample_frames.add(frames - 1)
     steps, wall, rows = 0, 0.0, []
+    warm_steps, warm_wall = 0, 0.0  # frames after the first (which compiles and captures)
     for f in range(frames):
         t0 = time.perf_counter()
-        steps += example.advance_frame(sim)
+        k = example.advance_frame(sim)
         wp.synchronize_device(device)
-        wall += time.perf_counter() - t0
+        dt_wall = time.perf_counter() - t0
+        steps += k
+        wall += dt_wall
+        if f > 0:
+            warm_steps += k
+            warm_wall += dt_wall
         if f in sample_frames:
             rows.append(_sample(example, sim, control, device))
     x, v = sim.positions(), sim.velocities()
     return {"scene": example.name, "controlled": controlled, "adaptive": adaptive, "device": str(device),
             "dx": example.scene.dx, "particles": int(sim.n), "frames": frames, "sim_time": sim.time,
             "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
-            "ms_per_substep": 1e3 * wall / max(steps, 1), "max_speed": float(np.linalg.norm(v, axis=1).max(initial=0.0)),
+            "ms_per_substep": 1e3 * wall / max(steps, 1),
+            "ms_per_substep_warm": 1e3 * warm_wall / max(warm_steps, 1),
+            "cuda_graphs": bool(getattr(sim, "_graphs", None)), "max_speed": float(np.linalg.norm(v, axis=1).max(initial=0.0)),
             "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))), "samples": rows}
 
 
