@@ -100,7 +100,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .adaptive import MODES
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
-    from .solver import EOS_NAMES, NEIGHBOR_SEARCHES
+    from .solver import DENSITY_MODES, EOS_NAMES, NEIGHBOR_SEARCHES
 
     try:
         from .control import CONTROL_MODES
@@ -128,6 +128,11 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "initial_pressure": _choice(FROM_CODE, "initial pressure of the fluid at rest", ("hydrostatic", "zero")),
         "gravity_ramp": _num(FROM_CODE, "gravity ramp-up time [s] (0: full g from t = 0)", lo=0.0),
         "neighbor_search": _choice(FROM_CODE, "pair-pass neighbour search", NEIGHBOR_SEARCHES),
+        "density": _choice(FROM_CODE, "summation (eq. 2.4, own pass) or continuity (eq. 2.18, one pair pass "
+                           "per step)", DENSITY_MODES),
+        "density_diffusion": _num(FROM_CODE, "continuity: delta of the delta-SPH diffusion", lo=0.0),
+        "density_reinit_every": _int(FROM_CODE, "continuity: Shepard re-initialisation every n sub-steps "
+                                     "(0: first only)", lo=0),
     }
     adaptive = {
         "mode": _choice(FROM_CODE, "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse",

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# SPDX-License-Identifier: Apache-2.0
+# Every GPU table of the project in parts that each finish in <= 9 minutes on one H100/H200.
+#
+#   bash benchmarks/gpu_all.sh OUTDIR part1    # throughput (1e4..4e6, both density modes, references)
+#   bash benchmarks/gpu_all.sh OUTDIR part2    # adaptive overhead at 1M + CUDA test selection
+#   bash benchmarks/gpu_all.sh OUTDIR part3    # example scenes, dx 0.01, controlled and uncontrolled
+#   bash benchmarks/gpu_all.sh OUTDIR part4    # speed against error (dam break, tank; both density modes)
+#   bash benchmarks/gpu_all.sh OUTDIR all      # the four in a row (about 30 minutes)
+#
+# Needs the package importable (PYTHONPATH or an install) and a CUDA device as cuda:0; run from
+# the repository root (part2 runs tests/ from there). SKELSPH_COMMIT names the commit in the
+# JSON where the checkout has no .git. Each part writes under OUTDIR/<part>/ and a log; a part
+# cut short by `timeout` keeps what it wrote (the scripts write partial results as they go).
+set -u
+OUT=${1:?usage: gpu_all.sh OUTDIR part1|part2|part3|part4|all}
+PART=${2:-all}
+HERE=$(cd "$(dirname "$0")" && pwd)
+export PYTHONUNBUFFERED=1
+export SKELSPH_COMMIT=${SKELSPH_COMMIT:-$(git -C "$HERE/.." rev-parse --short HEAD 2>/dev/null || echo unknown)}
+mkdir -p "$OUT"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || true
+
+run_part() {
+  local part=$1 dir="$OUT/$1"
+  mkdir -p "$dir"
+  echo "== $part at $SKELSPH_COMMIT, $(date -u +%H:%M:%S)"
+  case $part in
+    part1)
+      timeout 530 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e5 1e6 4e6 --out "$dir" ;;
+    part2)
+      timeout 240 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --out "$dir"
+      timeout 290 python3 -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
+    part3)
+      timeout 530 python3 "$HERE/example_scenes.py" --device cuda:0 --dx 0.01 --baseline --out "$dir" ;;
+    part4)
+      timeout 530 python3 "$HERE/speed_vs_error.py" --device cuda:0 --kernels cubic --out "$dir" ;;
+    *) echo "unknown part $part (part1..part4, all)"; return 2 ;;
+  esac
+}
+
+if [ "$PART" = all ]; then
+  for p in part1 part2 part3 part4; do run_part $p 2>&1 | tee "$OUT/$p.log"; done
+else
+  run_part "$PART" 2>&1 | tee "$OUT/$PART.log"
+fi
