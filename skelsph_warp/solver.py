@@ -11,7 +11,9 @@ A step: build the hash grid -> (smoothing-length update hook) -> summation densi
 walls (eq. 2.4/2.23) -> equation of state (eq. 2.15 or 2.16) -> pair accelerations
 (pressure eq. 2.14, viscosity eq. 2.17 or Monaghan, walls, gravity) -> external force terms
 (hooks, e.g. control) -> time-step choice on the device (CFL, force, viscous limits) ->
-symplectic Euler with a no-leak wall clamp.
+symplectic Euler with a no-leak wall clamp. With ``density="continuity"`` the density and
+EOS pass goes: one pair pass gives the accelerations and d rho/dt of eq. (2.18) with delta-SPH
+diffusion, and rho is integrated with the positions (``docs/density.md``).
 
 Free surface: summation density underestimates density where the kernel is cut by the
 surface, which gives negative Tait pressures that pull surface particles together
@@ -347,10 +349,11 @@ class Simulation:
     def _allocate_sorted(self, capacity: int):
         """Cell-ordered copies the pair passes read (``neighbor_search="cells"``)."""
         z = lambda dtype: wp.zeros(capacity, dtype=dtype, device=self.device)  # noqa: E731
-        self._xh, self._m_sorted, self._v_sorted = z(wp.vec4), z(float), z(wp.vec3)
-        self._rho_sorted, self._p_sorted = z(float), z(float)
+        self._xh, self._m_sorted = z(wp.vec4), z(float)
         if self.params.density == "continuity":  # (v, rho) sorted, d rho/dt
             self._vr, self._drho = z(wp.vec4), z(float)
+        else:  # the summation pass's outputs the force pass reads
+            self._v_sorted, self._rho_sorted, self._p_sorted = z(wp.vec3), z(float), z(float)
 
     def _hydrostatic_positions(self, x: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
         """Compress each vertical lattice column so its density matches p = rho0 g depth;
