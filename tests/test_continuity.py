@@ -114,3 +114,41 @@ def test_continuity_rejects_hashgrid_and_bad_reinit():
             FluidParams(density="continuity", density_reinit_every=bad)
     with pytest.raises(ValueError, match="density"):
         FluidParams(density="sumation")
+
+
+class _WideBound:
+    """A smoothing update that changes nothing but declares lengths up to 2 h0: the solver then
+    builds its adapted-h pair kernels (2 cells each way, pruned, symmetrised W)."""
+
+    graph_safe = True
+    uses_sim_grid = False
+    grows_few_lengths = False
+
+    def h_bounds(self, sim):
+        return sim.h0, 2.0 * sim.h0
+
+    def update(self, sim):
+        pass
+
+
+@pytest.mark.parametrize("reinit", [0, 7])
+def test_continuity_adapted_traversal_matches_rows(reinit):
+    """The adapted-h continuity pass (cell by cell, walls, Shepard) against the fixed-h rows, all h = h0."""
+    from skelsph_warp.scene import dam_break
+
+    out = []
+    for wide in (False, True):
+        sim = Simulation(dam_break(a=0.1, dx=0.1 / 8, dim=3, jitter=0.3),
+                         FluidParams(density="continuity", density_reinit_every=reinit), device="cpu")
+        if wide:
+            sim.set_smoothing_update(_WideBound())
+            assert sim._reach == 2
+        for _ in range(15):
+            sim.step()
+        out.append((sim.density(), sim.pressure(), sim.state.a.numpy()[: sim.n], sim.positions()))
+    # summation order differs (float32): 1e-6 of rho0 in density is c0^2 x that in pressure
+    (rho, p, a, x), (rho_ref, p_ref, a_ref, x_ref) = out[1], out[0]
+    np.testing.assert_allclose(rho, rho_ref, atol=1e-6 * 1000.0 * 2)
+    np.testing.assert_allclose(p, p_ref, atol=2e-3 * sim.c0**2)
+    np.testing.assert_allclose(a, a_ref, atol=1e-3 * np.abs(a_ref).max())  # ~ that pressure noise / (rho0 h)
+    np.testing.assert_allclose(x, x_ref, atol=1e-6)
