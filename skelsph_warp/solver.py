@@ -717,7 +717,6 @@ class Simulation:
             wp.launch(ck.mark_far_cells, n, (self._xh, c.cell_start, c.cell_end, c.cell, c.dims, self.support,
                                              self._reach, self._reach if self.dim == 3 else 0, c.cell_far))
         cells = (c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far)
-        wp.launch(ik.reinit_flag, 1, (self._reinit_counter, max(p.density_reinit_every, 0), self._reinit_flag))
 
         def reinitialise():
             wp.launch(self._shepard, n, (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi,
@@ -726,6 +725,7 @@ class Simulation:
             wp.launch(ck.gather_velocity_density, n, (c.order, s.v, s.rho, self._vr))
 
         if p.density_reinit_every > 0:
+            wp.launch(ik.reinit_flag, 1, (self._reinit_counter, p.density_reinit_every, self._reinit_flag))
             wp.capture_if(self._reinit_flag, on_true=reinitialise)
         elif not self._continuity_started:  # the first sub-step only: a host flag, set before any capture
             reinitialise()
