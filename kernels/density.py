@@ -203,7 +203,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         rho = float(0.0)
         for j in range(lo, hi):
             s = xh[j]
-            rho += m_sorted[j] * w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3])  # eq. (2.4)
+            rho += density_contribution(m_sorted[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
         return rho
 
     @wp.func
@@ -211,7 +211,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                            wall_psi: wp.array(dtype=float)) -> float:
         rho = float(0.0)
         for b in range(lo, hi):
-            rho += wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
+            rho += density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
         return rho
 
     @wp.kernel(module="unique")
@@ -330,7 +330,7 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
         out = wp.vec2(0.0)
         for j in range(lo, hi):
             s = xh[j]
-            mw = m_sorted[j] * w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3])
+            mw = density_contribution(m_sorted[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
             out += wp.vec2(mw, mw / vr[j][3])
         return out
 
@@ -339,7 +339,7 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
                   wall_psi: wp.array(dtype=float), rho0: float) -> wp.vec2:
         out = wp.vec2(0.0)
         for b in range(lo, hi):
-            mw = wall_psi[b] * w(wp.length(x_i - wall_x[b]), h_i)
+            mw = density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
             out += wp.vec2(mw, mw / rho0)
         return out
 
