@@ -653,7 +653,9 @@ class Simulation:
             if not self._use_cells:
                 self.grid.build(s.x[: self.n])
             self.wall_sum.zero_()
-            if self._use_cells:
+            if self._continuity:  # also the first sub-step's Shepard pass, and wall sums with no lag
+                self._pair_pass_continuity()
+            elif self._use_cells:
                 self._pair_passes_cells()
             else:
                 self._pair_passes_hashgrid()

@@ -97,7 +97,8 @@ def test_continuity_tank_at_rest_stays_at_rest(reinit):
           f"rho {rho.min():.2f}..{rho.max():.2f}")
     assert np.all(np.isfinite(rho)) and np.all(np.isfinite(sim.positions()))
     # at rest: well below the column's free-fall speed sqrt(g H) = 1.4 m/s (measured 0.025 m/s without
-    # re-initialisation, about what summation density gives; 0.050 m/s with a Shepard reset every 50
+    # re-initialisation at d0e7e40, 0.023 after main's wall changes; about what summation density gives;
+    # 0.050 (0.048) m/s with a Shepard reset every 50
     # sub-steps, which is zeroth-order and so bends the hydrostatic profile where the kernel is cut;
     # no diffusion (delta = 0): 2.2 m/s)
     bound = 0.05 if reinit == 0 else 0.1
