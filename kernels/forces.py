@@ -26,11 +26,7 @@ VISCOSITY_MODELS = ("none", "laminar", "artificial")
 @wp.func
 def tait_pressure(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
     # p = rho0 c0^2 / gamma ((rho/rho0)^gamma - 1), seed eq. (2.16); stiffness = rho0 c0^2 / gamma
-    r = rho / rho0
-    if gamma == 7.0:  # water: four multiplications instead of pow's exp(log) (the pair loops call it per pair)
-        r2 = r * r
-        return stiffness * (r2 * r2 * r2 * r - 1.0)
-    return stiffness * (wp.pow(r, gamma) - 1.0)
+    return stiffness * (wp.pow(rho / rho0, gamma) - 1.0)
 
 
 @wp.func
