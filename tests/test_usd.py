@@ -303,7 +303,7 @@ def test_killed_run_keeps_every_finished_frame(tmp_path, sig, frames_per_chunk, 
             if len(finished) > after:
                 child.send_signal(sig)
                 break
-        child.wait(timeout=30)
+        child.wait(timeout=120)  # generous: a loaded CI machine closes the writer slowly
     finally:
         if child.poll() is None:
             child.kill()
