@@ -5,12 +5,18 @@ The entry points are loaded on first use, so ``import skelsph_warp`` imports nei
 USD: ``skelsph_warp.build(scene, device=...)`` returns a :class:`~skelsph_warp.api.Run`
 (``run.frames(n, fps)``, ``run.write_usd(path, frames)``); ``skelsph_warp.load_scene`` reads and
 validates a scene file; the modules (``solver``, ``scene``, ``usd``, ...) are imported as usual.
+
+Quiet by default: while skelsph_warp builds and steps a run, Warp's banner, its per-module load
+lines and its CUDA-driver warning on machines without a GPU are held back (errors and other
+warnings still show). ``skelsph_warp.set_verbose(True)`` lets every Warp message through (the
+CLI's ``--debug``).
 """
 
 __version__ = "0.1.0"
 
 _LAZY = {
     "build": "api",
+    "resume": "api",
     "Run": "api",
     "resolve_device": "api",
     "load_scene": "config",
@@ -21,6 +27,7 @@ _LAZY = {
     "read_frames": "usd",
     "UsdCacheWriter": "usd",
     "render_frame": "render",
+    "set_verbose": "_warp_output",
 }
 
 __all__ = ["__version__", *_LAZY]

@@ -445,6 +445,19 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         adapted_default = {"all": n, "none": 0}.get(self.mode)
         self._last = (sim.state.h, n, counters, adapted_default, (lo, hi))
 
+    def resume_state(self) -> dict:
+        """What carries from one update to the next (host copies): the update count (for
+        ``every``), the last adapted step and the skeletal slots' previous lengths."""
+        slot_h = getattr(self, "_slot_h", None) if self._skeletal_index is not None else None
+        return {"calls": self._calls, "adapted_step": self._adapted_step,
+                "slot_h": np.zeros(0, np.float32) if slot_h is None else slot_h.numpy().copy()}
+
+    def restore_state(self, d: dict) -> None:
+        """Put back what :meth:`resume_state` returned (before the next update)."""
+        self._calls, self._adapted_step = int(d["calls"]), int(d["adapted_step"])
+        slot_h = np.asarray(d["slot_h"], dtype=np.float32)
+        self._restored_slot_h = slot_h if slot_h.size else None
+
     def report(self) -> AdaptationReport:
         """The lazy report of the latest update (read it before the next step)."""
         if self._last is None:
@@ -541,12 +554,16 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             if check.size and (check.min() < lowest or check.max() >= n):
                 raise ValueError(f"skeletal_particles: indices must lie in [{lowest}, {n}), got {check.min()}..{check.max()}")
             held = check[check >= 0]
+            restored = getattr(self, "_restored_slot_h", None)  # restore_state: the stopped run's lengths
             if idx is not None and np.unique(held).size != held.size:  # a control's device array may repeat
                 raise ValueError("skeletal_particles: repeated particle index")
             self._n_skeletal = int(check.size)
             # the slots start from the particles' current lengths (the thesis' "previous step"), h0 where none is held
             start = np.full(check.size, sim.h0, np.float32)
             start[check >= 0] = sim.state.h.numpy()[held]
+            if restored is not None and restored.size == start.size:
+                start = restored
+            self._restored_slot_h = None
             self._slot_h = wp.array(start, dtype=float, device=device)
             self._contours_dirty = True
             self.graph_epoch += 1

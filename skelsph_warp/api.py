@@ -30,9 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from . import _validate, motion
+from ._warp_output import compile_count, quiet_warp
 from .config import SceneConfig, SceneFileError, load_scene
 
-__all__ = ["build", "Run", "resolve_device", "FRAME_KEYS", "CompressibilityWarning", "MACH_LIMIT"]
+__all__ = ["build", "resume", "Run", "resolve_device", "frames_for_end_time", "FRAME_KEYS", "CompressibilityWarning",
+           "MACH_LIMIT"]
 
 #: weakly-compressible SPH holds while |v| <= MACH_LIMIT * c0 (density errors ~ (|v|/c0)^2, 11% here)
 MACH_LIMIT = 1.0 / 3.0
@@ -48,9 +50,21 @@ DEFAULT_FPS = 24.0
 DEFAULT_FRAMES = 48
 
 
+def frames_for_end_time(end_time: float, fps: float) -> int:
+    """Frames 0..k, k the first frame at or after ``end_time`` [s] (k = ceil(end_time * fps)):
+    the frame count of a shot that lasts ``end_time`` seconds at ``fps``."""
+    end_time = _validate.positive("end_time", end_time, allow_zero=True)
+    return int(math.ceil(end_time * _validate.positive("fps", fps) - 1e-9)) + 1
+
+
 def resolve_device(device=None) -> str:
     """A Warp device name from ``device``: ``None``/``"auto"`` -> ``cuda:0`` when a GPU is
     present, else ``cpu``; ``"cuda"`` -> ``cuda:0``; an unavailable device is a ValueError."""
+    with quiet_warp():
+        return _resolve_device(device)
+
+
+def _resolve_device(device=None) -> str:
     import warp as wp
 
     if device is None or device == "auto":
@@ -65,7 +79,7 @@ def resolve_device(device=None) -> str:
     return device
 
 
-def build(config="default", device=None, **tables) -> "Run":
+def build(config="default", device=None, preview: int | None = None, **tables) -> "Run":
     """Build a :class:`Run` from a scene.
 
     Args:
@@ -73,6 +87,9 @@ def build(config="default", device=None, **tables) -> "Run":
             :class:`~skelsph_warp.config.SceneConfig`.
         device: Warp device (``"cpu"``, ``"cuda:0"``, ``"auto"``); default the scene's
             ``run.device`` (``auto``).
+        preview: a merge factor (2, 3 or 4): a quick preview of the same shot with particles
+            merged into groups of their summed mass (thesis section 6.2,
+            :mod:`skelsph_warp.preview`); None: the final run.
         **tables: keys to set in the scene's tables before building, e.g.
             ``fluid={"viscosity": "laminar"}``, ``scene={"dx": 0.02}``, ``output={"fps": 30}``.
 
@@ -85,7 +102,67 @@ def build(config="default", device=None, **tables) -> "Run":
     config = load_scene(config)
     if tables:
         config = config.replace(**tables)
-    return Run(config, device=device)
+    return Run(config, device=device, preview=preview)
+
+
+def resume(path, config=None, device=None, frames: int | None = None, **tables) -> "Run":
+    """A :class:`Run` that continues the stopped run whose cache is ``path``.
+
+    The run is built again from the scene stored beside the cache (or from ``config``, which
+    must be that scene: only ``output.frames`` / ``output.end_time`` / ``output.path`` and
+    ``run.device`` may differ) and its state is put back at the last frame whose state was
+    saved (:mod:`skelsph_warp.resume_state`). ``run.write_usd()`` then appends the remaining frames
+    up to the shot's total: ``frames`` (frames 0..frames-1), else ``output={"end_time": s}``,
+    else the stopped run's. Nothing on disk changes until the first new frame is written::
+
+        run = skelsph_warp.resume("out/shot.usdc", frames=1000)
+        run.write_usd()
+
+    Raises:
+        ResumeError: no cache, a missing or partial frames folder, no or a damaged state file,
+            another skelsph_warp version, another scene or dimension (the message names it).
+    """
+    from . import resume_state as rs
+    from .config import scene_from_dict
+    from .usd import ResumeError, UsdCacheWriter
+
+    path = Path(os.fspath(path)).absolute()
+    where = f"resume: {path}"
+    if not path.is_file():
+        raise ResumeError(f"{where}: no such cache")
+    header, arrays = rs.load_state(path)
+    stored = scene_from_dict(header["scene"], where=f"{where} (its stored scene)")
+    if config is None:
+        config = stored
+    else:
+        config = load_scene(config)
+        differs = rs.scene_difference(header["scene"], config)
+        if differs:
+            raise ResumeError(f"{where}: the cache was made by another scene ({header['name']!r}); {differs}")
+    if frames is not None:
+        tables.setdefault("output", {}).update(frames=frames, end_time=None)
+    if tables:
+        config = config.replace(**tables)
+        differs = rs.scene_difference(header["scene"], config)
+        if differs:
+            raise ResumeError(f"{where}: only output.frames, output.end_time and run.device may change; {differs}")
+    if config.get("output", "frames") is None and config.get("output", "end_time") is None:
+        config = config.replace(output={"frames": int(header["frames_total"])})
+    run = Run(config, device=device, settle=False, preview=header.get("preview"))
+    if run.sim.dim != header["dim"]:
+        raise ResumeError(f"{where}: the cache is {header['dim']}D; scene {run.name!r} is {run.sim.dim}D")
+    # the cache itself: every clip there, same stage settings (raises before anything is written)
+    UsdCacheWriter(path, fps=header["fps"], dim=run.sim.dim, up_axis=config.get("output", "up_axis"),
+                   meters_per_unit=config.get("output", "meters_per_unit"), source_up_axis=run.source_up_axis,
+                   resume=True)
+    with quiet_warp():
+        rs.restore(run, header, arrays)
+    run.frame = int(header["frame"])
+    run._frame_taken = True
+    run._fps_locked = float(header["fps"])
+    run.total_substeps = int(header["total_substeps"])
+    run._resumed_from = path
+    return run
 
 
 class Run:
@@ -114,7 +191,11 @@ class Run:
             warning), e.g. :class:`CompressibilityWarning` when max_speed passes c0/3.
     """
 
-    def __init__(self, config: SceneConfig, device=None, *, settle: bool = True):
+    def __init__(self, config: SceneConfig, device=None, *, settle: bool = True, preview: int | None = None):
+        with quiet_warp():
+            self._build(config, device, settle, preview)
+
+    def _build(self, config, device, settle, preview):
         import warp as wp
 
         from .builders import call_builder
@@ -136,6 +217,10 @@ class Run:
 
         try:
             built = call_builder(config.builder, config.scene)
+            merged_mass = None
+            self.preview = None
+            if preview is not None:
+                built, merged_mass = self._preview_scene(config, built, preview, where)
         except ValueError as err:
             raise SceneFileError(f"{where}: {err}") from None  # call_builder names the scene key
         if isinstance(built, Scene):
@@ -153,8 +238,16 @@ class Run:
             frames = int(math.ceil(duration * fps - 1e-9)) + 1 if duration else DEFAULT_FRAMES
         else:
             raise TypeError(f"builder {config.builder!r} returned {type(built).__name__}, not a Scene or a controlled example")
-        self.builder_result = built
+        self.builder_result = built  # (the coarse scene's for a preview)
         self.fps = config.get("output", "fps") or fps
+        end_time = config.get("output", "end_time")
+        if end_time is not None:
+            by_time = frames_for_end_time(end_time, self.fps)
+            given = config.get("output", "frames")
+            if given is not None and given != by_time:
+                raise SceneFileError(f"{where}: output.end_time: {end_time:g} s at {self.fps:g} fps is {by_time} "
+                                     f"frames (0-{by_time - 1}); output.frames = {given} disagrees (give one)")
+            frames = by_time
         self.frames_default = config.get("output", "frames") or frames
 
         self.params = self._fluid_params(base_params, where)
@@ -166,11 +259,16 @@ class Run:
         try:
             with wp.ScopedDevice(self.device):
                 try:
+                    if merged_mass is not None and capacity is not None:
+                        capacity = max(capacity, len(merged_mass))
                     self.sim = Simulation(self.scene, self.params, device=self.device, capacity=capacity)
                 except ValueError as err:  # a fluid parameter that does not suit the scene
                     field = str(err).split(":", 1)[0]
                     table = "fluid." if field in self.params.__dataclass_fields__ else ""
                     raise SceneFileError(f"{where}: {table}{err}") from None
+                if merged_mass is not None and len(merged_mass):
+                    self.sim.state.mass.assign(np.concatenate(
+                        [merged_mass.astype(np.float32), self.sim.state.mass.numpy()[len(merged_mass):]]))
                 for e in self.emitters:
                     e.layers_emitted = 0
                     e.particles_emitted = 0
@@ -199,11 +297,42 @@ class Run:
         self._fps_locked = None
         self.last_substeps = 0
         self.last_frame_seconds = 0.0
+        self.last_frame_compiled = False
         self.total_substeps = 0
         self.max_speed = 0.0
         self.warnings: list[str] = []
+        self._resumed_from = None  # the cache this run continues (see resume())
 
     # -- construction --------------------------------------------------------------------
+    def _preview_scene(self, config, built, factor, where):
+        """The scene again at dx' = factor * dx with its starting fluid merged into groups of
+        their summed mass (:mod:`skelsph_warp.preview`); returns (built, group masses)."""
+        from .builders import builder_arguments, call_builder
+        from .preview import PREVIEW_FACTORS, merge_groups
+        from .scene import Scene
+
+        if isinstance(factor, bool) or factor not in PREVIEW_FACTORS:
+            raise SceneFileError(f"{where}: preview: expected a merge factor in {PREVIEW_FACTORS}, got {factor!r}")
+        if "dx" not in builder_arguments(config.builder):
+            raise SceneFileError(f"{where}: preview: scene builder {config.builder!r} has no dx to coarsen")
+        fine = built if isinstance(built, Scene) else built.scene
+        dx = float(fine.dx) * factor
+        coarse = call_builder(config.builder, {**config.scene, "dx": dx})
+        scene = coarse if isinstance(coarse, Scene) else coarse.scene
+        # emitters: the coarse nozzle's disc of factor*dx spacing covers a different area than
+        # the fine one; slow its layers so the mass flow [kg/s] is the final run's where it can
+        for fe, ce in zip(getattr(built, "emitters", []), getattr(coarse, "emitters", [])):
+            wanted = fe.rate / factor ** fine.dim  # coarse particles weigh factor^d fine ones
+            if 0.0 < wanted < ce.rate:
+                ce.layer_interval = len(ce.pattern) / wanted
+        mass = None
+        if len(fine.positions):
+            rho0 = self._fluid_params(getattr(built, "params", None), where).rest_density
+            x, v, mass, _ = merge_groups(fine.positions, fine.velocities, rho0 * float(fine.dx) ** fine.dim, dx)
+            scene.positions, scene.velocities = x, v
+        self.preview = int(factor)
+        return coarse, mass
+
     def _fluid_params(self, base, where):
         from .solver import DEFAULT_SMOOTHING_RATIO, FluidParams
 
@@ -273,8 +402,14 @@ class Run:
 
     def advance_frame(self, fps: float | None = None) -> int:
         """Step the simulation by one frame interval 1/fps [s] (emitters first); returns the
-        number of sub-steps."""
+        number of sub-steps. ``last_frame_compiled`` says whether Warp compiled a kernel during
+        it (then ``last_frame_seconds`` is no measure of the step's cost)."""
+        with quiet_warp():
+            return self._advance_frame(fps)
+
+    def _advance_frame(self, fps):
         fps = self._use_fps(fps)
+        compiled_before = compile_count()
 
         start = _time.perf_counter()
         for e in self.emitters:
@@ -289,6 +424,7 @@ class Run:
         self.total_substeps += steps
         self._check_regime()
         self.last_frame_seconds = _time.perf_counter() - start
+        self.last_frame_compiled = compile_count() > compiled_before
         return steps
 
     def _check_regime(self) -> None:
@@ -352,7 +488,9 @@ class Run:
 
         ``progress(info)``, if given, is called after each frame with a dict: ``frame``,
         ``index`` (0-based, this call), ``total``, ``time`` [s], ``particles``, ``substeps``
-        (of this frame), ``substeps_per_second``, ``elapsed`` [s].
+        (of this frame), ``substeps_per_second``, ``elapsed`` [s], ``frame_seconds`` (wall time
+        of this frame's step) and ``timed`` (it took sub-steps and Warp compiled nothing during
+        it, so its time measures the step: what an ETA should use).
         """
         n = self.frames_default if n is None else n
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
@@ -365,7 +503,7 @@ class Run:
             if self._frame_taken:
                 self.advance_frame(fps)
             else:
-                self.last_substeps, self.last_frame_seconds = 0, 0.0
+                self.last_substeps, self.last_frame_seconds, self.last_frame_compiled = 0, 0.0, False
             frame = self.snapshot()
             self._frame_taken = True
             self._fps_locked = fps
@@ -384,6 +522,8 @@ class Run:
             "substeps": int(self.last_substeps),
             "substeps_per_second": self.last_substeps / sec if sec > 0 else 0.0,
             "elapsed": _time.perf_counter() - start,
+            "frame_seconds": sec,
+            "timed": self.last_substeps > 0 and not self.last_frame_compiled,
         }
 
     def stats(self) -> dict:
@@ -397,7 +537,7 @@ class Run:
 
     def write_usd(self, path=None, frames=None, fps: float | None = None, *, overwrite: bool = False,
                   progress=None, up_axis: str | None = None, meters_per_unit: float | None = None,
-                  frames_per_chunk: int | None = None) -> dict:
+                  frames_per_chunk: int | None = None, keep_state: bool | None = None) -> dict:
         """Write frames to a streaming USD cache (:class:`~skelsph_warp.usd.UsdCacheWriter`).
 
         Args:
@@ -409,6 +549,16 @@ class Run:
             overwrite: replace an existing cache (else it is an error, before any stepping).
             progress: called after each frame is on disk (see :meth:`frames`).
             up_axis, meters_per_unit, frames_per_chunk: default the scene's ``[output]``.
+                ``up_axis = "Z"`` rotates the (y-up) data so the shot stands upright on a
+                Z-up stage (see :class:`~skelsph_warp.usd.UsdCacheWriter`).
+            keep_state: save the state after each frame beside the cache
+                (``OUT.frames/resume.npz``, :mod:`skelsph_warp.resume_state`) so a stopped run can
+                continue (:func:`resume`); default the scene's ``output.resume``. Only when this
+                run steps its own frames.
+
+        A run made by :func:`resume` continues its cache: ``path`` must be that cache (or
+        None), ``frames`` is the shot's total frame count (default the stopped run's), and
+        the frames after the restored one are appended.
 
         With ``[output] surface = true`` each frame also gets its liquid surface mesh
         (``/World/Surface``, :meth:`surface_mesh`), written in the same commit as the particles.
@@ -429,34 +579,59 @@ class Run:
 
         cfg = self.config
         own = frames is None or isinstance(frames, (int, np.integer))
+        resuming = self._resumed_from is not None
+        shot_total = None
+        if resuming:
+            if not own:
+                raise ValueError("frames: a resumed run steps its own frames; give a frame count (the shot's total)")
+            if path is not None and Path(os.fspath(path)).absolute() != self._resumed_from:
+                raise ValueError(f"path: this run continues {self._resumed_from}; got {path}")
+            path = self._resumed_from
+            shot_total = self.frames_default if frames is None else frames
+            if isinstance(shot_total, bool) or shot_total < 1:
+                raise ValueError(f"frames: expected the shot's frame count >= 1, got {shot_total!r}")
+            frames = max(0, int(shot_total) - 1 - self.frame)
         if own:
             total = self.frames_default if frames is None else frames
             fps = self._use_fps(fps)
             source = self.frames(total, fps)  # checks n before anything is written
+            if shot_total is None:
+                shot_total = self.frame + int(total) + (1 if self._frame_taken else 0) if isinstance(
+                    total, (int, np.integer)) and not isinstance(total, bool) else None
         else:
             total = len(frames) if hasattr(frames, "__len__") else None
             fps = _validate.positive("fps", fps) if fps is not None else (self._fps_locked or self.fps)
             source = iter(frames)
         path = Path(os.fspath(path)) if path is not None else self.default_output()
+        keep_state = cfg.get("output", "resume") if keep_state is None else bool(keep_state)
         writer = UsdCacheWriter(
             path, fps=fps, dim=self.sim.dim, overwrite=overwrite,
             up_axis=up_axis or cfg.get("output", "up_axis"),
             meters_per_unit=meters_per_unit or cfg.get("output", "meters_per_unit"),
             frames_per_chunk=frames_per_chunk or cfg.get("output", "frames_per_chunk"),
+            source_up_axis=self.source_up_axis, resume=resuming,
         )
         start = _time.perf_counter()
         written, first, last, particles = 0, None, None, 0
+        on_disk = writer.last_time if resuming else None  # a kill between a frame and its state
         with writer:
-            self._write_static_skeleton(writer)
+            if not resuming:
+                self._write_static_skeleton(writer)
             for index, frame in enumerate(source):
                 missing = [k for k in FRAME_KEYS if k not in frame]
                 if missing:
                     raise ValueError(f"frames: frame {index} lacks {', '.join(missing)}")
                 code = frame["frame"]
+                if on_disk is not None and code <= on_disk:
+                    continue  # already in the cache (its state file was one frame behind)
                 self._write_moving_skeleton(writer, frame, code)
                 writer.write_frame(code, frame["positions"], frame["velocities"], frame["ids"], frame["density"],
                                    frame["pressure"], frame["smoothing_length"], frame["mass"], frame["skeletal"],
                                    surface=self.surface_mesh(frame))
+                if own and keep_state:
+                    from .resume_state import save_state
+
+                    save_state(self, writer.path, max(shot_total or 0, code + 1))
                 written += 1
                 first = code if first is None else first
                 last, particles = code, len(frame["ids"])
@@ -467,6 +642,13 @@ class Run:
         return {"path": str(path), "frames": written, "first": first, "last": last, "particles": particles,
                 "seconds": _time.perf_counter() - start, "max_speed": self.max_speed,
                 "sound_speed": float(self.sim.c0), "warnings": list(self.warnings)}
+
+    @property
+    def source_up_axis(self) -> str:
+        """The up axis of the solver's data: "Z" where gravity points along -z more than along
+        -y, else "Y" (every built-in scene)."""
+        g = tuple(self.params.gravity) + (0.0,) * 3
+        return "Z" if abs(g[2]) > abs(g[1]) else "Y"
 
     def _display_width(self) -> float:
         return float(self.scene.dx)

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The ``skelsph`` command line (also ``python -m skelsph_warp``).
 
-    skelsph run [SCENE] -o OUT.usdc --frames N --fps F --device cpu|cuda:0 [--force]
+    skelsph run [SCENE] -o OUT.usdc --frames N | --end-time S --fps F --device cpu|cuda:0 [--force] [--preview [F]]
+    skelsph run --resume OUT.usdc [--frames N | --end-time S]
     skelsph scenes
     skelsph validate SCENE [SCENE ...]
     skelsph render CACHE -o frame.png [--time T]
@@ -10,8 +11,11 @@
 
 Errors print one line (``skelsph: error: ...``) and exit non-zero: 2 for a bad argument or
 scene, 1 for a failure while running (a sweep: any wedge failed), 130 after Ctrl-C (the cache
-keeps every finished frame; a sweep keeps every finished wedge). ``--debug`` shows the
-traceback and Warp's own messages.
+keeps every finished frame, and the state to continue from: ``skelsph run --resume OUT.usdc``;
+a sweep keeps every finished wedge). ``--debug`` shows the traceback and Warp's own messages
+(its banner, module loads and, on machines without a GPU, its CUDA-driver warning); without it
+the only Warp-related line is "compiling kernels for this scene (first run only)" while Warp
+builds kernels that are not in its cache yet.
 """
 
 from __future__ import annotations
@@ -50,6 +54,16 @@ def _positive_int(text):
     return v
 
 
+def _nonnegative_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
 def _positive_float(text):
     try:
         v = float(text)
@@ -78,13 +92,22 @@ def _parser() -> _Parser:
     r = sub.add_parser("run", parents=[common], help="simulate a scene and write a USD cache",
                        description="Simulate SCENE and stream its frames into a USD cache. Frame k is the "
                        "state at t = k/fps and sits at time code k; frame 0 is the initial state.")
-    r.add_argument("scene", nargs="?", default="default", metavar="SCENE",
-                   help="scene file (.toml/.json) or built-in name (default: the built-in 'default')")
+    r.add_argument("scene", nargs="?", default=None, metavar="SCENE",
+                   help="scene file (.toml/.json) or built-in name (default: the built-in 'default'; with "
+                   "--resume, the scene stored beside the cache)")
     r.add_argument("-o", "--output", metavar="OUT.usdc", help="USD cache to write (default: the scene's "
                    "output.path, else out/<name>.usdc)")
     r.add_argument("--frames", type=_positive_int, metavar="N", help="frames to write, initial state included "
                    "(default: the scene's)")
-    r.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (default: the scene's)")
+    r.add_argument("--end-time", type=_nonnegative_float, metavar="SECONDS", help="time of the last frame [s]: "
+                   "frames 0..ceil(SECONDS * fps) (instead of --frames; both must agree)")
+    r.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second of time codes: frame k "
+                   "sits at time code k and is the state at t = k/F s (default: the scene's, 24)")
+    r.add_argument("--preview", nargs="?", type=int, const=2, choices=(2, 3, 4), metavar="FACTOR",
+                   help="a quick preview of the same shot: particles merged into groups of their summed mass, "
+                   "FACTOR dx wide (default 2; thesis section 6.2); default output out/<name>_preview.usdc")
+    r.add_argument("--resume", metavar="OUT.usdc", help="continue the stopped run of this cache from its last "
+                   "finished frame (--frames / --end-time: the shot's length, default the stopped run's)")
     r.add_argument("--device", metavar="DEVICE", help="cpu, cuda, cuda:N or auto (default: the scene's run.device, "
                    "auto = cuda:0 when present)")
     r.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
@@ -167,20 +190,39 @@ class ProgressBar:
         self.width = width
         self._shown = False
         self._length = 0
+        self._timed_seconds = 0.0
+        self._timed_frames = 0
 
     def __call__(self, info: dict) -> None:
+        if info.get("timed"):  # a stepped frame during which Warp compiled nothing
+            self._timed_seconds += info.get("frame_seconds", 0.0)
+            self._timed_frames += 1
         if not self.enabled:
             return
         done, total = info["index"] + 1, max(info["total"], 1)
         fill = int(round(self.width * done / total))
-        eta = info["elapsed"] / done * (total - done)
+        eta = _clock(self._timed_seconds / self._timed_frames * (total - done)) if self._timed_frames else "--"
         line = (f"frame {done}/{total} [{'#' * fill}{'.' * (self.width - fill)}] "
                 f"{info['substeps_per_second']:,.0f} sub-steps/s  {info['particles']:,} particles  "
-                f"t={info['time']:.3f} s  ETA {_clock(eta)}")
+                f"t={info['time']:.3f} s  ETA {eta}")
         self.stream.write("\r" + line.ljust(self._length))  # cover a longer previous line
         self._length = len(line)
         self.stream.flush()
         self._shown = True
+
+    @property
+    def eta_known(self) -> bool:
+        """Whether a timed frame has been seen (the ETA is shown from then on)."""
+        return self._timed_frames > 0
+
+    def note(self, text: str) -> None:
+        """A line of its own above the status line (which is drawn again at the next frame)."""
+        if self._shown:
+            self.stream.write("\r" + " " * self._length + "\r")
+            self._shown = False
+            self._length = 0
+        self.stream.write(text + "\n")
+        self.stream.flush()
 
     def close(self) -> None:
         if self._shown:
@@ -255,38 +297,72 @@ def _claim_output(path: Path):
 
 
 def _cmd_run(args) -> int:
-    from . import api
     from .config import load_scene
 
-    config = load_scene(args.scene)
     tables = _overrides(args.set)
+    output = tables.setdefault("output", {})
     if args.frames is not None:
-        tables.setdefault("output", {})["frames"] = args.frames
+        output.update(frames=args.frames, end_time=None)  # the command line wins over the file
+    if args.end_time is not None:
+        output.update(end_time=args.end_time, frames=None)
     if args.fps is not None:
-        tables.setdefault("output", {})["fps"] = args.fps
+        output["fps"] = args.fps
     if args.device is not None:
         tables.setdefault("run", {})["device"] = args.device
     if args.surface:
-        tables.setdefault("output", {})["surface"] = True
-    if tables:
-        config = config.replace(where=f"{config._where()} with the command line's overrides", **tables)
-    out = Path(args.output) if args.output else Path(config.get("output", "path") or os.path.join("out", f"{config.name}.usdc"))
-    _check_output_free(out, args.force)  # before anything is built or stepped
+        output["surface"] = True
+    if args.resume:
+        out = Path(args.resume)
+        if args.output and Path(args.output).absolute() != out.absolute():
+            raise UsageError(f"-o: --resume continues {out} itself; leave -o out or give the same path")
+        if args.force:
+            raise UsageError("--force: --resume keeps the cache's frames and appends; it cannot be combined with --force")
+        if args.preview:
+            raise UsageError("--preview: --resume continues the cache as it was made (a preview resumes as one)")
+        config = load_scene(args.scene) if args.scene is not None else None
+        tables = {k: v for k, v in tables.items() if v}
+    else:
+        config = load_scene(args.scene if args.scene is not None else "default")
+        if args.frames is not None and args.end_time is not None:
+            output.pop("frames")  # compared once the scene's fps is known
+        tables = {k: v for k, v in tables.items() if v}
+        if tables:
+            config = config.replace(where=f"{config._where()} with the command line's overrides", **tables)
+        stem = f"{config.name}_preview" if args.preview else config.name
+        out = Path(args.output) if args.output else (
+            Path(config.get("output", "path")) if config.get("output", "path") and not args.preview
+            else Path("out") / f"{stem}.usdc")
+        _check_output_free(out, args.force)  # before anything is built or stepped
     lock = _claim_output(out)
     try:
-        return _run_locked(args, config, out)
+        return _run_locked(args, config, out, tables)
     finally:
         lock.release()
 
 
-def _run_locked(args, config, out: Path) -> int:
-    from . import api
+def _run_locked(args, config, out: Path, tables: dict) -> int:
+    from . import _warp_output, api
 
-    started = time.perf_counter()
-    run = api.Run(config)  # on the scene's run.device (--device sets it); a bad one names the key
-    _say(args, f"skelsph: {run.name} ({config.builder}, {run.sim.dim}D, {run.sim.n:,} particles at frame 0) "
-               f"on {run.device}: {run.frames_default} frames at {run.fps:g} fps -> {out}")
     bar = ProgressBar(enabled=not args.quiet)
+    if not args.quiet:
+        _warp_output.set_compile_callback(lambda: bar.note("skelsph: compiling kernels for this scene (first run only)"))
+    started = time.perf_counter()
+    try:
+        if args.resume:
+            run = api.resume(out, config, device=args.device, **tables)
+            _check_frames_agree(args, run)
+            _say(args, f"skelsph: resuming {run.name} ({run.config.builder}, {run.sim.dim}D, {run.sim.n:,} particles) "
+                       f"at frame {run.frame} (t = {run.sim.time:.4g} s) on {run.device}: frames {run.frame + 1}-"
+                       f"{run.frames_default - 1} at {run.fps:g} fps -> {out}")
+        else:
+            run = api.Run(config, preview=args.preview)  # on the scene's run.device (--device sets it)
+            _check_frames_agree(args, run)
+            kind = f"preview, groups of {args.preview}^{run.sim.dim} merged, " if args.preview else ""
+            _say(args, f"skelsph: {run.name} ({kind}{config.builder}, {run.sim.dim}D, {run.sim.n:,} particles at "
+                       f"frame 0) on {run.device}: {run.frames_default} frames at {run.fps:g} fps -> {out}")
+    except BaseException:
+        _warp_output.set_compile_callback(None)
+        raise
     done = {"frames": 0, "first": None, "last": None}
 
     shown = []
@@ -304,15 +380,24 @@ def _run_locked(args, config, out: Path) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", api.CompressibilityWarning)  # printed above as one line
-            result = run.write_usd(out, run.frames_default, run.fps, overwrite=args.force, progress=progress)
+            if args.resume:
+                result = run.write_usd(out, run.frames_default, progress=progress)
+            else:
+                result = run.write_usd(out, run.frames_default, run.fps, overwrite=args.force, progress=progress)
     except KeyboardInterrupt:
         bar.close()
         kept = (f"{done['frames']} finished frames ({done['first']}-{done['last']})" if done["frames"]
                 else "no finished frame")
-        print(f"skelsph: interrupted; {out} keeps {kept}", file=sys.stderr, flush=True)
+        more = f"; continue with: skelsph run --resume {out}" if done["frames"] and run.config.get("output", "resume") else ""
+        print(f"skelsph: interrupted; {out} keeps {kept}{more}", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     finally:
         bar.close()
+        _warp_output.set_compile_callback(None)
+    if result["frames"] == 0 and args.resume:
+        _say(args, f"skelsph: {out} already holds frames 0-{run.frame}; nothing to add (give a larger --frames "
+                   "or --end-time to extend the shot)")
+        return EXIT_OK
     steps = run.total_substeps
     seconds = time.perf_counter() - started
     _say(args, f"skelsph: wrote {result['path']}: {result['frames']} frames ({result['first']}-{result['last']}), "
@@ -321,6 +406,16 @@ def _run_locked(args, config, out: Path) -> int:
                f"{result['max_speed']:.3g} m/s (c0 {result['sound_speed']:.3g} m/s)"
                + (f", {len(result['warnings'])} warning(s) above" if result["warnings"] else ""))
     return EXIT_OK
+
+
+def _check_frames_agree(args, run) -> None:
+    """--frames and --end-time both given: they must name the same frame count at the run's fps."""
+    if args.frames is None or args.end_time is None:
+        return
+    by_time = run.frames_default
+    if args.frames != by_time:
+        raise UsageError(f"--end-time {args.end_time:g} at {run.fps:g} fps is {by_time} frames (0-{by_time - 1}); "
+                         f"--frames {args.frames} disagrees (give one of them)")
 
 
 def _cmd_scenes(args) -> int:
@@ -511,8 +606,9 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help()
             return EXIT_USAGE
-        if args.command != "render":
-            _quiet_warp(args.debug)
+        from . import _warp_output
+
+        _warp_output.set_verbose(args.debug)
         return _COMMANDS[args.command](args)
     except SystemExit as exc:  # --help, --version
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else EXIT_USAGE
@@ -528,13 +624,6 @@ def main(argv=None) -> int:
             text = f"{type(exc).__name__}: {text}" + ("" if debug else " (run with --debug for the traceback)")
         print(f"skelsph: error: {text}", file=sys.stderr, flush=True)
         return EXIT_USAGE if usage else EXIT_FAILURE
-
-
-def _quiet_warp(debug: bool) -> None:
-    """Warp prints its banner and every module load at INFO; the CLI shows them with --debug."""
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_INFO if debug else wp.LOG_WARNING
 
 
 if __name__ == "__main__":  # pragma: no cover

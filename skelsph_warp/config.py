@@ -14,8 +14,9 @@ A scene file has up to six tables; only ``[scene]`` (with its ``builder``) is re
     [fluid]                          # skelsph_warp.solver.FluidParams fields
     [adaptive]                       # skelsph_warp.adaptive.AdaptiveSmoothing arguments
     [control]                        # skelsph_warp.control.SkeletalControl arguments
-    [output]                         # path, frames, fps, up_axis, meters_per_unit, frames_per_chunk,
-                                     # surface, surface_cube_size, surface_iso, surface_smoothing
+    [output]                         # path, frames, end_time, fps, up_axis, meters_per_unit,
+                                     # frames_per_chunk, resume, surface, surface_cube_size,
+                                     # surface_iso, surface_smoothing
     [run]                            # device, settle, settle_damping
 
 Every key is checked when the file is loaded: an unknown key is an error that names it and
@@ -176,8 +177,14 @@ def _section_options() -> dict[str, dict[str, Option]]:
     output = {
         "path": Option(("string",), None, "USD cache to write (default out/<name>.usdc)", nullable=True),
         "frames": _int(None, "frames to write (default: the scene's duration, else 48)", lo=1, nullable=True),
-        "fps": _num(None, "frames per second (default: the scene's, else 24)", nullable=True, **pos),
-        "up_axis": _choice(FROM_CODE, "stage upAxis (declares the data's up axis; nothing is rotated)", ("Y", "Z")),
+        "end_time": _num(None, "time of the last frame [s]; frames = ceil(end_time * fps) + 1 (give this or frames)",
+                         lo=0.0, nullable=True),
+        "fps": _num(None, "frames per second of time codes: frame k is at time code k, t = k / fps "
+                    "(default: the scene's, else 24)", nullable=True, **pos),
+        "up_axis": _choice(FROM_CODE, "stage upAxis; Z rotates the y-up data +90 deg about x so the shot stands "
+                           "upright", ("Y", "Z")),
+        "resume": Option(("bool",), True, "keep the state after each frame beside the cache (OUT.frames/resume.npz) "
+                         "so skelsph run --resume can continue a stopped run"),
         "meters_per_unit": _num(FROM_CODE, "stage metersPerUnit; lengths are divided by it", **pos),
         "frames_per_chunk": _int(FROM_CODE, "frames per value-clip file", lo=1),
         "surface": Option(("bool",), False, "write a liquid surface mesh per frame (3D; CLI --surface)"),
@@ -301,7 +308,8 @@ class SceneConfig:
 
     def replace(self, where: str | None = None, **sections) -> "SceneConfig":
         """A copy with keys of some tables set, e.g. ``replace(output={"frames": 3})``;
-        validated like a file (a value of ``None`` removes the key). ``where`` labels error
+        validated like a file (a value of ``None`` removes the key; ``output.frames`` and
+        ``output.end_time`` replace each other unless both are given). ``where`` labels error
         messages (default: the source file, "with overrides")."""
         where = where or f"{self.source or 'scene config'} (with overrides)"
         d = self.to_dict()
@@ -314,6 +322,10 @@ class SceneConfig:
             if not isinstance(values, dict):
                 raise SceneFileError(f"{where}: {section}: expected a dict of keys, got {type(values).__name__}")
             table = d.setdefault(section, {})
+            if section == "output":  # a new frame count or end time replaces the other
+                for one, other in (("frames", "end_time"), ("end_time", "frames")):
+                    if values.get(one) is not None and other not in values:
+                        table.pop(other, None)
             for k, v in values.items():
                 if v is None:
                     table.pop(k, None)

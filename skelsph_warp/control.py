@@ -294,6 +294,21 @@ class SkeletalControl(ForceTermBase):
         x = self.sim.state.x.numpy()[: self.sim.n]
         return tracking_error(x, self.target_x.numpy(), self.center.numpy(), self.region_radius.numpy())
 
+    def resume_state(self) -> dict:
+        """What carries from one sub-step to the next (host copies): each node's skeletal
+        particle, the rest offsets of object guiding and whether they are still to be recorded."""
+        return {"skeletal_index": self.skeletal_index.numpy().copy(), "offset": self.offset.numpy().copy(),
+                "offsets_pending": bool(self._offsets_pending)}
+
+    def restore_state(self, d: dict) -> None:
+        """Put back what :meth:`resume_state` returned (the control must be bound)."""
+        for name in ("skeletal_index", "offset"):
+            src = np.asarray(d[name])
+            if len(src) != self.n_nodes:
+                raise ValueError(f"{name}: expected {self.n_nodes} nodes, got {len(src)}")
+            getattr(self, name).assign(src)
+        self._offsets_pending = bool(d["offsets_pending"])
+
     # -- internals -----------------------------------------------------------------------
     def _key_arrays(self) -> dict:
         t = self.target

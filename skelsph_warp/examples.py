@@ -11,9 +11,10 @@ skeleton and the control settings. ``example.simulation(device)`` builds a
     sim = ex.simulation("cpu")
     ex.run(sim, frames=30, on_frame=lambda sim, f: print(f, sim.n))
 
-``dx`` sets the size: 0.04 is a small CPU run (1.6k particles in the stream, 640 in the
-object); 0.01 (10k / 40k) and 0.005 (77k / 316k) are sizes for CUDA. Run times and how well
-each scene follows its guide are in benchmarks/NOTES.md (``benchmarks/example_scenes.py``).
+``dx`` sets the resolution, not the shot (nozzle, path and object are in metres): 0.04 is a
+small CPU run (870 particles in the stream, 640 in the object); 0.01 (53k / 40k) and 0.005
+(430k / 316k) are sizes for CUDA. Run times and how well each scene follows its guide are in
+benchmarks/NOTES.md (``benchmarks/example_scenes.py``).
 Axes: y is up, as in the solver.
 
 Limitation: emitters release particles between frames (the solver steps a frame without host
@@ -68,7 +69,7 @@ class ControlledExample:
     control: dict
     emitters: list = field(default_factory=list)
     duration: float = 2.0
-    frame_dt: float = 1.0 / 30.0
+    frame_dt: float = 1.0 / 24.0
     capacity: int | None = None
     guide_mesh: trimesh.Trimesh | None = None
     targets: list = field(default_factory=list)
@@ -129,6 +130,10 @@ def _spiral_path(n: int = 200) -> np.ndarray:
     return np.stack([0.5 - 0.3 * np.cos(a), 0.8 - 0.6 * a / a[-1], 0.5 + 0.3 * np.sin(a)], axis=1)
 
 
+#: the default scene's stream radius [m]: the shot's size, whatever dx
+DEFAULT_NOZZLE_RADIUS = 0.12
+
+
 def _disc_room(centre, normal, lo, hi) -> float:
     """The largest radius of a disc at ``centre`` perpendicular to the unit ``normal`` that stays
     in the box ``[lo, hi]`` (+-inf for open sides) [m]: along axis k it reaches
@@ -147,7 +152,8 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     """A stream from a nozzle that follows a 3D path-line and gathers at its end.
 
     The share of the fluid kept near the path, controlled and not, is measured by
-    ``benchmarks/example_scenes.py`` (benchmarks/NOTES.md).
+    ``benchmarks/example_scenes.py`` (benchmarks/NOTES.md; runs before the metre-sized nozzle
+    used a radius of 4 dx).
 
     Path guiding (section 4.3): particles come from an :class:`Emitter` at the path's start,
     aimed along it; each step the particle nearest each node becomes its skeletal particle.
@@ -156,11 +162,14 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     (unit cube) catches what falls off.
 
     Args:
-        dx: particle spacing [m] (stream of 1.6k particles at 0.04, 10k at 0.01, 77k at 0.005).
+        dx: particle spacing [m], the resolution: the stream has 870 particles at 0.04, 53k at
+            0.01, 430k at 0.005 (default nozzle and duration).
         path: (n, 3) polyline in the unit box; default a descending helical arc.
-        nozzle_radius: default 4 dx (and at least 0.05 m): a stream a few particles across
-            is spray, not a jet; at most the room the walls leave around the path's start (at
-            least dx/2). A nozzle given here that does not fit is refused.
+        nozzle_radius: stream and tube radius [m]; default :data:`DEFAULT_NOZZLE_RADIUS`, shrunk
+            to the room the walls leave around the path's start (at least dx/2). In metres, not
+            in units of dx, so dx changes the resolution and not the shot; a stream only a few
+            particles across (0.12 m at dx = 0.04 is 3) reads as spray rather than a jet. A
+            nozzle given here that does not fit is refused.
         speed: exit and flow speed [m/s].
         duration: emission and suggested run time [s].
         nodes: K, skeleton nodes along the path; default one per tube radius of path length
@@ -173,7 +182,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     duration = _validate.positive("duration", duration)
     gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
     pts = _spiral_path() if path is None else _validate.points("path", path, 3).astype(np.float64)
-    r = max(4.0 * dx, 0.05) if nozzle_radius is None else _validate.length("nozzle_radius", nozzle_radius)
+    r = DEFAULT_NOZZLE_RADIUS if nozzle_radius is None else _validate.length("nozzle_radius", nozzle_radius)
     scene = Scene(dim=3, dx=dx, positions=np.zeros((0, 3)), domain_lo=np.zeros(3), domain_hi=np.ones(3),
                   walls="open_box", expected_max_speed=max(2.0 * speed, math.sqrt(2.0 * 9.81 * 0.8)),
                   name="path_following")
@@ -210,7 +219,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
     control = {"mode": "path", "flow_speed": speed, "stiffness": stiffness, "gravity_reduction": gravity_reduction,
                "sink_volume": volume}
     return ControlledExample("path_following", scene, params, skel, control, [emitter], duration,
-                             1.0 / 30.0, capacity, tube_mesh(pts, r, sections=16), path=pts)
+                             1.0 / 24.0, capacity, tube_mesh(pts, r, sections=16), path=pts)
 
 
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,
@@ -281,5 +290,5 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     control = {"mode": "object", "gravity_reduction": gravity_reduction, "follow_rotation": follow_rotation}
 
-    return ControlledExample("keyframed_object", scene, params, keys, control, [], duration + 0.5, 1.0 / 30.0,
+    return ControlledExample("keyframed_object", scene, params, keys, control, [], duration + 0.5, 1.0 / 24.0,
                              len(pts), base, targets)

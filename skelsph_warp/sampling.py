@@ -252,6 +252,14 @@ class Emitter:
         self.particles_emitted += len(x)
         return x.astype(np.float32), np.ascontiguousarray(v, dtype=np.float32)
 
+    def resume_state(self) -> dict:
+        """The emission counters (what :meth:`emit` continues from)."""
+        return {"layers_emitted": int(self.layers_emitted), "particles_emitted": int(self.particles_emitted)}
+
+    def restore_state(self, d: dict) -> None:
+        """Put back what :meth:`resume_state` returned."""
+        self.layers_emitted, self.particles_emitted = int(d["layers_emitted"]), int(d["particles_emitted"])
+
     def emit_into(self, sim) -> int:
         """Append the particles due by ``sim.time`` through ``sim.add_particles``; returns how
         many. The first call on ``sim`` also registers the nozzle (see ``nozzle_length``)."""

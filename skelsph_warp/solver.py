@@ -917,6 +917,53 @@ class Simulation:
     def skeletal_flags(self) -> np.ndarray:
         return self._view(self.state.skeletal, False)
 
+    def resume_state(self) -> dict:
+        """What a later step reads, as host copies: the live particle arrays ``state.*``
+        ([0, n)), the capacity, the clock (host and device), the time-step limits carried from
+        the last sub-step, the step statistics and the next particle id. With
+        :meth:`restore_state` on a simulation built from the same scene, the next steps are
+        bit-identical on the same device (``skelsph run --resume``)."""
+        s, n = self.state, self.n
+        d = {f"state.{name}": getattr(s, name).numpy()[:n].copy() for name in s.__dataclass_fields__}
+        d.update({"n": n, "capacity": int(s.x.shape[0]), "time": float(self.time), "dt": float(self.dt),
+                  "next_id": int(self._next_id), "device_time": self._time.numpy().copy(),
+                  "device_dt": self._dt.numpy().copy(), "limits": self._limits.numpy().copy(),
+                  "dt_stats": self._dt_stats.numpy().copy(), "wall_hits": self._wall_hits.numpy().copy()})
+        return d
+
+    def restore_state(self, d: dict) -> None:
+        """Put back what :meth:`resume_state` returned (same scene and parameters).
+
+        Raises:
+            ValueError: an array whose length or width does not fit (named in the message).
+        """
+        n = int(d["n"])
+        capacity = max(int(d["capacity"]), n, 1)
+        with wp.ScopedDevice(self.device):
+            if capacity != self.state.x.shape[0]:
+                self.state = State.allocate(capacity, self.device)
+                self._allocate_sorted(capacity)
+                for term in self._forces:
+                    if hasattr(term, "on_resize"):
+                        term.on_resize(self)
+            for name in self.state.__dataclass_fields__:
+                dst = getattr(self.state, name)
+                src = np.asarray(d[f"state.{name}"])
+                width = 3 if dst.dtype == wp.vec3 else None
+                if len(src) != n or (width and src.shape[1:] != (3,)):
+                    raise ValueError(f"state.{name}: expected {n} rows{' of 3' if width else ''}, got shape {src.shape}")
+                if n:
+                    wp.copy(dst, wp.array(src, dtype=dst.dtype, device=self.device), count=n)
+            for name, arr in (("device_time", self._time), ("device_dt", self._dt), ("limits", self._limits),
+                              ("dt_stats", self._dt_stats), ("wall_hits", self._wall_hits)):
+                src = np.asarray(d[name])
+                if src.shape != arr.shape:
+                    raise ValueError(f"{name}: expected shape {arr.shape}, got {src.shape}")
+                arr.assign(src)
+        self.n = n
+        self.time, self.dt, self._next_id = float(d["time"]), float(d["dt"]), int(d["next_id"])
+        self._graphs.clear()
+
     def reset_stats(self):
         stats = np.zeros(ik.DT_STATS_SIZE, dtype=np.float32)
         stats[ik.DT_MIN] = np.float32(3.0e38)

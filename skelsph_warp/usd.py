@@ -68,6 +68,7 @@ from . import _validate
 
 __all__ = [
     "UsdCacheWriter",
+    "ResumeError",
     "read_frames",
     "frame_times",
     "cache_info",
@@ -87,9 +88,20 @@ SURFACE_PATH = "/World/Surface"
 
 ROOT_SUFFIXES = (".usd", ".usda", ".usdc")  # what a cache's root file may end in
 _OWN_FILE = re.compile(
-    r"^(chunk_\d+\.usdc|frame_\d+\.usdc|manifest\.usdc|static\.usdc|\.tmp-.*\.usdc)$"
+    r"^(chunk_\d+\.usdc|frame_\d+\.usdc|manifest\.usdc|static\.usdc|resume\.npz|\.tmp-.*\.(usdc|npz))$"
 )
 _FLUID_PRIMVARS = ("density", "pressure", "smoothing_length")
+
+#: rotation (column vectors) taking data whose up axis is the key's first letter to a stage
+#: whose up axis is the second: Y-up -> Z-up turns +90 degrees about x, (x, y, z) -> (x, -z, y)
+_UP_ROTATIONS = {
+    ("Y", "Z"): np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    ("Z", "Y"): np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+}
+
+
+class ResumeError(ValueError):
+    """A cache that cannot be continued (missing or partial frames folder, other settings)."""
 
 
 def _pxr():
@@ -200,8 +212,11 @@ class UsdCacheWriter:
             the time code of a frame is its frame number.
         dim: 2 or 3. 2D data ((N, 2), or (N, 3) with z = 0) is written as 3D points in z = 0,
             and widths are the side of each particle's area.
-        up_axis: "Y" or "Z", the stage ``upAxis``. It declares the axis the data already uses
-            as up; nothing is rotated.
+        up_axis: "Y" or "Z", the stage ``upAxis``. Where it differs from ``source_up_axis`` the
+            data are rotated so the shot stands upright in the stage: Y-up data on a Z-up stage
+            turn +90 degrees about x, (x, y, z) -> (x, -z, y) (points, velocities, skeleton,
+            guide mesh and its transform), as a Z-up DCC (Blender, 3ds Max, Unreal) expects.
+        source_up_axis: "Y" or "Z", the up axis of the data passed in (the solver's is y).
         meters_per_unit: stage ``metersPerUnit``; lengths [m] are divided by it.
         overwrite: replace an existing cache at ``path``. Without it an existing file or
             frames folder is an error. The old cache is removed only when the first valid
@@ -209,6 +224,10 @@ class UsdCacheWriter:
         frames_per_chunk: frames per chunk file (1 = one file per frame).
         chunk_bytes: a chunk is also closed once its payload reaches this size [bytes],
             which bounds memory for large particle counts.
+        resume: continue the cache at ``path`` instead of starting one: its frames stay, new
+            frames must come after its last one, and the settings above must match the
+            stage's (fps, dim, up axis, metersPerUnit). Nothing on disk is changed before the
+            first new frame; a missing or partial frames folder is a :class:`ResumeError`.
 
     Raises:
         ValueError: a bad argument (named in the message).
@@ -227,6 +246,8 @@ class UsdCacheWriter:
         overwrite: bool = False,
         frames_per_chunk: int = 24,
         chunk_bytes: int = 256 * 2**20,
+        source_up_axis: str = "Y",
+        resume: bool = False,
     ):
         Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
         self.path = Path(os.fspath(path)).absolute()
@@ -237,6 +258,8 @@ class UsdCacheWriter:
         self.fps = _validate.positive("fps", fps)
         self.dim = _validate.dimension(dim)
         self.up_axis = _validate.choice("up_axis", up_axis, ("Y", "Z"))
+        self.source_up_axis = _validate.choice("source_up_axis", source_up_axis, ("Y", "Z"))
+        self._rotation = _UP_ROTATIONS.get((self.source_up_axis, self.up_axis))
         self.meters_per_unit = _validate.positive("meters_per_unit", meters_per_unit)
         if not isinstance(overwrite, bool):
             raise ValueError(f"overwrite: expected True or False, got {overwrite!r}")
@@ -244,7 +267,11 @@ class UsdCacheWriter:
         self.chunk_bytes = self._count("chunk_bytes", chunk_bytes)
         self.overwrite = overwrite
         self.frames_dir = frames_dir(self.path)
-        self._check_output()
+        self.resume = bool(resume)
+        if self.resume and overwrite:
+            raise ValueError("overwrite: a resumed cache keeps its frames; give resume or overwrite, not both")
+        if not self.resume:
+            self._check_output()
 
         self._units = 1.0 / self.meters_per_unit
         self._started = False
@@ -264,6 +291,8 @@ class UsdCacheWriter:
         self._root = self._build_root()
         self._manifest = Sdf.Layer.CreateAnonymous(".usdc")
         self._manifest_keys: set[str] = set()
+        if self.resume:
+            self._open_existing()
 
     # -- construction helpers -------------------------------------------------------------
 
@@ -288,6 +317,85 @@ class UsdCacheWriter:
                     f"path: {self.frames_dir} holds files this writer did not make "
                     f"({', '.join(foreign[:3])}); refusing to overwrite it"
                 )
+
+    def _open_existing(self) -> None:
+        """Resume: read the cache's root, clips, manifest and static layer back (nothing is
+        written here). Every clip the root names becomes a finished clip; new frames start a
+        new chunk after them."""
+        Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+        where = f"resume: {self.path}"
+        if not self.path.is_file():
+            raise ResumeError(f"{where}: no such cache")
+        if not self.frames_dir.is_dir():
+            raise ResumeError(f"{where}: its frames folder {self.frames_dir} is missing (a cache is the root "
+                              "file and that folder together)")
+        root = Sdf.Layer.OpenAsAnonymous(str(self.path))
+        if root is None:
+            raise ResumeError(f"{where}: not a readable USD layer")
+        pseudo = root.pseudoRoot
+        found = {
+            "fps": float(root.framesPerSecond),
+            "dim": int(root.customLayerData.get("skelsph_warp:dim", 3)),
+            "up_axis": str(pseudo.GetInfo("upAxis")),
+            "meters_per_unit": float(pseudo.GetInfo("metersPerUnit")),
+        }
+        wanted = {"fps": self.fps, "dim": self.dim, "up_axis": self.up_axis, "meters_per_unit": self.meters_per_unit}
+        for key, value in wanted.items():
+            if found[key] != value:
+                raise ResumeError(f"{where}: the cache has {key} = {found[key]!r}; this run writes {value!r}")
+        world = root.GetPrimAtPath("/World")
+        clips = (world.GetInfo("clips") if world else {}) or {}
+        clips = clips.get("default", {})
+        assets = [a.path for a in clips.get("assetPaths", [])]
+        if not assets:
+            raise ResumeError(f"{where}: the cache holds no finished frame")
+        prefix = self._rel("")
+        done, times, seq = [], set(), -1
+        for asset in assets:
+            if not asset.startswith(prefix):
+                raise ResumeError(f"{where}: clip {asset} is not in {self.frames_dir.name}/ (not a skelsph cache?)")
+            name = asset[len(prefix):]
+            file = self.frames_dir / name
+            if not file.is_file():
+                raise ResumeError(f"{where}: the frames folder is partial: {file} is missing")
+            layer = Sdf.Layer.OpenAsAnonymous(str(file))
+            samples = sorted(layer.ListAllTimeSamples()) if layer is not None else []
+            if not samples:
+                raise ResumeError(f"{where}: the frames folder is partial: {file} holds no frame")
+            done.append((name, float(samples[0]), float(samples[-1])))
+            times.update(float(t) for t in samples)
+            m = re.match(r"frame_(\d+)\.usdc$", name)
+            if m:
+                seq = max(seq, int(m.group(1)))
+        manifest_file = self.frames_dir / "manifest.usdc"
+        manifest = Sdf.Layer.OpenAsAnonymous(str(manifest_file)) if manifest_file.is_file() else None
+        if manifest is None:
+            raise ResumeError(f"{where}: the frames folder is partial: {manifest_file} is missing")
+        keys = set()
+        manifest.Traverse(manifest.pseudoRoot.path,
+                          lambda p: keys.add(f"{p.GetPrimPath()}.{p.name}") if p.IsPropertyPath() else None)
+        static_rel = self._rel("static.usdc")
+        if static_rel in list(root.subLayerPaths):
+            static_file = self.frames_dir / "static.usdc"
+            static = Sdf.Layer.OpenAsAnonymous(str(static_file)) if static_file.is_file() else None
+            if static is None:
+                raise ResumeError(f"{where}: the frames folder is partial: {static_file} is missing")
+            static_keys = set()
+            static.Traverse(static.pseudoRoot.path,
+                            lambda p: static_keys.add(f"{p.GetPrimPath()}.{p.name}") if p.IsPropertyPath() else None)
+            self._static_layer, self._static = static, static_keys
+        self._root, self._manifest, self._manifest_keys = root, manifest, keys
+        self._animated = set(keys)
+        self._done_clips = done
+        self._clip_seq = seq + 1
+        ordered = sorted(times)
+        self._first_time, self._last_time = ordered[0], ordered[-1]
+        self._last_frame_time = ordered[-1]
+
+    @property
+    def last_time(self) -> float | None:
+        """Time code of the last frame on disk (a resumed cache's last frame at first), or None."""
+        return self._last_frame_time
 
     def _build_root(self):
         Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
@@ -554,6 +662,8 @@ class UsdCacheWriter:
         a = _validate.points(name, value, self.dim)
         if rows is not None and len(a) != rows:
             raise ValueError(f"{name}: expected {rows} rows, got {len(a)}")
+        if self._rotation is not None:
+            a = (a.astype(np.float64) @ self._rotation.T).astype(np.float32)
         return a if self._units == 1.0 else (a * self._units).astype(np.float32)
 
     @staticmethod
@@ -629,6 +739,8 @@ class UsdCacheWriter:
         nrm = _validate.points("surface.normals", surface.normals, 3)
         if len(nrm) != nv:
             raise ValueError(f"surface.normals: expected {nv} rows, got {len(nrm)}")
+        if self._rotation is not None:  # a Z-up stage: normals turn with the points
+            nrm = (nrm.astype(np.float64) @ self._rotation.T).astype(np.float32)
         faces = self._indices("surface.faces", surface.faces, 3, nv)
         s = SURFACE_PATH
         return [
@@ -707,7 +819,12 @@ class UsdCacheWriter:
                     "mesh_transform: last row must be (0, 0, 0, 1) (column-vector convention, "
                     "translation in M[:3, 3])"
                 )
-            usd = mt.astype(np.float64).T.copy()
+            mt = mt.astype(np.float64)
+            if self._rotation is not None:  # the rotated mesh vertices need the conjugate pose
+                rot = np.eye(4)
+                rot[:3, :3] = self._rotation
+                mt = rot @ mt @ rot.T
+            usd = mt.T.copy()
             usd[3, :3] *= self._units
             samples.append(_Sample(MESH_PATH, "xformOp:transform", "matrix4d", usd))
         return samples
@@ -717,6 +834,9 @@ class UsdCacheWriter:
     def _start(self) -> None:
         """First valid data: clear an old cache (``overwrite``) and create the folders."""
         if self._started:
+            return
+        if self.resume:
+            self._started = True
             return
         if self.overwrite:
             self._check_output()  # it may have changed since construction
@@ -847,7 +967,7 @@ class UsdCacheWriter:
 
     def _sweep(self) -> None:
         """Delete files of this writer that the root does not name (left by an error)."""
-        named = {f for f, _, _ in self._done_clips} | {"manifest.usdc", "static.usdc"}
+        named = {f for f, _, _ in self._done_clips} | {"manifest.usdc", "static.usdc", "resume.npz"}
         for f in self.frames_dir.iterdir():
             if _OWN_FILE.match(f.name) and f.name not in named:
                 f.unlink(missing_ok=True)

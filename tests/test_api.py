@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import skelsph_warp
+from skelsph_warp import api
 from skelsph_warp.api import FRAME_KEYS, Run, build
+from skelsph_warp.config import load_scene
 from skelsph_warp.config import SceneFileError
 from skelsph_warp.usd import cache_info, read_frames
 
@@ -172,3 +174,191 @@ def test_readme_api_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(blocks[0], "README.md", "exec"), {"__name__": "readme"})
     assert list(tmp_path.glob("out/*.usdc"))
+
+
+# -- end time, resume, quiet output ---------------------------------------------------------
+
+SMALL_STREAM = {"dx": 0.06, "duration": 1.0}  # the default scene at a coarse resolution
+
+
+def _same_frames(a, b):
+    fa, fb = read_frames(a), read_frames(b)
+    assert list(fa) == list(fb)
+    for t in fa:
+        for key in fa[t]:
+            np.testing.assert_array_equal(fa[t][key], fb[t][key], err_msg=f"time {t}, {key}")
+    return fa
+
+
+def test_end_time_sets_the_frame_count():
+    run = build("dam_break_2d", device="cpu", scene=TINY_DAM, output={"end_time": 0.5})
+    assert run.fps == 24 and run.frames_default == 13  # frames 0..12, the last at 0.5 s
+    assert api.frames_for_end_time(0.51, 24) == 14 and api.frames_for_end_time(0.0, 24) == 1
+    with pytest.raises(SceneFileError, match=r"output\.end_time: 0\.5 s at 24 fps is 13 frames .* "
+                                             r"output\.frames = 12 disagrees"):
+        build("dam_break_2d", scene=TINY_DAM, output={"end_time": 0.5, "frames": 12})
+
+
+@pytest.mark.parametrize("scene, tables, stop", [
+    ("default", {"scene": SMALL_STREAM}, 4),  # path guiding, emitter, inflow
+    ("keyframed_torus", {"scene": {"dx": 0.08}, "adaptive": {"mode": "skeletal"}}, 3),  # object guiding, adapted h
+])
+def test_resume_continues_bit_identically(tmp_path, scene, tables, stop):
+    """Stop after frame `stop`, resume: every frame equals an uninterrupted run's, bit for bit
+    (CPU: Warp's CPU kernels run in index order, so float atomics sum in the same order)."""
+    total = 9
+    whole = tmp_path / "whole.usdc"
+    build(scene, device="cpu", **tables).write_usd(whole, total)
+    part = tmp_path / "part.usdc"
+    first = build(scene, device="cpu", **tables)
+    first.write_usd(part, stop + 1)  # frames 0..stop, then the process "stops"
+    run = skelsph_warp.resume(part, frames=total)  # the package-level name is the function
+    assert run.frame == stop and run.sim.time == pytest.approx(stop / run.fps, abs=1e-12)
+    result = run.write_usd()
+    assert (result["first"], result["last"]) == (stop + 1, total - 1)
+    frames = _same_frames(whole, part)
+    assert len(frames) == total and cache_info(part)["end"] == total - 1
+
+
+def test_resume_refuses_another_scene_version_or_dimension(tmp_path):
+    import json
+
+    from skelsph_warp.resume_state import state_path
+    from skelsph_warp.usd import ResumeError
+
+    out = tmp_path / "d.usdc"
+    build("dam_break_2d", device="cpu", scene=TINY_DAM).write_usd(out, 2)
+    folder = out.with_suffix(".frames")
+    snapshot = lambda: (out.read_bytes(), {p.name: p.read_bytes() for p in sorted(folder.iterdir())})  # noqa: E731
+    before = snapshot()
+    with pytest.raises(ResumeError, match=r"another scene .*scene\.dx: 0\.0146 in the cache, 0\.0073 now"):
+        api.resume(out, "dam_break_2d")  # the file's own dx
+    with pytest.raises(ResumeError, match=r"scene\.dim: 2 in the cache, 3 now"):
+        api.resume(out, load_scene("dam_break_2d").replace(scene={**TINY_DAM, "dim": 3}))
+    with pytest.raises(ResumeError, match="only output.frames"):
+        api.resume(out, fluid={"viscosity": "laminar"})
+    data = dict(np.load(state_path(out)))
+    header = json.loads(str(data.pop("header")))
+    header["version"] = "0.0.1"
+    with open(state_path(out), "wb") as f:
+        np.savez(f, header=np.array(json.dumps(header)), **data)
+    with pytest.raises(ResumeError, match="written by skelsph_warp 0.0.1"):
+        api.resume(out)
+    before = snapshot()  # (the state file was rewritten by the test itself)
+    state_path(out).unlink()
+    with pytest.raises(ResumeError, match="no resume state"):
+        api.resume(out)
+    after = snapshot()
+    assert after[0] == before[0] and set(after[1]) == set(before[1]) - {"resume.npz"}
+
+
+QUIET_RUN = ("import skelsph_warp{extra}; "
+             "run = skelsph_warp.build('dam_break_2d', device='cpu', scene={{'dx': 0.0146}}); "
+             "list(run.frames(2))")
+
+
+def test_api_is_quiet_by_default_and_verbose_on_request():
+    """No Warp banner, module-load lines or CUDA-driver warning from the API unless
+    skelsph_warp.set_verbose(True)."""
+    quiet = subprocess.run([sys.executable, "-c", QUIET_RUN.format(extra="")], capture_output=True, text=True,
+                           timeout=300)
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stdout == "" and quiet.stderr == ""
+    loud = subprocess.run([sys.executable, "-c", QUIET_RUN.format(extra="; skelsph_warp.set_verbose(True)")],
+                          capture_output=True, text=True, timeout=300)
+    assert loud.returncode == 0, loud.stderr
+    assert "Module " in loud.stdout and "Warp " in loud.stdout
+
+
+def test_warp_filter_counts_compiles_and_drops_the_driver_warning():
+    from skelsph_warp import _warp_output as wo
+
+    passed = []
+
+    class Previous:
+        def warning(self, message, category=None, stacklevel=1):
+            passed.append(message)
+
+        def error(self, message):
+            passed.append("error: " + message)
+
+    calls = []
+    wo.set_compile_callback(lambda: calls.append(1))
+    try:
+        f = wo._Filter(Previous())
+        before = wo.compile_count()
+        f.info("Module a 1234567 load on device 'cpu' took 1.00 ms  (cached)")
+        f.info("Module b 1234567 load on device 'cpu' took 900.00 ms  (compiled)")
+        f.info("Module c 1234567 load on device 'cpu' took 800.00 ms  (compiled)")
+        f.warning("Could not find or load the NVIDIA CUDA driver. GPU execution will not be available.")
+        f.warning("something else")
+        f.error("bad")
+        assert wo.compile_count() - before == 2 and calls == [1]  # announced once
+        assert passed == ["something else", "error: bad"]
+    finally:
+        wo.set_compile_callback(None)
+
+
+def test_merge_groups_keeps_mass_momentum_and_centre():
+    from skelsph_warp.preview import merge_groups
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 1.0, (500, 3))
+    v = rng.normal(size=(500, 3))
+    m = rng.uniform(1.0, 2.0, 500)
+    gx, gv, gm, group = merge_groups(x, v, m, 0.25)
+    assert len(gm) == len(np.unique(np.floor(x / 0.25), axis=0)) <= 64
+    assert gm.sum() == pytest.approx(m.sum())
+    np.testing.assert_allclose(gm @ gx, m @ x, rtol=1e-12)  # centre of mass
+    np.testing.assert_allclose(gm @ gv, m @ v, rtol=1e-12)  # momentum
+    assert np.all(np.abs(gx - x[np.argmax(group[:, None] == np.arange(len(gm)), axis=0)]) < 0.25)  # in its cube
+    with pytest.raises(ValueError, match="cell"):
+        merge_groups(x, v, m, 0.0)
+
+
+def test_preview_merges_the_fluid_into_groups_of_summed_mass(tmp_path):
+    final = build("keyframed_torus", device="cpu", scene={"dx": 0.06})
+    preview = build("keyframed_torus", device="cpu", preview=2, scene={"dx": 0.06})
+    assert preview.preview == 2 and preview.scene.dx == pytest.approx(0.12)
+    a, b = final.snapshot(), preview.snapshot()
+    assert len(b["ids"]) < len(a["ids"]) / 2  # 1/8 inside; a ring 3 dx thick is mostly edge groups
+    assert b["mass"].sum() == pytest.approx(a["mass"].sum(), rel=1e-6)
+    np.testing.assert_allclose(b["mass"] @ b["positions"] / b["mass"].sum(),
+                               a["mass"] @ a["positions"] / a["mass"].sum(), atol=1e-5)
+    assert b["mass"].max() == pytest.approx(8 * a["mass"].max()) and b["mass"].min() < b["mass"].max()
+    with pytest.raises(SceneFileError, match="preview: expected a merge factor"):
+        build("keyframed_torus", preview=5)
+    out = preview.write_usd(tmp_path / "p.usdc", 2)
+    assert out["frames"] == 2
+
+
+def test_resume_after_a_kill_between_a_frame_and_its_state(tmp_path):
+    """A kill after frame k is on disk but before its state file: the state is frame k-1's;
+    resuming recomputes frame k without writing it again and continues identically."""
+    import shutil
+
+    from skelsph_warp.resume_state import state_path
+
+    whole, part = tmp_path / "whole.usdc", tmp_path / "part.usdc"
+    build("dam_break_2d", device="cpu", scene=TINY_DAM).write_usd(whole, 6)
+    older = tmp_path / "older.npz"
+
+    def keep_frame_2_state(info):
+        if info["frame"] == 2:
+            shutil.copy(state_path(part), older)
+
+    build("dam_break_2d", device="cpu", scene=TINY_DAM).write_usd(part, 4, progress=keep_frame_2_state)
+    shutil.copy(older, state_path(part))  # frames 0-3 on disk, the state of frame 2
+    run = skelsph_warp.resume(part, frames=6)
+    assert run.frame == 2
+    result = run.write_usd()
+    assert (result["first"], result["last"], result["frames"]) == (4, 5, 2)
+    _same_frames(whole, part)
+
+
+def test_preview_emitter_keeps_the_mass_flow():
+    final = build("default", device="cpu")
+    preview = build("default", device="cpu", preview=2)
+    flow = [r.emitters[0].rate * r.sim.particle_mass for r in (final, preview)]  # [kg/s]
+    assert preview.sim.particle_mass == pytest.approx(8 * final.sim.particle_mass)
+    assert flow[1] == pytest.approx(flow[0], rel=1e-9)

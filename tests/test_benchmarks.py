@@ -66,3 +66,15 @@ def test_surface_timing_smoke(tmp_path):
     for r in rows:
         assert r["ms_per_frame"] > 0 and r["triangles"] > 100 and r["closed"] and r["open_edges"] == 0
     assert out.exists()
+
+def test_preview_smoke(tmp_path):
+    import json
+
+    out = tmp_path / "preview.json"
+    assert load("preview").main(["--device", "cpu", "--set", "scene.dx=0.06", "--set", "scene.duration=0.3",
+                                 "--frames", "3", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    final, preview = doc["runs"]["final"], doc["runs"]["preview"]
+    assert final["particles"][-1] > preview["particles"][-1] > 0
+    assert preview["mass"][-1] > 0 and final["mass"][-1] > 0  # (3 frames: one layer each, no flow to compare)
+    assert doc["summary"]["centroid_gap_max_m"] >= 0.0 and doc["commit"]

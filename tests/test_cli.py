@@ -32,7 +32,8 @@ def test_help_lists_every_option(capsys):
         assert word in top
     assert main(["run", "--help"]) == 0
     run_help = capsys.readouterr().out
-    for opt in ("SCENE", "--output", "--frames", "--fps", "--device", "--set", "--force", "--debug", "--quiet"):
+    for opt in ("SCENE", "--output", "--frames", "--end-time", "--fps", "--device", "--set", "--force", "--resume",
+                "--preview", "--debug", "--quiet"):
         assert opt in run_help
     assert main(["render", "--help"]) == 0
     render_help = capsys.readouterr().out
@@ -51,7 +52,7 @@ def test_run_default_scene_writes_a_valid_cache(tmp_path, capsys):
     assert sorted(frames) == [0.0, 1.0, 2.0]
     assert "skeleton_segments" in frames[2.0] and frames[2.0]["skeletal"].sum() >= 1
     info = cache_info(out)
-    assert info["fps"] == 30.0 and info["default_prim"] == "/World" and info["up_axis"] == "Y"
+    assert info["fps"] == 24.0 and info["default_prim"] == "/World" and info["up_axis"] == "Y"
 
 
 def test_existing_output_needs_force(tmp_path, capsys, monkeypatch):
@@ -124,6 +125,7 @@ def test_ctrl_c_stops_cleanly_keeping_finished_frames(tmp_path, capsys, monkeypa
     assert main(["run", *TINY_DAM, "-o", str(out), "--frames", "10"]) == 130
     err = capsys.readouterr().err
     assert "interrupted" in err and "keeps 2 finished frames (0-1)" in err
+    assert f"continue with: skelsph run --resume {out}" in err
     assert sorted(read_frames(out)) == [0.0, 1.0]
 
 
@@ -143,7 +145,8 @@ def test_progress_bar_only_on_a_terminal():
         def isatty(self):
             return True
 
-    info = {"index": 1, "total": 4, "elapsed": 2.0, "substeps_per_second": 1234.0, "particles": 5320, "time": 0.5}
+    info = {"index": 1, "total": 4, "elapsed": 2.0, "substeps_per_second": 1234.0, "particles": 5320, "time": 0.5,
+            "frame_seconds": 1.5, "timed": True}
     quiet = io.StringIO()
     ProgressBar(quiet)(info)
     assert quiet.getvalue() == ""
@@ -278,3 +281,72 @@ def test_leaving_the_weakly_compressible_regime_is_reported(tmp_path, capsys):
     assert main(["run", *TINY_DAM, "-o", str(tmp_path / "ok.usdc"), "--frames", "3"]) == 0
     text = capsys.readouterr()
     assert "warning" not in text.err and "max |v|" in text.out and "(c0 23.9 m/s)" in text.out
+
+def test_eta_only_after_a_timed_frame():
+    """The first stepped frame compiles kernels: no ETA until a frame without compiling is timed."""
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    bar = ProgressBar(tty)
+    base = {"total": 11, "elapsed": 0.0, "substeps_per_second": 10.0, "particles": 9, "time": 0.0}
+    bar({**base, "index": 0, "frame_seconds": 0.0, "timed": False})  # frame 0: the initial state
+    bar({**base, "index": 1, "frame_seconds": 80.0, "timed": False})  # compiled: 80 s is no measure
+    assert "ETA --" in tty.getvalue() and not bar.eta_known
+    bar({**base, "index": 2, "frame_seconds": 2.0, "timed": True})
+    bar({**base, "index": 3, "frame_seconds": 4.0, "timed": True})
+    assert tty.getvalue().endswith("ETA 0:00:21") and bar.eta_known  # 3 s a frame, 7 left
+    bar.note("skelsph: compiling kernels for this scene (first run only)")
+    assert "\nskelsph: compiling kernels" not in tty.getvalue().split("ETA 0:00:21")[0]
+    assert tty.getvalue().endswith("(first run only)\n")
+
+
+def test_end_time_beside_frames(tmp_path, capsys):
+    out = tmp_path / "e.usdc"
+    msg = one_line_error(capsys, main(["run", *TINY_DAM, "-o", str(out), "--end-time", "0.1", "--frames", "5", "-q"]))
+    assert "--end-time 0.1 at 24 fps is 4 frames (0-3); --frames 5 disagrees" in msg
+    assert not out.exists()
+    assert main(["run", *TINY_DAM, "-o", str(out), "--end-time", "0.125", "--frames", "4", "-q"]) == 0
+    assert sorted(read_frames(out)) == [0.0, 1.0, 2.0, 3.0]
+    assert main(["run", *TINY_DAM, "-o", str(out), "--end-time", "0.05", "-q", "-f"]) == 0
+    assert sorted(read_frames(out)) == [0.0, 1.0, 2.0]  # 0.05 s at 24 fps: frames 0..ceil(1.2)
+
+
+def test_resume_a_stopped_run(tmp_path, capsys):
+    out = tmp_path / "r.usdc"
+    assert main(["run", *TINY_DAM, "-o", str(out), "--frames", "2", "-q"]) == 0
+    assert main(["run", "--resume", str(out), "--frames", "4"]) == 0
+    text = capsys.readouterr().out
+    assert "resuming dam_break_2d" in text and "at frame 1" in text and "frames (2-3)" in text
+    assert sorted(read_frames(out)) == [0.0, 1.0, 2.0, 3.0]
+    assert main(["run", "--resume", str(out)]) == 0  # the shot is complete: nothing to add
+    assert "nothing to add" in capsys.readouterr().out
+    msg = one_line_error(capsys, main(["run", "--resume", str(out), "--force"]))
+    assert "--force" in msg
+    msg = one_line_error(capsys, main(["run", "dam_break_3d", "--resume", str(out), "-q"]))
+    assert "another scene" in msg and "scene.dim" in msg
+    msg = one_line_error(capsys, main(["run", "--resume", str(tmp_path / "none.usdc")]))
+    assert "no such cache" in msg
+    before = out.read_bytes()
+    manifest = out.with_suffix(".frames") / "manifest.usdc"
+    manifest.rename(tmp_path / "aside.usdc")
+    msg = one_line_error(capsys, main(["run", "--resume", str(out), "--frames", "6"]))
+    assert "partial" in msg and "manifest.usdc is missing" in msg
+    (tmp_path / "aside.usdc").rename(manifest)
+    assert out.read_bytes() == before and sorted(read_frames(out)) == [0.0, 1.0, 2.0, 3.0]
+
+
+def test_preview_writes_beside_the_final(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", *TINY_DAM, "--preview", "--frames", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "preview, groups of 2^2 merged" in text and "50 particles" in text
+    frames = read_frames(tmp_path / "out" / "dam_break_2d_preview.usdc")
+    assert sorted(frames) == [0.0, 1.0] and len(frames[0.0]["ids"]) == 50  # 200 particles in groups of 4
+    msg = one_line_error(capsys, main(["run", *TINY_DAM, "--preview", "5"]))
+    assert "--preview" in msg and "invalid choice" in msg
+    cache = tmp_path / "out" / "dam_break_2d_preview.usdc"
+    assert main(["run", "--resume", str(cache), "--frames", "3", "-q"]) == 0  # a preview resumes as one
+    again = read_frames(cache)
+    assert sorted(again) == [0.0, 1.0, 2.0] and len(again[2.0]["ids"]) == 50

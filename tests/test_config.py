@@ -88,6 +88,7 @@ def test_documented_defaults_are_the_codes():
     targets = {"fluid": (FluidParams, {}), "adaptive": (AdaptiveSmoothing, {}), "control": (SkeletalControl, {}),
                "output": (UsdCacheWriter, {}), "run": (Simulation.settle, {"settle_damping": "damping"})}
     run_only = {("output", "path"): None, ("output", "frames"): None, ("output", "fps"): None,
+                ("output", "end_time"): None, ("output", "resume"): True,
                 ("run", "device"): "auto", ("run", "settle"): 0.0, ("output", "surface"): False}
     for section, (target, renamed) in targets.items():
         code = _own_defaults(target)

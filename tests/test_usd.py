@@ -530,3 +530,98 @@ def test_render_frame_png(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.usdc"):
         render_frame(tmp_path / "missing.usdc", tmp_path / "e.png")
     assert frame_times(out) == [0.0, 1.0]
+
+
+# -- up axis ------------------------------------------------------------------------------
+
+
+def test_z_up_stage_stands_the_y_up_shot_upright(tmp_path):
+    """up_axis Z turns the solver's y-up data +90 deg about x: (x, y, z) -> (x, -z, y), for the
+    fluid, the skeleton, the guide mesh and its transform, so "up" stays up in a Z-up DCC."""
+    out = tmp_path / "z.usdc"
+    f = fake_frame(0)
+    nodes, edges, verts, faces = skeleton_args()
+    pose = np.eye(4)
+    pose[:3, 3] = (0.5, 2.0, -1.0)  # lift the mesh by 2 m along the solver's up (y)
+    with UsdCacheWriter(out, up_axis="Z") as w:
+        w.write_skeleton(nodes, edges, mesh_vertices=verts, mesh_faces=faces, width=0.1)
+        w.write_skeleton(mesh_transform=pose, time=0)
+        w.write_frame(0, **f)
+    got = read_frames(out)[0.0]
+
+    def turned(p):
+        p = np.asarray(p, np.float32)
+        return np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1)
+
+    assert cache_info(out)["up_axis"] == "Z"
+    np.testing.assert_array_equal(got["points"], turned(f["positions"]))
+    np.testing.assert_array_equal(got["velocities"], turned(f["velocities"]))
+    np.testing.assert_array_equal(got["skeleton_segments"].reshape(-1, 3), turned(nodes[edges.ravel()]))
+    np.testing.assert_array_equal(got["mesh_points"], turned(verts))
+    # the top of the skeleton (largest y) is the largest z on the stage
+    assert got["skeleton_segments"][..., 2].max() == nodes[:, 1].max()
+    world = got["mesh_transform"] @ np.c_[got["mesh_points"], np.ones(len(verts))].T  # column vectors
+    np.testing.assert_allclose(world[:3].T, turned(verts + pose[:3, 3]), atol=1e-6)
+    # extent bounds the turned points
+    assert np.all(got["extent"][0] <= got["points"].min(axis=0)) and np.all(got["extent"][1] >= got["points"].max(axis=0))
+    # a Y-up stage keeps the data as they are
+    write_fake(tmp_path / "y.usdc", [0], up_axis="Y")
+    np.testing.assert_array_equal(read_frames(tmp_path / "y.usdc")[0.0]["points"], f["positions"])
+
+
+# -- resume -------------------------------------------------------------------------------
+
+
+def _listing(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_resume_appends_after_the_last_frame(tmp_path):
+    """A cache killed mid-chunk (no close) continues: old chunks and per-frame clips stay,
+    new frames follow; twice over; the result reads back like one uninterrupted cache."""
+    from skelsph_warp.usd import frames_dir
+
+    out = tmp_path / "r.usdc"
+    w = UsdCacheWriter(out, frames_per_chunk=3)
+    for i in range(5):  # chunk 0-2, frames 3 and 4 as their own clips; then "killed"
+        w.write_frame(i, **fake_frame(i))
+    del w
+    with UsdCacheWriter(out, frames_per_chunk=3, resume=True) as w:
+        assert w.last_time == 4.0
+        with pytest.raises(ValueError, match="time codes must increase"):
+            w.write_frame(4, **fake_frame(4))
+        for i in range(5, 9):
+            w.write_frame(i, **fake_frame(i))
+    with UsdCacheWriter(out, frames_per_chunk=3, resume=True) as w:
+        w.write_frame(9, **fake_frame(9))
+    got = read_frames(out)
+    assert list(got) == [float(i) for i in range(10)]
+    for i in range(10):
+        assert_frame_equal(got[float(i)], fake_frame(i), 3)
+    info = cache_info(out)
+    assert (info["start"], info["end"]) == (0.0, 9.0)
+    assert "frame_000003.usdc" in _listing(frames_dir(out))  # old clips are kept as they were
+
+
+def test_resume_refuses_a_partial_or_foreign_cache_and_changes_nothing(tmp_path):
+    from skelsph_warp.usd import ResumeError, frames_dir
+
+    out = tmp_path / "p.usdc"
+    write_fake(out, range(4), frames_per_chunk=2, fps=24.0)
+    folder = frames_dir(out)
+    before = out.read_bytes(), _listing(folder)
+    with pytest.raises(ResumeError, match="fps = 24.0; this run writes 30.0"):
+        UsdCacheWriter(out, fps=30.0, resume=True)
+    with pytest.raises(ResumeError, match="up_axis"):
+        UsdCacheWriter(out, fps=24.0, up_axis="Z", resume=True)
+    with pytest.raises(ValueError, match="overwrite"):
+        UsdCacheWriter(out, fps=24.0, resume=True, overwrite=True)
+    assert (out.read_bytes(), _listing(folder)) == before
+    (folder / "chunk_00001.usdc").rename(tmp_path / "aside.usdc")
+    with pytest.raises(ResumeError, match="partial: .*chunk_00001.usdc is missing"):
+        UsdCacheWriter(out, fps=24.0, resume=True)
+    folder.rename(tmp_path / "gone")
+    with pytest.raises(ResumeError, match="frames folder .* is missing"):
+        UsdCacheWriter(out, fps=24.0, resume=True)
+    with pytest.raises(ResumeError, match="no such cache"):
+        UsdCacheWriter(tmp_path / "none.usdc", resume=True)

@@ -1,0 +1,167 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The state a stopped run continues from, kept beside its USD cache (``OUT.frames/resume.npz``).
+
+After each finished frame, :meth:`skelsph_warp.api.Run.write_usd` saves everything the next
+sub-step reads: the live particle arrays (positions, velocities, accelerations, h, density,
+pressure, mass, ids, skeletal flags), the capacity, the clock on host and device, the time-step
+limits carried between sub-steps, the step statistics and the next particle id
+(:meth:`Simulation.resume_state`), the emitters' counters, the control's skeletal particles and
+rest offsets, and the adaptive update's counters and slot lengths, plus a JSON header naming
+the skelsph_warp version, the scene (its tables as ``SceneConfig.to_dict``), the dimension, the
+fps, the frame and the shot length. The file is written to a temporary name and moved into
+place, after the frame is on disk, so a kill leaves the state of a finished frame.
+
+Resuming builds the run again from the stored scene, puts the state back, and continues:
+on the same device the frames are bit-identical to an uninterrupted run's (the test in
+tests/test_api.py checks it on the CPU; Warp's CPU kernels run in index order, so float atomics
+add in the same order). On CUDA, float atomics add in an order that varies from run to run, so an
+uninterrupted CUDA run is not bit-reproducible either; a resumed one then agrees to the same
+rounding level. Cost: one host copy of the state and one small file write per frame (about 60
+bytes a particle); ``output.resume = false`` turns it off.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["STATE_FILE", "FORMAT", "state_path", "save_state", "load_state", "scene_difference"]
+
+STATE_FILE = "resume.npz"
+FORMAT = 1
+
+# keys that may differ between the stopped run and its continuation
+_FREE = {("output", "frames"), ("output", "end_time"), ("output", "path"), ("run", "device")}
+
+
+def state_path(cache) -> Path:
+    """``OUT.frames/resume.npz`` for the cache root ``OUT.usdc``."""
+    from .usd import frames_dir
+
+    return frames_dir(Path(os.fspath(cache)).absolute()) / STATE_FILE
+
+
+def _scene_key(config) -> dict:
+    d = config.to_dict()
+    for section, key in _FREE:
+        if isinstance(d.get(section), dict):
+            d[section].pop(key, None)
+            if not d[section]:
+                d.pop(section)
+    return json.loads(json.dumps(d))  # tuples -> lists, as read back
+
+
+def scene_difference(stored: dict, config) -> str | None:
+    """A sentence naming the first keys where ``config`` differs from the stored scene, or None."""
+    now = _scene_key(config)
+
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            if isinstance(v, dict):
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+        return out
+
+    a, b = flat(stored), flat(now)
+    first = ("name", "scene.builder", "scene.dim")  # what says most about "another scene"
+    order = ("name", "description", "scene", "fluid", "control", "adaptive", "output", "run")
+
+    def rank(k):
+        return (first.index(k) if k in first else len(first), order.index(k.split(".")[0]), k)
+
+    diffs = [f"{k}: {a.get(k, '(unset)')!r} in the cache, {b.get(k, '(unset)')!r} now"
+             for k in sorted(set(a) | set(b), key=rank) if a.get(k) != b.get(k)]
+    if not diffs:
+        return None
+    more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
+    return "; ".join(diffs[:3]) + more
+
+
+def save_state(run, cache, frames_total: int) -> Path:
+    """Write ``run``'s state after its current frame beside ``cache`` (atomically)."""
+    from . import __version__
+
+    arrays = {f"sim.{k}": np.asarray(v) for k, v in run.sim.resume_state().items()}
+    for i, e in enumerate(run.emitters):
+        arrays.update({f"emitter{i}.{k}": np.asarray(v) for k, v in e.resume_state().items()})
+    if run.control is not None:
+        arrays.update({f"control.{k}": np.asarray(v) for k, v in run.control.resume_state().items()})
+    if run.smoothing is not None:
+        arrays.update({f"adaptive.{k}": np.asarray(v) for k, v in run.smoothing.resume_state().items()})
+    header = {
+        "format": FORMAT,
+        "version": __version__,
+        "scene": _scene_key(run.config),
+        "name": run.name,
+        "dim": int(run.sim.dim),
+        "fps": float(run._fps_locked or run.fps),
+        "frame": int(run.frame),
+        "time": float(run.sim.time),
+        "frames_total": int(frames_total),
+        "device": run.device,
+        "emitters": len(run.emitters),
+        "total_substeps": int(run.total_substeps),
+        "preview": getattr(run, "preview", None),
+    }
+    target = state_path(cache)
+    tmp = target.with_name(f".tmp-{os.getpid()}-resume.npz")
+    with open(tmp, "wb") as f:
+        np.savez(f, header=np.array(json.dumps(header)), **arrays)
+    os.replace(tmp, target)
+    return target
+
+
+def load_state(cache) -> tuple[dict, dict]:
+    """(header, arrays) of the state beside ``cache``.
+
+    Raises:
+        ResumeError: no state file, an unreadable one, or one of another format or version.
+    """
+    from . import __version__
+    from .usd import ResumeError
+
+    path = state_path(cache)
+    where = f"resume: {Path(os.fspath(cache))}"
+    if not path.is_file():
+        raise ResumeError(f"{where}: no resume state {path} (it is written after each frame unless "
+                          "output.resume = false; a cache from before skelsph_warp kept it cannot be resumed)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        header = json.loads(str(arrays.pop("header")[()]))
+    except Exception as err:  # noqa: BLE001 - a damaged file: name it
+        raise ResumeError(f"{where}: {path} is not a readable resume state ({type(err).__name__}: {err})") from None
+    if header.get("format") != FORMAT:
+        raise ResumeError(f"{where}: {path} has state format {header.get('format')!r}; this skelsph_warp reads {FORMAT}")
+    if header.get("version") != __version__:
+        raise ResumeError(f"{where}: the cache was written by skelsph_warp {header.get('version')}; this is "
+                          f"{__version__}, whose steps may differ (rerun the shot, or resume with that version)")
+    return header, arrays
+
+
+def restore(run, header: dict, arrays: dict) -> None:
+    """Put the stored state into a freshly built ``run`` of the same scene."""
+    from .usd import ResumeError
+
+    def part(prefix):
+        return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+    if header["dim"] != run.sim.dim:
+        raise ResumeError(f"resume: the cache is {header['dim']}D; scene {run.name!r} is {run.sim.dim}D")
+    if header["emitters"] != len(run.emitters) or (run.control is None) != (not part("control.")) or \
+            (run.smoothing is None) != (not part("adaptive.")):
+        raise ResumeError(f"resume: the stored state does not fit scene {run.name!r} (emitters, control or "
+                          "adaptive update differ)")
+    run.sim.restore_state(part("sim."))
+    for i, e in enumerate(run.emitters):
+        e.restore_state(part(f"emitter{i}."))
+    if run.control is not None:
+        run.control.restore_state(part("control."))
+    if run.smoothing is not None:
+        run.smoothing.restore_state(part("adaptive."))
+        run.smoothing.sync_contours(run.sim.time)
