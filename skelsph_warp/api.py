@@ -327,8 +327,13 @@ class Run:
                 ce.layer_interval = len(ce.pattern) / wanted
         mass = None
         if len(fine.positions):
-            rho0 = self._fluid_params(getattr(built, "params", None), where).rest_density
-            x, v, mass, _ = merge_groups(fine.positions, fine.velocities, rho0 * float(fine.dx) ** fine.dim, dx)
+            from .solver import lattice_density_factor
+
+            p = self._fluid_params(getattr(built, "params", None), where)
+            # the final run's particle mass (rho0 dx^d over the kernel's lattice sum, as Simulation sets it)
+            m = p.rest_density * float(fine.dx) ** fine.dim / lattice_density_factor(p.kernel, fine.dim,
+                                                                                      p.smoothing_ratio)
+            x, v, mass, _ = merge_groups(fine.positions, fine.velocities, m, dx)
             scene.positions, scene.velocities = x, v
         self.preview = int(factor)
         return coarse, mass

@@ -920,7 +920,8 @@ class Simulation:
     def resume_state(self) -> dict:
         """What a later step reads, as host copies: the live particle arrays ``state.*``
         ([0, n)), the capacity, the clock (host and device), the time-step limits carried from
-        the last sub-step, the step statistics and the next particle id. With
+        the last sub-step, the step statistics, the next particle id, the walls' mass (carried from
+        the step before) and the gravity ramp's state. With
         :meth:`restore_state` on a simulation built from the same scene, the next steps are
         bit-identical on the same device (``skelsph run --resume``)."""
         s, n = self.state, self.n
@@ -928,7 +929,9 @@ class Simulation:
         d.update({"n": n, "capacity": int(s.x.shape[0]), "time": float(self.time), "dt": float(self.dt),
                   "next_id": int(self._next_id), "device_time": self._time.numpy().copy(),
                   "device_dt": self._dt.numpy().copy(), "limits": self._limits.numpy().copy(),
-                  "dt_stats": self._dt_stats.numpy().copy(), "wall_hits": self._wall_hits.numpy().copy()})
+                  "dt_stats": self._dt_stats.numpy().copy(), "wall_hits": self._wall_hits.numpy().copy(),
+                  "wall_psi": self.wall_psi.numpy().copy(),  # the walls' mass, from the step before
+                  "gravity": np.array(tuple(self.gravity), np.float64), "ramping": bool(self._ramping)})
         return d
 
     def restore_state(self, d: dict) -> None:
@@ -955,13 +958,16 @@ class Simulation:
                 if n:
                     wp.copy(dst, wp.array(src, dtype=dst.dtype, device=self.device), count=n)
             for name, arr in (("device_time", self._time), ("device_dt", self._dt), ("limits", self._limits),
-                              ("dt_stats", self._dt_stats), ("wall_hits", self._wall_hits)):
+                              ("dt_stats", self._dt_stats), ("wall_hits", self._wall_hits),
+                              ("wall_psi", self.wall_psi)):
                 src = np.asarray(d[name])
                 if src.shape != arr.shape:
                     raise ValueError(f"{name}: expected shape {arr.shape}, got {src.shape}")
                 arr.assign(src)
         self.n = n
         self.time, self.dt, self._next_id = float(d["time"]), float(d["dt"]), int(d["next_id"])
+        self.gravity = wp.vec3(*np.asarray(d["gravity"], dtype=np.float64))  # the gravity ramp's value
+        self._ramping = bool(d["ramping"])
         self._graphs.clear()
 
     def reset_stats(self):
