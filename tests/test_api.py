@@ -150,8 +150,8 @@ def test_skeletal_lengths_under_path_guiding():
     h = f["smoothing_length"]
     others = np.delete(h, held)
     assert np.allclose(others, h0)  # only skeletal particles adapt
-    assert np.all(h[held] > 1.5 * h0) and np.all(h[held] <= 4.0 * h0 * (1 + 1e-6))
-    fixed_point = r / run.sim.support  # kappa h = r
+    fixed_point = r / run.sim.support  # kappa h = r (1.25 h0 for the default 0.12 m tube at dx = 0.04)
+    assert np.all(h[held] > 1.1 * h0) and np.all(h[held] <= 4.0 * h0 * (1 + 1e-6))  # grown towards it
     assert abs(np.median(h[held]) - fixed_point) < 0.2 * fixed_point
 
 

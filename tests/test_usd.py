@@ -625,3 +625,18 @@ def test_resume_refuses_a_partial_or_foreign_cache_and_changes_nothing(tmp_path)
         UsdCacheWriter(out, fps=24.0, resume=True)
     with pytest.raises(ResumeError, match="no such cache"):
         UsdCacheWriter(tmp_path / "none.usdc", resume=True)
+
+
+def test_z_up_turns_the_surface_with_its_normals(tmp_path):
+    from types import SimpleNamespace
+
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    up = np.array([[0, 1, 0]] * 3, np.float32)  # normals pointing up the solver's y
+    surface = SimpleNamespace(points=pts, faces=np.array([[0, 1, 2]]), normals=up, velocities=up)
+    out = tmp_path / "s.usdc"
+    with UsdCacheWriter(out, up_axis="Z") as w:
+        w.write_frame(0, **fake_frame(0), surface=surface)
+    got = read_frames(out)[0.0]
+    np.testing.assert_array_equal(got["surface_points"], np.stack([pts[:, 0], -pts[:, 2], pts[:, 1]], 1))
+    np.testing.assert_array_equal(got["surface_normals"], np.array([[0, 0, 1]] * 3, np.float32))  # up is z
+    np.testing.assert_array_equal(got["surface_velocities"], np.array([[0, 0, 1]] * 3, np.float32))
