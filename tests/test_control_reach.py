@@ -72,7 +72,8 @@ def test_adapted_skeletal_h_keeps_the_tracking_share(scene):
     # fluid follows the control (small CPU size; benchmarks/example_scenes.py runs the rest)
     from skelsph_warp.examples import keyframed_object_scene, path_following_scene
 
-    build = {"path_following": lambda: path_following_scene(dx=0.06, duration=0.4),
+    # a 0.2 m tube (about the builder's old 4 dx default, shrunk to the walls): its contour draws kappa*h past h0
+    build = {"path_following": lambda: path_following_scene(dx=0.06, duration=0.4, nozzle_radius=0.2),
              "keyframed_object": lambda: keyframed_object_scene(dx=0.06, duration=0.6)}[scene]
     fixed, _ = _tracking_shares(build(), None, "cpu")
     adapted, sim = _tracking_shares(build(), {"mode": "skeletal"}, "cpu")
