@@ -187,8 +187,14 @@ def akde_length_kernel(select_by_neighbors: bool, select_by_density: bool):
 READINGS = ("product", "sum")
 
 
+@wp.func
+def in_contour_band(offset: float, circumference: float, band: float) -> bool:
+    # the thesis' distance criterion (section 6.2): the contour point lies within band*H of the circumference
+    return wp.abs(offset) <= band * circumference
+
+
 @functools.lru_cache(maxsize=None)
-def skeletal_length_kernel(reading: str):
+def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool = False):
     """One thread per skeletal particle s: the relaxed eq. (4.6), h of the previous step.
 
     ``reading`` picks how the garbled eqs. (4.2)/(4.6) are read (compile time, no branch per
@@ -203,6 +209,13 @@ def skeletal_length_kernel(reading: str):
     the current support kappa*h. Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
     A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length;
     where two slots hold one particle, the lower slot's length is the particle's.
+
+    ``banded`` (compile time; the thesis' future-work distance criterion, section 6.2): only the
+    contour points within ``band`` * H of the circumference (|r_i| <= band H) enter eq. (4.2), and
+    a slot with none of its points in the band keeps its length (w_d is not applied either, and
+    it is not counted as adapted). With every point in the band this is the unbanded kernel.
+    ``node_bounds`` (compile time): slot s is clamped to [h_min, max(h_min, min(h_max,
+    node_h_max[s]))], per-node upper bounds from the key-frames' contours (item 7c).
     """
     if reading not in READINGS:
         raise ValueError(f"reading: expected one of {READINGS}, got {reading!r}")
@@ -221,6 +234,8 @@ def skeletal_length_kernel(reading: str):
         alpha: float,
         circumference: float,
         beta: float,
+        band: float,
+        node_h_max: wp.array(dtype=float),
         h_min: float,
         h_max: float,
         slot_h: wp.array(dtype=float),
@@ -250,8 +265,13 @@ def skeletal_length_kernel(reading: str):
         negative_sum = float(0.0)
         positive_count = int(0)
         negative_count = int(0)
+        in_band = int(0)
         for m in range(contour_start[s], contour_start[s + 1]):
             r = signed_contour_distance(x_i, contour_points[m], big_h)
+            if wp.static(banded):
+                if not in_contour_band(r, big_h, band):
+                    continue
+                in_band += 1
             if r > 0.0:
                 positive_sum += r
                 positive_count += 1
@@ -265,8 +285,17 @@ def skeletal_length_kernel(reading: str):
                 h_new = adapted_length_product(contour_weight_product(offset, big_h), w_d, h_i)
             else:
                 h_new = adapted_length_sum(contour_weight_sum(offset, big_h), w_d, h_i)
-        h_next = bounded_length(relaxed_length(h_i, h_new, beta), h_min, h_max, counters)
-        wp.atomic_add(counters, ADAPTED, 1)
+        adapt = True
+        if wp.static(banded):
+            if contour_start[s + 1] > contour_start[s] and in_band == 0:
+                adapt = False  # the circumference is far from every contour point: keep the length
+        upper = h_max
+        if wp.static(node_bounds):
+            upper = wp.max(h_min, wp.min(h_max, node_h_max[s]))
+        h_next = h_i
+        if adapt:
+            h_next = bounded_length(relaxed_length(h_i, h_new, beta), h_min, upper, counters)
+            wp.atomic_add(counters, ADAPTED, 1)
         slot_h[s] = h_next
         # two nodes may hold one particle (a control's nearest-particle choice on a coarse
         # fluid): the lowest slot writes h, so the result does not depend on thread order

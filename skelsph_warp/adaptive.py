@@ -248,6 +248,15 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         contour_reference: Mode ``skeletal``: ``"support"`` measures the contour distances r_i
             from the kernel's circumference at kappa*h (the thesis' influence radius),
             ``"h"`` from the circle of radius h.
+        contour_band: Mode ``skeletal``: None (default) adapts every skeletal particle each
+            update. A number b > 0 applies the thesis' distance criterion (future work, section
+            6.2): only contour points within b * H of the kernel's circumference (|r_i| <= b H,
+            H the circumference radius) enter eq. (4.2), and a particle with no point in that
+            band keeps its length (not counted as ``adapted``). Compiled as its own kernel variant.
+        node_h_max: Mode ``skeletal``: optional per-node upper bounds on h [m], one per contour,
+            e.g. from the key-frames' contour sizes (:func:`keyframe_length_bounds`); each node's
+            length is clamped to [h_min, max(h_min, min(h_max, node_h_max[s]))] and hits count in
+            ``clamped_at_max``. Replace them with :meth:`set_node_bounds`.
         skeletal_particles: Mode ``skeletal``: particle indices, one per contour (a sequence or
             a device ``wp.array(dtype=int32)`` that control code may rewrite in place, as path
             guiding does every step; there -1 marks a node holding no particle yet, and that
@@ -272,8 +281,17 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         relaxation: float = DEFAULT_RELAXATION,
         reading: str = DEFAULT_READING,
         contour_reference: str = DEFAULT_CONTOUR_REFERENCE,
+        contour_band: float | None = None,
+        node_h_max=None,
     ):
         self.mode = _validate.choice("mode", mode, MODES)
+        if self.mode != "skeletal" and (contour_band is not None or node_h_max is not None):
+            raise ValueError(f"contour_band, node_h_max: only used by mode 'skeletal', not {self.mode!r}")
+        self.contour_band = None if contour_band is None else _validate.positive("contour_band", contour_band)
+        self._node_h_max = None
+        self._node_h_max_dirty = False
+        if node_h_max is not None:
+            self.set_node_bounds(node_h_max)
         try:
             self.relaxation = float(relaxation)
         except (TypeError, ValueError):
@@ -366,7 +384,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         particles and contours uploaded by an earlier update."""
         if self.mode == "none":
             return True
-        if self.every != 1 or self._device is None or self._contours_dirty:
+        if self.every != 1 or self._device is None or self._contours_dirty or self._node_h_max_dirty:
             return False
         return self.mode != "skeletal" or self._skeletal_index is not None
 
@@ -395,6 +413,28 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                 return
         self._contours_dirty = True
 
+    def set_node_bounds(self, node_h_max):
+        """Replace the per-node upper bounds on h [m] (one per skeletal node; None: none)."""
+        if self.mode != "skeletal":
+            raise ValueError(f"node_h_max: only used by mode 'skeletal', not {self.mode!r}")
+        if node_h_max is None:
+            self._node_h_max = None
+            self._node_h_max_dirty = True
+            return
+        b = np.asarray(node_h_max.numpy() if isinstance(node_h_max, wp.array) else node_h_max, dtype=np.float64)
+        if b.ndim != 1 or b.size == 0:
+            raise ValueError(f"node_h_max: expected a 1-D sequence of lengths [m], one per skeletal node, got shape {b.shape}")
+        bad = np.flatnonzero(~np.isfinite(b) | (b <= 0.0))
+        if bad.size:
+            raise ValueError(f"node_h_max[{int(bad[0])}] (node {int(bad[0])}): must be a finite length > 0, got {b[bad[0]]!r}")
+        same = (self._node_h_max is not None and not self._node_h_max_dirty and getattr(self, "_device", None) is not None
+                and getattr(self, "_node_h_max_dev", None) is not None and self._node_h_max_dev.shape[0] == b.size)
+        self._node_h_max = b.astype(np.float32)
+        if same:  # copy into the array captured graphs read (bounds move every frame with the keys)
+            self._node_h_max_dev.assign(self._node_h_max)
+            return
+        self._node_h_max_dirty = True
+
     def update(self, sim: ParticleView):
         """Write adapted lengths into ``sim.state.h[0:sim.n]`` (device launches only, no sync)."""
         step = self._calls
@@ -413,11 +453,13 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                 s.h[:n].fill_(h0)
                 if self._n_skeletal:
                     circumference = float(sim.support) if self.contour_reference == "support" else 1.0
+                    banded = self.contour_band is not None
                     wp.launch(
-                        ak.skeletal_length_kernel(self.reading),
+                        ak.skeletal_length_kernel(self.reading, banded, self._node_h_max is not None),
                         self._n_skeletal,
                         (grid.id, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
-                         self._contour_points, self.k, self.alpha, circumference, self.relaxation, lo, hi,
+                         self._contour_points, self.k, self.alpha, circumference, self.relaxation,
+                         self.contour_band if banded else 0.0, self._node_h_max_dev, lo, hi,
                          self._slot_h, s.h, counters),
                         device=self._device,
                     )
@@ -581,6 +623,16 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             self._contour_start = wp.array(offsets, dtype=wp.int32, device=device)
             self._contours_dirty = False
             self.graph_epoch += 1
+        if fresh or self._node_h_max_dirty:
+            if self._node_h_max is None:
+                self._node_h_max_dev = wp.zeros(1, dtype=float, device=device)
+            else:
+                if self._node_h_max.size != self._n_skeletal:
+                    raise ValueError(f"node_h_max: {self._node_h_max.size} bounds for {self._n_skeletal} skeletal nodes; "
+                                     "give one each")
+                self._node_h_max_dev = wp.array(self._node_h_max, dtype=float, device=device)
+            self._node_h_max_dirty = False
+            self.graph_epoch += 1
 
 
 # ------------------------------------------------------------------------------------------
@@ -733,7 +785,7 @@ def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles
                                kernel: str = "cubic", dim: int = 3, neighbor_search: str = "scatter",
                                relaxation: float = DEFAULT_RELAXATION, reading: str = DEFAULT_READING,
                                contour_reference: str = DEFAULT_CONTOUR_REFERENCE, history: bool = False,
-                               device=None):
+                               contour_band: float | None = None, node_h_max=None, device=None):
     """The thesis' rule, eq. (4.6) relaxed (see the module docs), applied ``steps`` times, without a solver.
 
     ``h`` gives the skeletal particles' starting lengths (scalar or (N,)); every other particle
@@ -747,7 +799,8 @@ def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles
         raise ValueError(f"steps: must be an integer >= 1, got {steps!r}")
     updater = AdaptiveSmoothing("skeletal", k, alpha, h_min_ratio, h_max_ratio, 1, contours=contours,
                                 skeletal_particles=skeletal_particles, relaxation=relaxation, reading=reading,
-                                contour_reference=contour_reference)
+                                contour_reference=contour_reference, contour_band=contour_band,
+                                node_h_max=node_h_max)
     pd = ParticleDensity(positions, mass, h0, dim, kernel, neighbor_search, device=device)
     if pd.n:
         pd.state.h.assign(_validate.per_particle("h", h, pd.n))
@@ -762,6 +815,39 @@ def skeletal_smoothing_lengths(positions, mass, h, h0: float, skeletal_particles
     if history:
         return pd.smoothing_length(), pd.density(), report, np.array(seen)
     return pd.smoothing_length(), pd.density(), report
+
+
+def contour_extent(contour) -> float:
+    """Largest distance [m] of a contour's points from their centroid (the contour's radius)."""
+    p = np.asarray(contour, dtype=np.float64)
+    return float(np.linalg.norm(p - p.mean(axis=0), axis=1).max())
+
+
+def keyframe_length_bounds(key_times, key_contours, t: float, support: float) -> np.ndarray:
+    """Per-node upper bounds on h [m] at time ``t`` [s] from key-framed contours (item 7c).
+
+    At each key the bound of node s is extent_s / kappa (``support``): the kernel's support then
+    never reaches past that key's level contour. Between keys the bound is interpolated linearly
+    in time; before the first / after the last key it is held. ``key_contours[k][s]`` is node s's
+    contour (an (M, dim) point set [m]) at ``key_times[k]``. Pass the result to
+    ``AdaptiveSmoothing(node_h_max=...)`` or :meth:`AdaptiveSmoothing.set_node_bounds`.
+
+    Limitation: the extent of a concave contour (a C) is its outer radius, not its local width.
+    """
+    times = np.asarray(key_times, dtype=np.float64).reshape(-1)
+    if times.size == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise ValueError(f"key_times: expected finite, strictly rising times [s], got {list(times)}")
+    if len(key_contours) != times.size:
+        raise ValueError(f"key_contours: {len(key_contours)} keys for {times.size} key_times; give one each")
+    kappa = _validate.positive("support", support)
+    table = []
+    for k, contours in enumerate(key_contours):
+        points, offsets = _contour_csr(contours, None)
+        if table and offsets.size - 1 != len(table[0]):
+            raise ValueError(f"key_contours[{k}]: {offsets.size - 1} contours, key 0 has {len(table[0])}")
+        table.append([contour_extent(points[offsets[s]:offsets[s + 1]]) / kappa for s in range(offsets.size - 1)])
+    table = np.asarray(table)
+    return np.array([np.interp(float(t), times, table[:, s]) for s in range(table.shape[1])])
 
 
 class LatticeDensity:

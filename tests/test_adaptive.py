@@ -137,8 +137,10 @@ def test_skeletal_update_settles_on_its_fixed_point(device, shape, dim):
             assert abs(path[-1] - path[-2]) > 0.02 * path[-1], (shape, h_start, path / h0)
 
 
-def reference_skeletal_step(x, m, h_start, h0, centre, contour, k, alpha, beta, reading, circumference, dim):
-    """Float64 numpy of one relaxed skeletal step, eqs. (4.2)-(4.6), for the particle ``centre``."""
+def reference_skeletal_step(x, m, h_start, h0, centre, contour, k, alpha, beta, reading, circumference, dim,
+                            band=None):
+    """Float64 numpy of one relaxed skeletal step, eqs. (4.2)-(4.6), for the particle ``centre``;
+    ``band``: only contour points with |r_i| <= band H count, none of them: h unchanged."""
     r = np.linalg.norm(x - x[centre], axis=1)
     pilot = (m[None, :] * cubic_w(np.linalg.norm(x[:, None] - x[None], axis=-1), h0, dim)).sum(1)  # eq. (4.3)
     near = (r < KAPPA * h_start) & (np.arange(len(x)) != centre)
@@ -146,6 +148,10 @@ def reference_skeletal_step(x, m, h_start, h0, centre, contour, k, alpha, beta, 
     w_d = k * (pilot[centre] / rho_s) ** (-alpha)  # eq. (4.4)
     big_h = circumference * h_start
     dist = np.linalg.norm(contour - x[centre], axis=1) - big_h  # r_i of eq. (4.2)
+    if band is not None:
+        dist = dist[np.abs(dist) <= band * big_h]
+        if dist.size == 0:
+            return h_start, w_d
     offset = (dist[dist > 0].mean() if np.any(dist > 0) else 0.0) + (dist[dist < 0].mean() if np.any(dist < 0) else 0.0)
     if reading == "product":
         h_new = (1.0 + offset / big_h) * w_d * h_start
@@ -179,6 +185,70 @@ def test_skeletal_step_matches_float64_reference(device, reading, contour_refere
         w_ds.append(w_d)
     assert max(abs(w - 1.0) for w in w_ds) > 0.1  # the readings differ here: the test can tell them apart
     assert report.adapted == len(picks)
+
+
+def test_contour_band_adapts_only_near_the_edge(device):
+    """Item 7b: with ``contour_band`` only contour points near the circumference count; a node
+    with none keeps its length; a band holding every point reproduces plain skeletal mode."""
+    rng = np.random.default_rng(5)
+    dim, h0 = 2, 0.05
+    x = np.concatenate([rng.normal(0.0, 0.04, (150, dim)), rng.normal(0.0, 0.2, (60, dim))])
+    m = rng.uniform(0.5, 1.5, len(x)) * 1e-3
+    picks = [int(np.argmin(np.linalg.norm(x, axis=1))), 160, 190]
+    t = np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)
+    h_start = np.full(len(x), h0)
+    h_start[picks] = [1.0 * h0, 1.0 * h0, 1.0 * h0]
+    big_h = KAPPA * h0
+    # node 0: an ellipse crossing the circumference (some points in the band of 0.3 H, some out);
+    # node 1: a ring far outside (3 H: no point in the band); node 2: a ring just outside (1.1 H)
+    contours = [x[picks[0]] + np.stack([2.0 * big_h * np.cos(t), 0.6 * big_h * np.sin(t)], 1),
+                x[picks[1]] + 3.0 * big_h * np.stack([np.cos(t), np.sin(t)], 1),
+                x[picks[2]] + 1.1 * big_h * np.stack([np.cos(t), np.sin(t)], 1)]
+    args = dict(k=1.0, alpha=0.5, h_min_ratio=0.01, h_max_ratio=100.0, dim=dim, relaxation=0.7, device=device)
+    band = 0.3
+    h, _, report = ad.skeletal_smoothing_lengths(x, m, h_start, h0, picks, contours, contour_band=band, **args)
+    for p, contour in zip(picks, contours):
+        ref, _ = reference_skeletal_step(x, m, h_start[p], h0, p, contour, 1.0, 0.5, 0.7, "product", KAPPA, dim,
+                                         band=band)
+        assert h[p] == pytest.approx(ref, rel=2e-5), p
+    assert h[picks[1]] == h0  # outside the band: kept
+    assert abs(h[picks[0]] - h0) > 0.05 * h0 and abs(h[picks[2]] - h0) > 0.01 * h0  # inside: adapted
+    assert report.adapted == 2
+    # a band wide enough for every point: plain skeletal mode, to float rounding
+    h_wide, _, wide = ad.skeletal_smoothing_lengths(x, m, h_start, h0, picks, contours, contour_band=10.0, **args)
+    h_plain, _, _ = ad.skeletal_smoothing_lengths(x, m, h_start, h0, picks, contours, **args)
+    np.testing.assert_allclose(h_wide[picks], h_plain[picks], rtol=1e-6)
+    assert wide.adapted == 3
+    with pytest.raises(ValueError, match="contour_band"):
+        ad.AdaptiveSmoothing("skeletal", contour_band=0.0)
+    with pytest.raises(ValueError, match="contour_band"):
+        ad.AdaptiveSmoothing("all", contour_band=0.5)
+
+
+def test_keyframe_bounds_cap_node_lengths(device):
+    """Item 7c: per-node bounds from each key's contour size (extent / kappa, interpolated)."""
+    h0 = 0.05
+    key0 = [ring(0.2, 32), ring(0.08, 32)]
+    key1 = [ring(0.4, 32), ring(0.08, 32) + 1.0]
+    np.testing.assert_allclose(ad.keyframe_length_bounds([0.0, 1.0], [key0, key1], 0.25, KAPPA),
+                               [(0.75 * 0.2 + 0.25 * 0.4) / KAPPA, 0.08 / KAPPA], rtol=1e-6)
+    np.testing.assert_allclose(ad.keyframe_length_bounds([0.0, 1.0], [key0, key1], 3.0, KAPPA), [0.2, 0.04], rtol=1e-6)
+    with pytest.raises(ValueError, match="key_times"):
+        ad.keyframe_length_bounds([1.0, 0.0], [key0, key1], 0.5, KAPPA)
+    with pytest.raises(ValueError, match="node 1"):
+        ad.AdaptiveSmoothing("skeletal", node_h_max=[0.1, -1.0])
+    # two skeletal particles whose contours (radius 6 h0) pull h up to 3 h0; node 1 capped at 1.5 h0
+    x = lattice(15, 2, 0.04)
+    picks = [int(np.argmin(np.linalg.norm(x - x.mean(0), axis=1))), 0]
+    contours = [x[p] + ring(6.0 * h0, 48) for p in picks]
+    args = dict(alpha=0.0, h_min_ratio=0.5, h_max_ratio=10.0, steps=10, dim=2, device=device)
+    free, _, _ = ad.skeletal_smoothing_lengths(x, 1.0, h0, h0, picks, contours, **args)
+    capped, _, report = ad.skeletal_smoothing_lengths(x, 1.0, h0, h0, picks, contours,
+                                                      node_h_max=[20.0 * h0, 1.5 * h0], **args)
+    assert free[picks[1]] == pytest.approx(3.0 * h0, rel=0.02)
+    assert capped[picks[1]] == pytest.approx(1.5 * h0, rel=1e-6)
+    assert capped[picks[0]] == pytest.approx(free[picks[0]], rel=1e-6)
+    assert report.clamped_at_max == 1
 
 
 def test_sparse_sets_stay_finite_and_bounded(device):
