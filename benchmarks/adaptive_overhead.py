@@ -6,6 +6,8 @@ One 3D dam break, N fluid particles, h = 1.2 dx; each row times full solver step
 every adaptive row, so the neighbour grid is sized alike). ``skeletal`` adapts 64 particles
 (the thesis' use: a few skeletal particles with round contours of radius 2 h0), ``sparse``
 the particles with fewer than 20 neighbours or a pilot density below half the geometric mean.
+``skeletal_band`` is ``skeletal`` with ``contour_band=0.25`` (the thesis' distance criterion,
+section 6.2: adapt only where a contour point lies within 0.25 H of the kernel's circumference).
 Reports ms per step and the ratio to the fixed-h step.
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
@@ -27,6 +29,7 @@ from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
 
 BOUNDS = dict(h_min_ratio=0.5, h_max_ratio=2.0)
+MODES = ("fixed", "akde", "skeletal", "skeletal_band", "sparse")
 
 
 def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
@@ -36,7 +39,7 @@ def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
         return AdaptiveSmoothing(mode="all", **BOUNDS)
     if mode == "sparse":
         return AdaptiveSmoothing(mode="sparse", sparse_neighbors=20, sparse_density_fraction=0.5, **BOUNDS)
-    # skeletal: 64 particles spread through the column, each with a round contour of radius 2 h0
+    # skeletal(_band): 64 particles spread through the column, each with a round contour of radius 2 h0
     x = sim.positions()
     idx = np.linspace(0, sim.n - 1, min(64, sim.n)).astype(np.int32)
     angles = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)
@@ -47,7 +50,8 @@ def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
         ring[:, 2] = x[i, 2] + 2.0 * sim.h0 * np.sin(angles)
         ring[:, 1] = x[i, 1]
         contours.append(ring)
-    return AdaptiveSmoothing(mode="skeletal", contours=contours, skeletal_particles=idx, **BOUNDS)
+    band = 0.25 if mode == "skeletal_band" else None
+    return AdaptiveSmoothing(mode="skeletal", contours=contours, skeletal_particles=idx, contour_band=band, **BOUNDS)
 
 
 def time_mode(mode: str, n_target: float, device, steps: int) -> dict:
@@ -61,7 +65,8 @@ def time_mode(mode: str, n_target: float, device, steps: int) -> dict:
     with wp.ScopedTimer("steps", print=False, synchronize=True) as timer:
         sim.run_substeps(steps)
     h = sim.smoothing_length()
-    return {"mode": mode, "n": sim.n, "ms_per_step": timer.elapsed / steps,
+    adapted = updater.report().adapted if updater is not None else 0
+    return {"mode": mode, "adapted_last_step": adapted, "n": sim.n, "ms_per_step": timer.elapsed / steps,
             "h_min": float(h.min()), "h_mean": float(h.mean()), "h_max": float(h.max())}
 
 
@@ -72,21 +77,23 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES, help="rows to time (first: the base)")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))
     steps = args.steps or (3 if args.quick else (50 if device.is_cuda else 10))
-    rows = [time_mode(mode, n, device, steps) for mode in ("fixed", "akde", "skeletal", "sparse")]
+    rows = [time_mode(mode, n, device, steps) for mode in args.modes]
     base = rows[0]["ms_per_step"]
     for r in rows:
         r["ratio_to_fixed"] = r["ms_per_step"] / base
     meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
             "warp": wp.__version__, "commit": os.environ.get("SKELSPH_COMMIT", "")}
     md = [f"Device: {meta['device']}, {meta['date']}, Warp {meta['warp']}", "",
-          "| h mode | N | ms / step | x fixed | h min / mean / max [m] |", "|---|---:|---:|---:|---|"]
+          f"| h mode | N | ms / step | x {rows[0]['mode']} | adapted | h min / mean / max [m] |",
+          "|---|---:|---:|---:|---:|---|"]
     for r in rows:
-        md.append(f"| {r['mode']} | {r['n']:,} | {r['ms_per_step']:.3f} | {r['ratio_to_fixed']:.2f} | "
+        md.append(f"| {r['mode']} | {r['n']:,} | {r['ms_per_step']:.3f} | {r['ratio_to_fixed']:.2f} | {r['adapted_last_step']} | "
                   f"{r['h_min']:.4f} / {r['h_mean']:.4f} / {r['h_max']:.4f} |")
     md = "\n".join(md) + "\n"
     print(md)

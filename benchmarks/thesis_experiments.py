@@ -17,6 +17,12 @@ Experiments (``--only`` picks some):
   h, both readings of eq. (4.6) (Fig. 5-7: "the particles gather into a group" with a fixed
   kernel, "the outside particles splash" with the adapted one). Per frame: spread about the
   centroid, particles with fewer than 3 neighbours within 2 h0, detached groups, tracking error.
+- ``future_work``: the thesis' section 6.2 as measured modes (issue 12, item 7): (b) the
+  distance criterion ``contour_band`` on every ``convergence`` contour (where it leaves h,
+  where it matches plain skeletal) and in the Fig 5-7 run; (c) per-node bounds h <= extent/kappa
+  from the key-frames' contours (``keyframe_length_bounds``) in the Fig 5-7 run; (a) the C
+  contour's critical points (distance from the centroid) as minor control points, each adapting
+  against its share of the outline: kappa h against the local half-width.
 
     python benchmarks/thesis_experiments.py --device cpu --out benchmarks/results/cpu/thesis_experiments.json \
         --figures docs
@@ -191,6 +197,8 @@ def fig5_9(device):
 
 
 def _fig5_7_run(adaptive, device, frames, dx=0.02, smoothing_ratio=None):
+    adaptive = None if adaptive is None else dict(adaptive)
+    keyframe_bounds = adaptive.pop("keyframe_bounds", False) if adaptive is not None else False
     from skelsph_warp.control import SkeletalControl
     from skelsph_warp.scene import Scene
     from skelsph_warp.skeleton import KeyframedSkeleton
@@ -215,6 +223,13 @@ def _fig5_7_run(adaptive, device, frames, dx=0.02, smoothing_ratio=None):
         from skelsph_warp.adaptive import AdaptiveSmoothing
 
         sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, **adaptive))
+        if keyframe_bounds:  # item 7c: h of node s <= extent_s / kappa of the key contours, interpolated
+            key_contours = [control.level_contours(tk) for tk in keys.times]
+
+            def bound(t):
+                return ad.keyframe_length_bounds(keys.times, key_contours, t, sim.support)
+
+            sim.smoothing_update.set_node_bounds(bound(0.0))
     h0 = 1.2 * dx  # the measures use the reference length of the default kernel in every case
     rows = []
     t0 = time.perf_counter()
@@ -223,6 +238,8 @@ def _fig5_7_run(adaptive, device, frames, dx=0.02, smoothing_ratio=None):
         steps += sim.advance(1.0 / 30.0)
         if sim.smoothing_update is not None:
             sim.smoothing_update.sync_contours(sim.time)
+            if keyframe_bounds:
+                sim.smoothing_update.set_node_bounds(bound(sim.time))
         x = sim.positions()
         r = np.linalg.norm(x[:, None] - x[None], axis=-1)
         few = int(np.sum((r < KAPPA * h0).sum(1) - 1 < 3))
@@ -234,6 +251,8 @@ def _fig5_7_run(adaptive, device, frames, dx=0.02, smoothing_ratio=None):
                      "tracking_error": float(np.nanmean(err)), "h_over_h0_max": float(sim.smoothing_length().max() / h0)})
     wall = time.perf_counter() - t0
     mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "time"}
+    if keyframe_bounds:
+        adaptive = dict(adaptive, keyframe_bounds=True)
     return {"adaptive": adaptive, "h0": sim.h0, "particles": int(sim.n), "frames": frames, "substeps": steps,
             "seconds": wall,
             "mean": mean, "frames_data": rows, "final_positions": sim.positions().round(5).tolist()}
@@ -248,6 +267,79 @@ def fig5_7(device, frames=30):
              "adapted_shrinking": ({"mode": "skeletal", "h_max_ratio": 3.0, "h_min_ratio": 0.5}, None)}
     return {"frames": frames, "runs": {name: _fig5_7_run(a, device, frames, smoothing_ratio=r)
                                        for name, (a, r) in cases.items()}}
+
+
+BAND = 0.25  # contour_band of the future-work runs: points within 0.25 H of the circumference
+
+
+def future_work(device, frames=30, steps=16):
+    """Issue 12 item 7 (thesis section 6.2): (b) contour_band, (c) key-frame bounds."""
+    dx = 0.02
+    h0 = 1.2 * dx
+    band_rows = []
+    for name, (dim, contour) in contour_shapes(h0).items():
+        x = _lattice(25 if dim == 2 else 13, dim, dx)
+        centre = int(np.argmin(np.linalg.norm(x, axis=1)))
+        for start in (0.5, 1.0, 1.4, 3.0):
+            paths = {}
+            for label, band in (("plain", None), ("band", BAND)):
+                _, _, rep, seen = ad.skeletal_smoothing_lengths(
+                    x, 1.0, start * h0, h0, [centre], [contour], alpha=0.5, h_min_ratio=0.05, h_max_ratio=20.0,
+                    steps=steps, dim=dim, contour_band=band, history=True, device=device)
+                paths[label] = seen[:, centre].astype(np.float64) / h0
+                paths[label + "_adapted_last"] = rep.adapted
+            d = np.linalg.norm(contour - x[centre][: contour.shape[1]], axis=1)
+            band_rows.append({"contour": name, "dim": dim, "start_h_over_h0": start,
+                              "plain_h_over_h0": paths["plain"].round(4).tolist(),
+                              "band_h_over_h0": paths["band"].round(4).tolist(),
+                              "band_adapted_last_update": paths["band_adapted_last"],
+                              "points_in_band_at_start": int(np.sum(np.abs(d - KAPPA * start * h0)
+                                                                    <= BAND * KAPPA * start * h0)),
+                              "points": int(len(d)),
+                              "plain_settles_after": _steps_to_settle(paths["plain"]),
+                              "band_settles_after": _steps_to_settle(paths["band"])})
+    cases = {"adapted_product": {"mode": "skeletal", "reading": "product", "h_max_ratio": 3.0},
+             "adapted_band": {"mode": "skeletal", "reading": "product", "h_max_ratio": 3.0, "contour_band": BAND},
+             "adapted_keyframe_bounds": {"mode": "skeletal", "reading": "product", "h_max_ratio": 3.0,
+                                         "keyframe_bounds": True}}
+    runs = {name: _fig5_7_run(a, device, frames) for name, a in cases.items()}
+    for r in runs.values():
+        r.pop("final_positions", None)
+    return {"band": BAND, "h0": h0, "updates": steps, "band_rows": band_rows, "fig5_7": runs,
+            "concave_minor_points": concave_minor_points(device, steps)}
+
+
+def concave_minor_points(device, steps=16):
+    """Item 7a on the convergence experiment's C (outer arc 2 h0, inner 0.6 h0, local width 1.4 h0),
+    as an ordered outline: the centroid node (at the arcs' centre) against minor control points at
+    the outline's critical points, each with the outline points nearest to it as its contour."""
+    from skelsph_warp.skeleton import minor_control_points
+
+    dx = 0.02
+    h0 = 1.2 * dx
+    outline = np.concatenate([_ring(2.0 * h0, 64, 0.3, 2 * np.pi - 0.3), _ring(0.6 * h0, 32, 0.3, 2 * np.pi - 0.3)[::-1]])
+    minor, widths = minor_control_points(outline)
+    lattice = _lattice(25, 2, dx)
+    lattice = lattice[np.min(np.linalg.norm(lattice[:, None] - minor[None], axis=-1), axis=1) > 0.5 * dx]
+    x = np.concatenate([lattice, minor])  # the minor points are particles of their own (the lattice is coarse)
+    centre = int(np.argmin(np.linalg.norm(x, axis=1)))
+    picks = list(range(len(lattice), len(x)))
+    owner = np.argmin(np.linalg.norm(outline[:, None] - x[picks][None], axis=-1), axis=1)
+    parts = [outline[owner == k] for k in range(len(picks))]
+    _, _, _, seen_c = ad.skeletal_smoothing_lengths(x, 1.0, h0, h0, [centre], [outline], alpha=0.5, h_min_ratio=0.05,
+                                                    h_max_ratio=20.0, steps=steps, dim=2, history=True, device=device)
+    _, _, _, seen_m = ad.skeletal_smoothing_lengths(x, 1.0, h0, h0, picks, parts, alpha=0.5, h_min_ratio=0.05,
+                                                    h_max_ratio=20.0, steps=steps, dim=2, history=True, device=device)
+    width = 1.4 * h0  # the C's arm: outer 2 h0 - inner 0.6 h0
+    centroid_support = KAPPA * float(seen_c[-1, centre])
+    rows = [{"point_over_h0": (x[p] / h0).round(3).tolist(), "local_width_over_h0": float(w / h0),
+             "contour_points": int(len(part)), "support_over_h0": KAPPA * float(seen_m[-1, p]) / h0,
+             "support_over_half_width": KAPPA * float(seen_m[-1, p]) / (0.5 * float(w)),
+             "settles_after": _steps_to_settle(seen_m[:, p].astype(np.float64))}
+            for p, w, part in zip(picks, widths, parts)]
+    return {"arm_width_over_h0": 1.4, "centroid_support_over_h0": centroid_support / h0,
+            "centroid_support_over_half_width": centroid_support / (0.5 * width),
+            "centroid_settles_after": _steps_to_settle(seen_c[:, centre].astype(np.float64)), "minor_points": rows}
 
 
 # ---------------------------------------------------------------------------------- figures
@@ -322,7 +414,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--only", nargs="+", default=None,
-                        choices=["convergence", "fig5_6", "fig5_7", "fig5_8", "fig5_9"])
+                        choices=["convergence", "fig5_6", "fig5_7", "fig5_8", "fig5_9", "future_work"])
     parser.add_argument("--frames", type=int, default=30, help="fig5_7: frames at 30 fps")
     parser.add_argument("--out", default="benchmarks/results/cpu/thesis_experiments.json")
     parser.add_argument("--figures", default="docs", help="folder for the PNGs ('' for none)")
@@ -331,7 +423,7 @@ def main(argv=None):
     device = wp.get_device(args.device)
     todo = args.only or ["convergence", "fig5_6", "fig5_8", "fig5_9", "fig5_7"]
     runners = {"convergence": convergence, "fig5_6": fig5_6, "fig5_8": fig5_8, "fig5_9": fig5_9,
-               "fig5_7": lambda d: fig5_7(d, args.frames)}
+               "fig5_7": lambda d: fig5_7(d, args.frames), "future_work": lambda d: future_work(d, args.frames)}
     results = {}
     for name in todo:
         t0 = time.perf_counter()

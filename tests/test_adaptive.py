@@ -459,3 +459,25 @@ def test_lattice_estimator_matches_numpy_sum(device):
     ref = (m[None, :] * cubic_w(r, h[None, :], 2)).sum(1)
     assert ref.max() > 10.0 and np.count_nonzero(ref) > 100
     np.testing.assert_allclose(f, ref, rtol=1e-5, atol=1e-5 * ref.max())
+
+
+def test_concave_contour_minor_points():
+    """Item 7a: critical points of the distance from the centroid along a C outline, and the
+    minor control point of the C's back at the middle of its arm (local width 1.4)."""
+    from skelsph_warp.skeleton import contour_critical_points, minor_control_points
+
+    c_shape = np.concatenate([ring(2.0, 64, 0.3, 2 * np.pi - 0.3), ring(0.6, 32, 0.3, 2 * np.pi - 0.3)[::-1]])
+    idx, kinds = contour_critical_points(c_shape)
+    assert sorted(kinds.tolist()) == [-1, -1, 1, 1]  # two tips (maxima), the back of each arc (minima)
+    back = idx[kinds < 0]
+    assert np.all(c_shape[back, 0] < -0.5)
+    points, widths = minor_control_points(c_shape)
+    k = int(np.argmin(points[:, 0]))
+    assert np.linalg.norm(points[k]) == pytest.approx(1.3, rel=0.02)  # the arm's middle, (2 + 0.6) / 2
+    assert widths[k] == pytest.approx(1.4, rel=0.02)
+    t = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    _, ek = contour_critical_points(np.stack([3.0 * np.cos(t), np.sin(t)], 1))
+    assert sorted(ek.tolist()) == [-1, -1, 1, 1]  # an ellipse: two ends, two flanks
+    assert contour_critical_points(ring(1.0, 32))[0].size == 0  # a circle about its centroid: no extremum
+    with pytest.raises(ValueError, match="contour"):
+        minor_control_points(np.zeros((5, 2)))
