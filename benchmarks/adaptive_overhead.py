@@ -8,10 +8,12 @@ every adaptive row, so the neighbour grid is sized alike). ``skeletal`` adapts 6
 the particles with fewer than 20 neighbours or a pilot density below half the geometric mean.
 ``skeletal_band`` is ``skeletal`` with ``contour_band=0.25`` (the thesis' distance criterion,
 section 6.2: adapt only where a contour point lies within 0.25 H of the kernel's circumference).
-Reports ms per step and the ratio to the fixed-h step.
+Reports ms per step and the ratio to the fixed-h step (``--repeat R``: R interleaved rounds,
+the fastest counts).
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
     python benchmarks/adaptive_overhead.py --quick
+    python benchmarks/adaptive_overhead.py --n 1.6e4 --steps 10 --repeat 5 --modes fixed skeletal skeletal_band sparse
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
     return AdaptiveSmoothing(mode="skeletal", contours=contours, skeletal_particles=idx, contour_band=band, **BOUNDS)
 
 
-def time_mode(mode: str, n_target: float, device, steps: int) -> dict:
+def build(mode: str, n_target: float, device):
     side = max(4, round(n_target ** (1.0 / 3.0)))
     sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
     updater = make_updater(mode, sim)
@@ -62,12 +64,31 @@ def time_mode(mode: str, n_target: float, device, steps: int) -> dict:
         sim.set_smoothing_update(updater)
     sim.run_substeps(3)
     wp.synchronize_device(device)
+    return sim, updater
+
+
+def time_steps(sim, steps: int) -> float:
     with wp.ScopedTimer("steps", print=False, synchronize=True) as timer:
         sim.run_substeps(steps)
-    h = sim.smoothing_length()
-    adapted = updater.report().adapted if updater is not None else 0
-    return {"mode": mode, "adapted_last_step": adapted, "n": sim.n, "ms_per_step": timer.elapsed / steps,
-            "h_min": float(h.min()), "h_mean": float(h.mean()), "h_max": float(h.max())}
+    return timer.elapsed / steps
+
+
+def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
+    """Every mode's sim built first, then ``repeat`` interleaved rounds; the fastest round counts
+    (on a shared CPU the minimum is the least disturbed sample)."""
+    built = [build(mode, n_target, device) for mode in modes]
+    samples = [[] for _ in modes]
+    for _ in range(repeat):
+        for k, (sim, _) in enumerate(built):
+            samples[k].append(time_steps(sim, steps))
+    rows = []
+    for mode, (sim, updater), ms in zip(modes, built, samples):
+        h = sim.smoothing_length()
+        adapted = updater.report().adapted if updater is not None else 0
+        rows.append({"mode": mode, "adapted_last_step": adapted, "n": sim.n, "ms_per_step": min(ms),
+                     "ms_per_step_rounds": ms, "h_min": float(h.min()), "h_mean": float(h.mean()),
+                     "h_max": float(h.max())})
+    return rows
 
 
 def main(argv=None):
@@ -77,13 +98,14 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--repeat", type=int, default=1, help="interleaved timing rounds; the fastest counts")
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES, help="rows to time (first: the base)")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))
     steps = args.steps or (3 if args.quick else (50 if device.is_cuda else 10))
-    rows = [time_mode(mode, n, device, steps) for mode in args.modes]
+    rows = time_modes(args.modes, n, device, steps, max(1, args.repeat))
     base = rows[0]["ms_per_step"]
     for r in rows:
         r["ratio_to_fixed"] = r["ms_per_step"] / base
