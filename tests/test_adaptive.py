@@ -249,6 +249,18 @@ def test_keyframe_bounds_cap_node_lengths(device):
     assert capped[picks[1]] == pytest.approx(1.5 * h0, rel=1e-6)
     assert capped[picks[0]] == pytest.approx(free[picks[0]], rel=1e-6)
     assert report.clamped_at_max == 1
+    # bounds that move with the keys are copied into the same device array (graph-safe)
+    up = ad.AdaptiveSmoothing("skeletal", alpha=0.0, h_min_ratio=0.5, h_max_ratio=10.0, contours=contours,
+                              skeletal_particles=picks, node_h_max=[20.0 * h0, 1.5 * h0])
+    pd = ad.ParticleDensity(x, 1.0, h0, dim=2, device=device)
+    pd.set_smoothing_update(up)
+    pd.step()
+    bounds_array, epoch = up._node_h_max_dev, up.graph_epoch
+    up.set_node_bounds([20.0 * h0, 1.2 * h0])
+    assert up.graph_safe
+    pd.step()
+    assert up._node_h_max_dev is bounds_array and up.graph_epoch == epoch
+    assert pd.smoothing_length()[picks[1]] == pytest.approx(1.2 * h0, rel=1e-6)
 
 
 def test_sparse_sets_stay_finite_and_bounded(device):
