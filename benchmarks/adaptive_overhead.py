@@ -32,6 +32,7 @@ from skelsph_warp.solver import FluidParams, Simulation
 
 BOUNDS = dict(h_min_ratio=0.5, h_max_ratio=2.0)
 MODES = ("fixed", "akde", "skeletal", "skeletal_band", "sparse")
+DEFAULT_MODES = ("fixed", "akde", "skeletal", "sparse")  # skeletal_band: ask for it with --modes
 
 
 def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
@@ -99,7 +100,7 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default=None)
     parser.add_argument("--repeat", type=int, default=1, help="interleaved timing rounds; the fastest counts")
-    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES, help="rows to time (first: the base)")
+    parser.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, help="rows to time (first: the base)")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)

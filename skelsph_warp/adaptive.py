@@ -49,6 +49,12 @@ only halves the distance to R each step. The default beta = 0.6 is the compromis
 contours and 3D sections (fewest updates to settle in the worst case; numbers in
 docs/adaptive_kernels.md and benchmarks/NOTES.md).
 
+The thesis' future work (section 6.2), as options of mode ``skeletal``: ``contour_band``
+adapts a node only from the contour points near its kernel's circumference (the distance
+criterion), ``node_h_max`` bounds each node's length (e.g. :func:`keyframe_length_bounds` from
+the key-frames' contour sizes); ``skeleton.minor_control_points`` gives concave contours' minor
+points. What each measured: docs/adaptive_kernels.md.
+
 Every adapted length is clamped to ``[h_min_ratio h0, h_max_ratio h0]``; :meth:`report` tells
 how many hit a bound and the min/mean/max of h, lazily (reading it back is a host sync).
 
