@@ -156,6 +156,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
                            READINGS),
         "contour_reference": _choice(FROM_CODE, "mode skeletal: contour distances from the "
                                      "circle of radius kappa*h (support) or h", CONTOUR_REFERENCES),
+        "contour_band": _num(FROM_CODE, "mode skeletal: adapt only from contour points within this fraction of "
+                             "kappa*h of the circumference (thesis 6.2; default: all points)", nullable=True, **pos),
     }
     control = {
         "mode": _choice(FROM_CODE, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),

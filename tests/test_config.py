@@ -53,8 +53,8 @@ def test_tables_cover_every_api_option():
 
     opts = section_options()
     assert set(opts["fluid"]) == set(FluidParams.__dataclass_fields__)
-    adaptive = set(inspect.signature(AdaptiveSmoothing).parameters) - {"contours", "skeletal_particles"}
-    assert set(opts["adaptive"]) == adaptive  # contours/particles come from the scene's skeleton
+    adaptive = set(inspect.signature(AdaptiveSmoothing).parameters) - {"contours", "skeletal_particles", "node_h_max"}
+    assert set(opts["adaptive"]) == adaptive  # contours/particles/per-node bounds come from the scene's skeleton
     assert set(opts["control"]) == set(inspect.signature(SkeletalControl).parameters) - {"target"}
     for name in builders.BUILDERS:  # every builder argument is a [scene] key
         sig = inspect.signature(builders.builder_function(name))
