@@ -337,7 +337,19 @@ def concave_minor_points(device, steps=16):
              "support_over_half_width": KAPPA * float(seen_m[-1, p]) / (0.5 * float(w)),
              "settles_after": _steps_to_settle(seen_m[:, p].astype(np.float64))}
             for p, w, part in zip(picks, widths, parts)]
-    return {"arm_width_over_h0": 1.4, "centroid_support_over_h0": centroid_support / h0,
+    # the minor points' contours cut to the local cross-section: outline points within f x width
+    local = {}
+    for f in (0.75, 1.0):
+        cut = [outline[np.linalg.norm(outline - m, axis=1) <= f * w] for m, w in zip(minor, widths)]
+        _, _, _, seen_l = ad.skeletal_smoothing_lengths(x, 1.0, h0, h0, picks, cut, alpha=0.5, h_min_ratio=0.05,
+                                                        h_max_ratio=20.0, steps=steps, dim=2, history=True,
+                                                        device=device)
+        local[str(f)] = [{"contour_points": int(len(c)), "support_over_h0": KAPPA * float(seen_l[-1, p]) / h0,
+                          "support_over_half_width": KAPPA * float(seen_l[-1, p]) / (0.5 * float(w)),
+                          "settles_after": _steps_to_settle(seen_l[:, p].astype(np.float64))}
+                         for p, w, c in zip(picks, widths, cut)]
+    return {"arm_width_over_h0": 1.4, "local_cut_within_width_fraction": local,
+            "centroid_support_over_h0": centroid_support / h0,
             "centroid_support_over_half_width": centroid_support / (0.5 * width),
             "centroid_settles_after": _steps_to_settle(seen_c[:, centre].astype(np.float64)), "minor_points": rows}
 
