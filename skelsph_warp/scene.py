@@ -51,7 +51,8 @@ def fill_box(lo, hi, dx: float, jitter: float = 0.0, seed: int = 0) -> np.ndarra
         raise ValueError(f"lo, hi: expected finite corners, got lo={lo.tolist()} hi={hi.tolist()}")
     if not np.all(hi > lo):
         raise ValueError(f"hi: every coordinate must exceed lo, got lo={lo.tolist()} hi={hi.tolist()}")
-    counts_f = np.maximum(np.round((hi - lo) / dx), 1.0)
+    # whole cells only: a rounded-up count would put the last layer on (or past) hi, which is often a wall
+    counts_f = np.maximum(np.floor((hi - lo) / dx + 1e-6), 1.0)
     total = float(np.prod(counts_f))
     if total > MAX_PARTICLES:  # before anything is allocated (and before int overflow)
         raise ValueError(f"dx: {dx:g} m fills the box {(hi - lo).tolist()} m with {total:.3g} particles, more than "

@@ -166,3 +166,17 @@ def test_gravity_ramp_rests_without_damping(device):
 def test_gravity_ramp_is_validated():
     with pytest.raises(ValueError, match="gravity_ramp"):
         FluidParams(gravity_ramp=-1.0)
+
+
+def test_fill_box_stays_inside_its_box():
+    """A box that is not a whole number of cells is filled with whole cells only: a rounded-up
+    count put the last layer on the far face (a 3D dam break at a = 1, dx = 1/27 has depth
+    13.5 dx, and its last layer sat on the wall z = depth and was refused)."""
+    from skelsph_warp.scene import dam_break, fill_box
+
+    x = fill_box([0.0, 0.0, 0.0], [1.0, 2.0, 0.5], 1.0 / 27.0)
+    assert x.max(axis=0)[2] <= 0.5 - 0.5 / 27.0 + 1e-12
+    assert len(np.unique(np.round(x[:, 2], 9))) == 13
+    assert len(fill_box([0.0, 0.0], [1.0, 1.0], 0.1)) == 100  # whole multiples keep their count
+    s = dam_break(a=1.0, dx=1.0 / 27.0, dim=3)
+    assert np.all(s.positions < s.domain_hi)
