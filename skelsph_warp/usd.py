@@ -367,23 +367,19 @@ class UsdCacheWriter:
             m = re.match(r"frame_(\d+)\.usdc$", name)
             if m:
                 seq = max(seq, int(m.group(1)))
-        manifest_file = self.frames_dir / "manifest.usdc"
-        manifest = Sdf.Layer.OpenAsAnonymous(str(manifest_file)) if manifest_file.is_file() else None
-        if manifest is None:
-            raise ResumeError(f"{where}: the frames folder is partial: {manifest_file} is missing")
-        keys = set()
-        manifest.Traverse(manifest.pseudoRoot.path,
-                          lambda p: keys.add(f"{p.GetPrimPath()}.{p.name}") if p.IsPropertyPath() else None)
-        static_rel = self._rel("static.usdc")
-        if static_rel in list(root.subLayerPaths):
-            static_file = self.frames_dir / "static.usdc"
-            static = Sdf.Layer.OpenAsAnonymous(str(static_file)) if static_file.is_file() else None
-            if static is None:
-                raise ResumeError(f"{where}: the frames folder is partial: {static_file} is missing")
-            static_keys = set()
-            static.Traverse(static.pseudoRoot.path,
-                            lambda p: static_keys.add(f"{p.GetPrimPath()}.{p.name}") if p.IsPropertyPath() else None)
-            self._static_layer, self._static = static, static_keys
+        def open_part(name):  # a layer the cache's root names: missing -> the folder is partial
+            file = self.frames_dir / name
+            layer = Sdf.Layer.OpenAsAnonymous(str(file)) if file.is_file() else None
+            if layer is None:
+                raise ResumeError(f"{where}: the frames folder is partial: {file} is missing")
+            keys = set()
+            layer.Traverse(layer.pseudoRoot.path,
+                           lambda p: keys.add(f"{p.GetPrimPath()}.{p.name}") if p.IsPropertyPath() else None)
+            return layer, keys
+
+        manifest, keys = open_part("manifest.usdc")
+        if self._rel("static.usdc") in list(root.subLayerPaths):
+            self._static_layer, self._static = open_part("static.usdc")
         self._root, self._manifest, self._manifest_keys = root, manifest, keys
         self._animated = set(keys)
         self._done_clips = done

@@ -620,6 +620,10 @@ def test_resume_refuses_a_partial_or_foreign_cache_and_changes_nothing(tmp_path)
     (folder / "chunk_00001.usdc").rename(tmp_path / "aside.usdc")
     with pytest.raises(ResumeError, match="partial: .*chunk_00001.usdc is missing"):
         UsdCacheWriter(out, fps=24.0, resume=True)
+    (tmp_path / "aside.usdc").rename(folder / "chunk_00001.usdc")
+    (folder / "manifest.usdc").rename(tmp_path / "manifest_aside.usdc")
+    with pytest.raises(ResumeError, match="partial: .*manifest.usdc is missing"):
+        UsdCacheWriter(out, fps=24.0, resume=True)
     folder.rename(tmp_path / "gone")
     with pytest.raises(ResumeError, match="frames folder .* is missing"):
         UsdCacheWriter(out, fps=24.0, resume=True)
