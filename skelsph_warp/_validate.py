@@ -10,14 +10,27 @@ import numpy as np
 import warp as wp
 
 
-def positive(name: str, value, allow_zero: bool = False) -> float:
-    """A finite float > 0 (or >= 0 with ``allow_zero``)."""
+def _as_float(name: str, value) -> float:
+    # float(value), an integer too large for a float read as inf; anything else names ``name``
     try:
-        v = float(value)
+        return float(value)
     except OverflowError:
-        v = math.inf
+        return math.inf
     except (TypeError, ValueError):
         raise ValueError(f"{name}: expected a number, got {value!r}") from None
+
+
+def finite(name: str, value) -> float:
+    """A finite float (NaN and +-inf refused)."""
+    v = _as_float(name, value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: must be finite, got {value!r}")
+    return v
+
+
+def positive(name: str, value, allow_zero: bool = False) -> float:
+    """A finite float > 0 (or >= 0 with ``allow_zero``)."""
+    v = _as_float(name, value)
     if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}: must be finite and {bound}, got {value!r}")
@@ -25,15 +38,31 @@ def positive(name: str, value, allow_zero: bool = False) -> float:
 
 
 def in_range(name: str, value, lo: float, hi: float) -> float:
-    try:
-        v = float(value)
-    except OverflowError:
-        v = math.inf
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+    v = _as_float(name, value)
     if not (lo <= v <= hi):
         raise ValueError(f"{name}: must lie in [{lo}, {hi}], got {value!r}")
     return v
+
+
+def integer(name: str, value, lo: int) -> int:
+    """A Python or numpy integer >= ``lo`` (bool and floats refused) -> int."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+    if value < lo:
+        raise ValueError(f"{name}: must be >= {lo}, got {value}")
+    return int(value)
+
+
+def transform_matrix(name: str, value) -> np.ndarray:
+    """A finite 4x4 affine matrix (column vectors) whose 3x3 part is invertible -> float64."""
+    m = np.asarray(value, dtype=np.float64)
+    if m.shape != (4, 4):
+        raise ValueError(f"{name}: expected a 4x4 matrix, got shape {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    if np.linalg.matrix_rank(m[:3, :3]) < 3:
+        raise ValueError(f"{name}: the 3x3 part is singular")
+    return m
 
 
 def dimension(dim) -> int:

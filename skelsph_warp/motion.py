@@ -11,7 +11,9 @@ and guide-mesh poses (:class:`RigidPoseTrack`, used by :class:`skelsph_warp.api.
   positions and their exact time derivative (:func:`lerp`, :func:`hermite`,
   :func:`catmull_rom_tangents`);
 - rotations: axis-angle <-> matrix (Rodrigues), quaternion slerp (Shoemake 1985), the
-  least-squares rotation between two point sets (Kabsch 1976) and the rigid transform built on it.
+  least-squares rotation between two point sets (Kabsch 1976) and the rigid transform built on it,
+  the rotation part of an affine matrix (polar decomposition) and the smallest rotation between
+  two directions.
 
 The device twin of the Hermite interpolation is ``skelsph_warp.kernels.keyframes``
 (``hermite_position``, ``hermite_velocity``, ``segment_turn_angle``), which the control's
@@ -140,6 +142,27 @@ def kabsch_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     u, _, vt = np.linalg.svd(a.T @ b)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
     return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def rotation_part(m: np.ndarray) -> np.ndarray:
+    """The rotation of an affine 4x4 (or 3x3) ``m``: the orthogonal factor of the polar
+    decomposition of its 3x3 part (SVD), so scale and shear are removed; made proper (det +1)."""
+    u, _, vt = np.linalg.svd(m[:3, :3])
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def align_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3x3) taking unit vector ``a`` to unit vector ``b``: about a x b by
+    the angle between them; a half-turn about some perpendicular of ``a`` when b = -a."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0.0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return rotation_matrix(perp / np.linalg.norm(perp) * math.pi)
+    return rotation_matrix(axis / s * math.atan2(s, c))
 
 
 def rigid_fit(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:

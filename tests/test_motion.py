@@ -123,6 +123,29 @@ def test_rigid_fit_recovers_a_rigid_motion_and_refuses_to_guess_about_a_line():
     np.testing.assert_allclose(motion.kabsch_rotation(a, a @ r.T), r, atol=1e-12)
 
 
+def test_rotation_part_and_align_vectors():
+    """rotation_part strips scale and shear from an affine matrix (the transform keys' frames);
+    align_vectors turns one direction onto another the short way, half a turn when opposite."""
+    rng = np.random.default_rng(5)
+    r = _random_rotation(rng)
+    m = np.eye(4)
+    m[:3, :3] = r @ np.array([[2.0, 0.3, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.5]])  # scale and shear
+    m[:3, 3] = [1.0, 2.0, 3.0]
+    q = motion.rotation_part(m)
+    np.testing.assert_allclose(q @ q.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(q) == pytest.approx(1.0)
+    np.testing.assert_allclose(motion.rotation_part(3.0 * r), r, atol=1e-12)
+    assert np.linalg.det(motion.rotation_part(r @ np.diag([1.0, 1.0, -1.0]))) == pytest.approx(1.0)  # a mirror: proper
+    for a, b in ((rng.normal(size=3), rng.normal(size=3)), ([0.0, 0.0, 1.0], [0.0, 0.0, -1.0]),
+                 ([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]), ([0.0, 1.0, 0.0], [0.0, 1.0, 0.0])):
+        a, b = np.asarray(a) / np.linalg.norm(a), np.asarray(b) / np.linalg.norm(b)
+        turn = motion.align_vectors(a, b)
+        np.testing.assert_allclose(turn @ a, b, atol=1e-12)
+        np.testing.assert_allclose(turn @ turn.T, np.eye(3), atol=1e-12)
+        angle = np.linalg.norm(motion.rotation_vector(turn[None])[0])
+        assert angle == pytest.approx(math.acos(np.clip(a @ b, -1.0, 1.0)), abs=1e-7)  # the short way
+
+
 def test_rotation_vector_and_matrix_are_inverse():
     rng = np.random.default_rng(2)
     vecs = rng.normal(size=(20, 3))
