@@ -371,3 +371,31 @@ def test_bad_levels_paths_and_keys():
         sk.KeyframedSkeleton([(0.0, eye)], base=cyl, interpolation="cubic")
     with pytest.raises(ValueError, match="topology changed"):
         sk.KeyframedSkeleton([(0.0, trimesh.creation.cylinder(0.3, 3.0)), (1.0, standing_torus())], levels=8, up_axis="z")
+    with pytest.raises(ValueError, match=r"keys\[1\] time: expected a number, got 'soon'"):
+        sk.KeyframedSkeleton([(0.0, eye), ("soon", eye)], base=cyl, levels=3)
+    for t in (np.inf, np.nan, 10**400):
+        with pytest.raises(ValueError, match=r"keys\[1\] time: must be finite"):
+            sk.KeyframedSkeleton([(0.0, eye), (t, eye)], base=cyl, levels=3)
+    flat = np.diag([1.0, 1.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match=r"keys\[1\]: the 3x3 part is singular"):
+        sk.KeyframedSkeleton([(0.0, eye), (1.0, flat)], base=cyl, levels=3)
+    with pytest.raises(ValueError, match="transform: contains NaN"):
+        sk.reeb_graph_height(cyl, levels=3).transformed(np.full((4, 4), np.nan))
+
+
+def test_package_exports_every_public_name_and_its_modules_share_no_private_names():
+    """skelsph_warp.skeleton is a package of one idea per module; callers import from the
+    package, and no module reaches into another's private (underscore) names."""
+    import ast
+    import pathlib
+
+    for name in sk.__all__:
+        assert name.isupper() or getattr(sk, name).__module__.startswith("skelsph_warp.skeleton."), name
+    folder = pathlib.Path(sk.__file__).parent
+    for path in folder.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+                # the library's shared check modules (_validate, _components) are modules, not names
+                private = [a.name for a in node.names if a.name.startswith("_")
+                           and not (node.module is None and a.name in ("_validate", "_components"))]
+                assert not private, f"{path.name} imports private {private} from {node.module}"

@@ -1,0 +1,109 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Guide meshes: loading, checking and the surface measures the Reeb graphs need.
+
+The object-guiding input of the thesis (section 4.1) is a mesh. :func:`load_mesh` reads one from
+a file (OBJ, STL, PLY, GLB/glTF, OFF through trimesh), a ``trimesh.Trimesh`` or ``(vertices,
+faces)`` and refuses, with a message that names the file, what would break the Reeb-graph and
+filling code later: unknown types, unreadable or empty files, non-finite vertices, faces that
+index missing vertices, meshes of degenerate faces only. :func:`open_edge_count` says whether a
+surface is closed (filling needs an inside); :func:`surface_centroid` is step 1 of the extended
+Reeb graph (Table 4-1).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import trimesh
+
+#: file extensions :func:`load_mesh` reads
+MESH_FILE_TYPES = ("obj", "stl", "ply", "glb", "gltf", "off")
+
+
+def load_mesh(source) -> trimesh.Trimesh:
+    """A checked triangle mesh from a file path, a ``trimesh.Trimesh`` or ``(vertices, faces)``.
+
+    Files: OBJ, STL, PLY, GLB/glTF, OFF through trimesh (scenes are flattened into one mesh).
+    Duplicate vertices are merged (STL stores one copy per triangle), so that connectivity and
+    watertightness can be read from the faces.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: unknown file type, a file trimesh cannot read as triangles, an empty mesh,
+            non-finite vertices or faces indexing missing vertices.
+    """
+    if isinstance(source, (str, os.PathLike)):
+        path = os.fspath(source)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"mesh: file not found: {path!r}")
+        ext = os.path.splitext(path)[1].lower().lstrip(".")
+        if ext not in MESH_FILE_TYPES:
+            raise ValueError(f"mesh: file {path!r}: unknown file type {ext!r}; supported: {', '.join(MESH_FILE_TYPES)}")
+        invalid = f"mesh: file {path!r} is not a valid {ext.upper()} mesh"
+        if ext == "stl":
+            _check_stl(path, invalid)
+        try:
+            loaded = trimesh.load(path, force="mesh", process=False)
+        except Exception as exc:  # trimesh raises many types on broken files
+            raise ValueError(f"{invalid} (trimesh: {' '.join(str(exc).split()) or type(exc).__name__})") from exc
+        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+            raise ValueError(f"{invalid}: it holds no triangles")
+        vertices, faces, what = loaded.vertices, loaded.faces, f"mesh: file {path!r}"
+    elif isinstance(source, trimesh.Trimesh):
+        vertices, faces, what = source.vertices, source.faces, "mesh"
+    elif isinstance(source, (tuple, list)) and len(source) == 2:
+        vertices, faces, what = source[0], source[1], "mesh"
+    else:
+        raise ValueError(f"mesh: expected a file path, a trimesh.Trimesh or (vertices, faces), got {type(source).__name__}")
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    if vertices.size == 0 or faces.size == 0:
+        raise ValueError(f"{what}: empty mesh ({len(vertices)} vertices, {len(faces)} faces)")
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"{what}: vertices must have shape (N, 3), got {vertices.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu":
+        raise ValueError(f"{what}: faces must be (F, 3) integer vertex indices, got {faces.shape} {faces.dtype}")
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise ValueError(f"{what}: non-finite vertex coordinates (NaN or inf) at vertex {int(np.argmax(bad))}")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"{what}: faces index vertices outside [0, {len(vertices)})")
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{what}: every face is degenerate (zero area)")
+    return mesh
+
+
+def _check_stl(path: str, invalid: str) -> None:
+    """Refuse a file that is neither a binary STL (80-byte header, triangle count, 50 bytes per
+    triangle: the size must match) nor an ASCII STL (text starting with ``solid`` and holding
+    ``facet`` records). trimesh would guess instead, and on non-UTF-8 bytes reach for an
+    optional text-encoding detector whose absence then becomes the error."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        head = f.read(84)
+        if size >= 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == size:
+            return  # binary STL
+        text = head + f.read(1 << 16)
+    if any(b < 9 or 13 < b < 32 or b == 127 for b in text):  # control bytes: not text
+        raise ValueError(f"{invalid}: neither a binary STL (its size, {size} bytes, does not match the triangle "
+                         "count in its header) nor text") from None
+    start = text.decode("latin-1").lower()
+    if not start.lstrip().startswith("solid") or "facet" not in start:
+        raise ValueError(f"{invalid}: an ASCII STL starts with 'solid' and lists 'facet' records")
+
+
+def open_edge_count(mesh: trimesh.Trimesh) -> int:
+    """Number of edges not shared by exactly two faces (0 for a closed, manifold surface)."""
+    e = np.sort(mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    return int(np.count_nonzero(counts != 2))
+
+
+def surface_centroid(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Area-weighted centroid of the surface [m] (Table 4-1, step 1)."""
+    tri = mesh.vertices[mesh.faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return (area[:, None] * tri.mean(axis=1)).sum(axis=0) / area.sum()
