@@ -77,14 +77,20 @@ def choice(name: str, value, allowed) -> str:
     return value
 
 
-def points(name: str, value, dim: int, dtype=np.float32) -> np.ndarray:
-    """(N, dim) finite float array -> (N, 3) ``dtype`` (z = 0 in 2D); float64 keeps world
-    coordinates far from the origin exact (float32 resolves 1 mm at 1e4 m)."""
+def _numeric_array(name: str, value, what: str) -> np.ndarray:
+    # a numpy view of ``value`` (a Warp array is copied to the host) with a numeric dtype
     if isinstance(value, wp.array):
         value = value.numpy()
     a = np.asarray(value)
     if a.dtype.kind not in "fiu":
-        raise ValueError(f"{name}: expected a numeric array, got dtype {a.dtype}")
+        raise ValueError(f"{name}: expected {what}, got dtype {a.dtype}")
+    return a
+
+
+def points(name: str, value, dim: int, dtype=np.float32) -> np.ndarray:
+    """(N, dim) finite float array -> (N, 3) ``dtype`` (z = 0 in 2D); float64 keeps world
+    coordinates far from the origin exact (float32 resolves 1 mm at 1e4 m)."""
+    a = _numeric_array(name, value, "a numeric array")
     if a.ndim == 1 and a.size == 0:
         a = a.reshape(0, dim)
     if a.ndim != 2 or a.shape[1] not in (dim, 3):
@@ -101,11 +107,7 @@ def points(name: str, value, dim: int, dtype=np.float32) -> np.ndarray:
 
 def per_particle(name: str, value, n: int, positive_only: bool = True) -> np.ndarray:
     """A scalar or an (n,) array of finite values (> 0 by default) -> (n,) float32."""
-    if isinstance(value, wp.array):
-        value = value.numpy()
-    a = np.asarray(value)
-    if a.dtype.kind not in "fiu":
-        raise ValueError(f"{name}: expected numbers, got dtype {a.dtype}")
+    a = _numeric_array(name, value, "numbers")
     a = np.asarray(a, dtype=np.float64)
     if a.ndim == 0:
         a = np.full(n, float(a))
