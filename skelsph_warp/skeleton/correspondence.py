@@ -70,7 +70,21 @@ def node_rotations(positions: np.ndarray, edges: np.ndarray, hops: int = 2) -> t
 
 
 def match_nodes(prev: Skeleton, skel: Skeleton, index: int, time: float) -> Skeleton:
-    """Reorder ``skel``'s nodes to correspond with ``prev``: same level, nearest centroid."""
+    """``skel`` with its nodes reordered to correspond with ``prev``'s (mesh keys).
+
+    Within each level, nodes are paired closest first (greedy), distances taken between node
+    positions relative to each skeleton's mean node [m], so that an object that moves between
+    keys still matches; edges, levels, contours and radii follow the new order. ``index`` and
+    ``time`` [s] are the key's, for the error message.
+
+    Raises:
+        ValueError: the node count or a level's component count differs from ``prev`` (the
+            topology changed, so no one-to-one correspondence exists).
+
+    Limitation: greedy, not an optimal assignment; a key whose components swap places by more
+    than their spacing is matched wrongly. Path-line keys need no matching (arc length orders
+    them) and keep no tangents here.
+    """
     if skel.n_nodes != prev.n_nodes:
         raise ValueError(f"keys[{index}] (t={time}): {skel.n_nodes} skeleton nodes, the previous key has "
                          f"{prev.n_nodes}; the topology changed and the nodes cannot be matched "

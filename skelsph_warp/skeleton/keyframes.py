@@ -31,7 +31,7 @@ INTERPOLATIONS = ("linear", "catmull-rom")
 class KeyframedSkeleton:
     """A skeleton moving through key-frames, nodes in correspondence across keys.
 
-    Each key is ``(time, item)`` with item a mesh (anything :func:`load_mesh` takes), a
+    Each key is ``(time, item)`` with item a mesh (anything :func:`~skelsph_warp.skeleton.meshes.load_mesh` takes), a
     path-line ((n, 2) or (n, 3) array) or a 4x4 transform of ``base`` (a mesh). Mesh keys are
     skeletonised with ``builder`` (``"height"`` or ``"extended"``) at ``levels`` levels and
     matched to the previous key level by level, nearest centroid first (centroids taken
@@ -219,10 +219,7 @@ class KeyframedSkeleton:
         # angle is the Hermite interpolant from 0 to the segment's angle with the end rates
         dt = self.times[i + 1] - self.times[i]
         r0, r1, total = self._turns[i, :, 0], self._turns[i, :, 1], self._turns[i, :, 2]
-        _, h10, h01, h11 = motion.hermite_basis(u)
-        _, d10, d01, d11 = motion.hermite_rate_basis(u)
-        angle = h10 * dt * r0 + h01 * total + h11 * dt * r1
-        rate = (d10 * dt * r0 + d01 * total + d11 * dt * r1) / dt
+        angle, rate = motion.hermite(0.0, r0, total, r1, u, dt)
         axis = self._axis[i]
         return motion.rotation_matrix(axis * angle[:, None]), axis * rate[:, None]
 

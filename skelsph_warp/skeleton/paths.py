@@ -84,6 +84,7 @@ def arc_length(points, closed: bool = False) -> np.ndarray:
 
 
 def drop_repeats(pts: np.ndarray) -> np.ndarray:
+    """``pts`` without consecutive exact repeats (a zero-length segment has no tangent)."""
     if len(pts) < 2:
         return pts
     keep = np.concatenate([[True], np.any(np.diff(pts, axis=0) != 0.0, axis=1)])
@@ -109,8 +110,10 @@ def polyline_tangents(p: np.ndarray, closed: bool) -> np.ndarray:
 
 
 def rotation_minimising_frames(t: np.ndarray, closed: bool):
-    """Normals/binormals transported along the tangents (double reflection, Wang et al. 2008);
-    on loops the holonomy twist is spread evenly so the frame closes."""
+    """Normals and binormals (K, 3) transported along unit tangents ``t`` without twisting:
+    each normal is the previous one projected onto the plane normal to the next tangent (the
+    first-order rotation-minimising transport; Wang et al. 2008's double reflection is the
+    second-order one). On loops the holonomy twist is spread evenly so the frame closes."""
     k = len(t)
     helper = np.eye(3)[np.argmin(np.abs(t[0]))]
     n = np.zeros_like(t)
