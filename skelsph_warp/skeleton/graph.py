@@ -24,6 +24,9 @@ from .._components import connected_components
 class Skeleton:
     """Nodes, edges and contours of a control skeleton.
 
+    What the builders return and the control force reads: a skeletal particle is placed at
+    each node (section 4.3), and its kernel length adapts to the node's contour (eq. (4.2)).
+
     Attributes:
         nodes: (K, 3) float64 node positions [m] (the critical points; z = 0 in 2D).
         edges: (E, 2) int64 node pairs, directed from lower to higher level (path-lines: from

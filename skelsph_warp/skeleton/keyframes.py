@@ -31,8 +31,9 @@ INTERPOLATIONS = ("linear", "catmull-rom")
 class KeyframedSkeleton:
     """A skeleton moving through key-frames, nodes in correspondence across keys.
 
-    Each key is ``(time, item)`` with item a mesh (anything :func:`~skelsph_warp.skeleton.meshes.load_mesh` takes), a
-    path-line ((n, 2) or (n, 3) array) or a 4x4 transform of ``base`` (a mesh). Mesh keys are
+    Each key is ``(time, item)`` with item a mesh (anything
+    :func:`~skelsph_warp.skeleton.meshes.load_mesh` takes), a path-line ((n, 2) or (n, 3)
+    array) or a 4x4 transform of ``base`` (a mesh). Mesh keys are
     skeletonised with ``builder`` (``"height"`` or ``"extended"``) at ``levels`` levels and
     matched to the previous key level by level, nearest centroid first (centroids taken
     relative to each skeleton's mean node, so a moving object still matches); a level whose
@@ -53,6 +54,21 @@ class KeyframedSkeleton:
     that spins about its nodes' centre while it travels is reproduced exactly between keys
     (a chord would cut the turn short); a turn about a far point moves the centre on the
     chosen interpolation, not on the arc.
+
+    Args:
+        keys: ``(time [s], item)`` pairs, times finite and strictly increasing; path-line keys
+            cannot be mixed with mesh / transform keys.
+        interpolation: one of :data:`INTERPOLATIONS`.
+        base: the mesh that transform keys move (needed only with them).
+        builder, levels, up_axis: the Reeb graph of mesh keys (:func:`.reeb.reeb_graph_height`
+            or :func:`.reeb.reeb_graph_extended`).
+        nodes, radius, closed: the path-line of path keys (:func:`.paths.path_line_skeleton`;
+            ``radius`` [m]).
+
+    Raises:
+        ValueError: naming the key (``keys[i]``) or the argument: a bad pair or time, a
+            transform key without ``base``, a singular transform, mixed key kinds, or a node
+            count or level topology that changes between keys.
     """
 
     is_static = False

@@ -139,8 +139,9 @@ def rotation_minimising_frames(t: np.ndarray, closed: bool):
 
 
 def tube_mesh(points, radius: float, sections: int = 16, closed: bool = False) -> trimesh.Trimesh:
-    """A closed tube of ``radius`` around a 3D polyline (rings on rotation-minimising frames,
-    end caps on open paths): a guide mesh for path-lines, and a test shape."""
+    """A closed tube of ``radius`` [m] around a 3D polyline ``points`` [m]: rings of
+    ``sections`` vertices on rotation-minimising frames, end caps on open paths, outward
+    normals. A guide mesh for path-lines, and a test shape."""
     pts = _validate.points("points", points, 3).astype(np.float64)
     pts = drop_repeats(pts)
     radius = _validate.positive("radius", radius)
