@@ -9,11 +9,12 @@
     run.write_usd("out/dam.usdc", 24)        # 24 more frames, written as they finish
 
 A scene is a :class:`~skelsph_warp.config.SceneConfig`: a built-in name (``skelsph scenes``),
-a TOML/JSON file, or a dict of the same tables. :func:`build` calls its builder, merges the
-``[fluid]`` and ``[control]`` tables over the builder's own choices, adds the control force and
-the adaptive kernel-length update, and returns a :class:`Run` that owns the
-:class:`~skelsph_warp.solver.Simulation`. The simulation's Warp arrays stay on the device;
-a frame copies each live array to the host once (:meth:`Run.snapshot`).
+a TOML/JSON file, or a dict of the same tables. :func:`build` assembles it
+(:func:`skelsph_warp.assembly.assemble_scene`: the builder's description, the ``[fluid]`` and
+``[control]`` tables merged over the builder's own choices, the control force and the adaptive
+kernel-length update) and returns a :class:`Run`, which keeps the frame loop and the USD export
+of that shot. The simulation's Warp arrays stay on the device; a frame copies each live array
+to the host once (:meth:`Run.snapshot`).
 
 Frames are numbered from 0: frame k is the state at t = k / fps [s] and is written at time code
 k (the stage's timeCodesPerSecond is fps). Frame 0 is the initial state (after the optional
@@ -22,16 +23,16 @@ k (the stage's timeCodesPerSecond is fps). Frame 0 is the initial state (after t
 
 from __future__ import annotations
 
-import math
 import os
 import time as _time
 from pathlib import Path
 
 import numpy as np
 
-from . import _validate, motion
+from . import _validate
 from ._warp_output import compile_count, quiet_warp
-from .config import SceneConfig, SceneFileError, load_scene
+from .assembly import DEFAULT_FPS, DEFAULT_FRAMES, frames_for_end_time, resolve_device  # noqa: F401 (public here too)
+from .config import SceneConfig, load_scene
 
 __all__ = ["build", "resume", "Run", "resolve_device", "frames_for_end_time", "FRAME_KEYS", "CompressibilityWarning",
            "MACH_LIMIT"]
@@ -46,37 +47,6 @@ class CompressibilityWarning(UserWarning):
 #: keys of every frame dict (plus ``skeleton_nodes`` where the skeleton moves)
 FRAME_KEYS = ("frame", "time", "positions", "velocities", "ids", "density", "pressure", "smoothing_length",
               "mass", "skeletal")
-DEFAULT_FPS = 24.0
-DEFAULT_FRAMES = 48
-
-
-def frames_for_end_time(end_time: float, fps: float) -> int:
-    """Frames 0..k, k the first frame at or after ``end_time`` [s] (k = ceil(end_time * fps)):
-    the frame count of a shot that lasts ``end_time`` seconds at ``fps``."""
-    end_time = _validate.positive("end_time", end_time, allow_zero=True)
-    return int(math.ceil(end_time * _validate.positive("fps", fps) - 1e-9)) + 1
-
-
-def resolve_device(device=None) -> str:
-    """A Warp device name from ``device``: ``None``/``"auto"`` -> ``cuda:0`` when a GPU is
-    present, else ``cpu``; ``"cuda"`` -> ``cuda:0``; an unavailable device is a ValueError."""
-    with quiet_warp():
-        return _resolve_device(device)
-
-
-def _resolve_device(device=None) -> str:
-    import warp as wp
-
-    if device is None or device == "auto":
-        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
-    if not isinstance(device, str):
-        device = str(wp.get_device(device))
-    if device == "cuda":
-        device = "cuda:0"
-    available = [d.alias for d in wp.get_devices()]
-    if device not in available:
-        raise ValueError(f"device: {device!r} is not available here (available: {', '.join(available)})")
-    return device
 
 
 def build(config="default", device=None, preview: int | None = None, **tables) -> "Run":
@@ -165,25 +135,25 @@ def resume(path, config=None, device=None, frames: int | None = None, **tables) 
     return run
 
 
+def _from_shot(name: str, doc: str) -> property:
+    """A read-only attribute of :class:`Run` that is its assembled shot's ``name``."""
+    return property(lambda self: getattr(self.shot, name), doc=doc)
+
+
 class Run:
     """One simulation of a scene on one device, and its frames.
 
     Build it with :func:`build` (``Run(config, device, settle=False)`` skips the scene's
-    ``run.settle`` phase, e.g. to check a scene quickly). Attributes:
+    ``run.settle`` phase, e.g. to check a scene quickly). The shot is assembled by
+    :func:`skelsph_warp.assembly.assemble_scene`; a Run adds the frame loop, snapshots and the
+    USD export. Attributes:
         config: the validated :class:`~skelsph_warp.config.SceneConfig`.
         name: the scene's label.
-        device: the Warp device name it runs on.
-        sim: the :class:`~skelsph_warp.solver.Simulation` (its ``state`` arrays live on the device).
-        scene: the initial :class:`~skelsph_warp.scene.Scene`.
-        params: the :class:`~skelsph_warp.solver.FluidParams` in use.
-        skeleton: the control skeleton (static or key-framed), or None.
-        control: the :class:`~skelsph_warp.control.SkeletalControl` force term, or None.
-        smoothing: the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` hook, or None.
-        surface: the :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface``,
-            or None.
-        emitters: emitters fed before each frame's sub-steps.
-        guide_mesh: the mesh shown with the skeleton (a trimesh), or None.
-        fps, frames: the scene's frame rate and suggested frame count.
+        shot: the :class:`~skelsph_warp.assembly.AssembledShot` (simulation, plug-ins, emitters).
+        device, sim, scene, params, skeleton, control, smoothing, surface, emitters,
+            guide_mesh, preview: the shot's (see :class:`~skelsph_warp.assembly.AssembledShot`).
+        builder_result: what the scene's builder returned (the coarse scene's for a preview).
+        fps, frames_default: the scene's frame rate and frame count.
         frame: index of the frame the state is at (0 after building).
         last_substeps: sub-steps taken by the latest frame; last_frame_seconds its wall time.
         max_speed: the largest |v| any sub-step has ended with so far [m/s].
@@ -191,108 +161,30 @@ class Run:
             warning), e.g. :class:`CompressibilityWarning` when max_speed passes c0/3.
     """
 
+    device = _from_shot("device", "the Warp device name it runs on")
+    sim = _from_shot("sim", "the :class:`~skelsph_warp.solver.Simulation` (its ``state`` arrays live on the device)")
+    scene = _from_shot("scene", "the initial :class:`~skelsph_warp.scene.Scene`")
+    params = _from_shot("params", "the :class:`~skelsph_warp.solver.FluidParams` in use")
+    skeleton = _from_shot("skeleton", "the control skeleton (static or key-framed), or None")
+    control = _from_shot("control", "the :class:`~skelsph_warp.control.SkeletalControl` force term, or None")
+    smoothing = _from_shot("smoothing", "the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` update, or None")
+    surface = _from_shot("surface", "the :class:`~skelsph_warp.surface.SurfaceReconstructor` of "
+                         "``[output] surface``, or None")
+    emitters = _from_shot("emitters", "emitters fed before each frame's sub-steps")
+    guide_mesh = _from_shot("guide_mesh", "the mesh shown with the skeleton (a trimesh), or None")
+    preview = _from_shot("preview", "the merge factor of a preview run, or None")
+    builder_result = _from_shot("built", "what the scene's builder returned (the coarse scene's for a preview)")
+    fps = _from_shot("fps", "the scene's frame rate [1/s]")
+    frames_default = _from_shot("frames", "the scene's frame count (frames 0..frames_default-1)")
+
     def __init__(self, config: SceneConfig, device=None, *, settle: bool = True, preview: int | None = None):
+        from .assembly import assemble_scene
+
         with quiet_warp():
-            self._build(config, device, settle, preview)
-
-    def _build(self, config, device, settle, preview):
-        import warp as wp
-
-        from .builders import call_builder
-        from .scene import Scene
-        from .solver import Simulation
-
-        if not isinstance(config, SceneConfig):
-            raise ValueError(f"config: expected a SceneConfig (see skelsph_warp.build), got {type(config).__name__}")
+            self.shot = assemble_scene(config, device, settle=settle, preview=preview)
         self.config = config
         self.name = config.name
-        where = config._where()
-        if device is not None:
-            self.device = resolve_device(device)
-        else:  # the scene's own run.device: its error names the file and the key
-            try:
-                self.device = resolve_device(config.get("run", "device"))
-            except ValueError as err:
-                raise SceneFileError(f"{where}: run.{err}") from None
-
-        try:
-            built = call_builder(config.builder, config.scene)
-            merged_mass = None
-            self.preview = None
-            if preview is not None:
-                built, merged_mass = self._preview_scene(config, built, preview, where)
-        except ValueError as err:
-            raise SceneFileError(f"{where}: {err}") from None  # call_builder names the scene key
-        if isinstance(built, Scene):
-            self.scene, base_params, base_control = built, None, None
-            self.skeleton, self.emitters, capacity, self.guide_mesh = None, [], None, None
-            fps, frames = DEFAULT_FPS, DEFAULT_FRAMES
-        elif all(hasattr(built, a) for a in ("scene", "params", "skeleton", "control")):
-            self.scene, base_params, base_control = built.scene, built.params, dict(built.control)
-            self.skeleton = built.skeleton
-            self.emitters = list(getattr(built, "emitters", []))
-            capacity = getattr(built, "capacity", None)
-            self.guide_mesh = getattr(built, "guide_mesh", None)
-            fps = 1.0 / built.frame_dt if getattr(built, "frame_dt", None) else DEFAULT_FPS
-            duration = getattr(built, "duration", None)
-            frames = int(math.ceil(duration * fps - 1e-9)) + 1 if duration else DEFAULT_FRAMES
-        else:
-            raise TypeError(f"builder {config.builder!r} returned {type(built).__name__}, not a Scene or a controlled example")
-        self.builder_result = built  # (the coarse scene's for a preview)
-        self.fps = config.get("output", "fps") or fps
-        end_time = config.get("output", "end_time")
-        if end_time is not None:
-            by_time = frames_for_end_time(end_time, self.fps)
-            given = config.get("output", "frames")
-            if given is not None and given != by_time:
-                raise SceneFileError(f"{where}: output.end_time: {end_time:g} s at {self.fps:g} fps is {by_time} "
-                                     f"frames (0-{by_time - 1}); output.frames = {given} disagrees (give one)")
-            frames = by_time
-        self.frames_default = config.get("output", "frames") or frames
-
-        self.params = self._fluid_params(base_params, where)
-        if config.control and self.skeleton is None:
-            raise SceneFileError(f"{where}: control: scene builder {config.builder!r} has no skeleton to follow; "
-                                 "remove the [control] table")
-        self.control = None
-        self.smoothing = None
-        try:
-            with wp.ScopedDevice(self.device):
-                try:
-                    if merged_mass is not None and capacity is not None:
-                        capacity = max(capacity, len(merged_mass))
-                    self.sim = Simulation(self.scene, self.params, device=self.device, capacity=capacity)
-                except ValueError as err:  # a fluid parameter that does not suit the scene
-                    field = str(err).split(":", 1)[0]
-                    table = "fluid." if field in self.params.__dataclass_fields__ else ""
-                    raise SceneFileError(f"{where}: {table}{err}") from None
-                if merged_mass is not None and len(merged_mass):
-                    self.sim.state.mass.assign(np.concatenate(
-                        [merged_mass.astype(np.float32), self.sim.state.mass.numpy()[len(merged_mass):]]))
-                for e in self.emitters:
-                    e.layers_emitted = 0
-                    e.particles_emitted = 0
-                    e.emit_into(self.sim)
-                if self.skeleton is not None:
-                    from .control import SkeletalControl
-
-                    options = {**(base_control or {}), **config.control}
-                    try:
-                        self.control = SkeletalControl(self.skeleton, **options)
-                    except ValueError as err:
-                        raise SceneFileError(f"{where}: control.{err}") from None
-                    self.sim.add_force(self.control)
-                self._add_smoothing(where)
-                self.surface = self._surface_reconstructor(where)
-                duration = config.get("run", "settle") if settle else 0.0
-                if duration > 0.0:
-                    self.sim.settle(duration, damping=config.get("run", "settle_damping"))
-        except SceneFileError:
-            raise
-        except ValueError as err:
-            raise SceneFileError(f"{where}: {err}") from None
         self.frame = 0
-        self._pose_track = None
         self._frame_taken = False
         self._fps_locked = None
         self.last_substeps = 0
@@ -303,76 +195,6 @@ class Run:
         self.warnings: list[str] = []
         self._resumed_from = None  # the cache this run continues (see resume())
 
-    # -- construction --------------------------------------------------------------------
-    def _preview_scene(self, config, built, factor, where):
-        """The scene again at dx' = factor * dx with its starting fluid merged into groups of
-        their summed mass (:mod:`skelsph_warp.preview`); returns (built, group masses)."""
-        from .builders import builder_arguments, call_builder
-        from .preview import PREVIEW_FACTORS, merge_groups
-        from .scene import Scene
-
-        if isinstance(factor, bool) or factor not in PREVIEW_FACTORS:
-            raise SceneFileError(f"{where}: preview: expected a merge factor in {PREVIEW_FACTORS}, got {factor!r}")
-        if "dx" not in builder_arguments(config.builder):
-            raise SceneFileError(f"{where}: preview: scene builder {config.builder!r} has no dx to coarsen")
-        fine = built if isinstance(built, Scene) else built.scene
-        dx = float(fine.dx) * factor
-        coarse = call_builder(config.builder, {**config.scene, "dx": dx})
-        scene = coarse if isinstance(coarse, Scene) else coarse.scene
-        # emitters: the coarse nozzle's disc of factor*dx spacing covers a different area than
-        # the fine one; slow its layers so the mass flow [kg/s] is the final run's where it can
-        for fe, ce in zip(getattr(built, "emitters", []), getattr(coarse, "emitters", [])):
-            wanted = fe.rate / factor ** fine.dim  # coarse particles weigh factor^d fine ones
-            if 0.0 < wanted < ce.rate:
-                ce.layer_interval = len(ce.pattern) / wanted
-        mass = None
-        if len(fine.positions):
-            from .solver import lattice_density_factor
-
-            p = self._fluid_params(getattr(built, "params", None), where)
-            # the final run's particle mass (rho0 dx^d over the kernel's lattice sum, as Simulation sets it)
-            m = p.rest_density * float(fine.dx) ** fine.dim / lattice_density_factor(p.kernel, fine.dim,
-                                                                                      p.smoothing_ratio)
-            x, v, mass, _ = merge_groups(fine.positions, fine.velocities, m, dx)
-            scene.positions, scene.velocities = x, v
-        self.preview = int(factor)
-        return coarse, mass
-
-    def _fluid_params(self, base, where):
-        from .solver import DEFAULT_SMOOTHING_RATIO, FluidParams
-
-        given = dict(self.config.fluid)
-        if base is None:
-            merged = given
-        else:
-            merged = {name: getattr(base, name) for name in FluidParams.__dataclass_fields__}
-            if "kernel" in given and "smoothing_ratio" not in given and merged["smoothing_ratio"] == \
-                    DEFAULT_SMOOTHING_RATIO.get(merged["kernel"]):
-                merged["smoothing_ratio"] = None  # follow the new kernel's default
-            merged.update(given)
-        try:
-            return FluidParams(**merged)
-        except ValueError as err:
-            raise SceneFileError(f"{where}: fluid.{err}") from None
-
-    def _surface_reconstructor(self, where):
-        """The :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface``, or None."""
-        if not self.config.get("output", "surface"):
-            return None
-        from .surface import SurfaceReconstructor
-
-        if self.sim.dim != 3:
-            raise SceneFileError(f"{where}: output.surface: a liquid surface needs a 3D scene; this one is 2D "
-                                 "(its free surface is a curve: render the particles, or leave surface off)")
-        try:
-            return SurfaceReconstructor(
-                self.scene.dx, self.sim.h0, cube_size=self.config.get("output", "surface_cube_size"),
-                iso=self.config.get("output", "surface_iso"), smoothing=self.config.get("output", "surface_smoothing"),
-                kernel=self.params.kernel, domain_lo=self.scene.domain_lo, domain_hi=self.scene.domain_hi,
-                device=self.device)
-        except ValueError as err:
-            raise SceneFileError(f"{where}: output.surface_{err}") from None
-
     def surface_mesh(self, frame: dict):
         """The liquid surface (:class:`~skelsph_warp.surface.SurfaceMesh`) of a frame dict, with
         the ``[output]`` surface settings; None where ``output.surface`` is off."""
@@ -380,22 +202,6 @@ class Run:
             return None
         return self.surface.reconstruct(frame["positions"], frame["velocities"], frame["mass"], frame["density"],
                                         frame["smoothing_length"])
-
-    def _add_smoothing(self, where):
-        from .adaptive import AdaptiveSmoothing
-
-        options = dict(self.config.adaptive)
-        mode = options.get("mode", "none")
-        if mode == "none":
-            return
-        if mode == "skeletal" and self.control is None:
-            raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' adapts the skeletal particles' lengths; "
-                                 f"scene builder {self.config.builder!r} has none (use 'all' or 'sparse')")
-        try:
-            self.smoothing = AdaptiveSmoothing.for_control(self.control, **options)
-        except ValueError as err:
-            raise SceneFileError(f"{where}: adaptive.{err}") from None
-        self.sim.set_smoothing_update(self.smoothing)
 
     # -- stepping and frames ----------------------------------------------------------------
     def _use_fps(self, fps) -> float:
@@ -417,14 +223,10 @@ class Run:
         compiled_before = compile_count()
 
         start = _time.perf_counter()
-        for e in self.emitters:
-            e.emit_into(self.sim)
         self._fps_locked = fps
-        steps = self.sim.advance(1.0 / fps)
+        steps = self.shot.advance_frame(1.0 / fps)  # emitters, sub-steps, key-framed contours
         self.frame += 1
         self._frame_taken = False
-        if self.smoothing is not None:
-            self.smoothing.sync_contours(self.sim.time)  # key-framed contours move with their nodes
         self.last_substeps = steps
         self.total_substeps += steps
         self._check_regime()
@@ -687,22 +489,9 @@ class Run:
     def guide_mesh_transform(self, t: float, nodes=None) -> np.ndarray:
         """4x4 pose (column vectors, [m]) of the guide mesh at time ``t`` [s] for a key-framed
         skeleton: the key-frame poses interpolated where the scene gives the object at each
-        key (``targets``), else the rigid motion that best fits the skeleton's nodes."""
-        if self._pose_track is None:
-            self._pose_track = self._make_pose_track() or False
-        if self._pose_track:
-            return self._pose_track.at(float(t))
-        nodes = self.skeleton.positions(t) if nodes is None else nodes
-        return motion.rigid_fit(self.skeleton.positions(self.skeleton.times[0]), nodes)
-
-    def _make_pose_track(self):
-        rest = np.asarray(self.guide_mesh.vertices, dtype=np.float64)
-        targets = getattr(self.builder_result, "targets", None) or []
-        if not targets or any(len(m.vertices) != len(rest) for _, m in targets):
-            return None
-        poses = [motion.rigid_fit(rest, np.asarray(m.vertices, dtype=np.float64)) for _, m in targets]
-        interpolation = getattr(self.skeleton, "interpolation", "linear")
-        return motion.RigidPoseTrack([t for t, _ in targets], poses, rest.mean(axis=0), interpolation)
+        key (``targets``), else the rigid motion that best fits the skeleton's nodes
+        (:meth:`skelsph_warp.assembly.AssembledShot.guide_mesh_transform`)."""
+        return self.shot.guide_mesh_transform(t, nodes)
 
     def __repr__(self):
         return (f"Run({self.name!r}, builder={self.config.builder!r}, device={self.device!r}, dim={self.sim.dim}, "

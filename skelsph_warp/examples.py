@@ -2,8 +2,10 @@
 """Two 3D controlled scenes, ready to run: a stream following a path-line, and an object that
 moves by key-frames (seed section 4.1's two kinds of user input).
 
-Each builder returns a :class:`ControlledExample`: the scene, the fluid parameters, the
-skeleton and the control settings. ``example.simulation(device)`` builds a
+Each builder returns a :class:`ControlledExample`, a scene description (data: the scene, the
+fluid parameters, the skeleton, the control settings, emitters and timing) that
+:mod:`skelsph_warp.assembly` turns into a simulation, as it does for a scene file naming the
+builder (``skelsph_warp.build("default")``). ``example.simulation(device)`` assembles a
 :class:`~skelsph_warp.solver.Simulation` with the control force added, and
 ``example.run(sim)`` advances it frame by frame, feeding the emitters between frames::
 
@@ -26,101 +28,33 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 import trimesh.transformations as tf
 
 from . import _validate
-from .adaptive import AdaptiveSmoothing
-from .control import SkeletalControl
+from .assembly import ShotDescription
 from .sampling import Emitter, fill_mesh
 from .scene import Scene
 from .skeleton import KeyframedSkeleton, load_mesh, path_line_skeleton, tube_mesh
-from .solver import FluidParams, Simulation
+from .solver import FluidParams
 
 
 @dataclass
-class ControlledExample:
-    """A controlled scene: what to build a simulation from and how long to run it.
+class ControlledExample(ShotDescription):
+    """A controlled example scene: a :class:`~skelsph_warp.assembly.ShotDescription` with a
+    skeleton, sized by ``dx``; by default 2 s at 24 frames per second.
 
-    Attributes:
-        name: label for caches.
-        scene: initial particles and walls.
-        params: fluid parameters.
-        skeleton: the :class:`Skeleton` / :class:`KeyframedSkeleton` the control follows.
-        control: keyword arguments of :class:`SkeletalControl`.
-        emitters: emitters fed between frames.
-        duration: suggested run length [s].
-        frame_dt: output frame interval [s].
-        capacity: particle capacity to allocate (room for the emitters' output).
-        guide_mesh: the mesh to show (the path's tube, or the object at rest).
-        targets: key-framed objects: ``[(time, mesh)]``, the object at each key (for
-            :func:`skelsph_warp.metrics.fraction_inside`).
-        path: path guiding: the (n, 3) path-line (its tube radius is the skeleton's
-            ``radius``; for :func:`skelsph_warp.metrics.fraction_near_path`).
+    It is data: :func:`skelsph_warp.assembly.assemble` (``ex.build(device)``) and
+    :func:`skelsph_warp.build` of the scene file naming its builder assemble it the same way.
+    See :class:`~skelsph_warp.assembly.ShotDescription` for the attributes and for ``build``,
+    ``simulation``, ``advance_frame`` and ``run``.
     """
 
-    name: str
-    scene: Scene
-    params: FluidParams
-    skeleton: object
-    control: dict
-    emitters: list = field(default_factory=list)
     duration: float = 2.0
     frame_dt: float = 1.0 / 24.0
-    capacity: int | None = None
-    guide_mesh: trimesh.Trimesh | None = None
-    targets: list = field(default_factory=list)
-    path: np.ndarray | None = None
-
-    def build(self, device=None, controlled: bool = True,
-              adaptive: dict | None = None) -> tuple[Simulation, SkeletalControl | None]:
-        """A fresh simulation of this scene on ``device`` and the control force added to it
-        (``controlled=False``: the same scene uncontrolled, as a baseline; control is None).
-
-        ``adaptive``: keyword arguments of :class:`~skelsph_warp.adaptive.AdaptiveSmoothing`
-        (e.g. ``{"mode": "skeletal"}``, which adapts the skeletal particles against their
-        nodes' contours); None keeps h fixed. The updater is ``sim.smoothing_update``.
-        """
-        sim = Simulation(self.scene, self.params, device=device, capacity=self.capacity)
-        for e in self.emitters:
-            e.layers_emitted = 0
-            e.particles_emitted = 0
-            e.emit_into(sim)
-        control = None
-        if controlled:
-            control = SkeletalControl(self.skeleton, **self.control)
-            sim.add_force(control)
-        if adaptive and adaptive.get("mode", "none") != "none":
-            sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, **adaptive))
-        return sim, control
-
-    def simulation(self, device=None) -> Simulation:
-        """A fresh simulation of this scene on ``device``, control force added."""
-        return self.build(device)[0]
-
-    def advance_frame(self, sim: Simulation) -> int:
-        """One output frame: emit, advance ``frame_dt``, move key-framed contours; returns sub-steps."""
-        for e in self.emitters:
-            e.emit_into(sim)
-        steps = sim.advance(self.frame_dt)
-        sync = getattr(sim.smoothing_update, "sync_contours", None)
-        if sync is not None:
-            sync(sim.time)
-        return steps
-
-    def run(self, sim: Simulation, frames: int | None = None, on_frame=None) -> Simulation:
-        """Advance ``frames`` frames (default: the whole duration), emitting between frames;
-        ``on_frame(sim, frame)`` is called after each."""
-        if frames is None:
-            frames = int(math.ceil(self.duration / self.frame_dt - 1e-9))
-        for f in range(int(frames)):
-            self.advance_frame(sim)
-            if on_frame is not None:
-                on_frame(sim, f)
-        return sim
 
 
 def _spiral_path(n: int = 200) -> np.ndarray:

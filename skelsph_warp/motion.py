@@ -2,7 +2,8 @@
 """Host motion library: key-frame interpolation and rigid motions, in float64 numpy.
 
 One copy of the maths that key-framed skeletons (:class:`skelsph_warp.skeleton.KeyframedSkeleton`)
-and guide-mesh poses (:class:`RigidPoseTrack`, used by :class:`skelsph_warp.api.Run`) share:
+and guide-mesh poses (:class:`RigidPoseTrack`, :class:`GuideMeshPose`, used by
+:class:`skelsph_warp.assembly.AssembledShot` for the USD cache) share:
 
 - key segments: which key interval a time falls in, clamped before the first and after the last
   key (:func:`key_segment`);
@@ -232,3 +233,47 @@ class RigidPoseTrack:
         m[:3, :3] = r
         m[:3, 3] = c - r @ self.centre
         return m
+
+
+class GuideMeshPose:
+    """The pose of a guide mesh that moves with a key-framed skeleton: a 4x4 rigid transform
+    (column vectors, [m]) at any time, to write as the mesh's ``xformOp:transform``.
+
+    Where the scene gives the object at each key (``targets``, every one with the rest mesh's
+    vertex count), the poses fitted to them (:func:`rigid_fit`) are interpolated
+    (:class:`RigidPoseTrack`: slerp, and ``interpolation`` for the centroid's path). Otherwise
+    the pose at ``t`` is the rigid motion that best fits the skeleton's nodes at ``t`` to the
+    nodes at ``rest_time``.
+
+    Args:
+        rest_vertices: (V, 3) the mesh at rest [m].
+        node_positions: ``t -> (K, 3)`` node positions of the skeleton [m] (e.g.
+            ``KeyframedSkeleton.positions``).
+        rest_time: time at which the nodes are at rest [s] (the first key).
+        targets: ``[(time, (V, 3) vertices)]``, the object at each key, or empty.
+        interpolation: ``"linear"`` or ``"catmull-rom"``, the skeleton's.
+
+    Limitation: the node fit is a least-squares rigid motion; a skeleton whose nodes deform
+    (not a rigid key-frame) gives the mesh the best rigid pose, not the deformation.
+    """
+
+    def __init__(self, rest_vertices, node_positions, rest_time: float, targets=(), interpolation: str = "linear"):
+        rest = np.asarray(rest_vertices, dtype=np.float64)
+        self._node_positions = node_positions
+        self._rest_time = float(rest_time)
+        self._rest_nodes = None
+        self.track = None  #: the :class:`RigidPoseTrack` of the targets, or None (fit to the nodes)
+        targets = list(targets)
+        if targets and all(len(v) == len(rest) for _, v in targets):
+            poses = [rigid_fit(rest, np.asarray(v, dtype=np.float64)) for _, v in targets]
+            self.track = RigidPoseTrack([t for t, _ in targets], poses, rest.mean(axis=0), interpolation)
+
+    def at(self, t: float, nodes=None) -> np.ndarray:
+        """4x4 pose at time ``t`` [s]; ``nodes``: the skeleton's nodes at ``t`` where the caller
+        has them already (the node fit only)."""
+        if self.track is not None:
+            return self.track.at(float(t))
+        if self._rest_nodes is None:
+            self._rest_nodes = self._node_positions(self._rest_time)
+        nodes = self._node_positions(t) if nodes is None else nodes
+        return rigid_fit(self._rest_nodes, nodes)

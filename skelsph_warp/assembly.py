@@ -1,0 +1,521 @@
+# SPDX-License-Identifier: Apache-2.0
+"""One assembly path: from a scene to a runnable simulation (an *assembled shot*).
+
+Two steps, each in one place:
+
+1. **Describe.** A scene builder (``skelsph_warp.builders``) returns data: a
+   :class:`~skelsph_warp.scene.Scene` (plain fluid) or a :class:`ShotDescription` (the scene,
+   fluid parameters, skeleton, control settings, emitters, timing, guide mesh; the example
+   scenes' :class:`~skelsph_warp.examples.ControlledExample` is one). :meth:`ShotDescription.of`
+   reads either as a description.
+2. **Assemble.** :func:`assemble` turns a description into an :class:`AssembledShot` on a
+   device: the :class:`~skelsph_warp.solver.Simulation`, its emitters primed, the
+   :class:`~skelsph_warp.control.SkeletalControl` force term and the
+   :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` update, in that order.
+
+:func:`assemble_scene` runs both from a scene file (a :class:`~skelsph_warp.config.SceneConfig`):
+it reads the file's tables once, calls the builder (coarsened for a preview), merges
+``[fluid]`` and ``[control]`` over the builder's choices, applies ``[adaptive]``, builds the
+``[output]`` surface reconstructor and runs ``run.settle``; every error is a
+:class:`~skelsph_warp.config.SceneFileError` that names the file and the key.
+
+:class:`skelsph_warp.api.Run` (and through it the CLI, sweeps and resume) assembles with
+:func:`assemble_scene` and keeps only the frame loop and the USD export; the examples'
+``ex.build(device)`` is :func:`assemble` of the same description. A frame is
+:func:`advance_frame` either way: emitters release their layers, the simulation advances one
+frame interval, key-framed contours follow their nodes.
+
+Heavy modules (Warp, trimesh) are imported when a shot is assembled, not with this module.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate, motion
+from ._warp_output import quiet_warp
+from .config import SceneConfig, SceneFileError
+
+__all__ = ["ShotDescription", "AssembledShot", "assemble", "assemble_scene", "advance_frame", "fluid_params",
+           "resolve_device", "frames_for_end_time", "DEFAULT_FPS", "DEFAULT_FRAMES"]
+
+#: frame rate and frame count of a scene whose builder gives no timing (a bare Scene)
+DEFAULT_FPS = 24.0
+DEFAULT_FRAMES = 48
+
+
+def frames_for_end_time(end_time: float, fps: float) -> int:
+    """Frames 0..k, k the first frame at or after ``end_time`` [s] (k = ceil(end_time * fps)):
+    the frame count of a shot that lasts ``end_time`` seconds at ``fps``."""
+    end_time = _validate.positive("end_time", end_time, allow_zero=True)
+    return int(math.ceil(end_time * _validate.positive("fps", fps) - 1e-9)) + 1
+
+
+def resolve_device(device=None) -> str:
+    """A Warp device name from ``device``: ``None``/``"auto"`` -> ``cuda:0`` when a GPU is
+    present, else ``cpu``; ``"cuda"`` -> ``cuda:0``; an unavailable device is a ValueError."""
+    with quiet_warp():
+        import warp as wp
+
+        if device is None or device == "auto":
+            return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+        if not isinstance(device, str):
+            device = str(wp.get_device(device))
+        if device == "cuda":
+            device = "cuda:0"
+        available = [d.alias for d in wp.get_devices()]
+        if device not in available:
+            raise ValueError(f"device: {device!r} is not available here (available: {', '.join(available)})")
+        return device
+
+
+# -- 1. describe -----------------------------------------------------------------------------
+
+
+@dataclass
+class ShotDescription:
+    """What a scene builder describes: everything needed to assemble a shot, as data.
+
+    Attributes:
+        name: label for caches.
+        scene: initial particles and walls (:class:`~skelsph_warp.scene.Scene`).
+        params: the builder's :class:`~skelsph_warp.solver.FluidParams`, or None (the
+            defaults; a scene file's ``[fluid]`` table is merged over either).
+        skeleton: the :class:`~skelsph_warp.skeleton.Skeleton` /
+            :class:`~skelsph_warp.skeleton.KeyframedSkeleton` the control follows, or None.
+        control: keyword arguments of :class:`~skelsph_warp.control.SkeletalControl` (the
+            builder's tuned choice; a scene file's ``[control]`` table is merged over it).
+        emitters: :class:`~skelsph_warp.sampling.Emitter` s fed between frames.
+        duration: suggested run length [s], or None (:data:`DEFAULT_FRAMES` frames).
+        frame_dt: output frame interval [s], or None (1 / :data:`DEFAULT_FPS`).
+        capacity: particle capacity to allocate (room for the emitters' output), or None.
+        guide_mesh: the mesh to show with the skeleton (the path's tube, or the object at
+            rest; a trimesh), or None.
+        targets: key-framed objects: ``[(time, mesh)]``, the object at each key (for
+            :func:`skelsph_warp.metrics.fraction_inside` and the guide mesh's pose).
+        path: path guiding: the (n, 3) path-line (its tube radius is the skeleton's ``radius``;
+            for :func:`skelsph_warp.metrics.fraction_near_path`), or None.
+
+    The emitters carry state (layers released); :func:`assemble` resets them, so one
+    description assembles any number of fresh shots.
+    """
+
+    name: str
+    scene: object
+    params: object
+    skeleton: object
+    control: dict
+    emitters: list = field(default_factory=list)
+    duration: float | None = None
+    frame_dt: float | None = None
+    capacity: int | None = None
+    guide_mesh: object = None
+    targets: list = field(default_factory=list)
+    path: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, built) -> "ShotDescription":
+        """``built`` as a description: a description as it is, a bare
+        :class:`~skelsph_warp.scene.Scene` as one without skeleton, control or timing.
+
+        Raises:
+            TypeError: anything else.
+        """
+        from .scene import Scene
+
+        if isinstance(built, ShotDescription):
+            return built
+        if isinstance(built, Scene):
+            return cls(built.name, built, None, None, {})
+        raise TypeError(f"expected a Scene or a ShotDescription, got {type(built).__name__}")
+
+    @property
+    def fps(self) -> float:
+        """Frames per second of the description's timing (1 / frame_dt, else :data:`DEFAULT_FPS`)."""
+        return 1.0 / self.frame_dt if self.frame_dt else DEFAULT_FPS
+
+    @property
+    def frames(self) -> int:
+        """Suggested frame count, the initial state included: frames 0..ceil(duration * fps)."""
+        return int(math.ceil(self.duration * self.fps - 1e-9)) + 1 if self.duration else DEFAULT_FRAMES
+
+    # -- the examples' short path: a simulation and its control, stepped frame by frame ----
+    def build(self, device=None, controlled: bool = True, adaptive: dict | None = None):
+        """A fresh simulation of this description on ``device`` and the control force added to
+        it: ``(sim, control)`` of :func:`assemble` (``controlled=False``: the same scene
+        uncontrolled, as a baseline; control is None).
+
+        ``adaptive``: keyword arguments of :class:`~skelsph_warp.adaptive.AdaptiveSmoothing`
+        (e.g. ``{"mode": "skeletal"}``, which adapts the skeletal particles against their
+        nodes' contours); None keeps h fixed. The updater is ``sim.smoothing_update``.
+        """
+        shot = assemble(self, device, controlled=controlled, adaptive=adaptive)
+        return shot.sim, shot.control
+
+    def simulation(self, device=None):
+        """A fresh simulation of this description on ``device``, control force added."""
+        return self.build(device)[0]
+
+    def advance_frame(self, sim) -> int:
+        """One output frame of ``sim`` (built from this description): :func:`advance_frame`
+        with this description's emitters and ``frame_dt``; returns the sub-steps."""
+        return advance_frame(sim, self.emitters, self.frame_dt or 1.0 / DEFAULT_FPS)
+
+    def run(self, sim, frames: int | None = None, on_frame=None):
+        """Advance ``sim`` ``frames`` frames (default: the whole duration), emitting between
+        frames; ``on_frame(sim, frame)`` is called after each. Returns ``sim``."""
+        if frames is None:
+            frames = int(math.ceil(self.duration / (self.frame_dt or 1.0 / DEFAULT_FPS) - 1e-9)) \
+                if self.duration else DEFAULT_FRAMES - 1
+        for f in range(int(frames)):
+            self.advance_frame(sim)
+            if on_frame is not None:
+                on_frame(sim, f)
+        return sim
+
+
+# -- 2. assemble -----------------------------------------------------------------------------
+
+
+@dataclass
+class AssembledShot:
+    """A runnable shot: the simulation of a description with its plug-ins and emitters.
+
+    Attributes:
+        description: the :class:`ShotDescription` it was assembled from (for a preview, the
+            coarse one).
+        device: the Warp device name the simulation runs on.
+        params: the :class:`~skelsph_warp.solver.FluidParams` in use (the builder's, merged
+            with the scene file's ``[fluid]``).
+        sim: the :class:`~skelsph_warp.solver.Simulation`.
+        control: the :class:`~skelsph_warp.control.SkeletalControl` force term, or None.
+        smoothing: the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` update, or None.
+        surface: the :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface``,
+            or None.
+        fps, frames: the shot's frame rate and frame count (the scene file's ``[output]`` over
+            the description's timing).
+        preview: the merge factor of a preview run, or None.
+        built: what the scene's builder returned (a Scene or a description).
+
+    ``scene``, ``skeleton``, ``emitters``, ``guide_mesh``, ``targets`` and ``path`` are the
+    description's.
+    """
+
+    description: ShotDescription
+    device: str
+    params: object
+    sim: object
+    control: object = None
+    smoothing: object = None
+    surface: object = None
+    fps: float = DEFAULT_FPS
+    frames: int = DEFAULT_FRAMES
+    preview: int | None = None
+    built: object = None
+
+    @property
+    def scene(self):
+        return self.description.scene
+
+    @property
+    def skeleton(self):
+        return self.description.skeleton
+
+    @property
+    def emitters(self) -> list:
+        return self.description.emitters
+
+    @property
+    def guide_mesh(self):
+        return self.description.guide_mesh
+
+    @property
+    def targets(self) -> list:
+        return self.description.targets
+
+    @property
+    def path(self):
+        return self.description.path
+
+    def advance_frame(self, frame_dt: float) -> int:
+        """One output frame of ``frame_dt`` [s] (:func:`advance_frame`); returns the sub-steps."""
+        return advance_frame(self.sim, self.emitters, frame_dt)
+
+    @functools.cached_property
+    def _guide_pose(self):
+        skel, mesh = self.skeleton, self.guide_mesh
+        targets = [(t, np.asarray(m.vertices, dtype=np.float64)) for t, m in self.targets]
+        return motion.GuideMeshPose(mesh.vertices, skel.positions, skel.times[0], targets,
+                                    getattr(skel, "interpolation", "linear"))
+
+    def guide_mesh_transform(self, t: float, nodes=None) -> np.ndarray:
+        """4x4 pose (column vectors, [m]) of the guide mesh at time ``t`` [s] for a key-framed
+        skeleton (:class:`~skelsph_warp.motion.GuideMeshPose`): the key-frame poses interpolated
+        where the description gives the object at each key (``targets``), else the rigid motion
+        that best fits the skeleton's nodes (``nodes``: those at ``t``, where known)."""
+        if self.guide_mesh is None or self.skeleton is None or getattr(self.skeleton, "is_static", True):
+            raise ValueError("t: this shot has no guide mesh on a key-framed skeleton to pose")
+        return self._guide_pose.at(t, nodes)
+
+
+def advance_frame(sim, emitters, frame_dt: float) -> int:
+    """One output frame: each emitter releases its layers, ``sim`` advances ``frame_dt`` [s]
+    (sub-steps without host syncs), then an :class:`~skelsph_warp.adaptive.AdaptiveSmoothing`
+    update moves its key-framed contours to the new time. Returns the sub-steps taken.
+
+    Limitation: emitters release particles between frames only; each layer is placed where it
+    would be at the frame time, but new particles do not interact during the frame they are born in.
+    """
+    from .adaptive import AdaptiveSmoothing
+
+    for e in emitters:
+        e.emit_into(sim)
+    steps = sim.advance(frame_dt)
+    update = sim.smoothing_update
+    if isinstance(update, AdaptiveSmoothing):
+        update.sync_contours(sim.time)  # key-framed contours move with their nodes
+    return steps
+
+
+@contextlib.contextmanager
+def _named(where: str | None, key: str = ""):
+    """Inside a scene file's assembly (``where`` given), a ValueError becomes a
+    SceneFileError naming the file and ``key`` (the table the failing object reads)."""
+    if where is None:
+        yield
+        return
+    try:
+        yield
+    except SceneFileError:
+        raise
+    except ValueError as err:
+        raise SceneFileError(f"{where}: {key}{err}") from None
+
+
+def assemble(description, device=None, *, params=None, control: dict | None = None, adaptive: dict | None = None,
+             controlled: bool = True, masses=None, where: str | None = None) -> AssembledShot:
+    """Assemble a description (or a bare Scene) on ``device``: the simulation, the emitters
+    primed (their first layers in it), the control force, the smoothing update.
+
+    Args:
+        description: a :class:`ShotDescription` or a :class:`~skelsph_warp.scene.Scene`.
+        device: Warp device (None: Warp's default).
+        params: the :class:`~skelsph_warp.solver.FluidParams` to use (default the description's).
+        control: keys of :class:`~skelsph_warp.control.SkeletalControl` set over the
+            description's ``control``.
+        adaptive: keyword arguments of :meth:`~skelsph_warp.adaptive.AdaptiveSmoothing.for_control`
+            (``mode`` none, all, sparse or skeletal); None or mode none keeps h fixed.
+        controlled: add the control force where the description has a skeleton (False: an
+            uncontrolled baseline of the same scene).
+        masses: (G,) masses [kg] of the first G particles (a preview's merged groups), or None.
+        where: a scene file's name: errors become :class:`~skelsph_warp.config.SceneFileError`
+            s naming it and the table (``fluid.``, ``control.``, ``adaptive.``); None: plain
+            ValueErrors.
+    """
+    import warp as wp
+
+    from .solver import FluidParams, Simulation
+
+    description = ShotDescription.of(description)
+    params = params if params is not None else (description.params or FluidParams())
+    capacity = description.capacity
+    if masses is not None and capacity is not None:
+        capacity = max(capacity, len(masses))
+    with wp.ScopedDevice(device):
+        try:
+            sim = Simulation(description.scene, params, device=device, capacity=capacity)
+        except ValueError as err:  # a fluid parameter that does not suit the scene
+            if where is None:
+                raise
+            table = "fluid." if str(err).split(":", 1)[0] in params.__dataclass_fields__ else ""
+            raise SceneFileError(f"{where}: {table}{err}") from None
+        with _named(where):
+            if masses is not None and len(masses):
+                sim.state.mass.assign(np.concatenate(
+                    [np.asarray(masses, dtype=np.float32), sim.state.mass.numpy()[len(masses):]]))
+            for e in description.emitters:
+                e.layers_emitted = 0
+                e.particles_emitted = 0
+                e.emit_into(sim)
+        term = None
+        if controlled and description.skeleton is not None:
+            from .control import SkeletalControl
+
+            with _named(where, "control."):
+                term = SkeletalControl(description.skeleton, **{**(description.control or {}), **(control or {})})
+            with _named(where):
+                sim.add_force(term)
+        smoothing = None
+        if adaptive and adaptive.get("mode", "none") != "none":
+            from .adaptive import AdaptiveSmoothing
+
+            with _named(where, "adaptive."):
+                smoothing = AdaptiveSmoothing.for_control(term, **adaptive)
+            with _named(where):
+                sim.set_smoothing_update(smoothing)
+    return AssembledShot(description, str(sim.device), params, sim, term, smoothing,
+                         fps=description.fps, frames=description.frames)
+
+
+# -- a scene file ----------------------------------------------------------------------------
+
+
+def fluid_params(base, table: dict):
+    """The :class:`~skelsph_warp.solver.FluidParams` of a scene: a ``[fluid]`` table's keys set
+    over the builder's ``base`` params (None: over the defaults). Naming a new ``kernel``
+    without a ``smoothing_ratio`` takes that kernel's default ratio where the builder kept its
+    kernel's default. A bad key or value is a ValueError naming the field."""
+    from .solver import DEFAULT_SMOOTHING_RATIO, FluidParams
+
+    given = dict(table)
+    if base is None:
+        merged = given
+    else:
+        merged = {name: getattr(base, name) for name in FluidParams.__dataclass_fields__}
+        if "kernel" in given and "smoothing_ratio" not in given and merged["smoothing_ratio"] == \
+                DEFAULT_SMOOTHING_RATIO.get(merged["kernel"]):
+            merged["smoothing_ratio"] = None  # follow the new kernel's default
+        merged.update(given)
+    return FluidParams(**merged)
+
+
+def _preview(builder: str, scene_args: dict, fine: ShotDescription, factor, fluid: dict, where: str):
+    """The scene again at dx' = factor * dx with its starting fluid merged into groups of
+    their summed mass (:mod:`skelsph_warp.preview`); returns (coarse description, builder's
+    coarse result, group masses or None)."""
+    from .builders import builder_arguments, call_builder
+    from .preview import PREVIEW_FACTORS, merge_groups
+    from .solver import lattice_density_factor
+
+    if isinstance(factor, bool) or factor not in PREVIEW_FACTORS:
+        raise SceneFileError(f"{where}: preview: expected a merge factor in {PREVIEW_FACTORS}, got {factor!r}")
+    if "dx" not in builder_arguments(builder):
+        raise SceneFileError(f"{where}: preview: scene builder {builder!r} has no dx to coarsen")
+    scene = fine.scene
+    dx = float(scene.dx) * factor
+    built = call_builder(builder, {**scene_args, "dx": dx})
+    coarse = ShotDescription.of(built)
+    # emitters: the coarse nozzle's disc of factor*dx spacing covers a different area than
+    # the fine one; slow its layers so the mass flow [kg/s] is the final run's where it can
+    for fe, ce in zip(fine.emitters, coarse.emitters):
+        wanted = fe.rate / factor ** scene.dim  # coarse particles weigh factor^d fine ones
+        if 0.0 < wanted < ce.rate:
+            ce.layer_interval = len(ce.pattern) / wanted
+    mass = None
+    if len(scene.positions):
+        with _named(where, "fluid."):
+            p = fluid_params(fine.params, fluid)
+        # the final run's particle mass (rho0 dx^d over the kernel's lattice sum, as Simulation sets it)
+        m = p.rest_density * float(scene.dx) ** scene.dim / lattice_density_factor(p.kernel, scene.dim,
+                                                                                  p.smoothing_ratio)
+        x, v, mass, _ = merge_groups(scene.positions, scene.velocities, m, dx)
+        coarse.scene.positions, coarse.scene.velocities = x, v
+    return coarse, built, mass
+
+
+def _surface(output: dict, sim, params, scene, device: str, where: str):
+    """The :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface`` (the
+    table's values, defaults filled in), or None."""
+    if not output["surface"]:
+        return None
+    from .surface import SurfaceReconstructor
+
+    if sim.dim != 3:
+        raise SceneFileError(f"{where}: output.surface: a liquid surface needs a 3D scene; this one is 2D "
+                             "(its free surface is a curve: render the particles, or leave surface off)")
+    with _named(where, "output.surface_"):
+        return SurfaceReconstructor(scene.dx, sim.h0, cube_size=output["surface_cube_size"], iso=output["surface_iso"],
+                                    smoothing=output["surface_smoothing"], kernel=params.kernel,
+                                    domain_lo=scene.domain_lo, domain_hi=scene.domain_hi, device=device)
+
+
+def _timing(description: ShotDescription, output: dict, where: str) -> tuple[float, int]:
+    """(fps, frames) of a shot: ``[output]`` fps, frames or end_time over the description's."""
+    fps = output["fps"] or description.fps
+    frames = description.frames
+    end_time = output["end_time"]
+    if end_time is not None:
+        by_time = frames_for_end_time(end_time, fps)
+        given = output["frames"]
+        if given is not None and given != by_time:
+            raise SceneFileError(f"{where}: output.end_time: {end_time:g} s at {fps:g} fps is {by_time} "
+                                 f"frames (0-{by_time - 1}); output.frames = {given} disagrees (give one)")
+        frames = by_time
+    return fps, output["frames"] or frames
+
+
+#: the [output] and [run] keys the assembly reads (the rest are the USD export's)
+_OUTPUT_KEYS = ("fps", "frames", "end_time", "surface", "surface_cube_size", "surface_iso", "surface_smoothing")
+_RUN_KEYS = ("device", "settle", "settle_damping")
+
+
+def assemble_scene(config: SceneConfig, device=None, *, settle: bool = True, preview: int | None = None) -> AssembledShot:
+    """Assemble a scene file: builder -> description -> :func:`assemble`, with the file's
+    tables over the builder's choices.
+
+    Args:
+        config: a validated :class:`~skelsph_warp.config.SceneConfig` (see
+            :func:`skelsph_warp.config.load_scene`).
+        device: Warp device; default the scene's ``run.device``.
+        settle: run the scene's ``run.settle`` phase (damped settling before frame 0).
+        preview: a merge factor (2, 3 or 4) for a quick preview with particles merged into
+            groups of their summed mass (:mod:`skelsph_warp.preview`), or None.
+
+    Raises:
+        SceneFileError: a key the builder, the fluid model, the control, the smoothing update or
+            the surface refuses (the message names the file and the key); an unavailable
+            ``run.device``.
+        ValueError: an unavailable ``device``.
+    """
+    from .builders import call_builder
+
+    if not isinstance(config, SceneConfig):
+        raise ValueError(f"config: expected a SceneConfig (see skelsph_warp.build), got {type(config).__name__}")
+    where, builder = config._where(), config.builder
+    output = {k: config.get("output", k) for k in _OUTPUT_KEYS}
+    run = {k: config.get("run", k) for k in _RUN_KEYS}
+    control, adaptive = dict(config.control), dict(config.adaptive)
+    if device is not None:
+        device = resolve_device(device)
+    else:  # the scene's own run.device: its error names the file and the key
+        try:
+            device = resolve_device(run["device"])
+        except ValueError as err:
+            raise SceneFileError(f"{where}: run.{err}") from None
+
+    masses = None
+    with _named(where):  # call_builder names the scene key
+        built = call_builder(builder, config.scene)
+        try:
+            description = ShotDescription.of(built)
+        except TypeError:
+            raise TypeError(f"builder {builder!r} returned {type(built).__name__}, not a Scene or a "
+                            "ShotDescription") from None
+        if preview is not None:
+            description, built, masses = _preview(builder, config.scene, description, preview, config.fluid, where)
+    fps, frames = _timing(description, output, where)
+    with _named(where, "fluid."):
+        params = fluid_params(description.params, config.fluid)
+    if control and description.skeleton is None:
+        raise SceneFileError(f"{where}: control: scene builder {builder!r} has no skeleton to follow; "
+                             "remove the [control] table")
+    if adaptive.get("mode") == "skeletal" and description.skeleton is None:
+        raise SceneFileError(f"{where}: adaptive.mode: 'skeletal' adapts the skeletal particles' lengths; "
+                             f"scene builder {builder!r} has none (use 'all' or 'sparse')")
+
+    import warp as wp
+
+    shot = assemble(description, device, params=params, control=control, adaptive=adaptive, masses=masses,
+                    where=where)
+    with wp.ScopedDevice(device), _named(where):
+        shot.surface = _surface(output, shot.sim, params, description.scene, device, where)
+        if settle and run["settle"] > 0.0:
+            shot.sim.settle(run["settle"], damping=run["settle_damping"])
+    shot.device, shot.fps, shot.frames, shot.built = device, fps, frames, built
+    shot.preview = int(preview) if preview is not None else None
+    return shot
