@@ -190,3 +190,29 @@ def test_pose_track_hits_keys_slerps_between_and_stands_still_outside(interpolat
         motion.RigidPoseTrack(times, poses, centre, "cubic")
     with pytest.raises(ValueError, match="poses"):
         motion.RigidPoseTrack(times, poses[:2], centre)
+
+
+def test_guide_mesh_pose_follows_key_objects_else_fits_the_nodes():
+    """The guide mesh's pose in a cache: the key objects' fitted poses where every key gives
+    the mesh (same vertex count), else the rigid fit of the nodes to their rest positions."""
+    rng = np.random.default_rng(7)
+    rest = rng.normal(size=(10, 3))
+    nodes0 = rng.normal(size=(5, 3))
+    turn = tf.rotation_matrix(0.6, [0, 1, 0])[:3, :3]
+
+    def nodes(t):  # the nodes turn by 0.6 rad about y and move by t along x
+        return nodes0 @ turn.T * min(t, 1.0) + nodes0 * (1.0 - min(t, 1.0)) + [t, 0.0, 0.0] if t else nodes0
+
+    keys = [(0.0, rest), (2.0, rest @ turn.T + [0.0, 0.0, 3.0])]
+    tracked = motion.GuideMeshPose(rest, nodes, 0.0, keys)
+    assert tracked.track is not None
+    m = tracked.at(2.0)
+    np.testing.assert_allclose(rest @ m[:3, :3].T + m[:3, 3], keys[1][1], atol=1e-10)  # on the key object
+    np.testing.assert_allclose(tracked.at(0.0), np.eye(4), atol=1e-10)
+
+    fitted = motion.GuideMeshPose(rest, nodes, 0.0, [(0.0, rest), (2.0, rest[:4])])  # a key of another mesh
+    assert fitted.track is None
+    np.testing.assert_allclose(fitted.at(3.0), motion.rigid_fit(nodes0, nodes(3.0)), atol=1e-12)
+    given = nodes(3.0) + [0.0, 1.0, 0.0]
+    np.testing.assert_allclose(fitted.at(3.0, given), motion.rigid_fit(nodes0, given), atol=1e-12)
+    assert not np.allclose(fitted.at(3.0), tracked.at(3.0))

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -644,3 +645,41 @@ def test_z_up_turns_the_surface_with_its_normals(tmp_path):
     np.testing.assert_array_equal(got["surface_points"], np.stack([pts[:, 0], -pts[:, 2], pts[:, 1]], 1))
     np.testing.assert_array_equal(got["surface_normals"], np.array([[0, 0, 1]] * 3, np.float32))  # up is z
     np.testing.assert_array_equal(got["surface_velocities"], np.array([[0, 0, 1]] * 3, np.float32))
+
+
+# -- the package's interface ----------------------------------------------------------------
+
+
+def test_docs_name_the_package_layout():
+    """docs/usd_cache.md's prim table is the package's layout, path for path."""
+    import re
+
+    import skelsph_warp.usd as usd
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "usd_cache.md").read_text()
+    documented = set(re.findall(r"^\| `(/World[^`]*)`", doc, flags=re.M))
+    layout = {getattr(usd, n) for n in usd.__all__ if n.endswith("_PATH")}
+    assert documented == layout, (sorted(documented), sorted(layout))
+
+
+def test_only_the_public_interface_is_imported_from_outside():
+    """Code outside skelsph_warp/usd imports the names usd/__init__ exports, never a
+    submodule's or a private one (the CLI included)."""
+    import ast
+
+    import skelsph_warp.usd as usd
+
+    root = Path(__file__).resolve().parents[1]
+    bad = []
+    for f in [*(root / "skelsph_warp").glob("*.py"), *(root / "tests").glob("*.py"), *(root / "benchmarks").glob("*.py")]:
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                module = ("." * node.level) + (node.module or "")
+                if module.lstrip(".").startswith("usd.") or module.startswith("skelsph_warp.usd."):
+                    bad.append(f"{f.name}: from {module} import ...")
+                elif module in (".usd", "skelsph_warp.usd"):
+                    bad += [f"{f.name}: {a.name}" for a in node.names if a.name not in usd.__all__]
+            elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) and \
+                    node.value.attr == "usd" and node.attr not in usd.__all__ and not node.attr.startswith("__"):
+                bad.append(f"{f.name}: usd.{node.attr}")
+    assert not bad, bad
