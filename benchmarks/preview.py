@@ -36,10 +36,9 @@ from skelsph_warp.metrics import fraction_inside, fraction_near_path  # noqa: E4
 
 
 def _measure(run, frames: int) -> dict:
-    ex = run.builder_result
-    path = getattr(ex, "path", None)
+    path = run.shot.path
     radius = float(np.mean(run.skeleton.radius)) if path is not None else None
-    targets = getattr(ex, "targets", None) or []
+    targets = run.shot.targets
     key_frames = {int(round(t * run.fps)): (t, mesh) for t, mesh in targets}
     out = {"frame": [], "time": [], "particles": [], "mass": [], "centroid": [], "on_path": [], "inside": {}}
     start, cpu = time.perf_counter(), time.process_time()

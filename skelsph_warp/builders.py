@@ -2,8 +2,9 @@
 """The scene builders a scene file can name, and what arguments each one takes.
 
 A builder is a function of keyword arguments that returns a :class:`~skelsph_warp.scene.Scene`
-(plain fluid: dam break, tank, box) or a :class:`~skelsph_warp.examples.ControlledExample`
-(a fluid steered by a skeleton: path-line or key-framed object). The registry maps scene-file
+(plain fluid: dam break, tank, box) or a :class:`~skelsph_warp.assembly.ShotDescription` such
+as :class:`~skelsph_warp.examples.ControlledExample` (a fluid steered by a skeleton: path-line
+or key-framed object); :func:`skelsph_warp.assembly.assemble_scene` assembles either. The registry maps scene-file
 names to import paths, so nothing is imported until a builder is used, and the arguments a
 scene file may give are read from the builder's own signature: a new argument in a builder is
 a new scene-file key without an edit here.

@@ -394,9 +394,7 @@ def wedge_metrics(run) -> dict:
     out = {"particles": int(sim.n), "substeps": int(run.total_substeps), "sim_time": float(sim.time),
            "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))),
            "tracking_share": None, "tracking_measure": None, "tracking_error_mean": None}
-    built = run.builder_result
-    path = getattr(built, "path", None)
-    targets = getattr(built, "targets", None) or []
+    path, targets = run.shot.path, run.shot.targets
     if run.control is not None and len(x):
         err = run.control.tracking_error()
         out["tracking_error_mean"] = float(np.nanmean(err)) if np.isfinite(err).any() else None
