@@ -25,7 +25,8 @@ it reads the file's tables once, calls the builder (coarsened for a preview), me
 :func:`advance_frame` either way: emitters release their layers, the simulation advances one
 frame interval, key-framed contours follow their nodes.
 
-Heavy modules (Warp, trimesh) are imported when a shot is assembled, not with this module.
+The solver, the plug-ins and trimesh are imported when a shot is assembled, not with this module
+(``skelsph_warp.api`` imports it at the top).
 """
 
 from __future__ import annotations
@@ -34,12 +35,22 @@ import contextlib
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import _validate, motion
 from ._warp_output import quiet_warp
 from .config import SceneConfig, SceneFileError
+
+if TYPE_CHECKING:  # annotations only: these load when a shot is assembled
+    import trimesh
+
+    from .adaptive import AdaptiveSmoothing
+    from .control import SkeletalControl
+    from .scene import Scene
+    from .solver import FluidParams, Simulation
+    from .surface import SurfaceReconstructor
 
 __all__ = ["ShotDescription", "AssembledShot", "assemble", "assemble_scene", "advance_frame", "fluid_params",
            "resolve_device", "frames_for_end_time", "DEFAULT_FPS", "DEFAULT_FRAMES"]
@@ -106,15 +117,15 @@ class ShotDescription:
     """
 
     name: str
-    scene: object
-    params: object
+    scene: Scene
+    params: FluidParams | None
     skeleton: object
     control: dict
     emitters: list = field(default_factory=list)
     duration: float | None = None
     frame_dt: float | None = None
     capacity: int | None = None
-    guide_mesh: object = None
+    guide_mesh: trimesh.Trimesh | None = None
     targets: list = field(default_factory=list)
     path: np.ndarray | None = None
 
@@ -202,24 +213,28 @@ class AssembledShot:
         preview: the merge factor of a preview run, or None.
         built: what the scene's builder returned (a Scene or a description).
 
-    ``scene``, ``skeleton``, ``emitters``, ``guide_mesh``, ``targets`` and ``path`` are the
-    description's.
+    ``name``, ``scene``, ``skeleton``, ``emitters``, ``guide_mesh``, ``targets`` and ``path``
+    are the description's.
     """
 
     description: ShotDescription
     device: str
-    params: object
-    sim: object
-    control: object = None
-    smoothing: object = None
-    surface: object = None
+    params: FluidParams
+    sim: Simulation
+    control: SkeletalControl | None = None
+    smoothing: AdaptiveSmoothing | None = None
+    surface: SurfaceReconstructor | None = None
     fps: float = DEFAULT_FPS
     frames: int = DEFAULT_FRAMES
     preview: int | None = None
     built: object = None
 
     @property
-    def scene(self):
+    def name(self) -> str:
+        return self.description.name
+
+    @property
+    def scene(self) -> Scene:
         return self.description.scene
 
     @property
