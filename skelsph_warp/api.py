@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import time as _time
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -135,11 +136,6 @@ def resume(path, config=None, device=None, frames: int | None = None, **tables) 
     return run
 
 
-def _from_shot(name: str, doc: str) -> property:
-    """A read-only attribute of :class:`Run` that is its assembled shot's ``name``."""
-    return property(lambda self: getattr(self.shot, name), doc=doc)
-
-
 class Run:
     """One simulation of a scene on one device, and its frames.
 
@@ -149,11 +145,22 @@ class Run:
     USD export. Attributes:
         config: the validated :class:`~skelsph_warp.config.SceneConfig`.
         name: the scene's label.
-        shot: the :class:`~skelsph_warp.assembly.AssembledShot` (simulation, plug-ins, emitters).
-        device, sim, scene, params, skeleton, control, smoothing, surface, emitters,
-            guide_mesh, preview: the shot's (see :class:`~skelsph_warp.assembly.AssembledShot`).
+        shot: the :class:`~skelsph_warp.assembly.AssembledShot` (simulation, plug-ins, emitters);
+            the attributes up to ``frames_default`` are its, read-only.
+        device: the Warp device name it runs on.
+        sim: the :class:`~skelsph_warp.solver.Simulation` (its ``state`` arrays live on the device).
+        scene: the initial :class:`~skelsph_warp.scene.Scene`.
+        params: the :class:`~skelsph_warp.solver.FluidParams` in use.
+        skeleton: the control skeleton (static or key-framed), or None.
+        control: the :class:`~skelsph_warp.control.SkeletalControl` force term, or None.
+        smoothing: the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` update, or None.
+        surface: the :class:`~skelsph_warp.surface.SurfaceReconstructor` of ``[output] surface``,
+            or None.
+        emitters: emitters fed before each frame's sub-steps.
+        guide_mesh: the mesh shown with the skeleton (a trimesh), or None.
+        preview: the merge factor of a preview run, or None.
         builder_result: what the scene's builder returned (the coarse scene's for a preview).
-        fps, frames_default: the scene's frame rate and frame count.
+        fps, frames_default: the scene's frame rate and frame count (frames 0..frames_default-1).
         frame: index of the frame the state is at (0 after building).
         last_substeps: sub-steps taken by the latest frame; last_frame_seconds its wall time.
         max_speed: the largest |v| any sub-step has ended with so far [m/s].
@@ -161,21 +168,21 @@ class Run:
             warning), e.g. :class:`CompressibilityWarning` when max_speed passes c0/3.
     """
 
-    device = _from_shot("device", "the Warp device name it runs on")
-    sim = _from_shot("sim", "the :class:`~skelsph_warp.solver.Simulation` (its ``state`` arrays live on the device)")
-    scene = _from_shot("scene", "the initial :class:`~skelsph_warp.scene.Scene`")
-    params = _from_shot("params", "the :class:`~skelsph_warp.solver.FluidParams` in use")
-    skeleton = _from_shot("skeleton", "the control skeleton (static or key-framed), or None")
-    control = _from_shot("control", "the :class:`~skelsph_warp.control.SkeletalControl` force term, or None")
-    smoothing = _from_shot("smoothing", "the :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` update, or None")
-    surface = _from_shot("surface", "the :class:`~skelsph_warp.surface.SurfaceReconstructor` of "
-                         "``[output] surface``, or None")
-    emitters = _from_shot("emitters", "emitters fed before each frame's sub-steps")
-    guide_mesh = _from_shot("guide_mesh", "the mesh shown with the skeleton (a trimesh), or None")
-    preview = _from_shot("preview", "the merge factor of a preview run, or None")
-    builder_result = _from_shot("built", "what the scene's builder returned (the coarse scene's for a preview)")
-    fps = _from_shot("fps", "the scene's frame rate [1/s]")
-    frames_default = _from_shot("frames", "the scene's frame count (frames 0..frames_default-1)")
+    # the assembled shot's, read-only (described above)
+    device = property(attrgetter("shot.device"))
+    sim = property(attrgetter("shot.sim"))
+    scene = property(attrgetter("shot.scene"))
+    params = property(attrgetter("shot.params"))
+    skeleton = property(attrgetter("shot.skeleton"))
+    control = property(attrgetter("shot.control"))
+    smoothing = property(attrgetter("shot.smoothing"))
+    surface = property(attrgetter("shot.surface"))
+    emitters = property(attrgetter("shot.emitters"))
+    guide_mesh = property(attrgetter("shot.guide_mesh"))
+    preview = property(attrgetter("shot.preview"))
+    builder_result = property(attrgetter("shot.built"))
+    fps = property(attrgetter("shot.fps"))
+    frames_default = property(attrgetter("shot.frames"))
 
     def __init__(self, config: SceneConfig, device=None, *, settle: bool = True, preview: int | None = None):
         from .assembly import assemble_scene

@@ -35,6 +35,7 @@ import contextlib
 import functools
 import math
 from dataclasses import dataclass, field
+from operator import attrgetter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -229,33 +230,14 @@ class AssembledShot:
     preview: int | None = None
     built: object = None
 
-    @property
-    def name(self) -> str:
-        return self.description.name
-
-    @property
-    def scene(self) -> Scene:
-        return self.description.scene
-
-    @property
-    def skeleton(self):
-        return self.description.skeleton
-
-    @property
-    def emitters(self) -> list:
-        return self.description.emitters
-
-    @property
-    def guide_mesh(self):
-        return self.description.guide_mesh
-
-    @property
-    def targets(self) -> list:
-        return self.description.targets
-
-    @property
-    def path(self):
-        return self.description.path
+    # the description's (read-only)
+    name = property(attrgetter("description.name"))
+    scene = property(attrgetter("description.scene"))
+    skeleton = property(attrgetter("description.skeleton"))
+    emitters = property(attrgetter("description.emitters"))
+    guide_mesh = property(attrgetter("description.guide_mesh"))
+    targets = property(attrgetter("description.targets"))
+    path = property(attrgetter("description.path"))
 
     def advance_frame(self, frame_dt: float) -> int:
         """One output frame of ``frame_dt`` [s] (:func:`advance_frame`); returns the sub-steps."""
