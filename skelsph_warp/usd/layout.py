@@ -30,6 +30,11 @@ OWN_FILE = re.compile(
     r"^(chunk_\d+\.usdc|frame_\d+\.usdc|manifest\.usdc|static\.usdc|resume\.npz|\.tmp-.*\.(usdc|npz))$"
 )
 FLUID_PRIMVARS = ("density", "pressure", "smoothing_length")  # float32 vertex primvars (and int32 skeletal)
+#: schema attributes (name -> Sdf type) of /World/Fluid and /World/Surface, declared in the root
+FLUID_ATTRIBUTES = {"points": "point3f[]", "velocities": "vector3f[]", "widths": "float[]", "ids": "int64[]",
+                    "extent": "float3[]"}
+SURFACE_ATTRIBUTES = {"points": "point3f[]", "faceVertexCounts": "int[]", "faceVertexIndices": "int[]",
+                      "normals": "normal3f[]", "velocities": "vector3f[]", "extent": "float3[]"}
 
 #: rotation (column vectors) taking data whose up axis is the key's first letter to a stage
 #: whose up axis is the second: Y-up -> Z-up turns +90 degrees about x, (x, y, z) -> (x, -z, y)
@@ -50,6 +55,12 @@ def foreign_files(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if not OWN_FILE.match(p.name))
 
 
+def _declare(prim, attributes: dict) -> None:
+    Gf, Sdf, Usd, UsdGeom, Vt = pxr()
+    for name, type_name in attributes.items():
+        Sdf.AttributeSpec(prim, name, Sdf.ValueTypeNames.Find(type_name))
+
+
 def build_root(suffix: str, *, up_axis: str, meters_per_unit: float, fps: float, dim: int):
     """A new (anonymous) root layer: stage metadata, ``/World`` and the declarations of
     ``/World/Fluid`` and its attributes (the skeleton and surface are declared when first written)."""
@@ -65,14 +76,7 @@ def build_root(suffix: str, *, up_axis: str, meters_per_unit: float, fps: float,
     root.customLayerData = {"skelsph_warp:dim": dim}
     Sdf.PrimSpec(pseudo, "World", Sdf.SpecifierDef, "Xform")
     fluid = Sdf.PrimSpec(root.GetPrimAtPath("/World"), "Fluid", Sdf.SpecifierDef, "Points")
-    for name, type_name in (
-        ("points", "point3f[]"),
-        ("velocities", "vector3f[]"),
-        ("widths", "float[]"),
-        ("ids", "int64[]"),
-        ("extent", "float3[]"),
-    ):
-        Sdf.AttributeSpec(fluid, name, Sdf.ValueTypeNames.Find(type_name))
+    _declare(fluid, FLUID_ATTRIBUTES)
     fluid.attributes["widths"].SetInfo("interpolation", "vertex")
     for name in FLUID_PRIMVARS + ("skeletal",):
         type_name = "int[]" if name == "skeletal" else "float[]"
@@ -128,13 +132,5 @@ def declare_surface(root) -> None:
     mesh = Sdf.PrimSpec(root.GetPrimAtPath("/World"), "Surface", Sdf.SpecifierDef, "Mesh")
     scheme = Sdf.AttributeSpec(mesh, "subdivisionScheme", Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform)
     scheme.default = "none"
-    for name, type_name in (
-        ("points", "point3f[]"),
-        ("faceVertexCounts", "int[]"),
-        ("faceVertexIndices", "int[]"),
-        ("normals", "normal3f[]"),
-        ("velocities", "vector3f[]"),
-        ("extent", "float3[]"),
-    ):
-        Sdf.AttributeSpec(mesh, name, Sdf.ValueTypeNames.Find(type_name))
+    _declare(mesh, SURFACE_ATTRIBUTES)
     mesh.attributes["normals"].SetInfo("interpolation", "vertex")
