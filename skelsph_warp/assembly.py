@@ -130,6 +130,24 @@ class ShotDescription:
     targets: list = field(default_factory=list)
     path: np.ndarray | None = None
 
+    def __post_init__(self):
+        from .scene import Scene
+        from .solver import FluidParams
+
+        if not isinstance(self.scene, Scene):
+            raise ValueError(f"scene: expected a skelsph_warp.scene.Scene, got {type(self.scene).__name__}")
+        if self.params is not None and not isinstance(self.params, FluidParams):
+            raise ValueError(f"params: expected FluidParams or None, got {type(self.params).__name__}")
+        if not isinstance(self.control, dict):
+            raise ValueError(f"control: expected a dict of SkeletalControl arguments, got {type(self.control).__name__}")
+        if self.control and self.skeleton is None:
+            raise ValueError("control: control settings need a skeleton to follow (skeleton is None)")
+        for key in ("duration", "frame_dt"):
+            if getattr(self, key) is not None:
+                setattr(self, key, _validate.positive(key, getattr(self, key)))
+        if self.capacity is not None:
+            self.capacity = _validate.integer("capacity", self.capacity, 0)
+
     @classmethod
     def of(cls, built) -> "ShotDescription":
         """``built`` as a description: a description as it is, a bare

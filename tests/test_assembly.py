@@ -51,6 +51,11 @@ def test_description_of_a_scene_and_of_other_things():
     assert ShotDescription.of(d) is d
     with pytest.raises(TypeError, match="Scene or a ShotDescription"):
         ShotDescription.of({"dx": 0.01})
+    for bad, words in (({"scene": 42}, "^scene: expected"), ({"control": {"stiffness": 1.0}}, "^control: .*skeleton"),
+                       ({"duration": -1.0}, "^duration:"), ({"frame_dt": 0.0}, "^frame_dt:"),
+                       ({"capacity": 2.5}, "^capacity:")):
+        with pytest.raises(ValueError, match=words):
+            ShotDescription(**{"name": "x", "scene": scene, "params": None, "skeleton": None, "control": {}, **bad})
     with pytest.raises(ValueError, match="^config: expected a SceneConfig"):
         assemble_scene({"scene": {"builder": "box"}})
     config = load_scene({"name": "b", "scene": {"builder": "box", "hi": [0.04, 0.04], "dx": 0.01},
