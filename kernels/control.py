@@ -15,7 +15,9 @@ One step of control, all on the device:
    sums (and so the detail), not how far the control pulls (thesis Fig. 5-7: the outer particles
    are to splash, not to be gathered by a wider region);
    ``smoothed_velocity``: the low-pass velocity v~ at every particle, the coarse part of the
-   flow that the velocity term acts on (Thuerey et al. 2006, "Detail-preserving fluid control").
+   flow that the velocity term acts on (Thuerey et al. 2006, "Detail-preserving fluid control"),
+   as an exact gather (``smoothed_velocity_in_regions``) or from a hashed node grid
+   (``coarse_velocity_kernels``: splat, interpolate, clear; O(1) work per particle).
 4. ``control_acceleration_kernel``: every fluid particle within R_c of a skeletal particle
    gets ``k_a P (x_target - x_from) + k_v (v_target - v~_i)``, weighted by w(r). The velocity
    term acts on the low-pass velocity v~_i, so motion below the filter scale (small-scale
@@ -336,6 +338,140 @@ def smoothed_velocity_in_regions(
             inside = 1
     if inside != 0:
         v_smooth[i] = low_pass_velocity(grid, x, v, x_i, filter_radius)
+
+
+# The coarse velocity on a grid (``SkeletalControl(low_pass="grid")``): each particle splats
+# (v, 1) with trilinear weights onto the 2^d nodes around it, the node sums are interpolated
+# back with the same weights, and v~_i = sum_n w_n(x_i) S_v[n] / sum_n w_n(x_i) S_1[n], i.e. the
+# normalised filter of :func:`low_pass_velocity` with the kernel K_ij = sum_n w_n(x_i) w_n(x_j)
+# (a tent of tents, support two node spacings each way) in place of w(r_ij, R). Nodes live in
+# a hash table keyed by their integer coordinates (int64, linear probing, inserted with
+# atomic_cas), so the grid needs no domain bounds; the table holds 2^d slots per particle of
+# capacity, every node a step can touch. Each particle records its nodes' slots, so the
+# interpolation reads them without probing and the clear empties exactly those slots.
+COARSE_EMPTY = wp.constant(wp.int64(-1))
+COARSE_BIAS = wp.constant(1048576)  # node coordinates are clamped to [-2^20, 2^20) per axis
+
+
+@wp.func
+def coarse_node_key(ix: int, iy: int, iz: int) -> wp.int64:
+    # the node's coordinates packed 21 bits each into one int64
+    a = wp.int64(wp.clamp(ix, -COARSE_BIAS, COARSE_BIAS - 1) + COARSE_BIAS)
+    b = wp.int64(wp.clamp(iy, -COARSE_BIAS, COARSE_BIAS - 1) + COARSE_BIAS)
+    c = wp.int64(wp.clamp(iz, -COARSE_BIAS, COARSE_BIAS - 1) + COARSE_BIAS)
+    return (a << wp.int64(42)) | (b << wp.int64(21)) | c
+
+
+@wp.func
+def coarse_node_hash(ix: int, iy: int, iz: int, mask: int) -> int:
+    # first slot to probe (Teschner et al. 2003's spatial hash), mask = table size - 1
+    h = (wp.uint32(ix) * wp.uint32(73856093)) ^ (wp.uint32(iy) * wp.uint32(19349663)) ^ (
+        wp.uint32(iz) * wp.uint32(83492791))
+    return int(h & wp.uint32(mask))
+
+
+@wp.func
+def coarse_node_slot(keys: wp.array(dtype=wp.int64), ix: int, iy: int, iz: int) -> int:
+    # the slot holding node (ix, iy, iz), claimed with atomic_cas where it is new; -1 only if
+    # the table is full (it is sized so that it cannot be)
+    mask = keys.shape[0] - 1
+    key = coarse_node_key(ix, iy, iz)
+    s = coarse_node_hash(ix, iy, iz, mask)
+    for _probe in range(keys.shape[0]):
+        if keys[s] == key:
+            return s
+        old = wp.atomic_cas(keys, s, COARSE_EMPTY, key)
+        if old == COARSE_EMPTY or old == key:
+            return s
+        s = (s + 1) & mask
+    return -1
+
+
+@wp.func
+def coarse_corner_weight(f: wp.vec3, corner: int) -> float:
+    # trilinear weight of corner (bits x, y, z) of the cell, f the position within it in [0, 1)^3
+    wx = wp.where((corner & 1) != 0, f[0], 1.0 - f[0])
+    wy = wp.where((corner & 2) != 0, f[1], 1.0 - f[1])
+    wz = wp.where((corner & 4) != 0, f[2], 1.0 - f[2])
+    return wx * wy * wz
+
+
+@functools.lru_cache(maxsize=None)
+def coarse_velocity_kernels(dim: int):
+    """The grid low-pass velocity's three kernels for ``dim`` (2: bilinear, z ignored; 3: trilinear):
+    ``(splat, interpolate_in_regions, clear)``. See the comment above :data:`COARSE_EMPTY`."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim: expected 2 or 3, got {dim!r}")
+    corners = 8 if dim == 3 else 4
+
+    @wp.kernel(module="unique")
+    def splat_coarse_velocity(
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        inv_spacing: float,
+        keys: wp.array(dtype=wp.int64),
+        sums: wp.array(dtype=wp.vec4),
+        slots: wp.array2d(dtype=wp.int32),
+    ):
+        """Add (w v_i, w) of particle i to its 2^d nodes; record their slots."""
+        i = wp.tid()
+        u = x[i] * inv_spacing
+        b = wp.vec3(wp.floor(u[0]), wp.floor(u[1]), wp.floor(u[2]))
+        f = u - b
+        if wp.static(dim == 2):
+            f = wp.vec3(f[0], f[1], 0.0)
+        v_i = v[i]
+        for corner in range(wp.static(corners)):
+            s = coarse_node_slot(keys, int(b[0]) + (corner & 1), int(b[1]) + ((corner >> 1) & 1),
+                                 int(b[2]) + ((corner >> 2) & 1))
+            slots[i, corner] = s
+            if s >= 0:
+                w = coarse_corner_weight(f, corner)
+                wp.atomic_add(sums, s, wp.vec4(w * v_i[0], w * v_i[1], w * v_i[2], w))
+
+    @wp.kernel(module="unique")
+    def coarse_velocity_in_regions(
+        x: wp.array(dtype=wp.vec3),
+        inv_spacing: float,
+        sums: wp.array(dtype=wp.vec4),
+        slots: wp.array2d(dtype=wp.int32),
+        center: wp.array(dtype=wp.vec3),
+        radius: wp.array(dtype=float),
+        n_nodes: int,
+        v_smooth: wp.array(dtype=wp.vec3),
+    ):
+        """v~_i from the node sums, for the particles inside some control region only."""
+        i = wp.tid()
+        x_i = x[i]
+        inside = int(0)
+        for c in range(n_nodes):
+            if wp.length(x_i - center[c]) < radius[c]:
+                inside = 1
+        if inside != 0:
+            u = x_i * inv_spacing
+            f = u - wp.vec3(wp.floor(u[0]), wp.floor(u[1]), wp.floor(u[2]))
+            if wp.static(dim == 2):
+                f = wp.vec3(f[0], f[1], 0.0)
+            acc = wp.vec4(0.0)
+            for corner in range(wp.static(corners)):
+                s = slots[i, corner]
+                if s >= 0:
+                    acc += coarse_corner_weight(f, corner) * sums[s]
+            # acc[3] >= sum_n w_n(x_i)^2 >= 2^-d: the particle's own splat
+            v_smooth[i] = wp.vec3(acc[0], acc[1], acc[2]) / acc[3]
+
+    @wp.kernel(module="unique")
+    def clear_coarse_nodes(slots: wp.array2d(dtype=wp.int32), keys: wp.array(dtype=wp.int64),
+                           sums: wp.array(dtype=wp.vec4)):
+        """Empty the slots particle i filled (the table is empty between steps)."""
+        i = wp.tid()
+        for corner in range(wp.static(corners)):
+            s = slots[i, corner]
+            if s >= 0:
+                keys[s] = COARSE_EMPTY
+                sums[s] = wp.vec4(0.0)
+
+    return splat_coarse_velocity, coarse_velocity_in_regions, clear_coarse_nodes
 
 
 @wp.kernel

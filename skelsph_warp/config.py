@@ -106,9 +106,9 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
-        from .control import CONTROL_MODES
+        from .control import CONTROL_MODES, LOW_PASS_FILTERS
     except ImportError:  # pragma: no cover - control needs nothing optional today
-        CONTROL_MODES = ("object", "path")
+        CONTROL_MODES, LOW_PASS_FILTERS = ("object", "path"), ("grid", "gather")
 
     pos = dict(lo=0.0, lo_open=True)
     fluid = {
@@ -167,6 +167,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "min_radius": Option(("number", "string"), FROM_CODE, "floor of the control radius [m], or \"tube\"",
                              choices=("tube",), lo=0.0),
         "coarse_scale": _num(FROM_CODE, "coarse-velocity filter radius, in units of h0", **pos),
+        "low_pass": _choice(FROM_CODE, "coarse velocity v~: grid (hashed node grid, O(1) a particle) or gather "
+                            "(exact, over coarse_scale h0)", LOW_PASS_FILTERS),
         "flow_speed": _num(FROM_CODE, "path guiding: flow speed along the path [m/s]", lo=0.0),
         "capture_radius": _num(FROM_CODE, "path guiding: node capture distance [m]", nullable=True, **pos),
         "arrival_distance": _num(FROM_CODE, "path guiding: slow-down distance before a sink [m]", lo=0.0, nullable=True),

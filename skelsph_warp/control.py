@@ -57,6 +57,12 @@ from .kernels import control as ck
 from .skeleton import KeyframedSkeleton, Skeleton
 
 CONTROL_MODES = ("object", "path")
+LOW_PASS_FILTERS = ("grid", "gather")
+DEFAULT_LOW_PASS = "grid"
+# grid low pass: node spacing in units of the filter radius R, chosen so that the grid's kernel
+# (a tent of tents, per-axis variance spacing^2 / 3) has the per-axis variance of the exact
+# filter w(r, R) = (1 - r^2/R^2)^3: R^2 / 11 in 3D, R^2 / 10 in 2D
+COARSE_GRID_SPACING = {3: math.sqrt(3.0 / 11.0), 2: math.sqrt(3.0 / 10.0)}
 
 
 class SkeletalControl(ForceTermBase):
@@ -76,6 +82,18 @@ class SkeletalControl(ForceTermBase):
             contour encloses even while h stays at h0; 0 leaves R_c to h alone.
         coarse_scale: radius of the low-pass filter giving the coarse velocity, in units of
             the reference length h0 (> 0); motion below this scale is left alone.
+        low_pass: how the coarse velocity v~ is computed. ``"grid"`` (default): every particle
+            splats its velocity onto a hashed grid of nodes spaced ``COARSE_GRID_SPACING[dim]``
+            times the filter radius (0.52 R in 3D) with trilinear weights, and v~ is the
+            normalised trilinear interpolation of the node sums: O(1) work per particle
+            (2^d atomics and reads), no neighbour search, so the solver need not build its
+            HashGrid for the control. Its kernel is a tent of tents of the same variance as
+            the exact filter, not the same shape (it is a cube-shaped, slightly anisotropic
+            filter); float atomics make v~'s last bits order-dependent on a GPU. The table
+            takes 2^d slots (24 B each) per particle of capacity. ``"gather"``: the exact
+            normalised gather sum_j w(r_ij, R) v_j / sum_j w(r_ij, R), w = (1 - r^2/R^2)^3
+            over R = ``coarse_scale`` h0 (~460 neighbours at h0 = 1.2 dx in 3D) through the
+            solver's HashGrid. What the two differ by, and cost: docs/control_low_pass.md.
         flow_speed: path guiding: speed of the flow along the path [m/s], >= 0.
         capture_radius: path guiding: a node takes the nearest particle within this distance
             [m], so it acts once the fluid reaches its ring; default the node's tube radius
@@ -101,7 +119,8 @@ class SkeletalControl(ForceTermBase):
                  radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0,
                  capture_radius: float | None = None, arrival_distance: float | None = None,
                  gravity_reduction: float = 0.0, sink_volume: float | None = None, follow_rotation: bool = True,
-                 max_acceleration: float | None = None, flag_particles: bool = True):
+                 max_acceleration: float | None = None, flag_particles: bool = True,
+                 low_pass: str = DEFAULT_LOW_PASS):
         if not isinstance(target, (Skeleton, KeyframedSkeleton)):
             raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
         self.target = target
@@ -118,6 +137,7 @@ class SkeletalControl(ForceTermBase):
         else:
             self.min_radius = np.full(target.n_nodes, _validate.positive("min_radius", min_radius, allow_zero=True))
         self.coarse_scale = _validate.positive("coarse_scale", coarse_scale)
+        self.low_pass = _validate.choice("low_pass", low_pass, LOW_PASS_FILTERS)
         self.flow_speed = _validate.positive("flow_speed", flow_speed, allow_zero=True)
         self.capture_radius = None if capture_radius is None else _validate.positive("capture_radius", capture_radius)
         self.arrival_distance = (2.0 * float(np.mean(target.radius)) if arrival_distance is None
@@ -137,6 +157,7 @@ class SkeletalControl(ForceTermBase):
         self.turning = self.mode == "object" and follow_rotation and self._arcs
         self.sim = None
         self.v_smooth = None
+        self._coarse_keys = None
         self._flags = None
         self._offsets_pending = False
         self.graph_epoch = 0  # bumped when an array captured launches refer to is replaced
@@ -151,12 +172,17 @@ class SkeletalControl(ForceTermBase):
         cap = sim.state.x.shape[0]
         if self.v_smooth.shape[0] < cap:
             return False
+        if self.low_pass == "grid" and (self._coarse_keys is None or self._coarse_slots.shape[0] < cap):
+            return False
         if self.mode == "path" and not self.flag_particles and (self._flags is None or self._flags.shape[0] < cap):
             return False
         return True
 
     # -- hook interface (contracts.ForceTerm) ----------------------------------------------
-    uses_sim_grid = True  # the smoothed velocity v~ gathers through sim.grid_id
+    @property
+    def uses_sim_grid(self) -> bool:
+        """Only the exact low pass (``low_pass="gather"``) gathers through ``sim.grid_id``."""
+        return self.low_pass == "gather"
 
     def bind(self, sim: SolverView):
         """Upload the key-frames, allocate the per-node arrays; object guiding picks its
@@ -253,9 +279,12 @@ class SkeletalControl(ForceTermBase):
             if self.v_smooth is None or self.v_smooth.shape[0] < s.x.shape[0]:
                 self.v_smooth = wp.zeros(s.x.shape[0], dtype=wp.vec3)  # grows with the state
                 self.graph_epoch += 1
-            wp.launch(ck.smoothed_velocity_in_regions, n,
-                      (sim.grid_id, s.x, s.v, self.coarse_scale * float(sim.h0), self.center, self.region_radius, k,
-                       self.v_smooth))
+            filter_radius = self.coarse_scale * float(sim.h0)
+            if self.low_pass == "grid":
+                self._coarse_velocity(sim, filter_radius)
+            else:
+                wp.launch(ck.smoothed_velocity_in_regions, n,
+                          (sim.grid_id, s.x, s.v, filter_radius, self.center, self.region_radius, k, self.v_smooth))
             wp.launch(self._accel_kernel, n,
                       (s.x, self.center, self.region_radius, self.coarse_x, self.target_x,
                        self.target_v, self.target_dir, self.offset, self.target_r, self.target_w, self._tube_radius,
@@ -362,6 +391,25 @@ class SkeletalControl(ForceTermBase):
     def _a_max_sq(self, sim) -> wp.array:
         # max |a|^2 feeds the solver's force time-step limit; control forces count too
         return sim.limits
+
+    def _coarse_velocity(self, sim, filter_radius: float):
+        """v~ of the particles in some region from the hashed node grid (``low_pass="grid"``):
+        splat, interpolate, clear; three launches on arrays sized by the state's capacity."""
+        s, n, dim = sim.state, sim.n, int(sim.dim)
+        cap = s.x.shape[0]
+        corners = 2**dim
+        if self._coarse_keys is None or self._coarse_slots.shape[0] < cap:
+            size = 1 << max(10, int(math.ceil(math.log2(corners * cap))))  # >= every node a step can touch
+            self._coarse_keys = wp.full(size, -1, dtype=wp.int64)
+            self._coarse_sums = wp.zeros(size, dtype=wp.vec4)
+            self._coarse_slots = wp.full((cap, corners), -1, dtype=wp.int32)
+            self.graph_epoch += 1
+        splat, interpolate, clear = ck.coarse_velocity_kernels(dim)
+        inv_spacing = 1.0 / (COARSE_GRID_SPACING[dim] * filter_radius)
+        wp.launch(splat, n, (s.x, s.v, inv_spacing, self._coarse_keys, self._coarse_sums, self._coarse_slots))
+        wp.launch(interpolate, n, (s.x, inv_spacing, self._coarse_sums, self._coarse_slots, self.center,
+                                   self.region_radius, self.n_nodes, self.v_smooth))
+        wp.launch(clear, n, (self._coarse_slots, self._coarse_keys, self._coarse_sums))
 
     def _scratch_flags(self, sim) -> wp.array:
         cap = sim.state.x.shape[0]
