@@ -92,7 +92,8 @@ def mark_far_cells(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.in
                    cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, support: float,
                    reach: int, reach_z: int, cell_far: wp.array(dtype=wp.int32)):
     """cell_far[key] = 1 for each non-empty cell within kappa h_j of a particle j whose support
-    passes one cell: particles there need the wide traversal to find j."""
+    passes one cell, except the 3^d cells around j's own: particles there reach j's cell in
+    their own 3^d traversal and find j by the pair rule; only those farther need the wide one."""
     q = xh[wp.tid()]
     radius = support * q[3]
     if radius <= cell:
@@ -102,11 +103,12 @@ def mark_far_cells(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.in
     for dz in range(-reach_z, reach_z + 1):
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
-                cc = c + wp.vec3i(dx, dy, dz)
-                key = cell_key(cc, dims)
-                if cell_end[key] > cell_start[key]:
-                    if cell_distance_sq(x, cc, cell) < radius * radius:
-                        cell_far[key] = 1
+                if wp.max(wp.max(wp.abs(dx), wp.abs(dy)), wp.abs(dz)) > 1:
+                    cc = c + wp.vec3i(dx, dy, dz)
+                    key = cell_key(cc, dims)
+                    if cell_end[key] > cell_start[key]:
+                        if cell_distance_sq(x, cc, cell) < radius * radius:
+                            cell_far[key] = 1
 
 
 @wp.func
