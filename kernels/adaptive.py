@@ -32,7 +32,7 @@ import functools
 import warp as wp
 
 from .density import density_contribution
-from .smoothing import smoothing_kernel
+from .smoothing import pair_within_support, smoothing_kernel
 
 # slots of the int32 counter array every adaptation kernel writes
 CLAMPED_AT_MIN = 0
@@ -330,6 +330,53 @@ def mark_skeletal_neighborhoods(
     for j in wp.hash_grid_query(grid, x_i, radius):
         if wp.length(x[j] - x_i) < radius:
             need[j] = 1
+
+
+@functools.lru_cache(maxsize=None)
+def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
+    """The pilot density rho~_i at h0 (eq. 2.19/4.3) and the number of fluid neighbours j != i
+    within the support, in one gather (AKDE mode ``sparse`` selects by both).
+
+    Same arguments as ``kernels.density.summation_density_kernel`` plus ``support`` [h units]
+    and ``count`` (N,) int32 after ``rho``; rho~_i is summed in the same order as that
+    kernel's, so it is the same float, and the count is ``kernels.neighbors.count_neighbors``'
+    (pair rule of ``smoothing.pair_within_support``): one pass over the neighbours instead of two.
+    """
+    sk = smoothing_kernel(kernel_name, dim)
+    w, w_ij = sk.w, sk.w_ij
+
+    @wp.kernel(module="unique")
+    def pilot_density_count(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),
+        h: wp.array(dtype=float),
+        mass: wp.array(dtype=float),
+        query_radius: float,
+        wall_grid: wp.uint64,
+        wall_x: wp.array(dtype=wp.vec3),
+        wall_psi: wp.array(dtype=float),
+        support: float,
+        rho: wp.array(dtype=float),
+        count: wp.array(dtype=wp.int32),
+    ):
+        i = wp.hash_grid_point_id(grid, wp.tid())
+        x_i = x[i]
+        h_i = h[i]
+        rho_i = float(0.0)
+        n = int(0)
+        for j in wp.hash_grid_query(grid, x_i, query_radius):
+            r = wp.length(x_i - x[j])
+            h_j = h[j]
+            rho_i += density_contribution(mass[j], w_ij(r, h_i, h_j))
+            if j != i and pair_within_support(r, h_i, h_j, support):
+                n += 1
+        if wp.static(walls):
+            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
+                rho_i += density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
+        rho[i] = rho_i
+        count[i] = n
+
+    return pilot_density_count
 
 
 @functools.lru_cache(maxsize=None)

@@ -95,7 +95,6 @@ from . import _validate
 from .contracts import ParticleView, SmoothingUpdate, SmoothingUpdateBase, WallView, check_plugin
 from .kernels import adaptive as ak
 from .kernels import density as dk
-from .kernels import neighbors as nk
 from .kernels.smoothing import KERNEL_NAMES, SUPPORT
 from .neighbors import NeighborGrid
 
@@ -326,6 +325,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         if self.mode == "sparse" and sparse_neighbors is None and sparse_density_fraction is None:
             raise ValueError("sparse_neighbors, sparse_density_fraction: mode 'sparse' needs at least one of them")
         self.sparse_neighbors = sparse_neighbors
+        self._counts_neighbors = self.mode == "sparse" and sparse_neighbors is not None
         self.sparse_density_fraction = sparse_density_fraction
         if self.mode != "skeletal" and (contours is not None or skeletal_particles is not None):
             raise ValueError(f"contours, skeletal_particles: only used by mode 'skeletal', not {self.mode!r}")
@@ -472,13 +472,6 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             else:
                 wp.launch(ak.store_log_density, n, (self._rho_pilot, self._log_rho), device=self._device)
                 wp.utils.array_sum(self._log_rho, out=self._log_sum, value_count=n)  # eq. (2.21), on device
-                if self.mode == "sparse" and self.sparse_neighbors is not None:
-                    wp.launch(
-                        nk.count_neighbors,
-                        n,
-                        (grid.id, s.x, self._h_pilot, sim.support, grid.query_radius, self._neighbor_count),
-                        device=self._device,
-                    )
                 log_fraction = math.log(self.sparse_density_fraction) if self.sparse_density_fraction else 0.0
                 wp.launch(
                     self._akde_kernel,
@@ -519,7 +512,9 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         All pilot lengths are h0, so a gather of radius kappa*h0 on the updater's own grid of
         that cell size is exact; the solver's grid is sized for kappa*h_max, (h_max/h0)^d times
         the candidates. Mode ``skeletal`` needs rho~ only at the skeletal particles and within
-        their supports (eq. 4.5), so only those are computed. Returns the grid (built on the
+        their supports (eq. 4.5), so only those are computed; mode ``sparse`` with
+        ``sparse_neighbors`` counts each particle's neighbours in the same gather
+        (``kernels.adaptive.pilot_density_count_kernel``). Returns the grid (built on the
         current positions).
         """
         s = sim.state
@@ -534,7 +529,10 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         else:
             wall_args = (wp.uint64(0), self._no_wall_x, self._no_wall_psi)
         args = (grid.id, s.x, self._h_pilot, s.mass, grid.query_radius, *wall_args)
-        if self.mode == "skeletal":
+        if self._counts_neighbors:  # mode sparse by count: rho~ and the count in one gather
+            wp.launch(ak.pilot_density_count_kernel(sim.kernel, int(sim.dim), walls), n,
+                      (*args, float(sim.support), self._rho_pilot, self._neighbor_count), device=self._device)
+        elif self.mode == "skeletal":
             self._need.zero_()
             if self._n_skeletal:
                 wp.launch(ak.mark_skeletal_neighborhoods, self._n_skeletal,

@@ -493,3 +493,40 @@ def test_concave_contour_minor_points():
     assert contour_critical_points(ring(1.0, 32))[0].size == 0  # a circle about its centroid: no extremum
     with pytest.raises(ValueError, match="contour"):
         minor_control_points(np.zeros((5, 2)))
+
+
+def test_fused_pilot_density_and_count_equal_the_two_passes(device):
+    # mode sparse counts neighbours in the pilot gather (issue 15): the same density, bit for bit,
+    # and the same count as kernels.neighbors.count_neighbors and a brute-force count
+    import warp as wp
+
+    from skelsph_warp.kernels import adaptive as ak
+    from skelsph_warp.kernels import density as dk
+    from skelsph_warp.kernels import neighbors as nk
+    from skelsph_warp.neighbors import NeighborGrid
+
+    rng = np.random.default_rng(5)
+    h0 = 0.05
+    lattice = np.stack(np.meshgrid(*[np.arange(7) * 0.04] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = np.concatenate([lattice + rng.normal(0.0, 0.004, lattice.shape), rng.uniform(-0.3, 0.6, (40, 3))])
+    n = len(x)
+    with wp.ScopedDevice(device):
+        xd = wp.array(x.astype(np.float32), dtype=wp.vec3)
+        h = wp.full(n, h0, dtype=float)
+        m = wp.full(n, 0.1, dtype=float)
+        grid = NeighborGrid(h0, dim=3)
+        grid.build(xd)
+        none_x, none_psi = wp.empty(0, dtype=wp.vec3), wp.empty(0, dtype=float)
+        args = (grid.id, xd, h, m, grid.query_radius, wp.uint64(0), none_x, none_psi)
+        rho_ref, count_ref = wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.int32)
+        wp.launch(dk.summation_density_kernel("cubic", 3, False), n, (*args, rho_ref))
+        wp.launch(nk.count_neighbors, n, (grid.id, xd, h, 2.0, grid.query_radius, count_ref))
+        rho, count = wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.int32)
+        wp.launch(ak.pilot_density_count_kernel("cubic", 3, False), n, (*args, 2.0, rho, count))
+    np.testing.assert_array_equal(rho.numpy(), rho_ref.numpy())
+    np.testing.assert_array_equal(count.numpy(), count_ref.numpy())
+    xf = x.astype(np.float32).astype(np.float64)
+    d = np.linalg.norm(xf[:, None] - xf[None], axis=-1)
+    brute = (d < 2.0 * h0).sum(axis=1) - 1
+    np.testing.assert_array_equal(count.numpy(), brute)
+    assert brute.min() == 0 and brute.max() > 20  # lone particles and a full neighbourhood both tested
