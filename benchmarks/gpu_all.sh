@@ -6,14 +6,19 @@
 #   bash benchmarks/gpu_all.sh OUTDIR part2    # adaptive overhead at 1M + CUDA test selection
 #   bash benchmarks/gpu_all.sh OUTDIR part3    # example scenes, dx 0.01, controlled and uncontrolled
 #   bash benchmarks/gpu_all.sh OUTDIR part4    # speed against error (dam break, tank; both density modes)
-#   bash benchmarks/gpu_all.sh OUTDIR all      # the four in a row (about 30 minutes)
+#   bash benchmarks/gpu_all.sh OUTDIR part5    # control low pass: grid against exact gather (1M dam break,
+#                                              # example scenes at dx 0.01; tracking runs at dx 0.02)
+#   bash benchmarks/gpu_all.sh OUTDIR all      # the five in a row (about 38 minutes)
+#
+# part5 takes SKELSPH_DEVICE (default cuda:0) and PART5_ARGS (default: the sizes above), so that
+# `SKELSPH_DEVICE=cpu PART5_ARGS=--quick bash benchmarks/gpu_all.sh /tmp/g part5` checks it on a CPU.
 #
 # Needs the package importable (PYTHONPATH or an install) and a CUDA device as cuda:0; run from
 # the repository root (part2 runs tests/ from there). SKELSPH_COMMIT names the commit in the
 # JSON where the checkout has no .git. Each part writes under OUTDIR/<part>/ and a log; a part
 # cut short by `timeout` keeps what it wrote (the scripts write partial results as they go).
 set -u
-OUT=${1:?usage: gpu_all.sh OUTDIR part1|part2|part3|part4|all}
+OUT=${1:?usage: gpu_all.sh OUTDIR part1|part2|part3|part4|part5|all}
 PART=${2:-all}
 HERE=$(cd "$(dirname "$0")" && pwd)
 export PYTHONUNBUFFERED=1
@@ -35,12 +40,17 @@ run_part() {
       timeout 530 python3 "$HERE/example_scenes.py" --device cuda:0 --dx 0.01 --baseline --out "$dir" ;;
     part4)
       timeout 530 python3 "$HERE/speed_vs_error.py" --device cuda:0 --kernels cubic --out "$dir" ;;
-    *) echo "unknown part $part (part1..part4, all)"; return 2 ;;
+    part5)
+      timeout 170 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts filter \
+        ${PART5_ARGS:---n 1e6 --dam-steps 200 --dx 0.01 --frames 24} --out "$dir/filter"
+      timeout 300 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts tracking \
+        ${PART5_ARGS:---dx 0.02} --out "$dir/tracking" ;;
+    *) echo "unknown part $part (part1..part5, all)"; return 2 ;;
   esac
 }
 
 if [ "$PART" = all ]; then
-  for p in part1 part2 part3 part4; do run_part $p 2>&1 | tee "$OUT/$p.log"; done
+  for p in part1 part2 part3 part4 part5; do run_part $p 2>&1 | tee "$OUT/$p.log"; done
 else
   run_part "$PART" 2>&1 | tee "$OUT/$PART.log"
 fi

@@ -1,0 +1,165 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The two lever-4 changes of issue 15, each against what it replaced, in one process.
+
+- ``marks``: mode ``skeletal`` and ``sparse`` pair passes (3D dam break, N particles, the rows of
+  benchmarks/adaptive_overhead.py) with the far marks of ``kernels.cells.mark_far_cells`` (the 3^d
+  cells around a long particle's own are not flagged: their own traversal finds it) against the
+  previous rule (every non-empty cell within kappa h_j of a long particle j), which this script
+  keeps as ``mark_far_cells_ball``. Reports the share of particles that take the wide traversal
+  under each rule and the time of the pair passes (mark + density + forces).
+- ``pilot``: mode ``sparse``'s pilot: one gather of density and neighbour count
+  (``kernels.adaptive.pilot_density_count_kernel``) against the density gather plus
+  ``kernels.neighbors.count_neighbors``.
+
+Times are the fastest of ``--repeat`` interleaved rounds (on a shared CPU the minimum is the least
+disturbed sample).
+
+    python benchmarks/adaptive_passes.py --device cpu --n 1.6e4 --out benchmarks/results/cpu
+    python benchmarks/adaptive_passes.py --device cuda:0 --n 1e6 --out benchmarks/results/h100
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+from skelsph_warp import solver as solver_mod
+from skelsph_warp.kernels import adaptive as ak
+from skelsph_warp.kernels import density as dk
+from skelsph_warp.kernels import neighbors as nk
+from skelsph_warp.kernels.cells import cell_distance_sq, cell_key, cell_of
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import adaptive_overhead  # noqa: E402  (its scene and updaters)
+
+
+@wp.kernel
+def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.int32),
+                        cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, support: float,
+                        reach: int, reach_z: int, cell_far: wp.array(dtype=wp.int32)):
+    """The rule before issue 15's lever 4 (commit 2b668be): every non-empty cell within kappa h_j."""
+    q = xh[wp.tid()]
+    radius = support * q[3]
+    if radius <= cell:
+        return
+    x = wp.vec3(q[0], q[1], q[2])
+    c = cell_of(x, 1.0 / cell)
+    for dz in range(-reach_z, reach_z + 1):
+        for dy in range(-reach, reach + 1):
+            for dx in range(-reach, reach + 1):
+                cc = c + wp.vec3i(dx, dy, dz)
+                key = cell_key(cc, dims)
+                if cell_end[key] > cell_start[key]:
+                    if cell_distance_sq(x, cc, cell) < radius * radius:
+                        cell_far[key] = 1
+
+
+def _timed(fn, device) -> float:
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    fn()
+    wp.synchronize_device(device)
+    return time.perf_counter() - t0
+
+
+def _wide_share(sim) -> float:
+    """Share of particles whose traversal is the wide one under the current marks."""
+    c = sim.cells
+    xs = sim.state.x.numpy()[: sim.n].astype(np.float64)
+    h = sim.state.h.numpy()[: sim.n]
+    cell = np.floor(xs / c.cell).astype(np.int64)
+    dims = np.array([int(c.dims[k]) for k in range(3)])
+    keys = ((cell[:, 0] % dims[0]) * dims[1] + cell[:, 1] % dims[1]) * dims[2] + cell[:, 2] % dims[2]
+    far = c.cell_far.numpy()[keys] != 0
+    return float(np.mean(far | (sim.support * h > c.cell)))
+
+
+def _pair_passes(sim):
+    with wp.ScopedDevice(sim.device):
+        if sim.has_walls:
+            sim.wall_sum.zero_()
+        sim._pair_passes_cells()
+
+
+def marks_part(mode: str, args, device) -> dict:
+    sim, _ = adaptive_overhead.build(mode, args.n, device)
+    fixed, _ = adaptive_overhead.build("fixed", args.n, device)  # the reference: fixed-h pair passes
+    new_rule = solver_mod.ck.mark_far_cells
+    rules = {"ball (before)": mark_far_cells_ball, "shell (now)": new_rule}
+    times = {k: math.inf for k in (*rules, "fixed h")}
+    share = {}
+    try:
+        for _ in range(args.repeat):
+            for name, kernel in rules.items():
+                solver_mod.ck.mark_far_cells = kernel
+                times[name] = min(times[name], _timed(lambda: _pair_passes(sim), device))
+                share[name] = _wide_share(sim)
+            times["fixed h"] = min(times["fixed h"], _timed(lambda: _pair_passes(fixed), device))
+    finally:
+        solver_mod.ck.mark_far_cells = new_rule
+    return {"part": "marks", "mode": mode, "n": sim.n, "far_marks": bool(sim._far_marks),
+            "wide_traversal_share": share, "ms_pair_passes": {k: 1e3 * v for k, v in times.items()},
+            "speedup": times["ball (before)"] / times["shell (now)"],
+            "ratio_to_fixed": {k: times[k] / times["fixed h"] for k in rules}}
+
+
+def pilot_part(args, device) -> dict:
+    sim, upd = adaptive_overhead.build("sparse", args.n, device)
+    n = sim.n
+    with wp.ScopedDevice(device):
+        grid = upd._pilot_grid
+        grid.build(sim.state.x[:n])
+        h = wp.full(n, sim.h0, dtype=float)
+        w = sim.walls
+        args_ = (grid.id, sim.state.x, h, sim.state.mass, grid.query_radius, w.grid_id, w.x, w.psi)
+        rho_a, rho_b = wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)
+        cnt_a, cnt_b = wp.zeros(n, dtype=wp.int32), wp.zeros(n, dtype=wp.int32)
+        two = dk.summation_density_kernel(sim.kernel, 3, True)
+        fused = ak.pilot_density_count_kernel(sim.kernel, 3, True)
+
+        def separate():
+            wp.launch(two, n, (*args_, rho_a))
+            wp.launch(nk.count_neighbors, n, (grid.id, sim.state.x, h, sim.support, grid.query_radius, cnt_a))
+
+        def one():
+            wp.launch(fused, n, (*args_, sim.support, rho_b, cnt_b))
+
+        t_sep = t_one = math.inf
+        for _ in range(args.repeat):
+            t_sep = min(t_sep, _timed(separate, device))
+            t_one = min(t_one, _timed(one, device))
+    same = bool(np.array_equal(rho_a.numpy(), rho_b.numpy()) and np.array_equal(cnt_a.numpy(), cnt_b.numpy()))
+    return {"part": "pilot", "mode": "sparse", "n": n, "identical": same, "ms_two_gathers": 1e3 * t_sep,
+            "ms_one_gather": 1e3 * t_one, "speedup": t_sep / t_one}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default=None)
+    parser.add_argument("--n", type=float, default=1.6e4)
+    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--out", default=None, help="folder for adaptive_passes_<device>.json")
+    args = parser.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    device = wp.get_device(args.device)
+    rows = [marks_part("skeletal", args, device), marks_part("sparse", args, device), pilot_part(args, device)]
+    meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
+            "warp": wp.__version__, "commit": os.environ.get("SKELSPH_COMMIT", ""), "args": vars(args)}
+    print(json.dumps(rows, indent=1))
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, f"adaptive_passes_{str(device).replace(':', '')}.json"), "w") as fh:
+            json.dump({"meta": meta, "rows": rows}, fh, indent=1)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
