@@ -6,12 +6,14 @@
 #   bash benchmarks/gpu_all.sh OUTDIR part2    # adaptive overhead at 1M + CUDA test selection
 #   bash benchmarks/gpu_all.sh OUTDIR part3    # example scenes, dx 0.01, controlled and uncontrolled
 #   bash benchmarks/gpu_all.sh OUTDIR part4    # speed against error (dam break, tank; both density modes)
-#   bash benchmarks/gpu_all.sh OUTDIR part5    # control low pass: grid against exact gather (1M dam break,
-#                                              # example scenes at dx 0.01; tracking runs at dx 0.02)
+#   bash benchmarks/gpu_all.sh OUTDIR part5    # issue 15 levers 3/4: control low pass, grid against exact
+#                                              # gather (1M dam break, example scenes at dx 0.01; tracking
+#                                              # runs at dx 0.02); far marks and fused sparse pilot at 1M
 #   bash benchmarks/gpu_all.sh OUTDIR all      # the five in a row (about 38 minutes)
 #
-# part5 takes SKELSPH_DEVICE (default cuda:0) and PART5_ARGS (default: the sizes above), so that
-# `SKELSPH_DEVICE=cpu PART5_ARGS=--quick bash benchmarks/gpu_all.sh /tmp/g part5` checks it on a CPU.
+# part5 takes SKELSPH_DEVICE (default cuda:0), PART5_ARGS and PART5_PASSES_ARGS (default: the sizes
+# above), so that `SKELSPH_DEVICE=cpu PART5_ARGS=--quick PART5_PASSES_ARGS="--n 2e3 --repeat 2"
+# bash benchmarks/gpu_all.sh /tmp/g part5` checks it end to end on a CPU.
 #
 # Needs the package importable (PYTHONPATH or an install) and a CUDA device as cuda:0; run from
 # the repository root (part2 runs tests/ from there). SKELSPH_COMMIT names the commit in the
@@ -41,9 +43,11 @@ run_part() {
     part4)
       timeout 530 python3 "$HERE/speed_vs_error.py" --device cuda:0 --kernels cubic --out "$dir" ;;
     part5)
-      timeout 170 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts filter \
+      timeout 150 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts filter \
         ${PART5_ARGS:---n 1e6 --dam-steps 200 --dx 0.01 --frames 24} --out "$dir/filter"
-      timeout 300 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts tracking \
+      timeout 90 python3 "$HERE/adaptive_passes.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        ${PART5_PASSES_ARGS:---n 1e6 --repeat 20} --out "$dir/passes"
+      timeout 220 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts tracking \
         ${PART5_ARGS:---dx 0.02} --out "$dir/tracking" ;;
     *) echo "unknown part $part (part1..part5, all)"; return 2 ;;
   esac
