@@ -88,3 +88,15 @@ def test_low_pass_option_and_the_solver_grid():
     assert gather.uses_sim_grid is True
     with pytest.raises(ValueError, match="low_pass"):
         SkeletalControl(grid.target, low_pass="splat")
+
+
+def test_grid_low_pass_is_graph_safe_and_needs_no_solver_grid(device):
+    sim, control = _setup(3, device, "grid")
+    assert not control.graph_safe  # buffers not sized yet
+    sim.step()
+    epoch, table = control.graph_epoch, control._coarse_keys
+    assert control.graph_safe and not sim._hooks_use_grid
+    for _ in range(3):
+        sim.step()
+    assert control.graph_epoch == epoch and control._coarse_keys is table  # the arrays captured graphs hold stay
+    assert np.isfinite(sim.positions()).all()
