@@ -3,8 +3,7 @@
 
 Two parts:
 
-- ``filter``: on one state of each case (3D dam break of ``--n`` particles after
-  ``--dam-steps`` sub-steps; the two example scenes after ``--frames`` frames at ``--dx``), v~ of
+- ``filter``: on one state of each case (3D dam break of ``--n`` particles at ``--dam-time``; the two example scenes after ``--frames`` frames at ``--dx``), v~ of
   every particle by both filters of :class:`skelsph_warp.control.SkeletalControl` (``low_pass``
   ``"gather"``: the exact sum_j w(r_ij, R) v_j / sum_j w(r_ij, R) through a HashGrid;
   ``"grid"``: splat, interpolate, clear on the hashed node grid), R = ``coarse_scale`` h0 = 4 h0.
@@ -16,7 +15,7 @@ Two parts:
   within 1.5 tube radii of the path / inside the key mesh, benchmarks/example_scenes.py), their
   difference, and ms per sub-step.
 
-    python benchmarks/control_low_pass.py --device cpu --n 1.6e4 --dx 0.04 --out benchmarks/results/cpu
+    python benchmarks/control_low_pass.py --device cpu --n 4e3 --dx 0.04 --out benchmarks/results/cpu
     python benchmarks/control_low_pass.py --device cuda:0 --n 1e6 --dx 0.01 --out benchmarks/results/h100
     python benchmarks/control_low_pass.py --device cpu --quick        # tiny, end to end
 """
@@ -106,12 +105,13 @@ def compare_filters(sim, coarse_scale: float, repeat: int) -> dict:
             "speedup_gather_only": t_gather / t_grid, "speedup_with_build": (t_gather + t_build) / t_grid}
 
 
-def filter_part(args, device) -> list:
-    rows = []
+def filter_part(args, device, rows: list, save) -> list:
     side = max(4, round(args.n ** (1.0 / 3.0)))
     sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
-    sim.run_substeps(args.dam_steps)
+    if args.dam_time > 0.0:
+        sim.advance(args.dam_time)
     rows.append({"case": "dam_break_3d", "sim_time": sim.time, **compare_filters(sim, 4.0, args.repeat)})
+    save()
     for name in args.scenes:
         ex = SCENES[name](dx=args.dx)
         ex.control["low_pass"] = "gather"
@@ -120,11 +120,11 @@ def filter_part(args, device) -> list:
             ex.advance_frame(sim)
         rows.append({"case": name, "dx": args.dx, "sim_time": sim.time,
                      **compare_filters(sim, control.coarse_scale, args.repeat)})
+        save()
     return rows
 
 
-def tracking_part(args, device) -> list:
-    rows = []
+def tracking_part(args, device, rows: list, save) -> list:
     share_keys = ("fraction_within_1.5_tube_radii", "fraction_on_path_or_pooled", "fraction_inside_key_mesh")
     for name in args.scenes:
         runs = {}
@@ -141,6 +141,7 @@ def tracking_part(args, device) -> list:
                 row[key] = {"gather": a, "grid": b, "max_abs_difference": float(np.max(np.abs(np.subtract(b, a))))}
         row["finite"] = all(r["finite"] for r in runs.values())
         rows.append(row)
+        save()
     return rows
 
 
@@ -148,7 +149,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default=None)
     parser.add_argument("--n", type=float, default=1.6e4, help="dam-break particles (filter part)")
-    parser.add_argument("--dam-steps", type=int, default=60, help="sub-steps before the dam-break state is taken")
+    parser.add_argument("--dam-time", type=float, default=0.2, help="time [s] at which the dam-break state is taken")
     parser.add_argument("--dx", type=float, default=0.04, help="example scenes' particle spacing [m]")
     parser.add_argument("--frames", type=int, default=12, help="frames before the example scenes' state is taken")
     parser.add_argument("--tracking-frames", type=int, default=None, help="frames of the tracking runs (default: whole)")
@@ -159,7 +160,7 @@ def main(argv=None):
     parser.add_argument("--out", default=None, help="folder for control_low_pass_<device>.json")
     args = parser.parse_args(argv)
     if args.quick:
-        args.n, args.dam_steps, args.dx, args.frames, args.tracking_frames, args.repeat = 2e3, 5, 0.08, 2, 3, 2
+        args.n, args.dam_time, args.dx, args.frames, args.tracking_frames, args.repeat = 2e3, 0.01, 0.08, 2, 3, 2
     wp.config.log_level = wp.LOG_WARNING
     device = wp.get_device(args.device)
     out = {"meta": {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
@@ -169,13 +170,16 @@ def main(argv=None):
     if args.out:
         os.makedirs(args.out, exist_ok=True)
         path = os.path.join(args.out, f"control_low_pass{'_quick' if args.quick else ''}_{str(device).replace(':', '')}.json")
+    def save():  # after each row: a run cut short keeps what it measured
+        if path:
+            with open(path, "w") as fh:
+                json.dump(out, fh, indent=1)
+
     for part, fn in (("filter", filter_part), ("tracking", tracking_part)):
         if part in args.parts:
-            out[part] = fn(args, device)
+            out[part] = []
+            fn(args, device, out[part], save)
             print(json.dumps({part: out[part]}, indent=1))
-            if path:  # written after each part: a run cut short keeps what it measured
-                with open(path, "w") as fh:
-                    json.dump(out, fh, indent=1)
     return out
 
 

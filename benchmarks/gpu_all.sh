@@ -44,7 +44,7 @@ run_part() {
       timeout 530 python3 "$HERE/speed_vs_error.py" --device cuda:0 --kernels cubic --out "$dir" ;;
     part5)
       timeout 150 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts filter \
-        ${PART5_ARGS:---n 1e6 --dam-steps 200 --dx 0.01 --frames 24} --out "$dir/filter"
+        ${PART5_ARGS:---n 1e6 --dam-time 0.2 --dx 0.01 --frames 24} --out "$dir/filter"
       timeout 90 python3 "$HERE/adaptive_passes.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
         ${PART5_PASSES_ARGS:---n 1e6 --repeat 20} --out "$dir/passes"
       timeout 220 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts tracking \
