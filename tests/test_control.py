@@ -281,14 +281,19 @@ def test_turning_object_is_followed_better_with_frame_rotation():
     keys = KeyframedSkeleton([(0.0, line), (1.0, line @ rot2(np.pi / 4).T), (2.0, line @ rot2(np.pi / 2).T)],
                              nodes=5, radius=0.05, interpolation="catmull-rom")
     inside = {}
-    for follow in (True, False):
-        sim = zero_g_sim(bar, dx)
-        sim.add_force(SkeletalControl(keys, mode="object", follow_rotation=follow))
-        sim.advance(2.5)
-        local = sim.positions() @ rot2(np.pi / 2)  # back into the bar's rest frame
-        assert np.isfinite(local).all()
-        inside[follow] = np.mean((np.abs(local[:, 0]) < 0.25 + dx) & (np.abs(local[:, 1]) < 0.05 + dx))
-    assert inside[True] > 0.8 and inside[True] > inside[False] + 0.1  # measured 0.81 vs 0.68
+    for low_pass in ("gather", "grid"):
+        for follow in (True, False):
+            sim = zero_g_sim(bar, dx)
+            sim.add_force(SkeletalControl(keys, mode="object", follow_rotation=follow, low_pass=low_pass))
+            sim.advance(2.5)
+            local = sim.positions() @ rot2(np.pi / 2)  # back into the bar's rest frame
+            assert np.isfinite(local).all()
+            inside[low_pass, follow] = np.mean((np.abs(local[:, 0]) < 0.25 + dx) & (np.abs(local[:, 1]) < 0.05 + dx))
+    # measured 0.81 vs 0.68 with the exact low pass, 0.79 vs 0.71 with the grid's (issue 15: the
+    # tracking of the rotation-following run within 0.02 of the exact filter's)
+    assert inside["gather", True] > 0.8 and inside["gather", True] > inside["gather", False] + 0.1
+    assert inside["grid", True] > 0.78 and inside["grid", True] > inside["grid", False] + 0.06
+    assert abs(inside["grid", True] - inside["gather", True]) <= 0.02
 
 
 def test_object_guiding_with_a_reeb_skeleton_in_3d(device):
