@@ -68,7 +68,7 @@ def compare_filters(sim, coarse_scale: float, repeat: int) -> dict:
         v_grid = wp.zeros(n, dtype=wp.vec3)
         grid = wp.HashGrid(128, 128, 128) if dim == 3 else wp.HashGrid(512, 512, 1)
         corners = 2**dim
-        size = 1 << max(10, int(math.ceil(math.log2(corners * n))))
+        size = max(1024, corners * n)
         keys = wp.full(size, -1, dtype=wp.int64)
         sums = wp.zeros(size, dtype=wp.vec4)
         slots = wp.full((n, corners), -1, dtype=wp.int32)

@@ -363,27 +363,27 @@ def coarse_node_key(ix: int, iy: int, iz: int) -> wp.int64:
 
 
 @wp.func
-def coarse_node_hash(ix: int, iy: int, iz: int, mask: int) -> int:
-    # first slot to probe (Teschner et al. 2003's spatial hash), mask = table size - 1
+def coarse_node_hash(ix: int, iy: int, iz: int, size: int) -> int:
+    # first slot to probe (Teschner et al. 2003's spatial hash) in a table of ``size`` slots
     h = (wp.uint32(ix) * wp.uint32(73856093)) ^ (wp.uint32(iy) * wp.uint32(19349663)) ^ (
         wp.uint32(iz) * wp.uint32(83492791))
-    return int(h & wp.uint32(mask))
+    return int(h % wp.uint32(size))
 
 
 @wp.func
 def coarse_node_slot(keys: wp.array(dtype=wp.int64), ix: int, iy: int, iz: int) -> int:
     # the slot holding node (ix, iy, iz), claimed with atomic_cas where it is new; -1 only if
     # the table is full (it is sized so that it cannot be)
-    mask = keys.shape[0] - 1
+    size = keys.shape[0]
     key = coarse_node_key(ix, iy, iz)
-    s = coarse_node_hash(ix, iy, iz, mask)
-    for _probe in range(keys.shape[0]):
+    s = coarse_node_hash(ix, iy, iz, size)
+    for _probe in range(size):
         if keys[s] == key:
             return s
         old = wp.atomic_cas(keys, s, COARSE_EMPTY, key)
         if old == COARSE_EMPTY or old == key:
             return s
-        s = (s + 1) & mask
+        s = (s + 1) % size
     return -1
 
 

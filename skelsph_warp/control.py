@@ -399,7 +399,7 @@ class SkeletalControl(ForceTermBase):
         cap = s.x.shape[0]
         corners = 2**dim
         if self._coarse_keys is None or self._coarse_slots.shape[0] < cap:
-            size = 1 << max(10, int(math.ceil(math.log2(corners * cap))))  # >= every node a step can touch
+            size = max(1024, corners * cap)  # >= every node a step can touch
             self._coarse_keys = wp.full(size, -1, dtype=wp.int64)
             self._coarse_sums = wp.zeros(size, dtype=wp.vec4)
             self._coarse_slots = wp.full((cap, corners), -1, dtype=wp.int32)
