@@ -35,6 +35,7 @@ from skelsph_warp import solver as solver_mod
 from skelsph_warp.kernels import adaptive as ak
 from skelsph_warp.kernels import density as dk
 from skelsph_warp.kernels import neighbors as nk
+from skelsph_warp.kernels.bundles import CellGrid, make_grid_particles, make_walls
 from skelsph_warp.kernels.cells import cell_distance_sq, cell_key, cell_of
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -42,22 +43,24 @@ import adaptive_overhead  # noqa: E402  (its scene and updaters)
 
 
 @wp.kernel
-def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.int32),
-                        cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, support: float,
-                        reach: int, reach_z: int, cell_far: wp.array(dtype=wp.int32)):
-    """The rule before issue 15's lever 4 (commit 2b668be): every non-empty cell within kappa h_j."""
+def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int,
+                        cell_far: wp.array(dtype=wp.int32)):
+    """The rule before issue 15's lever 4 (commit 2b668be): every non-empty cell within kappa h_j
+    (same arguments as ``kernels.cells.mark_far_cells``)."""
     q = xh[wp.tid()]
     radius = support * q[3]
+    cell = cells.width
     if radius <= cell:
         return
     x = wp.vec3(q[0], q[1], q[2])
     c = cell_of(x, 1.0 / cell)
+    reach = cells.reach
     for dz in range(-reach_z, reach_z + 1):
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
                 cc = c + wp.vec3i(dx, dy, dz)
-                key = cell_key(cc, dims)
-                if cell_end[key] > cell_start[key]:
+                key = cell_key(cc, cells.dims)
+                if cells.end[key] > cells.start[key]:
                     if cell_distance_sq(x, cc, cell) < radius * radius:
                         cell_far[key] = 1
 
@@ -119,18 +122,19 @@ def pilot_part(args, device) -> dict:
         grid.build(sim.state.x[:n])
         h = wp.full(n, sim.h0, dtype=float)
         w = sim.walls
-        args_ = (grid.id, sim.state.x, h, sim.state.mass, grid.query_radius, w.grid_id, w.x, w.psi)
+        particles = make_grid_particles(grid.id, sim.state.x, h, sim.state.mass, grid.query_radius)
+        walls = make_walls(w.x, w.psi, w.grid_id)
         rho_a, rho_b = wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)
         cnt_a, cnt_b = wp.zeros(n, dtype=wp.int32), wp.zeros(n, dtype=wp.int32)
         two = dk.summation_density_kernel(sim.kernel, 3, True)
         fused = ak.pilot_density_count_kernel(sim.kernel, 3, True)
 
         def separate():
-            wp.launch(two, n, (*args_, rho_a))
+            wp.launch(two, n, inputs=[particles, walls], outputs=[rho_a])
             wp.launch(nk.count_neighbors, n, (grid.id, sim.state.x, h, sim.support, grid.query_radius, cnt_a))
 
         def one():
-            wp.launch(fused, n, (*args_, sim.support, rho_b, cnt_b))
+            wp.launch(fused, n, inputs=[particles, walls, sim.support], outputs=[rho_b, cnt_b])
 
         t_sep = t_one = math.inf
         for _ in range(args.repeat):

@@ -31,6 +31,7 @@ import functools
 
 import warp as wp
 
+from .bundles import GridParticles, Walls
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
 
@@ -337,42 +338,41 @@ def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
     """The pilot density rho~_i at h0 (eq. 2.19/4.3) and the number of fluid neighbours j != i
     within the support, in one gather (AKDE mode ``sparse`` selects by both).
 
-    Same arguments as ``kernels.density.summation_density_kernel`` plus ``support`` [h units]
-    and ``count`` (N,) int32 after ``rho``; rho~_i is summed in the same order as that
-    kernel's, so it is the same float, and the count is ``kernels.neighbors.count_neighbors``'
-    (pair rule of ``smoothing.pair_within_support``): one pass over the neighbours instead of two.
+    Same inputs as ``kernels.density.summation_density_kernel`` (``particles: GridParticles,
+    walls: Walls``) plus ``support`` [h units]; outputs ``rho`` and ``count`` (N,) int32. rho~_i
+    is summed in the same order as that kernel's, so it is the same float, and the count is
+    ``kernels.neighbors.count_neighbors``' (pair rule of ``smoothing.pair_within_support``): one
+    pass over the neighbours instead of two.
     """
     sk = smoothing_kernel(kernel_name, dim)
     w, w_ij = sk.w, sk.w_ij
+    has_walls = walls
 
     @wp.kernel(module="unique")
     def pilot_density_count(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
-        h: wp.array(dtype=float),
-        mass: wp.array(dtype=float),
-        query_radius: float,
-        wall_grid: wp.uint64,
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
+        particles: GridParticles,
+        walls: Walls,
         support: float,
         rho: wp.array(dtype=float),
         count: wp.array(dtype=wp.int32),
     ):
-        i = wp.hash_grid_point_id(grid, wp.tid())
+        x = particles.x
+        h = particles.h
+        mass = particles.mass
+        i = wp.hash_grid_point_id(particles.grid, wp.tid())
         x_i = x[i]
         h_i = h[i]
         rho_i = float(0.0)
         n = int(0)
-        for j in wp.hash_grid_query(grid, x_i, query_radius):
+        for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
             r = wp.length(x_i - x[j])
             h_j = h[j]
             rho_i += density_contribution(mass[j], w_ij(r, h_i, h_j))
             if j != i and pair_within_support(r, h_i, h_j, support):
                 n += 1
-        if wp.static(walls):
-            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                rho_i += density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
+        if wp.static(has_walls):
+            for b in wp.hash_grid_query(walls.grid, x_i, particles.radius):
+                rho_i += density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h_i))
         rho[i] = rho_i
         count[i] = n
 

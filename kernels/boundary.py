@@ -31,7 +31,8 @@ import math
 
 import warp as wp
 
-from .forces import linear_density, tait_density
+from .bundles import EquationOfState
+from .forces import wall_pressure_func
 from .smoothing import smoothing_kernel
 
 
@@ -70,27 +71,21 @@ def wall_face_acceleration(
 
 @functools.lru_cache(maxsize=None)
 def wall_mass_kernel(eos: str, clamp_negative: bool):
-    """psi_b = rho_b V_b / S from the wall's Adami sums (rest mass where no fluid reaches it)."""
-    density_of = tait_density if eos == "tait" else linear_density
+    """psi_b = rho_b V_b / S [kg] from the wall's Adami sums, rho_b the density of its
+    extrapolated pressure (:func:`~skelsph_warp.kernels.forces.wall_pressure_func`; the rest mass
+    where no fluid reaches it). ``rest_mass``: rho0 V_b / S [kg]."""
+    wall_pressure = wall_pressure_func(eos, clamp_negative)
 
     @wp.kernel(module="unique")
     def wall_mass_from_pressure(
         wall_sum: wp.array(dtype=wp.vec2),
-        rho0: float,
-        stiffness: float,
-        gamma: float,
+        law: EquationOfState,
         rest_mass: float,
         psi: wp.array(dtype=float),
     ):
         b = wp.tid()
-        s = wall_sum[b]
-        rho_b = rho0
-        if s[1] > 0.0:
-            p_b = s[0] / s[1]  # Adami et al. (2012) eq. (27)
-            if wp.static(clamp_negative):
-                p_b = wp.max(p_b, 0.0)
-            rho_b = density_of(p_b, rho0, stiffness, gamma)
-        psi[b] = rest_mass * rho_b / rho0
+        rho_b = wall_pressure(wall_sum[b], law)[1]  # Adami et al. (2012) eq. (27), EOS inverse
+        psi[b] = rest_mass * rho_b / law.rho0
 
     return wall_mass_from_pressure
 

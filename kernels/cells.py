@@ -21,22 +21,22 @@ reach, and a particle with kappa h_i <= cell in an unflagged cell visits 3^d cel
 few lengths grow (skeletal particles, sparse AKDE) the wide traversal stays near them; where
 most do (AKDE on all particles) the marks cost more than they save and are left off.
 
-Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
+The pair kernels read the table as one :class:`~skelsph_warp.kernels.bundles.CellGrid`
+(``cells``: start, end, order, h_max, far, width, dims, reach). Pair loop pattern (see
+:func:`fluid_acceleration_cells_kernel` in forces.py)::
 
-    c = cell_of(x_i, inv_cell)
-    for dz in range(-Rz, Rz + 1):          # Rz = 0 in 2D
-        for dy in range(-R, R + 1):
-            for dx in range(-R, R + 1):
-                cc = c + wp.vec3i(dx, dy, dz)
-                key = cell_key(cc, dims)
-                # adaptive h: skip cc when cell_distance_sq(x_i, cc, cell) >= (kappa max(h_i, cell_h_max[key]))^2
-                for k in range(cell_start[key], cell_end[key]):
-                    ...
+    t = visit_plan(x_i, h_i, cells, walls, support)   # own cell t.c, near a wall t.near, reach
+    for m in range(t.count):                          # the (2 reach + 1)^d block, x fastest
+        r = cell_visit(x_i, h_i, m, t, support, cells, walls.cells)   # empty where out of reach
+        for j in range(r[0], r[1]):                   # fluid; r[2]..r[3]: walls
+            ...
 """
 
 import functools
 
 import warp as wp
+
+from .bundles import CellGrid, Walls
 
 
 @wp.func
@@ -88,37 +88,89 @@ def clear_far_marks(keys: wp.array(dtype=wp.int32), cell_far: wp.array(dtype=wp.
 
 
 @wp.kernel
-def mark_far_cells(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.int32),
-                   cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, support: float,
-                   reach: int, reach_z: int, cell_far: wp.array(dtype=wp.int32)):
+def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int,
+                   cell_far: wp.array(dtype=wp.int32)):
     """cell_far[key] = 1 for each non-empty cell within kappa h_j of a particle j whose support
     passes one cell, except the 3^d cells around j's own: particles there reach j's cell in
-    their own 3^d traversal and find j by the pair rule; only those farther need the wide one."""
+    their own 3^d traversal and find j by the pair rule; only those farther need the wide one.
+    ``cell_far`` is the array ``cells.far`` names (this kernel writes it, the pair passes read
+    it); ``reach_z``: ``cells.reach`` in 3D, 0 in 2D."""
     q = xh[wp.tid()]
     radius = support * q[3]
+    cell = cells.width
     if radius <= cell:
         return
     x = wp.vec3(q[0], q[1], q[2])
     c = cell_of(x, 1.0 / cell)
+    reach = cells.reach
     for dz in range(-reach_z, reach_z + 1):
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
                 if wp.max(wp.max(wp.abs(dx), wp.abs(dy)), wp.abs(dz)) > 1:
                     cc = c + wp.vec3i(dx, dy, dz)
-                    key = cell_key(cc, dims)
-                    if cell_end[key] > cell_start[key]:
+                    key = cell_key(cc, cells.dims)
+                    if cells.end[key] > cells.start[key]:
                         if cell_distance_sq(x, cc, cell) < radius * radius:
                             cell_far[key] = 1
 
 
 @wp.func
-def particle_reach(h_i: float, key: int, cell: float, support: float, reach: int,
-                   cell_far: wp.array(dtype=wp.int32)) -> int:
+def particle_reach(h_i: float, key: int, cells: CellGrid, support: float) -> int:
     # cells each way particle i must visit: 1 when its own support fits one cell and no
     # longer-reaching particle flagged its cell, else the bound's reach
-    if support * h_i <= cell and cell_far[key] == 0:
+    if support * h_i <= cells.width and cells.far[key] == 0:
         return 1
-    return reach
+    return cells.reach
+
+
+@wp.struct
+class VisitPlan:
+    """How one particle traverses the table (:func:`visit_plan_func`)."""
+
+    c: wp.vec3i  # the particle's own cell
+    near: int  # 1: a wall particle lies within reach of the own cell
+    reach: int  # cells visited each way in x and y
+    reach_z: int  # cells visited each way in z (0 in 2D)
+    count: int  # cells of the block visited with adapted h: (2 reach + 1)^2 (2 reach_z + 1)
+
+
+@functools.lru_cache(maxsize=None)
+def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
+    """The :class:`VisitPlan` of a particle at ``x_i`` with length ``h_i`` [m].
+
+    ``near`` is 0 without walls (``has_walls`` False: no wall work); ``reach`` is
+    ``cells.reach`` or, with ``adaptive`` and ``far_marks``, :func:`particle_reach`; ``reach_z``
+    equals ``reach`` in 3D and is 0 in 2D.
+    """
+    three_d = dim == 3
+
+    @wp.func
+    def visit_plan(x_i: wp.vec3, h_i: float, cells: CellGrid, walls: Walls, support: float) -> VisitPlan:
+        plan = VisitPlan()
+        c = cell_of(x_i, 1.0 / cells.width)
+        plan.c = c
+        plan.near = 0
+        if wp.static(has_walls):
+            plan.near = walls.near[cell_key(c, cells.dims)]
+        plan.reach = cells.reach
+        if wp.static(adaptive and far_marks):
+            plan.reach = particle_reach(h_i, cell_key(c, cells.dims), cells, support)
+        plan.reach_z = 0
+        if wp.static(three_d):
+            plan.reach_z = plan.reach
+        side = 2 * plan.reach + 1
+        plan.count = side * side * (2 * plan.reach_z + 1)
+        return plan
+
+    return visit_plan
+
+
+@wp.func
+def visited_cell(m: int, plan: VisitPlan) -> wp.vec3i:
+    # the m-th cell (0 <= m < plan.count) of the block around plan.c, x fastest, then y, then z
+    side = 2 * plan.reach + 1
+    return plan.c + wp.vec3i(m % side - plan.reach, (m // side) % side - plan.reach,
+                             m // (side * side) - plan.reach_z)
 
 
 @wp.kernel
@@ -185,7 +237,9 @@ def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.v
 
 @functools.lru_cache(maxsize=None)
 def cell_visit_func(walls: bool, adaptive: bool):
-    """``(start, end, wall_start, wall_end)`` of one visited cell, empty where out of reach.
+    """``(start, end, wall_start, wall_end)`` of the ``m``-th cell a particle visits
+    (:func:`visited_cell`), empty where out of reach; ``wall_cells`` holds the wall particles'
+    ranges in a table of the same width and dims.
 
     Fixed h (``adaptive`` False): the cell's ranges as they are. Adapted h: the fluid range is
     emptied when the cell's box lies beyond kappa max(h_i, largest h in the cell), the wall range
@@ -193,22 +247,22 @@ def cell_visit_func(walls: bool, adaptive: bool):
     """
 
     @wp.func
-    def cell_visit(
-        x_i: wp.vec3, h_i: float, cc: wp.vec3i, key: int, cell: float, support: float, near_wall: int,
-        cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float),
-        wall_start: wp.array(dtype=wp.int32), wall_end: wp.array(dtype=wp.int32),
-    ) -> wp.vec4i:
-        start = cell_start[key]
-        end = cell_end[key]
+    def cell_visit(x_i: wp.vec3, h_i: float, m: int, plan: VisitPlan, support: float, cells: CellGrid,
+                   wall_cells: CellGrid) -> wp.vec4i:
+        cc = visited_cell(m, plan)
+        key = cell_key(cc, cells.dims)
+        near_wall = plan.near
+        start = cells.start[key]
+        end = cells.end[key]
         wall_lo = int(0)
         wall_hi = int(0)
         if wp.static(walls):
             if near_wall != 0:
-                wall_lo = wall_start[key]
-                wall_hi = wall_end[key]
+                wall_lo = wall_cells.start[key]
+                wall_hi = wall_cells.end[key]
         if wp.static(adaptive):
-            d2 = cell_distance_sq(x_i, cc, cell)
-            r_f = support * wp.max(h_i, cell_h_max[key])
+            d2 = cell_distance_sq(x_i, cc, cells.width)
+            r_f = support * wp.max(h_i, cells.h_max[key])
             if d2 >= r_f * r_f:
                 end = start
             if d2 >= support * support * h_i * h_i:
@@ -274,8 +328,9 @@ def row_visit_func(dim: int):
     three_d = dim == 3
 
     @wp.func
-    def row_visit(x_i: wp.vec3, c: wp.vec3i, a: int, b: int, cell: float, dims: wp.vec3i, radius_sq: float,
-                  cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
+    def row_visit(x_i: wp.vec3, c: wp.vec3i, a: int, b: int, cells: CellGrid, radius_sq: float) -> wp.vec4i:
+        cell = cells.width
+        dims = cells.dims
         if wp.static(three_d):
             # slow axes x, y; the row runs along z
             lo_x = float(c[0] + a) * cell
@@ -287,13 +342,13 @@ def row_visit_func(dim: int):
             k0 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] - 1), dims)
             k1 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2]), dims)
             k2 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] + 1), dims)
-            return merged_row(k0, k1, k2, cell_start, cell_end)
+            return merged_row(k0, k1, k2, cells.start, cells.end)
         else:
             # 2D: slow axis x; the row runs along y (z is one cell)
             k0 = cell_key(wp.vec3i(c[0] + a, c[1] - 1, c[2]), dims)
             k1 = cell_key(wp.vec3i(c[0] + a, c[1], c[2]), dims)
             k2 = cell_key(wp.vec3i(c[0] + a, c[1] + 1, c[2]), dims)
-            return merged_row(k0, k1, k2, cell_start, cell_end)
+            return merged_row(k0, k1, k2, cells.start, cells.end)
 
     return row_visit
 
@@ -307,13 +362,12 @@ def candidate_count_kernel(dim: int, rows: bool):
     three_d = dim == 3
 
     @wp.kernel(module="unique")
-    def candidate_count(xh: wp.array(dtype=wp.vec4), cell_start: wp.array(dtype=wp.int32),
-                        cell_end: wp.array(dtype=wp.int32), cell: float, dims: wp.vec3i, radius: float,
+    def candidate_count(xh: wp.array(dtype=wp.vec4), cells: CellGrid, radius: float,
                         counts: wp.array(dtype=wp.vec2i)):
         k = wp.tid()
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
-        c = cell_of(x_i, 1.0 / cell)
+        c = cell_of(x_i, 1.0 / cells.width)
         visited = int(0)
         inside = int(0)
         rb = int(0)
@@ -322,7 +376,7 @@ def candidate_count_kernel(dim: int, rows: bool):
         if wp.static(rows):
             for a in range(-1, 2):
                 for b in range(-rb, rb + 1):
-                    r = row_visit(x_i, c, a, b, cell, dims, radius * radius, cell_start, cell_end)
+                    r = row_visit(x_i, c, a, b, cells, radius * radius)
                     visited += (r[1] - r[0]) + (r[3] - r[2])
                     for j in range(r[0], r[1]):
                         s = xh[j]
@@ -336,9 +390,9 @@ def candidate_count_kernel(dim: int, rows: bool):
             for dz in range(-rb, rb + 1):
                 for dy in range(-1, 2):
                     for dx in range(-1, 2):
-                        key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
-                        visited += cell_end[key] - cell_start[key]
-                        for j in range(cell_start[key], cell_end[key]):
+                        key = cell_key(c + wp.vec3i(dx, dy, dz), cells.dims)
+                        visited += cells.end[key] - cells.start[key]
+                        for j in range(cells.start[key], cells.end[key]):
                             s = xh[j]
                             if wp.length(x_i - wp.vec3(s[0], s[1], s[2])) < radius:
                                 inside += 1

@@ -14,9 +14,9 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of, cell_visit_func, particle_reach, row_visit_func
-from .forces import linear_pressure, tait_pressure
-from .forces import wall_scatter_func as fk_wall_scatter
+from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
+from .cells import cell_key, cell_visit_func, row_visit_func, visit_plan_func, visited_cell
+from .forces import pressure_func, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 
 
@@ -29,28 +29,22 @@ def density_contribution(m_j: float, w_ij: float) -> float:
 def _summation_density_func(kernel_name: str, dim: int, walls: bool):
     sk = smoothing_kernel(kernel_name, dim)
     w, w_ij = sk.w, sk.w_ij
+    has_walls = walls
 
     @wp.func
-    def density_at(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
-        h: wp.array(dtype=float),
-        mass: wp.array(dtype=float),
-        query_radius: float,
-        wall_grid: wp.uint64,
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
-        i: int,
-    ) -> float:
+    def density_at(particles: GridParticles, walls: Walls, i: int) -> float:
+        x = particles.x
+        h = particles.h
+        mass = particles.mass
         x_i = x[i]
         h_i = h[i]
         rho_i = float(0.0)
-        for j in wp.hash_grid_query(grid, x_i, query_radius):
+        for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
             # pairs beyond kappa*max(h_i, h_j) contribute W_ij = 0: no branch needed
             rho_i += density_contribution(mass[j], w_ij(wp.length(x_i - x[j]), h_i, h[j]))
-        if wp.static(walls):
-            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                rho_i += density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
+        if wp.static(has_walls):
+            for b in wp.hash_grid_query(walls.grid, x_i, particles.radius):
+                rho_i += density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h_i))
         return rho_i
 
     return density_at
@@ -58,124 +52,137 @@ def _summation_density_func(kernel_name: str, dim: int, walls: bool):
 
 @functools.lru_cache(maxsize=None)
 def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False, masked: bool = False):
-    """``rho_i = sum_j m_j W_ij (+ sum_b psi_b W(r_ib, h_i))``, self term included.
+    """``rho_i = sum_j m_j W_ij (+ sum_b psi_b W(r_ib, h_i))`` [kg/m^d], self term included.
 
-    ``masked``: the kernel takes a ``need`` (N,) int32 array before ``rho`` and writes only
-    where it is non-zero (a few particles' densities without a pass over all of them).
+    Inputs ``(particles: GridParticles, walls: Walls)``, output ``rho``; ``walls`` False: the
+    ``Walls`` bundle is not read (pass an empty one). ``masked``: the kernel takes a ``need``
+    (N,) int32 array before ``rho`` and writes only where it is non-zero (a few particles'
+    densities without a pass over all of them).
     """
     density_at = _summation_density_func(kernel_name, dim, walls)
 
     if masked:
 
         @wp.kernel(module="unique")
-        def summation_density_where(
-            grid: wp.uint64,
-            x: wp.array(dtype=wp.vec3),
-            h: wp.array(dtype=float),
-            mass: wp.array(dtype=float),
-            query_radius: float,
-            wall_grid: wp.uint64,
-            wall_x: wp.array(dtype=wp.vec3),
-            wall_psi: wp.array(dtype=float),
-            need: wp.array(dtype=wp.int32),
-            rho: wp.array(dtype=float),
-        ):
+        def summation_density_where(particles: GridParticles, walls: Walls, need: wp.array(dtype=wp.int32),
+                                    rho: wp.array(dtype=float)):
             i = wp.tid()
             if need[i] != 0:
-                rho[i] = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
+                rho[i] = density_at(particles, walls, i)
 
         return summation_density_where
 
     @wp.kernel(module="unique")
-    def summation_density(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
-        h: wp.array(dtype=float),
-        mass: wp.array(dtype=float),
-        query_radius: float,
-        wall_grid: wp.uint64,
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
-        rho: wp.array(dtype=float),
-    ):
-        i = wp.hash_grid_point_id(grid, wp.tid())
-        rho[i] = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
+    def summation_density(particles: GridParticles, walls: Walls, rho: wp.array(dtype=float)):
+        i = wp.hash_grid_point_id(particles.grid, wp.tid())
+        rho[i] = density_at(particles, walls, i)
 
     return summation_density
 
 
 @functools.lru_cache(maxsize=None)
 def density_pressure_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool):
-    """Density (eq. 2.4), pressure (eq. 2.15/2.16) and the wall-pressure sums of Adami eq. 27.
+    """Density (eq. 2.4), pressure (eq. 2.15/2.16) and the wall-pressure sums of Adami eq. 27
+    (HashGrid neighbour search).
 
-    Each fluid particle f adds ``(p_f + rho_f g.(x_b - x_f)) W_bf`` and ``W_bf`` to the wall
-    particles b it reaches (``wall_sum`` x and y, zeroed before the launch).
+    Writes ``rho`` [kg/m^d], ``p`` [Pa]; each fluid particle f adds
+    ``(p_f + rho_f g.(x_b - x_f)) W_bf`` and ``W_bf`` to the wall particles b it reaches
+    (``wall_sum`` x and y, zeroed before the launch).
     """
     density_at = _summation_density_func(kernel_name, dim, walls)
     w = smoothing_kernel(kernel_name, dim).w
-    pressure_of = tait_pressure if eos == "tait" else linear_pressure
+    pressure = pressure_func(eos, clamp_negative)
+    has_walls = walls
 
     @wp.kernel(module="unique")
     def density_pressure(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
-        h: wp.array(dtype=float),
-        mass: wp.array(dtype=float),
-        query_radius: float,
-        wall_grid: wp.uint64,
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
-        rho0: float,
-        stiffness: float,
-        gamma: float,
-        gravity: wp.vec3,
+        particles: GridParticles,
+        walls: Walls,
+        fluid: FluidConstants,
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
     ):
-        i = wp.hash_grid_point_id(grid, wp.tid())
-        rho_i = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
-        p_i = pressure_of(rho_i, rho0, stiffness, gamma)
-        if wp.static(clamp_negative):
-            p_i = wp.max(p_i, 0.0)
+        i = wp.hash_grid_point_id(particles.grid, wp.tid())
+        rho_i = density_at(particles, walls, i)
+        p_i = pressure(rho_i, fluid.eos)
         rho[i] = rho_i
         p[i] = p_i
-        if wp.static(walls):
-            x_i = x[i]
-            h_i = h[i]
-            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                r_vec = wall_x[b] - x_i
+        if wp.static(has_walls):
+            x_i = particles.x[i]
+            h_i = particles.h[i]
+            for b in wp.hash_grid_query(walls.grid, x_i, particles.radius):
+                r_vec = walls.x[b] - x_i
                 w_bf = w(wp.length(r_vec), h_i)
                 if w_bf > 0.0:
-                    wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
+                    wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(fluid.gravity, r_vec)) * w_bf, w_bf))
 
     return density_pressure
 
 
 @functools.lru_cache(maxsize=None)
 def kernel_gradient_sum_kernel(kernel_name: str, dim: int):
-    """``sum_j m_j grad W_ij`` per particle: zero in a full, uniform neighbourhood."""
+    """``sum_j m_j grad W_ij`` per particle [kg/m^(d+1)]: zero in a full, uniform neighbourhood."""
     grad_w_ij = smoothing_kernel(kernel_name, dim).grad_w_ij
 
     @wp.kernel(module="unique")
-    def kernel_gradient_sum(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
-        h: wp.array(dtype=float),
-        mass: wp.array(dtype=float),
-        query_radius: float,
-        out: wp.array(dtype=wp.vec3),
-    ):
-        tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+    def kernel_gradient_sum(particles: GridParticles, out: wp.array(dtype=wp.vec3)):
+        x = particles.x
+        h = particles.h
+        i = wp.hash_grid_point_id(particles.grid, wp.tid())
         x_i = x[i]
-        h_i = h[i]
         s = wp.vec3(0.0)
-        for j in wp.hash_grid_query(grid, x_i, query_radius):
-            s += mass[j] * grad_w_ij(x_i - x[j], h_i, h[j])
+        for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
+            s += particles.mass[j] * grad_w_ij(x_i - x[j], h[i], h[j])
         out[i] = s
 
     return kernel_gradient_sum
+
+
+@functools.lru_cache(maxsize=None)
+def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
+    """Eq. (2.4) over one range of sorted slots: ``(sum_j m_j W_ij, sum_j (m_j/rho_j) W_ij)`` of
+    fluid slots ``[lo, hi)`` and ``(sum_b psi_b W_ib, sum_b (psi_b/rho0) W_ib)`` of wall particles
+    ``[lo, hi)`` (the second entries: Shepard's denominator; ``vr`` holds each slot's (v, rho))."""
+    w = smoothing_kernel(kernel_name, dim).w
+    w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[0]
+
+    @wp.func
+    def fluid_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, particles: SortedParticles) -> float:
+        xh = particles.xh
+        rho = float(0.0)
+        for j in range(lo, hi):
+            s = xh[j]
+            rho += density_contribution(particles.mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
+        return rho
+
+    @wp.func
+    def wall_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, walls: Walls) -> float:
+        rho = float(0.0)
+        for b in range(lo, hi):
+            rho += density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h_i))
+        return rho
+
+    @wp.func
+    def fluid_shepard_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, particles: SortedParticles,
+                            vr: wp.array(dtype=wp.vec4)) -> wp.vec2:
+        xh = particles.xh
+        out = wp.vec2(0.0)
+        for j in range(lo, hi):
+            s = xh[j]
+            mw = density_contribution(particles.mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
+            out += wp.vec2(mw, mw / vr[j][3])
+        return out
+
+    @wp.func
+    def wall_shepard_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, walls: Walls, rho0: float) -> wp.vec2:
+        out = wp.vec2(0.0)
+        for b in range(lo, hi):
+            mw = density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h_i))
+            out += wp.vec2(mw, mw / rho0)
+        return out
+
+    return fluid_density_range, wall_density_range, fluid_shepard_range, wall_shepard_range
 
 
 @functools.lru_cache(maxsize=None)
@@ -184,58 +191,27 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
-    and, through ``order``, to the caller's arrays. Fixed h: the 3^d cells are read as
-    3^(d-1) merged rows (:func:`kernels.cells.row_visit_func`). ``adaptive``: h varies, visit
-    ``reach`` cells each way and skip cells out of reach. ``far_marks`` (with ``adaptive``): only
-    particles that ``cell_far`` or their own length send wide visit ``reach`` cells.
+    and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted``, ``p_sorted``,
+    ``rho`` [kg/m^d], ``p`` [Pa] and adds to ``wall_sum`` (zeroed before the launch). Fixed h:
+    the 3^d cells are read as 3^(d-1) merged rows (:func:`kernels.cells.row_visit_func`).
+    ``adaptive``: h varies, visit ``cells.reach`` cells each way and skip cells out of reach.
+    ``far_marks`` (with ``adaptive``): only particles that ``cells.far`` or their own length send
+    wide visit ``cells.reach`` cells.
     """
-    w = smoothing_kernel(kernel_name, dim).w
-    w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[0]
-    pressure_of = tait_pressure if eos == "tait" else linear_pressure
-    three_d = dim == 3
+    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive)[:2]
+    pressure = pressure_func(eos, clamp_negative)
+    has_walls = walls
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
-    wall_scatter_range = fk_wall_scatter(kernel_name, dim)
-
-    @wp.func
-    def fluid_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, xh: wp.array(dtype=wp.vec4),
-                            m_sorted: wp.array(dtype=float)) -> float:
-        rho = float(0.0)
-        for j in range(lo, hi):
-            s = xh[j]
-            rho += density_contribution(m_sorted[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
-        return rho
-
-    @wp.func
-    def wall_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, wall_x: wp.array(dtype=wp.vec3),
-                           wall_psi: wp.array(dtype=float)) -> float:
-        rho = float(0.0)
-        for b in range(lo, hi):
-            rho += density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
-        return rho
+    visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
+    wall_scatter_range = wall_scatter_func(kernel_name, dim)
 
     @wp.kernel(module="unique")
     def density_pressure_cells(
-        xh: wp.array(dtype=wp.vec4),
-        m_sorted: wp.array(dtype=float),
-        order: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_end: wp.array(dtype=wp.int32),
-        cell_h_max: wp.array(dtype=float),
-        cell_far: wp.array(dtype=wp.int32),
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
-        wall_start: wp.array(dtype=wp.int32),
-        wall_end: wp.array(dtype=wp.int32),
-        wall_near: wp.array(dtype=wp.int32),
-        cell: float,
-        dims: wp.vec3i,
-        reach: int,
-        support: float,
-        rho0: float,
-        stiffness: float,
-        gamma: float,
-        gravity: wp.vec3,
+        particles: SortedParticles,
+        cells: CellGrid,
+        walls: Walls,
+        fluid: FluidConstants,
         rho_sorted: wp.array(dtype=float),
         p_sorted: wp.array(dtype=float),
         rho: wp.array(dtype=float),
@@ -243,66 +219,49 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         wall_sum: wp.array(dtype=wp.vec2),
     ):
         k = wp.tid()
-        q = xh[k]
+        q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
-        c = cell_of(x_i, 1.0 / cell)
-        near = int(0)
-        if wp.static(walls):
-            near = wall_near[cell_key(c, dims)]
-        reach_i = reach
-        if wp.static(adaptive and far_marks):
-            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
-        reach_z = int(0)
-        if wp.static(three_d):
-            reach_z = reach_i
+        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         rho_i = float(0.0)
-        radius_sq = support * support * h_i * h_i
+        radius_sq = fluid.support * fluid.support * h_i * h_i
         if wp.static(not adaptive):
             for a in range(-1, 2):
-                for b in range(-reach_z, reach_z + 1):
-                    r = row_visit(x_i, c, a, b, cell, dims, radius_sq, cell_start, cell_end)
-                    rho_i += fluid_density_range(x_i, h_i, r[0], r[1], xh, m_sorted)
-                    rho_i += fluid_density_range(x_i, h_i, r[2], r[3], xh, m_sorted)
-                    if wp.static(walls):
-                        if near != 0:
-                            rw = row_visit(x_i, c, a, b, cell, dims, radius_sq, wall_start, wall_end)
-                            rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], wall_x, wall_psi)
-                            rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], wall_x, wall_psi)
+                for b in range(-t.reach_z, t.reach_z + 1):
+                    r = row_visit(x_i, t.c, a, b, cells, radius_sq)
+                    rho_i += fluid_density_range(x_i, h_i, r[0], r[1], particles)
+                    rho_i += fluid_density_range(x_i, h_i, r[2], r[3], particles)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
+                            rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], walls)
+                            rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         else:
-            for dz in range(-reach_z, reach_z + 1):
-                for dy in range(-reach_i, reach_i + 1):
-                    for dx in range(-reach_i, reach_i + 1):
-                        cc = c + wp.vec3i(dx, dy, dz)
-                        r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
-                                       cell_h_max, wall_start, wall_end)
-                        rho_i += fluid_density_range(x_i, h_i, r[0], r[1], xh, m_sorted)
-                        if wp.static(walls):
-                            rho_i += wall_density_range(x_i, h_i, r[2], r[3], wall_x, wall_psi)
-        p_i = pressure_of(rho_i, rho0, stiffness, gamma)
-        if wp.static(clamp_negative):
-            p_i = wp.max(p_i, 0.0)
+            for m in range(t.count):
+                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
+                rho_i += fluid_density_range(x_i, h_i, r[0], r[1], particles)
+                if wp.static(has_walls):
+                    rho_i += wall_density_range(x_i, h_i, r[2], r[3], walls)
+        p_i = pressure(rho_i, fluid.eos)
         rho_sorted[k] = rho_i
         p_sorted[k] = p_i
-        i = order[k]
+        i = cells.order[k]
         rho[i] = rho_i
         p[i] = p_i
-        if wp.static(walls):
-            if near == 0:
+        if wp.static(has_walls):
+            if t.near == 0:
                 return
             if wp.static(not adaptive):
                 for a in range(-1, 2):
-                    for b in range(-reach_z, reach_z + 1):
-                        rw = row_visit(x_i, c, a, b, cell, dims, radius_sq, wall_start, wall_end)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], wall_x, wall_sum)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], wall_x, wall_sum)
+                    for b in range(-t.reach_z, t.reach_z + 1):
+                        rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, fluid.gravity, rw[0], rw[1], walls, wall_sum)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, fluid.gravity, rw[2], rw[3], walls, wall_sum)
             else:
-                for dz in range(-reach_z, reach_z + 1):
-                    for dy in range(-reach_i, reach_i + 1):
-                        for dx in range(-reach_i, reach_i + 1):
-                            key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
-                            wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, wall_start[key], wall_end[key], wall_x,
-                                               wall_sum)
+                for m in range(t.count):
+                    key = cell_key(visited_cell(m, t), cells.dims)
+                    wall_scatter_range(x_i, h_i, rho_i, p_i, fluid.gravity, walls.cells.start[key],
+                                       walls.cells.end[key], walls, wall_sum)
 
     return density_pressure_cells
 
@@ -316,92 +275,48 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     Unlike the plain sum of eq. (2.4) it keeps rho near rho0 where the kernel is cut by the free
     surface (numerator and denominator lose the same neighbours), so a continuity run can reset
     its accumulated drift without the surface deficit. Reads the sorted (v, rho) of ``vr`` and
-    writes ``rho[order[k]]``.
+    writes ``rho[order[k]]`` [kg/m^d].
     """
-    w = smoothing_kernel(kernel_name, dim).w
-    w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[0]
-    three_d = dim == 3
+    fluid_shepard_range, wall_shepard_range = density_range_funcs(kernel_name, dim, not adaptive)[2:]
+    has_walls = walls
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
-
-    @wp.func
-    def fluid_sums(x_i: wp.vec3, h_i: float, lo: int, hi: int, xh: wp.array(dtype=wp.vec4),
-                   vr: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float)) -> wp.vec2:
-        out = wp.vec2(0.0)
-        for j in range(lo, hi):
-            s = xh[j]
-            mw = density_contribution(m_sorted[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
-            out += wp.vec2(mw, mw / vr[j][3])
-        return out
-
-    @wp.func
-    def wall_sums(x_i: wp.vec3, h_i: float, lo: int, hi: int, wall_x: wp.array(dtype=wp.vec3),
-                  wall_psi: wp.array(dtype=float), rho0: float) -> wp.vec2:
-        out = wp.vec2(0.0)
-        for b in range(lo, hi):
-            mw = density_contribution(wall_psi[b], w(wp.length(x_i - wall_x[b]), h_i))
-            out += wp.vec2(mw, mw / rho0)
-        return out
+    visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
     @wp.kernel(module="unique")
     def shepard_density_cells(
-        xh: wp.array(dtype=wp.vec4),
+        particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),
-        m_sorted: wp.array(dtype=float),
-        order: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_end: wp.array(dtype=wp.int32),
-        cell_h_max: wp.array(dtype=float),
-        cell_far: wp.array(dtype=wp.int32),
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
-        wall_start: wp.array(dtype=wp.int32),
-        wall_end: wp.array(dtype=wp.int32),
-        wall_near: wp.array(dtype=wp.int32),
-        cell: float,
-        dims: wp.vec3i,
-        reach: int,
-        support: float,
-        rho0: float,
+        cells: CellGrid,
+        walls: Walls,
+        fluid: FluidConstants,
         rho: wp.array(dtype=float),
     ):
         k = wp.tid()
-        q = xh[k]
+        q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
-        c = cell_of(x_i, 1.0 / cell)
-        near = int(0)
-        if wp.static(walls):
-            near = wall_near[cell_key(c, dims)]
-        reach_i = reach
-        if wp.static(adaptive and far_marks):
-            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
-        reach_z = int(0)
-        if wp.static(three_d):
-            reach_z = reach_i
+        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        rho0 = fluid.eos.rho0
         sums = wp.vec2(0.0)
         if wp.static(not adaptive):
-            radius_sq = support * support * h_i * h_i
+            radius_sq = fluid.support * fluid.support * h_i * h_i
             for a in range(-1, 2):
-                for b in range(-reach_z, reach_z + 1):
-                    r = row_visit(x_i, c, a, b, cell, dims, radius_sq, cell_start, cell_end)
-                    sums += fluid_sums(x_i, h_i, r[0], r[1], xh, vr, m_sorted)
-                    sums += fluid_sums(x_i, h_i, r[2], r[3], xh, vr, m_sorted)
-                    if wp.static(walls):
-                        if near != 0:
-                            rw = row_visit(x_i, c, a, b, cell, dims, radius_sq, wall_start, wall_end)
-                            sums += wall_sums(x_i, h_i, rw[0], rw[1], wall_x, wall_psi, rho0)
-                            sums += wall_sums(x_i, h_i, rw[2], rw[3], wall_x, wall_psi, rho0)
+                for b in range(-t.reach_z, t.reach_z + 1):
+                    r = row_visit(x_i, t.c, a, b, cells, radius_sq)
+                    sums += fluid_shepard_range(x_i, h_i, r[0], r[1], particles, vr)
+                    sums += fluid_shepard_range(x_i, h_i, r[2], r[3], particles, vr)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
+                            sums += wall_shepard_range(x_i, h_i, rw[0], rw[1], walls, rho0)
+                            sums += wall_shepard_range(x_i, h_i, rw[2], rw[3], walls, rho0)
         else:
-            for dz in range(-reach_z, reach_z + 1):
-                for dy in range(-reach_i, reach_i + 1):
-                    for dx in range(-reach_i, reach_i + 1):
-                        cc = c + wp.vec3i(dx, dy, dz)
-                        r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
-                                       cell_h_max, wall_start, wall_end)
-                        sums += fluid_sums(x_i, h_i, r[0], r[1], xh, vr, m_sorted)
-                        if wp.static(walls):
-                            sums += wall_sums(x_i, h_i, r[2], r[3], wall_x, wall_psi, rho0)
-        rho[order[k]] = sums[0] / sums[1]  # the self term keeps the denominator positive
+            for m in range(t.count):
+                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
+                sums += fluid_shepard_range(x_i, h_i, r[0], r[1], particles, vr)
+                if wp.static(has_walls):
+                    sums += wall_shepard_range(x_i, h_i, r[2], r[3], walls, rho0)
+        rho[cells.order[k]] = sums[0] / sums[1]  # the self term keeps the denominator positive
 
     return shepard_density_cells

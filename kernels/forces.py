@@ -17,7 +17,8 @@ import functools
 
 import warp as wp
 
-from .cells import cell_key, cell_of, cell_visit_func, particle_reach, row_visit_func
+from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
+from .cells import cell_visit_func, row_visit_func, visit_plan_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -48,19 +49,49 @@ def linear_density(p: float, rho0: float, stiffness: float, gamma: float) -> flo
 
 
 @functools.lru_cache(maxsize=None)
-def wall_pressure_term_func(eos: str, clamp_negative: bool):
-    """p_b/rho_b^2 of a wall particle from its sums (Adami et al. 2012, eq. 27), rho_b from the EOS."""
+def pressure_func(eos: str, clamp_negative: bool):
+    """p(rho) [Pa] of the scene's equation of state (eq. 2.16 or 2.15), clamped at p >= 0 where
+    ``clamp_negative`` (the solver's free-surface treatment)."""
+    pressure_of = tait_pressure if eos == "tait" else linear_pressure
+
+    @wp.func
+    def pressure(rho: float, law: EquationOfState) -> float:
+        p = pressure_of(rho, law.rho0, law.stiffness, law.gamma)
+        if wp.static(clamp_negative):
+            p = wp.max(p, 0.0)
+        return p
+
+    return pressure
+
+
+@functools.lru_cache(maxsize=None)
+def wall_pressure_func(eos: str, clamp_negative: bool):
+    """(p_b [Pa], rho_b [kg/m^d]) of a wall particle from its sums (Adami et al. 2012, eq. 27):
+    p_b = sum_f (p_f + rho_f g.(x_b - x_f)) W_bf / sum_f W_bf (0 where no fluid reaches it), rho_b
+    its density under the EOS inverse."""
     density_of = tait_density if eos == "tait" else linear_density
 
     @wp.func
-    def wall_pressure_term(wall_sum: wp.vec2, rho0: float, stiffness: float, gamma: float) -> float:
+    def wall_pressure(wall_sum: wp.vec2, law: EquationOfState) -> wp.vec2:
         p_b = float(0.0)
         if wall_sum[1] > 0.0:
             p_b = wall_sum[0] / wall_sum[1]
         if wp.static(clamp_negative):
             p_b = wp.max(p_b, 0.0)
-        rho_b = density_of(p_b, rho0, stiffness, gamma)
-        return p_b / (rho_b * rho_b)
+        return wp.vec2(p_b, density_of(p_b, law.rho0, law.stiffness, law.gamma))
+
+    return wall_pressure
+
+
+@functools.lru_cache(maxsize=None)
+def wall_pressure_term_func(eos: str, clamp_negative: bool):
+    """p_b/rho_b^2 of a wall particle from its sums (:func:`wall_pressure_func`)."""
+    wall_pressure = wall_pressure_func(eos, clamp_negative)
+
+    @wp.func
+    def wall_pressure_term(wall_sum: wp.vec2, law: EquationOfState) -> float:
+        pb = wall_pressure(wall_sum, law)
+        return pb[0] / (pb[1] * pb[1])
 
     return wall_pressure_term
 
@@ -92,46 +123,53 @@ def artificial_viscosity_acceleration(
 
 
 @functools.lru_cache(maxsize=None)
+def viscosity_acceleration_func(viscosity: str):
+    """The scene's viscosity term (eq. 2.17 or Monaghan's; none: zero) for one pair, with the
+    pair means rho_ij and h_ij that keep it antisymmetric (momentum exact)."""
+    laminar = viscosity == "laminar"
+    artificial = viscosity == "artificial"
+
+    @wp.func
+    def viscosity_acceleration(m_j: float, rho_ij: float, v_ij: wp.vec3, r_vec: wp.vec3, grad_w: wp.vec3,
+                               h_ij: float, fluid: FluidConstants) -> wp.vec3:
+        acc = wp.vec3(0.0)
+        if wp.static(laminar):
+            acc += laminar_viscosity_acceleration(m_j, rho_ij, fluid.nu, v_ij, r_vec, grad_w, h_ij)
+        if wp.static(artificial):
+            acc += artificial_viscosity_acceleration(m_j, rho_ij, fluid.alpha, fluid.c0, v_ij, r_vec, grad_w, h_ij)
+        return acc
+
+    return viscosity_acceleration
+
+
+@functools.lru_cache(maxsize=None)
 def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool,
                             uniform_h: bool = False):
     """The acceleration one fluid neighbour j, or one wall particle b, gives particle i."""
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[1]
-    laminar = viscosity == "laminar"
-    artificial = viscosity == "artificial"
+    viscosity_acceleration = viscosity_acceleration_func(viscosity)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
 
     @wp.func
-    def fluid_pair_acceleration(
-        r_vec: wp.vec3, v_ij: wp.vec3, h_i: float, h_j: float, rho_i: float, rho_j: float, pr_i: float,
-        p_j: float, m_j: float, support: float, nu: float, alpha: float, c0: float,
-    ) -> wp.vec3:
+    def fluid_pair_acceleration(r_vec: wp.vec3, v_ij: wp.vec3, h_i: float, h_j: float, rho_i: float, rho_j: float,
+                                pr_i: float, p_j: float, m_j: float, fluid: FluidConstants) -> wp.vec3:
         acc = wp.vec3(0.0)
-        if pair_within_support(wp.length(r_vec), h_i, h_j, support):
+        if pair_within_support(wp.length(r_vec), h_i, h_j, fluid.support):
             gw = grad_w_ij(r_vec, h_i, h_j)
             acc = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
-            # rho_ij, h_ij: pair means keep both viscosity terms antisymmetric (momentum exact)
             rho_ij = 0.5 * (rho_i + rho_j)
-            h_ij = mean_smoothing_length(h_i, h_j)
-            if wp.static(laminar):
-                acc += laminar_viscosity_acceleration(m_j, rho_ij, nu, v_ij, r_vec, gw, h_ij)
-            if wp.static(artificial):
-                acc += artificial_viscosity_acceleration(m_j, rho_ij, alpha, c0, v_ij, r_vec, gw, h_ij)
+            acc += viscosity_acceleration(m_j, rho_ij, v_ij, r_vec, gw, mean_smoothing_length(h_i, h_j), fluid)
         return acc
 
     @wp.func
-    def wall_pair_acceleration(
-        r_vec: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, psi: float, wall_sum: wp.vec2,
-        support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float, c0: float,
-    ) -> wp.vec3:
+    def wall_pair_acceleration(r_vec: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, psi: float,
+                               wall_sum: wp.vec2, fluid: FluidConstants) -> wp.vec3:
         acc = wp.vec3(0.0)
-        if wp.length(r_vec) < support * h_i:
+        if wp.length(r_vec) < fluid.support * h_i:
             gw = grad_w(r_vec, h_i)
-            acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, rho0, stiffness, gamma), gw)
-            if wp.static(laminar):
-                acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
-            if wp.static(artificial):
-                acc += artificial_viscosity_acceleration(psi, rho_i, alpha, c0, v_i, r_vec, gw, h_i)
+            acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, fluid.eos), gw)
+            acc += viscosity_acceleration(psi, rho_i, v_i, r_vec, gw, h_i, fluid)
         return acc
 
     return fluid_pair_acceleration, wall_pair_acceleration
@@ -140,52 +178,42 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                               clamp_negative: bool = True):
-    """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
+    """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms
+    (HashGrid neighbour search; ``p`` from :func:`~skelsph_warp.kernels.density.density_pressure_kernel`).
 
-    Also writes max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
+    Writes ``a`` [m/s^2] and max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
     """
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
+    has_walls = walls
 
     @wp.kernel(module="unique")
     def fluid_acceleration(
-        grid: wp.uint64,
-        x: wp.array(dtype=wp.vec3),
+        particles: GridParticles,
         v: wp.array(dtype=wp.vec3),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
-        h: wp.array(dtype=float),
-        mass: wp.array(dtype=float),
-        support: float,
-        query_radius: float,
-        wall_grid: wp.uint64,
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
+        walls: Walls,
         wall_sum: wp.array(dtype=wp.vec2),
-        rho0: float,
-        stiffness: float,
-        gamma: float,
-        gravity: wp.vec3,
-        nu: float,
-        alpha: float,
-        c0: float,
+        fluid: FluidConstants,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
-        i = wp.hash_grid_point_id(grid, wp.tid())
+        x = particles.x
+        h = particles.h
+        mass = particles.mass
+        i = wp.hash_grid_point_id(particles.grid, wp.tid())
         x_i = x[i]
         v_i = v[i]
         h_i = h[i]
         rho_i = rho[i]
         pr_i = p[i] / (rho_i * rho_i)
-        acc = gravity
-        for j in wp.hash_grid_query(grid, x_i, query_radius):
+        acc = fluid.gravity
+        for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
             if j != i:
-                acc += fluid_pair(x_i - x[j], v_i - v[j], h_i, h[j], rho_i, rho[j], pr_i, p[j], mass[j], support,
-                                  nu, alpha, c0)
-        if wp.static(walls):
-            for b in wp.hash_grid_query(wall_grid, x_i, query_radius):
-                acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
-                                 stiffness, gamma, nu, alpha, c0)
+                acc += fluid_pair(x_i - x[j], v_i - v[j], h_i, h[j], rho_i, rho[j], pr_i, p[j], mass[j], fluid)
+        if wp.static(has_walls):
+            for b in wp.hash_grid_query(walls.grid, x_i, particles.radius):
+                acc += wall_pair(x_i - walls.x[b], v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
         a[i] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
@@ -200,9 +228,9 @@ def wall_scatter_func(kernel_name: str, dim: int):
 
     @wp.func
     def wall_scatter_range(x_i: wp.vec3, h_i: float, rho_i: float, p_i: float, gravity: wp.vec3, lo: int, hi: int,
-                           wall_x: wp.array(dtype=wp.vec3), wall_sum: wp.array(dtype=wp.vec2)):
+                           walls: Walls, wall_sum: wp.array(dtype=wp.vec2)):
         for b in range(lo, hi):
-            r_vec = wall_x[b] - x_i
+            r_vec = walls.x[b] - x_i
             w_bf = w(wp.length(r_vec), h_i)
             if w_bf > 0.0:
                 wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
@@ -215,115 +243,80 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
-    :func:`density_pressure_cells_kernel`."""
+    :func:`density_pressure_cells_kernel`. Reads the sorted v, rho, p the density pass left;
+    writes ``a[order[k]]`` [m/s^2] and max |a|^2 into ``a_max_sq[0]``."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
-    three_d = dim == 3
+    has_walls = walls
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
+    visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
     @wp.func
     def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
-                    xh: wp.array(dtype=wp.vec4), v_sorted: wp.array(dtype=wp.vec3), rho_sorted: wp.array(dtype=float),
-                    p_sorted: wp.array(dtype=float), m_sorted: wp.array(dtype=float), support: float, nu: float,
-                    alpha: float, c0: float) -> wp.vec3:
+                    particles: SortedParticles, v_sorted: wp.array(dtype=wp.vec3), rho_sorted: wp.array(dtype=float),
+                    p_sorted: wp.array(dtype=float), fluid: FluidConstants) -> wp.vec3:
+        xh = particles.xh
+        m_sorted = particles.mass
         acc = wp.vec3(0.0)
         for j in range(lo, hi):
             if j != k:
                 s = xh[j]
                 acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
-                                  rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], support, nu, alpha, c0)
+                                  rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], fluid)
         return acc
 
     @wp.func
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
-                   wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
-                   support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
-                   c0: float) -> wp.vec3:
+                   walls: Walls, wall_sum: wp.array(dtype=wp.vec2), fluid: FluidConstants) -> wp.vec3:
         acc = wp.vec3(0.0)
         for b in range(lo, hi):
-            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
-                             stiffness, gamma, nu, alpha, c0)
+            acc += wall_pair(x_i - walls.x[b], v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
         return acc
 
     @wp.kernel(module="unique")
     def fluid_acceleration_cells(
-        xh: wp.array(dtype=wp.vec4),
+        particles: SortedParticles,
         v_sorted: wp.array(dtype=wp.vec3),
         rho_sorted: wp.array(dtype=float),
         p_sorted: wp.array(dtype=float),
-        m_sorted: wp.array(dtype=float),
-        order: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_end: wp.array(dtype=wp.int32),
-        cell_h_max: wp.array(dtype=float),
-        cell_far: wp.array(dtype=wp.int32),
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
+        cells: CellGrid,
+        walls: Walls,
         wall_sum: wp.array(dtype=wp.vec2),
-        wall_start: wp.array(dtype=wp.int32),
-        wall_end: wp.array(dtype=wp.int32),
-        wall_near: wp.array(dtype=wp.int32),
-        cell: float,
-        dims: wp.vec3i,
-        reach: int,
-        support: float,
-        rho0: float,
-        stiffness: float,
-        gamma: float,
-        gravity: wp.vec3,
-        nu: float,
-        alpha: float,
-        c0: float,
+        fluid: FluidConstants,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
         k = wp.tid()
-        q = xh[k]
+        q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
         v_i = v_sorted[k]
         rho_i = rho_sorted[k]
         pr_i = p_sorted[k] / (rho_i * rho_i)
-        c = cell_of(x_i, 1.0 / cell)
-        near = int(0)
-        if wp.static(walls):
-            near = wall_near[cell_key(c, dims)]
-        reach_i = reach
-        if wp.static(adaptive and far_marks):
-            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
-        reach_z = int(0)
-        if wp.static(three_d):
-            reach_z = reach_i
-        acc = gravity
+        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        acc = fluid.gravity
         if wp.static(not adaptive):
-            radius_sq = support * support * h_i * h_i
+            radius_sq = fluid.support * fluid.support * h_i * h_i
             for ra in range(-1, 2):
-                for rb in range(-reach_z, reach_z + 1):
-                    r = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, cell_start, cell_end)
-                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, v_sorted, rho_sorted, p_sorted,
-                                       m_sorted, support, nu, alpha, c0)
-                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], xh, v_sorted, rho_sorted, p_sorted,
-                                       m_sorted, support, nu, alpha, c0)
-                    if wp.static(walls):
-                        if near != 0:
-                            rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                for rb in range(-t.reach_z, t.reach_z + 1):
+                    r = row_visit(x_i, t.c, ra, rb, cells, radius_sq)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted, rho_sorted,
+                                       p_sorted, fluid)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted, rho_sorted,
+                                       p_sorted, fluid)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = row_visit(x_i, t.c, ra, rb, walls.cells, radius_sq)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
         else:
-            for dz in range(-reach_z, reach_z + 1):
-                for dy in range(-reach_i, reach_i + 1):
-                    for dx in range(-reach_i, reach_i + 1):
-                        cc = c + wp.vec3i(dx, dy, dz)
-                        r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
-                                       cell_h_max, wall_start, wall_end)
-                        acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, v_sorted, rho_sorted,
-                                           p_sorted, m_sorted, support, nu, alpha, c0)
-                        if wp.static(walls):
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
-        a[order[k]] = acc
+            for m in range(t.count):
+                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
+                acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted,
+                                   rho_sorted, p_sorted, fluid)
+                if wp.static(has_walls):
+                    acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], walls, wall_sum, fluid)
+        a[cells.order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return fluid_acceleration_cells
@@ -354,39 +347,34 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     Reads each particle's density from the state (integrated with the positions) instead of
     summing it, so a step needs no density pass: pressure follows from rho in the kernel
     (eq. 2.15/2.16), accelerations as :func:`fluid_acceleration_cells_kernel`, and
-    ``drho[i] = rho_i sum_j (m_j/rho_j) u_ij.grad W_ij + delta h_i c0 D_i`` (``diffusion``: the
-    delta-SPH term of :func:`density_diffusion_rate`; the wall particles, at rest, add
-    ``rho_i (psi_b/rho0) u_i.grad W_ib`` and take no part in the diffusion).
+    ``drho[i] = rho_i sum_j (m_j/rho_j) u_ij.grad W_ij + delta h_i c0 D_i`` [kg/m^d/s]
+    (``diffusion``: the delta-SPH term of :func:`density_diffusion_rate`; the wall particles, at
+    rest, add ``rho_i (psi_b/rho0) u_i.grad W_ib`` and take no part in the diffusion).
 
     Walls: the wall pressure (Adami eq. 27) reads ``wall_sum``, filled the step before, and this
     pass scatters the current sums into ``wall_sum_next`` (zeroed before the launch; the solver
     copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
-    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour.
+    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour. Writes ``a``,
+    ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` and ``wall_sum_next``.
     """
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[1]
-    pressure_of = tait_pressure if eos == "tait" else linear_pressure
-    laminar = viscosity == "laminar"
-    artificial = viscosity == "artificial"
+    pressure = pressure_func(eos, clamp_negative)
+    viscosity_acceleration = viscosity_acceleration_func(viscosity)
     wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)[1]
     wall_scatter = wall_scatter_func(kernel_name, dim)
-    three_d = dim == 3
+    has_walls = walls
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
-
-    @wp.func
-    def pressure_over_rho2(rho: float, rho0: float, stiffness: float, gamma: float) -> float:
-        p = pressure_of(rho, rho0, stiffness, gamma)
-        if wp.static(clamp_negative):
-            p = wp.max(p, 0.0)
-        return p / (rho * rho)
+    visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
     @wp.func
     def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
-                    xh: wp.array(dtype=wp.vec4), vr: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float),
-                    support: float, rho0: float, stiffness: float, gamma: float, gravity: wp.vec3, inv_cs2: float,
-                    nu: float, alpha: float, c0: float) -> wp.spatial_vector:
+                    particles: SortedParticles, vr: wp.array(dtype=wp.vec4), fluid: FluidConstants) -> wp.spatial_vector:
         # (acceleration, (continuity sum, diffusion sum, 0))
+        xh = particles.xh
+        m_sorted = particles.mass
+        rho0 = fluid.eos.rho0
         acc = wp.vec3(0.0)
         cont = float(0.0)
         diff = float(0.0)
@@ -395,71 +383,45 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                 s = xh[j]
                 r_vec = x_i - wp.vec3(s[0], s[1], s[2])
                 h_j = s[3]
-                if pair_within_support(wp.length(r_vec), h_i, h_j, support):
+                if pair_within_support(wp.length(r_vec), h_i, h_j, fluid.support):
                     u = vr[j]
                     rho_j = u[3]
                     m_j = m_sorted[j]
                     v_ij = v_i - wp.vec3(u[0], u[1], u[2])
                     gw = grad_w_ij(r_vec, h_i, h_j)
-                    acc += pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw)
+                    p_j = pressure(rho_j, fluid.eos)
+                    acc += pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
                     rho_ij = 0.5 * (rho_i + rho_j)
                     h_ij = mean_smoothing_length(h_i, h_j)
-                    if wp.static(laminar):
-                        acc += laminar_viscosity_acceleration(m_j, rho_ij, nu, v_ij, r_vec, gw, h_ij)
-                    if wp.static(artificial):
-                        acc += artificial_viscosity_acceleration(m_j, rho_ij, alpha, c0, v_ij, r_vec, gw, h_ij)
+                    acc += viscosity_acceleration(m_j, rho_ij, v_ij, r_vec, gw, h_ij, fluid)
                     volume_j = m_j / rho_j
                     cont += continuity_density_rate(volume_j, v_ij, gw)
                     if wp.static(diffusion):
-                        rho_h_ji = -rho0 * wp.dot(gravity, r_vec) * inv_cs2
+                        rho_h_ji = -rho0 * wp.dot(fluid.gravity, r_vec) * fluid.inv_cs2
                         diff += density_diffusion_rate(volume_j, rho_i, rho_j, rho_h_ji, r_vec, gw, h_ij)
         return wp.spatial_vector(acc, wp.vec3(cont, diff, 0.0))
 
     @wp.func
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
-                   wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
-                   support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
-                   c0: float) -> wp.vec4:
+                   walls: Walls, wall_sum: wp.array(dtype=wp.vec2), fluid: FluidConstants) -> wp.vec4:
         # (acceleration, continuity sum)
         acc = wp.vec3(0.0)
         cont = float(0.0)
         for b in range(lo, hi):
-            r_vec = x_i - wall_x[b]
-            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
-                             stiffness, gamma, nu, alpha, c0)
-            if wp.length(r_vec) < support * h_i:
-                cont += continuity_density_rate(wall_psi[b] / rho0, v_i, grad_w(r_vec, h_i))
+            r_vec = x_i - walls.x[b]
+            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
+            if wp.length(r_vec) < fluid.support * h_i:
+                cont += continuity_density_rate(walls.psi[b] / fluid.eos.rho0, v_i, grad_w(r_vec, h_i))
         return wp.vec4(acc[0], acc[1], acc[2], cont)
 
     @wp.kernel(module="unique")
     def continuity_pass_cells(
-        xh: wp.array(dtype=wp.vec4),
+        particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),
-        m_sorted: wp.array(dtype=float),
-        order: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_end: wp.array(dtype=wp.int32),
-        cell_h_max: wp.array(dtype=float),
-        cell_far: wp.array(dtype=wp.int32),
-        wall_x: wp.array(dtype=wp.vec3),
-        wall_psi: wp.array(dtype=float),
+        cells: CellGrid,
+        walls: Walls,
         wall_sum: wp.array(dtype=wp.vec2),
-        wall_start: wp.array(dtype=wp.int32),
-        wall_end: wp.array(dtype=wp.int32),
-        wall_near: wp.array(dtype=wp.int32),
-        cell: float,
-        dims: wp.vec3i,
-        reach: int,
-        support: float,
-        rho0: float,
-        stiffness: float,
-        gamma: float,
-        gravity: wp.vec3,
-        inv_cs2: float,
-        delta: float,
-        nu: float,
-        alpha: float,
-        c0: float,
+        fluid: FluidConstants,
         a: wp.array(dtype=wp.vec3),
         drho: wp.array(dtype=float),
         p: wp.array(dtype=float),
@@ -467,75 +429,54 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         wall_sum_next: wp.array(dtype=wp.vec2),
     ):
         k = wp.tid()
-        q = xh[k]
+        q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
         u_i = vr[k]
         v_i = wp.vec3(u_i[0], u_i[1], u_i[2])
         rho_i = u_i[3]
-        p_i = pressure_of(rho_i, rho0, stiffness, gamma)
-        if wp.static(clamp_negative):
-            p_i = wp.max(p_i, 0.0)
+        p_i = pressure(rho_i, fluid.eos)
         pr_i = p_i / (rho_i * rho_i)
-        c = cell_of(x_i, 1.0 / cell)
-        near = int(0)
-        if wp.static(walls):
-            near = wall_near[cell_key(c, dims)]
-        reach_i = reach
-        if wp.static(adaptive and far_marks):
-            reach_i = particle_reach(h_i, cell_key(c, dims), cell, support, reach, cell_far)
-        reach_z = int(0)
-        if wp.static(three_d):
-            reach_z = reach_i
-        acc = gravity
+        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        acc = fluid.gravity
         cont = float(0.0)
         diff = float(0.0)
-        radius_sq = support * support * h_i * h_i
+        radius_sq = fluid.support * fluid.support * h_i * h_i
         if wp.static(not adaptive):
             for ra in range(-1, 2):
-                for rb in range(-reach_z, reach_z + 1):
-                    r = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, cell_start, cell_end)
-                    f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, vr, m_sorted, support, rho0,
-                                    stiffness, gamma, gravity, inv_cs2, nu, alpha, c0)
-                    f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], xh, vr, m_sorted, support, rho0,
-                                     stiffness, gamma, gravity, inv_cs2, nu, alpha, c0)
+                for rb in range(-t.reach_z, t.reach_z + 1):
+                    r = row_visit(x_i, t.c, ra, rb, cells, radius_sq)
+                    f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid)
+                    f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, fluid)
                     acc += wp.spatial_top(f)
                     cont += wp.spatial_bottom(f)[0]
                     diff += wp.spatial_bottom(f)[1]
-                    if wp.static(walls):
-                        if near != 0:
-                            rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
-                            g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
-                                           support, rho0, stiffness, gamma, nu, alpha, c0)
-                            g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
-                                            support, rho0, stiffness, gamma, nu, alpha, c0)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = row_visit(x_i, t.c, ra, rb, walls.cells, radius_sq)
+                            g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
+                            g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
                             acc += wp.vec3(g[0], g[1], g[2])
                             cont += g[3]
-                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], wall_x, wall_sum_next)
-                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], wall_x, wall_sum_next)
+                            wall_scatter(x_i, h_i, rho_i, p_i, fluid.gravity, rw[0], rw[1], walls, wall_sum_next)
+                            wall_scatter(x_i, h_i, rho_i, p_i, fluid.gravity, rw[2], rw[3], walls, wall_sum_next)
         else:
-            for dz in range(-reach_z, reach_z + 1):
-                for dy in range(-reach_i, reach_i + 1):
-                    for dx in range(-reach_i, reach_i + 1):
-                        cc = c + wp.vec3i(dx, dy, dz)
-                        r = cell_visit(x_i, h_i, cc, cell_key(cc, dims), cell, support, near, cell_start, cell_end,
-                                       cell_h_max, wall_start, wall_end)
-                        f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], xh, vr, m_sorted, support, rho0,
-                                        stiffness, gamma, gravity, inv_cs2, nu, alpha, c0)
-                        acc += wp.spatial_top(f)
-                        cont += wp.spatial_bottom(f)[0]
-                        diff += wp.spatial_bottom(f)[1]
-                        if wp.static(walls):
-                            g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
-                                           support, rho0, stiffness, gamma, nu, alpha, c0)
-                            acc += wp.vec3(g[0], g[1], g[2])
-                            cont += g[3]
-                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, r[2], r[3], wall_x, wall_sum_next)
-        i = order[k]
+            for m in range(t.count):
+                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
+                f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid)
+                acc += wp.spatial_top(f)
+                cont += wp.spatial_bottom(f)[0]
+                diff += wp.spatial_bottom(f)[1]
+                if wp.static(has_walls):
+                    g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], walls, wall_sum, fluid)
+                    acc += wp.vec3(g[0], g[1], g[2])
+                    cont += g[3]
+                    wall_scatter(x_i, h_i, rho_i, p_i, fluid.gravity, r[2], r[3], walls, wall_sum_next)
+        i = cells.order[k]
         a[i] = acc
         rate = rho_i * cont
         if wp.static(diffusion):
-            rate += delta * h_i * c0 * diff
+            rate += fluid.delta * h_i * fluid.c0 * diff
         drho[i] = rate
         p[i] = p_i
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))

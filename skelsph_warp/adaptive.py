@@ -94,6 +94,7 @@ import warp as wp
 from . import _validate
 from .contracts import ParticleView, SmoothingUpdate, SmoothingUpdateBase, WallView, check_plugin
 from .kernels import adaptive as ak
+from .kernels import bundles
 from .kernels import density as dk
 from .kernels.smoothing import KERNEL_NAMES, SUPPORT
 from .neighbors import NeighborGrid
@@ -524,14 +525,13 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         grid.build(s.x[:n])
         wall_view = sim.walls
         walls = wall_view is not None
-        if walls:  # the solver's wall particles (Akinci psi_b), queried at kappa*h0
-            wall_args = (wall_view.grid_id, wall_view.x, wall_view.psi)
-        else:
-            wall_args = (wp.uint64(0), self._no_wall_x, self._no_wall_psi)
-        args = (grid.id, s.x, self._h_pilot, s.mass, grid.query_radius, *wall_args)
+        # the solver's wall particles (Akinci psi_b), queried at kappa*h0; none: an empty bundle
+        wall_bundle = bundles.make_walls(wall_view.x, wall_view.psi, wall_view.grid_id) if walls else bundles.Walls()
+        particles = bundles.make_grid_particles(grid.id, s.x, self._h_pilot, s.mass, grid.query_radius)
         if self._counts_neighbors:  # mode sparse by count: rho~ and the count in one gather
             wp.launch(ak.pilot_density_count_kernel(sim.kernel, int(sim.dim), walls), n,
-                      (*args, float(sim.support), self._rho_pilot, self._neighbor_count), device=self._device)
+                      inputs=[particles, wall_bundle, float(sim.support)],
+                      outputs=[self._rho_pilot, self._neighbor_count], device=self._device)
         elif self.mode == "skeletal":
             self._need.zero_()
             if self._n_skeletal:
@@ -539,10 +539,10 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                           (grid.id, s.x, self._skeletal_index, self._slot_h, sim.support, self._need),
                           device=self._device)
             wp.launch(dk.summation_density_kernel(sim.kernel, int(sim.dim), walls, masked=True), n,
-                      (*args, self._need, self._rho_pilot), device=self._device)
+                      inputs=[particles, wall_bundle, self._need], outputs=[self._rho_pilot], device=self._device)
         else:
             wp.launch(dk.summation_density_kernel(sim.kernel, int(sim.dim), walls), n,
-                      (*args, self._rho_pilot), device=self._device)
+                      inputs=[particles, wall_bundle], outputs=[self._rho_pilot], device=self._device)
         return grid
 
     # -- device buffers ----------------------------------------------------------------------
@@ -557,8 +557,6 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             self._contours_dirty = self._contours_in is not None or self.mode == "skeletal"
             self._counters = wp.zeros(ak.COUNTER_SIZE, dtype=wp.int32, device=device)
             self._log_sum = wp.zeros(1, dtype=wp.float64, device=device)
-            self._no_wall_x = wp.empty(0, dtype=wp.vec3, device=device)
-            self._no_wall_psi = wp.empty(0, dtype=float, device=device)
         if self._capacity < n or self._pilot_h0 != h0:
             cap = max(n, sim.state.x.shape[0])
             self._capacity = cap
@@ -701,7 +699,6 @@ class ParticleDensity:
                 wp.array(flags if self.n else np.zeros(1, np.int32), dtype=wp.int32),
             )
             self.grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
-            self._no_walls = (wp.uint64(0), wp.empty(0, dtype=wp.vec3), wp.empty(0, dtype=float))
         self._smoothing_update = None
         self._gather = dk.summation_density_kernel(self.kernel, self.dim)
         self._scatter = ak.scatter_density_kernel(self.kernel, self.dim) if self.neighbor_search == "scatter" else None
@@ -743,8 +740,8 @@ class ParticleDensity:
             out.zero_()
             wp.launch(self._scatter, self.n, (self.grid.id, s.x, h, s.mass, out), device=self.device)
         else:
-            wp.launch(self._gather, self.n, (self.grid.id, s.x, h, s.mass, self.grid.query_radius, *self._no_walls, out),
-                      device=self.device)
+            particles = bundles.make_grid_particles(self.grid.id, s.x, h, s.mass, self.grid.query_radius)
+            wp.launch(self._gather, self.n, inputs=[particles, bundles.Walls()], outputs=[out], device=self.device)
 
     def step(self):
         """Grid -> smoothing update -> density (device launches only)."""

@@ -7,6 +7,7 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .kernels import bundles
 from .kernels import density as dk
 from .kernels.smoothing import KERNEL_NAMES
 from .neighbors import NeighborGrid
@@ -41,13 +42,9 @@ def summation_density(positions, h, mass, kernel: str = "cubic", dim: int = 3, d
     rho = wp.zeros(n, dtype=float, device=device)
     grid = NeighborGrid(float(h_np.max()), dim=dim, device=device)
     grid.build(x)
-    no_walls = (wp.uint64(0), wp.empty(0, dtype=wp.vec3, device=device), wp.empty(0, dtype=float, device=device))
-    wp.launch(
-        dk.summation_density_kernel(kernel, dim),
-        n,
-        (grid.id, x, h_wp, m_wp, grid.query_radius, *no_walls, rho),
-        device=device,
-    )
+    particles = bundles.make_grid_particles(grid.id, x, h_wp, m_wp, grid.query_radius)
+    wp.launch(dk.summation_density_kernel(kernel, dim), n, inputs=[particles, bundles.Walls()], outputs=[rho],
+              device=device)
     return rho.numpy()
 
 

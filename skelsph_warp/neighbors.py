@@ -7,6 +7,7 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .kernels import bundles
 from .kernels import cells as ck
 from .kernels import neighbors as nk
 from .kernels.smoothing import SUPPORT
@@ -130,9 +131,29 @@ class CellList:
         self.cell_h_max = wp.zeros(cells, dtype=float, device=self.device)
         self.cell_far = wp.zeros(1, dtype=wp.int32, device=self.device)  # sized by enable_far_marks()
         self._far_marks = False
+        self.reach = 1
+        self._bundle = None
         self.capacity = 0
         self.count = 0
         self._reserve(max(int(capacity), 1))
+
+    @property
+    def bundle(self) -> bundles.CellGrid:
+        """The table as the pair kernels read it (:class:`~skelsph_warp.kernels.bundles.CellGrid`),
+        rebuilt after a buffer is reallocated or the reach changes."""
+        if self._bundle is None:
+            self._bundle = bundles.make_cell_grid(self.cell_start, self.cell_end, self.order, self.cell_h_max,
+                                                  self.cell_far, self.cell, self.dims, self.reach)
+        return self._bundle
+
+    def set_reach(self, reach: int):
+        """Cells each way the pair passes visit: ceil(h_max / h0), 1 for fixed h."""
+        reach = int(reach)
+        if reach < 1:
+            raise ValueError(f"reach: expected an integer >= 1, got {reach}")
+        if reach != self.reach:
+            self.reach = reach
+            self._bundle = None
 
     def enable_far_marks(self):
         """Allocate the per-cell far flags adapted-h traversals use (``kernels.cells.mark_far_cells``)."""
@@ -140,6 +161,7 @@ class CellList:
             self._clear()
             self.cell_far = wp.zeros(self.cell_start.shape[0], dtype=wp.int32, device=self.device)
             self._far_marks = True
+            self._bundle = None
 
     def _clear(self):
         if self.count:
@@ -156,6 +178,7 @@ class CellList:
         self.capacity = capacity
         self.keys = wp.zeros(2 * capacity, dtype=wp.int32, device=self.device)  # radix sort needs 2x
         self.order = wp.zeros(2 * capacity, dtype=wp.int32, device=self.device)
+        self._bundle = None
 
     @property
     def inv_cell(self) -> float:

@@ -37,6 +37,7 @@ from . import eos as eos_host
 from .contracts import ForceTerm, SmoothingUpdate, WallView, check_plugin
 from .eos import EOS_NAMES
 from .kernels import boundary as bk
+from .kernels import bundles
 from .kernels import density as dk
 from .kernels import forces as fk
 from .kernels import integrate as ik
@@ -350,6 +351,7 @@ class Simulation:
         """Cell-ordered copies the pair passes read (``neighbor_search="cells"``)."""
         z = lambda dtype: wp.zeros(capacity, dtype=dtype, device=self.device)  # noqa: E731
         self._xh, self._m_sorted = z(wp.vec4), z(float)
+        self._sorted = bundles.make_sorted_particles(self._xh, self._m_sorted)
         if self.params.density == "continuity":  # (v, rho) sorted, d rho/dt
             self._vr, self._drho = z(wp.vec4), z(float)
         else:  # the summation pass's outputs the force pass reads
@@ -418,6 +420,9 @@ class Simulation:
         self.wall_cells = CellList(self.h0, dim=self.dim, capacity=len(xb), device=self.device)
         self.wall_near = wp.zeros_like(self.wall_cells.cell_start)  # cells with a wall particle in reach
         self._bin_walls()
+        # both searches' view of the walls (their cell ranges share the fluid table's width and dims)
+        self._walls = bundles.make_walls(self.wall_x, self.wall_psi, self.wall_grid.id, self.wall_cells.bundle,
+                                         self.wall_near)
 
     def _bin_walls(self):
         """Store the (static) wall particles in cell order and range their cells."""
@@ -441,6 +446,7 @@ class Simulation:
         if self._use_cells:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
+            self.cells.set_reach(self._reach)
             adaptive = self._reach > 1
             # far marks pay where few lengths grow past one cell (the updater says so)
             self._far_marks = adaptive and self._smoothing_update is not None and bool(
@@ -473,6 +479,10 @@ class Simulation:
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
         self._face_range = 0.25 * self.dx  # d0 of the wall-face repulsion: resting fluid sits dx/2 from a face
         self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure)
+        self._eos = bundles.make_eos(p.rest_density, self.eos_stiffness, p.gamma)
+        # gravity follows sim.gravity at every pair pass (_fluid_constants)
+        self._fluid = bundles.make_fluid_constants(self._eos, self.gravity, self.support, self.c0, self._nu,
+                                                   self._alpha, p.density_diffusion, 1.0 / self._sound_speed_sq)
 
     def _set_velocity_limit(self, v):
         v = np.asarray(v, dtype=np.float64)
@@ -641,7 +651,7 @@ class Simulation:
             wp.launch(bk.wall_face_acceleration, n, (s.x, self.box_lo, self.box_hi, self._face_range, self.c0, s.a,
                                                       self._limits))
             wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
-                      (self.wall_sum, p.rest_density, self.eos_stiffness, p.gamma, self.particle_mass, self.wall_psi))
+                      inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
 
     def _prime_walls(self):
         """Give the walls their mass from the initial fluid's pressure before the first step
@@ -660,71 +670,62 @@ class Simulation:
             else:
                 self._pair_passes_hashgrid()
             wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
-                      (self.wall_sum, self.params.rest_density, self.eos_stiffness, self.params.gamma,
-                       self.particle_mass, self.wall_psi))
+                      inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
             self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
 
+    def _fluid_constants(self) -> bundles.FluidConstants:
+        """The pair passes' constants, with this sub-step's gravity (it follows ``sim.gravity``)."""
+        self._fluid.gravity = self.gravity
+        return self._fluid
+
+    def _gather_sorted(self, velocities: bool):
+        """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
+        s, n, c = self.state, self.n, self.cells
+        c.build(s.x, n)
+        wp.launch(ck.gather_positions, n, inputs=[c.order, c.keys, s.x, s.h, s.mass],
+                  outputs=[self._xh, self._m_sorted, c.cell_h_max])
+        if velocities:
+            wp.launch(ck.gather_velocities, n, inputs=[c.order, s.v], outputs=[self._v_sorted])
+        else:
+            wp.launch(ck.gather_velocity_density, n, inputs=[c.order, s.v, s.rho], outputs=[self._vr])
+        cells = c.bundle  # after the build: it may have reallocated the order
+        if self._far_marks:  # flag the cells that lengths beyond one cell reach
+            wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0],
+                      outputs=[c.cell_far])
+        return cells
+
     def _pair_passes_hashgrid(self):
-        s, p, n = self.state, self.params, self.n
-        wp.launch(
-            self._density_pressure_kernel,
-            n,
-            (self.grid.id, s.x, s.h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x,
-             self.wall_psi, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, s.rho, s.p, self.wall_sum),
-        )
-        wp.launch(
-            self._accel_kernel,
-            n,
-            (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
-             self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_sum, p.rest_density, self.eos_stiffness,
-             p.gamma, self.gravity, self._nu, self._alpha, self.c0, s.a, self._limits),
-        )
+        s, n = self.state, self.n
+        fluid = self._fluid_constants()
+        particles = bundles.make_grid_particles(self.grid.id, s.x, s.h, s.mass, self.grid.query_radius)
+        wp.launch(self._density_pressure_kernel, n, inputs=[particles, self._walls, fluid],
+                  outputs=[s.rho, s.p, self.wall_sum])
+        wp.launch(self._accel_kernel, n, inputs=[particles, s.v, s.rho, s.p, self._walls, self.wall_sum, fluid],
+                  outputs=[s.a, self._limits])
 
     def _pair_passes_cells(self):
-        s, p, n, c, wc = self.state, self.params, self.n, self.cells, self.wall_cells
-        c.build(s.x, n)
-        wp.launch(ck.gather_positions, n, (c.order, c.keys, s.x, s.h, s.mass, self._xh, self._m_sorted, c.cell_h_max))
-        wp.launch(ck.gather_velocities, n, (c.order, s.v, self._v_sorted))
-        if self._far_marks:  # flag the cells that lengths beyond one cell reach
-            wp.launch(ck.mark_far_cells, n, (self._xh, c.cell_start, c.cell_end, c.cell, c.dims, self.support,
-                                             self._reach, self._reach if self.dim == 3 else 0, c.cell_far))
-        wp.launch(
-            self._density_pressure_cells,
-            n,
-            (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far,
-             self.wall_x, self.wall_psi,
-             wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
-             self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
-        )
-        wp.launch(
-            self._accel_cells,
-            n,
-            (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
-             c.cell_end, c.cell_h_max, c.cell_far, self.wall_x, self.wall_psi, self.wall_sum,
-             wc.cell_start, wc.cell_end, self.wall_near, c.cell,
-             c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
-             self._alpha, self.c0, s.a, self._limits),
-        )
+        s, n = self.state, self.n
+        fluid = self._fluid_constants()
+        cells = self._gather_sorted(velocities=True)
+        wp.launch(self._density_pressure_cells, n, inputs=[self._sorted, cells, self._walls, fluid],
+                  outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum])
+        wp.launch(self._accel_cells, n,
+                  inputs=[self._sorted, self._v_sorted, self._rho_sorted, self._p_sorted, cells, self._walls,
+                          self.wall_sum, fluid],
+                  outputs=[s.a, self._limits])
 
     def _pair_pass_continuity(self):
         """One pair pass: accelerations and d rho/dt (eq. 2.18), pressure from the integrated rho.
 
         Every ``density_reinit_every``-th sub-step (and the first) a Shepard pass resets rho first;
         the choice is made on the device (``wp.capture_if``), so captured graphs keep it."""
-        s, p, n, c, wc = self.state, self.params, self.n, self.cells, self.wall_cells
-        c.build(s.x, n)
-        wp.launch(ck.gather_positions, n, (c.order, c.keys, s.x, s.h, s.mass, self._xh, self._m_sorted, c.cell_h_max))
-        wp.launch(ck.gather_velocity_density, n, (c.order, s.v, s.rho, self._vr))
-        if self._far_marks:
-            wp.launch(ck.mark_far_cells, n, (self._xh, c.cell_start, c.cell_end, c.cell, c.dims, self.support,
-                                             self._reach, self._reach if self.dim == 3 else 0, c.cell_far))
-        cells = (c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far)
+        s, p, n, c = self.state, self.params, self.n, self.cells
+        fluid = self._fluid_constants()
+        cells = self._gather_sorted(velocities=False)
 
         def reinitialise():
-            wp.launch(self._shepard, n, (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi,
-                                         wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach,
-                                         self.support, p.rest_density, s.rho))
-            wp.launch(ck.gather_velocity_density, n, (c.order, s.v, s.rho, self._vr))
+            wp.launch(self._shepard, n, inputs=[self._sorted, self._vr, cells, self._walls, fluid], outputs=[s.rho])
+            wp.launch(ck.gather_velocity_density, n, inputs=[c.order, s.v, s.rho], outputs=[self._vr])
 
         if p.density_reinit_every > 0:
             wp.launch(ik.reinit_flag, 1, (self._reinit_counter, p.density_reinit_every, self._reinit_flag))
@@ -732,14 +733,8 @@ class Simulation:
         elif not self._continuity_started:  # the first sub-step only: a host flag, set before any capture
             reinitialise()
             self._continuity_started = True
-        wp.launch(
-            self._continuity_pass,
-            n,
-            (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi, self.wall_sum,
-             wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
-             self.eos_stiffness, p.gamma, self.gravity, 1.0 / self._sound_speed_sq, p.density_diffusion, self._nu,
-             self._alpha, self.c0, s.a, self._drho, s.p, self._limits, self._wall_sum_next),
-        )
+        wp.launch(self._continuity_pass, n, inputs=[self._sorted, self._vr, cells, self._walls, self.wall_sum, fluid],
+                  outputs=[s.a, self._drho, s.p, self._limits, self._wall_sum_next])
         if self.has_walls:
             wp.copy(self.wall_sum, self._wall_sum_next)
             self._wall_sum_next.zero_()

@@ -503,6 +503,7 @@ def test_fused_pilot_density_and_count_equal_the_two_passes(device):
     from skelsph_warp.kernels import adaptive as ak
     from skelsph_warp.kernels import density as dk
     from skelsph_warp.kernels import neighbors as nk
+    from skelsph_warp.kernels.bundles import Walls, make_grid_particles
     from skelsph_warp.neighbors import NeighborGrid
 
     rng = np.random.default_rng(5)
@@ -516,13 +517,13 @@ def test_fused_pilot_density_and_count_equal_the_two_passes(device):
         m = wp.full(n, 0.1, dtype=float)
         grid = NeighborGrid(h0, dim=3)
         grid.build(xd)
-        none_x, none_psi = wp.empty(0, dtype=wp.vec3), wp.empty(0, dtype=float)
-        args = (grid.id, xd, h, m, grid.query_radius, wp.uint64(0), none_x, none_psi)
+        particles, no_walls = make_grid_particles(grid.id, xd, h, m, grid.query_radius), Walls()
         rho_ref, count_ref = wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.int32)
-        wp.launch(dk.summation_density_kernel("cubic", 3, False), n, (*args, rho_ref))
+        wp.launch(dk.summation_density_kernel("cubic", 3, False), n, inputs=[particles, no_walls], outputs=[rho_ref])
         wp.launch(nk.count_neighbors, n, (grid.id, xd, h, 2.0, grid.query_radius, count_ref))
         rho, count = wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.int32)
-        wp.launch(ak.pilot_density_count_kernel("cubic", 3, False), n, (*args, 2.0, rho, count))
+        wp.launch(ak.pilot_density_count_kernel("cubic", 3, False), n, inputs=[particles, no_walls, 2.0],
+                  outputs=[rho, count])
     np.testing.assert_array_equal(rho.numpy(), rho_ref.numpy())
     np.testing.assert_array_equal(count.numpy(), count_ref.numpy())
     xf = x.astype(np.float32).astype(np.float64)

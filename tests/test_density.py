@@ -6,6 +6,7 @@ import pytest
 import warp as wp
 
 from skelsph_warp.density import summation_density
+from skelsph_warp.kernels.bundles import make_grid_particles
 from skelsph_warp.kernels.density import kernel_gradient_sum_kernel
 from skelsph_warp.kernels.smoothing import SUPPORT
 from skelsph_warp.neighbors import NeighborGrid
@@ -52,7 +53,8 @@ def test_kernel_gradient_sums_to_zero_in_interior(device, dim, n):
     out = wp.zeros(len(x_np), dtype=wp.vec3, device=device)
     grid = NeighborGrid(h, dim=dim, device=device)
     grid.build(x)
-    wp.launch(kernel_gradient_sum_kernel(kernel, dim), len(x_np), (grid.id, x, hh, mm, grid.query_radius, out), device=device)
+    particles = make_grid_particles(grid.id, x, hh, mm, grid.query_radius)
+    wp.launch(kernel_gradient_sum_kernel(kernel, dim), len(x_np), inputs=[particles], outputs=[out], device=device)
     g = out.numpy()
     inside = interior(x_np[:, :dim], dx, h)
     # scale: one neighbour's term, m |grad W| ~ m / h^(d+1)

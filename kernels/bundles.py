@@ -1,0 +1,138 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Argument bundles of the pair passes: what a pass reads, grouped by physics.
+
+The pair kernels (``density.py``, ``forces.py``) read the same groups of arrays and constants:
+the particles (sorted by cell, or under a ``wp.HashGrid``), the cell table, the wall particles
+and the fluid's constants. Each group is one ``@wp.struct`` here, so a kernel signature names
+a few bundles plus the arrays it writes, and a launch reads
+``inputs=[bundles..., arrays read], outputs=[arrays written]``.
+
+Structs are passed to kernels by value and hold array *descriptors*: a bundle built before an
+array is reallocated still points at the old one, so whoever owns the arrays rebuilds the bundle
+when it reallocates them (``skelsph_warp.neighbors.CellList.bundle``, the solver's
+``_allocate_sorted`` and ``_build_walls``). Every kernel and ``@wp.func`` here runs on ``cpu``
+and ``cuda:N``.
+
+The ``make_*`` helpers fill a bundle from keyword arguments (Warp structs take no constructor
+arguments), so a field set is written once.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.struct
+class CellGrid:
+    """Particles binned into a hashed table of cells and sorted by cell (``kernels/cells.py``).
+
+    A pair pass visits ``reach`` cells each way around a particle's own (1 for fixed h) and reads
+    each cell's particles as the range ``[start[key], end[key])`` of the sorted arrays.
+    """
+
+    start: wp.array(dtype=wp.int32)  # first sorted slot of each cell (by hashed key)
+    end: wp.array(dtype=wp.int32)  # one past the last sorted slot of each cell (start = end: empty)
+    order: wp.array(dtype=wp.int32)  # order[k]: particle index of sorted slot k
+    h_max: wp.array(dtype=float)  # largest h in each cell [m] (adapted h; filled by the gather)
+    far: wp.array(dtype=wp.int32)  # 1: a particle whose support passes one cell reaches this cell
+    width: float  # cell width kappa h0 [m]
+    dims: wp.vec3i  # cells in the hash table along x, y, z
+    reach: int  # cells each way a pair pass visits: ceil(h_max / h0)
+
+
+@wp.struct
+class SortedParticles:
+    """Per-particle data in cell order (slot k holds particle ``order[k]``)."""
+
+    xh: wp.array(dtype=wp.vec4)  # (x, y, z, h) [m]: position and smoothing length in one 16-byte load
+    mass: wp.array(dtype=float)  # [kg]
+
+
+@wp.struct
+class GridParticles:
+    """Particles under a ``wp.HashGrid`` (unsorted, the caller's order)."""
+
+    grid: wp.uint64  # id of the HashGrid built on x
+    x: wp.array(dtype=wp.vec3)  # positions [m]
+    h: wp.array(dtype=float)  # smoothing lengths [m]
+    mass: wp.array(dtype=float)  # [kg]
+    radius: float  # query radius kappa h_max [m]: bounds every pair's support
+
+
+@wp.struct
+class Walls:
+    """Static wall (boundary) particles, Akinci et al. (2012), with their pressure of Adami et
+    al. (2012) (``kernels/forces.py``); both neighbour searches' views of them."""
+
+    x: wp.array(dtype=wp.vec3)  # positions [m], in cell order
+    psi: wp.array(dtype=float)  # boundary mass psi_b [kg] each wall particle stands for
+    grid: wp.uint64  # HashGrid over x (HashGrid passes; 0: none)
+    cells: CellGrid  # their ranges in a table of the fluid's width and dims (cell passes)
+    near: wp.array(dtype=wp.int32)  # 1 for each cell with a wall particle within reach
+
+
+@wp.struct
+class EquationOfState:
+    """Constants of the equation of state: Tait, eq. (2.16), or linear, eq. (2.15)."""
+
+    rho0: float  # rest density [kg/m^d]
+    stiffness: float  # Tait B = rho0 c0^2 / gamma [Pa], or linear k [m^2/s^2]
+    gamma: float  # Tait exponent (7 for water; unused by the linear form)
+
+
+@wp.struct
+class FluidConstants:
+    """What every pair pass of one sub-step reads besides particles and walls."""
+
+    eos: EquationOfState
+    gravity: wp.vec3  # [m/s^2] (this sub-step's, during a gravity ramp)
+    support: float  # kappa: a pair interacts when r < kappa max(h_i, h_j)
+    c0: float  # speed of sound [m/s]
+    nu: float  # kinematic viscosity of eq. (2.17) [m^2/s] (0 unless laminar)
+    alpha: float  # Monaghan artificial viscosity alpha (0 unless artificial)
+    delta: float  # delta-SPH density diffusion coefficient (continuity density)
+    inv_cs2: float  # 1 / (dp/drho at rho0) [s^2/m^2]: the hydrostatic part removed from the diffusion
+
+
+def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int = 1) -> CellGrid:
+    g = CellGrid()
+    g.start, g.end, g.order, g.h_max, g.far = start, end, order, h_max, far
+    g.width, g.dims, g.reach = float(width), dims, int(reach)
+    return g
+
+
+def make_sorted_particles(xh, mass) -> SortedParticles:
+    s = SortedParticles()
+    s.xh, s.mass = xh, mass
+    return s
+
+
+def make_grid_particles(grid, x, h, mass, radius: float) -> GridParticles:
+    g = GridParticles()
+    g.grid, g.x, g.h, g.mass, g.radius = grid, x, h, mass, float(radius)
+    return g
+
+
+def make_walls(x, psi, grid=0, cells: CellGrid | None = None, near=None) -> Walls:
+    """``cells``/``near`` None: a HashGrid-only view (their fields stay null arrays)."""
+    w = Walls()
+    w.x, w.psi, w.grid = x, psi, wp.uint64(grid)
+    if cells is not None:
+        w.cells = cells
+    if near is not None:
+        w.near = near
+    return w
+
+
+def make_eos(rho0: float, stiffness: float, gamma: float) -> EquationOfState:
+    e = EquationOfState()
+    e.rho0, e.stiffness, e.gamma = float(rho0), float(stiffness), float(gamma)
+    return e
+
+
+def make_fluid_constants(eos: EquationOfState, gravity, support: float, c0: float, nu: float = 0.0,
+                         alpha: float = 0.0, delta: float = 0.0, inv_cs2: float = 0.0) -> FluidConstants:
+    f = FluidConstants()
+    f.eos, f.gravity, f.support, f.c0 = eos, wp.vec3(gravity), float(support), float(c0)
+    f.nu, f.alpha, f.delta, f.inv_cs2 = float(nu), float(alpha), float(delta), float(inv_cs2)
+    return f
