@@ -648,8 +648,8 @@ class Simulation:
         (``kernels/boundary.py`` says why each is there)."""
         s, p, n = self.state, self.params, self.n
         if self.has_walls:
-            wp.launch(bk.wall_face_acceleration, n, (s.x, self.box_lo, self.box_hi, self._face_range, self.c0, s.a,
-                                                      self._limits))
+            wp.launch(bk.wall_face_acceleration, n, inputs=[s.x, self.box_lo, self.box_hi, self._face_range, self.c0],
+                      outputs=[s.a, self._limits])  # adds to a
             wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
                       inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
 
