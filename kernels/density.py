@@ -4,10 +4,12 @@
 Wall particles add ``psi_b W(r_ib, h_i)`` (Akinci et al. 2012) so that fluid next to a wall
 sees a full neighbourhood; ``psi_b`` is the rest mass a wall particle stands for.
 
-The solver's step uses :func:`density_pressure_kernel`, which fuses the summation, the
-equation of state and the fluid's share of the wall pressure extrapolation (Adami et al. 2012,
-eq. 27), scattered by atomics into the wall particles the fluid touches: walls far from any
-fluid then cost nothing (a 3D tank has about as many wall as fluid particles).
+The solver's step uses :func:`density_pressure_cells_kernel` (:func:`density_pressure_kernel`
+with the HashGrid search), which fuses the summation, the equation of state and the fluid's
+share of the wall pressure extrapolation (Adami et al. 2012, eq. 27), scattered by atomics into
+the wall particles the fluid touches: walls far from any fluid then cost nothing (a 3D tank has
+about as many wall as fluid particles). Kernels read the ``@wp.struct`` bundles of
+``kernels/bundles.py``; the arrays they write come last.
 """
 
 import functools

@@ -11,6 +11,9 @@ p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, rho_b fr
 The fluid-wall pair then uses the same symmetric pressure term as fluid pairs.
 Mirrored wall pressure (p_b = p_i) and Akinci's one-sided term were tried and rejected (energy
 gain, doubled floor pressure): see benchmarks/NOTES.md, "Measurements moved from docstrings".
+
+The kernels read their particles, cells, walls and constants as the ``@wp.struct`` bundles of
+``kernels/bundles.py`` and take the arrays they write as separate arguments, last.
 """
 
 import functools
