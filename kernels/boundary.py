@@ -84,7 +84,10 @@ def wall_mass_kernel(eos: str, clamp_negative: bool):
         psi: wp.array(dtype=float),
     ):
         b = wp.tid()
-        rho_b = wall_pressure(wall_sum[b], law)[1]  # Adami et al. (2012) eq. (27), EOS inverse
+        s = wall_sum[b]
+        rho_b = law.rho0
+        if s[1] > 0.0:  # fluid reaches it: Adami et al. (2012) eq. (27), then the EOS inverse
+            rho_b = wall_pressure(s, law)[1]
         psi[b] = rest_mass * rho_b / law.rho0
 
     return wall_mass_from_pressure
