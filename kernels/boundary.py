@@ -35,6 +35,10 @@ from .bundles import EquationOfState
 from .forces import wall_pressure_func
 from .smoothing import smoothing_kernel
 
+# forward only: nothing differentiates through the solver, and the adjoints' code is compile
+# time spent for nothing (measured in benchmarks/NOTES.md, issue 14)
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def wall_face_repulsion(d: float, d0: float, c0: float) -> float:
@@ -76,7 +80,7 @@ def wall_mass_kernel(eos: str, clamp_negative: bool):
     where no fluid reaches it). ``rest_mass``: rho0 V_b / S [kg]."""
     wall_pressure = wall_pressure_func(eos, clamp_negative)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def wall_mass_from_pressure(
         wall_sum: wp.array(dtype=wp.vec2),
         law: EquationOfState,
@@ -98,7 +102,7 @@ def lattice_sum_kernel(kernel_name: str, dim: int):
     """dx^d sum_j W(|x_j|, h) over lattice offsets x_j (atomic into ``out[0]``)."""
     w = smoothing_kernel(kernel_name, dim).w
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def lattice_sum(offsets: wp.array(dtype=wp.vec3), h: float, cell_volume: float, out: wp.array(dtype=float)):
         wp.atomic_add(out, 0, cell_volume * w(wp.length(offsets[wp.tid()]), h))
 

@@ -38,6 +38,10 @@ import warp as wp
 
 from .bundles import CellGrid, Walls
 
+# forward only: nothing differentiates through the solver, and the adjoints' code is compile
+# time spent for nothing (measured in benchmarks/NOTES.md, issue 14)
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def cell_of(x: wp.vec3, inv_cell: float) -> wp.vec3i:
@@ -361,7 +365,7 @@ def candidate_count_kernel(dim: int, rows: bool):
     row_visit = row_visit_func(dim)
     three_d = dim == 3
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def candidate_count(xh: wp.array(dtype=wp.vec4), cells: CellGrid, radius: float,
                         counts: wp.array(dtype=wp.vec2i)):
         k = wp.tid()

@@ -65,7 +65,7 @@ def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False, ma
 
     if masked:
 
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", enable_backward=False)
         def summation_density_where(particles: GridParticles, walls: Walls, need: wp.array(dtype=wp.int32),
                                     rho: wp.array(dtype=float)):
             i = wp.tid()
@@ -74,7 +74,7 @@ def summation_density_kernel(kernel_name: str, dim: int, walls: bool = False, ma
 
         return summation_density_where
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def summation_density(particles: GridParticles, walls: Walls, rho: wp.array(dtype=float)):
         i = wp.hash_grid_point_id(particles.grid, wp.tid())
         rho[i] = density_at(particles, walls, i)
@@ -96,7 +96,7 @@ def density_pressure_kernel(kernel_name: str, dim: int, walls: bool, eos: str, c
     pressure = pressure_func(eos, clamp_negative)
     has_walls = walls
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def density_pressure(
         particles: GridParticles,
         walls: Walls,
@@ -127,7 +127,7 @@ def kernel_gradient_sum_kernel(kernel_name: str, dim: int):
     """``sum_j m_j grad W_ij`` per particle [kg/m^(d+1)]: zero in a full, uniform neighbourhood."""
     grad_w_ij = smoothing_kernel(kernel_name, dim).grad_w_ij
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def kernel_gradient_sum(particles: GridParticles, out: wp.array(dtype=wp.vec3)):
         x = particles.x
         h = particles.h
@@ -208,7 +208,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     wall_scatter_range = wall_scatter_func(kernel_name, dim)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def density_pressure_cells(
         particles: SortedParticles,
         cells: CellGrid,
@@ -285,7 +285,7 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     row_visit = row_visit_func(dim)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def shepard_density_cells(
         particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),

@@ -189,7 +189,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
     has_walls = walls
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def fluid_acceleration(
         particles: GridParticles,
         v: wp.array(dtype=wp.vec3),
@@ -276,7 +276,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
             acc += wall_pair(x_i - walls.x[b], v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
         return acc
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def fluid_acceleration_cells(
         particles: SortedParticles,
         v_sorted: wp.array(dtype=wp.vec3),
@@ -417,7 +417,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                 cont += continuity_density_rate(walls.psi[b] / fluid.eos.rho0, v_i, grad_w(r_vec, h_i))
         return wp.vec4(acc[0], acc[1], acc[2], cont)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def continuity_pass_cells(
         particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),
