@@ -152,35 +152,41 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
     @wp.func
     def fluid_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, particles: SortedParticles) -> float:
         xh = particles.xh
+        mass = particles.mass
         rho = float(0.0)
         for j in range(lo, hi):
             s = xh[j]
-            rho += density_contribution(particles.mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
+            rho += density_contribution(mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
         return rho
 
     @wp.func
     def wall_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, walls: Walls) -> float:
+        wall_x = walls.x
+        psi = walls.psi
         rho = float(0.0)
         for b in range(lo, hi):
-            rho += density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h_i))
+            rho += density_contribution(psi[b], w(wp.length(x_i - wall_x[b]), h_i))
         return rho
 
     @wp.func
     def fluid_shepard_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, particles: SortedParticles,
                             vr: wp.array(dtype=wp.vec4)) -> wp.vec2:
         xh = particles.xh
+        mass = particles.mass
         out = wp.vec2(0.0)
         for j in range(lo, hi):
             s = xh[j]
-            mw = density_contribution(particles.mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
+            mw = density_contribution(mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
             out += wp.vec2(mw, mw / vr[j][3])
         return out
 
     @wp.func
     def wall_shepard_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, walls: Walls, rho0: float) -> wp.vec2:
+        wall_x = walls.x
+        psi = walls.psi
         out = wp.vec2(0.0)
         for b in range(lo, hi):
-            mw = density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h_i))
+            mw = density_contribution(psi[b], w(wp.length(x_i - wall_x[b]), h_i))
             out += wp.vec2(mw, mw / rho0)
         return out
 

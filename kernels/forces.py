@@ -232,8 +232,9 @@ def wall_scatter_func(kernel_name: str, dim: int):
     @wp.func
     def wall_scatter_range(x_i: wp.vec3, h_i: float, rho_i: float, p_i: float, gravity: wp.vec3, lo: int, hi: int,
                            walls: Walls, wall_sum: wp.array(dtype=wp.vec2)):
+        wall_x = walls.x
         for b in range(lo, hi):
-            r_vec = walls.x[b] - x_i
+            r_vec = wall_x[b] - x_i
             w_bf = w(wp.length(r_vec), h_i)
             if w_bf > 0.0:
                 wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
@@ -271,9 +272,11 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     @wp.func
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
                    walls: Walls, wall_sum: wp.array(dtype=wp.vec2), fluid: FluidConstants) -> wp.vec3:
+        wall_x = walls.x
+        psi = walls.psi
         acc = wp.vec3(0.0)
         for b in range(lo, hi):
-            acc += wall_pair(x_i - walls.x[b], v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
+            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
         return acc
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -408,13 +411,15 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
                    walls: Walls, wall_sum: wp.array(dtype=wp.vec2), fluid: FluidConstants) -> wp.vec4:
         # (acceleration, continuity sum)
+        wall_x = walls.x
+        psi = walls.psi
         acc = wp.vec3(0.0)
         cont = float(0.0)
         for b in range(lo, hi):
-            r_vec = x_i - walls.x[b]
-            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
+            r_vec = x_i - wall_x[b]
+            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
             if wp.length(r_vec) < fluid.support * h_i:
-                cont += continuity_density_rate(walls.psi[b] / fluid.eos.rho0, v_i, grad_w(r_vec, h_i))
+                cont += continuity_density_rate(psi[b] / fluid.eos.rho0, v_i, grad_w(r_vec, h_i))
         return wp.vec4(acc[0], acc[1], acc[2], cont)
 
     @wp.kernel(module="unique", enable_backward=False)
