@@ -358,7 +358,6 @@ def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
     ):
         x = particles.x
         h = particles.h
-        mass = particles.mass
         i = wp.hash_grid_point_id(particles.grid, wp.tid())
         x_i = x[i]
         h_i = h[i]
@@ -367,7 +366,7 @@ def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
         for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
             r = wp.length(x_i - x[j])
             h_j = h[j]
-            rho_i += density_contribution(mass[j], w_ij(r, h_i, h_j))
+            rho_i += density_contribution(particles.mass[j], w_ij(r, h_i, h_j))
             if j != i and pair_within_support(r, h_i, h_j, support):
                 n += 1
         if wp.static(has_walls):
