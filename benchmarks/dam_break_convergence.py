@@ -50,6 +50,9 @@ VARIANTS = {
     "artificial_0.02": {"artificial_viscosity": 0.02},
     "wendland": {"kernel": "wendland"},
     "laminar_water": {"viscosity": "laminar", "kinematic_viscosity": 1.0e-6},
+    # no-slip walls (Adami et al. 2012): the viscous term sees the fluid's velocity mirrored in the walls
+    "artificial_0.1_no_slip": {"wall_velocity": "no_slip"},
+    "laminar_water_no_slip": {"viscosity": "laminar", "kinematic_viscosity": 1.0e-6, "wall_velocity": "no_slip"},
 }
 DEFAULT_VARIANTS = ["artificial_0.1", "artificial_0.02", "wendland"]
 

@@ -20,6 +20,11 @@ Why each exists (causes: ``docs/validation.md``):
   wall under a compressed column reads as uncompressed water and the fluid layers next to it
   are pulled into it (measured in benchmarks/NOTES.md, issue 16).
   The wall mass is updated from each step's sums and used in the next (a one-step lag).
+- **No-slip walls** (a scene option, ``FluidParams.wall_velocity = "no_slip"``). The wall
+  particles are at rest, so the viscous terms see a velocity that falls from u_i to 0 over the
+  wall layers, not at the face: the wall's friction depends on the layers' depth and on h.
+  Adami et al. (2012) give each wall particle the fluid's velocity mirrored through the wall
+  (:func:`wall_velocity_kernel`), so the interpolated velocity vanishes at the face itself.
 - **Lattice sum.** A perfect lattice of spacing dx sums to S rho0, not rho0, with m = rho0 dx^d
   (S for each kernel and ratio: benchmarks/NOTES.md). Under a Tait EOS with c0 = 10 v_max, 0.5%
   of density is about rho0 g H of pressure, enough to set a resting tank ringing. The solver
@@ -31,6 +36,7 @@ import math
 
 import warp as wp
 
+from .cells import cell_key, cell_of
 from .forces import linear_density, tait_density
 from .smoothing import smoothing_kernel
 
@@ -110,3 +116,68 @@ def lattice_sum_kernel(kernel_name: str, dim: int):
 def lattice_offsets_extent(smoothing_ratio: float, support: float) -> int:
     """How many lattice cells each way the support kappa*h reaches (h = ratio*dx)."""
     return int(math.ceil(support * smoothing_ratio)) + 1
+
+
+@wp.func
+def no_slip_wall_velocity(sums: wp.vec4) -> wp.vec3:
+    # u_b = 2 u_wall - u~_b, u~_b = sum_f u_f W_bf / sum_f W_bf (Adami, Hu & Adams 2012, eqs. 22-23), u_wall = 0
+    if sums[3] > 0.0:
+        return -wp.vec3(sums[0], sums[1], sums[2]) / sums[3]
+    return wp.vec3(0.0)
+
+
+@functools.lru_cache(maxsize=None)
+def wall_velocity_kernel(kernel_name: str, dim: int):
+    """The no-slip velocity of every (static) wall particle from the fluid around it.
+
+    Each wall particle b gathers ``sum_f u_f W(r_bf, h_f)`` and ``sum_f W(r_bf, h_f)`` over the
+    fluid's cell list (``kernels/cells.py``; ``reach`` cells each way, kappa*h_f the pair rule as
+    in the Adami pressure sums) and stores ``u_b = -u~_b``: the fluid's velocity mirrored through
+    the wall, so a viscous term between fluid particle i and b sees ``u_i - u_b ~ 2 u_i`` next to
+    the face and the velocity interpolated across the face is zero there (no slip). A gather, not
+    a scatter: the sums do not depend on the order threads run in. Wall particles out of the
+    fluid's reach get u_b = 0 (at rest).
+    """
+    w = smoothing_kernel(kernel_name, dim).w
+    three_d = dim == 3
+
+    @wp.func
+    def fluid_velocity_sums(x_b: wp.vec3, lo: int, hi: int, xh: wp.array(dtype=wp.vec4),
+                            order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3)) -> wp.vec4:
+        s = wp.vec4(0.0)
+        for j in range(lo, hi):
+            q = xh[j]
+            w_bf = w(wp.length(x_b - wp.vec3(q[0], q[1], q[2])), q[3])
+            if w_bf > 0.0:
+                u = v[order[j]]
+                s += wp.vec4(u[0] * w_bf, u[1] * w_bf, u[2] * w_bf, w_bf)
+        return s
+
+    @wp.kernel(module="unique")
+    def wall_no_slip_velocity(
+        wall_x: wp.array(dtype=wp.vec3),
+        xh: wp.array(dtype=wp.vec4),
+        order: wp.array(dtype=wp.int32),
+        v: wp.array(dtype=wp.vec3),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_end: wp.array(dtype=wp.int32),
+        cell: float,
+        dims: wp.vec3i,
+        reach: int,
+        wall_v: wp.array(dtype=wp.vec3),
+    ):
+        b = wp.tid()
+        x_b = wall_x[b]
+        c = cell_of(x_b, 1.0 / cell)
+        reach_z = int(0)
+        if wp.static(three_d):
+            reach_z = reach
+        s = wp.vec4(0.0)
+        for dz in range(-reach_z, reach_z + 1):
+            for dy in range(-reach, reach + 1):
+                for dx in range(-reach, reach + 1):
+                    key = cell_key(c + wp.vec3i(dx, dy, dz), dims)
+                    s += fluid_velocity_sums(x_b, cell_start[key], cell_end[key], xh, order, v)
+        wall_v[b] = no_slip_wall_velocity(s)
+
+    return wall_no_slip_velocity

@@ -212,10 +212,13 @@ def wall_scatter_func(kernel_name: str, dim: int):
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False):
+                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
+                                    no_slip: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
-    :func:`density_pressure_cells_kernel`."""
+    :func:`density_pressure_cells_kernel`. ``no_slip``: the viscous terms against wall particle b
+    use ``u_i - wall_v[b]`` (the mirrored velocity of ``kernels.boundary.wall_velocity_kernel``)
+    instead of ``u_i`` (walls at rest); ``wall_v`` is read only then."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
@@ -238,10 +241,13 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
                    wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
                    support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
-                   c0: float) -> wp.vec3:
+                   c0: float, wall_v: wp.array(dtype=wp.vec3)) -> wp.vec3:
         acc = wp.vec3(0.0)
         for b in range(lo, hi):
-            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+            v_ib = v_i
+            if wp.static(no_slip):
+                v_ib = v_i - wall_v[b]
+            acc += wall_pair(x_i - wall_x[b], v_ib, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
                              stiffness, gamma, nu, alpha, c0)
         return acc
 
@@ -276,6 +282,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         c0: float,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
+        wall_v: wp.array(dtype=wp.vec3),
     ):
         k = wp.tid()
         q = xh[k]
@@ -308,9 +315,9 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                         if near != 0:
                             rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                                              support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                                              support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
         else:
             for dz in range(-reach_z, reach_z + 1):
                 for dy in range(-reach_i, reach_i + 1):
@@ -322,7 +329,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                            p_sorted, m_sorted, support, nu, alpha, c0)
                         if wp.static(walls):
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                                              support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
         a[order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
@@ -348,7 +355,7 @@ def density_diffusion_rate(volume_j: float, rho_i: float, rho_j: float, rho_h_ji
 @functools.lru_cache(maxsize=None)
 def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                  clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
-                                 far_marks: bool = False):
+                                 far_marks: bool = False, no_slip: bool = False):
     """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
 
     Reads each particle's density from the state (integrated with the positions) instead of
@@ -361,7 +368,8 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     Walls: the wall pressure (Adami eq. 27) reads ``wall_sum``, filled the step before, and this
     pass scatters the current sums into ``wall_sum_next`` (zeroed before the launch; the solver
     copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
-    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour.
+    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour. ``no_slip``: as in
+    :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``wall_v``).
     """
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[1]
@@ -419,13 +427,16 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
                    wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
                    support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
-                   c0: float) -> wp.vec4:
+                   c0: float, wall_v: wp.array(dtype=wp.vec3)) -> wp.vec4:
         # (acceleration, continuity sum)
         acc = wp.vec3(0.0)
         cont = float(0.0)
         for b in range(lo, hi):
             r_vec = x_i - wall_x[b]
-            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+            v_ib = v_i
+            if wp.static(no_slip):
+                v_ib = v_i - wall_v[b]
+            acc += wall_pair(r_vec, v_ib, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
                              stiffness, gamma, nu, alpha, c0)
             if wp.length(r_vec) < support * h_i:
                 cont += continuity_density_rate(wall_psi[b] / rho0, v_i, grad_w(r_vec, h_i))
@@ -465,6 +476,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         p: wp.array(dtype=float),
         a_max_sq: wp.array(dtype=float),
         wall_sum_next: wp.array(dtype=wp.vec2),
+        wall_v: wp.array(dtype=wp.vec3),
     ):
         k = wp.tid()
         q = xh[k]
@@ -506,9 +518,9 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                         if near != 0:
                             rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
                             g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
-                                           support, rho0, stiffness, gamma, nu, alpha, c0)
+                                           support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
-                                            support, rho0, stiffness, gamma, nu, alpha, c0)
+                                            support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             acc += wp.vec3(g[0], g[1], g[2])
                             cont += g[3]
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], wall_x, wall_sum_next)
@@ -527,7 +539,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                         diff += wp.spatial_bottom(f)[1]
                         if wp.static(walls):
                             g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
-                                           support, rho0, stiffness, gamma, nu, alpha, c0)
+                                           support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             acc += wp.vec3(g[0], g[1], g[2])
                             cont += g[3]
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, r[2], r[3], wall_x, wall_sum_next)

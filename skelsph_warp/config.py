@@ -102,7 +102,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .adaptive import CONTOUR_REFERENCES, DEFAULT_H_MIN_RATIO, MODES, READINGS
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
-    from .solver import DENSITY_MODES, EOS_NAMES, NEIGHBOR_SEARCHES
+    from .solver import DENSITY_MODES, EOS_NAMES, NEIGHBOR_SEARCHES, WALL_VELOCITIES
     from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
@@ -136,6 +136,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "density_diffusion": _num(FROM_CODE, "continuity: delta of the delta-SPH diffusion", lo=0.0),
         "density_reinit_every": _int(FROM_CODE, "continuity: Shepard re-initialisation every n sub-steps "
                                      "(0: first only)", lo=0),
+        "wall_velocity": _choice(FROM_CODE, "what the viscous term sees of a wall: rest, or no_slip (the fluid's "
+                                 "velocity mirrored, Adami et al. 2012)", WALL_VELOCITIES),
     }
     adaptive = {
         "mode": _choice(FROM_CODE, "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse",

@@ -47,6 +47,7 @@ from .neighbors import CellList, NeighborGrid
 from .scene import Scene, wall_particles
 
 DENSITY_MODES = ("summation", "continuity")
+WALL_VELOCITIES = ("rest", "no_slip")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
@@ -97,6 +98,14 @@ class FluidParams:
         density_reinit_every: ``"continuity"``: every n-th sub-step (the first included) the
             densities are reset by a Shepard filter (Colagrossi & Landrini 2003); 0 = only at the
             first sub-step.
+        wall_velocity: what the viscous term (laminar or artificial) sees of a wall particle:
+            ``"rest"`` (default) its own velocity, zero, so the fluid's velocity falls to zero over
+            the wall layers and the wall's friction depends on h and on the layers' depth;
+            ``"no_slip"``: the fluid's velocity mirrored through the wall, u_b = -sum_f u_f W_bf /
+            sum_f W_bf (Adami, Hu & Adams 2012, eqs. 22-23), so the velocity interpolated across
+            the face vanishes at the face (a no-slip wall; one gather over the wall particles per
+            sub-step, ``neighbor_search="cells"`` only). Static walls only. See
+            ``docs/validation.md`` for what it does to the dam break.
     """
 
     kernel: str = "cubic"
@@ -121,6 +130,7 @@ class FluidParams:
     density: str = "summation"
     density_diffusion: float = 0.1
     density_reinit_every: int = 0
+    wall_velocity: str = "rest"
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -159,6 +169,10 @@ class FluidParams:
                 or not math.isfinite(every) or not float(every).is_integer() or every < 0:
             raise ValueError(f"density_reinit_every: expected an integer >= 0, got {self.density_reinit_every!r}")
         self.density_reinit_every = int(self.density_reinit_every)
+        _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
+        if self.wall_velocity == "no_slip" and self.neighbor_search != "cells":
+            raise ValueError('wall_velocity: "no_slip" runs in the cell-list pair passes only; '
+                             f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
 
 
 @dataclass
@@ -410,6 +424,7 @@ class Simulation:
         # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
         self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
         self.wall_sum = wp.zeros(len(xb), dtype=wp.vec2)  # Adami eq. 27 numerator, denominator
+        self.wall_v = wp.zeros(max(len(xb), 1), dtype=wp.vec3)  # the walls' velocity the viscous terms see
         self._wall_sum_next = wp.zeros(len(xb), dtype=wp.vec2)  # continuity: filled for the next step
         self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
         if len(xb):
@@ -438,6 +453,7 @@ class Simulation:
         self._accel_kernel = fk.fluid_acceleration_kernel(
             self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._use_cells = p.neighbor_search == "cells"
+        self._no_slip = False
         if self._use_cells:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
@@ -454,13 +470,16 @@ class Simulation:
                            self._reach if self.dim == 3 else 0, self.wall_near), device=self.device)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks)
+            self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
-                self._far_marks)
+                self._far_marks, self._no_slip)
+            if self._no_slip:
+                self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim)
             if p.density == "continuity":
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
-                    p.density_diffusion > 0.0, adaptive, self._far_marks)
+                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip)
                 # fluid neighbours only: wall particles would pull the filtered density near a wall
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
@@ -696,6 +715,7 @@ class Simulation:
              wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
              self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
         )
+        self._wall_velocities()
         wp.launch(
             self._accel_cells,
             n,
@@ -703,8 +723,17 @@ class Simulation:
              c.cell_end, c.cell_h_max, c.cell_far, self.wall_x, self.wall_psi, self.wall_sum,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell,
              c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
-             self._alpha, self.c0, s.a, self._limits),
+             self._alpha, self.c0, s.a, self._limits, self.wall_v),
         )
+
+    def _wall_velocities(self):
+        """No-slip walls: each wall particle's mirrored fluid velocity (``kernels/boundary.py``),
+        from the cell list just built; the force pass reads it."""
+        if self._no_slip and self.n:
+            c = self.cells
+            wp.launch(self._wall_velocity_kernel, self.wall_x.shape[0],
+                      (self.wall_x, self._xh, c.order, self.state.v, c.cell_start, c.cell_end, c.cell, c.dims,
+                       self._reach, self.wall_v))
 
     def _pair_pass_continuity(self):
         """One pair pass: accelerations and d rho/dt (eq. 2.18), pressure from the integrated rho.
@@ -732,13 +761,14 @@ class Simulation:
         elif not self._continuity_started:  # the first sub-step only: a host flag, set before any capture
             reinitialise()
             self._continuity_started = True
+        self._wall_velocities()
         wp.launch(
             self._continuity_pass,
             n,
             (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi, self.wall_sum,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
              self.eos_stiffness, p.gamma, self.gravity, 1.0 / self._sound_speed_sq, p.density_diffusion, self._nu,
-             self._alpha, self.c0, s.a, self._drho, s.p, self._limits, self._wall_sum_next),
+             self._alpha, self.c0, s.a, self._drho, s.p, self._limits, self._wall_sum_next, self.wall_v),
         )
         if self.has_walls:
             wp.copy(self.wall_sum, self._wall_sum_next)
