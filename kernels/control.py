@@ -586,7 +586,7 @@ def control_acceleration_kernel(attract_each_particle: bool, rotation: bool = Fa
         stiffness: float,
         damping: float,
         gravity_reduction: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         max_acceleration: float,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
@@ -602,6 +602,7 @@ def control_acceleration_kernel(attract_each_particle: bool, rotation: bool = Fa
         i = wp.tid()
         x_i = x[i]
         v_coarse = v_smooth[i]
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         attraction = wp.vec3(0.0)  # sum of w e over the nodes whose constraint is violated
         w_attract = float(0.0)
         v_blend = wp.vec3(0.0)  # sum of w v_target

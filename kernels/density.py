@@ -128,11 +128,12 @@ def density_pressure_kernel(kernel_name: str, dim: int, walls: bool, eos: str, c
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         i = wp.hash_grid_point_id(grid, wp.tid())
         rho_i = density_at(grid, x, h, mass, query_radius, wall_grid, wall_x, wall_psi, i)
         p_i = pressure_of(rho_i, rho0, stiffness, gamma)
@@ -235,13 +236,14 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         rho_sorted: wp.array(dtype=float),
         p_sorted: wp.array(dtype=float),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])

@@ -164,13 +164,14 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         nu: float,
         alpha: float,
         c0: float,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         i = wp.hash_grid_point_id(grid, wp.tid())
         x_i = x[i]
         v_i = v[i]
@@ -276,7 +277,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         nu: float,
         alpha: float,
         c0: float,
@@ -284,6 +285,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         a_max_sq: wp.array(dtype=float),
         wall_v: wp.array(dtype=wp.vec3),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -465,7 +467,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         inv_cs2: float,
         delta: float,
         nu: float,
@@ -478,6 +480,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         wall_sum_next: wp.array(dtype=wp.vec2),
         wall_v: wp.array(dtype=wp.vec3),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])

@@ -168,3 +168,22 @@ def reinit_flag(counter: wp.array(dtype=wp.int32), every: int, flag: wp.array(dt
         if n % every == 0:
             flag[0] = 1
     counter[0] = n + 1
+
+
+@wp.func
+def gravity_ramp_factor(t: wp.float64, duration: wp.float64) -> wp.float64:
+    # g(t)/g = (1 + sin(pi (t/T - 1/2))) / 2 for t < T, else 1 (Adami et al. 2012, section 4.1)
+    if t >= duration:
+        return wp.float64(1.0)
+    s = wp.max(t, wp.float64(0.0)) / duration - wp.float64(0.5)
+    return wp.float64(0.5) * (wp.float64(1.0) + wp.sin(wp.float64(3.141592653589793) * s))
+
+
+@wp.kernel
+def ramp_gravity(time: wp.array(dtype=wp.float64), duration: wp.float64, g_full: wp.vec3d,
+                 gravity_now: wp.array(dtype=wp.vec3)):
+    """``gravity_now[0] = g_full gravity_ramp_factor(t, T)`` at the device clock ``time[0]``
+    [s]: the g of this sub-step, read by the pair passes and force terms, so the ramp runs
+    inside captured CUDA graphs. Computed in float64, stored as float32."""
+    f = gravity_ramp_factor(time[0], duration)
+    gravity_now[0] = wp.vec3(wp.float32(g_full[0] * f), wp.float32(g_full[1] * f), wp.float32(g_full[2] * f))

@@ -127,7 +127,10 @@ class SolverView(ParticleView, Protocol):
     def time_array(self) -> wp.array: ...  # device clock (float64[1]) [s], runs ahead inside a frame
 
     @property
-    def gravity(self) -> wp.vec3: ...  # [m/s^2]
+    def gravity(self) -> wp.vec3: ...  # this sub-step's g [m/s^2], a host copy (a device sync)
+
+    @property
+    def gravity_array(self) -> wp.array: ...  # this sub-step's g on the device (vec3[1]), follows a gravity ramp
 
     @property
     def limits(self) -> wp.array: ...  # device maxima for dt; index 0: max |a|^2, atomic_max into it

@@ -290,7 +290,7 @@ class SkeletalControl(ForceTermBase):
                        self.target_v, self.target_dir, self.offset, self.target_r, self.target_w, self._tube_radius,
                        self._sink_index,
                        self.v_smooth, k, self.flow_speed, max(self.arrival_distance, 1e-30), self.stiffness,
-                       self.damping, self.gravity_reduction, sim.gravity, self.max_acceleration, s.a, self._a_max_sq(sim)))
+                       self.damping, self.gravity_reduction, sim.gravity_array, self.max_acceleration, s.a, self._a_max_sq(sim)))
 
     # -- what other parts read -----------------------------------------------------------
     def skeletal_particles(self) -> np.ndarray:

@@ -84,8 +84,9 @@ class FluidParams:
             g (1 + sin(pi (t/T - 1/2))) / 2 (Adami et al. 2012; PySPH's hydrostatic tank), so a
             body at rest settles without a start-up shock or damping; 0 (default): full g
             from t = 0. Use it with ``initial_pressure="zero"`` (the ramp compresses the
-            fluid itself). ``sim.gravity`` follows the ramp (plug-ins see the ramped g); the
-            ramp's sub-steps read the clock on the host and are not captured in CUDA graphs.
+            fluid itself). The ramp runs on the device (``kernels.integrate.ramp_gravity`` at
+            the start of each sub-step, from the device clock), so its sub-steps are captured in
+            CUDA graphs like any other; plug-ins read the ramped g from ``sim.gravity_array``.
         neighbor_search: ``"cells"`` (default): the pair passes read cell-sorted copies of the
             particle data (``kernels/cells.py``); ``"hashgrid"``: they gather through
             ``wp.HashGrid`` queries (the reference). Same pairs, same results up to summation order.
@@ -203,13 +204,6 @@ class State:
         return new
 
 
-def gravity_ramp_factor(t: float, duration: float) -> float:
-    """g(t)/g = (1 + sin(pi (t/T - 1/2))) / 2 for t < T, else 1 (Adami et al. 2012, section 4.1)."""
-    if t >= duration:
-        return 1.0
-    return 0.5 * (1.0 + math.sin(math.pi * (max(t, 0.0) / duration - 0.5)))
-
-
 def lattice_density_factor(kernel: str, dim: int, smoothing_ratio: float) -> float:
     """S = dx^d sum_j W(|x_j|, h) over an infinite lattice of spacing dx, h = ratio dx: what
     a lattice of rest mass rho0 dx^d sums to, in units of rho0 (kernels/boundary.py)."""
@@ -291,8 +285,7 @@ class Simulation:
         if self.dim == 2 and g[2] != 0.0:
             raise ValueError(f"gravity: a 2D scene needs gz = 0, got {p.gravity!r}")
         self._gravity_full = g.copy()
-        self._ramping = p.gravity_ramp > 0.0
-        self.gravity = wp.vec3(*(g * (gravity_ramp_factor(0.0, p.gravity_ramp) if self._ramping else 1.0)))
+        self._ramping = p.gravity_ramp > 0.0  # fixed for the run: the ramp's state is the device clock
 
         n = len(scene.positions)
         capacity = n if capacity is None else int(capacity)
@@ -329,6 +322,8 @@ class Simulation:
             self._build_walls()
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
+            self._gravity_now = wp.array([wp.vec3(*g)], dtype=wp.vec3)  # this sub-step's g [m/s^2]
+            self._ramp_gravity()
             self._t_end = wp.full(1, 1.0e300, dtype=wp.float64)
             self._dt = wp.zeros(1, dtype=float)
             self._dt_stats = wp.zeros(ik.DT_STATS_SIZE, dtype=float)
@@ -604,18 +599,26 @@ class Simulation:
 
     # -- stepping ----------------------------------------------------------------------------
     def _ramp_gravity(self):
-        """While the gravity ramp runs, set g for this sub-step from the device clock (a host
-        read per sub-step; the ramp's sub-steps are not captured in CUDA graphs)."""
-        t = float(self._time.numpy()[0])
-        f = gravity_ramp_factor(t, self.params.gravity_ramp)
-        self.gravity = wp.vec3(*(self._gravity_full * f))
-        if f >= 1.0:
-            self._ramping = False
+        """With a gravity ramp, set this sub-step's g from the device clock, on the device (no
+        host read: captured graphs replay it)."""
+        if self._ramping:
+            wp.launch(ik.ramp_gravity, 1, (self._time, float(self.params.gravity_ramp),
+                                           wp.vec3d(*self._gravity_full), self._gravity_now), device=self.device)
+
+    @property
+    def gravity(self) -> wp.vec3:
+        """This sub-step's gravity [m/s^2] (host copy of :attr:`gravity_array`: a device sync)."""
+        return wp.vec3(*self._gravity_now.numpy()[0])
+
+    @property
+    def gravity_array(self) -> wp.array:
+        """This sub-step's gravity [m/s^2] on the device (vec3[1]): the full g, or the gravity
+        ramp's value at the device clock; kernels read it, so captured graphs follow the ramp."""
+        return self._gravity_now
 
     def _substep(self):
         s, p, n = self.state, self.params, self.n
-        if self._ramping:
-            self._ramp_gravity()
+        self._ramp_gravity()
         with wp.ScopedDevice(self.device):
             if n:
                 if not self._use_cells or self._hooks_use_grid:
@@ -689,14 +692,14 @@ class Simulation:
             self._density_pressure_kernel,
             n,
             (self.grid.id, s.x, s.h, s.mass, self.grid.query_radius, self.wall_grid.id, self.wall_x,
-             self.wall_psi, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, s.rho, s.p, self.wall_sum),
+             self.wall_psi, p.rest_density, self.eos_stiffness, p.gamma, self._gravity_now, s.rho, s.p, self.wall_sum),
         )
         wp.launch(
             self._accel_kernel,
             n,
             (self.grid.id, s.x, s.v, s.rho, s.p, s.h, s.mass, self.support, self.grid.query_radius,
              self.wall_grid.id, self.wall_x, self.wall_psi, self.wall_sum, p.rest_density, self.eos_stiffness,
-             p.gamma, self.gravity, self._nu, self._alpha, self.c0, s.a, self._limits),
+             p.gamma, self._gravity_now, self._nu, self._alpha, self.c0, s.a, self._limits),
         )
 
     def _pair_passes_cells(self):
@@ -713,7 +716,7 @@ class Simulation:
             (self._xh, self._m_sorted, c.order, c.cell_start, c.cell_end, c.cell_h_max, c.cell_far,
              self.wall_x, self.wall_psi,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
-             self.eos_stiffness, p.gamma, self.gravity, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
+             self.eos_stiffness, p.gamma, self._gravity_now, self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum),
         )
         self._wall_velocities()
         wp.launch(
@@ -722,7 +725,7 @@ class Simulation:
             (self._xh, self._v_sorted, self._rho_sorted, self._p_sorted, self._m_sorted, c.order, c.cell_start,
              c.cell_end, c.cell_h_max, c.cell_far, self.wall_x, self.wall_psi, self.wall_sum,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell,
-             c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self.gravity, self._nu,
+             c.dims, self._reach, self.support, p.rest_density, self.eos_stiffness, p.gamma, self._gravity_now, self._nu,
              self._alpha, self.c0, s.a, self._limits, self.wall_v),
         )
 
@@ -767,7 +770,7 @@ class Simulation:
             n,
             (self._xh, self._vr, self._m_sorted, *cells, self.wall_x, self.wall_psi, self.wall_sum,
              wc.cell_start, wc.cell_end, self.wall_near, c.cell, c.dims, self._reach, self.support, p.rest_density,
-             self.eos_stiffness, p.gamma, self.gravity, 1.0 / self._sound_speed_sq, p.density_diffusion, self._nu,
+             self.eos_stiffness, p.gamma, self._gravity_now, 1.0 / self._sound_speed_sq, p.density_diffusion, self._nu,
              self._alpha, self.c0, s.a, self._drho, s.p, self._limits, self._wall_sum_next, self.wall_v),
         )
         if self.has_walls:
@@ -792,7 +795,7 @@ class Simulation:
 
     def _graph_safe(self) -> bool:
         """Capture where every hook declares ``graph_safe`` (an attribute or property of its own)."""
-        return (self.device.is_cuda and self.use_graphs and self.n > 0 and not self._ramping
+        return (self.device.is_cuda and self.use_graphs and self.n > 0
                 and all(bool(hook.graph_safe) for hook in self._hooks()))
 
     def _graph_key(self, count: int) -> tuple:
@@ -996,8 +999,8 @@ class Simulation:
                 arr.assign(src)
         self.n = n
         self.time, self.dt, self._next_id = float(d["time"]), float(d["dt"]), int(d["next_id"])
-        self.gravity = wp.vec3(*np.asarray(d["gravity"], dtype=np.float64))  # the gravity ramp's value
-        self._ramping = bool(d["ramping"])
+        # the gravity ramp's value at the saved clock (the next sub-step recomputes it from the clock)
+        self._gravity_now.assign(np.asarray(d["gravity"], dtype=np.float32).reshape(1, 3))
         self._graphs.clear()
 
     def reset_stats(self):
