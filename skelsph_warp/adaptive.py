@@ -117,10 +117,11 @@ def _point_columns(value, dim):
     return 2 if len(shape) == 2 and shape[1] == 2 else 3
 
 
-def _contour_csr(contours, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
+def _contour_csr(contours, dim: int | None, origin=None) -> tuple[np.ndarray, np.ndarray]:
     """Contours as (points (M, 3) float32, offsets (S + 1,) int32); every contour non-empty.
 
-    ``dim`` None (construction, before the scene is known) accepts 2 or 3 columns.
+    ``dim`` None (construction, before the scene is known) accepts 2 or 3 columns. ``origin``
+    ((3,) [m], optional): points relative to it (a solver's local frame), shifted in float64.
 
     Accepts a sequence of (M_s, dim) point sets, a ``(points, offsets)`` pair, or an object
     with ``contour_csr()`` (a :class:`skelsph_warp.skeleton.Skeleton`).
@@ -139,13 +140,13 @@ def _contour_csr(contours, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
             row = int(np.argwhere(~np.isfinite(raw))[0][0])
             node = int(np.searchsorted(offsets, row, side="right") - 1)
             raise ValueError(f"contours[{node}] (node {node}): non-finite coordinate (NaN or inf) at point row {row}")
-        points = _validate.points("contours", raw, _point_columns(raw, dim))
+        points = _validate.points("contours", raw, _point_columns(raw, dim), np.float64)
         if offsets.size < 2 or offsets[0] != 0 or offsets[-1] != len(points) or np.any(np.diff(offsets) < 0):
             raise ValueError(f"contours: offsets must rise from 0 to {len(points)}, got {offsets.tolist()}")
         parts = [points[offsets[s] : offsets[s + 1]] for s in range(offsets.size - 1)]
     else:
         try:
-            parts = [_validate.points(f"contours[{s}] (node {s})", c, _point_columns(c, dim))
+            parts = [_validate.points(f"contours[{s}] (node {s})", c, _point_columns(c, dim), np.float64)
                      for s, c in enumerate(contours)]
         except TypeError:
             raise ValueError(f"contours: expected a sequence of (M, {dim}) point sets, got {type(contours).__name__}") from None
@@ -159,7 +160,10 @@ def _contour_csr(contours, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
                              f"{p[0].tolist()}; a level contour needs an extent for the contour weight w_r (eq. 4.2)")
     offsets = np.zeros(len(parts) + 1, dtype=np.int32)
     offsets[1:] = np.cumsum([len(p) for p in parts])
-    return np.concatenate(parts, axis=0).astype(np.float32), offsets
+    points = np.concatenate(parts, axis=0)
+    if origin is not None and np.any(origin):
+        points = points - np.asarray(origin, dtype=np.float64).reshape(1, 3)
+    return points.astype(np.float32), offsets
 
 
 class AdaptationReport:
@@ -335,6 +339,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         self._calls = 0
         self.graph_epoch = 0  # bumped when an array captured launches refer to is replaced
         self._dim = None
+        self._origin = None  # the solver frame's origin [m], known from the first update
         self._adapted_step = -1
         self._device = None
         self._capacity = 0
@@ -382,6 +387,9 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
     # -- the solver hook (contracts.SmoothingUpdate) --------------------------------------
     # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build its grid
     uses_sim_grid = False
+    # contours (world points) are uploaded relative to sim.origin (float64 shift): far from
+    # (0, 0, 0) the contour weight compares them with state.x in the solver's frame
+    local_frame = True
 
     @property
     def graph_safe(self) -> bool:
@@ -410,7 +418,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         self._contours_in = contours
         if contours is not None and self._device is not None and self._skeletal_index is not None \
                 and getattr(self, "_contour_points", None) is not None:
-            points, offsets = _contour_csr(contours, None if self._dim is None else self._dim)
+            points, offsets = _contour_csr(contours, None if self._dim is None else self._dim, self._origin)
             if points.shape[0] == self._contour_points.shape[0] and offsets.size == self._contour_start.shape[0]:
                 # same sizes: copy into the arrays captured graphs read (a key-framed control's
                 # contours move every frame)
@@ -549,6 +557,11 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
     def _prepare(self, sim, n: int, h0: float):
         device = wp.get_device(sim.device)
         self._dim = int(sim.dim)
+        origin = np.asarray(sim.origin, dtype=np.float64).ravel()
+        if self._origin is not None and not np.array_equal(origin, self._origin):
+            self._contours_dirty = self._contours_dirty or self._contours_in is not None
+        self._origin = np.zeros(3)
+        self._origin[: origin.size] = origin[:3]
         if self._device != device:
             self.graph_epoch += 1
             self._device = device
@@ -618,7 +631,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                 points = np.zeros((1, 3), np.float32)
                 offsets = np.zeros(self._n_skeletal + 1, np.int32)
             else:
-                points, offsets = _contour_csr(self._contours_in, int(sim.dim))
+                points, offsets = _contour_csr(self._contours_in, int(sim.dim), self._origin)
                 if offsets.size - 1 != self._n_skeletal:
                     raise ValueError(
                         f"contours: {offsets.size - 1} contours for {self._n_skeletal} skeletal particles; give one each"
@@ -690,6 +703,7 @@ class ParticleDensity:
             raise ValueError(f"skeletal: expected shape ({self.n},), got {flags.shape}")
         self.device = wp.get_device(device)
         self.support = SUPPORT
+        self.origin = np.zeros(3)  # positions are kept as given (contracts.ParticleView.origin)
         self.h_min = self.h_max = self.h0
         cap = max(self.n, 1)
         with wp.ScopedDevice(self.device):

@@ -26,9 +26,12 @@ Each declares three flags the solver reads instead of probing for attributes:
 
 and one optional flag (``False`` where it is missing):
 
-- ``local_frame``: it reads ``state.x`` only relative to other particles, or converts its own
-  world points with ``sim.to_local``; far from the origin the solver keeps positions relative
-  to ``sim.origin`` (float32 precision) and refuses plug-ins without it.
+- ``local_frame``: it reads ``state.x`` only relative to other particles, or shifts its own
+  world points by ``sim.origin`` (in float64, before any float32 cast); far from the origin the
+  solver keeps positions relative to ``sim.origin`` (float32 precision) and refuses plug-ins
+  without it. :class:`~skelsph_warp.control.SkeletalControl` and
+  :class:`~skelsph_warp.adaptive.AdaptiveSmoothing` declare it (their key-frames and contours
+  are shifted at upload).
 
 Plug-ins see the solver through a read-only view, never its private fields:
 :class:`ParticleView` (particles, lengths, walls: what a smoothing update reads; also
@@ -49,6 +52,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numpy as np
 import warp as wp
 
 
@@ -111,6 +115,9 @@ class ParticleView(Protocol):
 
     @property
     def walls(self) -> WallView | None: ...  # wall particles, None where there are none
+
+    @property
+    def origin(self) -> np.ndarray: ...  # (3,) float64 [m]: state.x = world - origin (0 unless the scene lies far out)
 
 
 @runtime_checkable

@@ -184,13 +184,20 @@ class SkeletalControl(ForceTermBase):
         """Only the exact low pass (``low_pass="gather"``) gathers through ``sim.grid_id``."""
         return self.low_pass == "gather"
 
+    # key-frames are uploaded relative to sim.origin (shifted in float64, then cast to float32)
+    # and compared with state.x in that frame: far from (0, 0, 0) the control works as at it
+    local_frame = True
+
     def bind(self, sim: SolverView):
         """Upload the key-frames, allocate the per-node arrays; object guiding picks its
         skeletal particles (nearest fluid particle to each node at ``sim.time``)."""
         if sim.dim != self.target.dim and not (sim.dim == 3 and self.target.dim == 2):
             raise ValueError(f"target: a {self.target.dim}D skeleton cannot steer a {sim.dim}D simulation")
-        keys = self._key_arrays()
-        self._check_inside(sim, keys)
+        self._check_inside(sim, self._key_arrays())  # world key-frames against the world walls
+        origin = np.zeros(3)
+        origin[: sim.dim] = np.asarray(sim.origin, dtype=np.float64)[: sim.dim]
+        self._origin = origin
+        keys = self._key_arrays(origin) if np.any(origin) else self._key_arrays()
         self.sim = sim
         self.device = sim.device
         k = self.n_nodes
@@ -339,16 +346,18 @@ class SkeletalControl(ForceTermBase):
         self._offsets_pending = bool(d["offsets_pending"])
 
     # -- internals -----------------------------------------------------------------------
-    def _key_arrays(self) -> dict:
+    def _key_arrays(self, origin=None) -> dict:
+        """The key-frame tables; ``origin`` given: positions and centres relative to it."""
         t = self.target
         if isinstance(t, KeyframedSkeleton):
-            return t.key_tables()
-        return {"time": np.zeros(1), "position": t.nodes[None].astype(np.float32),
+            return t.key_tables(origin)
+        nodes = t.nodes if origin is None else t.nodes - origin
+        return {"time": np.zeros(1), "position": nodes[None].astype(np.float32),
                 "tangent": np.zeros((1, t.n_nodes, 3), np.float32),
                 "flow": t.flow_directions()[None].astype(np.float32),
                 "rotation": np.broadcast_to(np.eye(3, dtype=np.float32), (1, t.n_nodes, 3, 3)).copy(),
                 "axis": np.zeros((1, t.n_nodes, 3), np.float32), "turn": np.zeros((1, t.n_nodes, 3), np.float32),
-                "centre": t.nodes[None].astype(np.float32),
+                "centre": nodes[None].astype(np.float32),
                 "centre_tangent": np.zeros((1, t.n_nodes, 3), np.float32),
                 "residual": np.zeros((1, t.n_nodes, 3), np.float32), "interpolation": "linear"}
 
@@ -372,7 +381,7 @@ class SkeletalControl(ForceTermBase):
             raise ValueError("sim: object guiding needs the fluid in place before the control is added "
                              "(fill the object first, e.g. skelsph_warp.sampling.fill_mesh)")
         x = sim.state.x.numpy()[: sim.n].astype(np.float64)
-        nodes = self.target.positions(sim.time)
+        nodes = self.target.positions(sim.time) - self._origin  # into the solver's frame, as state.x
         if sim.dim == 2:
             nodes = nodes.copy()
             nodes[:, 2] = 0.0

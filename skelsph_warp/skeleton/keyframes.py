@@ -239,18 +239,21 @@ class KeyframedSkeleton:
         axis = self._axis[i]
         return motion.rotation_matrix(axis * angle[:, None]), axis * rate[:, None]
 
-    def key_tables(self) -> dict:
+    def key_tables(self, origin=None) -> dict:
         """Per-key arrays for a device upload (the control's target kernel): times, node
         positions, tangents and flow directions, node frames, turn axes and angles, arc centres
-        with their tangents and residuals, float32 except the float64 times."""
-        pos = np.stack([key.nodes for key in self.keys])
+        with their tangents and residuals, float32 except the float64 times. ``origin`` ((3,)
+        [m], optional): positions and arc centres relative to it, shifted in float64 before the
+        cast (a solver's local frame far from (0, 0, 0)); the rest are differences and stay."""
+        shift = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64).reshape(3)
+        pos = np.stack([key.nodes for key in self.keys]) - shift
         spline = self.interpolation == "catmull-rom"
         f32 = {
             "position": pos,
             "tangent": self._m if spline else np.zeros_like(pos),
             # a moving path's tangents follow each key's nodes
             "flow": np.stack([self.skeleton_at(tk).flow_directions() for tk in self.times]),
-            "rotation": self._r, "axis": self._axis, "turn": self._turns, "centre": self._c,
+            "rotation": self._r, "axis": self._axis, "turn": self._turns, "centre": np.asarray(self._c) - shift,
             "residual": self._residual,
             "centre_tangent": self._mc if spline else np.zeros_like(pos),
         }
