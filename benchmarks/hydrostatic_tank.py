@@ -46,10 +46,10 @@ def errors(sim) -> dict:
             "v_max": float(np.linalg.norm(sim.velocities(), axis=1).max())}
 
 
-def run(kernel: str, start: str, deep: int, ramp: float, t_end: float, device) -> dict:
+def run(kernel: str, start: str, deep: int, ramp: float, t_end: float, device, calibrate: bool = False) -> dict:
     H = 0.4
     params = FluidParams(kernel=kernel, initial_pressure="hydrostatic" if start == "hydrostatic" else "zero",
-                         gravity_ramp=ramp if start == "ramp" else 0.0)
+                         gravity_ramp=ramp if start == "ramp" else 0.0, calibrate_pressure_gradient=calibrate)
     sim = Simulation(hydrostatic_tank(width=0.4, height=H, dx=H / deep, dim=2), params, device=device)
     hist = []
     t0 = time.perf_counter()
@@ -58,7 +58,7 @@ def run(kernel: str, start: str, deep: int, ramp: float, t_end: float, device) -
         hist.append({"t": sim.time, **errors(sim)})
     wall = time.perf_counter() - t0
     last = [h for h in hist if h["t"] > t_end - 0.1 + 1e-9]
-    return {"kernel": kernel, "start": start, "deep": deep, "ramp": ramp if start == "ramp" else 0.0, "n": sim.n,
+    return {"kernel": kernel, "start": start, "calibrate_pressure_gradient": calibrate, "deep": deep, "ramp": ramp if start == "ramp" else 0.0, "n": sim.n,
             "at_t_end": hist[-1], "mean_last_0.1s": {k: float(np.mean([h[k] for h in last]))
                                                      for k in ("bottom", "profile", "profile_all")},
             "wall_clamps": sim.stats()["wall_clamps"], "steps": sim.stats()["steps"], "seconds": wall,
@@ -73,6 +73,8 @@ def main(argv=None):
     parser.add_argument("--t-end", type=float, default=2.0)
     parser.add_argument("--kernels", nargs="+", default=["cubic", "wendland"])
     parser.add_argument("--starts", nargs="+", default=["ramp", "hydrostatic"])
+    parser.add_argument("--calibrate", nargs="+", default=["off", "on"], choices=["off", "on"],
+                        help="FluidParams.calibrate_pressure_gradient: runs without and/or with it")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     wp.config.quiet = True
@@ -82,19 +84,18 @@ def main(argv=None):
     meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
             "warp": wp.__version__, "commit": commit, "width": 0.4, "height": 0.4}
     rows = []
-    for kernel in args.kernels:
-        for start in args.starts:
-            r = run(kernel, start, args.deep, args.ramp, args.t_end, device)
-            rows.append(r)
-            e, m = r["at_t_end"], r["mean_last_0.1s"]
-            print(f"{kernel} {start}: t = {e['t']:.2f} s bottom {100 * e['bottom']:.2f}% profile "
-                  f"{100 * e['profile']:.2f}% (all {100 * e['profile_all']:.2f}%); last 0.1 s mean bottom "
-                  f"{100 * m['bottom']:.2f}% profile {100 * m['profile']:.2f}%; v_max {e['v_max']:.4f} m/s; "
-                  f"{r['seconds']:.0f} s", flush=True)
-            if args.out:  # after every row: a long run stopped part way keeps what it measured
-                os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-                with open(args.out, "w") as f:
-                    json.dump({"meta": meta, "rows": rows}, f, indent=1)
+    for kernel, start, cal in [(k, s, c) for c in args.calibrate for k in args.kernels for s in args.starts]:
+        r = run(kernel, start, args.deep, args.ramp, args.t_end, device, cal == "on")
+        rows.append(r)
+        e, m = r["at_t_end"], r["mean_last_0.1s"]
+        print(f"{kernel} {start} calibrate {cal}: t = {e['t']:.2f} s bottom {100 * e['bottom']:.2f}% profile "
+              f"{100 * e['profile']:.2f}% (all {100 * e['profile_all']:.2f}%); last 0.1 s mean bottom "
+              f"{100 * m['bottom']:.2f}% profile {100 * m['profile']:.2f}%; v_max {e['v_max']:.4f} m/s; "
+              f"{r['seconds']:.0f} s", flush=True)
+        if args.out:  # after every row: a long run stopped part way keeps what it measured
+            os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+            with open(args.out, "w") as f:
+                json.dump({"meta": meta, "rows": rows}, f, indent=1)
     return rows
 
 

@@ -113,6 +113,21 @@ def lattice_sum_kernel(kernel_name: str, dim: int):
     return lattice_sum
 
 
+@functools.lru_cache(maxsize=None)
+def lattice_gradient_moment_kernel(kernel_name: str, dim: int):
+    """dx^d sum_j (x_j - x_i)_x dW_ij/dx_i over lattice offsets o = x_j - x_i (atomic into ``out[0]``):
+    the first moment of grad W, 1 for the continuous kernel, a little off it on a lattice."""
+    grad_w = smoothing_kernel(kernel_name, dim).grad_w
+
+    @wp.kernel(module="unique")
+    def lattice_gradient_moment(offsets: wp.array(dtype=wp.vec3), h: float, cell_volume: float,
+                                out: wp.array(dtype=float)):
+        o = offsets[wp.tid()]
+        wp.atomic_add(out, 0, cell_volume * o[0] * grad_w(-o, h)[0])
+
+    return lattice_gradient_moment
+
+
 def lattice_offsets_extent(smoothing_ratio: float, support: float) -> int:
     """How many lattice cells each way the support kappa*h reaches (h = ratio*dx)."""
     return int(math.ceil(support * smoothing_ratio)) + 1

@@ -72,6 +72,13 @@ def pressure_acceleration(m_j: float, p_over_rho2_i: float, p_over_rho2_j: float
 
 
 @wp.func
+def calibrated_pressure_acceleration(acc: wp.vec3, inv_moment: float) -> wp.vec3:
+    # the pressure term over M = sum_j V_j (x_j - x_i)_x dW_ij/dx_i on the rest lattice (V_j = dx^d / S): the
+    # symmetric form of eq. (2.14) then gives exactly -grad p / rho for a linear pressure field on that lattice
+    return inv_moment * acc
+
+
+@wp.func
 def laminar_viscosity_acceleration(
     m_j: float, rho_ij: float, nu: float, v_ij: wp.vec3, r_vec: wp.vec3, grad_w: wp.vec3, h_ij: float
 ) -> wp.vec3:
@@ -93,13 +100,18 @@ def artificial_viscosity_acceleration(
 
 @functools.lru_cache(maxsize=None)
 def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool,
-                            uniform_h: bool = False):
-    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i."""
+                            uniform_h: bool = False, pressure_scale: float = 1.0):
+    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i.
+
+    ``pressure_scale`` (1: off) multiplies the pressure term: 1/M, M the lattice's gradient
+    moment (:func:`calibrated_pressure_acceleration`), a build-time constant."""
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[1]
     laminar = viscosity == "laminar"
     artificial = viscosity == "artificial"
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    scaled = pressure_scale != 1.0
+    scale = float(pressure_scale)
 
     @wp.func
     def fluid_pair_acceleration(
@@ -110,6 +122,8 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
         if pair_within_support(wp.length(r_vec), h_i, h_j, support):
             gw = grad_w_ij(r_vec, h_i, h_j)
             acc = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
+            if wp.static(scaled):
+                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
             # rho_ij, h_ij: pair means keep both viscosity terms antisymmetric (momentum exact)
             rho_ij = 0.5 * (rho_i + rho_j)
             h_ij = mean_smoothing_length(h_i, h_j)
@@ -128,6 +142,8 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
         if wp.length(r_vec) < support * h_i:
             gw = grad_w(r_vec, h_i)
             acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, rho0, stiffness, gamma), gw)
+            if wp.static(scaled):
+                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
             if wp.static(laminar):
                 acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
             if wp.static(artificial):
@@ -139,12 +155,13 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                              clamp_negative: bool = True):
+                              clamp_negative: bool = True, pressure_scale: float = 1.0):
     """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
 
     Also writes max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
     """
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative,
+                                                    pressure_scale=pressure_scale)
 
     @wp.kernel(module="unique")
     def fluid_acceleration(
@@ -214,13 +231,14 @@ def wall_scatter_func(kernel_name: str, dim: int):
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
-                                    no_slip: bool = False):
+                                    no_slip: bool = False, pressure_scale: float = 1.0):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
     :func:`density_pressure_cells_kernel`. ``no_slip``: the viscous terms against wall particle b
     use ``u_i - wall_v[b]`` (the mirrored velocity of ``kernels.boundary.wall_velocity_kernel``)
     instead of ``u_i`` (walls at rest); ``wall_v`` is read only then."""
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
+                                                    pressure_scale)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
@@ -357,7 +375,7 @@ def density_diffusion_rate(volume_j: float, rho_i: float, rho_j: float, rho_h_ji
 @functools.lru_cache(maxsize=None)
 def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                  clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
-                                 far_marks: bool = False, no_slip: bool = False):
+                                 far_marks: bool = False, no_slip: bool = False, pressure_scale: float = 1.0):
     """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
 
     Reads each particle's density from the state (integrated with the positions) instead of
@@ -378,7 +396,10 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     pressure_of = tait_pressure if eos == "tait" else linear_pressure
     laminar = viscosity == "laminar"
     artificial = viscosity == "artificial"
-    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)[1]
+    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
+                                        pressure_scale)[1]
+    scaled = pressure_scale != 1.0
+    scale = float(pressure_scale)
     wall_scatter = wall_scatter_func(kernel_name, dim)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
@@ -411,7 +432,12 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                     m_j = m_sorted[j]
                     v_ij = v_i - wp.vec3(u[0], u[1], u[2])
                     gw = grad_w_ij(r_vec, h_i, h_j)
-                    acc += pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw)
+                    if wp.static(scaled):
+                        acc += calibrated_pressure_acceleration(
+                            pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw),
+                            wp.static(scale))
+                    else:
+                        acc += pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw)
                     rho_ij = 0.5 * (rho_i + rho_j)
                     h_ij = mean_smoothing_length(h_i, h_j)
                     if wp.static(laminar):

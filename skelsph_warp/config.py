@@ -136,6 +136,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "density_diffusion": _num(FROM_CODE, "continuity: delta of the delta-SPH diffusion", lo=0.0),
         "density_reinit_every": _int(FROM_CODE, "continuity: Shepard re-initialisation every n sub-steps "
                                      "(0: first only)", lo=0),
+        "calibrate_pressure_gradient": Option(("bool",), FROM_CODE, "divide the pressure force by the rest "
+                                              "lattice's gradient moment M (exact hydrostatic pressure)"),
         "wall_velocity": _choice(FROM_CODE, "what the viscous term sees of a wall: rest, or no_slip (the fluid's "
                                  "velocity mirrored, Adami et al. 2012)", WALL_VELOCITIES),
     }

@@ -107,6 +107,12 @@ class FluidParams:
             the face vanishes at the face (a no-slip wall; one gather over the wall particles per
             sub-step, ``neighbor_search="cells"`` only). Static walls only. See
             ``docs/validation.md`` for what it does to the dam break.
+        calibrate_pressure_gradient: divide the pair pressure force by M
+            (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
+            of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
+            pressure gradient 1/M steeper to hold its weight (the bottom of a 2D tank read 0.7%
+            high with either kernel). A constant, so momentum stays exactly conserved; it is exact
+            on the lattice only (a disordered neighbourhood has its own M). Default off.
     """
 
     kernel: str = "cubic"
@@ -132,6 +138,7 @@ class FluidParams:
     density_diffusion: float = 0.1
     density_reinit_every: int = 0
     wall_velocity: str = "rest"
+    calibrate_pressure_gradient: bool = False
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -171,6 +178,9 @@ class FluidParams:
             raise ValueError(f"density_reinit_every: expected an integer >= 0, got {self.density_reinit_every!r}")
         self.density_reinit_every = int(self.density_reinit_every)
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
+        if not isinstance(self.calibrate_pressure_gradient, (bool, np.bool_)):
+            raise ValueError(f"calibrate_pressure_gradient: expected true or false, got {self.calibrate_pressure_gradient!r}")
+        self.calibrate_pressure_gradient = bool(self.calibrate_pressure_gradient)
         if self.wall_velocity == "no_slip" and self.neighbor_search != "cells":
             raise ValueError('wall_velocity: "no_slip" runs in the cell-list pair passes only; '
                              f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
@@ -204,18 +214,36 @@ class State:
         return new
 
 
-def lattice_density_factor(kernel: str, dim: int, smoothing_ratio: float) -> float:
-    """S = dx^d sum_j W(|x_j|, h) over an infinite lattice of spacing dx, h = ratio dx: what
-    a lattice of rest mass rho0 dx^d sums to, in units of rho0 (kernels/boundary.py)."""
+def _lattice_offsets(dim: int, smoothing_ratio: float) -> np.ndarray:
     reach = bk.lattice_offsets_extent(smoothing_ratio, SUPPORT)
     axes = [np.arange(-reach, reach + 1, dtype=np.float64)] * dim
     offsets = np.zeros(((2 * reach + 1) ** dim, 3), np.float32)
     offsets[:, :dim] = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+    return offsets
+
+
+def _lattice_reduce(kernel_factory, kernel: str, dim: int, smoothing_ratio: float) -> float:
+    offsets = _lattice_offsets(dim, smoothing_ratio)
     cpu = wp.get_device("cpu")
     out = wp.zeros(1, dtype=float, device=cpu)
-    wp.launch(bk.lattice_sum_kernel(kernel, dim), len(offsets),
+    wp.launch(kernel_factory(kernel, dim), len(offsets),
               (wp.array(offsets, dtype=wp.vec3, device=cpu), float(smoothing_ratio), 1.0, out), device=cpu)
     return float(out.numpy()[0])
+
+
+def lattice_density_factor(kernel: str, dim: int, smoothing_ratio: float) -> float:
+    """S = dx^d sum_j W(|x_j|, h) over an infinite lattice of spacing dx, h = ratio dx: what
+    a lattice of rest mass rho0 dx^d sums to, in units of rho0 (kernels/boundary.py)."""
+    return _lattice_reduce(bk.lattice_sum_kernel, kernel, dim, smoothing_ratio)
+
+
+def lattice_gradient_moment(kernel: str, dim: int, smoothing_ratio: float) -> float:
+    """M = (dx^d / S) sum_j (x_j - x_i)_x dW_ij/dx_i over the lattice, V_j = dx^d / S the volume
+    of the calibrated mass at rest: the share of -grad p / rho that the symmetric pressure term
+    of eq. (2.14) gives a lattice under a linear pressure field (1 for the continuous kernel;
+    values per kernel and ratio in docs/validation.md)."""
+    moment = _lattice_reduce(bk.lattice_gradient_moment_kernel, kernel, dim, smoothing_ratio)
+    return moment / lattice_density_factor(kernel, dim, smoothing_ratio)
 
 
 # the solver works in a frame around the scene when float32 positions would resolve less
@@ -277,6 +305,9 @@ class Simulation:
         # m = rho0 dx^d / S: the lattice of spacing dx then sums to rho0 exactly (kernels/boundary.py)
         self.lattice_sum = lattice_density_factor(self.kernel, self.dim, p.smoothing_ratio)
         self.particle_mass = p.rest_density * scene.dx**self.dim / self.lattice_sum
+        # 1/M of the symmetric pressure term on that lattice (calibrate_pressure_gradient), else 1
+        self.pressure_scale = (1.0 / lattice_gradient_moment(self.kernel, self.dim, p.smoothing_ratio)
+                               if p.calibrate_pressure_gradient else 1.0)
         self.origin = scene_origin(scene)
         self.c0 = p.sound_speed if p.sound_speed is not None else 10.0 * scene.expected_max_speed
         self.eos_stiffness = eos_host.eos_stiffness(p.eos, p.rest_density, self.c0, p.gamma, p.linear_stiffness)
@@ -446,7 +477,7 @@ class Simulation:
         self._density_pressure_kernel = dk.density_pressure_kernel(
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
-            self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
+            self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, self.pressure_scale)
         self._use_cells = p.neighbor_search == "cells"
         self._no_slip = False
         if self._use_cells:
@@ -468,13 +499,13 @@ class Simulation:
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
-                self._far_marks, self._no_slip)
+                self._far_marks, self._no_slip, self.pressure_scale)
             if self._no_slip:
                 self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim)
             if p.density == "continuity":
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
-                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip)
+                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale)
                 # fluid neighbours only: wall particles would pull the filtered density near a wall
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
