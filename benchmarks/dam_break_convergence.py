@@ -53,6 +53,9 @@ VARIANTS = {
     # no-slip walls (Adami et al. 2012): the viscous term sees the fluid's velocity mirrored in the walls
     "artificial_0.1_no_slip": {"wall_velocity": "no_slip"},
     "laminar_water_no_slip": {"viscosity": "laminar", "kinematic_viscosity": 1.0e-6, "wall_velocity": "no_slip"},
+    # a viscosity 100x water's against no-slip walls: does the front answer to floor friction at all?
+    "laminar_1e-4_no_slip": {"viscosity": "laminar", "kinematic_viscosity": 1.0e-4, "wall_velocity": "no_slip"},
+    "laminar_1e-4": {"viscosity": "laminar", "kinematic_viscosity": 1.0e-4},
     # the pressure force calibrated on the rest lattice (what makes the resting tank hydrostatic)
     "artificial_0.1_calibrated": {"calibrate_pressure_gradient": True},
     "artificial_0.1_no_slip_calibrated": {"wall_velocity": "no_slip", "calibrate_pressure_gradient": True},
