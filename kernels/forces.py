@@ -72,6 +72,13 @@ def pressure_acceleration(m_j: float, p_over_rho2_i: float, p_over_rho2_j: float
 
 
 @wp.func
+def calibrated_pressure_acceleration(acc: wp.vec3, inv_moment: float) -> wp.vec3:
+    # the pressure term over M = sum_j V_j (x_j - x_i)_x dW_ij/dx_i on the rest lattice (V_j = dx^d / S): the
+    # symmetric form of eq. (2.14) then gives exactly -grad p / rho for a linear pressure field on that lattice
+    return inv_moment * acc
+
+
+@wp.func
 def laminar_viscosity_acceleration(
     m_j: float, rho_ij: float, nu: float, v_ij: wp.vec3, r_vec: wp.vec3, grad_w: wp.vec3, h_ij: float
 ) -> wp.vec3:
@@ -93,13 +100,18 @@ def artificial_viscosity_acceleration(
 
 @functools.lru_cache(maxsize=None)
 def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool,
-                            uniform_h: bool = False):
-    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i."""
+                            uniform_h: bool = False, pressure_scale: float = 1.0):
+    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i.
+
+    ``pressure_scale`` (1: off) multiplies the pressure term: 1/M, M the lattice's gradient
+    moment (:func:`calibrated_pressure_acceleration`), a build-time constant."""
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[1]
     laminar = viscosity == "laminar"
     artificial = viscosity == "artificial"
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    scaled = pressure_scale != 1.0
+    scale = float(pressure_scale)
 
     @wp.func
     def fluid_pair_acceleration(
@@ -110,6 +122,8 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
         if pair_within_support(wp.length(r_vec), h_i, h_j, support):
             gw = grad_w_ij(r_vec, h_i, h_j)
             acc = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
+            if wp.static(scaled):
+                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
             # rho_ij, h_ij: pair means keep both viscosity terms antisymmetric (momentum exact)
             rho_ij = 0.5 * (rho_i + rho_j)
             h_ij = mean_smoothing_length(h_i, h_j)
@@ -128,6 +142,8 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
         if wp.length(r_vec) < support * h_i:
             gw = grad_w(r_vec, h_i)
             acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, rho0, stiffness, gamma), gw)
+            if wp.static(scaled):
+                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
             if wp.static(laminar):
                 acc += laminar_viscosity_acceleration(psi, rho_i, nu, v_i, r_vec, gw, h_i)
             if wp.static(artificial):
@@ -139,12 +155,13 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                              clamp_negative: bool = True):
+                              clamp_negative: bool = True, pressure_scale: float = 1.0):
     """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms.
 
     Also writes max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
     """
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative,
+                                                    pressure_scale=pressure_scale)
 
     @wp.kernel(module="unique")
     def fluid_acceleration(
@@ -164,13 +181,14 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         nu: float,
         alpha: float,
         c0: float,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         i = wp.hash_grid_point_id(grid, wp.tid())
         x_i = x[i]
         v_i = v[i]
@@ -212,11 +230,15 @@ def wall_scatter_func(kernel_name: str, dim: int):
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False):
+                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
+                                    no_slip: bool = False, pressure_scale: float = 1.0):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
-    :func:`density_pressure_cells_kernel`."""
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
+    :func:`density_pressure_cells_kernel`. ``no_slip``: the viscous terms against wall particle b
+    use ``u_i - wall_v[b]`` (the mirrored velocity of ``kernels.boundary.wall_velocity_kernel``)
+    instead of ``u_i`` (walls at rest); ``wall_v`` is read only then."""
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
+                                                    pressure_scale)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
@@ -238,10 +260,13 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
                    wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
                    support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
-                   c0: float) -> wp.vec3:
+                   c0: float, wall_v: wp.array(dtype=wp.vec3)) -> wp.vec3:
         acc = wp.vec3(0.0)
         for b in range(lo, hi):
-            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+            v_ib = v_i
+            if wp.static(no_slip):
+                v_ib = v_i - wall_v[b]
+            acc += wall_pair(x_i - wall_x[b], v_ib, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
                              stiffness, gamma, nu, alpha, c0)
         return acc
 
@@ -270,13 +295,15 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         nu: float,
         alpha: float,
         c0: float,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
+        wall_v: wp.array(dtype=wp.vec3),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -308,9 +335,9 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                         if near != 0:
                             rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                                              support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                                              support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
         else:
             for dz in range(-reach_z, reach_z + 1):
                 for dy in range(-reach_i, reach_i + 1):
@@ -322,7 +349,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                            p_sorted, m_sorted, support, nu, alpha, c0)
                         if wp.static(walls):
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
-                                              support, rho0, stiffness, gamma, nu, alpha, c0)
+                                              support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
         a[order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
@@ -348,7 +375,7 @@ def density_diffusion_rate(volume_j: float, rho_i: float, rho_j: float, rho_h_ji
 @functools.lru_cache(maxsize=None)
 def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                  clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
-                                 far_marks: bool = False):
+                                 far_marks: bool = False, no_slip: bool = False, pressure_scale: float = 1.0):
     """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
 
     Reads each particle's density from the state (integrated with the positions) instead of
@@ -361,14 +388,18 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     Walls: the wall pressure (Adami eq. 27) reads ``wall_sum``, filled the step before, and this
     pass scatters the current sums into ``wall_sum_next`` (zeroed before the launch; the solver
     copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
-    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour.
+    ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour. ``no_slip``: as in
+    :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``wall_v``).
     """
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[1]
     pressure_of = tait_pressure if eos == "tait" else linear_pressure
     laminar = viscosity == "laminar"
     artificial = viscosity == "artificial"
-    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)[1]
+    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
+                                        pressure_scale)[1]
+    scaled = pressure_scale != 1.0
+    scale = float(pressure_scale)
     wall_scatter = wall_scatter_func(kernel_name, dim)
     three_d = dim == 3
     cell_visit = cell_visit_func(walls, adaptive)
@@ -401,7 +432,12 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                     m_j = m_sorted[j]
                     v_ij = v_i - wp.vec3(u[0], u[1], u[2])
                     gw = grad_w_ij(r_vec, h_i, h_j)
-                    acc += pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw)
+                    if wp.static(scaled):
+                        acc += calibrated_pressure_acceleration(
+                            pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw),
+                            wp.static(scale))
+                    else:
+                        acc += pressure_acceleration(m_j, pr_i, pressure_over_rho2(rho_j, rho0, stiffness, gamma), gw)
                     rho_ij = 0.5 * (rho_i + rho_j)
                     h_ij = mean_smoothing_length(h_i, h_j)
                     if wp.static(laminar):
@@ -419,13 +455,16 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
                    wall_x: wp.array(dtype=wp.vec3), wall_psi: wp.array(dtype=float), wall_sum: wp.array(dtype=wp.vec2),
                    support: float, rho0: float, stiffness: float, gamma: float, nu: float, alpha: float,
-                   c0: float) -> wp.vec4:
+                   c0: float, wall_v: wp.array(dtype=wp.vec3)) -> wp.vec4:
         # (acceleration, continuity sum)
         acc = wp.vec3(0.0)
         cont = float(0.0)
         for b in range(lo, hi):
             r_vec = x_i - wall_x[b]
-            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
+            v_ib = v_i
+            if wp.static(no_slip):
+                v_ib = v_i - wall_v[b]
+            acc += wall_pair(r_vec, v_ib, h_i, rho_i, pr_i, wall_psi[b], wall_sum[b], support, rho0,
                              stiffness, gamma, nu, alpha, c0)
             if wp.length(r_vec) < support * h_i:
                 cont += continuity_density_rate(wall_psi[b] / rho0, v_i, grad_w(r_vec, h_i))
@@ -454,7 +493,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         rho0: float,
         stiffness: float,
         gamma: float,
-        gravity: wp.vec3,
+        gravity_now: wp.array(dtype=wp.vec3),
         inv_cs2: float,
         delta: float,
         nu: float,
@@ -465,7 +504,9 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         p: wp.array(dtype=float),
         a_max_sq: wp.array(dtype=float),
         wall_sum_next: wp.array(dtype=wp.vec2),
+        wall_v: wp.array(dtype=wp.vec3),
     ):
+        gravity = gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -506,9 +547,9 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                         if near != 0:
                             rw = row_visit(x_i, c, ra, rb, cell, dims, radius_sq, wall_start, wall_end)
                             g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], wall_x, wall_psi, wall_sum,
-                                           support, rho0, stiffness, gamma, nu, alpha, c0)
+                                           support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], wall_x, wall_psi, wall_sum,
-                                            support, rho0, stiffness, gamma, nu, alpha, c0)
+                                            support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             acc += wp.vec3(g[0], g[1], g[2])
                             cont += g[3]
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], wall_x, wall_sum_next)
@@ -527,7 +568,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                         diff += wp.spatial_bottom(f)[1]
                         if wp.static(walls):
                             g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], wall_x, wall_psi, wall_sum,
-                                           support, rho0, stiffness, gamma, nu, alpha, c0)
+                                           support, rho0, stiffness, gamma, nu, alpha, c0, wall_v)
                             acc += wp.vec3(g[0], g[1], g[2])
                             cont += g[3]
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, r[2], r[3], wall_x, wall_sum_next)
