@@ -20,6 +20,11 @@ Why each exists (causes: ``docs/validation.md``):
   wall under a compressed column reads as uncompressed water and the fluid layers next to it
   are pulled into it (measured in benchmarks/NOTES.md, issue 16).
   The wall mass is updated from each step's sums and used in the next (a one-step lag).
+- **No-slip walls** (a scene option, ``FluidParams.wall_velocity = "no_slip"``). The wall
+  particles are at rest, so the viscous terms see a velocity that falls from u_i to 0 over the
+  wall layers, not at the face: the wall's friction depends on the layers' depth and on h.
+  Adami et al. (2012) give each wall particle the fluid's velocity mirrored through the wall
+  (:func:`wall_velocity_kernel`), so the interpolated velocity vanishes at the face itself.
 - **Lattice sum.** A perfect lattice of spacing dx sums to S rho0, not rho0, with m = rho0 dx^d
   (S for each kernel and ratio: benchmarks/NOTES.md). Under a Tait EOS with c0 = 10 v_max, 0.5%
   of density is about rho0 g H of pressure, enough to set a resting tank ringing. The solver
@@ -31,7 +36,8 @@ import math
 
 import warp as wp
 
-from .bundles import EquationOfState
+from .bundles import CellGrid, EquationOfState, SortedParticles, Walls
+from .cells import cell_key, visit_plan_func, visited_cell
 from .forces import wall_pressure_func
 from .smoothing import smoothing_kernel
 
@@ -109,6 +115,82 @@ def lattice_sum_kernel(kernel_name: str, dim: int):
     return lattice_sum
 
 
+@functools.lru_cache(maxsize=None)
+def lattice_gradient_moment_kernel(kernel_name: str, dim: int):
+    """dx^d sum_j (x_j - x_i)_x dW_ij/dx_i over lattice offsets o = x_j - x_i (atomic into ``out[0]``):
+    the first moment of grad W, 1 for the continuous kernel, a little off it on a lattice."""
+    grad_w = smoothing_kernel(kernel_name, dim).grad_w
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def lattice_gradient_moment(offsets: wp.array(dtype=wp.vec3), h: float, cell_volume: float,
+                                out: wp.array(dtype=float)):
+        o = offsets[wp.tid()]
+        wp.atomic_add(out, 0, cell_volume * o[0] * grad_w(-o, h)[0])
+
+    return lattice_gradient_moment
+
+
 def lattice_offsets_extent(smoothing_ratio: float, support: float) -> int:
     """How many lattice cells each way the support kappa*h reaches (h = ratio*dx)."""
     return int(math.ceil(support * smoothing_ratio)) + 1
+
+
+@wp.func
+def no_slip_wall_velocity(sums: wp.vec4) -> wp.vec3:
+    # u_b = 2 u_wall - u~_b, u~_b = sum_f u_f W_bf / sum_f W_bf (Adami, Hu & Adams 2012, eqs. 22-23), u_wall = 0
+    if sums[3] > 0.0:
+        return -wp.vec3(sums[0], sums[1], sums[2]) / sums[3]
+    return wp.vec3(0.0)
+
+
+@functools.lru_cache(maxsize=None)
+def wall_velocity_kernel(kernel_name: str, dim: int):
+    """The no-slip velocity of every (static) wall particle from the fluid around it.
+
+    Each wall particle b gathers ``sum_f u_f W(r_bf, h_f)`` and ``sum_f W(r_bf, h_f)`` over the
+    fluid's cell list (``kernels/cells.py``; ``reach`` cells each way, kappa*h_f the pair rule as
+    in the Adami pressure sums) and stores ``u_b = -u~_b``: the fluid's velocity mirrored through
+    the wall, so a viscous term between fluid particle i and b sees ``u_i - u_b ~ 2 u_i`` next to
+    the face and the velocity interpolated across the face is zero there (no slip). A gather, not
+    a scatter: the sums do not depend on the order threads run in. Wall particles out of the
+    fluid's reach get u_b = 0 (at rest).
+
+    Inputs ``(walls: Walls, particles: SortedParticles, cells: CellGrid, v)`` (``v`` [m/s] in the
+    caller's order, read through ``cells.order``), output ``wall_v`` [m/s]: the array ``walls.v``
+    names, which the no-slip pair passes read.
+    """
+    w = smoothing_kernel(kernel_name, dim).w
+    # the whole (2 reach + 1)^d block around the wall particle's cell: no wall ranges, no far marks
+    visit_plan = visit_plan_func(dim, False, False, False)
+
+    @wp.func
+    def fluid_velocity_sums(x_b: wp.vec3, lo: int, hi: int, particles: SortedParticles,
+                            order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3)) -> wp.vec4:
+        xh = particles.xh
+        s = wp.vec4(0.0)
+        for j in range(lo, hi):
+            q = xh[j]
+            w_bf = w(wp.length(x_b - wp.vec3(q[0], q[1], q[2])), q[3])
+            if w_bf > 0.0:
+                u = v[order[j]]
+                s += wp.vec4(u[0] * w_bf, u[1] * w_bf, u[2] * w_bf, w_bf)
+        return s
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def wall_no_slip_velocity(
+        walls: Walls,
+        particles: SortedParticles,
+        cells: CellGrid,
+        v: wp.array(dtype=wp.vec3),
+        wall_v: wp.array(dtype=wp.vec3),
+    ):
+        b = wp.tid()
+        x_b = walls.x[b]
+        t = visit_plan(x_b, 0.0, cells, walls, 0.0)
+        s = wp.vec4(0.0)
+        for m in range(t.count):
+            key = cell_key(visited_cell(m, t), cells.dims)
+            s += fluid_velocity_sums(x_b, cells.start[key], cells.end[key], particles, cells.order, v)
+        wall_v[b] = no_slip_wall_velocity(s)
+
+    return wall_no_slip_velocity

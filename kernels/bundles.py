@@ -69,6 +69,7 @@ class Walls:
     grid: wp.uint64  # HashGrid over x (HashGrid passes; 0: none)
     cells: CellGrid  # their ranges in a table of the fluid's width and dims (cell passes)
     near: wp.array(dtype=wp.int32)  # 1 for each cell with a wall particle within reach
+    v: wp.array(dtype=wp.vec3)  # velocity [m/s] the viscous terms see: 0, or the no-slip mirror of the fluid's
 
 
 @wp.struct
@@ -85,7 +86,7 @@ class FluidConstants:
     """What every pair pass of one sub-step reads besides particles and walls."""
 
     eos: EquationOfState
-    gravity: wp.vec3  # [m/s^2] (this sub-step's, during a gravity ramp)
+    gravity_now: wp.array(dtype=wp.vec3)  # this sub-step's g [m/s^2] (vec3[1]; a gravity ramp sets it on the device)
     support: float  # kappa: a pair interacts when r < kappa max(h_i, h_j)
     c0: float  # speed of sound [m/s]
     nu: float  # kinematic viscosity of eq. (2.17) [m^2/s] (0 unless laminar)
@@ -113,14 +114,17 @@ def make_grid_particles(grid, x, h, mass, radius: float) -> GridParticles:
     return g
 
 
-def make_walls(x, psi, grid=0, cells: CellGrid | None = None, near=None) -> Walls:
-    """``cells``/``near`` None: a HashGrid-only view (their fields stay null arrays)."""
+def make_walls(x, psi, grid=0, cells: CellGrid | None = None, near=None, v=None) -> Walls:
+    """``cells``/``near`` None: a HashGrid-only view (their fields stay null arrays); ``v`` None:
+    walls at rest (read only by passes built for no-slip walls)."""
     w = Walls()
     w.x, w.psi, w.grid = x, psi, wp.uint64(grid)
     if cells is not None:
         w.cells = cells
     if near is not None:
         w.near = near
+    if v is not None:
+        w.v = v
     return w
 
 
@@ -130,9 +134,13 @@ def make_eos(rho0: float, stiffness: float, gamma: float) -> EquationOfState:
     return e
 
 
-def make_fluid_constants(eos: EquationOfState, gravity, support: float, c0: float, nu: float = 0.0,
+def make_fluid_constants(eos: EquationOfState, gravity_now, support: float, c0: float, nu: float = 0.0,
                          alpha: float = 0.0, delta: float = 0.0, inv_cs2: float = 0.0) -> FluidConstants:
+    """``gravity_now``: a ``wp.array`` of one ``wp.vec3`` [m/s^2] (``Simulation.gravity_array``): the
+    kernels read ``gravity_now[0]``, so a ramp written on the device needs no new bundle."""
+    if not isinstance(gravity_now, wp.array) or gravity_now.dtype != wp.vec3 or gravity_now.shape != (1,):
+        raise TypeError(f"gravity_now: expected a wp.array of one wp.vec3, got {gravity_now!r}")
     f = FluidConstants()
-    f.eos, f.gravity, f.support, f.c0 = eos, wp.vec3(gravity), float(support), float(c0)
+    f.eos, f.gravity_now, f.support, f.c0 = eos, gravity_now, float(support), float(c0)
     f.nu, f.alpha, f.delta, f.inv_cs2 = float(nu), float(alpha), float(delta), float(inv_cs2)
     return f

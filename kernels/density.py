@@ -105,6 +105,7 @@ def density_pressure_kernel(kernel_name: str, dim: int, walls: bool, eos: str, c
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
     ):
+        gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         i = wp.hash_grid_point_id(particles.grid, wp.tid())
         rho_i = density_at(particles, walls, i)
         p_i = pressure(rho_i, fluid.eos)
@@ -117,7 +118,7 @@ def density_pressure_kernel(kernel_name: str, dim: int, walls: bool, eos: str, c
                 r_vec = walls.x[b] - x_i
                 w_bf = w(wp.length(r_vec), h_i)
                 if w_bf > 0.0:
-                    wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(fluid.gravity, r_vec)) * w_bf, w_bf))
+                    wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
 
     return density_pressure
 
@@ -226,6 +227,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
     ):
+        gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -263,12 +265,12 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                 for a in range(-1, 2):
                     for b in range(-t.reach_z, t.reach_z + 1):
                         rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, fluid.gravity, rw[0], rw[1], walls, wall_sum)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, fluid.gravity, rw[2], rw[3], walls, wall_sum)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
             else:
                 for m in range(t.count):
                     key = cell_key(visited_cell(m, t), cells.dims)
-                    wall_scatter_range(x_i, h_i, rho_i, p_i, fluid.gravity, walls.cells.start[key],
+                    wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, walls.cells.start[key],
                                        walls.cells.end[key], walls, wall_sum)
 
     return density_pressure_cells

@@ -106,6 +106,13 @@ def pressure_acceleration(m_j: float, p_over_rho2_i: float, p_over_rho2_j: float
 
 
 @wp.func
+def calibrated_pressure_acceleration(acc: wp.vec3, inv_moment: float) -> wp.vec3:
+    # the pressure term over M = sum_j V_j (x_j - x_i)_x dW_ij/dx_i on the rest lattice (V_j = dx^d / S): the
+    # symmetric form of eq. (2.14) then gives exactly -grad p / rho for a linear pressure field on that lattice
+    return inv_moment * acc
+
+
+@wp.func
 def laminar_viscosity_acceleration(
     m_j: float, rho_ij: float, nu: float, v_ij: wp.vec3, r_vec: wp.vec3, grad_w: wp.vec3, h_ij: float
 ) -> wp.vec3:
@@ -147,12 +154,17 @@ def viscosity_acceleration_func(viscosity: str):
 
 @functools.lru_cache(maxsize=None)
 def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str, clamp_negative: bool,
-                            uniform_h: bool = False):
-    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i."""
+                            uniform_h: bool = False, pressure_scale: float = 1.0):
+    """The acceleration one fluid neighbour j, or one wall particle b, gives particle i.
+
+    ``pressure_scale`` (1: off) multiplies the pressure term: 1/M, M the lattice's gradient
+    moment (:func:`calibrated_pressure_acceleration`), a build-time constant."""
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[1]
     viscosity_acceleration = viscosity_acceleration_func(viscosity)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    scaled = pressure_scale != 1.0
+    scale = float(pressure_scale)
 
     @wp.func
     def fluid_pair_acceleration(r_vec: wp.vec3, v_ij: wp.vec3, h_i: float, h_j: float, rho_i: float, rho_j: float,
@@ -161,6 +173,8 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
         if pair_within_support(wp.length(r_vec), h_i, h_j, fluid.support):
             gw = grad_w_ij(r_vec, h_i, h_j)
             acc = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
+            if wp.static(scaled):
+                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
             rho_ij = 0.5 * (rho_i + rho_j)
             acc += viscosity_acceleration(m_j, rho_ij, v_ij, r_vec, gw, mean_smoothing_length(h_i, h_j), fluid)
         return acc
@@ -172,6 +186,8 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
         if wp.length(r_vec) < fluid.support * h_i:
             gw = grad_w(r_vec, h_i)
             acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, fluid.eos), gw)
+            if wp.static(scaled):
+                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
             acc += viscosity_acceleration(psi, rho_i, v_i, r_vec, gw, h_i, fluid)
         return acc
 
@@ -180,13 +196,14 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                              clamp_negative: bool = True):
+                              clamp_negative: bool = True, pressure_scale: float = 1.0):
     """Pressure + viscosity + wall + gravity acceleration, specialised for one scene's terms
     (HashGrid neighbour search; ``p`` from :func:`~skelsph_warp.kernels.density.density_pressure_kernel`).
 
     Writes ``a`` [m/s^2] and max |a|^2 into ``a_max_sq[0]`` (atomic) for the force time-step limit.
     """
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative)
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative,
+                                                    pressure_scale=pressure_scale)
     has_walls = walls
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -201,6 +218,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
+        gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         x = particles.x
         h = particles.h
         mass = particles.mass
@@ -210,7 +228,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         h_i = h[i]
         rho_i = rho[i]
         pr_i = p[i] / (rho_i * rho_i)
-        acc = fluid.gravity
+        acc = gravity
         for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
             if j != i:
                 acc += fluid_pair(x_i - x[j], v_i - v[j], h_i, h[j], rho_i, rho[j], pr_i, p[j], mass[j], fluid)
@@ -244,12 +262,17 @@ def wall_scatter_func(kernel_name: str, dim: int):
 
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
-                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False):
+                                    clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
+                                    no_slip: bool = False, pressure_scale: float = 1.0):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
     :func:`density_pressure_cells_kernel`. Reads the sorted v, rho, p the density pass left;
-    writes ``a[order[k]]`` [m/s^2] and max |a|^2 into ``a_max_sq[0]``."""
-    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)
+    writes ``a[order[k]]`` [m/s^2] and max |a|^2 into ``a_max_sq[0]``. ``no_slip``: the viscous
+    terms against wall particle b use ``u_i - walls.v[b]`` (the mirrored velocity of
+    ``kernels.boundary.wall_velocity_kernel``) instead of ``u_i`` (walls at rest); ``walls.v`` is
+    read only then."""
+    fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
+                                                    pressure_scale)
     has_walls = walls
     cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
@@ -276,7 +299,10 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         psi = walls.psi
         acc = wp.vec3(0.0)
         for b in range(lo, hi):
-            acc += wall_pair(x_i - wall_x[b], v_i, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
+            v_ib = v_i
+            if wp.static(no_slip):
+                v_ib = v_i - walls.v[b]
+            acc += wall_pair(x_i - wall_x[b], v_ib, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
         return acc
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -292,6 +318,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
     ):
+        gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -300,7 +327,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         rho_i = rho_sorted[k]
         pr_i = p_sorted[k] / (rho_i * rho_i)
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
-        acc = fluid.gravity
+        acc = gravity
         if wp.static(not adaptive):
             radius_sq = fluid.support * fluid.support * h_i * h_i
             for ra in range(-1, 2):
@@ -347,7 +374,7 @@ def density_diffusion_rate(volume_j: float, rho_i: float, rho_j: float, rho_h_ji
 @functools.lru_cache(maxsize=None)
 def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                  clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
-                                 far_marks: bool = False):
+                                 far_marks: bool = False, no_slip: bool = False, pressure_scale: float = 1.0):
     """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
 
     Reads each particle's density from the state (integrated with the positions) instead of
@@ -362,12 +389,16 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
     ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour. Writes ``a``,
     ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` and ``wall_sum_next``.
+    ``no_slip``: as in :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``walls.v``).
     """
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[1]
     pressure = pressure_func(eos, clamp_negative)
     viscosity_acceleration = viscosity_acceleration_func(viscosity)
-    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive)[1]
+    wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
+                                        pressure_scale)[1]
+    scaled = pressure_scale != 1.0
+    scale = float(pressure_scale)
     wall_scatter = wall_scatter_func(kernel_name, dim)
     has_walls = walls
     cell_visit = cell_visit_func(walls, adaptive)
@@ -376,7 +407,8 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
 
     @wp.func
     def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
-                    particles: SortedParticles, vr: wp.array(dtype=wp.vec4), fluid: FluidConstants) -> wp.spatial_vector:
+                    particles: SortedParticles, vr: wp.array(dtype=wp.vec4), fluid: FluidConstants,
+                    gravity: wp.vec3) -> wp.spatial_vector:
         # (acceleration, (continuity sum, diffusion sum, 0))
         xh = particles.xh
         m_sorted = particles.mass
@@ -396,14 +428,17 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                     v_ij = v_i - wp.vec3(u[0], u[1], u[2])
                     gw = grad_w_ij(r_vec, h_i, h_j)
                     p_j = pressure(rho_j, fluid.eos)
-                    acc += pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
+                    acc_p = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
+                    if wp.static(scaled):
+                        acc_p = calibrated_pressure_acceleration(acc_p, wp.static(scale))
+                    acc += acc_p
                     rho_ij = 0.5 * (rho_i + rho_j)
                     h_ij = mean_smoothing_length(h_i, h_j)
                     acc += viscosity_acceleration(m_j, rho_ij, v_ij, r_vec, gw, h_ij, fluid)
                     volume_j = m_j / rho_j
                     cont += continuity_density_rate(volume_j, v_ij, gw)
                     if wp.static(diffusion):
-                        rho_h_ji = -rho0 * wp.dot(fluid.gravity, r_vec) * fluid.inv_cs2
+                        rho_h_ji = -rho0 * wp.dot(gravity, r_vec) * fluid.inv_cs2
                         diff += density_diffusion_rate(volume_j, rho_i, rho_j, rho_h_ji, r_vec, gw, h_ij)
         return wp.spatial_vector(acc, wp.vec3(cont, diff, 0.0))
 
@@ -417,7 +452,10 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         cont = float(0.0)
         for b in range(lo, hi):
             r_vec = x_i - wall_x[b]
-            acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
+            v_ib = v_i
+            if wp.static(no_slip):
+                v_ib = v_i - walls.v[b]
+            acc += wall_pair(r_vec, v_ib, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
             if wp.length(r_vec) < fluid.support * h_i:
                 cont += continuity_density_rate(psi[b] / fluid.eos.rho0, v_i, grad_w(r_vec, h_i))
         return wp.vec4(acc[0], acc[1], acc[2], cont)
@@ -436,6 +474,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         a_max_sq: wp.array(dtype=float),
         wall_sum_next: wp.array(dtype=wp.vec2),
     ):
+        gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -446,7 +485,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         p_i = pressure(rho_i, fluid.eos)
         pr_i = p_i / (rho_i * rho_i)
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
-        acc = fluid.gravity
+        acc = gravity
         cont = float(0.0)
         diff = float(0.0)
         radius_sq = fluid.support * fluid.support * h_i * h_i
@@ -454,8 +493,8 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
             for ra in range(-1, 2):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = row_visit(x_i, t.c, ra, rb, cells, radius_sq)
-                    f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid)
-                    f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, fluid)
+                    f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid, gravity)
+                    f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, fluid, gravity)
                     acc += wp.spatial_top(f)
                     cont += wp.spatial_bottom(f)[0]
                     diff += wp.spatial_bottom(f)[1]
@@ -466,12 +505,12 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                             g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
                             acc += wp.vec3(g[0], g[1], g[2])
                             cont += g[3]
-                            wall_scatter(x_i, h_i, rho_i, p_i, fluid.gravity, rw[0], rw[1], walls, wall_sum_next)
-                            wall_scatter(x_i, h_i, rho_i, p_i, fluid.gravity, rw[2], rw[3], walls, wall_sum_next)
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum_next)
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum_next)
         else:
             for m in range(t.count):
                 r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
-                f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid)
+                f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid, gravity)
                 acc += wp.spatial_top(f)
                 cont += wp.spatial_bottom(f)[0]
                 diff += wp.spatial_bottom(f)[1]
@@ -479,7 +518,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                     g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], walls, wall_sum, fluid)
                     acc += wp.vec3(g[0], g[1], g[2])
                     cont += g[3]
-                    wall_scatter(x_i, h_i, rho_i, p_i, fluid.gravity, r[2], r[3], walls, wall_sum_next)
+                    wall_scatter(x_i, h_i, rho_i, p_i, gravity, r[2], r[3], walls, wall_sum_next)
         i = cells.order[k]
         a[i] = acc
         rate = rho_i * cont

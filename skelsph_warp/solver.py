@@ -48,6 +48,7 @@ from .neighbors import CellList, NeighborGrid
 from .scene import Scene, wall_particles
 
 DENSITY_MODES = ("summation", "continuity")
+WALL_VELOCITIES = ("rest", "no_slip")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
@@ -84,8 +85,9 @@ class FluidParams:
             g (1 + sin(pi (t/T - 1/2))) / 2 (Adami et al. 2012; PySPH's hydrostatic tank), so a
             body at rest settles without a start-up shock or damping; 0 (default): full g
             from t = 0. Use it with ``initial_pressure="zero"`` (the ramp compresses the
-            fluid itself). ``sim.gravity`` follows the ramp (plug-ins see the ramped g); the
-            ramp's sub-steps read the clock on the host and are not captured in CUDA graphs.
+            fluid itself). The ramp runs on the device (``kernels.integrate.ramp_gravity`` at
+            the start of each sub-step, from the device clock), so its sub-steps are captured in
+            CUDA graphs like any other; plug-ins read the ramped g from ``sim.gravity_array``.
         neighbor_search: ``"cells"`` (default): the pair passes read cell-sorted copies of the
             particle data (``kernels/cells.py``); ``"hashgrid"``: they gather through
             ``wp.HashGrid`` queries (the reference). Same pairs, same results up to summation order.
@@ -98,6 +100,20 @@ class FluidParams:
         density_reinit_every: ``"continuity"``: every n-th sub-step (the first included) the
             densities are reset by a Shepard filter (Colagrossi & Landrini 2003); 0 = only at the
             first sub-step.
+        wall_velocity: what the viscous term (laminar or artificial) sees of a wall particle:
+            ``"rest"`` (default) its own velocity, zero, so the fluid's velocity falls to zero over
+            the wall layers and the wall's friction depends on h and on the layers' depth;
+            ``"no_slip"``: the fluid's velocity mirrored through the wall, u_b = -sum_f u_f W_bf /
+            sum_f W_bf (Adami, Hu & Adams 2012, eqs. 22-23), so the velocity interpolated across
+            the face vanishes at the face (a no-slip wall; one gather over the wall particles per
+            sub-step, ``neighbor_search="cells"`` only). Static walls only. See
+            ``docs/validation.md`` for what it does to the dam break.
+        calibrate_pressure_gradient: divide the pair pressure force by M
+            (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
+            of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
+            pressure gradient 1/M steeper to hold its weight (the bottom of a 2D tank read 0.7%
+            high with either kernel). A constant, so momentum stays exactly conserved; it is exact
+            on the lattice only (a disordered neighbourhood has its own M). Default off.
     """
 
     kernel: str = "cubic"
@@ -122,6 +138,8 @@ class FluidParams:
     density: str = "summation"
     density_diffusion: float = 0.1
     density_reinit_every: int = 0
+    wall_velocity: str = "rest"
+    calibrate_pressure_gradient: bool = False
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -160,6 +178,13 @@ class FluidParams:
                 or not math.isfinite(every) or not float(every).is_integer() or every < 0:
             raise ValueError(f"density_reinit_every: expected an integer >= 0, got {self.density_reinit_every!r}")
         self.density_reinit_every = int(self.density_reinit_every)
+        _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
+        if not isinstance(self.calibrate_pressure_gradient, (bool, np.bool_)):
+            raise ValueError(f"calibrate_pressure_gradient: expected true or false, got {self.calibrate_pressure_gradient!r}")
+        self.calibrate_pressure_gradient = bool(self.calibrate_pressure_gradient)
+        if self.wall_velocity == "no_slip" and self.neighbor_search != "cells":
+            raise ValueError('wall_velocity: "no_slip" runs in the cell-list pair passes only; '
+                             f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
 
 
 @dataclass
@@ -190,25 +215,36 @@ class State:
         return new
 
 
-def gravity_ramp_factor(t: float, duration: float) -> float:
-    """g(t)/g = (1 + sin(pi (t/T - 1/2))) / 2 for t < T, else 1 (Adami et al. 2012, section 4.1)."""
-    if t >= duration:
-        return 1.0
-    return 0.5 * (1.0 + math.sin(math.pi * (max(t, 0.0) / duration - 0.5)))
+def _lattice_offsets(dim: int, smoothing_ratio: float) -> np.ndarray:
+    reach = bk.lattice_offsets_extent(smoothing_ratio, SUPPORT)
+    axes = [np.arange(-reach, reach + 1, dtype=np.float64)] * dim
+    offsets = np.zeros(((2 * reach + 1) ** dim, 3), np.float32)
+    offsets[:, :dim] = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+    return offsets
+
+
+def _lattice_reduce(kernel_factory, kernel: str, dim: int, smoothing_ratio: float) -> float:
+    offsets = _lattice_offsets(dim, smoothing_ratio)
+    cpu = wp.get_device("cpu")
+    out = wp.zeros(1, dtype=float, device=cpu)
+    wp.launch(kernel_factory(kernel, dim), len(offsets),
+              (wp.array(offsets, dtype=wp.vec3, device=cpu), float(smoothing_ratio), 1.0, out), device=cpu)
+    return float(out.numpy()[0])
 
 
 def lattice_density_factor(kernel: str, dim: int, smoothing_ratio: float) -> float:
     """S = dx^d sum_j W(|x_j|, h) over an infinite lattice of spacing dx, h = ratio dx: what
     a lattice of rest mass rho0 dx^d sums to, in units of rho0 (kernels/boundary.py)."""
-    reach = bk.lattice_offsets_extent(smoothing_ratio, SUPPORT)
-    axes = [np.arange(-reach, reach + 1, dtype=np.float64)] * dim
-    offsets = np.zeros(((2 * reach + 1) ** dim, 3), np.float32)
-    offsets[:, :dim] = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
-    cpu = wp.get_device("cpu")
-    out = wp.zeros(1, dtype=float, device=cpu)
-    wp.launch(bk.lattice_sum_kernel(kernel, dim), len(offsets),
-              (wp.array(offsets, dtype=wp.vec3, device=cpu), float(smoothing_ratio), 1.0, out), device=cpu)
-    return float(out.numpy()[0])
+    return _lattice_reduce(bk.lattice_sum_kernel, kernel, dim, smoothing_ratio)
+
+
+def lattice_gradient_moment(kernel: str, dim: int, smoothing_ratio: float) -> float:
+    """M = (dx^d / S) sum_j (x_j - x_i)_x dW_ij/dx_i over the lattice, V_j = dx^d / S the volume
+    of the calibrated mass at rest: the share of -grad p / rho that the symmetric pressure term
+    of eq. (2.14) gives a lattice under a linear pressure field (1 for the continuous kernel;
+    values per kernel and ratio in docs/validation.md)."""
+    moment = _lattice_reduce(bk.lattice_gradient_moment_kernel, kernel, dim, smoothing_ratio)
+    return moment / lattice_density_factor(kernel, dim, smoothing_ratio)
 
 
 # the solver works in a frame around the scene when float32 positions would resolve less
@@ -270,6 +306,9 @@ class Simulation:
         # m = rho0 dx^d / S: the lattice of spacing dx then sums to rho0 exactly (kernels/boundary.py)
         self.lattice_sum = lattice_density_factor(self.kernel, self.dim, p.smoothing_ratio)
         self.particle_mass = p.rest_density * scene.dx**self.dim / self.lattice_sum
+        # 1/M of the symmetric pressure term on that lattice (calibrate_pressure_gradient), else 1
+        self.pressure_scale = (1.0 / lattice_gradient_moment(self.kernel, self.dim, p.smoothing_ratio)
+                               if p.calibrate_pressure_gradient else 1.0)
         self.origin = scene_origin(scene)
         self.c0 = p.sound_speed if p.sound_speed is not None else 10.0 * scene.expected_max_speed
         self.eos_stiffness = eos_host.eos_stiffness(p.eos, p.rest_density, self.c0, p.gamma, p.linear_stiffness)
@@ -278,8 +317,7 @@ class Simulation:
         if self.dim == 2 and g[2] != 0.0:
             raise ValueError(f"gravity: a 2D scene needs gz = 0, got {p.gravity!r}")
         self._gravity_full = g.copy()
-        self._ramping = p.gravity_ramp > 0.0
-        self.gravity = wp.vec3(*(g * (gravity_ramp_factor(0.0, p.gravity_ramp) if self._ramping else 1.0)))
+        self._ramping = p.gravity_ramp > 0.0  # fixed for the run: the ramp's state is the device clock
 
         n = len(scene.positions)
         capacity = n if capacity is None else int(capacity)
@@ -316,6 +354,8 @@ class Simulation:
             self._build_walls()
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
+            self._gravity_now = wp.array([wp.vec3(*g)], dtype=wp.vec3)  # this sub-step's g [m/s^2]
+            self._ramp_gravity()
             self._t_end = wp.full(1, 1.0e300, dtype=wp.float64)
             self._dt = wp.zeros(1, dtype=float)
             self._dt_stats = wp.zeros(ik.DT_STATS_SIZE, dtype=float)
@@ -412,6 +452,7 @@ class Simulation:
         # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
         self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
         self.wall_sum = wp.zeros(len(xb), dtype=wp.vec2)  # Adami eq. 27 numerator, denominator
+        self.wall_v = wp.zeros(max(len(xb), 1), dtype=wp.vec3)  # the walls' velocity the viscous terms see
         self._wall_sum_next = wp.zeros(len(xb), dtype=wp.vec2)  # continuity: filled for the next step
         self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
         if len(xb):
@@ -422,7 +463,7 @@ class Simulation:
         self._bin_walls()
         # both searches' view of the walls (their cell ranges share the fluid table's width and dims)
         self._walls = bundles.make_walls(self.wall_x, self.wall_psi, self.wall_grid.id, self.wall_cells.bundle,
-                                         self.wall_near)
+                                         self.wall_near, self.wall_v)
 
     def _bin_walls(self):
         """Store the (static) wall particles in cell order and range their cells."""
@@ -441,8 +482,9 @@ class Simulation:
         self._density_pressure_kernel = dk.density_pressure_kernel(
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
-            self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure)
+            self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, self.pressure_scale)
         self._use_cells = p.neighbor_search == "cells"
+        self._no_slip = False
         if self._use_cells:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
@@ -460,13 +502,16 @@ class Simulation:
                            self._reach if self.dim == 3 else 0, self.wall_near), device=self.device)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks)
+            self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
-                self._far_marks)
+                self._far_marks, self._no_slip, self.pressure_scale)
+            if self._no_slip:
+                self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim)
             if p.density == "continuity":
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
-                    p.density_diffusion > 0.0, adaptive, self._far_marks)
+                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale)
                 # fluid neighbours only: wall particles would pull the filtered density near a wall
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
@@ -480,8 +525,9 @@ class Simulation:
         self._face_range = 0.25 * self.dx  # d0 of the wall-face repulsion: resting fluid sits dx/2 from a face
         self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure)
         self._eos = bundles.make_eos(p.rest_density, self.eos_stiffness, p.gamma)
-        # gravity follows sim.gravity at every pair pass (_fluid_constants)
-        self._fluid = bundles.make_fluid_constants(self._eos, self.gravity, self.support, self.c0, self._nu,
+        # the bundle names the device array of this sub-step's g (gravity_array), which the ramp
+        # rewrites on the device: built once, no host read per pass, captured graphs follow the ramp
+        self._fluid = bundles.make_fluid_constants(self._eos, self._gravity_now, self.support, self.c0, self._nu,
                                                    self._alpha, p.density_diffusion, 1.0 / self._sound_speed_sq)
 
     def _set_velocity_limit(self, v):
@@ -595,18 +641,26 @@ class Simulation:
 
     # -- stepping ----------------------------------------------------------------------------
     def _ramp_gravity(self):
-        """While the gravity ramp runs, set g for this sub-step from the device clock (a host
-        read per sub-step; the ramp's sub-steps are not captured in CUDA graphs)."""
-        t = float(self._time.numpy()[0])
-        f = gravity_ramp_factor(t, self.params.gravity_ramp)
-        self.gravity = wp.vec3(*(self._gravity_full * f))
-        if f >= 1.0:
-            self._ramping = False
+        """With a gravity ramp, set this sub-step's g from the device clock, on the device (no
+        host read: captured graphs replay it)."""
+        if self._ramping:
+            wp.launch(ik.ramp_gravity, 1, (self._time, float(self.params.gravity_ramp),
+                                           wp.vec3d(*self._gravity_full), self._gravity_now), device=self.device)
+
+    @property
+    def gravity(self) -> wp.vec3:
+        """This sub-step's gravity [m/s^2] (host copy of :attr:`gravity_array`: a device sync)."""
+        return wp.vec3(*self._gravity_now.numpy()[0])
+
+    @property
+    def gravity_array(self) -> wp.array:
+        """This sub-step's gravity [m/s^2] on the device (vec3[1]): the full g, or the gravity
+        ramp's value at the device clock; kernels read it, so captured graphs follow the ramp."""
+        return self._gravity_now
 
     def _substep(self):
         s, p, n = self.state, self.params, self.n
-        if self._ramping:
-            self._ramp_gravity()
+        self._ramp_gravity()
         with wp.ScopedDevice(self.device):
             if n:
                 if not self._use_cells or self._hooks_use_grid:
@@ -673,11 +727,6 @@ class Simulation:
                       inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
             self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
 
-    def _fluid_constants(self) -> bundles.FluidConstants:
-        """The pair passes' constants, with this sub-step's gravity (it follows ``sim.gravity``)."""
-        self._fluid.gravity = self.gravity
-        return self._fluid
-
     def _gather_sorted(self, velocities: bool):
         """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
         s, n, c = self.state, self.n, self.cells
@@ -696,7 +745,7 @@ class Simulation:
 
     def _pair_passes_hashgrid(self):
         s, n = self.state, self.n
-        fluid = self._fluid_constants()
+        fluid = self._fluid
         particles = bundles.make_grid_particles(self.grid.id, s.x, s.h, s.mass, self.grid.query_radius)
         wp.launch(self._density_pressure_kernel, n, inputs=[particles, self._walls, fluid],
                   outputs=[s.rho, s.p, self.wall_sum])
@@ -705,14 +754,23 @@ class Simulation:
 
     def _pair_passes_cells(self):
         s, n = self.state, self.n
-        fluid = self._fluid_constants()
+        fluid = self._fluid
         cells = self._gather_sorted(velocities=True)
         wp.launch(self._density_pressure_cells, n, inputs=[self._sorted, cells, self._walls, fluid],
                   outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum])
+        self._wall_velocities(cells)
         wp.launch(self._accel_cells, n,
                   inputs=[self._sorted, self._v_sorted, self._rho_sorted, self._p_sorted, cells, self._walls,
                           self.wall_sum, fluid],
                   outputs=[s.a, self._limits])
+
+    def _wall_velocities(self, cells: bundles.CellGrid):
+        """No-slip walls: each wall particle's mirrored fluid velocity (``kernels/boundary.py``)
+        into ``wall_v`` (the array ``self._walls.v`` names), from the cell list just built; the
+        force pass reads it."""
+        if self._no_slip and self.n:
+            wp.launch(self._wall_velocity_kernel, self.wall_x.shape[0],
+                      inputs=[self._walls, self._sorted, cells, self.state.v], outputs=[self.wall_v])
 
     def _pair_pass_continuity(self):
         """One pair pass: accelerations and d rho/dt (eq. 2.18), pressure from the integrated rho.
@@ -720,7 +778,7 @@ class Simulation:
         Every ``density_reinit_every``-th sub-step (and the first) a Shepard pass resets rho first;
         the choice is made on the device (``wp.capture_if``), so captured graphs keep it."""
         s, p, n, c = self.state, self.params, self.n, self.cells
-        fluid = self._fluid_constants()
+        fluid = self._fluid
         cells = self._gather_sorted(velocities=False)
 
         def reinitialise():
@@ -733,6 +791,7 @@ class Simulation:
         elif not self._continuity_started:  # the first sub-step only: a host flag, set before any capture
             reinitialise()
             self._continuity_started = True
+        self._wall_velocities(cells)
         wp.launch(self._continuity_pass, n, inputs=[self._sorted, self._vr, cells, self._walls, self.wall_sum, fluid],
                   outputs=[s.a, self._drho, s.p, self._limits, self._wall_sum_next])
         if self.has_walls:
@@ -757,7 +816,7 @@ class Simulation:
 
     def _graph_safe(self) -> bool:
         """Capture where every hook declares ``graph_safe`` (an attribute or property of its own)."""
-        return (self.device.is_cuda and self.use_graphs and self.n > 0 and not self._ramping
+        return (self.device.is_cuda and self.use_graphs and self.n > 0
                 and all(bool(hook.graph_safe) for hook in self._hooks()))
 
     def _graph_key(self, count: int) -> tuple:
@@ -961,8 +1020,8 @@ class Simulation:
                 arr.assign(src)
         self.n = n
         self.time, self.dt, self._next_id = float(d["time"]), float(d["dt"]), int(d["next_id"])
-        self.gravity = wp.vec3(*np.asarray(d["gravity"], dtype=np.float64))  # the gravity ramp's value
-        self._ramping = bool(d["ramping"])
+        # the gravity ramp's value at the saved clock (the next sub-step recomputes it from the clock)
+        self._gravity_now.assign(np.asarray(d["gravity"], dtype=np.float32).reshape(1, 3))
         self._graphs.clear()
 
     def reset_stats(self):
