@@ -43,3 +43,30 @@ def test_grown_simulation_steps_as_one_built_whole(device):
         sim.step()
     np.testing.assert_array_equal(grown.density(), whole.density())
     np.testing.assert_array_equal(grown.positions(), whole.positions())
+
+
+@pytest.mark.parametrize("search,density", [("cells", "summation"), ("cells", "continuity"),
+                                            ("hashgrid", "summation")])
+def test_pair_passes_read_the_ramped_gravity(device, search, density):
+    """FluidConstants names the device array the gravity ramp rewrites (``sim.gravity_array``),
+    so every pair pass of a sub-step sees that sub-step's g, not the value at construction:
+    an isolated particle's acceleration is exactly the ramped g."""
+    x = np.array([[0.0, 0.0], [1.0, 0.0]])  # far apart: no neighbours but themselves
+    sim = Simulation(Scene(positions=x, dim=2, dx=0.02, walls="none", expected_max_speed=1.0),
+                     FluidParams(gravity_ramp=1.0, neighbor_search=search, density=density,
+                                 initial_pressure="zero"), device=device)
+    for _ in range(4):
+        sim.step()
+        g = np.array(tuple(sim.gravity), np.float32)  # this sub-step's g (the ramp ran at its start)
+        np.testing.assert_array_equal(sim.state.a.numpy()[:2], np.stack([g, g]))
+    assert -9.81 < g[1] < 0.0  # ramping: neither 0 nor the full g
+
+
+def test_fluid_constants_need_the_gravity_array():
+    """A host vector would freeze g at construction: the bundle refuses it by name."""
+    from skelsph_warp.kernels import bundles
+    eos = bundles.make_eos(1000.0, 1.0e5, 7.0)
+    with pytest.raises(TypeError, match="gravity_now: expected a wp.array of one wp.vec3"):
+        bundles.make_fluid_constants(eos, (0.0, -9.81, 0.0), 2.0, 10.0)
+    g = wp.array([wp.vec3(0.0, -9.81, 0.0)], dtype=wp.vec3, device="cpu")
+    assert bundles.make_fluid_constants(eos, g, 2.0, 10.0).gravity_now.ptr == g.ptr
