@@ -18,7 +18,10 @@ wall time per frame and per sub-step, NaN checks and the control metrics:
 
 ``--adaptive none skeletal`` runs each controlled case with fixed h and with the skeletal
 particles' lengths adapted (thesis eq. 4.6, contours of the skeleton); ``all`` and ``sparse``
-are AKDE on every / on sparse particles.
+are AKDE on every / on sparse particles. ``--reach h0 contour`` runs each case with the default
+control reach (4 h0, or twice the tube) and with the reach from each node's level contour
+(``SkeletalControl(reach="contour")``, ``--contour-scale`` times the contour's extent); the
+headline compares every run with the controlled fixed-h run of the default reach.
 
     python benchmarks/example_scenes.py --device cuda:0 --dx 0.01 0.005 --turns 0 45 --baseline --adaptive none skeletal --out results/h100
     python benchmarks/example_scenes.py --device cpu --dx 0.04 --frames 5       # small smoke run
@@ -46,9 +49,25 @@ def _mean_tracking_error(control) -> float | None:
     return float(np.nanmean(err)) if np.isfinite(err).any() else None
 
 
+def _common_tracking_error(example, sim, control) -> float | None:
+    # the node tracking error over one region size for every run, the default reach
+    # max(4 h0, 2 tube) about each skeletal particle, so that a control with a smaller reach is
+    # not scored on its own (smaller, more local) regions
+    if control is None:
+        return None
+    x = sim.positions()
+    r = np.maximum(4.0 * sim.h0, 2.0 * np.asarray(example.skeleton.radius, dtype=np.float64))
+    r = np.where(control.region_radius.numpy() > 0.0, r, 0.0)  # a node without a skeletal particle
+    err = metrics.tracking_error(x, control.target_x.numpy(), control.center.numpy(), r)
+    return float(np.nanmean(err)) if np.isfinite(err).any() else None
+
+
 def _sample(example, sim, control, device) -> dict:
     x = sim.positions()
-    out = {"time": round(sim.time, 6), "particles": int(sim.n), "tracking_error_mean": _mean_tracking_error(control)}
+    out = {"time": round(sim.time, 6), "particles": int(sim.n), "tracking_error_mean": _mean_tracking_error(control),
+           "tracking_error_common_mean": _common_tracking_error(example, sim, control)}
+    if control is not None:
+        out["region_radius_mean_over_h0"] = float(control.region_radius.numpy().mean() / sim.h0)
     if example.path is not None:
         tube = float(np.max(example.skeleton.radius))
         pool = (3.0 * example.control["sink_volume"] / (4.0 * math.pi)) ** (1.0 / 3.0)  # ball of the emitted fluid
@@ -71,12 +90,13 @@ def _sample(example, sim, control, device) -> dict:
 
 
 def run(example, device, frames: int | None, controlled: bool = True, samples: int = 4,
-        adaptive: str = "none") -> dict:
-    """Run ``example`` on ``device``; metrics at each key time (object) or ``samples`` times (path)."""
+        adaptive: str = "none", control: dict | None = None) -> dict:
+    """Run ``example`` on ``device``; metrics at each key time (object) or ``samples`` times (path).
+    ``control``: :class:`SkeletalControl` options over the scene's (e.g. the reach)."""
     if frames is None:
         frames = int(math.ceil(example.duration / example.frame_dt - 1e-9))
     t0 = time.perf_counter()
-    sim, control = example.build(device, controlled=controlled, adaptive=ADAPTIVE[adaptive])
+    sim, control = example.build(device, controlled=controlled, adaptive=ADAPTIVE[adaptive], control=control)
     t_setup = time.perf_counter() - t0
     if example.targets:
         sample_frames = {max(0, round(t / example.frame_dt) - 1) for t, _ in example.targets}
@@ -85,11 +105,14 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
     sample_frames.add(frames - 1)
     steps, wall, rows = 0, 0.0, []
     warm_steps, warm_wall = 0, 0.0  # frames after the first (which compiles and captures)
+    cpu_time = 0.0  # this process's CPU seconds in the frames: on the CPU device the work itself,
+    # whatever other processes load the machine with (Warp runs CPU kernels in the calling thread)
     for f in range(frames):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         k = example.advance_frame(sim)
         wp.synchronize_device(device)
         dt_wall = time.perf_counter() - t0
+        cpu_time += time.process_time() - c0
         steps += k
         wall += dt_wall
         if f > 0:
@@ -98,11 +121,16 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
         if f in sample_frames:
             rows.append(_sample(example, sim, control, device))
     x, v = sim.positions(), sim.velocities()
-    return {"scene": example.name, "controlled": controlled, "adaptive": adaptive, "device": str(device),
+    reach = control.reach if controlled and control is not None else None
+    scale = control.contour_scale if controlled and control is not None else None
+    return {"scene": example.name, "controlled": controlled, "adaptive": adaptive, "reach": reach,
+            "contour_scale": scale, "device": str(device),
             "dx": example.scene.dx, "particles": int(sim.n), "frames": frames, "sim_time": sim.time,
             "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
             "ms_per_substep": 1e3 * wall / max(steps, 1),
             "ms_per_substep_warm": 1e3 * warm_wall / max(warm_steps, 1),
+            "seconds_per_frame_warm": warm_wall / max(frames - 1, 1),
+            "process_cpu_s_per_frame": cpu_time / frames,
             "cuda_graphs": bool(getattr(sim, "_graphs", None)), "max_speed": float(np.linalg.norm(v, axis=1).max(initial=0.0)),
             "finite": bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))), "samples": rows}
 
@@ -112,27 +140,40 @@ def _mean(rows, key):
     return float(np.mean(vals)) if vals else None
 
 
+def _is_default(r) -> bool:
+    # the baseline: controlled, fixed h, the reach from h0
+    return r["controlled"] and r["adaptive"] == "none" and r.get("reach", "h0") == "h0"
+
+
 def headline(rows) -> list:
-    """Each adapted controlled run against the fixed-h run of the same scene and options.
+    """Each controlled run that adapts h or takes its reach from the contour against the
+    fixed-h run with the default reach (h0) of the same scene and options.
 
     Per pair: the detail ratio (mean detached mass fraction over the samples, adapted / fixed;
-    also the small-scale energy share), the tracking-error ratio (mean node tracking error) and
-    the tracking shares (within the tube / inside the key mesh), and the cost ratio (wall
-    seconds per frame). Goal of issue 12: detail >= 1.5x at tracking error <= 1.1x and cost <= 1.3x.
+    also the small-scale energy share), the tracking-error ratio (mean node tracking error, over
+    each run's own regions, and ``tracking_error_common`` over the default reach's region size for
+    both) and the tracking shares (within the tube / inside the key mesh), and the cost ratio
+    (wall seconds per frame). Goal of issue 12: detail >= 1.5x at tracking error <= 1.1x and
+    cost <= 1.3x (``goal_met`` reads the own-region error; ``goal_met_common`` the common one).
     """
     out = []
-    fixed = {(r["scene"], r["dx"], json.dumps(r["options"], sort_keys=True)): r
-             for r in rows if r["controlled"] and r["adaptive"] == "none"}
+
+    def pair_key(r):  # a run with minor control points compares with the plain skeleton's
+        options = {k: v for k, v in r["options"].items() if k != "minor_points"}
+        return r["scene"], r["dx"], json.dumps(options, sort_keys=True)
+
+    fixed = {pair_key(r): r for r in rows if _is_default(r) and not r["options"].get("minor_points")}
     share_keys = ("fraction_within_1.5_tube_radii", "fraction_inside_key_mesh")
     for r in rows:
-        base = fixed.get((r["scene"], r["dx"], json.dumps(r["options"], sort_keys=True)))
-        if not r["controlled"] or r["adaptive"] == "none" or base is None:
+        base = fixed.get(pair_key(r))
+        if not r["controlled"] or r is base or base is None:
             continue
         item = {"scene": r["scene"], "dx": r["dx"], "options": r["options"], "adaptive": r["adaptive"],
-                "particles": r["particles"]}
+                "reach": r.get("reach", "h0"), "contour_scale": r.get("contour_scale"), "particles": r["particles"]}
         for key, name in (("detached_mass_fraction", "detached_mass_fraction"),
                           ("small_scale_energy_fraction", "small_scale_energy_fraction"),
-                          ("tracking_error_mean", "tracking_error")):
+                          ("tracking_error_mean", "tracking_error"),
+                          ("tracking_error_common_mean", "tracking_error_common")):
             a, b = _mean(r["samples"], key), _mean(base["samples"], key)
             item[name] = {"fixed": b, "adapted": a, "ratio": (a / b) if a is not None and b else None}
         for key in share_keys:
@@ -141,8 +182,26 @@ def headline(rows) -> list:
                 item[key] = {"fixed": b, "adapted": a, "difference": a - b}
         item["cost"] = {"fixed_s_per_frame": base["seconds_per_frame"], "adapted_s_per_frame": r["seconds_per_frame"],
                         "ratio": r["seconds_per_frame"] / base["seconds_per_frame"]}
+        if r.get("cost_rounds") and base.get("cost_rounds"):
+            # interleaved rounds (--cost-rounds): the fastest warm ms per sub-step of each, so that
+            # load from other processes on a shared machine does not land on one run only, times
+            # the sub-steps per frame of the whole runs (a control that lets the fluid fly fast
+            # takes more of them)
+            a, b = min(r["cost_rounds"]), min(base["cost_rounds"])
+            steps = r["substeps"] / base["substeps"]
+            item["cost"].update(fixed_ms_per_substep_interleaved=b, adapted_ms_per_substep_interleaved=a,
+                                substep_ratio=steps, ratio_run=item["cost"]["ratio"], ratio=steps * a / b,
+                                rounds=len(r["cost_rounds"]), frames_per_round=r.get("cost_frames"))
+        if "cpu" in str(r.get("device")) and r.get("process_cpu_s_per_frame") and base.get("process_cpu_s_per_frame"):
+            # on the CPU device: this process's CPU seconds, which other processes' load does not
+            # inflate as it does the wall time of a shared machine
+            a, b = r["process_cpu_s_per_frame"], base["process_cpu_s_per_frame"]
+            item["cost"].update(fixed_cpu_s_per_frame=b, adapted_cpu_s_per_frame=a, ratio_wall=item["cost"]["ratio"],
+                                ratio=a / b)
         d, t, c = item["detached_mass_fraction"]["ratio"], item["tracking_error"]["ratio"], item["cost"]["ratio"]
         item["goal_met"] = bool(d is not None and t is not None and d >= 1.5 and t <= 1.1 and c <= 1.3)
+        tc = item["tracking_error_common"]["ratio"]
+        item["goal_met_common"] = bool(d is not None and tc is not None and d >= 1.5 and tc <= 1.1 and c <= 1.3)
         out.append(item)
     return out
 
@@ -150,6 +209,28 @@ def headline(rows) -> list:
 # AdaptiveSmoothing options per --adaptive choice (the solver's defaults otherwise)
 ADAPTIVE = {"none": None, "skeletal": {"mode": "skeletal"}, "all": {"mode": "all"},
             "sparse": {"mode": "sparse"}}
+
+
+def merge(paths, out: str | None, tag: str) -> list:
+    """The runs of several result files as one, with their headline (``--merge``)."""
+    rows, metas = [], []
+    for path in paths:
+        with open(path) as fh:
+            d = json.load(fh)
+        if "runs" not in d:
+            raise SystemExit(f"--merge: {path} holds no 'runs' (not an example_scenes result)")
+        rows += d["runs"]
+        metas.append(dict(d.get("meta", {}), file=os.path.basename(path)))
+    items = headline(rows)
+    for item in items:
+        print("headline", json.dumps(item), flush=True)
+    if out:
+        os.makedirs(out, exist_ok=True)
+        devices = sorted({str(r.get("device", "unknown")).replace(":", "") for r in rows})  # e.g. cuda0, as a run names it
+        name = f"example_scenes{tag}_{'_'.join(devices)}.json"
+        with open(os.path.join(out, name), "w") as fh:
+            json.dump({"meta": {"merged": metas}, "headline": items, "runs": rows}, fh, indent=1)
+    return rows
 
 
 def main(argv=None):
@@ -168,17 +249,45 @@ def main(argv=None):
                         help="a turning object runs with follow_rotation on only")
     parser.add_argument("--adaptive", nargs="+", default=["none"], choices=list(ADAPTIVE),
                         help="smoothing-length modes of the controlled runs (none: fixed h)")
+    parser.add_argument("--minor-points", action="store_true",
+                        help="key-framed object: also run each case with the minor control points of the level "
+                             "contours as extra nodes (compared with the plain skeleton's fixed-h run)")
+    parser.add_argument("--reach", nargs="+", default=["h0"], choices=["h0", "contour"],
+                        help="control reaches of the controlled runs: h0 (the default, 4 h0 or twice the tube) "
+                             "or contour (contour_scale times each node's contour extent)")
+    parser.add_argument("--contour-scale", type=float, nargs="+", default=[None],
+                        help="reach contour: control radius in units of the contour extent (default: the "
+                             "control's)")
+    parser.add_argument("--cost-rounds", type=int, default=0,
+                        help="after the runs, time every controlled case again this many times, interleaved, "
+                             "over --cost-frames frames; the headline's cost ratio then is the sub-step ratio of "
+                             "the whole runs times that of the fastest warm ms per sub-step of each (a shared "
+                             "machine's load spread over all cases)")
+    parser.add_argument("--cost-frames", type=int, default=12, help="frames per cost round")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                        help="run nothing: join the runs of these example_scenes JSON files (e.g. a fixed-h "
+                             "call and an adapted one, each within one call's time) and write their headline "
+                             "to --out with --tag")
     parser.add_argument("--out", default=None, help="folder for example_scenes<tag>_<device>.json")
     parser.add_argument("--tag", default="", help="file-name tag, e.g. _headline")
     parser.add_argument("--duration", type=float, default=None,
                         help="key-framed object: seconds of key-framed motion (a short one with --turns "
                              "makes the fast-turning detail scene)")
     args = parser.parse_args(argv)
+    if args.merge:
+        return merge(args.merge, args.out, args.tag)
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
     device = wp.get_device(args.device)
     builders = {"path_following": path_following_scene, "keyframed_object": keyframed_object_scene}
-    cases = []  # (scene, builder kwargs, controlled, adaptive mode)
+    cases = []  # (scene, builder kwargs, controlled, adaptive mode, control options)
+    reaches = []
+    for reach in args.reach:
+        if reach == "h0":
+            reaches.append({})
+        else:
+            reaches.extend({"reach": "contour", **({} if s is None else {"contour_scale": s})}
+                           for s in args.contour_scale)
     for dx in args.dx:
         for name in args.scenes:
             variants = [{}]
@@ -189,24 +298,39 @@ def main(argv=None):
                     variants.append({"turn": math.radians(turn), **extra})
                     if turn != 0.0 and not args.no_unfollowed:
                         variants.append({"turn": math.radians(turn), "follow_rotation": False, **extra})
-            for mode in args.adaptive:
-                for kw in variants:
-                    cases.append((name, dict(kw, dx=dx), True, mode))
+                if args.minor_points:
+                    variants += [dict(v, minor_points=True) for v in variants]
+            for reach in reaches:
+                for mode in args.adaptive:
+                    for kw in variants:
+                        cases.append((name, dict(kw, dx=dx), True, mode, reach))
             if args.baseline:
-                cases.append((name, {"dx": dx}, False, "none"))
+                cases.append((name, {"dx": dx}, False, "none", {}))
     meta = {"device": device.name if device.is_cuda else "cpu", "commit": os.environ.get("SKELSPH_COMMIT"),
             "date": time.strftime("%Y-%m-%d"), "warp": wp.config.version}
     rows = []
-    for name, kw, controlled, mode in cases:
-        row = run(builders[name](**kw), device, args.frames, controlled, adaptive=mode)
-        row["options"] = {k: v for k, v in kw.items() if k != "dx"}
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+
+    def save():
         if args.out:  # after every run: a long series cut short keeps what it measured
             os.makedirs(args.out, exist_ok=True)
             name = f"example_scenes{args.tag}_{device.alias.replace(':', '')}.json"
             with open(os.path.join(args.out, name), "w") as fh:
                 json.dump({"meta": meta, "headline": headline(rows), "runs": rows}, fh, indent=1)
+
+    for name, kw, controlled, mode, reach in cases:
+        row = run(builders[name](**kw), device, args.frames, controlled, adaptive=mode, control=reach)
+        row["options"] = {k: v for k, v in kw.items() if k != "dx"}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        save()
+    for _ in range(args.cost_rounds):
+        for row, (name, kw, controlled, mode, reach) in zip(rows, cases):
+            if controlled:
+                timed = run(builders[name](**kw), device, max(args.cost_frames, 2), controlled, samples=1,
+                            adaptive=mode, control=reach)
+                row.setdefault("cost_rounds", []).append(timed["ms_per_substep_warm"])
+                row["cost_frames"] = max(args.cost_frames, 2)
+        save()
     for item in headline(rows):
         print("headline", json.dumps(item), flush=True)
     return rows

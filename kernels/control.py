@@ -256,6 +256,55 @@ def region_extents(
     radius[c] = wp.max(radius_factor * h0, min_radius[c])
 
 
+@wp.func
+def keyed_contour_extent(key_time: wp.array(dtype=wp.float64), key_extent: wp.array2d(dtype=float), t: wp.float64,
+                         c: int) -> float:
+    # e_c(t): node c's contour extent (largest distance of its contour points from the node)
+    # interpolated linearly between the key-frames, held before the first and after the last
+    n_keys = key_time.shape[0]
+    e = key_extent[0, c]
+    if n_keys > 1:
+        if t >= key_time[n_keys - 1]:
+            e = key_extent[n_keys - 1, c]
+        elif t > key_time[0]:
+            i = int(0)
+            for k in range(n_keys - 1):
+                if t >= key_time[k]:
+                    i = k
+            u = float((t - key_time[i]) / (key_time[i + 1] - key_time[i]))
+            e = (1.0 - u) * key_extent[i, c] + u * key_extent[i + 1, c]
+    return e
+
+
+@wp.kernel
+def contour_region_extents(
+    x: wp.array(dtype=wp.vec3),
+    key_time: wp.array(dtype=wp.float64),
+    key_extent: wp.array2d(dtype=float),
+    time: wp.array(dtype=wp.float64),
+    skeletal_index: wp.array(dtype=wp.int32),
+    scale: float,
+    min_radius: wp.array(dtype=float),
+    center: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    weight_sum: wp.array(dtype=float),
+    weighted_x: wp.array(dtype=wp.vec3),
+):
+    """``region_extents`` with the reach from the node's level contour: R_c = max(scale * e_c(t),
+    R_min,c) [m], e_c the contour's extent about the node at the device time (key-frames
+    interpolated, :func:`keyed_contour_extent`). Still independent of the adapted h: a thin part
+    of the skeleton controls the fluid inside its contour, and the fluid outside is free."""
+    c = wp.tid()
+    s = skeletal_index[c]
+    weight_sum[c] = 0.0
+    weighted_x[c] = wp.vec3(0.0)
+    if s < 0:
+        radius[c] = 0.0
+        return
+    center[c] = x[s]
+    radius[c] = wp.max(scale * keyed_contour_extent(key_time, key_extent, time[0], c), min_radius[c])
+
+
 @wp.kernel
 def accumulate_regions(
     x: wp.array(dtype=wp.vec3),

@@ -175,7 +175,8 @@ class ShotDescription:
         return int(math.ceil(self.duration * self.fps - 1e-9)) + 1 if self.duration else DEFAULT_FRAMES
 
     # -- the examples' short path: a simulation and its control, stepped frame by frame ----
-    def build(self, device=None, controlled: bool = True, adaptive: dict | None = None):
+    def build(self, device=None, controlled: bool = True, adaptive: dict | None = None,
+              control: dict | None = None):
         """A fresh simulation of this description on ``device`` and the control force added to
         it: ``(sim, control)`` of :func:`assemble` (``controlled=False``: the same scene
         uncontrolled, as a baseline; control is None).
@@ -183,8 +184,10 @@ class ShotDescription:
         ``adaptive``: keyword arguments of :class:`~skelsph_warp.adaptive.AdaptiveSmoothing`
         (e.g. ``{"mode": "skeletal"}``, which adapts the skeletal particles against their
         nodes' contours); None keeps h fixed. The updater is ``sim.smoothing_update``.
+        ``control``: keyword arguments of :class:`~skelsph_warp.control.SkeletalControl` over
+        the description's own (:attr:`control`), e.g. ``{"reach": "contour"}``.
         """
-        shot = assemble(self, device, controlled=controlled, adaptive=adaptive)
+        shot = assemble(self, device, controlled=controlled, adaptive=adaptive, control=control)
         return shot.sim, shot.control
 
     def simulation(self, device=None):

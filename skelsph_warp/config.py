@@ -106,9 +106,12 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
-        from .control import CONTROL_MODES, LOW_PASS_FILTERS
+        from .control import (CONTROL_MODES, DEFAULT_CONTOUR_SCALE, DEFAULT_RADIUS, LOW_PASS_FILTERS, MIN_RADII,
+                              REACHES)
     except ImportError:  # pragma: no cover - control needs nothing optional today
         CONTROL_MODES, LOW_PASS_FILTERS = ("object", "path"), ("grid", "gather")
+        DEFAULT_CONTOUR_SCALE, DEFAULT_RADIUS = 1.5, 4.0
+        MIN_RADII, REACHES = ("tube", "support"), ("h0", "contour")
 
     pos = dict(lo=0.0, lo_open=True)
     fluid = {
@@ -167,9 +170,15 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "mode": _choice(FROM_CODE, "object or path guiding (default: the scene's)", CONTROL_MODES, nullable=True),
         "stiffness": _num(FROM_CODE, "k_a, attraction to the target [1/s^2]", lo=0.0),
         "damping": _num(FROM_CODE, "k_v, velocity term [1/s] (default 2 sqrt(k_a))", lo=0.0, nullable=True),
-        "radius": _num(FROM_CODE, "control radius in units of h0 (not the adapted h)", **pos),
-        "min_radius": Option(("number", "string"), FROM_CODE, "floor of the control radius [m], or \"tube\"",
-                             choices=("tube",), lo=0.0),
+        "radius": _num(FROM_CODE, "reach h0: control radius in units of h0 (not the adapted h; default "
+                       f"{DEFAULT_RADIUS:g})", nullable=True, **pos),
+        "min_radius": Option(("number", "string"), FROM_CODE, "floor of the control radius [m], \"tube\" "
+                             "(2x tube radius, default of reach h0) or \"support\" (kappa h0, default of reach "
+                             "contour)", choices=MIN_RADII, lo=0.0, nullable=True),
+        "reach": _choice(FROM_CODE, "control radius from h0 (radius) or from each node's contour extent "
+                         "(contour_scale)", REACHES),
+        "contour_scale": _num(FROM_CODE, "reach contour: control radius in units of the contour extent "
+                              f"(default {DEFAULT_CONTOUR_SCALE:g})", nullable=True, **pos),
         "coarse_scale": _num(FROM_CODE, "coarse-velocity filter radius, in units of h0", **pos),
         "low_pass": _choice(FROM_CODE, "coarse velocity v~: grid (hashed node grid, O(1) a particle) or gather "
                             "(exact, over coarse_scale h0)", LOW_PASS_FILTERS),

@@ -15,7 +15,8 @@ Skeleton` or :class:`~skelsph_warp.skeleton.KeyframedSkeleton`:
   an open path, a sink that gathers the stream.
 
 Forces (``skelsph_warp.kernels.control``): for the fluid within R_c = max(``radius`` * h0,
-``min_radius``) of a skeletal particle s, an attraction k_a e towards the node and a velocity
+``min_radius``) of a skeletal particle s (``reach="contour"``: R_c = max(``contour_scale`` times
+the extent of the node's level contour, ``min_radius``)), an attraction k_a e towards the node and a velocity
 term k_v (v_target - v~_i) on the low-pass velocity v~_i (filter radius ``coarse_scale`` * h0)
 of the fluid at the particle (Thuerey et al. 2006, "Detail-preserving fluid control"). The
 reach and the filter come from the reference length h0 and the contour, not from the adapted
@@ -63,6 +64,15 @@ DEFAULT_LOW_PASS = "grid"
 # (a tent of tents, per-axis variance spacing^2 / 3) has the per-axis variance of the exact
 # filter w(r, R) = (1 - r^2/R^2)^3: R^2 / 11 in 3D, R^2 / 10 in 2D
 COARSE_GRID_SPACING = {3: math.sqrt(3.0 / 11.0), 2: math.sqrt(3.0 / 10.0)}
+#: where the control region's radius comes from: the reference length h0 (with the tube floor)
+#: or each node's level contour (see :class:`SkeletalControl`, ``reach``)
+REACHES = ("h0", "contour")
+#: named floors of the control radius: twice the node's tube radius, or the kernel support kappa h0
+MIN_RADII = ("tube", "support")
+#: control radius in units of h0 with reach "h0"
+DEFAULT_RADIUS = 4.0
+#: control radius in units of the contour extent with reach "contour"
+DEFAULT_CONTOUR_SCALE = 1.5
 
 
 class SkeletalControl(ForceTermBase):
@@ -75,11 +85,28 @@ class SkeletalControl(ForceTermBase):
         stiffness: k_a, attraction of the coarse position to the target [1/s^2], >= 0.
         damping: k_v, velocity term towards the target velocity [1/s], >= 0; default
             2 sqrt(k_a) (critical damping of the coarse motion).
-        radius: control radius in units of the reference smoothing length h0 (> 0):
-            R_c = max(radius * h0, min_radius_c), whatever the adapted lengths are.
-        min_radius: floor of the control radius [m], a number or ``"tube"`` (default): twice
-            each node's tube/contour radius, so that the region spans the fluid the node's
-            contour encloses even while h stays at h0; 0 leaves R_c to h alone.
+        radius: reach ``"h0"``: control radius in units of the reference smoothing length h0
+            (> 0, default :data:`DEFAULT_RADIUS`): R_c = max(radius * h0, min_radius_c), whatever
+            the adapted lengths are. Refused with reach ``"contour"``.
+        min_radius: floor of the control radius [m]: a number, ``"tube"`` (twice each node's
+            tube/contour radius, so that the region spans the fluid the node's contour encloses
+            even while h stays at h0; the default with reach ``"h0"``) or ``"support"`` (the
+            kernel support kappa h0, the smallest region that holds one particle's SPH
+            neighbourhood; the default with reach ``"contour"``); 0 leaves R_c to the rest alone.
+        reach: where R_c comes from: ``"h0"`` (default, above) or ``"contour"``:
+            R_c(t) = max(contour_scale * e_c(t), min_radius_c), e_c the extent of node c's level
+            contour about the node (:meth:`Skeleton.contour_extents`; each key's, interpolated
+            linearly in time on the device for a key-framed skeleton). Both are independent of
+            the adapted h (issue 12, item 4: "from h0 or the contour"). With ``"contour"`` a thin
+            part of the skeleton controls only the fluid inside its contour and the fluid
+            outside every region is free (thesis Fig. 5-7: "the outside particles splash").
+            Limitation: the region is a ball about the skeletal particle, so an elongated or
+            concave contour's ball also holds fluid outside the contour.
+        contour_scale: reach ``"contour"``: R_c in units of the contour extent (> 0, default
+            :data:`DEFAULT_CONTOUR_SCALE`; 1 is the ball that just holds the contour). Path guiding
+            pulls back only particles beyond the tube radius (= the extent), so it needs
+            contour_scale > 1 to pull at all; the default was chosen by the detail/tracking
+            measurements in docs/adaptive_kernels.md. Refused with reach ``"h0"``.
         coarse_scale: radius of the low-pass filter giving the coarse velocity, in units of
             the reference length h0 (> 0); motion below this scale is left alone.
         low_pass: how the coarse velocity v~ is computed. ``"grid"`` (default): every particle
@@ -116,11 +143,11 @@ class SkeletalControl(ForceTermBase):
     """
 
     def __init__(self, target, mode: str | None = None, stiffness: float = 100.0, damping: float | None = None,
-                 radius: float = 4.0, min_radius="tube", coarse_scale: float = 4.0, flow_speed: float = 1.0,
+                 radius: float | None = None, min_radius=None, coarse_scale: float = 4.0, flow_speed: float = 1.0,
                  capture_radius: float | None = None, arrival_distance: float | None = None,
                  gravity_reduction: float = 0.0, sink_volume: float | None = None, follow_rotation: bool = True,
                  max_acceleration: float | None = None, flag_particles: bool = True,
-                 low_pass: str = DEFAULT_LOW_PASS):
+                 low_pass: str = DEFAULT_LOW_PASS, reach: str = "h0", contour_scale: float | None = None):
         if not isinstance(target, (Skeleton, KeyframedSkeleton)):
             raise ValueError(f"target: expected a Skeleton or KeyframedSkeleton, got {type(target).__name__}")
         self.target = target
@@ -130,10 +157,30 @@ class SkeletalControl(ForceTermBase):
         self.stiffness = _validate.positive("stiffness", stiffness, allow_zero=True)
         self.damping = (2.0 * math.sqrt(self.stiffness) if damping is None
                         else _validate.positive("damping", damping, allow_zero=True))
-        self.radius = _validate.positive("radius", radius)
+        self.reach = _validate.choice("reach", reach, REACHES)
+        if self.reach == "contour":
+            if radius is not None:
+                raise ValueError("radius: not used with reach='contour' (the reach is contour_scale times each "
+                                 "node's contour extent); leave it out or use reach='h0'")
+            self.radius = None
+            self.contour_scale = _validate.positive("contour_scale", DEFAULT_CONTOUR_SCALE if contour_scale is None
+                                                     else contour_scale)
+        else:
+            if contour_scale is not None:
+                raise ValueError("contour_scale: only used with reach='contour', not reach='h0'")
+            self.radius = _validate.positive("radius", DEFAULT_RADIUS if radius is None else radius)
+            self.contour_scale = None
+        if min_radius is None:
+            min_radius = "support" if self.reach == "contour" else "tube"
+        # the floor per node [m]; "support" (kappa h0) needs the simulation, resolved at bind
+        self._floor_support = False
         if isinstance(min_radius, str):
-            _validate.choice("min_radius", min_radius, ("tube",))
-            self.min_radius = 2.0 * np.asarray(target.radius, dtype=np.float64)
+            _validate.choice("min_radius", min_radius, MIN_RADII)
+            if min_radius == "tube":
+                self.min_radius = 2.0 * np.asarray(target.radius, dtype=np.float64)
+            else:
+                self.min_radius = np.zeros(target.n_nodes)
+                self._floor_support = True
         else:
             self.min_radius = np.full(target.n_nodes, _validate.positive("min_radius", min_radius, allow_zero=True))
         self.coarse_scale = _validate.positive("coarse_scale", coarse_scale)
@@ -238,6 +285,8 @@ class SkeletalControl(ForceTermBase):
             is_sink = sink == np.arange(k)
             tube[is_sink] = 0.0  # a sink gathers the stream to its point
             min_radius = self.min_radius.copy()
+            if self._floor_support:
+                min_radius[:] = float(sim.support) * float(sim.h0)
             if self.sink_volume is not None and self.mode == "path":
                 pool = 1.25 * (3.0 * self.sink_volume / (4.0 * math.pi)) ** (1.0 / 3.0)
                 min_radius[is_sink] = np.maximum(min_radius[is_sink], pool)
@@ -247,6 +296,8 @@ class SkeletalControl(ForceTermBase):
             self._tube_radius = wp.array(tube, dtype=float)
             self._min_radius = wp.array(min_radius.astype(np.float32), dtype=float)
             self._capture = wp.array(np.broadcast_to(capture, (k,)).astype(np.float32), dtype=float)
+            if self.reach == "contour":  # each key's contour extents, interpolated on the device
+                self._key_extent = wp.array(keys["extent"].astype(np.float32), dtype=float)
         self.v_smooth = None
         self._offsets_pending = self.mode == "object"
         if self.mode == "object":
@@ -272,10 +323,16 @@ class SkeletalControl(ForceTermBase):
                 wp.launch(ck.nearest_index_pass, n,
                           (s.x, self.target_x, self._capture, k, self._best_distance, self._best_index))
                 wp.launch(ck.store_nearest, k, (self._best_index, self.skeletal_index, flags))
-            wp.launch(ck.region_extents, k,
-                      (s.x, float(sim.h0), self.skeletal_index, self.radius, self._min_radius, self.center,
-                       self.region_radius,
-                       self.weight_sum, self._weighted_x))
+            if self.reach == "contour":
+                wp.launch(ck.contour_region_extents, k,
+                          (s.x, self._key_time, self._key_extent, self._device_time(sim), self.skeletal_index,
+                           self.contour_scale, self._min_radius, self.center, self.region_radius, self.weight_sum,
+                           self._weighted_x))
+            else:
+                wp.launch(ck.region_extents, k,
+                          (s.x, float(sim.h0), self.skeletal_index, self.radius, self._min_radius, self.center,
+                           self.region_radius,
+                           self.weight_sum, self._weighted_x))
             wp.launch(ck.accumulate_regions, n,
                       (s.x, self.center, self.region_radius, k, self.weight_sum, self._weighted_x))
             wp.launch(ck.coarse_centres, k, (self.weight_sum, self._weighted_x, self.coarse_x))
@@ -350,9 +407,11 @@ class SkeletalControl(ForceTermBase):
         """The key-frame tables; ``origin`` given: positions and centres relative to it."""
         t = self.target
         if isinstance(t, KeyframedSkeleton):
-            return t.key_tables(origin)
+            tables = t.key_tables(origin)
+            tables["extent"] = t.key_contour_extents()  # distances: the same in any frame
+            return tables
         nodes = t.nodes if origin is None else t.nodes - origin
-        return {"time": np.zeros(1), "position": nodes[None].astype(np.float32),
+        return {"extent": t.contour_extents()[None], "time": np.zeros(1), "position": nodes[None].astype(np.float32),
                 "tangent": np.zeros((1, t.n_nodes, 3), np.float32),
                 "flow": t.flow_directions()[None].astype(np.float32),
                 "rotation": np.broadcast_to(np.eye(3, dtype=np.float32), (1, t.n_nodes, 3, 3)).copy(),

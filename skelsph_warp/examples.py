@@ -159,7 +159,7 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,
                            interpolation: str = "catmull-rom", builder: str = "height",
                            turn: float = 0.0, gravity_reduction: float = 1.0,
-                           follow_rotation: bool = True) -> ControlledExample:
+                           follow_rotation: bool = True, minor_points: bool = False) -> ControlledExample:
     """Fluid formed as an object that travels and turns through key-frames (object guiding).
 
     The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane) is
@@ -185,6 +185,9 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
         gravity_reduction: fraction of gravity cancelled near nodes.
         follow_rotation: the control regions turn with the key-frames' rotation (see
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.
+        minor_points: add the minor control points of the level contours as control nodes
+            (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes`; the torus gets 4, in the
+            arms of the two bands whose centroid lies in the hole).
     """
     dx = _validate.length("dx", dx)
     duration = _validate.positive("duration", duration)
@@ -218,7 +221,7 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     with _validate.renamed(spacing="dx"):
         pts = fill_mesh(base, dx)
     keys = KeyframedSkeleton(list(zip(times, poses)), interpolation=interpolation, base=base,
-                             builder=builder, levels=levels, up_axis="y")
+                             builder=builder, levels=levels, up_axis="y", minor_points=minor_points)
     scene = Scene(dim=3, dx=dx, positions=pts, domain_lo=domain_lo, domain_hi=domain_hi, walls="box",
                   expected_max_speed=2.0, name="keyframed_object")
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")

@@ -78,3 +78,32 @@ def test_preview_smoke(tmp_path):
     assert final["particles"][-1] > preview["particles"][-1] > 0
     assert preview["mass"][-1] > 0 and final["mass"][-1] > 0  # (3 frames: one layer each, no flow to compare)
     assert doc["summary"]["centroid_gap_max_m"] >= 0.0 and doc["commit"]
+
+
+def test_example_scenes_contour_reach_headline(tmp_path):
+    # --reach contour runs pair with the default-reach fixed-h run; --cost-rounds re-times them
+    mod = load("example_scenes")
+    rows = mod.main(["--device", "cpu", "--dx", "0.08", "--frames", "2", "--scenes", "keyframed_object",
+                     "--reach", "h0", "contour", "--contour-scale", "1.5", "--cost-rounds", "1", "--cost-frames", "2"])
+    assert [(r["reach"], r["contour_scale"]) for r in rows] == [("h0", None), ("contour", 1.5)]
+    (item,) = mod.headline(rows)
+    assert item["reach"] == "contour" and item["adaptive"] == "none"
+    assert item["cost"]["rounds"] == 1 and item["cost"]["ratio"] > 0.0
+    assert item["tracking_error_common"]["fixed"] == item["tracking_error"]["fixed"]  # the default reach is the common one
+    first = rows[1]["samples"][0]
+    assert first["region_radius_mean_over_h0"] < rows[0]["samples"][0]["region_radius_mean_over_h0"]
+
+
+def test_example_scenes_merge_and_minor_points(tmp_path):
+    # runs split over two calls join into one headline; minor-point runs pair with the plain skeleton
+    mod = load("example_scenes")
+    common = ["--device", "cpu", "--dx", "0.08", "--frames", "2", "--scenes", "keyframed_object", "--out", str(tmp_path)]
+    mod.main(common + ["--reach", "h0", "--tag", "_a"])
+    mod.main(common + ["--reach", "contour", "--minor-points", "--tag", "_b"])
+    rows = mod.main(["--merge", str(tmp_path / "example_scenes_a_cpu.json"), str(tmp_path / "example_scenes_b_cpu.json"),
+                     "--out", str(tmp_path), "--tag", "_ab"])
+    assert len(rows) == 3
+    items = mod.headline(rows)
+    assert [(i["reach"], bool(i["options"].get("minor_points"))) for i in items] == [("contour", False),
+                                                                                     ("contour", True)]
+    assert (tmp_path / "example_scenes_ab_cpu.json").exists()

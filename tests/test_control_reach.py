@@ -66,8 +66,9 @@ def _tracking_shares(example, adaptive, device):
     return np.array(shares), sim
 
 
-@pytest.mark.parametrize("scene", ["path_following", "keyframed_object"])
-def test_adapted_skeletal_h_keeps_the_tracking_share(scene):
+@pytest.mark.parametrize("scene, reach", [("path_following", None), ("keyframed_object", None),
+                                          ("keyframed_object", {"reach": "contour", "contour_scale": 1.5})])
+def test_adapted_skeletal_h_keeps_the_tracking_share(scene, reach):
     # issue 12: with control on, adapting the skeletal lengths must not change how well the
     # fluid follows the control (small CPU size; benchmarks/example_scenes.py runs the rest)
     from skelsph_warp.examples import keyframed_object_scene, path_following_scene
@@ -75,7 +76,77 @@ def test_adapted_skeletal_h_keeps_the_tracking_share(scene):
     # a 0.2 m tube (about the builder's old 4 dx default, shrunk to the walls): its contour draws kappa*h past h0
     build = {"path_following": lambda: path_following_scene(dx=0.06, duration=0.4, nozzle_radius=0.2),
              "keyframed_object": lambda: keyframed_object_scene(dx=0.06, duration=0.6)}[scene]
-    fixed, _ = _tracking_shares(build(), None, "cpu")
-    adapted, sim = _tracking_shares(build(), {"mode": "skeletal"}, "cpu")
+
+    def example():
+        ex = build()
+        if reach:  # the reach from the contour: adapted h must leave the tracking alone there too
+            ex.control = dict(ex.control, **reach)
+        return ex
+
+    fixed, _ = _tracking_shares(example(), None, "cpu")
+    adapted, sim = _tracking_shares(example(), {"mode": "skeletal"}, "cpu")
     assert sim.smoothing_length().max() > 1.3 * sim.h0  # the skeletal lengths did adapt
     assert np.all(np.abs(adapted - fixed) <= 0.02), (fixed, adapted)
+
+
+def _growing_ball(device, adaptive, contour_scale=None):
+    """A ball (radius 0.25 m, dx 0.05: ~500 particles) whose key-frames scale it by 1.5 over
+    0.02 s, controlled with the reach from its contours; returns (sim, control, keys)."""
+    import trimesh
+    import trimesh.transformations as tf
+
+    from skelsph_warp.sampling import fill_mesh
+
+    base = trimesh.creation.icosphere(subdivisions=2, radius=0.25)
+    base.apply_translation([0.5, 0.5, 0.5])
+    grow = tf.scale_matrix(1.5, origin=[0.5, 0.5, 0.5])
+    keys = KeyframedSkeleton([(0.0, np.eye(4)), (0.02, grow)], base=base, levels=4)
+    sim = Simulation(Scene(dim=3, dx=0.05, positions=fill_mesh(base, 0.05), walls="none", expected_max_speed=1.0),
+                     FluidParams(gravity=(0.0, 0.0, 0.0)), device=device)
+    opts = {} if contour_scale is None else {"contour_scale": contour_scale}
+    control = SkeletalControl(keys, mode="object", reach="contour", **opts)
+    sim.add_force(control)
+    if adaptive:
+        sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, h_max_ratio=3.0, relaxation=1.0))
+    return sim, control, keys
+
+
+def test_contour_reach_follows_the_key_framed_contour_not_h(device):
+    # reach="contour": R_c(t) = max(scale e_c(t), kappa h0), e_c each key's contour extent
+    # interpolated in time; adapting h leaves it alone
+    for adaptive in (False, True):  # the same formula with adapted skeletal h: the reach is not h's
+        sim, control, keys = _growing_ball(device, adaptive)
+        extent = keys.key_contour_extents()  # (2 keys, K)
+        floor = sim.support * sim.h0
+        sim.step()
+        first = control.region_radius.numpy().copy()
+        scale = control.contour_scale  # the default
+        np.testing.assert_allclose(first, np.maximum(scale * extent[0], floor), rtol=1e-5)
+        t_apply = sim.time
+        while sim.time < 0.01:
+            t_apply = sim.time  # the control of the next sub-step reads the clock here
+            sim.step()
+        u = t_apply / 0.02
+        want = np.maximum(scale * ((1.0 - u) * extent[0] + u * extent[1]), floor)
+        got = control.region_radius.numpy()
+        np.testing.assert_allclose(got, want, rtol=1e-4)
+        assert np.all(got[scale * extent[0] > floor] > first[scale * extent[0] > floor] * 1.1)  # the contour grew, so did the reach
+        if adaptive:
+            h = sim.smoothing_length()
+            assert np.max(h[control.skeletal_particles()]) > 1.3 * sim.h0  # the skeletal lengths did adapt
+    # the scale multiplies the extent; the floor kappa h0 holds the small contours' regions
+    sim, control, keys = _growing_ball(device, False, contour_scale=0.5)
+    sim.step()
+    scaled, floor = 0.5 * keys.key_contour_extents()[0], sim.support * sim.h0
+    assert np.any(scaled < floor) and np.any(scaled > floor)
+    np.testing.assert_allclose(control.region_radius.numpy(), np.maximum(scaled, floor), rtol=1e-5)
+
+
+def test_reach_options_are_checked_at_construction():
+    bar = np.array([[0.0, -0.08], [0.0, 0.08]])
+    keys = KeyframedSkeleton([(0.0, bar), (1.0, bar + [0.2, 0.0])], nodes=3, radius=0.1)
+    for kwargs, name in (({"reach": "far"}, "reach"), ({"reach": "contour", "contour_scale": 0.0}, "contour_scale"),
+                         ({"reach": "contour", "radius": 3.0}, "radius"), ({"contour_scale": 1.5}, "contour_scale"),
+                         ({"reach": "contour", "min_radius": "wide"}, "min_radius")):
+        with pytest.raises(ValueError, match=name):
+            SkeletalControl(keys, mode="object", **kwargs)

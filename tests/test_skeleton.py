@@ -399,3 +399,55 @@ def test_package_exports_every_public_name_and_its_modules_share_no_private_name
                 private = [a.name for a in node.names if a.name.startswith("_")
                            and not (node.module is None and a.name in ("_validate", "_components"))]
                 assert not private, f"{path.name} imports private {private} from {node.module}"
+
+
+def _u_outline(n=24):
+    # a U, counter-clockwise: outer half-ring radius 1, inner 0.4, arms down to y = -1; concave,
+    # its centroid in the gap
+    a = np.linspace(0.0, np.pi, n)
+    down, up = np.linspace(0.0, -1.0, 6)[1:-1], np.linspace(-1.0, 0.0, 6)[1:-1]
+    pts = np.vstack([np.stack([np.cos(a), np.sin(a)], axis=1),  # outer arc, right to left
+                     np.stack([np.full(4, -1.0), down], axis=1), [[-1.0, -1.0], [-0.4, -1.0]],  # left arm
+                     np.stack([np.full(4, -0.4), up], axis=1),
+                     0.4 * np.stack([np.cos(a[::-1]), np.sin(a[::-1])], axis=1),  # inner arc, left to right
+                     np.stack([np.full(4, 0.4), down], axis=1), [[0.4, -1.0], [1.0, -1.0]],  # right arm
+                     np.stack([np.full(4, 1.0), up], axis=1)])
+    return np.column_stack([pts, np.zeros(len(pts))])
+
+
+def test_minor_nodes_sit_in_the_arms_of_a_concave_contour_only():
+    u = _u_outline()
+    centre = np.array([0.0, 0.1, 0.0])  # the band's centroid: in the gap, outside the material
+    circle = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 40)), np.sin(np.linspace(0, 2 * np.pi, 40)),
+                              np.zeros(40)]) * 0.5 + [3.0, 0.0, 0.0]
+    skel = sk.Skeleton(np.array([centre, [3.0, 0.0, 0.0]]), np.array([[0, 1]]), np.array([0, 1]),
+                       [[np.vstack([u, u[:1]])], [circle]], np.array([0.8, 0.5]), dim=2)
+    more = skel.with_minor_nodes()
+    assert more.n_nodes > 2
+    new = more.nodes[2:]
+    assert np.all(np.linalg.norm(new - centre, axis=1) > 0.3)  # away from the node, none from the circle
+    assert np.all(more.edges[1:, 0] == 0) and np.all(more.levels[2:] == 0)
+    np.testing.assert_array_equal(more.nodes[:2], skel.nodes)  # old nodes keep their indices
+    for k in range(2, more.n_nodes):  # each in the material (between 0.4 and 1 from the centre or in an arm)
+        q, local = more.nodes[k], more.contour_points(k)
+        assert 0.3 < np.linalg.norm(q[:2]) < 1.1 or (0.3 < abs(q[0]) < 1.1 and q[1] < 0.0)
+        assert 0 < len(local) < len(u)  # a local cut of the outline
+        assert more.radius[k] == pytest.approx(np.linalg.norm(local - q, axis=1).mean(), rel=1e-5)
+    # a convex contour adds nothing
+    assert sk.Skeleton(skel.nodes[1:], np.zeros((0, 2)), np.array([0]), [[circle]], np.array([0.5]),
+                       dim=2).with_minor_nodes().n_nodes == 1
+
+
+def test_keyframed_minor_points_move_with_transform_keys():
+    torus = trimesh.creation.torus(0.25, 0.09, major_sections=48, minor_sections=24)
+    move = tf.translation_matrix([0.3, 0.0, 0.0])
+    plain = sk.KeyframedSkeleton([(0.0, np.eye(4)), (1.0, move)], base=torus, levels=8)
+    keys = sk.KeyframedSkeleton([(0.0, np.eye(4)), (1.0, move)], base=torus, levels=8, minor_points=True)
+    assert keys.n_nodes > plain.n_nodes
+    extra = keys.positions(0.0)[plain.n_nodes:]
+    ring = np.hypot(extra[:, 0], extra[:, 1])  # torus in the x-y plane about the origin
+    assert np.all(np.hypot(ring - 0.25, extra[:, 2]) < 0.09)  # inside the tube, not in the hole
+    np.testing.assert_allclose(keys.positions(1.0)[plain.n_nodes:], extra + [0.3, 0.0, 0.0], atol=1e-9)
+    with pytest.raises(ValueError, match="minor_points"):
+        sk.KeyframedSkeleton([(0.0, torus), (1.0, torus.copy().apply_translation([0.3, 0, 0]))], levels=8,
+                             minor_points=True)

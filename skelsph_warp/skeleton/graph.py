@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import _validate
 from .._components import connected_components
+from .contours import minor_control_points
 
 
 @dataclass
@@ -103,6 +104,18 @@ class Skeleton:
             self._contour_cache[node] = pts.astype(np.float32)
         return self._contour_cache[node].copy()
 
+    def contour_extents(self) -> np.ndarray:
+        """(K,) float64 largest distance of each node's contour points from the node [m] (0 for a
+        node without contour points): the radius of the smallest ball about the node that holds
+        its level contour, the reach of :class:`~skelsph_warp.control.SkeletalControl` with
+        ``reach="contour"``."""
+        out = np.zeros(self.n_nodes)
+        for c in range(self.n_nodes):
+            pts = self.contour_points(c).astype(np.float64)
+            if len(pts):
+                out[c] = float(np.linalg.norm(pts - self.nodes[c], axis=1).max())
+        return out
+
     def contour_csr(self) -> tuple[np.ndarray, np.ndarray]:
         """Contours of all nodes packed for a device upload: ``(points (M, 3) float32,
         offsets (K + 1,) int32)``; node k owns ``points[offsets[k]:offsets[k + 1]]``."""
@@ -186,6 +199,51 @@ class Skeleton:
                 if not changed:
                     break
         return sink, dist
+
+    def with_minor_nodes(self, cut: float = 1.0, merge: float = 0.25) -> "Skeleton":
+        """This skeleton with the minor control points of its level contours as extra nodes
+        (thesis section 6.2, Fig. 6-1: a concave contour's critical points as control points).
+
+        For each closed polyline of each node's contour, :func:`minor_control_points` gives
+        points in the middle of the material with the local width w. A point is kept as a node
+        where it lies farther than w / 2 from its node: the node (a band's centroid) then sits
+        outside the material there, e.g. in the hole of a U-shaped band, and its skeletal
+        particle cannot stand for that arm; on a convex contour the minor points gather at the
+        node and none is added. Each new node gets the parent's level, an edge from the parent,
+        and as its contour the outline points within ``cut`` w of it (the local cross-section:
+        eq. (4.2) over the whole outline would be dominated by the far points); its radius is
+        their mean distance. New nodes come after the K old ones, in node order, so old indices
+        stay. Limitations: planar outlines only; a key-framed skeleton gets them through
+        transform keys only (:class:`KeyframedSkeleton` ``minor_points``).
+        """
+        cut = _validate.positive("cut", cut)
+        merge = _validate.positive("merge", merge, allow_zero=True)
+        nodes, levels, edges, contours, radius = [], [], [], [], []
+        for c in range(self.n_nodes):
+            for line in self.contours[c]:
+                pts = np.asarray(line, dtype=np.float64).reshape(-1, 3)
+                if len(pts) > 1 and np.array_equal(pts[0], pts[-1]):
+                    pts = pts[:-1]
+                if len(pts) < 4:
+                    continue
+                minor, widths = minor_control_points(pts, centre=self.nodes[c], merge=merge)
+                for q, w in zip(minor, widths):
+                    if np.linalg.norm(q - self.nodes[c]) <= 0.5 * w:
+                        continue
+                    local = pts[np.linalg.norm(pts - q, axis=1) <= cut * w]
+                    if len(local) < 2:
+                        continue
+                    nodes.append(q)
+                    levels.append(self.levels[c])
+                    edges.append((c, self.n_nodes + len(nodes) - 1))
+                    contours.append([local])
+                    radius.append(float(np.linalg.norm(local - q, axis=1).mean()))
+        if not nodes:
+            return Skeleton(self.nodes.copy(), self.edges.copy(), self.levels.copy(), list(self.contours),
+                            self.radius.copy(), self.dim, self.kind, self.mesh, self.tangents, self.closed)
+        return Skeleton(np.vstack([self.nodes, nodes]), np.vstack([self.edges.reshape(-1, 2), edges]),
+                        np.concatenate([self.levels, levels]), list(self.contours) + contours,
+                        np.concatenate([self.radius, radius]), self.dim, self.kind, self.mesh, None, self.closed)
 
     def transformed(self, transform) -> "Skeleton":
         """This skeleton moved by a 4x4 affine ``transform`` (rigid or uniformly scaled)."""

@@ -39,7 +39,9 @@ class KeyframedSkeleton:
     relative to each skeleton's mean node, so a moving object still matches); a level whose
     component count changes cannot be matched and raises. Path keys are resampled to
     ``nodes`` points and correspond by arc length; transform keys move the base skeleton and
-    keep its order. The graph edges and levels are those of the first key.
+    keep its order. The graph edges and levels are those of the first key. ``minor_points=True``
+    (transform keys only) adds the base skeleton's minor control points as nodes
+    (:meth:`Skeleton.with_minor_nodes`, thesis section 6.2).
 
     Node positions are interpolated in time, ``linear`` or ``catmull-rom`` (cubic Hermite
     with tangents (p_{i+1} - p_{i-1}) / (t_{i+1} - t_{i-1}), one-sided at the ends), and
@@ -75,7 +77,7 @@ class KeyframedSkeleton:
 
     def __init__(self, keys, interpolation: str = "linear", base=None, builder: str = "height",
                  levels: int = 16, up_axis="y", nodes: int = 16, radius: float | None = None,
-                 closed: bool = False):
+                 closed: bool = False, minor_points: bool = False):
         self.interpolation = _validate.choice("interpolation", interpolation, INTERPOLATIONS)
         _validate.choice("builder", builder, ("height", "extended"))
         keys = list(keys)
@@ -92,6 +94,11 @@ class KeyframedSkeleton:
             raise ValueError(f"keys: times must be strictly increasing; key {i} has t={times[i]!r} "
                              f"after t={times[i - 1]!r}")
         self.times = times
+        if not isinstance(minor_points, bool):
+            raise ValueError(f"minor_points: expected True or False, got {minor_points!r}")
+        if minor_points and not all(_key_kind(item) == "transform" for _, item in keys):
+            raise ValueError("minor_points: only with 4x4 transform keys of a base mesh (minor points of mesh or "
+                             "path keys have no correspondence across keys)")
 
         def build(mesh):
             if builder == "height":
@@ -107,6 +114,8 @@ class KeyframedSkeleton:
                     raise ValueError(f"keys[{i}]: a 4x4 transform key needs base= (the mesh it moves)")
                 if base_skel is None:
                     base_skel = build(base)
+                    if minor_points:
+                        base_skel = base_skel.with_minor_nodes()
                 skeletons.append(base_skel.transformed(_validate.transform_matrix(f"keys[{i}]", item)))
                 continue
             if kind == "path":
@@ -316,6 +325,13 @@ class KeyframedSkeleton:
         moved with the node and turned with its frame (exactly the key's contour at a key)."""
         key, p, turn = self._contour_motion(t)
         return self._moved_contour(key, int(node), key.contour_points(node), p, turn).astype(np.float32)
+
+    def key_contour_extents(self) -> np.ndarray:
+        """(n_keys, K) float64 :meth:`Skeleton.contour_extents` of each key [m]. Between keys a
+        contour is its nearest key's moved rigidly with the node (:meth:`contour_points`), so its
+        extent about the node is that key's; the control interpolates the table linearly in time
+        instead, so that a reach does not jump half-way between keys of different size."""
+        return np.stack([key.contour_extents() for key in self.keys])
 
     def contour_csr(self, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Contours of all nodes at time ``t``, packed as :meth:`Skeleton.contour_csr`."""
