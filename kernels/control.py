@@ -230,6 +230,20 @@ def store_nearest(best_index: wp.array(dtype=wp.int32), skeletal_index: wp.array
         skeletal[s] = 1
 
 
+@wp.func
+def open_region(c: int, s: int, x: wp.array(dtype=wp.vec3), center: wp.array(dtype=wp.vec3),
+                radius: wp.array(dtype=float), weight_sum: wp.array(dtype=float),
+                weighted_x: wp.array(dtype=wp.vec3)) -> bool:
+    # node c's region starts empty at its skeletal particle s; s < 0 (none) closes it (R_c = 0)
+    weight_sum[c] = 0.0
+    weighted_x[c] = wp.vec3(0.0)
+    if s < 0:
+        radius[c] = 0.0
+        return False
+    center[c] = x[s]
+    return True
+
+
 @wp.kernel
 def region_extents(
     x: wp.array(dtype=wp.vec3),
@@ -246,14 +260,8 @@ def region_extents(
     R_c = max(factor * h0, R_min,c) from the reference length h0 [m] and the contour, not the
     skeletal particle's adapted h; R_c = 0 marks an inactive node. Clears the coarse-centre sums."""
     c = wp.tid()
-    s = skeletal_index[c]
-    weight_sum[c] = 0.0
-    weighted_x[c] = wp.vec3(0.0)
-    if s < 0:
-        radius[c] = 0.0
-        return
-    center[c] = x[s]
-    radius[c] = wp.max(radius_factor * h0, min_radius[c])
+    if open_region(c, skeletal_index[c], x, center, radius, weight_sum, weighted_x):
+        radius[c] = wp.max(radius_factor * h0, min_radius[c])
 
 
 @wp.func
@@ -295,14 +303,8 @@ def contour_region_extents(
     interpolated, :func:`keyed_contour_extent`). Still independent of the adapted h: a thin part
     of the skeleton controls the fluid inside its contour, and the fluid outside is free."""
     c = wp.tid()
-    s = skeletal_index[c]
-    weight_sum[c] = 0.0
-    weighted_x[c] = wp.vec3(0.0)
-    if s < 0:
-        radius[c] = 0.0
-        return
-    center[c] = x[s]
-    radius[c] = wp.max(scale * keyed_contour_extent(key_time, key_extent, time[0], c), min_radius[c])
+    if open_region(c, skeletal_index[c], x, center, radius, weight_sum, weighted_x):
+        radius[c] = wp.max(scale * keyed_contour_extent(key_time, key_extent, time[0], c), min_radius[c])
 
 
 @wp.kernel
