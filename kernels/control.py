@@ -37,7 +37,7 @@ import functools
 
 import warp as wp
 
-from .keyframes import hermite_position, hermite_velocity, segment_turn_angle
+from .keyframes import hermite_position, hermite_velocity, key_segment, segment_fraction, segment_turn_angle
 
 
 @wp.func
@@ -111,12 +111,9 @@ def keyframe_targets_kernel(interpolation: str, rotation: bool = False):
                 if wp.static(turning):
                     target_r[c] = key_rotation[n_keys - 1, c]
             elif t > key_time[0]:
-                i = int(0)
-                for k in range(n_keys - 1):
-                    if t >= key_time[k]:
-                        i = k
+                i = key_segment(key_time, t)
                 span = float(key_time[i + 1] - key_time[i])
-                u = float((t - key_time[i]) / (key_time[i + 1] - key_time[i]))
+                u = segment_fraction(key_time, i, t)
                 p0 = key_position[i, c]
                 p1 = key_position[i + 1, c]
                 m0 = key_tangent[i, c]
@@ -275,11 +272,8 @@ def keyed_contour_extent(key_time: wp.array(dtype=wp.float64), key_extent: wp.ar
         if t >= key_time[n_keys - 1]:
             e = key_extent[n_keys - 1, c]
         elif t > key_time[0]:
-            i = int(0)
-            for k in range(n_keys - 1):
-                if t >= key_time[k]:
-                    i = k
-            u = float((t - key_time[i]) / (key_time[i + 1] - key_time[i]))
+            i = key_segment(key_time, t)
+            u = segment_fraction(key_time, i, t)
             e = (1.0 - u) * key_extent[i, c] + u * key_extent[i + 1, c]
     return e
 

@@ -12,6 +12,22 @@ import warp as wp
 
 
 @wp.func
+def key_segment(key_time: wp.array(dtype=wp.float64), t: wp.float64) -> int:
+    # the key segment [key_time[i], key_time[i + 1]] holding t (t inside the keys' range)
+    i = int(0)
+    for k in range(key_time.shape[0] - 1):
+        if t >= key_time[k]:
+            i = k
+    return i
+
+
+@wp.func
+def segment_fraction(key_time: wp.array(dtype=wp.float64), i: int, t: wp.float64) -> float:
+    # u in [0, 1]: how far t lies into key segment i
+    return float((t - key_time[i]) / (key_time[i + 1] - key_time[i]))
+
+
+@wp.func
 def hermite_weights(u: float) -> wp.vec4:
     # cubic Hermite basis (h00, h10, h01, h11) at u in [0, 1]
     u2 = u * u
