@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import skelsph_warp  # noqa: E402
-from skelsph_warp.cli import _overrides  # noqa: E402
+from skelsph_warp.cli import parse_overrides  # noqa: E402
 from skelsph_warp.metrics import fraction_inside, fraction_near_path  # noqa: E402
 
 
@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
     p.add_argument("--out", required=True, help="JSON file to write")
     args = p.parse_args(argv)
-    tables = _overrides(args.set)
+    tables = parse_overrides(args.set)
 
     warm = skelsph_warp.build(args.scene, device=args.device, preview=args.factor, **tables)
     list(warm.frames(3))  # compile every kernel both runs use

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import skelsph_warp  # noqa: E402
-from skelsph_warp.cli import _overrides  # noqa: E402
+from skelsph_warp.cli import parse_overrides  # noqa: E402
 from skelsph_warp.usd import read_frames  # noqa: E402
 
 KEYS = ("points", "velocities", "density", "smoothing_length", "ids")
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    tables = _overrides(args.set)
+    tables = parse_overrides(args.set)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for name in ("whole", "again"):

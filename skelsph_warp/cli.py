@@ -254,8 +254,11 @@ def _toml_value(text: str):
         return text
 
 
-def _overrides(pairs: list[str]) -> dict:
-    """``--set table.key=value`` -> {table: {key: value}}; values in TOML syntax, bare words as strings."""
+def parse_overrides(pairs: list[str]) -> dict:
+    """``--set table.key=value`` -> {table: {key: value}}; values in TOML syntax, bare words as strings.
+
+    Public: the benchmark scripts that take ``--set`` (preview, resume_check) parse it the same way.
+    """
     tables: dict = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
@@ -299,7 +302,7 @@ def _claim_output(path: Path):
 def _cmd_run(args) -> int:
     from .config import load_scene
 
-    tables = _overrides(args.set)
+    tables = parse_overrides(args.set)
     output = tables.setdefault("output", {})
     if args.frames is not None:
         output.update(frames=args.frames, end_time=None)  # the command line wins over the file
@@ -540,7 +543,7 @@ def _cmd_sweep(args) -> int:
     from . import sweep as sw
 
     vary, wedges = _sweep_arguments(args)
-    tables = _overrides(args.set)
+    tables = parse_overrides(args.set)
     if args.dry_run:
         plan = _sweep_call(sw.plan, args.scene, vary, wedges, tables, args.frames, args.fps, args.device)
         for w in plan.wedges:
