@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Run the two 3D example scenes (path-line stream, key-framed object) at a chosen size.
+"""Run the 3D example scenes (path-line stream, key-framed torus, key-framed C) at a chosen size.
 
 Each scene runs for its whole duration (or ``--frames`` frames) with the control on and,
 with ``--baseline``, once more with the control off. Per run it reports particles, sub-steps,
@@ -9,8 +9,9 @@ wall time per frame and per sub-step, NaN checks and the control metrics:
   there or in the pool gathered at the path's end (within 1.25 pool radii plus 1.5 tube radii
   of it; the pool radius is that of a ball of the emitted volume), and the mean node
   tracking error, sampled during the run and at its end;
-- key-framed object: share of the fluid inside the object's mesh at each key-frame time,
-  and the mean node tracking error there;
+- key-framed object (``keyframed_object``: the torus; ``keyframed_c``: the concave C of
+  ``keyframed_object_scene(shape="c")``): share of the fluid inside the object's mesh at each
+  key-frame time, and the mean node tracking error there;
 - both: the detail kept (issue 5's metric 8), measured on the reference length h0 so that runs
   with fixed and adapted h compare on one scale: the share of kinetic energy in v - v~
   (v~ the low-pass velocity over 4 h0), the number of particle groups, and how many
@@ -30,6 +31,7 @@ headline compares every run with the controlled fixed-h run of the default reach
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -240,7 +242,8 @@ def main(argv=None):
                         help="particle spacings [m] (0.01 and 0.005: production sizes, 1e4-3e5 particles)")
     parser.add_argument("--frames", type=int, default=None, help="frames per run (default: the scene's duration)")
     parser.add_argument("--scenes", nargs="+", default=["path_following", "keyframed_object"],
-                        choices=["path_following", "keyframed_object"])
+                        choices=["path_following", "keyframed_object", "keyframed_c"],
+                        help="keyframed_c: the key-framed object as a concave C (keyframed_object_scene(shape='c'))")
     parser.add_argument("--baseline", action="store_true", help="also run each scene with the control off")
     parser.add_argument("--turns", type=float, nargs="+", default=[0.0],
                         help="key-framed object: turns about the vertical over its motion [deg]; a turning "
@@ -250,7 +253,7 @@ def main(argv=None):
     parser.add_argument("--adaptive", nargs="+", default=["none"], choices=list(ADAPTIVE),
                         help="smoothing-length modes of the controlled runs (none: fixed h)")
     parser.add_argument("--minor-points", action="store_true",
-                        help="key-framed object: also run each case with the minor control points of the level "
+                        help="key-framed objects: also run each case with the minor control points of the level "
                              "contours as extra nodes (compared with the plain skeleton's fixed-h run)")
     parser.add_argument("--reach", nargs="+", default=["h0"], choices=["h0", "contour"],
                         help="control reaches of the controlled runs: h0 (the default, 4 h0 or twice the tube) "
@@ -279,7 +282,8 @@ def main(argv=None):
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
     device = wp.get_device(args.device)
-    builders = {"path_following": path_following_scene, "keyframed_object": keyframed_object_scene}
+    builders = {"path_following": path_following_scene, "keyframed_object": keyframed_object_scene,
+                "keyframed_c": functools.partial(keyframed_object_scene, shape="c")}
     cases = []  # (scene, builder kwargs, controlled, adaptive mode, control options)
     reaches = []
     for reach in args.reach:
@@ -291,7 +295,7 @@ def main(argv=None):
     for dx in args.dx:
         for name in args.scenes:
             variants = [{}]
-            if name == "keyframed_object":
+            if name in ("keyframed_object", "keyframed_c"):
                 variants = []
                 extra = {} if args.duration is None else {"duration": args.duration}
                 for turn in args.turns:

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Two 3D controlled scenes, ready to run: a stream following a path-line, and an object that
-moves by key-frames (seed section 4.1's two kinds of user input).
+moves by key-frames (seed section 4.1's two kinds of user input); the object is a torus or a
+concave C (the thesis' open problem, Fig. 6-1).
 
 Each builder returns a :class:`ControlledExample`, a scene description (data: the scene, the
 fluid parameters, the skeleton, the control settings, emitters and timing) that
@@ -38,7 +39,7 @@ from . import _validate
 from .assembly import ShotDescription
 from .sampling import Emitter, fill_mesh
 from .scene import Scene
-from .skeleton import KeyframedSkeleton, load_mesh, path_line_skeleton, tube_mesh
+from .skeleton import KeyframedSkeleton, c_shape_mesh, load_mesh, path_line_skeleton, tube_mesh
 from .solver import FluidParams
 
 
@@ -156,14 +157,19 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                              1.0 / 24.0, capacity, tube_mesh(pts, r, sections=16), path=pts)
 
 
+#: built-in key-framed objects (``keyframed_object_scene(shape=...)``)
+OBJECT_SHAPES = ("torus", "c")
+
+
 def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duration: float = 3.0,
                            interpolation: str = "catmull-rom", builder: str = "height",
                            turn: float = 0.0, gravity_reduction: float = 1.0,
-                           follow_rotation: bool = True, minor_points: bool = False) -> ControlledExample:
+                           follow_rotation: bool = True, minor_points: bool = False,
+                           shape: str = "torus") -> ControlledExample:
     """Fluid formed as an object that travels and turns through key-frames (object guiding).
 
-    The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane) is
-    filled with particles, its Reeb graph gives the nodes (height along y: a loop of nodes
+    The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane; with
+    ``shape="c"`` a C standing on the x-z plane, see ``shape``) is filled with particles, its Reeb graph gives the nodes (height along y: a loop of nodes
     around the ring), the particle nearest each node becomes its skeletal particle once, and
     four key-frame poses (4x4 transforms) move the nodes: up and across the box while turning
     by ``turn`` about the vertical, then down. Gravity is cancelled near nodes; a closed box
@@ -187,13 +193,25 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.
         minor_points: add the minor control points of the level contours as control nodes
             (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes`; the torus gets 4, in the
-            arms of the two bands whose centroid lies in the hole).
+            arms of the two bands whose centroid lies in the hole; the C gets 26 with 8 levels).
+        shape: the built-in object when ``mesh`` is not given: ``"torus"`` (default) or ``"c"``,
+            :func:`~skelsph_warp.skeleton.c_shape_mesh` with its defaults (radii 0.25 / 0.13 m,
+            0.36 m tall, open by 90 degrees towards +x; 640 / 600 particles at dx 0.04 for torus
+            / C). Every level contour of the C is concave, so its height Reeb graph is a chain of
+            nodes in the C's hollow, off the material (the thesis' Fig. 6-1, section 6.2 (a)):
+            the scene that measures tracking of a concave shape with and without ``minor_points``
+            (docs/adaptive_kernels.md). The scene is named ``keyframed_c``.
     """
     dx = _validate.length("dx", dx)
+    _validate.choice("shape", shape, OBJECT_SHAPES)
+    if mesh is not None and shape != "torus":
+        raise ValueError(f"shape: {shape!r} is a built-in object; give either mesh or shape, not both")
     duration = _validate.positive("duration", duration)
     gravity_reduction = _validate.in_range("gravity_reduction", gravity_reduction, 0.0, 1.0)
     turn = _validate.in_range("turn", turn, -1.0e6, 1.0e6)
-    if mesh is None:
+    if mesh is None and shape == "c":
+        base = c_shape_mesh()
+    elif mesh is None:
         base = trimesh.creation.torus(0.25, 0.09, major_sections=48, minor_sections=24)  # ring in the x-y plane
     else:
         base = load_mesh(mesh).copy()
@@ -222,10 +240,11 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
         pts = fill_mesh(base, dx)
     keys = KeyframedSkeleton(list(zip(times, poses)), interpolation=interpolation, base=base,
                              builder=builder, levels=levels, up_axis="y", minor_points=minor_points)
+    name = "keyframed_c" if shape == "c" else "keyframed_object"
     scene = Scene(dim=3, dx=dx, positions=pts, domain_lo=domain_lo, domain_hi=domain_hi, walls="box",
-                  expected_max_speed=2.0, name="keyframed_object")
+                  expected_max_speed=2.0, name=name)
     params = FluidParams(gravity=(0.0, -9.81, 0.0), initial_pressure="zero")
     control = {"mode": "object", "gravity_reduction": gravity_reduction, "follow_rotation": follow_rotation}
 
-    return ControlledExample("keyframed_object", scene, params, keys, control, [], duration + 0.5, 1.0 / 24.0,
+    return ControlledExample(name, scene, params, keys, control, [], duration + 0.5, 1.0 / 24.0,
                              len(pts), base, targets)

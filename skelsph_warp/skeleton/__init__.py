@@ -11,7 +11,8 @@ contour weight w_r of the adaptive kernel, eq. (4.2)). One idea per module:
 ``graph``              :class:`Skeleton`: nodes, edges, contours; degrees, cycles, flow
                        directions, downstream sinks, rigid transforms
 ``meshes``             :func:`load_mesh` (checked trimesh from a file, a Trimesh or arrays),
-                       :func:`open_edge_count`, :func:`surface_centroid`
+                       :func:`open_edge_count`, :func:`surface_centroid`, :func:`c_shape_mesh`
+                       (the concave test object, thesis Fig. 6-1)
 ``reeb``               :func:`reeb_graph_height` (Table 4-2, eq. (4.1) levels) and
                        :func:`reeb_graph_extended` (Table 4-1), both split by components
 ``paths``              :func:`path_line_skeleton`, :func:`arc_length`, :func:`tube_mesh`;
@@ -32,12 +33,12 @@ from .contours import contour_critical_points, minor_control_points
 from .correspondence import match_nodes, node_rotations
 from .graph import Skeleton
 from .keyframes import INTERPOLATIONS, KeyframedSkeleton
-from .meshes import MESH_FILE_TYPES, load_mesh, open_edge_count, surface_centroid
+from .meshes import MESH_FILE_TYPES, c_shape_mesh, load_mesh, open_edge_count, surface_centroid
 from .paths import arc_length, path_line_skeleton, tube_mesh
 from .reeb import reeb_graph_extended, reeb_graph_height
 
 __all__ = [
-    "INTERPOLATIONS", "MESH_FILE_TYPES", "KeyframedSkeleton", "Skeleton", "arc_length",
+    "INTERPOLATIONS", "MESH_FILE_TYPES", "KeyframedSkeleton", "Skeleton", "arc_length", "c_shape_mesh",
     "contour_critical_points", "load_mesh", "match_nodes", "minor_control_points", "node_rotations",
     "open_edge_count", "path_line_skeleton", "reeb_graph_extended", "reeb_graph_height",
     "surface_centroid", "tube_mesh",

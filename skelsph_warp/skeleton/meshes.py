@@ -7,15 +7,20 @@ faces)`` and refuses, with a message that names the file, what would break the R
 filling code later: unknown types, unreadable or empty files, non-finite vertices, faces that
 index missing vertices, meshes of degenerate faces only. :func:`open_edge_count` says whether a
 surface is closed (filling needs an inside); :func:`surface_centroid` is step 1 of the extended
-Reeb graph (Table 4-1).
+Reeb graph (Table 4-1). :func:`c_shape_mesh` makes the concave test object of the thesis'
+open problem (Fig. 6-1): a C whose every level contour is concave.
 """
 
 from __future__ import annotations
 
 import os
 
+import math
+
 import numpy as np
 import trimesh
+
+from .. import _validate
 
 #: file extensions :func:`load_mesh` reads
 MESH_FILE_TYPES = ("obj", "stl", "ply", "glb", "gltf", "off")
@@ -107,3 +112,38 @@ def surface_centroid(mesh: trimesh.Trimesh) -> np.ndarray:
     tri = mesh.vertices[mesh.faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     return (area[:, None] * tri.mean(axis=1)).sum(axis=0) / area.sum()
+
+
+def c_shape_mesh(outer_radius: float = 0.25, inner_radius: float = 0.13, height: float = 0.36,
+                 opening: float = 0.5 * math.pi, sections: int = 48) -> trimesh.Trimesh:
+    """A closed C-shaped solid standing on the x-z plane: an annular sector (radii
+    ``inner_radius`` < ``outer_radius`` [m], open by the angle ``opening`` [rad] towards +x),
+    extruded along y (up) by ``height`` [m], centred at the origin, outward normals.
+
+    Every horizontal section is the same concave C, so a height Reeb graph (along y) puts each
+    band's centroid in the C's hollow, off the material: the concave contour the thesis names as
+    its open problem (Fig. 6-1, section 6.2 (a)); the minor control points of those contours
+    (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes`) land in the C's arms.
+    ``sections``: segments along the arc (at least 3).
+    """
+    r_out = _validate.positive("outer_radius", outer_radius)
+    r_in = _validate.positive("inner_radius", inner_radius)
+    if r_in >= r_out:
+        raise ValueError(f"inner_radius: must be below outer_radius ({r_out:g} m), got {r_in:g} m")
+    height = _validate.positive("height", height)
+    opening = _validate.in_range("opening", opening, 0.0, 2.0 * math.pi)
+    if not 0.0 < opening < 2.0 * math.pi:
+        raise ValueError(f"opening: expected an angle in (0, 2 pi) rad, got {opening!r}")
+    sections = _validate.integer("sections", sections, 3)
+    a = np.linspace(0.5 * opening, 2.0 * math.pi - 0.5 * opening, sections + 1)
+    ring = np.stack([np.cos(a), np.sin(a)], axis=1)
+    verts = np.vstack([r_out * ring, r_in * ring])  # outer arc 0..n, inner arc n+1..2n+1
+    n = sections + 1
+    i = np.arange(sections)
+    faces = np.vstack([np.stack([i, i + 1, n + i + 1], axis=1), np.stack([i, n + i + 1, n + i], axis=1)])
+    # the plane (u, v) = (x, -z) extruded along +y: (u, v, w) -> (u, w, -v), a rotation
+    mesh = trimesh.creation.extrude_triangulation(verts, faces, height)
+    mesh.apply_transform(np.array([[1.0, 0, 0, 0], [0, 0, 1.0, -0.5 * height], [0, -1.0, 0, 0], [0, 0, 0, 1.0]]))
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
