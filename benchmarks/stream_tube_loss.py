@@ -44,13 +44,21 @@ from skelsph_warp.kernels import control as ck
 
 
 def parse_case(text: str) -> dict:
-    """``h0`` (the default reach), ``contour`` or ``contour:S`` (contour_scale S)."""
-    if text == "h0":
-        return {}
-    name, _, scale = text.partition(":")
+    """``h0`` (the default reach), ``contour`` or ``contour:S`` (contour_scale S), each optionally
+    followed by ``,key=value`` control options over the scene's (e.g. ``contour:1.5,stiffness=2000``)."""
+    head, *extra = text.split(",")
+    opts = {}
+    for item in extra:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--cases: expected key=value after the reach, got {item!r} in {text!r}")
+        opts[key] = float(value)
+    if head == "h0":
+        return opts
+    name, _, scale = head.partition(":")
     if name != "contour":
         raise SystemExit(f"--cases: expected h0, contour or contour:SCALE, got {text!r}")
-    return {"reach": "contour", **({"contour_scale": float(scale)} if scale else {})}
+    return {"reach": "contour", **({"contour_scale": float(scale)} if scale else {}), **opts}
 
 
 def _nearest_on_path(x, path):
@@ -139,21 +147,20 @@ def _rim_forces(d: wp.array(dtype=float), region: float, tube: float, stiffness:
 
 def rim_table(example, regions, device) -> dict:
     """The attraction and uncancelled gravity at d = 1.0 ... 1.5 tube radii for each case's
-    median R_c (``regions``: case -> R_c [m]), the skeletal particle taken on the path."""
+    median R_c (``regions``: case -> (R_c [m], k_a [1/s^2])), the skeletal particle taken on the path."""
     tube = float(np.max(example.skeleton.radius))
-    k_a = float(example.control["stiffness"])
     ds = np.linspace(1.0, 1.5, 6) * tube
     rows = {}
-    for name, region in regions.items():
+    for name, (region, k_a) in regions.items():
         out = wp.zeros((len(ds), 3), dtype=float, device=device)
         wp.launch(_rim_forces, len(ds), (wp.array(ds.astype(np.float32), dtype=float, device=device), float(region),
                                          tube, k_a, out), device=device)
         o = out.numpy()
-        rows[name] = {"region_m": region, "d_over_tube": (ds / tube).round(3).tolist(),
+        rows[name] = {"region_m": region, "stiffness": k_a, "d_over_tube": (ds / tube).round(3).tolist(),
                       "attraction_m_s2": o[:, 0].round(4).tolist(), "gravity_left": o[:, 1].round(4).tolist(),
                       "weight": o[:, 2].round(4).tolist()}
     speed = float(example.control["flow_speed"])
-    return {"tube_m": tube, "stiffness": k_a, "g": 9.81, "centripetal_m_s2": speed**2 / 0.3, "regions": rows}
+    return {"tube_m": tube, "g": 9.81, "centripetal_m_s2": speed**2 / 0.3, "regions": rows}
 
 
 def main(argv=None):
@@ -178,7 +185,7 @@ def main(argv=None):
             example = dataclasses.replace(example, params=dataclasses.replace(example.params, gravity=(0.0, 0.0, 0.0)))
         case = parse_case(text)
         t0 = time.perf_counter()
-        sim, control = example.build(device, control=case)
+        sim, control = example.build(device, control=case)  # over the scene's control options
         frames = int(math.ceil(example.duration / example.frame_dt - 1e-9))
         marks = {max(0, round((s + 1) * frames / args.samples) - 1) for s in range(args.samples)}
         axis_xz = np.array([0.5, 0.5])  # the default path's helix axis (x, z)
@@ -189,7 +196,8 @@ def main(argv=None):
             if f in marks:
                 rows.append(sample(example, sim, control, axis_xz))
         r = control.region_radius.numpy()
-        regions[text] = float(np.median(r[r > 0.0])) if np.any(r > 0.0) else 0.0  # the typical node's R_c
+        regions[text] = (float(np.median(r[r > 0.0])) if np.any(r > 0.0) else 0.0,  # the typical node's R_c
+                         float(control.stiffness))
         run = {"case": text, "control": case, "substeps": steps, "wall_s": time.perf_counter() - t0, "samples": rows,
                "band_share_mean": float(np.mean([r["band_share"] for r in rows])),
                "detached_mass_mean": float(np.mean([r["detached_mass_fraction"] for r in rows])),
