@@ -126,7 +126,8 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
     reach = control.reach if controlled and control is not None else None
     scale = control.contour_scale if controlled and control is not None else None
     return {"scene": example.name, "controlled": controlled, "adaptive": adaptive, "reach": reach,
-            "contour_scale": scale, "device": str(device),
+            "contour_scale": scale, "stiffness": control.stiffness if controlled and control is not None else None,
+            "device": str(device),
             "dx": example.scene.dx, "particles": int(sim.n), "frames": frames, "sim_time": sim.time,
             "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
             "ms_per_substep": 1e3 * wall / max(steps, 1),
@@ -171,7 +172,8 @@ def headline(rows) -> list:
         if not r["controlled"] or r is base or base is None:
             continue
         item = {"scene": r["scene"], "dx": r["dx"], "options": r["options"], "adaptive": r["adaptive"],
-                "reach": r.get("reach", "h0"), "contour_scale": r.get("contour_scale"), "particles": r["particles"]}
+                "reach": r.get("reach", "h0"), "contour_scale": r.get("contour_scale"), "stiffness": r.get("stiffness"),
+                "particles": r["particles"]}
         for key, name in (("detached_mass_fraction", "detached_mass_fraction"),
                           ("small_scale_energy_fraction", "small_scale_energy_fraction"),
                           ("tracking_error_mean", "tracking_error"),
@@ -261,6 +263,10 @@ def main(argv=None):
     parser.add_argument("--contour-scale", type=float, nargs="+", default=[None],
                         help="reach contour: control radius in units of the contour extent (default: the "
                              "control's)")
+    parser.add_argument("--stiffness", nargs="+", default=["scene"],
+                        help="reach contour: also run each contour case with these control stiffnesses k_a "
+                             "[1/s^2] ('scene': the scene's own; the damping follows, 2 sqrt(k_a)); the h0 "
+                             "baseline keeps the scene's")
     parser.add_argument("--cost-rounds", type=int, default=0,
                         help="after the runs, time every controlled case again this many times, interleaved, "
                              "over --cost-frames frames; the headline's cost ratio then is the sub-step ratio of "
@@ -290,8 +296,10 @@ def main(argv=None):
         if reach == "h0":
             reaches.append({})
         else:
-            reaches.extend({"reach": "contour", **({} if s is None else {"contour_scale": s})}
-                           for s in args.contour_scale)
+            for k_a in args.stiffness:
+                stiff = {} if k_a == "scene" else {"stiffness": float(k_a)}
+                reaches.extend({"reach": "contour", **({} if s is None else {"contour_scale": s}), **stiff}
+                               for s in args.contour_scale)
     for dx in args.dx:
         for name in args.scenes:
             variants = [{}]
