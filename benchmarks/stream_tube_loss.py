@@ -170,6 +170,7 @@ def main(argv=None):
     parser.add_argument("--cases", nargs="+", default=["h0", "contour:1.5"])
     parser.add_argument("--no-gravity", action="store_true", help="run every case with gravity off")
     parser.add_argument("--samples", type=int, default=4)
+    parser.add_argument("--frames", type=int, default=None, help="frames per run (default: the scene's duration)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     wp.config.quiet = True
@@ -186,7 +187,7 @@ def main(argv=None):
         case = parse_case(text)
         t0 = time.perf_counter()
         sim, control = example.build(device, control=case)  # over the scene's control options
-        frames = int(math.ceil(example.duration / example.frame_dt - 1e-9))
+        frames = args.frames or int(math.ceil(example.duration / example.frame_dt - 1e-9))
         marks = {max(0, round((s + 1) * frames / args.samples) - 1) for s in range(args.samples)}
         axis_xz = np.array([0.5, 0.5])  # the default path's helix axis (x, z)
         rows = []
@@ -210,6 +211,7 @@ def main(argv=None):
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         with open(args.out, "w") as fh:
             json.dump(result, fh, indent=1)
+    return result
 
 
 if __name__ == "__main__":

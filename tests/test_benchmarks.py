@@ -107,3 +107,35 @@ def test_example_scenes_merge_and_minor_points(tmp_path):
     assert [(i["reach"], bool(i["options"].get("minor_points"))) for i in items] == [("contour", False),
                                                                                      ("contour", True)]
     assert (tmp_path / "example_scenes_ab_cpu.json").exists()
+
+
+def test_example_scenes_c_scene_and_stiffness(tmp_path):
+    # --scenes keyframed_c is the concave C; its contour runs pair with the C's own baseline, and
+    # --stiffness runs them with other k_a (recorded per run)
+    mod = load("example_scenes")
+    rows = mod.main(["--device", "cpu", "--dx", "0.08", "--frames", "2", "--scenes", "keyframed_c",
+                     "--reach", "h0", "contour", "--contour-scale", "1.5", "--stiffness", "scene", "300"])
+    assert [(r["scene"], r["reach"], r["stiffness"]) for r in rows] == [("keyframed_c", "h0", 100.0),
+                                                                         ("keyframed_c", "contour", 100.0),
+                                                                         ("keyframed_c", "contour", 300.0)]
+    items = mod.headline(rows)
+    assert [i["stiffness"] for i in items] == [100.0, 300.0] and all(i["scene"] == "keyframed_c" for i in items)
+
+
+def test_stream_tube_loss_smoke(tmp_path):
+    # where the stream leaves its band: per-sample shares and the rim forces through the control's funcs
+    out = tmp_path / "loss.json"
+    res = load("stream_tube_loss").main(["--device", "cpu", "--dx", "0.08", "--frames", "4", "--samples", "2",
+                                         "--cases", "h0", "contour:1.5,stiffness=500", "--out", str(out)])
+    assert out.exists() and [r["case"] for r in res["runs"]] == ["h0", "contour:1.5,stiffness=500"]
+    assert res["runs"][1]["control"] == {"reach": "contour", "contour_scale": 1.5, "stiffness": 500.0}
+    rim = res["rim"]["regions"]
+    assert rim["contour:1.5,stiffness=500"]["stiffness"] == 500.0
+    # at the tube's edge nothing pulls; beyond it the smaller region pulls less and leaves more gravity
+    h0, c = rim["h0"], rim["contour:1.5,stiffness=500"]
+    assert h0["attraction_m_s2"][0] == 0.0 and c["gravity_left"][-1] > 0.5 and h0["gravity_left"][-1] == 0.0
+    assert all(a < b for a, b in zip(c["attraction_m_s2"][1:], h0["attraction_m_s2"][1:]))
+    tube, d, R = res["rim"]["tube_m"], 1.1 * res["rim"]["tube_m"], c["region_m"]  # k_a w(d, R) (d - tube)
+    assert c["attraction_m_s2"][1] == pytest.approx(500.0 * (1.0 - (d / R) ** 2) ** 3 * (d - tube), rel=1e-3)
+    for s in res["runs"][0]["samples"]:
+        assert 0.0 <= s["band_share"] <= 1.0 and s["active_nodes"] >= 0
