@@ -169,8 +169,9 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     """Fluid formed as an object that travels and turns through key-frames (object guiding).
 
     The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane; with
-    ``shape="c"`` a C standing on the x-z plane, see ``shape``) is filled with particles, its Reeb graph gives the nodes (height along y: a loop of nodes
-    around the ring), the particle nearest each node becomes its skeletal particle once, and
+    ``shape="c"`` a C standing on the x-z plane, see ``shape``) is filled with particles, its
+    Reeb graph gives the nodes (height along y: a loop of nodes around the ring, a chain in the
+    C's hollow), the particle nearest each node becomes its skeletal particle once, and
     four key-frame poses (4x4 transforms) move the nodes: up and across the box while turning
     by ``turn`` about the vertical, then down. Gravity is cancelled near nodes; a closed box
     2 m x 1.5 m x 1 m holds the fluid.
@@ -196,7 +197,7 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
             arms of the two bands whose centroid lies in the hole; the C gets 26 with 8 levels).
         shape: the built-in object when ``mesh`` is not given: ``"torus"`` (default) or ``"c"``,
             :func:`~skelsph_warp.skeleton.c_shape_mesh` with its defaults (radii 0.25 / 0.13 m,
-            0.36 m tall, open by 90 degrees towards +x; 640 / 600 particles at dx 0.04 for torus
+            0.36 m tall, open by 90 degrees towards +x; 640 / 549 particles at dx 0.04 for torus
             / C). Every level contour of the C is concave, so its height Reeb graph is a chain of
             nodes in the C's hollow, off the material (the thesis' Fig. 6-1, section 6.2 (a)):
             the scene that measures tracking of a concave shape with and without ``minor_points``
