@@ -37,7 +37,7 @@ import math
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, SortedParticles, Walls
-from .cells import cell_key, visit_plan_func, visited_cell
+from .cells import adapted_row_visit_func, visit_plan_func
 from .forces import wall_pressure_func
 from .smoothing import smoothing_kernel
 
@@ -160,8 +160,11 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
     names, which the no-slip pair passes read.
     """
     w = smoothing_kernel(kernel_name, dim).w
-    # the whole (2 reach + 1)^d block around the wall particle's cell: no wall ranges, no far marks
+    support = float(smoothing_kernel(kernel_name, dim).support)
+    # the (2 reach + 1)^d block around the wall particle's cell as rows, each trimmed to the cells
+    # within kappa * (largest h in the cell) of x_b: no wall ranges, no far marks
     visit_plan = visit_plan_func(dim, False, False, False)
+    fluid_row = adapted_row_visit_func(dim, True)
 
     @wp.func
     def fluid_velocity_sums(x_b: wp.vec3, lo: int, hi: int, particles: SortedParticles,
@@ -188,9 +191,11 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
         x_b = walls.x[b]
         t = visit_plan(x_b, 0.0, cells, walls, 0.0)
         s = wp.vec4(0.0)
-        for m in range(t.count):
-            key = cell_key(visited_cell(m, t), cells.dims)
-            s += fluid_velocity_sums(x_b, cells.start[key], cells.end[key], particles, cells.order, v)
+        for ra in range(-t.reach, t.reach + 1):
+            for rb in range(-t.reach_z, t.reach_z + 1):
+                r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support))
+                s += fluid_velocity_sums(x_b, r[0], r[1], particles, cells.order, v)
+                s += fluid_velocity_sums(x_b, r[2], r[3], particles, cells.order, v)
         wall_v[b] = no_slip_wall_velocity(s)
 
     return wall_no_slip_velocity

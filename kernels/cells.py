@@ -22,14 +22,15 @@ few lengths grow (skeletal particles, sparse AKDE) the wide traversal stays near
 most do (AKDE on all particles) the marks cost more than they save and are left off.
 
 The pair kernels read the table as one :class:`~skelsph_warp.kernels.bundles.CellGrid`
-(``cells``: start, end, order, h_max, far, width, dims, reach). Pair loop pattern (see
-:func:`fluid_acceleration_cells_kernel` in forces.py)::
+(``cells``: start, end, order, h_max, far, width, dims, reach). Both traversals read rows: the
+cells along the key's fastest axis (z in 3D, y in 2D) are one contiguous range of the sorted
+arrays. Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
 
     t = visit_plan(x_i, h_i, cells, walls, support)   # own cell t.c, near a wall t.near, reach
-    for m in range(t.count):                          # the (2 reach + 1)^d block, x fastest
-        r = cell_visit(x_i, h_i, m, t, support, cells, walls.cells)   # empty where out of reach
-        for j in range(r[0], r[1]):                   # fluid; r[2]..r[3]: walls
-            ...
+    for a in range(-t.reach, t.reach + 1):            # fixed h: range(-1, 2), row_visit
+        for b in range(-t.reach_z, t.reach_z + 1):    # (2D: b = 0 only)
+            r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, support)   # trimmed to the cells in reach
+            for j in range(r[0], r[1]): ...           # and r[2]..r[3] where the table wraps
 """
 
 import functools
@@ -135,7 +136,6 @@ class VisitPlan:
     near: int  # 1: a wall particle lies within reach of the own cell
     reach: int  # cells visited each way in x and y
     reach_z: int  # cells visited each way in z (0 in 2D)
-    count: int  # cells of the block visited with adapted h: (2 reach + 1)^2 (2 reach_z + 1)
 
 
 @functools.lru_cache(maxsize=None)
@@ -162,19 +162,9 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
         plan.reach_z = 0
         if wp.static(three_d):
             plan.reach_z = plan.reach
-        side = 2 * plan.reach + 1
-        plan.count = side * side * (2 * plan.reach_z + 1)
         return plan
 
     return visit_plan
-
-
-@wp.func
-def visited_cell(m: int, plan: VisitPlan) -> wp.vec3i:
-    # the m-th cell (0 <= m < plan.count) of the block around plan.c, x fastest, then y, then z
-    side = 2 * plan.reach + 1
-    return plan.c + wp.vec3i(m % side - plan.reach, (m // side) % side - plan.reach,
-                             m // (side * side) - plan.reach_z)
 
 
 @wp.kernel
@@ -237,43 +227,6 @@ def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.v
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
                 near_wall[cell_key(c + wp.vec3i(dx, dy, dz), dims)] = 1
-
-
-@functools.lru_cache(maxsize=None)
-def cell_visit_func(walls: bool, adaptive: bool):
-    """``(start, end, wall_start, wall_end)`` of the ``m``-th cell a particle visits
-    (:func:`visited_cell`), empty where out of reach; ``wall_cells`` holds the wall particles'
-    ranges in a table of the same width and dims.
-
-    Fixed h (``adaptive`` False): the cell's ranges as they are. Adapted h: the fluid range is
-    emptied when the cell's box lies beyond kappa max(h_i, largest h in the cell), the wall range
-    beyond kappa h_i. ``near_wall`` 0 (the particle's own cell has no wall in reach): no wall range.
-    """
-
-    @wp.func
-    def cell_visit(x_i: wp.vec3, h_i: float, m: int, plan: VisitPlan, support: float, cells: CellGrid,
-                   wall_cells: CellGrid) -> wp.vec4i:
-        cc = visited_cell(m, plan)
-        key = cell_key(cc, cells.dims)
-        near_wall = plan.near
-        start = cells.start[key]
-        end = cells.end[key]
-        wall_lo = int(0)
-        wall_hi = int(0)
-        if wp.static(walls):
-            if near_wall != 0:
-                wall_lo = wall_cells.start[key]
-                wall_hi = wall_cells.end[key]
-        if wp.static(adaptive):
-            d2 = cell_distance_sq(x_i, cc, cells.width)
-            r_f = support * wp.max(h_i, cells.h_max[key])
-            if d2 >= r_f * r_f:
-                end = start
-            if d2 >= support * support * h_i * h_i:
-                wall_hi = wall_lo
-        return wp.vec4i(start, end, wall_lo, wall_hi)
-
-    return cell_visit
 
 
 @wp.func
@@ -355,6 +308,78 @@ def row_visit_func(dim: int):
             return merged_row(k0, k1, k2, cells.start, cells.end)
 
     return row_visit
+
+
+@functools.lru_cache(maxsize=None)
+def adapted_row_visit_func(dim: int, cell_lengths: bool):
+    """The adapted-h traversal as rows: ``(lo_a, hi_a, lo_b, hi_b)`` of row ``(a, b)`` of the
+    ``(2 reach + 1)^d`` block around cell ``c`` (``a`` along x, ``b`` along y in 3D, 0 in 2D).
+
+    The generalisation of :func:`row_visit_func` to ``reach`` cells each way: a row is the
+    ``2 reach + 1`` cells along the key's fastest axis (z in 3D, y in 2D), contiguous in the sorted
+    arrays, so 3D reads ``(2 reach + 1)^2`` ranges instead of ``(2 reach + 1)^3`` cells (2D:
+    ``2 reach + 1`` instead of its square). Each cell of the row is in reach when its box lies
+    within ``support * max(h_i, cells.h_max[key])`` of ``x_i`` (``cell_lengths``; the pair rule
+    r < kappa max(h_i, h_j)) or within ``support * h_i`` (``cell_lengths`` False: wall tables, own-
+    radius queries); the range runs from the first to the last non-empty cell in reach, so a cell
+    out of reach between two in reach adds candidates whose every term is exactly zero (the pair
+    kernels test the pair rule): the same sums as cell by cell, in row order. Two ranges where the
+    hash table wraps inside the row (rows of ``2 reach + 1 <= dims`` cells wrap at most once).
+    """
+    three_d = dim == 3
+
+    @wp.func
+    def adapted_row_visit(x_i: wp.vec3, h_i: float, c: wp.vec3i, a: int, b: int, reach: int, cells: CellGrid,
+                          support: float) -> wp.vec4i:
+        cell = cells.width
+        dims = cells.dims
+        fast = int(1)
+        cc = wp.vec3i(c[0] + a, c[1], c[2])
+        if wp.static(three_d):
+            fast = 2
+            cc = wp.vec3i(c[0] + a, c[1] + b, c[2])
+        # squared distance from x_i to the row's cross-section (the slow axes)
+        cross = float(0.0)
+        for ax in range(3):
+            if ax != fast:
+                lo = float(cc[ax]) * cell
+                e = wp.max(wp.max(lo - x_i[ax], x_i[ax] - (lo + cell)), 0.0)
+                cross += e * e
+        r_own = support * h_i
+        n_fast = dims[fast]
+        first = wrap(c[fast] - reach, n_fast)
+        lo_a = int(0)
+        hi_a = int(0)
+        lo_b = int(0)
+        hi_b = int(0)
+        got_a = int(0)
+        got_b = int(0)
+        for m in range(2 * reach + 1):
+            f = c[fast] - reach + m
+            cc[fast] = f
+            key = cell_key(cc, dims)
+            s = cells.start[key]
+            e_ = cells.end[key]
+            if e_ > s:
+                lo_f = float(f) * cell
+                ef = wp.max(wp.max(lo_f - x_i[fast], x_i[fast] - (lo_f + cell)), 0.0)
+                r = r_own
+                if wp.static(cell_lengths):
+                    r = support * wp.max(h_i, cells.h_max[key])
+                if cross + ef * ef < r * r:
+                    if wrap(f, n_fast) >= first:  # before the table wraps
+                        if got_a == 0:
+                            lo_a = s
+                            got_a = 1
+                        hi_a = e_
+                    else:
+                        if got_b == 0:
+                            lo_b = s
+                            got_b = 1
+                        hi_b = e_
+        return wp.vec4i(lo_a, hi_a, lo_b, hi_b)
+
+    return adapted_row_visit
 
 
 @functools.lru_cache(maxsize=None)

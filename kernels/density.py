@@ -17,7 +17,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import cell_key, cell_visit_func, row_visit_func, visit_plan_func, visited_cell
+from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
 from .forces import pressure_func, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 
@@ -203,15 +203,17 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted``, ``p_sorted``,
     ``rho`` [kg/m^d], ``p`` [Pa] and adds to ``wall_sum`` (zeroed before the launch). Fixed h:
     the 3^d cells are read as 3^(d-1) merged rows (:func:`kernels.cells.row_visit_func`).
-    ``adaptive``: h varies, visit ``cells.reach`` cells each way and skip cells out of reach.
+    ``adaptive``: h varies, visit ``cells.reach`` cells each way as rows, trimmed to the cells in
+    reach (:func:`kernels.cells.adapted_row_visit_func`).
     ``far_marks`` (with ``adaptive``): only particles that ``cells.far`` or their own length send
     wide visit ``cells.reach`` cells.
     """
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive)[:2]
     pressure = pressure_func(eos, clamp_negative)
     has_walls = walls
-    cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
+    fluid_row = adapted_row_visit_func(dim, True)
+    wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     wall_scatter_range = wall_scatter_func(kernel_name, dim)
 
@@ -247,11 +249,16 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                             rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], walls)
                             rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         else:
-            for m in range(t.count):
-                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
-                rho_i += fluid_density_range(x_i, h_i, r[0], r[1], particles)
-                if wp.static(has_walls):
-                    rho_i += wall_density_range(x_i, h_i, r[2], r[3], walls)
+            for a in range(-t.reach, t.reach + 1):
+                for b in range(-t.reach_z, t.reach_z + 1):
+                    r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, fluid.support)
+                    rho_i += fluid_density_range(x_i, h_i, r[0], r[1], particles)
+                    rho_i += fluid_density_range(x_i, h_i, r[2], r[3], particles)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support)
+                            rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], walls)
+                            rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         p_i = pressure(rho_i, fluid.eos)
         rho_sorted[k] = rho_i
         p_sorted[k] = p_i
@@ -268,10 +275,11 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                         wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
                         wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
             else:
-                for m in range(t.count):
-                    key = cell_key(visited_cell(m, t), cells.dims)
-                    wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, walls.cells.start[key],
-                                       walls.cells.end[key], walls, wall_sum)
+                for a in range(-t.reach, t.reach + 1):
+                    for b in range(-t.reach_z, t.reach_z + 1):
+                        rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
 
     return density_pressure_cells
 
@@ -289,8 +297,9 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     """
     fluid_shepard_range, wall_shepard_range = density_range_funcs(kernel_name, dim, not adaptive)[2:]
     has_walls = walls
-    cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
+    fluid_row = adapted_row_visit_func(dim, True)
+    wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -322,11 +331,16 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
                             sums += wall_shepard_range(x_i, h_i, rw[0], rw[1], walls, rho0)
                             sums += wall_shepard_range(x_i, h_i, rw[2], rw[3], walls, rho0)
         else:
-            for m in range(t.count):
-                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
-                sums += fluid_shepard_range(x_i, h_i, r[0], r[1], particles, vr)
-                if wp.static(has_walls):
-                    sums += wall_shepard_range(x_i, h_i, r[2], r[3], walls, rho0)
+            for a in range(-t.reach, t.reach + 1):
+                for b in range(-t.reach_z, t.reach_z + 1):
+                    r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, fluid.support)
+                    sums += fluid_shepard_range(x_i, h_i, r[0], r[1], particles, vr)
+                    sums += fluid_shepard_range(x_i, h_i, r[2], r[3], particles, vr)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support)
+                            sums += wall_shepard_range(x_i, h_i, rw[0], rw[1], walls, rho0)
+                            sums += wall_shepard_range(x_i, h_i, rw[2], rw[3], walls, rho0)
         rho[cells.order[k]] = sums[0] / sums[1]  # the self term keeps the denominator positive
 
     return shepard_density_cells

@@ -21,7 +21,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import cell_visit_func, row_visit_func, visit_plan_func
+from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -274,8 +274,9 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
                                                     pressure_scale)
     has_walls = walls
-    cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
+    fluid_row = adapted_row_visit_func(dim, True)
+    wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
     @wp.func
@@ -343,12 +344,18 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
         else:
-            for m in range(t.count):
-                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
-                acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted,
-                                   rho_sorted, p_sorted, fluid)
-                if wp.static(has_walls):
-                    acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], walls, wall_sum, fluid)
+            for ra in range(-t.reach, t.reach + 1):
+                for rb in range(-t.reach_z, t.reach_z + 1):
+                    r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted,
+                                       rho_sorted, p_sorted, fluid)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted,
+                                       rho_sorted, p_sorted, fluid)
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
         a[cells.order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
@@ -401,8 +408,9 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     scale = float(pressure_scale)
     wall_scatter = wall_scatter_func(kernel_name, dim)
     has_walls = walls
-    cell_visit = cell_visit_func(walls, adaptive)
     row_visit = row_visit_func(dim)
+    fluid_row = adapted_row_visit_func(dim, True)
+    wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
     @wp.func
@@ -508,17 +516,23 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum_next)
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum_next)
         else:
-            for m in range(t.count):
-                r = cell_visit(x_i, h_i, m, t, fluid.support, cells, walls.cells)
-                f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid, gravity)
-                acc += wp.spatial_top(f)
-                cont += wp.spatial_bottom(f)[0]
-                diff += wp.spatial_bottom(f)[1]
-                if wp.static(has_walls):
-                    g = wall_range(x_i, v_i, h_i, rho_i, pr_i, r[2], r[3], walls, wall_sum, fluid)
-                    acc += wp.vec3(g[0], g[1], g[2])
-                    cont += g[3]
-                    wall_scatter(x_i, h_i, rho_i, p_i, gravity, r[2], r[3], walls, wall_sum_next)
+            for ra in range(-t.reach, t.reach + 1):
+                for rb in range(-t.reach_z, t.reach_z + 1):
+                    r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support)
+                    f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid, gravity)
+                    f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, fluid, gravity)
+                    acc += wp.spatial_top(f)
+                    cont += wp.spatial_bottom(f)[0]
+                    diff += wp.spatial_bottom(f)[1]
+                    if wp.static(has_walls):
+                        if t.near != 0:
+                            rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support)
+                            g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
+                            g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
+                            acc += wp.vec3(g[0], g[1], g[2])
+                            cont += g[3]
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum_next)
+                            wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum_next)
         i = cells.order[k]
         a[i] = acc
         rate = rho_i * cont

@@ -1,0 +1,98 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The adapted-h row traversal (kernels.cells.adapted_row_visit_func) against the HashGrid gather.
+
+With lengths between 0.5 and 2.5 h0 the cell passes read (2 reach + 1)^(d-1) rows of 2 reach + 1
+cells, each trimmed to the cells in reach of kappa max(h_i, largest h in the cell); the HashGrid
+passes query kappa h_max around every particle. Same pairs, so one sub-step's density and
+accelerations agree to float32 summation order; a row trimmed too far (a neighbour lost) or a
+wrapped row read wrong (the dam break's walls lie at negative coordinates, where the hashed
+table wraps) shows as an error of one neighbour's share, ~1e-2 of rho.
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from skelsph_warp.scene import dam_break
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+class _GivenLengths:
+    """A smoothing update writing given lengths [m] (one per particle) every step."""
+
+    graph_safe = True
+    uses_sim_grid = False
+    local_frame = True
+
+    def __init__(self, h, few):
+        self.h = np.asarray(h, np.float32)
+        self.grows_few_lengths = few
+
+    def h_bounds(self, sim):
+        return 0.5 * sim.h0, 2.5 * sim.h0
+
+    def update(self, sim):
+        wp.copy(sim.state.h, wp.array(self.h, dtype=float, device=sim.device), count=sim.n)
+
+
+@pytest.mark.parametrize("dim,few", [(2, False), (3, False), (3, True)])
+def test_adapted_rows_match_hashgrid(device, dim, few):
+    scene = dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3)
+    n = len(scene.positions)
+    rng = np.random.default_rng(7)
+    out = {}
+    for search in ("cells", "hashgrid"):
+        sim = Simulation(scene, FluidParams(neighbor_search=search), device=device)
+        h0 = sim.h0
+        if few:  # a few long lengths among h0: far marks, most particles on the 3^d rows
+            h = np.full(n, h0)
+            h[rng.choice(n, 6, replace=False)] = 2.4 * h0
+            rng = np.random.default_rng(7)
+        else:
+            h = h0 * np.random.default_rng(7).uniform(0.5, 2.5, n)
+        sim.set_smoothing_update(_GivenLengths(h, few))
+        assert search == "hashgrid" or (sim._reach == 3 and sim._far_marks == few)
+        sim.step()
+        out[search] = (sim.density(), sim.state.a.numpy()[: sim.n].copy())
+    (rho, a), (rho_ref, a_ref) = out["cells"], out["hashgrid"]
+    np.testing.assert_allclose(rho, rho_ref, rtol=2e-5)
+    np.testing.assert_allclose(a, a_ref, atol=2e-4 * np.abs(a_ref).max())
+
+
+@pytest.mark.parametrize("dim,adapted", [(2, True), (3, False), (3, True)])
+def test_no_slip_wall_velocity_rows_match_brute_force(dim, adapted):
+    """The no-slip walls' mirrored velocity u_b = -sum_f u_f W(r_bf, h_f) / sum_f W(r_bf, h_f)
+    (kernels.boundary.wall_velocity_kernel, rows trimmed by each cell's largest h) against every
+    (wall, fluid) pair in float64."""
+    from skelsph_warp.kernels import smoothing as sm
+
+    scene = dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3)
+    n = len(scene.positions)
+    sim = Simulation(scene, FluidParams(wall_velocity="no_slip", viscosity="laminar", kinematic_viscosity=1e-3),
+                     device="cpu")
+    if adapted:
+        sim.set_smoothing_update(_GivenLengths(sim.h0 * np.random.default_rng(3).uniform(0.5, 2.5, n), False))
+    sim.state.v.assign(np.random.default_rng(5).normal(size=(sim.state.v.shape[0], 3)).astype(np.float32)
+                       * ([1, 1, 1] if dim == 3 else [1, 1, 0]))
+    sim.step()  # x, h and v of the pass: read them before the integration moved x and v
+    # re-run the gather on the state the step ended with (the cell list is rebuilt on it)
+    cells = sim._gather_sorted(velocities=True)
+    sim._wall_velocities(cells)
+    got = sim.wall_v.numpy()[: sim.wall_x.shape[0]].astype(np.float64)
+    xf = sim.state.x.numpy()[:n].astype(np.float64)
+    hf = sim.state.h.numpy()[:n].astype(np.float64)
+    vf = sim.state.v.numpy()[:n].astype(np.float64)
+    xb = sim.wall_x.numpy().astype(np.float64)
+    r = xb[:, None] - xf[None]
+    nb = len(xb)
+    probe = sm.kernel_probe(sim.kernel, dim)
+    rv = wp.array(r.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device="cpu")
+    hh = wp.array(np.broadcast_to(hf[None], (nb, n)).reshape(-1).astype(np.float32), dtype=float, device="cpu")
+    w_out = wp.zeros(nb * n, dtype=float, device="cpu")
+    g_out = wp.zeros(nb * n, dtype=wp.vec3, device="cpu")
+    wp.launch(probe, nb * n, (rv, hh, w_out, g_out), device="cpu")
+    w = w_out.numpy().reshape(nb, n).astype(np.float64)
+    den = w.sum(1)
+    ref = np.where(den[:, None] > 0, -(w @ vf) / np.where(den > 0, den, 1.0)[:, None], 0.0)
+    assert (den > 0).sum() > 50  # walls the fluid reaches
+    np.testing.assert_allclose(got, ref, atol=1e-5 * np.abs(ref).max())
