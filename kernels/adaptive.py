@@ -31,7 +31,8 @@ import functools
 
 import warp as wp
 
-from .bundles import GridParticles, Walls
+from .bundles import CellGrid, GridParticles, SortedParticles, Walls
+from .cells import row_visit_func, visit_plan_func
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
 
@@ -376,6 +377,93 @@ def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
         count[i] = n
 
     return pilot_density_count
+
+
+@functools.lru_cache(maxsize=None)
+def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool):
+    """The pilot density rho~_i at h0 (eq. 2.19/4.3) over the solver's cell-sorted particles.
+
+    Every pilot length is h0 and the cells are kappa h0 wide, so the fixed-h traversal of
+    ``kernels/cells.py`` (3^(d-1) merged rows, :func:`kernels.cells.row_visit_func`) is exact
+    whatever bound the adapted lengths have: no grid of its own, no HashGrid build. Thread k reads
+    sorted slot k (``particles``, ``cells``: the sort of this sub-step, lengths ignored) and writes
+    at particle ``cells.order[k]``: ``rho`` [kg/m^d]; with ``count_neighbors`` also ``count``, the
+    fluid neighbours j != i within kappa h0 (AKDE mode ``sparse``); with ``log_density`` also
+    ``log_rho`` = log rho~_i in float64, the summand of eq. (2.21) (what ``store_log_density``
+    writes in a pass of its own). Walls (``walls``): ``psi_b W(r_ib, h0)``, as the HashGrid pilot.
+    Same sums as :func:`pilot_density_count_kernel` / the HashGrid summation, in row order.
+    """
+    w = smoothing_kernel(kernel_name, dim).w
+    row_visit = row_visit_func(dim)
+    visit_plan = visit_plan_func(dim, walls, False, False)  # own cell and near-wall flag; reach 1 below
+    has_walls = walls
+    three_d = dim == 3
+
+    @wp.func
+    def pilot_range(x_i: wp.vec3, h0: float, k: int, lo: int, hi: int, particles: SortedParticles,
+                    support: float) -> wp.vec2:
+        # (sum_j m_j W(r_ij, h0), neighbours j != i within kappa h0)
+        xh = particles.xh
+        mass = particles.mass
+        rho = float(0.0)
+        n = float(0.0)
+        for j in range(lo, hi):
+            s = xh[j]
+            r = wp.length(x_i - wp.vec3(s[0], s[1], s[2]))
+            rho += density_contribution(mass[j], w(r, h0))
+            if wp.static(count_neighbors):
+                if j != k and r < support * h0:
+                    n += 1.0
+        return wp.vec2(rho, n)
+
+    @wp.func
+    def wall_pilot_range(x_i: wp.vec3, h0: float, lo: int, hi: int, walls: Walls) -> float:
+        rho = float(0.0)
+        for b in range(lo, hi):
+            rho += density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h0))
+        return rho
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def pilot_density_cells(
+        particles: SortedParticles,
+        cells: CellGrid,
+        walls: Walls,
+        h0: float,
+        support: float,
+        rho: wp.array(dtype=float),
+        count: wp.array(dtype=wp.int32),
+        log_rho: wp.array(dtype=wp.float64),
+    ):
+        k = wp.tid()
+        q = particles.xh[k]
+        x_i = wp.vec3(q[0], q[1], q[2])
+        t = visit_plan(x_i, h0, cells, walls, support)
+        radius_sq = support * support * h0 * h0
+        rb = int(0)
+        if wp.static(three_d):
+            rb = 1
+        rho_i = float(0.0)
+        n = float(0.0)
+        for a in range(-1, 2):
+            for b in range(-rb, rb + 1):
+                r = row_visit(x_i, t.c, a, b, cells, radius_sq)
+                f = pilot_range(x_i, h0, k, r[0], r[1], particles, support)
+                f += pilot_range(x_i, h0, k, r[2], r[3], particles, support)
+                rho_i += f[0]
+                n += f[1]
+                if wp.static(has_walls):
+                    if t.near != 0:
+                        rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
+                        rho_i += wall_pilot_range(x_i, h0, rw[0], rw[1], walls)
+                        rho_i += wall_pilot_range(x_i, h0, rw[2], rw[3], walls)
+        i = cells.order[k]
+        rho[i] = rho_i
+        if wp.static(count_neighbors):
+            count[i] = int(n)
+        if wp.static(log_density):
+            log_rho[i] = wp.log(wp.float64(rho_i))
+
+    return pilot_density_cells
 
 
 @functools.lru_cache(maxsize=None)

@@ -202,6 +202,31 @@ def gather_positions(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.in
 
 
 @wp.kernel
+def gather_positions_mass(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float),
+                          mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float)):
+    """:func:`gather_positions` without the cells' largest h: the sort a smoothing update reads
+    before it writes new lengths (``xh`` holds the lengths of the step before until
+    :func:`gather_lengths` puts the new ones in)."""
+    k = wp.tid()
+    i = order[k]
+    p = x[i]
+    xh[k] = wp.vec4(p[0], p[1], p[2], h[i])
+    m_sorted[k] = mass[i]
+
+
+@wp.kernel
+def gather_lengths(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), h: wp.array(dtype=float),
+                   xh: wp.array(dtype=wp.vec4), cell_h_max: wp.array(dtype=float)):
+    """The updated lengths into the sorted ``xh`` and each cell's largest h (zeroed by the
+    build): what :func:`gather_positions` adds to :func:`gather_positions_mass`."""
+    k = wp.tid()
+    h_i = h[order[k]]
+    q = xh[k]
+    xh[k] = wp.vec4(q[0], q[1], q[2], h_i)
+    wp.atomic_max(cell_h_max, keys[k], h_i)
+
+
+@wp.kernel
 def gather_velocities(order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3), v_sorted: wp.array(dtype=wp.vec3)):
     k = wp.tid()
     v_sorted[k] = v[order[k]]

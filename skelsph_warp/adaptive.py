@@ -386,11 +386,20 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         return self.mode in ("skeletal", "sparse")
 
     # -- the solver hook (contracts.SmoothingUpdate) --------------------------------------
-    # the pilot density runs on the updater's own kappa*h0 grid: the solver need not build its grid
+    # the pilot density runs on the solver's cell sort (modes all, sparse) or on the updater's own
+    # kappa*h0 grid: the solver need not build its grid
     uses_sim_grid = False
     # contours (world points) are uploaded relative to sim.origin (float64 shift): far from
     # (0, 0, 0) the contour weight compares them with state.x in the solver's frame
     local_frame = True
+
+    @property
+    def uses_sim_cells(self) -> bool:
+        """Modes ``all`` and ``sparse`` gather the pilot density through the solver's cell sort
+        (:attr:`~skelsph_warp.contracts.ParticleView.sorted_view`): no grid of their own. Mode
+        ``skeletal`` keeps its own grid (its neighbour queries reach kappa*h of the skeletal
+        particles, beyond the 3^d cells around them)."""
+        return self.mode in ("all", "sparse")
 
     @property
     def graph_safe(self) -> bool:
@@ -479,7 +488,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                         device=self._device,
                     )
             else:
-                wp.launch(ak.store_log_density, n, (self._rho_pilot, self._log_rho), device=self._device)
+                if grid is not None:  # the cell pilot wrote log rho~ itself
+                    wp.launch(ak.store_log_density, n, (self._rho_pilot, self._log_rho), device=self._device)
                 wp.utils.array_sum(self._log_rho, out=self._log_sum, value_count=n)  # eq. (2.21), on device
                 log_fraction = math.log(self.sparse_density_fraction) if self.sparse_density_fraction else 0.0
                 wp.launch(
@@ -524,9 +534,19 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         their supports (eq. 4.5), so only those are computed; mode ``sparse`` with
         ``sparse_neighbors`` counts each particle's neighbours in the same gather
         (``kernels.adaptive.pilot_density_count_kernel``). Returns the grid (built on the
-        current positions).
+        current positions), or None where modes ``all`` / ``sparse`` gathered through the
+        solver's cell sort (``sim.sorted_view``: the fixed-h rows at h0 of
+        ``kernels.adaptive.pilot_density_cells_kernel``, which also writes log rho~ and the counts).
         """
         s = sim.state
+        view = sim.sorted_view if self.uses_sim_cells else None
+        if view is not None:  # the solver's cell sort: fixed-h rows at h0, no grid of our own
+            akde = self.mode in ("all", "sparse")
+            wp.launch(ak.pilot_density_cells_kernel(sim.kernel, int(sim.dim), bool(view.has_walls),
+                                                    self._counts_neighbors, akde), n,
+                      inputs=[view.particles, view.cells, view.walls, h0, float(sim.support)],
+                      outputs=[self._rho_pilot, self._neighbor_count, self._log_rho], device=self._device)
+            return None
         if self._pilot_grid is None or self._pilot_grid.h_max != h0 or self._pilot_grid.device != self._device:
             self._pilot_grid = NeighborGrid(h0, dim=int(sim.dim), support=float(sim.support), device=self._device)
         grid = self._pilot_grid
@@ -724,6 +744,7 @@ class ParticleDensity:
         return self.grid.id
 
     walls: WallView | None = None  # a bare particle set has no wall particles
+    sorted_view = None  # no cell sort: smoothing updates gather on their own grids
 
     def set_smoothing_update(self, updater):
         """As ``Simulation.set_smoothing_update``: ``updater.h_bounds(self)`` sizes the gather grid."""

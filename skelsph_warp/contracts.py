@@ -22,7 +22,10 @@ Each declares three flags the solver reads instead of probing for attributes:
   its launches read (a buffer that grew, re-uploaded contours) bumps it; the solver keys its
   captured graphs by the plug-ins' epochs, so a graph holding the old array is not replayed;
 - ``grows_few_lengths`` (smoothing updates only): only some lengths grow past h0, so the cell
-  passes flag the cells those reach (far marks) instead of widening every traversal.
+  passes flag the cells those reach (far marks) instead of widening every traversal;
+- ``uses_sim_cells`` (smoothing updates only, optional, default False): the update gathers
+  through :attr:`ParticleView.sorted_view`, so a solver on cell passes sorts the particles
+  before the update (instead of after it) and hands it the sort (:class:`SortedView`);
 
 and one optional flag (``False`` where it is missing):
 
@@ -74,6 +77,28 @@ class WallView:
     psi: wp.array
 
 
+@dataclass(frozen=True)
+class SortedView:
+    """The solver's particles sorted by cell for this sub-step (``kernels/cells.py``), as the
+    cell pair passes read them: what a smoothing update that declares ``uses_sim_cells`` may
+    gather through instead of building a grid of its own.
+
+    Attributes:
+        cells: the :class:`~skelsph_warp.kernels.bundles.CellGrid` (cells kappa*h0 wide; its
+            ``h_max`` and ``far`` are not filled yet: the update has not written the lengths).
+        particles: the :class:`~skelsph_warp.kernels.bundles.SortedParticles` (x [m], mass [kg]
+            in cell order; ``xh``'s h entries are the lengths of the step before).
+        walls: the :class:`~skelsph_warp.kernels.bundles.Walls` bundle (ranges in the same table,
+            near-wall flags); an empty bundle where ``has_walls`` is False.
+        has_walls: whether the scene has wall particles.
+    """
+
+    cells: object
+    particles: object
+    walls: object
+    has_walls: bool
+
+
 @runtime_checkable
 class ParticleArrays(Protocol):
     """Device arrays of a particle set (the first ``n`` entries are live)."""
@@ -118,6 +143,9 @@ class ParticleView(Protocol):
 
     @property
     def origin(self) -> np.ndarray: ...  # (3,) float64 [m]: state.x = world - origin (0 unless the scene lies far out)
+
+    @property
+    def sorted_view(self) -> SortedView | None: ...  # this sub-step's cell sort, during update() of an updater with uses_sim_cells; else None
 
 
 @runtime_checkable
@@ -196,6 +224,7 @@ class SmoothingUpdateBase:
     graph_safe = False
     uses_sim_grid = True
     grows_few_lengths = False
+    uses_sim_cells = False
     local_frame = False
 
 

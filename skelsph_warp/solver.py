@@ -34,7 +34,7 @@ import warp as wp
 
 from . import _validate
 from . import eos as eos_host
-from .contracts import ForceTerm, SmoothingUpdate, WallView, check_plugin
+from .contracts import ForceTerm, SmoothingUpdate, SortedView, WallView, check_plugin
 from .eos import EOS_NAMES
 from .kernels import boundary as bk
 from .kernels import bundles
@@ -333,6 +333,8 @@ class Simulation:
         self._inflow_arrays = None
         self._smoothing_update = None
         self._far_marks = False
+        self._presort = False  # the smoothing update reads the cell sort (uses_sim_cells): sort before it
+        self._sorted_now = False
         self._continuity_started = False
         self._graphs = {}
         self.use_graphs = True  # CUDA: replay a frame's sub-steps as CUDA graphs where the hooks allow
@@ -495,6 +497,8 @@ class Simulation:
                 self._smoothing_update.grows_few_lengths)
             if self._far_marks:
                 self.cells.enable_far_marks()
+            self._presort = self._smoothing_update is not None and bool(
+                getattr(self._smoothing_update, "uses_sim_cells", False))
             self.wall_near.zero_()
             if self.has_walls:
                 wp.launch(ck.mark_wall_cells, self.wall_x.shape[0],
@@ -666,6 +670,8 @@ class Simulation:
                 if not self._use_cells or self._hooks_use_grid:
                     self.grid.build(s.x[:n])  # the HashGrid passes, or hooks that gather through sim.grid
                 if self._smoothing_update is not None:
+                    if self._presort:  # the update gathers through this sub-step's cell sort
+                        self._sort_cells()
                     self._smoothing_update.update(self)
                     self._limits[ik.H_MIN:].fill_(self.h_max)
                     wp.launch(ik.smallest_length, n, (s.h, self._limits))
@@ -727,12 +733,33 @@ class Simulation:
                       inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
             self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
 
+    def _sort_cells(self):
+        """Bin and sort the particles and gather x and mass in cell order before a smoothing
+        update that reads the sort (``uses_sim_cells``); :meth:`_gather_sorted` then adds the
+        updated lengths instead of sorting again."""
+        s, n, c = self.state, self.n, self.cells
+        c.build(s.x, n)
+        wp.launch(ck.gather_positions_mass, n, inputs=[c.order, s.x, s.h, s.mass], outputs=[self._xh, self._m_sorted])
+        self._sorted_now = True
+
+    @property
+    def sorted_view(self):
+        """This sub-step's cell sort (:class:`~skelsph_warp.contracts.SortedView`) while a
+        smoothing update that declares ``uses_sim_cells`` runs; None otherwise."""
+        if not self._sorted_now:
+            return None
+        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls))
+
     def _gather_sorted(self, velocities: bool):
         """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
         s, n, c = self.state, self.n, self.cells
-        c.build(s.x, n)
-        wp.launch(ck.gather_positions, n, inputs=[c.order, c.keys, s.x, s.h, s.mass],
-                  outputs=[self._xh, self._m_sorted, c.cell_h_max])
+        if self._sorted_now:  # sorted before the smoothing update: put its lengths in
+            wp.launch(ck.gather_lengths, n, inputs=[c.order, c.keys, s.h], outputs=[self._xh, c.cell_h_max])
+            self._sorted_now = False
+        else:
+            c.build(s.x, n)
+            wp.launch(ck.gather_positions, n, inputs=[c.order, c.keys, s.x, s.h, s.mass],
+                      outputs=[self._xh, self._m_sorted, c.cell_h_max])
         if velocities:
             wp.launch(ck.gather_velocities, n, inputs=[c.order, s.v], outputs=[self._v_sorted])
         else:

@@ -96,3 +96,28 @@ def test_no_slip_wall_velocity_rows_match_brute_force(dim, adapted):
     ref = np.where(den[:, None] > 0, -(w @ vf) / np.where(den > 0, den, 1.0)[:, None], 0.0)
     assert (den > 0).sum() > 50  # walls the fluid reaches
     np.testing.assert_allclose(got, ref, atol=1e-5 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("dim,mode", [(2, "sparse"), (3, "all"), (3, "sparse")])
+def test_pilot_on_the_solver_cells_matches_its_own_grid(dim, mode):
+    """AKDE's pilot density through the solver's cell sort (``sorted_view``, fixed-h rows at h0,
+    log rho~ and the neighbour counts in the same pass) against the HashGrid pilot of a solver
+    without cells: the same lengths to float32 summation order, the same sparse selection."""
+    from skelsph_warp.adaptive import AdaptiveSmoothing
+
+    scene = dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3)
+    out = {}
+    for search in ("cells", "hashgrid"):
+        sim = Simulation(scene, FluidParams(neighbor_search=search), device="cpu")
+        opts = dict(sparse_neighbors=20 if dim == 3 else 9, sparse_density_fraction=0.8) if mode == "sparse" else {}
+        up = AdaptiveSmoothing(mode, k=1.2, **opts)
+        sim.set_smoothing_update(up)
+        assert sim._presort == (search == "cells")
+        sim.step()
+        rep = up.report()
+        out[search] = (sim.smoothing_length(), rep.adapted, rep.clamped_at_max, sim.density())
+    (h, adapted, clamped, rho), (h_ref, adapted_ref, clamped_ref, rho_ref) = out["cells"], out["hashgrid"]
+    assert adapted == adapted_ref and clamped == clamped_ref
+    assert 0 < adapted < len(h) or mode == "all"
+    np.testing.assert_allclose(h, h_ref, rtol=1e-5)
+    np.testing.assert_allclose(rho, rho_ref, rtol=3e-5)
