@@ -79,22 +79,43 @@ def wall_face_acceleration(
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
 
+WALL_SUM_AFTER = ("keep", "zero", "roll")
+
+
 @functools.lru_cache(maxsize=None)
-def wall_mass_kernel(eos: str, clamp_negative: bool):
+def wall_mass_kernel(eos: str, clamp_negative: bool, after: str = "keep"):
     """psi_b = rho_b V_b / S [kg] from the wall's Adami sums, rho_b the density of its
     extrapolated pressure (:func:`~skelsph_warp.kernels.forces.wall_pressure_func`; the rest mass
-    where no fluid reaches it). ``rest_mass``: rho0 V_b / S [kg]."""
+    where no fluid reaches it). ``rest_mass``: rho0 V_b / S [kg].
+
+    ``after`` (build time) says what the kernel leaves in the sums, so the next sub-step needs no
+    pass of its own to prepare them: ``"keep"`` reads ``wall_sum`` and leaves it; ``"zero"``
+    (summation density) reads ``wall_sum`` and zeroes it, ready for the next density pass to add
+    into; ``"roll"`` (continuity, whose pair pass reads the sums of the step before) reads
+    ``pending`` (this sub-step's scatter), moves it into ``wall_sum`` for the next pass and zeroes
+    it. ``pending`` is read only by ``"roll"`` (pass ``wall_sum`` otherwise)."""
+    if after not in WALL_SUM_AFTER:
+        raise ValueError(f"after: expected one of {WALL_SUM_AFTER}, got {after!r}")
     wall_pressure = wall_pressure_func(eos, clamp_negative)
+    zero = after == "zero"
+    roll = after == "roll"
 
     @wp.kernel(module="unique", enable_backward=False)
     def wall_mass_from_pressure(
         wall_sum: wp.array(dtype=wp.vec2),
         law: EquationOfState,
         rest_mass: float,
+        pending: wp.array(dtype=wp.vec2),
         psi: wp.array(dtype=float),
     ):
         b = wp.tid()
         s = wall_sum[b]
+        if wp.static(roll):
+            s = pending[b]
+            wall_sum[b] = s
+            pending[b] = wp.vec2(0.0)
+        if wp.static(zero):
+            wall_sum[b] = wp.vec2(0.0)
         rho_b = law.rho0
         if s[1] > 0.0:  # fluid reaches it: Adami et al. (2012) eq. (27), then the EOS inverse
             rho_b = wall_pressure(s, law)[1]

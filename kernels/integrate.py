@@ -48,7 +48,8 @@ def viscous_time_step(h: float, nu: float, factor: float) -> float:
 
 @wp.kernel
 def smallest_length(h: wp.array(dtype=float), limits: wp.array(dtype=float)):
-    """limits[H_MIN] = min_i h_i (reset it first); adapted lengths set the step, not their bound."""
+    """limits[H_MIN] = min_i h_i (reset to the bound by the step before's :func:`choose_time_step`);
+    adapted lengths set the step, not their bound."""
     wp.atomic_min(limits, H_MIN, h[wp.tid()])
 
 
@@ -65,9 +66,12 @@ def choose_time_step(
     t_end_arr: wp.array(dtype=wp.float64),
     dt: wp.array(dtype=float),
     dt_stats: wp.array(dtype=float),
+    h_reset: float,
 ):
     """One thread: dt = min(CFL, force, viscous, user cap, time left in the frame), each
-    limit at the smallest smoothing length of the step."""
+    limit at the smallest smoothing length of the step. Resets the maxima for the next step, and
+    limits[H_MIN] to ``h_reset`` [m] (h0 for fixed h, the bound h_max where :func:`smallest_length`
+    lowers it next step): no reset pass of its own."""
     h_min = limits[H_MIN]
     dt_cfl = cfl_time_step(h_min, c0, wp.sqrt(limits[V_MAX_SQ]), cfl)
     dt_force = force_time_step(h_min, wp.sqrt(limits[A_MAX_SQ]), force_factor)
@@ -101,6 +105,7 @@ def choose_time_step(
     dt_stats[V_PEAK_SQ] = wp.max(dt_stats[V_PEAK_SQ], limits[V_MAX_SQ])
     limits[A_MAX_SQ] = 0.0
     limits[V_MAX_SQ] = 0.0
+    limits[H_MIN] = h_reset
 
 
 @wp.kernel

@@ -527,7 +527,11 @@ class Simulation:
         self._alpha = p.artificial_viscosity if p.viscosity == "artificial" else 0.0
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
         self._face_range = 0.25 * self.dx  # d0 of the wall-face repulsion: resting fluid sits dx/2 from a face
-        self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure)
+        # the wall-mass pass, last reader of the wall sums in a sub-step, leaves them ready for the
+        # next one (zeroed for summation, this step's scatter moved in for continuity): no zeroing
+        # or copy of its own per sub-step
+        self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure,
+                                                     "roll" if p.density == "continuity" else "zero")
         self._eos = bundles.make_eos(p.rest_density, self.eos_stiffness, p.gamma)
         # the bundle names the device array of this sub-step's g (gravity_array), which the ramp
         # rewrites on the device: built once, no host read per pass, captured graphs follow the ramp
@@ -616,6 +620,7 @@ class Simulation:
             if self.h_min > self.h_max:
                 raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
             self._smoothing_update = updater
+            self._limits[ik.H_MIN:].fill_(self.h_max)  # smallest_length lowers it each step
         self.grid.set_h_max(self.h_max)
         self._specialise()
         self._graphs.clear()
@@ -673,17 +678,15 @@ class Simulation:
                     if self._presort:  # the update gathers through this sub-step's cell sort
                         self._sort_cells()
                     self._smoothing_update.update(self)
-                    self._limits[ik.H_MIN:].fill_(self.h_max)
+                    # limits[H_MIN] holds h_max here (set by set_smoothing_update, then by choose_time_step)
                     wp.launch(ik.smallest_length, n, (s.h, self._limits))
+                # the wall sums come zeroed (summation) or filled (continuity) by the last
+                # sub-step's wall-mass pass (_boundary_terms), or by _prime_walls
                 if self._continuity:
                     self._pair_pass_continuity()
                 elif self._use_cells:
-                    if self.has_walls:
-                        self.wall_sum.zero_()
                     self._pair_passes_cells()
                 else:
-                    if self.has_walls:
-                        self.wall_sum.zero_()
                     self._pair_passes_hashgrid()
                 self._boundary_terms()
                 for term in self._forces:
@@ -695,7 +698,7 @@ class Simulation:
                 ik.choose_time_step,
                 1,
                 (self._limits, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
-                 self._time, self._t_end, self._dt, self._dt_stats),
+                 self._time, self._t_end, self._dt, self._dt_stats, self.h_max),
             )
             if n:
                 wp.launch(ik.symplectic_euler, n,
@@ -711,7 +714,8 @@ class Simulation:
             wp.launch(bk.wall_face_acceleration, n, inputs=[s.x, self.box_lo, self.box_hi, self._face_range, self.c0],
                       outputs=[s.a, self._limits])  # adds to a
             wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
-                      inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
+                      inputs=[self.wall_sum, self._eos, self.particle_mass, self._wall_sum_next],
+                      outputs=[self.wall_psi])
 
     def _prime_walls(self):
         """Give the walls their mass from the initial fluid's pressure before the first step
@@ -730,7 +734,8 @@ class Simulation:
             else:
                 self._pair_passes_hashgrid()
             wp.launch(self._wall_mass_kernel, self.wall_x.shape[0],
-                      inputs=[self.wall_sum, self._eos, self.particle_mass], outputs=[self.wall_psi])
+                      inputs=[self.wall_sum, self._eos, self.particle_mass, self._wall_sum_next],
+                      outputs=[self.wall_psi])
             self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
 
     def _sort_cells(self):
@@ -819,11 +824,9 @@ class Simulation:
             reinitialise()
             self._continuity_started = True
         self._wall_velocities(cells)
+        # wall_sum_next is moved into wall_sum (and zeroed) by the wall-mass pass (_boundary_terms)
         wp.launch(self._continuity_pass, n, inputs=[self._sorted, self._vr, cells, self._walls, self.wall_sum, fluid],
                   outputs=[s.a, self._drho, s.p, self._limits, self._wall_sum_next])
-        if self.has_walls:
-            wp.copy(self.wall_sum, self._wall_sum_next)
-            self._wall_sum_next.zero_()
 
     def step(self) -> float:
         """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""
