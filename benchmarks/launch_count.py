@@ -125,8 +125,9 @@ def build(scene: str, n: float, device):
         for _ in range(2):
             sim.step()
 
+    sim._t_end.fill_(1.0e300)  # no frame end (as run_substeps, once per batch, not per sub-step)
+
     def step():
-        sim._t_end.fill_(1.0e300)
         sim._substep()
 
     return sim, step
