@@ -9,7 +9,9 @@
   under each rule and the time of the pair passes (mark + density + forces).
 - ``pilot``: mode ``sparse``'s pilot: one gather of density and neighbour count
   (``kernels.adaptive.pilot_density_count_kernel``) against the density gather plus
-  ``kernels.neighbors.count_neighbors``.
+  ``kernels.neighbors.count_neighbors``; and that HashGrid pilot with its grid's build (what
+  the updater paid per step before ecd6c53) against the pilot on the solver's cell sort
+  (``kernels.adaptive.pilot_density_cells_kernel``, log rho~ included), what it pays now.
 
 Times are the fastest of ``--repeat`` interleaved rounds (on a shared CPU the minimum is the least
 disturbed sample).
@@ -37,6 +39,7 @@ from skelsph_warp.kernels import density as dk
 from skelsph_warp.kernels import neighbors as nk
 from skelsph_warp.kernels.bundles import CellGrid, make_grid_particles, make_walls
 from skelsph_warp.kernels.cells import cell_distance_sq, cell_key, cell_of
+from skelsph_warp.neighbors import NeighborGrid
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import adaptive_overhead  # noqa: E402  (its scene and updaters)
@@ -118,7 +121,8 @@ def pilot_part(args, device) -> dict:
     sim, upd = adaptive_overhead.build("sparse", args.n, device)
     n = sim.n
     with wp.ScopedDevice(device):
-        grid = upd._pilot_grid
+        # the HashGrid pilot's own grid (the updater gathers on the solver's cells since ecd6c53)
+        grid = NeighborGrid(sim.h0, dim=3, support=sim.support, device=device)
         grid.build(sim.state.x[:n])
         h = wp.full(n, sim.h0, dtype=float)
         w = sim.walls
@@ -136,13 +140,37 @@ def pilot_part(args, device) -> dict:
         def one():
             wp.launch(fused, n, inputs=[particles, walls, sim.support], outputs=[rho_b, cnt_b])
 
-        t_sep = t_one = math.inf
+        def built_one():  # what the updater paid per step before ecd6c53: its grid's build + the fused gather
+            grid.build(sim.state.x[:n])
+            one()
+
+        # the pilot on the solver's cell sort (what the updater does now), log rho~ included; the
+        # sort itself is the solver's, paid by the pair passes anyway
+        sim._sort_cells()
+        view = sim.sorted_view
+        sim._sorted_now = False
+        rho_c, cnt_c = wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.int32)
+        log_c = wp.zeros(n, dtype=wp.float64)
+        cells_kernel = ak.pilot_density_cells_kernel(sim.kernel, 3, True, True, True)
+
+        def on_cells():
+            wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support],
+                      outputs=[rho_c, cnt_c, log_c])
+
+        t_sep = t_one = t_built = t_cells = math.inf
         for _ in range(args.repeat):
             t_sep = min(t_sep, _timed(separate, device))
             t_one = min(t_one, _timed(one, device))
+            t_built = min(t_built, _timed(built_one, device))
+            t_cells = min(t_cells, _timed(on_cells, device))
     same = bool(np.array_equal(rho_a.numpy(), rho_b.numpy()) and np.array_equal(cnt_a.numpy(), cnt_b.numpy()))
+    rb, rc = rho_b.numpy().astype(np.float64), rho_c.numpy().astype(np.float64)
     return {"part": "pilot", "mode": "sparse", "n": n, "identical": same, "ms_two_gathers": 1e3 * t_sep,
-            "ms_one_gather": 1e3 * t_one, "speedup": t_sep / t_one}
+            "ms_one_gather": 1e3 * t_one, "speedup": t_sep / t_one,
+            "ms_grid_build_and_gather": 1e3 * t_built, "ms_on_solver_cells": 1e3 * t_cells,
+            "speedup_cells": t_built / t_cells,
+            "cells_counts_identical": bool(np.array_equal(cnt_b.numpy(), cnt_c.numpy())),
+            "cells_rho_max_rel_diff": float(np.max(np.abs(rc - rb) / rb))}
 
 
 def main(argv=None):

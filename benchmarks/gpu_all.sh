@@ -9,18 +9,26 @@
 #   bash benchmarks/gpu_all.sh OUTDIR part5    # issue 15 levers 3/4: control low pass, grid against exact
 #                                              # gather (1M dam break, example scenes at dx 0.01; tracking
 #                                              # runs at dx 0.02); far marks and fused sparse pilot at 1M
-#   bash benchmarks/gpu_all.sh OUTDIR all      # the five in a row (about 38 minutes)
+#   bash benchmarks/gpu_all.sh OUTDIR part6    # issue 15 lever 4 / small N: adapted-h rows and the pilot on
+#                                              # the solver's cells (adaptive overhead at 1M and 1e4, the
+#                                              # pair passes at 1M), device work per sub-step with times
+#   bash benchmarks/gpu_all.sh OUTDIR all      # the six in a row (about 45 minutes)
 #
 # part5 takes SKELSPH_DEVICE (default cuda:0), PART5_ARGS and PART5_PASSES_ARGS (default: the sizes
 # above), so that `SKELSPH_DEVICE=cpu PART5_ARGS=--quick PART5_PASSES_ARGS="--n 2e3 --repeat 2"
-# bash benchmarks/gpu_all.sh /tmp/g part5` checks it end to end on a CPU.
+# bash benchmarks/gpu_all.sh /tmp/g part5` checks it end to end on a CPU. part6 likewise takes
+# SKELSPH_DEVICE, PART6_LARGE (default "--n 1e6 --repeat 3"), PART6_SMALL (default "--n 1e4
+# --steps 200 --repeat 5"), PART6_PASSES (default "--n 1e6 --repeat 20") and PART6_COUNT (default
+# "--n 1e4 --time"): `SKELSPH_DEVICE=cpu PART6_LARGE="--n 2e3 --steps 2" PART6_SMALL="--n 1e3
+# --steps 2" PART6_PASSES="--n 2e3 --repeat 1" PART6_COUNT="--n 1e3 --steps 1"
+# bash benchmarks/gpu_all.sh /tmp/g part6` runs it on a CPU.
 #
 # Needs the package importable (PYTHONPATH or an install) and a CUDA device as cuda:0; run from
 # the repository root (part2 runs tests/ from there). SKELSPH_COMMIT names the commit in the
 # JSON where the checkout has no .git. Each part writes under OUTDIR/<part>/ and a log; a part
 # cut short by `timeout` keeps what it wrote (the scripts write partial results as they go).
 set -u
-OUT=${1:?usage: gpu_all.sh OUTDIR part1|part2|part3|part4|part5|all}
+OUT=${1:?usage: gpu_all.sh OUTDIR part1|part2|part3|part4|part5|part6|all}
 PART=${2:-all}
 HERE=$(cd "$(dirname "$0")" && pwd)
 export PYTHONUNBUFFERED=1
@@ -49,12 +57,21 @@ run_part() {
         ${PART5_PASSES_ARGS:---n 1e6 --repeat 20} --out "$dir/passes"
       timeout 220 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts tracking \
         ${PART5_ARGS:---dx 0.02} --out "$dir/tracking" ;;
-    *) echo "unknown part $part (part1..part5, all)"; return 2 ;;
+    part6)
+      timeout 120 python3 "$HERE/launch_count.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        ${PART6_COUNT:---n 1e4 --time} --out "$dir/launch_count.json"
+      timeout 200 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        ${PART6_LARGE:---n 1e6 --repeat 3} --out "$dir/overhead_large"
+      timeout 60 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        ${PART6_SMALL:---n 1e4 --steps 200 --repeat 5} --out "$dir/overhead_small"
+      timeout 90 python3 "$HERE/adaptive_passes.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        ${PART6_PASSES:---n 1e6 --repeat 20} --out "$dir/passes" ;;
+    *) echo "unknown part $part (part1..part6, all)"; return 2 ;;
   esac
 }
 
 if [ "$PART" = all ]; then
-  for p in part1 part2 part3 part4 part5; do run_part $p 2>&1 | tee "$OUT/$p.log"; done
+  for p in part1 part2 part3 part4 part5 part6; do run_part $p 2>&1 | tee "$OUT/$p.log"; done
 else
   run_part "$PART" 2>&1 | tee "$OUT/$PART.log"
 fi

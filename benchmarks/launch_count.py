@@ -50,9 +50,11 @@ class Counter:
         self.count = collections.Counter()
         self.seconds = collections.Counter()
         self._depth = 0
+        self._originals = []
 
     def wrap(self, owner, name, label):
         original = getattr(owner, name)
+        self._originals.append((owner, name, original))
         counter = self
 
         def shim(*args, **kwargs):
@@ -74,6 +76,12 @@ class Counter:
             return out
 
         setattr(owner, name, shim)
+
+    def uninstall(self):
+        """Put Warp's own functions back."""
+        for owner, name, original in reversed(self._originals):
+            setattr(owner, name, original)
+        self._originals.clear()
 
     @contextlib.contextmanager
     def active(self):
@@ -147,6 +155,13 @@ def main(argv=None):
     device = wp.get_device(args.device)
     counter = Counter(args.time, device)
     install(counter)
+    try:
+        return _count(args, device, counter)
+    finally:
+        counter.uninstall()
+
+
+def _count(args, device, counter):
     result = {"device": str(device), "device_name": device.name, "warp": wp.config.version,
               "date": datetime.date.today().isoformat(), "commit": _commit(), "steps": args.steps, "scenes": {}}
     for scene in args.scenes:

@@ -163,8 +163,16 @@ NOT_FOUND = wp.constant(2147483647)
 
 
 @wp.kernel
-def reset_nearest(best_distance: wp.array(dtype=wp.int32), best_index: wp.array(dtype=wp.int32)):
+def reset_nearest(skeletal_index: wp.array(dtype=wp.int32), unflag: int, skeletal: wp.array(dtype=wp.int32),
+                  best_distance: wp.array(dtype=wp.int32), best_index: wp.array(dtype=wp.int32)):
+    """Before the nearest-particle passes: node c's best distance and index to 'none', and with
+    ``unflag`` != 0 its last choice's skeletal flag to 0 (what :func:`set_skeletal_flags` with 0
+    does, in the same launch)."""
     c = wp.tid()
+    if unflag != 0:
+        s = skeletal_index[c]
+        if s >= 0:
+            skeletal[s] = 0
     best_distance[c] = NOT_FOUND
     best_index[c] = NOT_FOUND
 

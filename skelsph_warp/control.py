@@ -315,10 +315,10 @@ class SkeletalControl(ForceTermBase):
                        self._device_time(sim), self.target_x, self.target_v, self.target_dir,
                        self.target_r, self.target_w))
             if self.mode == "path":
-                if self.flag_particles:
-                    wp.launch(ck.set_skeletal_flags, k, (self.skeletal_index, 0, s.skeletal))
                 flags = s.skeletal if self.flag_particles else self._scratch_flags(sim)
-                wp.launch(ck.reset_nearest, k, (self._best_distance, self._best_index))
+                # last step's choice unflagged (flag_particles) and the search reset, one launch
+                wp.launch(ck.reset_nearest, k, (self.skeletal_index, int(self.flag_particles), s.skeletal,
+                                                self._best_distance, self._best_index))
                 wp.launch(ck.nearest_distance_pass, n, (s.x, self.target_x, self._capture, k, self._best_distance))
                 wp.launch(ck.nearest_index_pass, n,
                           (s.x, self.target_x, self._capture, k, self._best_distance, self._best_index))

@@ -139,3 +139,23 @@ def test_stream_tube_loss_smoke(tmp_path):
     assert c["attraction_m_s2"][1] == pytest.approx(500.0 * (1.0 - (d / R) ** 2) ** 3 * (d - tube), rel=1e-3)
     for s in res["runs"][0]["samples"]:
         assert 0.0 <= s["band_share"] <= 1.0 and s["active_nodes"] >= 0
+
+
+def test_launch_count_smoke(tmp_path):
+    """One sub-step's device work: the fixed-h and continuity steps zero, copy and fill nothing of
+    their own (the wall-mass pass leaves the wall sums ready, choose_time_step resets the limits),
+    AKDE builds no grid of its own (its pilot reads the solver's cell sort), none reads the host."""
+    import warp as wp
+
+    launch = wp.launch
+    res = load("launch_count").main(["--device", "cpu", "--n", "1e3", "--steps", "1",
+                                     "--scenes", "fixed", "continuity", "akde", "--out", str(tmp_path / "lc.json")])
+    assert wp.launch is launch  # the shim is gone again
+    for name, row in res["scenes"].items():
+        items = row["items"]
+        assert row["host_reads_per_substep"] == 0, name
+        assert not any(k.startswith(("array.zero_", "array.fill_", "copy")) for k in items) or name == "akde", (name, items)
+        assert "HashGrid.build" not in items, name
+    assert res["scenes"]["fixed"]["items_per_substep"] == 12
+    assert res["scenes"]["akde"]["items"]["launch pilot_density_cells"] == 1
+    assert (tmp_path / "lc.json").exists()
