@@ -47,15 +47,30 @@ def test_hooks_declare_when_they_are_graph_safe():
     assert AdaptiveSmoothing(mode="none").graph_safe
 
 
-def test_controlled_run_replays_graphs_like_eager(device):
+def graph_case(device, adaptive: str, density: str):
+    """A controlled disc with one smoothing mode: ``all`` / ``sparse`` gather their pilot through
+    the solver's cell sort (sorted before the update), ``skeletal`` adapts the control's nodes."""
+    sim = disc_sim(device)
+    if density == "continuity":
+        sim = Simulation(sim.scene, FluidParams(gravity=(0.0, 0.0), density="continuity", density_reinit_every=3),
+                         device=device)
+    control = SkeletalControl(moving_keys(), mode="object")
+    sim.add_force(control)
+    if adaptive == "skeletal":
+        sim.set_smoothing_update(AdaptiveSmoothing.for_control(control, "skeletal"))
+    else:
+        sim.set_smoothing_update(AdaptiveSmoothing(mode=adaptive, **({"sparse_neighbors": 9} if adaptive == "sparse" else {})))
+    return sim
+
+
+@pytest.mark.parametrize("adaptive,density", [("all", "summation"), ("sparse", "continuity"), ("skeletal", "summation")])
+def test_controlled_run_replays_graphs_like_eager(device, adaptive, density):
     if not wp.get_device(device).is_cuda:
         pytest.skip("CUDA graphs need a CUDA device")
     out = {}
     for graphs in (True, False):
-        sim = disc_sim(device)
+        sim = graph_case(device, adaptive, density)
         sim.use_graphs = graphs
-        sim.add_force(SkeletalControl(moving_keys(), mode="object"))
-        sim.set_smoothing_update(AdaptiveSmoothing(mode="all"))
         for _ in range(6):
             sim.advance(1.0 / 48.0)
         out[graphs] = sim.positions()
