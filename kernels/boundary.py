@@ -212,9 +212,10 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
         x_b = walls.x[b]
         t = visit_plan(x_b, 0.0, cells, walls, 0.0)
         s = wp.vec4(0.0)
+        bound = wp.static(support) * cells.h_top[0]  # kappa * the largest length present
         for ra in range(-t.reach, t.reach + 1):
             for rb in range(-t.reach_z, t.reach_z + 1):
-                r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support))
+                r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support), bound)
                 s += fluid_velocity_sums(x_b, r[0], r[1], particles, cells.order, v)
                 s += fluid_velocity_sums(x_b, r[2], r[3], particles, cells.order, v)
         wall_v[b] = no_slip_wall_velocity(s)

@@ -343,7 +343,11 @@ def adapted_row_visit_func(dim: int, cell_lengths: bool):
     The generalisation of :func:`row_visit_func` to ``reach`` cells each way: a row is the
     ``2 reach + 1`` cells along the key's fastest axis (z in 3D, y in 2D), contiguous in the sorted
     arrays, so 3D reads ``(2 reach + 1)^2`` ranges instead of ``(2 reach + 1)^3`` cells (2D:
-    ``2 reach + 1`` instead of its square). Each cell of the row is in reach when its box lies
+    ``2 reach + 1`` instead of its square). ``bound`` [m] bounds every cell's reach radius for this
+    particle (``support * max(h_i, cells.h_top[0])``, the largest length present this sub-step; own
+    radius for wall tables): a row whose cross-section lies beyond it is skipped without a read,
+    and only its cells within it along the row are looked at, so the traversal follows the lengths
+    present, not the bound ``reach`` was sized for. Each cell of the row is in reach when its box lies
     within ``support * max(h_i, cells.h_max[key])`` of ``x_i`` (``cell_lengths``; the pair rule
     r < kappa max(h_i, h_j)) or within ``support * h_i`` (``cell_lengths`` False: wall tables, own-
     radius queries); the range runs from the first to the last non-empty cell in reach, so a cell
@@ -355,7 +359,7 @@ def adapted_row_visit_func(dim: int, cell_lengths: bool):
 
     @wp.func
     def adapted_row_visit(x_i: wp.vec3, h_i: float, c: wp.vec3i, a: int, b: int, reach: int, cells: CellGrid,
-                          support: float) -> wp.vec4i:
+                          support: float, bound: float) -> wp.vec4i:
         cell = cells.width
         dims = cells.dims
         fast = int(1)
@@ -370,17 +374,27 @@ def adapted_row_visit_func(dim: int, cell_lengths: bool):
                 lo = float(cc[ax]) * cell
                 e = wp.max(wp.max(lo - x_i[ax], x_i[ax] - (lo + cell)), 0.0)
                 cross += e * e
-        r_own = support * h_i
-        n_fast = dims[fast]
-        first = wrap(c[fast] - reach, n_fast)
         lo_a = int(0)
         hi_a = int(0)
         lo_b = int(0)
         hi_b = int(0)
+        f_lo = c[fast] - reach
+        f_hi = c[fast] + reach
+        if reach > 1:  # (a row of three is cheaper to test cell by cell)
+            if cross >= bound * bound:  # no cell of the row lies within the bound
+                f_hi = f_lo - 1
+            else:
+                # the row's cells within the bound along the fast axis (widened by 0.1%: a
+                # superset, the per-cell test below decides)
+                rr = 1.001 * wp.sqrt(bound * bound - cross)
+                f_lo = wp.max(f_lo, int(wp.floor((x_i[fast] - rr) / cell)))
+                f_hi = wp.min(f_hi, int(wp.floor((x_i[fast] + rr) / cell)))
+        r_own = support * h_i
+        n_fast = dims[fast]
+        first = wrap(c[fast] - reach, n_fast)
         got_a = int(0)
         got_b = int(0)
-        for m in range(2 * reach + 1):
-            f = c[fast] - reach + m
+        for f in range(f_lo, f_hi + 1):
             cc[fast] = f
             key = cell_key(cc, dims)
             s = cells.start[key]

@@ -249,14 +249,15 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                             rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], walls)
                             rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         else:
+            bound = fluid.support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
             for a in range(-t.reach, t.reach + 1):
                 for b in range(-t.reach_z, t.reach_z + 1):
-                    r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, fluid.support)
+                    r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, fluid.support, bound)
                     rho_i += fluid_density_range(x_i, h_i, r[0], r[1], particles)
                     rho_i += fluid_density_range(x_i, h_i, r[2], r[3], particles)
                     if wp.static(has_walls):
                         if t.near != 0:
-                            rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support)
+                            rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support, fluid.support * h_i)
                             rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], walls)
                             rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         p_i = pressure(rho_i, fluid.eos)
@@ -277,7 +278,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
             else:
                 for a in range(-t.reach, t.reach + 1):
                     for b in range(-t.reach_z, t.reach_z + 1):
-                        rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support)
+                        rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support, fluid.support * h_i)
                         wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
                         wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
 
@@ -331,14 +332,15 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
                             sums += wall_shepard_range(x_i, h_i, rw[0], rw[1], walls, rho0)
                             sums += wall_shepard_range(x_i, h_i, rw[2], rw[3], walls, rho0)
         else:
+            bound = fluid.support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
             for a in range(-t.reach, t.reach + 1):
                 for b in range(-t.reach_z, t.reach_z + 1):
-                    r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, fluid.support)
+                    r = fluid_row(x_i, h_i, t.c, a, b, t.reach, cells, fluid.support, bound)
                     sums += fluid_shepard_range(x_i, h_i, r[0], r[1], particles, vr)
                     sums += fluid_shepard_range(x_i, h_i, r[2], r[3], particles, vr)
                     if wp.static(has_walls):
                         if t.near != 0:
-                            rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support)
+                            rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support, fluid.support * h_i)
                             sums += wall_shepard_range(x_i, h_i, rw[0], rw[1], walls, rho0)
                             sums += wall_shepard_range(x_i, h_i, rw[2], rw[3], walls, rho0)
         rho[cells.order[k]] = sums[0] / sums[1]  # the self term keeps the denominator positive

@@ -344,16 +344,17 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
         else:
+            bound = fluid.support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
             for ra in range(-t.reach, t.reach + 1):
                 for rb in range(-t.reach_z, t.reach_z + 1):
-                    r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support)
+                    r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support, bound)
                     acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted,
                                        rho_sorted, p_sorted, fluid)
                     acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted,
                                        rho_sorted, p_sorted, fluid)
                     if wp.static(has_walls):
                         if t.near != 0:
-                            rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support)
+                            rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support, fluid.support * h_i)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
         a[cells.order[k]] = acc
@@ -516,9 +517,10 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum_next)
                             wall_scatter(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum_next)
         else:
+            bound = fluid.support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
             for ra in range(-t.reach, t.reach + 1):
                 for rb in range(-t.reach_z, t.reach_z + 1):
-                    r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support)
+                    r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support, bound)
                     f = fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, fluid, gravity)
                     f += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, fluid, gravity)
                     acc += wp.spatial_top(f)
@@ -526,7 +528,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                     diff += wp.spatial_bottom(f)[1]
                     if wp.static(has_walls):
                         if t.near != 0:
-                            rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support)
+                            rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support, fluid.support * h_i)
                             g = wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
                             g += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
                             acc += wp.vec3(g[0], g[1], g[2])

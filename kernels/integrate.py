@@ -46,11 +46,35 @@ def viscous_time_step(h: float, nu: float, factor: float) -> float:
     return factor * h * h / wp.max(nu, 1.0e-12)
 
 
+LENGTH_CHUNK = wp.constant(256)  # lengths per thread of length_extremes_chunks
+
+
 @wp.kernel
-def smallest_length(h: wp.array(dtype=float), limits: wp.array(dtype=float)):
-    """limits[H_MIN] = min_i h_i (reset to the bound by the step before's :func:`choose_time_step`);
-    adapted lengths set the step, not their bound."""
-    wp.atomic_min(limits, H_MIN, h[wp.tid()])
+def length_extremes_chunks(h: wp.array(dtype=float), n: int, partial: wp.array(dtype=wp.vec2)):
+    """(min, max) of h over chunk t = [t LENGTH_CHUNK, (t + 1) LENGTH_CHUNK) of the first n
+    lengths [m]: one thread per chunk, no atomics (N atomics on one address serialise on CUDA)."""
+    t = wp.tid()
+    lo = t * LENGTH_CHUNK
+    hi = wp.min(lo + LENGTH_CHUNK, n)
+    h_lo = h[lo]
+    h_hi = h_lo
+    for i in range(lo + 1, hi):
+        h_lo = wp.min(h_lo, h[i])
+        h_hi = wp.max(h_hi, h[i])
+    partial[t] = wp.vec2(h_lo, h_hi)
+
+
+@wp.kernel
+def length_extremes_reduce(partial: wp.array(dtype=wp.vec2), chunks: int, limits: wp.array(dtype=float),
+                           h_top: wp.array(dtype=float)):
+    """One thread: limits[H_MIN] = the smallest length (it sets the step, not the bound) and
+    h_top[0] = the largest (the adapted-h rows trim by it), from the chunks' extremes."""
+    e = partial[0]
+    for t in range(1, chunks):
+        p = partial[t]
+        e = wp.vec2(wp.min(e[0], p[0]), wp.max(e[1], p[1]))
+    limits[H_MIN] = e[0]
+    h_top[0] = e[1]
 
 
 @wp.kernel
@@ -70,8 +94,8 @@ def choose_time_step(
 ):
     """One thread: dt = min(CFL, force, viscous, user cap, time left in the frame), each
     limit at the smallest smoothing length of the step. Resets the maxima for the next step, and
-    limits[H_MIN] to ``h_reset`` [m] (h0 for fixed h, the bound h_max where :func:`smallest_length`
-    lowers it next step): no reset pass of its own."""
+    limits[H_MIN] to ``h_reset`` [m] (h0 for fixed h, the bound h_max with adapted h, where
+    :func:`length_extremes_reduce` sets it next step)."""
     h_min = limits[H_MIN]
     dt_cfl = cfl_time_step(h_min, c0, wp.sqrt(limits[V_MAX_SQ]), cfl)
     dt_force = force_time_step(h_min, wp.sqrt(limits[A_MAX_SQ]), force_factor)

@@ -130,6 +130,9 @@ class CellList:
         self.cell_end = wp.zeros(cells, dtype=wp.int32, device=self.device)
         self.cell_h_max = wp.zeros(cells, dtype=float, device=self.device)
         self.cell_far = wp.zeros(1, dtype=wp.int32, device=self.device)  # sized by enable_far_marks()
+        # the largest h present this sub-step [m], written by the solver's length pass
+        # (kernels.integrate.length_extremes_reduce); the adapted-h rows trim by it
+        self.h_top = wp.full(1, float(cell_h), dtype=float, device=self.device)  # h0 until lengths adapt
         self._far_marks = False
         self.reach = 1
         self._bundle = None
@@ -143,7 +146,7 @@ class CellList:
         rebuilt after a buffer is reallocated or the reach changes."""
         if self._bundle is None:
             self._bundle = bundles.make_cell_grid(self.cell_start, self.cell_end, self.order, self.cell_h_max,
-                                                  self.cell_far, self.cell, self.dims, self.reach)
+                                                  self.cell_far, self.cell, self.dims, self.reach, self.h_top)
         return self._bundle
 
     def set_reach(self, reach: int):

@@ -393,6 +393,8 @@ class Simulation:
         """Cell-ordered copies the pair passes read (``neighbor_search="cells"``)."""
         z = lambda dtype: wp.zeros(capacity, dtype=dtype, device=self.device)  # noqa: E731
         self._xh, self._m_sorted = z(wp.vec4), z(float)
+        self._h_partial = wp.zeros((capacity + ik.LENGTH_CHUNK - 1) // ik.LENGTH_CHUNK, dtype=wp.vec2,
+                                   device=self.device)  # per-chunk (min, max) of h
         self._sorted = bundles.make_sorted_particles(self._xh, self._m_sorted)
         if self.params.density == "continuity":  # (v, rho) sorted, d rho/dt
             self._vr, self._drho = z(wp.vec4), z(float)
@@ -611,6 +613,7 @@ class Simulation:
             self._smoothing_update = None
             self.h_min = self.h_max = self.h0
             self._limits[ik.H_MIN:].fill_(self.h0)
+            self.cells.h_top.fill_(self.h0)
         else:
             check_plugin("updater", updater, SmoothingUpdate)
             self._check_frame("updater", updater)
@@ -620,7 +623,8 @@ class Simulation:
             if self.h_min > self.h_max:
                 raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
             self._smoothing_update = updater
-            self._limits[ik.H_MIN:].fill_(self.h_max)  # smallest_length lowers it each step
+            self._limits[ik.H_MIN:].fill_(self.h_max)  # the length pass sets it each step
+            self.cells.h_top.fill_(self.h_max)  # likewise: the bound until the first length pass
         self.grid.set_h_max(self.h_max)
         self._specialise()
         self._graphs.clear()
@@ -678,8 +682,11 @@ class Simulation:
                     if self._presort:  # the update gathers through this sub-step's cell sort
                         self._sort_cells()
                     self._smoothing_update.update(self)
-                    # limits[H_MIN] holds h_max here (set by set_smoothing_update, then by choose_time_step)
-                    wp.launch(ik.smallest_length, n, (s.h, self._limits))
+                    # the smallest h into the time-step limits, the largest into cells.h_top (the
+                    # adapted-h rows trim by it): chunk extremes, then one thread
+                    chunks = (n + ik.LENGTH_CHUNK - 1) // ik.LENGTH_CHUNK
+                    wp.launch(ik.length_extremes_chunks, chunks, (s.h, n, self._h_partial))
+                    wp.launch(ik.length_extremes_reduce, 1, (self._h_partial, chunks, self._limits, self.cells.h_top))
                 # the wall sums come zeroed (summation) or filled (continuity) by the last
                 # sub-step's wall-mass pass (_boundary_terms), or by _prime_walls
                 if self._continuity:

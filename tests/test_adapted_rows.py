@@ -2,7 +2,8 @@
 """The adapted-h row traversal (kernels.cells.adapted_row_visit_func) against the HashGrid gather.
 
 With lengths between 0.5 and 2.5 h0 the cell passes read (2 reach + 1)^(d-1) rows of 2 reach + 1
-cells, each trimmed to the cells in reach of kappa max(h_i, largest h in the cell); the HashGrid
+cells, each trimmed to the cells in reach of kappa max(h_i, largest h in the cell) (and, before any
+read, to kappa max(h_i, largest h present)); the HashGrid
 passes query kappa h_max around every particle. Same pairs, so one sub-step's density and
 accelerations agree to float32 summation order; a row trimmed too far (a neighbour lost) or a
 wrapped row read wrong (the dam break's walls lie at negative coordinates, where the hashed
@@ -35,8 +36,9 @@ class _GivenLengths:
         wp.copy(sim.state.h, wp.array(self.h, dtype=float, device=sim.device), count=sim.n)
 
 
-@pytest.mark.parametrize("dim,few", [(2, False), (3, False), (3, True)])
-def test_adapted_rows_match_hashgrid(device, dim, few):
+@pytest.mark.parametrize("dim,few,top", [(2, False, 2.5), (3, False, 2.5), (3, True, 2.5), (3, False, 1.3)])
+def test_adapted_rows_match_hashgrid(device, dim, few, top):
+    """``top``: the largest length present, in h0 (below the bound 2.5 h0 the rows are trimmed by it)."""
     scene = dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3)
     n = len(scene.positions)
     rng = np.random.default_rng(7)
@@ -49,10 +51,12 @@ def test_adapted_rows_match_hashgrid(device, dim, few):
             h[rng.choice(n, 6, replace=False)] = 2.4 * h0
             rng = np.random.default_rng(7)
         else:
-            h = h0 * np.random.default_rng(7).uniform(0.5, 2.5, n)
+            h = h0 * np.random.default_rng(7).uniform(0.5, top, n)
         sim.set_smoothing_update(_GivenLengths(h, few))
         assert search == "hashgrid" or (sim._reach == 3 and sim._far_marks == few)
         sim.step()
+        if search == "cells":
+            assert sim.cells.h_top.numpy()[0] == np.float32(h.max())  # what the rows trim by
         out[search] = (sim.density(), sim.state.a.numpy()[: sim.n].copy())
     (rho, a), (rho_ref, a_ref) = out["cells"], out["hashgrid"]
     np.testing.assert_allclose(rho, rho_ref, rtol=2e-5)
