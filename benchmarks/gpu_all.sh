@@ -58,9 +58,9 @@ run_part() {
       timeout 220 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts tracking \
         ${PART5_ARGS:---dx 0.02} --out "$dir/tracking" ;;
     part6)
-      timeout 120 python3 "$HERE/launch_count.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+      timeout 150 python3 "$HERE/launch_count.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
         ${PART6_COUNT:---n 1e4 --time} --out "$dir/launch_count.json"
-      timeout 200 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+      timeout 180 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
         ${PART6_LARGE:---n 1e6 --repeat 3} --out "$dir/overhead_large"
       timeout 60 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
         ${PART6_SMALL:---n 1e4 --steps 200 --repeat 5} --out "$dir/overhead_small"

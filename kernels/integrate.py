@@ -7,6 +7,8 @@ maxima that the force and integration kernels reduce atomically, and clamps the 
 last sub-step of a frame lands exactly on the frame's end time.
 """
 
+import math
+
 import warp as wp
 
 # indices into the `limits` array
@@ -46,16 +48,23 @@ def viscous_time_step(h: float, nu: float, factor: float) -> float:
     return factor * h * h / wp.max(nu, 1.0e-12)
 
 
-LENGTH_CHUNK = wp.constant(256)  # lengths per thread of length_extremes_chunks
+LENGTH_CHUNK = 256  # the smallest chunk of length_extremes_chunks (partial buffers: n / 256 entries)
+
+
+def length_chunk(n: int) -> int:
+    """Lengths per thread of :func:`length_extremes_chunks` for n particles: about sqrt(n) (and
+    at least ``LENGTH_CHUNK``), so that neither the chunks' loops nor the one-thread loop over the
+    chunks is long (~1,000 each at 1M)."""
+    return max(LENGTH_CHUNK, int(math.ceil(math.sqrt(max(n, 1)))))
 
 
 @wp.kernel
-def length_extremes_chunks(h: wp.array(dtype=float), n: int, partial: wp.array(dtype=wp.vec2)):
-    """(min, max) of h over chunk t = [t LENGTH_CHUNK, (t + 1) LENGTH_CHUNK) of the first n
-    lengths [m]: one thread per chunk, no atomics (N atomics on one address serialise on CUDA)."""
+def length_extremes_chunks(h: wp.array(dtype=float), n: int, chunk: int, partial: wp.array(dtype=wp.vec2)):
+    """(min, max) of h over chunk t = [t chunk, (t + 1) chunk) of the first n lengths [m]: one
+    thread per chunk, no atomics (N atomics on one address serialise on CUDA)."""
     t = wp.tid()
-    lo = t * LENGTH_CHUNK
-    hi = wp.min(lo + LENGTH_CHUNK, n)
+    lo = t * chunk
+    hi = wp.min(lo + chunk, n)
     h_lo = h[lo]
     h_hi = h_lo
     for i in range(lo + 1, hi):

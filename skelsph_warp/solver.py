@@ -684,8 +684,9 @@ class Simulation:
                     self._smoothing_update.update(self)
                     # the smallest h into the time-step limits, the largest into cells.h_top (the
                     # adapted-h rows trim by it): chunk extremes, then one thread
-                    chunks = (n + ik.LENGTH_CHUNK - 1) // ik.LENGTH_CHUNK
-                    wp.launch(ik.length_extremes_chunks, chunks, (s.h, n, self._h_partial))
+                    chunk = ik.length_chunk(n)
+                    chunks = (n + chunk - 1) // chunk
+                    wp.launch(ik.length_extremes_chunks, chunks, (s.h, n, chunk, self._h_partial))
                     wp.launch(ik.length_extremes_reduce, 1, (self._h_partial, chunks, self._limits, self.cells.h_top))
                 # the wall sums come zeroed (summation) or filled (continuity) by the last
                 # sub-step's wall-mass pass (_boundary_terms), or by _prime_walls

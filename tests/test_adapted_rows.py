@@ -125,3 +125,22 @@ def test_pilot_on_the_solver_cells_matches_its_own_grid(dim, mode):
     assert 0 < adapted < len(h) or mode == "all"
     np.testing.assert_allclose(h, h_ref, rtol=1e-5)
     np.testing.assert_allclose(rho, rho_ref, rtol=3e-5)
+
+
+@pytest.mark.parametrize("n", [1, 255, 257, 70_001])
+def test_length_pass_gives_the_extremes(n):
+    """The solver's length pass (chunk extremes, then one thread) against numpy: the smallest h
+    into limits[H_MIN], the largest into h_top, exactly, whatever the chunking's remainder."""
+    from skelsph_warp.kernels import integrate as ik
+
+    h_np = np.random.default_rng(n).uniform(0.01, 0.05, n + 3).astype(np.float32)
+    h_np[n:] = [1e-6, 1.0, 0.0]  # spare capacity beyond n must not count
+    h = wp.array(h_np, dtype=float, device="cpu")
+    chunk = ik.length_chunk(n)
+    chunks = (n + chunk - 1) // chunk
+    partial = wp.zeros(chunks, dtype=wp.vec2, device="cpu")
+    limits = wp.zeros(3, dtype=float, device="cpu")
+    top = wp.zeros(1, dtype=float, device="cpu")
+    wp.launch(ik.length_extremes_chunks, chunks, (h, n, chunk, partial), device="cpu")
+    wp.launch(ik.length_extremes_reduce, 1, (partial, chunks, limits, top), device="cpu")
+    assert limits.numpy()[ik.H_MIN] == h_np[:n].min() and top.numpy()[0] == h_np[:n].max()
