@@ -4,10 +4,13 @@
 
 AKDE, one pass each, all on the device (no host read inside a step):
 
-1. pilot density rho~_i = sum_j m_j W(r_ij, h0), eq. (2.19)/(4.3): the summation kernel of
-   ``kernels/density.py`` run with every h = h0 (or :func:`scatter_density_kernel`);
-2. ``store_log_density`` writes log rho~_i (float64), ``wp.utils.array_sum`` reduces it into a
-   1-element device array, so log g = mean log rho~ of eq. (2.21) stays on the device;
+1. pilot density rho~_i = sum_j m_j W(r_ij, h0), eq. (2.19)/(4.3): in a solver on cell passes
+   :func:`pilot_density_cells_kernel` over the solver's cell sort (fixed-h rows at h0); else the
+   summation kernel of ``kernels/density.py`` run with every h = h0 on a grid of its own (or
+   :func:`scatter_density_kernel`);
+2. log rho~_i (float64; written by the cell pilot itself, else by ``store_log_density``),
+   reduced by ``wp.utils.array_sum`` into a 1-element device array, so log g = mean log rho~ of
+   eq. (2.21) stays on the device;
 3. ``akde_length_kernel`` reads that sum and sets h_i = clamp(lambda_i h0, h_min, h_max) with
    lambda_i = k (rho~_i / g)^(-alpha), eq. (2.20), counting the clamped particles;
 4. the density is recomputed with the new lengths and the symmetrised kernel, eqs. (2.22)-(2.23).

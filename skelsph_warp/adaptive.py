@@ -66,7 +66,10 @@ estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice (density-estim
 benchmarks, visualisation).
 
 Neighbour search with varying h: the pilot density (all lengths h0) is a gather of radius
-kappa*h0 on the updater's own grid of that cell size, whatever h_max is. For the density with
+kappa*h0, whatever h_max is: in modes ``all`` and ``sparse`` under a solver on cell passes over
+the solver's own cell sort (``sim.sorted_view``, the fixed-h rows: ``uses_sim_cells``), else on
+the updater's own grid of that cell size (mode ``skeletal``, :class:`ParticleDensity`, HashGrid
+solvers). For the density with
 the adapted lengths, ``ParticleDensity(neighbor_search="scatter")`` (default) uses a grid of
 cell kappa*h0 and the exact own-radius scatter of ``kernels.adaptive.scatter_density_kernel``;
 ``"gather"`` queries the worst-case radius kappa*h_max everywhere, as the solver's pair kernels
