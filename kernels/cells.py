@@ -168,11 +168,25 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
 
 
 @wp.kernel
-def assign_cells(x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i,
-                 keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32)):
+def rebin_cells(x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i, n: int, n_old: int, far_marks: int,
+                keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
+                cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float),
+                cell_far: wp.array(dtype=wp.int32)):
+    """One launch over max(n, n_old) threads: empty the cells the previous build's (sorted)
+    ``keys[0:n_old]`` filled (:func:`clear_cells`, and their far flags where ``far_marks`` != 0),
+    then key particle i < n by its cell and reset ``order``. Thread i reads and writes only
+    ``keys[i]``, and the cell tables are only cleared here, so the two halves do not race."""
     i = wp.tid()
-    keys[i] = cell_key(cell_of(x[i], inv_cell), dims)
-    order[i] = i
+    if i < n_old:
+        old = keys[i]
+        cell_start[old] = 0
+        cell_end[old] = 0
+        cell_h_max[old] = 0.0
+        if far_marks != 0:
+            cell_far[old] = 0
+    if i < n:
+        keys[i] = cell_key(cell_of(x[i], inv_cell), dims)
+        order[i] = i
 
 
 @wp.kernel
@@ -184,21 +198,6 @@ def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, cell_start: wp.arra
         cell_start[key] = k
     if k == n - 1 or keys[k + 1] != key:
         cell_end[key] = k + 1
-
-
-@wp.kernel
-def gather_positions(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
-                     h: wp.array(dtype=float), mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4),
-                     m_sorted: wp.array(dtype=float), cell_h_max: wp.array(dtype=float)):
-    """Sorted copies: position and h packed in one vec4 (one 16-byte load per neighbour), mass;
-    and each cell's largest h, which lets adaptive-h pair loops skip cells out of reach."""
-    k = wp.tid()
-    i = order[k]
-    p = x[i]
-    h_i = h[i]
-    xh[k] = wp.vec4(p[0], p[1], p[2], h_i)
-    m_sorted[k] = mass[i]
-    wp.atomic_max(cell_h_max, keys[k], h_i)
 
 
 @wp.kernel
@@ -214,22 +213,43 @@ def gather_positions_mass(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.
     m_sorted[k] = mass[i]
 
 
-@wp.kernel
-def gather_lengths(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), h: wp.array(dtype=float),
-                   xh: wp.array(dtype=wp.vec4), cell_h_max: wp.array(dtype=float)):
-    """The updated lengths into the sorted ``xh`` and each cell's largest h (zeroed by the
-    build): what :func:`gather_positions` adds to :func:`gather_positions_mass`."""
-    k = wp.tid()
-    h_i = h[order[k]]
-    q = xh[k]
-    xh[k] = wp.vec4(q[0], q[1], q[2], h_i)
-    wp.atomic_max(cell_h_max, keys[k], h_i)
+@functools.lru_cache(maxsize=None)
+def gather_sorted_kernel(positions: bool, velocity: str):
+    """The cell-ordered copies a sub-step's pair passes read, in one launch (thread k, slot k):
+    ``xh`` (x and h in one vec4: one 16-byte load per neighbour) and ``m_sorted`` (``positions``;
+    else only h goes into ``xh``, whose x a sort before a smoothing update gathered:
+    :func:`gather_positions_mass`), each cell's largest h into ``cell_h_max`` (zeroed by the
+    build; the adapted-h passes skip cells by it), and the velocities: ``velocity = "v"`` the
+    sorted v (``out_v``), ``"vr"`` (v, rho) packed in one vec4 (``out_vr``, what the one-pass
+    continuity step loads per neighbour). The array of the other velocity form is not touched."""
+    if velocity not in ("v", "vr"):
+        raise ValueError(f"velocity: expected 'v' or 'vr', got {velocity!r}")
+    packed = velocity == "vr"
 
+    @wp.kernel(module="unique", enable_backward=False)
+    def gather_sorted(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
+                      h: wp.array(dtype=float), mass: wp.array(dtype=float), v: wp.array(dtype=wp.vec3),
+                      rho: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float),
+                      cell_h_max: wp.array(dtype=float), out_v: wp.array(dtype=wp.vec3),
+                      out_vr: wp.array(dtype=wp.vec4)):
+        k = wp.tid()
+        i = order[k]
+        h_i = h[i]
+        if wp.static(positions):
+            p = x[i]
+            xh[k] = wp.vec4(p[0], p[1], p[2], h_i)
+            m_sorted[k] = mass[i]
+        else:
+            q = xh[k]
+            xh[k] = wp.vec4(q[0], q[1], q[2], h_i)
+        wp.atomic_max(cell_h_max, keys[k], h_i)
+        u = v[i]
+        if wp.static(packed):
+            out_vr[k] = wp.vec4(u[0], u[1], u[2], rho[i])
+        else:
+            out_v[k] = u
 
-@wp.kernel
-def gather_velocities(order: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.vec3), v_sorted: wp.array(dtype=wp.vec3)):
-    k = wp.tid()
-    v_sorted[k] = v[order[k]]
+    return gather_sorted
 
 
 @wp.kernel

@@ -190,10 +190,13 @@ class CellList:
     def build(self, x: wp.array, n: int):
         """Bin, sort and range the first ``n`` positions of ``x`` (``cell_h_max`` is left to the gather)."""
         self._reserve(n)
-        self._clear()
-        self.count = n
         if n == 0:
+            self._clear()
             return
-        wp.launch(ck.assign_cells, n, (x, self.inv_cell, self.dims, self.keys, self.order), device=self.device)
+        old, self.count = self.count, n
+        # the previous build's cells emptied and the new keys written in one launch
+        wp.launch(ck.rebin_cells, max(n, old),
+                  (x, self.inv_cell, self.dims, n, old, int(self._far_marks), self.keys, self.order, self.cell_start,
+                   self.cell_end, self.cell_h_max, self.cell_far), device=self.device)
         wp.utils.radix_sort_pairs(self.keys, self.order, n)
         wp.launch(ck.find_cell_ranges, n, (self.keys, n, self.cell_start, self.cell_end), device=self.device)

@@ -400,6 +400,9 @@ class Simulation:
             self._vr, self._drho = z(wp.vec4), z(float)
         else:  # the summation pass's outputs the force pass reads
             self._v_sorted, self._rho_sorted, self._p_sorted = z(wp.vec3), z(float), z(float)
+        # the gather's output of the velocity form this density mode does not read (never written)
+        self._no_v = wp.zeros(1, dtype=wp.vec3, device=self.device)
+        self._no_vr = wp.zeros(1, dtype=wp.vec4, device=self.device)
 
     def _hydrostatic_positions(self, x: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
         """Compress each vertical lattice column so its density matches p = rho0 g depth;
@@ -766,17 +769,15 @@ class Simulation:
     def _gather_sorted(self, velocities: bool):
         """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
         s, n, c = self.state, self.n, self.cells
-        if self._sorted_now:  # sorted before the smoothing update: put its lengths in
-            wp.launch(ck.gather_lengths, n, inputs=[c.order, c.keys, s.h], outputs=[self._xh, c.cell_h_max])
-            self._sorted_now = False
-        else:
+        positions = not self._sorted_now  # else sorted before the smoothing update: put its lengths in
+        if positions:
             c.build(s.x, n)
-            wp.launch(ck.gather_positions, n, inputs=[c.order, c.keys, s.x, s.h, s.mass],
-                      outputs=[self._xh, self._m_sorted, c.cell_h_max])
-        if velocities:
-            wp.launch(ck.gather_velocities, n, inputs=[c.order, s.v], outputs=[self._v_sorted])
-        else:
-            wp.launch(ck.gather_velocity_density, n, inputs=[c.order, s.v, s.rho], outputs=[self._vr])
+        self._sorted_now = False
+        # x (or only the new h), mass, the cells' largest h and the velocities, in one launch
+        out_v, out_vr = (self._v_sorted, self._no_vr) if velocities else (self._no_v, self._vr)
+        wp.launch(ck.gather_sorted_kernel(positions, "v" if velocities else "vr"), n,
+                  inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, s.rho],
+                  outputs=[self._xh, self._m_sorted, c.cell_h_max, out_v, out_vr])
         cells = c.bundle  # after the build: it may have reallocated the order
         if self._far_marks:  # flag the cells that lengths beyond one cell reach
             wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0],
