@@ -13,7 +13,7 @@ Cells are ``kappa * h0`` wide. With fixed h a particle visits the 3^d cells arou
 with adapted h up to ``h_max`` it visits ``(2R + 1)^d`` cells, R = ceil(h_max / h0), and skips
 every cell whose box lies farther than ``kappa * max(h_i, largest h in that cell)``: the exact
 pair rule r < kappa max(h_i, h_j) at a cost that follows the lengths actually present, not
-the worst case (``cell_h_max`` is filled by :func:`gather_positions`).
+the worst case (``cell_h_max`` is filled by :func:`gather_sorted_kernel`).
 
 Only a particle whose support passes one cell (kappa h > cell) can reach beyond the 3^d
 cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells such particles
@@ -203,9 +203,9 @@ def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, cell_start: wp.arra
 @wp.kernel
 def gather_positions_mass(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float),
                           mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float)):
-    """:func:`gather_positions` without the cells' largest h: the sort a smoothing update reads
-    before it writes new lengths (``xh`` holds the lengths of the step before until
-    :func:`gather_lengths` puts the new ones in)."""
+    """x (with the lengths of the step before) and mass in cell order, without the cells' largest
+    h: the sort a smoothing update reads before it writes new lengths
+    (:func:`gather_sorted_kernel` with ``positions`` False then puts the new ones in)."""
     k = wp.tid()
     i = order[k]
     p = x[i]
