@@ -35,7 +35,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, GridParticles, SortedParticles, Walls
-from .cells import row_visit_func, visit_plan_func
+from .cells import adapted_row_visit_func, cell_of, row_visit_func, visit_plan_func
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
 
@@ -199,7 +199,23 @@ def in_contour_band(offset: float, circumference: float, band: float) -> bool:
 
 
 @functools.lru_cache(maxsize=None)
-def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool = False):
+def own_radius_rows_func(dim: int):
+    """The sorted slots within ``radius`` [m] of ``x`` (a point, e.g. a skeletal particle's
+    position) over the solver's cell sort: ``(start, stop)`` of row ``(a, b)`` of the block of
+    ``cells.reach`` cells each way, two ranges where the table wraps (``kernels.cells``'s
+    adapted-h rows with the own radius); the caller tests each slot's distance. ``radius`` must
+    not exceed ``cells.reach`` cells (lengths bounded by the h_max the reach was sized for)."""
+    rows = adapted_row_visit_func(dim, False)
+
+    @wp.func
+    def own_radius_rows(x: wp.vec3, radius: float, c: wp.vec3i, a: int, b: int, cells: CellGrid) -> wp.vec4i:
+        return rows(x, radius, c, a, b, cells.reach, cells, 1.0, radius)
+
+    return own_radius_rows
+
+
+@functools.lru_cache(maxsize=None)
+def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool = False, on_cells: int = 0):
     """One thread per skeletal particle s: the relaxed eq. (4.6), h of the previous step.
 
     ``reading`` picks how the garbled eqs. (4.2)/(4.6) are read (compile time, no branch per
@@ -211,7 +227,9 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
 
     ``slot_h[s]`` carries the length from step to step (it belongs to the skeleton node, so a
     re-chosen particle inherits it); the neighbours of eq. (4.5) are the particles j != i within
-    the current support kappa*h. Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
+    the current support kappa*h: queried on the HashGrid ``grid``, or with ``on_cells`` (the
+    dimension, 2 or 3; 0: HashGrid) on own-radius rows of the solver's cell sort (``particles``,
+    ``cells``; the same neighbours, summed in row order). Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
     A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length;
     where two slots hold one particle, the lower slot's length is the particle's.
 
@@ -225,10 +243,15 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
     if reading not in READINGS:
         raise ValueError(f"reading: expected one of {READINGS}, got {reading!r}")
     product = reading == "product"
+    cells_dim = int(on_cells)  # 0: HashGrid queries on ``grid``; 2 or 3: rows over ``cells`` (that dimension)
+    own_rows = own_radius_rows_func(cells_dim if cells_dim else 3)
+    three_d = cells_dim == 3
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)  # (no adjoint of the rows' in-place index writes)
     def skeletal_lengths(
         grid: wp.uint64,
+        particles: SortedParticles,
+        cells: CellGrid,
         x: wp.array(dtype=wp.vec3),
         pilot_density: wp.array(dtype=float),
         support: float,
@@ -258,11 +281,28 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
         radius = support * h_i
         density_sum = float(0.0)
         neighbors = int(0)
-        for j in wp.hash_grid_query(grid, x_i, radius):
-            if j != i:
-                if wp.length(x[j] - x_i) < radius:
-                    density_sum += pilot_density[j]
-                    neighbors += 1
+        if wp.static(cells_dim == 0):
+            for j in wp.hash_grid_query(grid, x_i, radius):
+                if j != i:
+                    if wp.length(x[j] - x_i) < radius:
+                        density_sum += pilot_density[j]
+                        neighbors += 1
+        else:
+            c = cell_of(x_i, 1.0 / cells.width)
+            reach_b = int(0)
+            if wp.static(three_d):
+                reach_b = cells.reach
+            for a in range(-cells.reach, cells.reach + 1):
+                for b in range(-reach_b, reach_b + 1):
+                    span = own_rows(x_i, radius, c, a, b, cells)
+                    for seg in range(2):
+                        for slot in range(span[2 * seg], span[2 * seg + 1]):
+                            j = cells.order[slot]
+                            q = particles.xh[slot]
+                            if j != i:
+                                if wp.length(wp.vec3(q[0], q[1], q[2]) - x_i) < radius:
+                                    density_sum += pilot_density[j]
+                                    neighbors += 1
         w_d = density_weight(rho_i, neighbor_mean_density(density_sum, neighbors, rho_i), k, alpha)
 
         big_h = circumference * h_i
@@ -338,6 +378,47 @@ def mark_skeletal_neighborhoods(
 
 
 @functools.lru_cache(maxsize=None)
+def mark_skeletal_neighborhoods_cells_kernel(dim: int):
+    """:func:`mark_skeletal_neighborhoods` over the solver's cell sort (own-radius rows of
+    :func:`own_radius_rows_func`): ``need[j] = 1`` for each skeletal particle and the particles
+    within its support kappa * ``slot_h[s]``."""
+    own_rows = own_radius_rows_func(dim)
+    three_d = dim == 3
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def mark_skeletal_neighborhoods_cells(
+        particles: SortedParticles,
+        cells: CellGrid,
+        x: wp.array(dtype=wp.vec3),
+        skeletal_index: wp.array(dtype=wp.int32),
+        slot_h: wp.array(dtype=float),
+        support: float,
+        need: wp.array(dtype=wp.int32),
+    ):
+        s = wp.tid()
+        i = skeletal_index[s]
+        if i < 0:
+            return
+        need[i] = 1
+        x_i = x[i]
+        radius = support * slot_h[s]
+        c = cell_of(x_i, 1.0 / cells.width)
+        reach_b = int(0)
+        if wp.static(three_d):
+            reach_b = cells.reach
+        for a in range(-cells.reach, cells.reach + 1):
+            for b in range(-reach_b, reach_b + 1):
+                r = own_rows(x_i, radius, c, a, b, cells)
+                for seg in range(2):
+                    for k in range(r[2 * seg], r[2 * seg + 1]):
+                        q = particles.xh[k]
+                        if wp.length(wp.vec3(q[0], q[1], q[2]) - x_i) < radius:
+                            need[cells.order[k]] = 1
+
+    return mark_skeletal_neighborhoods_cells
+
+
+@functools.lru_cache(maxsize=None)
 def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
     """The pilot density rho~_i at h0 (eq. 2.19/4.3) and the number of fluid neighbours j != i
     within the support, in one gather (AKDE mode ``sparse`` selects by both).
@@ -383,7 +464,8 @@ def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool):
+def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool,
+                               masked: bool = False):
     """The pilot density rho~_i at h0 (eq. 2.19/4.3) over the solver's cell-sorted particles.
 
     Every pilot length is h0 and the cells are kappa h0 wide, so the fixed-h traversal of
@@ -395,6 +477,8 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
     ``log_rho`` = log rho~_i in float64, the summand of eq. (2.21) (what ``store_log_density``
     writes in a pass of its own). Walls (``walls``): ``psi_b W(r_ib, h0)``, as the HashGrid pilot.
     Same sums as :func:`pilot_density_count_kernel` / the HashGrid summation, in row order.
+    ``masked`` (mode ``skeletal``): only particles with ``need[i]`` != 0 are summed (``need`` is
+    read only then).
     """
     w = smoothing_kernel(kernel_name, dim).w
     row_visit = row_visit_func(dim)
@@ -433,11 +517,15 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         walls: Walls,
         h0: float,
         support: float,
+        need: wp.array(dtype=wp.int32),
         rho: wp.array(dtype=float),
         count: wp.array(dtype=wp.int32),
         log_rho: wp.array(dtype=wp.float64),
     ):
         k = wp.tid()
+        if wp.static(masked):
+            if need[cells.order[k]] == 0:
+                return
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         t = visit_plan(x_i, h0, cells, walls, support)

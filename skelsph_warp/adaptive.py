@@ -66,10 +66,10 @@ estimator f(y) = sum_j m_j W(|y - x_j|, h_j) on a regular lattice (density-estim
 benchmarks, visualisation).
 
 Neighbour search with varying h: the pilot density (all lengths h0) is a gather of radius
-kappa*h0, whatever h_max is: in modes ``all`` and ``sparse`` under a solver on cell passes over
-the solver's own cell sort (``sim.sorted_view``, the fixed-h rows: ``uses_sim_cells``), else on
-the updater's own grid of that cell size (mode ``skeletal``, :class:`ParticleDensity`, HashGrid
-solvers). For the density with
+kappa*h0, whatever h_max is: under a solver on cell passes over the solver's own cell sort
+(``sim.sorted_view``, the fixed-h rows: ``uses_sim_cells``; mode ``skeletal``'s eq. (4.5)
+neighbourhoods on own-radius rows of the same sort), else on the updater's own grid of that cell
+size (:class:`ParticleDensity`, HashGrid solvers). For the density with
 the adapted lengths, ``ParticleDensity(neighbor_search="scatter")`` (default) uses a grid of
 cell kappa*h0 and the exact own-radius scatter of ``kernels.adaptive.scatter_density_kernel``;
 ``"gather"`` queries the worst-case radius kappa*h_max everywhere, as the solver's pair kernels
@@ -389,8 +389,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         return self.mode in ("skeletal", "sparse")
 
     # -- the solver hook (contracts.SmoothingUpdate) --------------------------------------
-    # the pilot density runs on the solver's cell sort (modes all, sparse) or on the updater's own
-    # kappa*h0 grid: the solver need not build its grid
+    # the pilot density runs on the solver's cell sort or on the updater's own kappa*h0 grid:
+    # the solver need not build its grid
     uses_sim_grid = False
     # contours (world points) are uploaded relative to sim.origin (float64 shift): far from
     # (0, 0, 0) the contour weight compares them with state.x in the solver's frame
@@ -398,11 +398,12 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
 
     @property
     def uses_sim_cells(self) -> bool:
-        """Modes ``all`` and ``sparse`` gather the pilot density through the solver's cell sort
-        (:attr:`~skelsph_warp.contracts.ParticleView.sorted_view`): no grid of their own. Mode
-        ``skeletal`` keeps its own grid (its neighbour queries reach kappa*h of the skeletal
-        particles, beyond the 3^d cells around them)."""
-        return self.mode in ("all", "sparse")
+        """Every adapting mode gathers through the solver's cell sort
+        (:attr:`~skelsph_warp.contracts.ParticleView.sorted_view`) where it has one: the pilot
+        density on the fixed-h rows at h0, and in mode ``skeletal`` the skeletal particles'
+        neighbourhoods (eq. 4.5, radius kappa*h up to the bound) on own-radius rows; no grid of
+        their own. Elsewhere (:class:`ParticleDensity`, HashGrid solvers) the updater builds one."""
+        return self.mode != "none"
 
     @property
     def graph_safe(self) -> bool:
@@ -475,23 +476,27 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             counters = self._counters
             counters.zero_()
             s = sim.state
-            grid = self._pilot_density(sim, n, h0)
+            grid, view = self._pilot_density(sim, n, h0)
             if self.mode == "skeletal":
                 s.h[:n].fill_(h0)
                 if self._n_skeletal:
                     circumference = float(sim.support) if self.contour_reference == "support" else 1.0
                     banded = self.contour_band is not None
+                    # eq. (4.5)'s neighbours: rows over the solver's cell sort, or the updater's grid
+                    on_cells = int(sim.dim) if view is not None else 0
+                    where = ((0, view.particles, view.cells) if view is not None
+                             else (grid.id, bundles.SortedParticles(), bundles.CellGrid()))
                     wp.launch(
-                        ak.skeletal_length_kernel(self.reading, banded, self._node_h_max is not None),
+                        ak.skeletal_length_kernel(self.reading, banded, self._node_h_max is not None, on_cells),
                         self._n_skeletal,
-                        (grid.id, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
+                        (*where, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
                          self._contour_points, self.k, self.alpha, circumference, self.relaxation,
                          self.contour_band if banded else 0.0, self._node_h_max_dev, lo, hi,
                          self._slot_h, s.h, counters),
                         device=self._device,
                     )
             else:
-                if grid is not None:  # the cell pilot wrote log rho~ itself
+                if view is None:  # (the cell pilot wrote log rho~ itself)
                     wp.launch(ak.store_log_density, n, (self._rho_pilot, self._log_rho), device=self._device)
                 wp.utils.array_sum(self._log_rho, out=self._log_sum, value_count=n)  # eq. (2.21), on device
                 log_fraction = math.log(self.sparse_density_fraction) if self.sparse_density_fraction else 0.0
@@ -536,20 +541,30 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         the candidates. Mode ``skeletal`` needs rho~ only at the skeletal particles and within
         their supports (eq. 4.5), so only those are computed; mode ``sparse`` with
         ``sparse_neighbors`` counts each particle's neighbours in the same gather
-        (``kernels.adaptive.pilot_density_count_kernel``). Returns the grid (built on the
-        current positions), or None where modes ``all`` / ``sparse`` gathered through the
-        solver's cell sort (``sim.sorted_view``: the fixed-h rows at h0 of
-        ``kernels.adaptive.pilot_density_cells_kernel``, which also writes log rho~ and the counts).
+        (``kernels.adaptive.pilot_density_count_kernel``). Returns ``(grid, view)``: the
+        updater's grid built on the current positions and None, or None and the solver's cell
+        sort (``sim.sorted_view``) where it gathered through that (the fixed-h rows at h0 of
+        ``kernels.adaptive.pilot_density_cells_kernel``, which also writes log rho~ and the
+        counts; mode ``skeletal`` marks its neighbourhoods on own-radius rows first).
         """
         s = sim.state
         view = sim.sorted_view if self.uses_sim_cells else None
         if view is not None:  # the solver's cell sort: fixed-h rows at h0, no grid of our own
-            akde = self.mode in ("all", "sparse")
-            wp.launch(ak.pilot_density_cells_kernel(sim.kernel, int(sim.dim), bool(view.has_walls),
-                                                    self._counts_neighbors, akde), n,
-                      inputs=[view.particles, view.cells, view.walls, h0, float(sim.support)],
-                      outputs=[self._rho_pilot, self._neighbor_count, self._log_rho], device=self._device)
-            return None
+            skeletal = self.mode == "skeletal"
+            dim = int(sim.dim)
+            if skeletal:  # rho~ only where eq. (4.5) reads it: the skeletal particles' supports
+                self._need.zero_()
+                if self._n_skeletal:
+                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim), self._n_skeletal,
+                              (view.particles, view.cells, s.x, self._skeletal_index, self._slot_h, float(sim.support),
+                               self._need), device=self._device)
+            wp.launch(ak.pilot_density_cells_kernel(sim.kernel, dim, bool(view.has_walls), self._counts_neighbors,
+                                                    not skeletal, skeletal), n,
+                      inputs=[view.particles, view.cells, view.walls, h0, float(sim.support),
+                              self._need if skeletal else self._no_int],
+                      outputs=[self._rho_pilot, self._neighbor_count if not skeletal else self._no_int,
+                               self._log_rho if not skeletal else self._no_f64], device=self._device)
+            return None, view
         if self._pilot_grid is None or self._pilot_grid.h_max != h0 or self._pilot_grid.device != self._device:
             self._pilot_grid = NeighborGrid(h0, dim=int(sim.dim), support=float(sim.support), device=self._device)
         grid = self._pilot_grid
@@ -574,7 +589,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         else:
             wp.launch(dk.summation_density_kernel(sim.kernel, int(sim.dim), walls), n,
                       inputs=[particles, wall_bundle], outputs=[self._rho_pilot], device=self._device)
-        return grid
+        return grid, None
 
     # -- device buffers ----------------------------------------------------------------------
     def _prepare(self, sim, n: int, h0: float):
@@ -593,6 +608,9 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             self._contours_dirty = self._contours_in is not None or self.mode == "skeletal"
             self._counters = wp.zeros(ak.COUNTER_SIZE, dtype=wp.int32, device=device)
             self._log_sum = wp.zeros(1, dtype=wp.float64, device=device)
+            # stand-ins for a kernel's arrays a mode does not use (never read or written)
+            self._no_int = wp.zeros(1, dtype=wp.int32, device=device)
+            self._no_f64 = wp.zeros(1, dtype=wp.float64, device=device)
         if self._capacity < n or self._pilot_h0 != h0:
             cap = max(n, sim.state.x.shape[0])
             self._capacity = cap

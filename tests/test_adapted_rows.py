@@ -102,27 +102,38 @@ def test_no_slip_wall_velocity_rows_match_brute_force(dim, adapted):
     np.testing.assert_allclose(got, ref, atol=1e-5 * np.abs(ref).max())
 
 
-@pytest.mark.parametrize("dim,mode", [(2, "sparse"), (3, "all"), (3, "sparse")])
+@pytest.mark.parametrize("dim,mode", [(2, "sparse"), (3, "all"), (3, "sparse"), (2, "skeletal"), (3, "skeletal")])
 def test_pilot_on_the_solver_cells_matches_its_own_grid(dim, mode):
-    """AKDE's pilot density through the solver's cell sort (``sorted_view``, fixed-h rows at h0,
-    log rho~ and the neighbour counts in the same pass) against the HashGrid pilot of a solver
-    without cells: the same lengths to float32 summation order, the same sparse selection."""
+    """The smoothing update through the solver's cell sort (``sorted_view``): AKDE's pilot on the
+    fixed-h rows at h0 (log rho~ and the neighbour counts in the same pass), the skeletal mode's
+    marked pilot and eq. (4.5) neighbourhoods on own-radius rows, against the HashGrid path of a
+    solver without cells: the same lengths to float32 summation order, the same selections."""
     from skelsph_warp.adaptive import AdaptiveSmoothing
 
     scene = dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3)
     out = {}
     for search in ("cells", "hashgrid"):
         sim = Simulation(scene, FluidParams(neighbor_search=search), device="cpu")
-        opts = dict(sparse_neighbors=20 if dim == 3 else 9, sparse_density_fraction=0.8) if mode == "sparse" else {}
-        up = AdaptiveSmoothing(mode, k=1.2, **opts)
+        if mode == "skeletal":  # four nodes with round contours of 2.2 h0: their lengths grow past a cell
+            x = sim.positions()
+            picks = [0, len(x) // 3, len(x) // 2, len(x) - 1]
+            t = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+            ring = 2.2 * sim.h0 * np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], 1)[:, :dim]
+            up = AdaptiveSmoothing("skeletal", skeletal_particles=picks, contours=[ring + x[i] for i in picks],
+                                   h_max_ratio=2.5)
+        else:
+            opts = dict(sparse_neighbors=20 if dim == 3 else 9, sparse_density_fraction=0.8) if mode == "sparse" else {}
+            up = AdaptiveSmoothing(mode, k=1.2, **opts)
         sim.set_smoothing_update(up)
         assert sim._presort == (search == "cells")
-        sim.step()
+        for _ in range(3 if mode == "skeletal" else 1):
+            sim.step()
         rep = up.report()
         out[search] = (sim.smoothing_length(), rep.adapted, rep.clamped_at_max, sim.density())
     (h, adapted, clamped, rho), (h_ref, adapted_ref, clamped_ref, rho_ref) = out["cells"], out["hashgrid"]
     assert adapted == adapted_ref and clamped == clamped_ref
     assert 0 < adapted < len(h) or mode == "all"
+    assert h.max() > 1.1 * h.min()  # lengths did adapt (skeletal: past one cell, kappa h > kappa h0)
     np.testing.assert_allclose(h, h_ref, rtol=1e-5)
     np.testing.assert_allclose(rho, rho_ref, rtol=3e-5)
 
