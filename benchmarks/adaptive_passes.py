@@ -10,7 +10,7 @@
 - ``pilot``: mode ``sparse``'s pilot: one gather of density and neighbour count
   (``kernels.adaptive.pilot_density_count_kernel``) against the density gather plus
   ``kernels.neighbors.count_neighbors``; and that HashGrid pilot with its grid's build (what
-  the updater paid per step before ecd6c53) against the pilot on the solver's cell sort
+  the updater paid per step before e7744d2) against the pilot on the solver's cell sort
   (``kernels.adaptive.pilot_density_cells_kernel``, log rho~ included), what it pays now.
 
 Times are the fastest of ``--repeat`` interleaved rounds (on a shared CPU the minimum is the least
@@ -121,7 +121,7 @@ def pilot_part(args, device) -> dict:
     sim, upd = adaptive_overhead.build("sparse", args.n, device)
     n = sim.n
     with wp.ScopedDevice(device):
-        # the HashGrid pilot's own grid (the updater gathers on the solver's cells since ecd6c53)
+        # the HashGrid pilot's own grid (the updater gathers on the solver's cells since e7744d2)
         grid = NeighborGrid(sim.h0, dim=3, support=sim.support, device=device)
         grid.build(sim.state.x[:n])
         h = wp.full(n, sim.h0, dtype=float)
@@ -140,7 +140,7 @@ def pilot_part(args, device) -> dict:
         def one():
             wp.launch(fused, n, inputs=[particles, walls, sim.support], outputs=[rho_b, cnt_b])
 
-        def built_one():  # what the updater paid per step before ecd6c53: its grid's build + the fused gather
+        def built_one():  # what the updater paid per step before e7744d2: its grid's build + the fused gather
             grid.build(sim.state.x[:n])
             one()
 
