@@ -154,8 +154,8 @@ def pilot_part(args, device) -> dict:
         cells_kernel = ak.pilot_density_cells_kernel(sim.kernel, 3, True, True, True)
 
         def on_cells():
-            wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support],
-                      outputs=[rho_c, cnt_c, log_c])
+            wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support, cnt_c],
+                      outputs=[rho_c, cnt_c, log_c])  # (the need mask is read only by mode skeletal's variant)
 
         t_sep = t_one = t_built = t_cells = math.inf
         for _ in range(args.repeat):

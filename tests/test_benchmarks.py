@@ -159,3 +159,14 @@ def test_launch_count_smoke(tmp_path):
     assert res["scenes"]["fixed"]["items_per_substep"] == 10  # rebin, sort, ranges, gather, 2 pair passes, face, walls, dt, integrate
     assert res["scenes"]["akde"]["items"]["launch pilot_density_cells"] == 1
     assert (tmp_path / "lc.json").exists()
+
+
+def test_adaptive_passes_smoke(tmp_path):
+    """gpu_all.sh part6 runs it at 1M: the far-mark rules and the three pilots run, and the pilot on
+    the solver's cells gives the HashGrid pilot's neighbour counts and its densities to rounding."""
+    rows = load("adaptive_passes").main(["--device", "cpu", "--n", "2e3", "--repeat", "1", "--out", str(tmp_path)])
+    marks = [r for r in rows if r["part"] == "marks"]
+    (pilot,) = [r for r in rows if r["part"] == "pilot"]
+    assert [r["mode"] for r in marks] == ["skeletal", "sparse"] and all(r["ms_pair_passes"]["fixed h"] > 0 for r in marks)
+    assert pilot["identical"] and pilot["cells_counts_identical"] and pilot["cells_rho_max_rel_diff"] < 1e-5
+    assert (tmp_path / "adaptive_passes_cpu.json").exists()
