@@ -4,13 +4,25 @@
 The contour weight w_r (eq. (4.2)) cycles on elongated or concave contours (docs/adaptive_kernels.md);
 the thesis' future-work section proposes a Reeb graph of each level contour, i.e. the critical
 points of a function on it, as minor control points. :func:`contour_critical_points` finds the
-extrema of the distance from a centre along a closed, ordered outline; :func:`minor_control_points`
-moves each inward to the middle of the material there, with the local width [m].
+extrema of the distance from a centre along a closed, ordered outline that survive a persistence
+threshold; :func:`minor_control_points` moves each inward to the centre of the largest disc that
+fits in the material there, with the local width (that disc's diameter) [m].
+
+Both are properties of the curve, not of its parametrisation: the same outline started at any
+point, or walked the other way round, gives the same critical points and the same minor points
+(to float rounding; ``tests/test_adaptive.py`` checks every cyclic shift and the reversal).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from .. import _validate
+
+#: default persistence threshold of :func:`contour_critical_points`, a fraction of the largest
+#: distance from the centre: a min-max pair that differs by less is noise (e.g. the chords of a
+#: sampled arc) and cancels
+DEFAULT_PERSISTENCE = 0.05
 
 
 def _planar_outline(contour, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -29,75 +41,157 @@ def _planar_outline(contour, name: str) -> tuple[np.ndarray, np.ndarray, np.ndar
     return (p - origin) @ basis.T, origin, basis
 
 
-def contour_critical_points(contour, centre=None) -> tuple[np.ndarray, np.ndarray]:
+def _distinct(p: np.ndarray) -> np.ndarray:
+    """Indices of the points that differ from their cyclic predecessor (repeated points, e.g. a
+    closing copy of the first, are dropped wherever the outline starts)."""
+    keep = np.flatnonzero(np.any(p != np.roll(p, 1, axis=0), axis=1))
+    return keep if len(keep) else np.arange(1)
+
+
+def _lex_first(points: np.ndarray, candidates) -> int:
+    """The candidate whose point is lexicographically smallest (x, then y, then z): a tie-break
+    that depends on the points, not on where the outline starts or which way it runs."""
+    candidates = list(candidates)
+    keys = [tuple(points[c]) for c in candidates]
+    return candidates[min(range(len(candidates)), key=keys.__getitem__)]
+
+
+def contour_critical_points(contour, centre=None,
+                            persistence: float = DEFAULT_PERSISTENCE) -> tuple[np.ndarray, np.ndarray]:
     """Critical points of the distance d(s) = |p(s) - c| along a closed, ordered level contour.
 
     The thesis (section 6.2, Fig. 6-1) proposes a Reeb graph of each level contour, i.e. the
     critical points of a function on it, as minor control points for concave contours; the
-    function here is the distance from ``centre`` (default: the points' centroid) [m]. A run of
-    equal distances (a plateau, e.g. an arc about c) counts once, at its middle point.
+    function here is the distance from ``centre`` (default: the points' centroid) [m]. The
+    outline is treated as a cycle, so the result does not depend on where it starts or which
+    way it runs:
 
-    Returns ``(indices, kinds)``: point indices into ``contour`` and +1 (local maximum) / -1
-    (local minimum). Limitation: the outline must be ordered (consecutive points are neighbours,
-    the last joins the first); an unordered point cloud gives meaningless extrema.
+    - a run of (near-)equal distances (consecutive points within 1e-9 of the largest distance,
+      a plateau such as an arc about c) is one value, its mean, at the run's middle point (of
+      two middles, the lexicographically smaller point);
+    - an extremum is kept when its persistence reaches ``persistence`` times the largest
+      distance [dimensionless fraction]: for a maximum its prominence, the value minus the
+      higher of the lowest values met walking either way until a higher one (for a minimum the
+      mirror rule); the global maximum and minimum pair with each other, so a contour whose
+      distances span less than the threshold (a round or a noisy round contour) has none. This
+      is 1D persistence simplification: it cancels exactly the min-max pairs that differ by
+      less, e.g. the chords of a sampled arc, and keeps minima and maxima alternating.
+      Exactly equal values are ordered by the points' coordinates, not by their index.
+
+    Returns ``(indices, kinds)``, in order along the outline from its lowest index: point
+    indices into ``contour`` and +1 (local maximum) / -1 (local minimum). Limitation: the
+    outline must be ordered (consecutive points are neighbours, the last joins the first); an
+    unordered point cloud gives meaningless extrema.
     """
     p = np.asarray(contour, dtype=np.float64)
     _planar_outline(p, "contour")
-    c = p.mean(axis=0) if centre is None else np.asarray(centre, dtype=np.float64).reshape(-1)[: p.shape[1]]
-    d = np.linalg.norm(p - c, axis=1)
-    tol = 1e-9 * max(float(d.max()), 1e-300)
-    # cyclic runs of (near-)equal distance
-    start = int(np.argmax(np.abs(d - np.roll(d, 1)) > tol)) if np.any(np.abs(d - np.roll(d, 1)) > tol) else 0
-    order = np.roll(np.arange(len(d)), -start)
-    runs = [[order[0]]]
-    for i in order[1:]:
-        if abs(d[i] - d[runs[-1][-1]]) <= tol:
-            runs[-1].append(i)
-        else:
-            runs.append([i])
-    if len(runs) < 3:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    value = [d[r[0]] for r in runs]
+    persistence = _validate.positive("persistence", persistence, allow_zero=True)
+    none = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    keep = _distinct(p)
+    q = p[keep]
+    c = q.mean(axis=0) if centre is None else np.asarray(centre, dtype=np.float64).reshape(-1)[: p.shape[1]]
+    d = np.linalg.norm(q - c, axis=1)
+    scale = float(d.max())
+    tol = 1e-9 * max(scale, 1e-300)
+    # cyclic runs of (near-)equal distance: run k covers starts[k] .. starts[k + 1] - 1 (cyclic)
+    starts = np.flatnonzero(np.abs(d - np.roll(d, 1)) > tol)
+    if len(starts) < 2:
+        return none  # constant distance: a circle about c
+    m, n_runs = len(d), len(starts)
+    value, rep = np.empty(n_runs), np.empty(n_runs, np.int64)
+    for k in range(n_runs):
+        run = (starts[k] + np.arange((starts[(k + 1) % n_runs] - starts[k]) % m)) % m
+        value[k] = d[run].mean()
+        mid = len(run) // 2
+        rep[k] = run[mid] if len(run) % 2 else _lex_first(q, (run[mid - 1], run[mid]))
+    # a strict total order on the runs: value, then the representative point's coordinates
+    order = sorted(range(n_runs), key=lambda k: (value[k], tuple(q[rep[k]])))
+    rank = np.empty(n_runs, np.int64)
+    rank[order] = np.arange(n_runs)
+    threshold = persistence * scale
+    lo, hi = float(value.min()), float(value.max())
     idx, kinds = [], []
-    for k, r in enumerate(runs):
-        before, after = value[k - 1], value[(k + 1) % len(runs)]
-        if value[k] > before and value[k] > after:
-            idx.append(r[len(r) // 2])
-            kinds.append(1)
-        elif value[k] < before and value[k] < after:
-            idx.append(r[len(r) // 2])
-            kinds.append(-1)
-    return np.asarray(idx, np.int64), np.asarray(kinds, np.int64)
+    for k in range(n_runs):
+        before, after = rank[k - 1], rank[(k + 1) % n_runs]
+        kind = 1 if rank[k] > before and rank[k] > after else -1 if rank[k] < before and rank[k] < after else 0
+        if kind == 0:
+            continue
+        cols = []
+        for step in (-1, 1):  # walk each way until a run beyond this one (higher for a maximum)
+            j, extreme = (k + step) % n_runs, value[k]
+            while j != k and kind * (rank[j] - rank[k]) < 0:
+                extreme = min(extreme, value[j]) if kind > 0 else max(extreme, value[j])
+                j = (j + step) % n_runs
+            cols.append(extreme if j != k else (lo if kind > 0 else hi))  # global extremum: the other end
+        prominence = value[k] - max(cols) if kind > 0 else min(cols) - value[k]
+        if prominence >= threshold and prominence > 0.0:
+            idx.append(int(keep[rep[k]]))
+            kinds.append(kind)
+    if not idx:
+        return none
+    o = np.argsort(idx, kind="stable")
+    return np.asarray(idx, np.int64)[o], np.asarray(kinds, np.int64)[o]
 
 
-def minor_control_points(contour, centre=None, merge: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+def _segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance [m] from each point x (T, 2) to the nearest of the segments a -> b (E, 2)."""
+    e = b - a
+    ee = np.maximum(np.einsum("ij,ij->i", e, e), 1e-300)
+    w = x[:, None, :] - a[None, :, :]
+    s = np.clip(np.einsum("tij,ij->ti", w, e) / ee, 0.0, 1.0)
+    return np.linalg.norm(w - s[..., None] * e[None], axis=2).min(axis=1)
+
+
+def minor_control_points(contour, centre=None, merge: float = 0.25,
+                         persistence: float = DEFAULT_PERSISTENCE) -> tuple[np.ndarray, np.ndarray]:
     """Minor control points of a concave level contour (thesis section 6.2): one per critical
-    point of :func:`contour_critical_points`, moved along the outline's inward normal to the
-    middle of the material there, with the local width.
+    point of :func:`contour_critical_points`, moved inward to the middle of the material there,
+    with the local width.
 
-    From each critical point p the inward normal ray meets the outline again at q; the minor
-    point is (p + q) / 2 and the local width |q - p| [m]. Points closer than ``merge`` times
-    their width are merged (the outer and inner extremum of one arm give one point).
+    From each critical point p a ray goes inward along the bisector of the two edges' inward
+    normals (the normal on a smooth stretch, the corner's bisector at a corner) until it meets
+    the outline again; on that chord the minor point is where the distance D to the outline is
+    largest: the centre of the largest disc inside the material along the ray, whose diameter
+    2 D is the local width [m]. On a wall of even thickness that is its middle; at the corner of
+    an arm's square end it is the middle of the arm, half a width in from the end (a point on
+    the ray nearer the corner would sit on the surface). The minor point is therefore at the
+    local half-width D from the outline, inside it. Points closer than ``merge`` times the
+    smaller width are merged into their mean point and mean width (the outer and inner extremum
+    of one wall give one point; groups by single linkage, so a merged point lies within
+    ``merge`` widths of a member); the result does not depend on where the outline starts or
+    which way it runs.
 
-    Returns ``(points (K, D), widths (K,))`` in the contour's coordinates. Limitations: planar
-    outlines only (a 3D contour is taken in its best-fit plane); a ray that leaves the outline
-    without meeting it again (an open contour) drops that critical point.
+    Returns ``(points (K, D), widths (K,))`` in the contour's coordinates, widest first.
+    Limitations: planar outlines only (a 3D contour is taken in its best-fit plane); a ray that
+    leaves the outline without meeting it again (an open contour) drops that critical point;
+    the largest D is found on 64 samples of the chord refined by a golden-section search, so on
+    a chord with two near-equal widest places either may be taken.
     """
     p = np.asarray(contour, dtype=np.float64)
-    q2, origin, basis = _planar_outline(p, "contour")
-    idx, _ = contour_critical_points(p, centre)
-    area = 0.5 * np.sum(q2[:, 0] * np.roll(q2[:, 1], -1) - np.roll(q2[:, 0], -1) * q2[:, 1])
+    q2_all, origin, basis = _planar_outline(p, "contour")
+    merge = _validate.positive("merge", merge, allow_zero=True)
+    idx, _ = contour_critical_points(p, centre, persistence)
+    keep = _distinct(p)
+    where = {int(k): j for j, k in enumerate(keep)}
+    q2 = q2_all[keep]
     m = len(q2)
+    area = 0.5 * np.sum(q2[:, 0] * np.roll(q2[:, 1], -1) - np.roll(q2[:, 0], -1) * q2[:, 1])
+    sign = 1.0 if area > 0 else -1.0  # the left of the walking direction is inside if CCW
     a, b = q2, np.roll(q2, -1, axis=0)  # edges a -> b
-    points, widths = [], []
-    for i in idx:
-        t = q2[(i + 1) % m] - q2[i - 1]
-        normal = np.array([-t[1], t[0]]) * (1.0 if area > 0 else -1.0)  # left of the tangent: inside if CCW
+    e = b - a
+    candidates = []
+    for i in (where[int(k)] for k in idx):
+        pt = q2[i]
+        u_in, u_out = pt - q2[i - 1], q2[(i + 1) % m] - pt
+        u_in /= max(np.linalg.norm(u_in), 1e-300)
+        u_out /= max(np.linalg.norm(u_out), 1e-300)
+        normal = sign * (np.array([-u_in[1], u_in[0]]) + np.array([-u_out[1], u_out[0]]))
+        if np.linalg.norm(normal) < 1e-9:  # a needle tip: inward is back along it
+            normal = u_out - u_in
         normal /= max(np.linalg.norm(normal), 1e-300)
-        # ray q2[i] + s normal against every edge not touching point i
-        e = b - a
+        # ray pt + s normal against every edge not touching point i
         denom = normal[0] * e[:, 1] - normal[1] * e[:, 0]
-        w = a - q2[i]
+        w = a - pt
         with np.errstate(divide="ignore", invalid="ignore"):
             s = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / denom
             u = (w[:, 0] * normal[1] - w[:, 1] * normal[0]) / denom
@@ -105,12 +199,55 @@ def minor_control_points(contour, centre=None, merge: float = 0.25) -> tuple[np.
         ok[[i - 1, i % m]] = False
         if not np.any(ok):
             continue
-        width = float(s[ok].min())
-        mid = q2[i] + 0.5 * width * normal
-        if any(np.linalg.norm(mid - pt) < merge * min(width, wd) for pt, wd in zip(points, widths)):
+        exit_s = float(s[ok].min())
+
+        def depth(t):
+            return _segment_distance(pt + np.asarray(t, dtype=np.float64).reshape(-1, 1) * normal, a, b)
+
+        t = np.linspace(0.0, exit_s, 65)
+        k = int(np.argmax(depth(t)))
+        lo, hi = t[max(k - 1, 0)], t[min(k + 1, len(t) - 1)]
+        g = 0.5 * (np.sqrt(5.0) - 1.0)
+        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        f1, f2 = depth(x1)[0], depth(x2)[0]
+        for _ in range(48):  # golden section: the bracket shrinks to 1e-10 of its length
+            if f1 < f2:
+                lo, x1, f1 = x1, x2, f2
+                x2 = lo + g * (hi - lo)
+                f2 = depth(x2)[0]
+            else:
+                hi, x2, f2 = x2, x1, f1
+                x1 = hi - g * (hi - lo)
+                f1 = depth(x1)[0]
+        best = 0.5 * (lo + hi)
+        radius = float(depth(best)[0])
+        if radius <= 0.0:
             continue
-        points.append(mid)
-        widths.append(width)
+        candidates.append((pt + best * normal, 2.0 * radius))
+    # merge: the groups of points linked by "closer than merge x the smaller width" (single
+    # linkage, so the groups do not depend on the order the critical points come in), each
+    # replaced by its mean point and mean width
+    n = len(candidates)
+    group = list(range(n))
+
+    def root(i):
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            (pi, wi), (pj, wj) = candidates[i], candidates[j]
+            if np.linalg.norm(pi - pj) < merge * min(wi, wj):
+                group[root(j)] = root(i)
+    points, widths = [], []
+    for r in sorted({root(i) for i in range(n)}):
+        members = [candidates[i] for i in range(n) if root(i) == r]
+        points.append(np.mean([c[0] for c in members], axis=0))
+        widths.append(float(np.mean([c[1] for c in members])))
+    if points:  # widest first, exact ties by position
+        order = sorted(range(len(points)), key=lambda k: (-widths[k], tuple(points[k])))
+        points, widths = [points[k] for k in order], [widths[k] for k in order]
     if not points:
         return np.zeros((0, p.shape[1])), np.zeros(0)
     return np.asarray(points) @ basis + origin, np.asarray(widths)
