@@ -193,8 +193,10 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
         follow_rotation: the control regions turn with the key-frames' rotation (see
             :class:`~skelsph_warp.control.SkeletalControl`); False: they only translate.
         minor_points: add the minor control points of the level contours as control nodes
-            (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes`; the torus gets 4, in the
-            arms of the two bands whose centroid lies in the hole; the C gets 26 with 8 levels).
+            (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes`; the torus gets 8, on the
+            tube's centre line in the two bands whose centroid lies in the hole and in the two
+            bean-shaped bands above and below them; the C gets 24 with 8 levels, three per level:
+            the back and each arm, in the middle of the wall).
         shape: the built-in object when ``mesh`` is not given: ``"torus"`` (default) or ``"c"``,
             :func:`~skelsph_warp.skeleton.c_shape_mesh` with its defaults (radii 0.25 / 0.13 m,
             0.36 m tall, open by 90 degrees towards +x; 640 / 549 particles at dx 0.04 for torus

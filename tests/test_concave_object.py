@@ -72,3 +72,126 @@ def test_c_shape_and_mesh_are_exclusive_and_checked():
         keyframed_object_scene(dx=0.06, shape="u")
     with pytest.raises(ValueError, match="shape"):
         keyframed_object_scene(dx=0.06, shape="c", mesh=c_shape_mesh())
+
+
+# --- minor control points as a property of the curve (issue 12 item 7a) -------------------------
+
+def _ring(radius, count, a0=0.0, a1=2.0 * np.pi):
+    t = np.linspace(a0, a1, count, endpoint=False)
+    return np.stack([radius * np.cos(t), radius * np.sin(t)], 1)
+
+
+def _c_sections():
+    """The level contours of the C's height Reeb graph (x-z polylines, y = the level), with nodes."""
+    from skelsph_warp.skeleton import reeb_graph_height
+
+    skel = reeb_graph_height(c_shape_mesh(), levels=8, up_axis="y")
+    out = []
+    for c in range(skel.n_nodes):
+        for line in skel.contours[c]:
+            pts = np.asarray(line, dtype=np.float64).reshape(-1, 3)
+            out.append((pts[:-1] if np.array_equal(pts[0], pts[-1]) else pts, skel.nodes[c]))
+    return out
+
+
+def _same_points(a, b, atol):
+    assert a.shape == b.shape
+    if len(a) == 0:
+        return True
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    assert len(set(d.argmin(axis=1).tolist())) == len(a)  # a one-to-one match
+    return float(d.min(axis=1).max()) <= atol
+
+
+def test_minor_points_do_not_depend_on_where_the_outline_starts_or_its_direction():
+    from skelsph_warp.skeleton import contour_critical_points, minor_control_points
+
+    t = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
+    rng = np.random.default_rng(3)
+    section, node = _c_sections()[3]
+    a = np.radians(np.linspace(-100.0, 100.0, 40))  # a D: an arc about the centre (a plateau), closed by a chord
+    arc = np.stack([np.cos(a), np.sin(a)], 1)
+    d_shape = np.vstack([arc, arc[-1] + np.linspace(0.0, 1.0, 22)[1:-1, None] * (arc[0] - arc[-1])])
+    shapes = {  # name: (outline, centre, expected critical points, expected minor points)
+        "C": (np.concatenate([_ring(2.0, 64, 0.3, 2 * np.pi - 0.3), _ring(0.6, 32, 0.3, 2 * np.pi - 0.3)[::-1]]),
+              None, 4, 3),
+        "star": (3.0 * (1.0 + 0.4 * np.cos(5.0 * t))[:, None] * np.stack([np.cos(t), np.sin(t)], 1), None, 10, 1),
+        "ellipse": (np.stack([3.0 * np.cos(t), 0.5 * np.sin(t)], 1), None, 4, 1),
+        "noisy circle": ((1.0 + rng.uniform(-0.01, 0.01, 96))[:, None] * np.stack([np.cos(t), np.sin(t)], 1),
+                         None, 0, 0),
+        "D": (d_shape, np.zeros(2), 2, 1),  # the plateau's middle, however the outline is started
+        "C mesh section": (section, node, 4, 3),  # chords of the arcs: many tiny extrema, all cancelled
+    }
+    for name, (outline, centre, n_crit, n_minor) in shapes.items():
+        idx, kinds = contour_critical_points(outline, centre)
+        points, widths = minor_control_points(outline, centre)
+        assert len(idx) == n_crit and len(points) == n_minor, name
+        assert np.all(kinds * np.roll(kinds, 1) < 0) or len(kinds) == 0, name  # minima and maxima alternate
+        tol = 1e-9 * np.abs(outline).max()
+        for walk in (outline, outline[::-1]):
+            for shift in range(len(outline)):
+                moved = np.roll(walk, -shift, axis=0)
+                i2, k2 = contour_critical_points(moved, centre)
+                p2, w2 = minor_control_points(moved, centre)
+                assert _same_points(moved[i2], outline[idx], 0.0), (name, shift)  # the same outline points
+                assert sorted(k2.tolist()) == sorted(kinds.tolist()), (name, shift)
+                assert len(p2) == len(points) and _same_points(p2, points, tol), (name, shift)
+                np.testing.assert_allclose(np.sort(w2), np.sort(widths), rtol=1e-9, err_msg=name)
+
+
+def test_round_contours_have_no_critical_points_and_the_threshold_is_checked():
+    from skelsph_warp.skeleton import contour_critical_points, minor_control_points
+
+    t = np.linspace(0.0, 2.0 * np.pi, 200, endpoint=False)
+    noisy = (1.0 + np.random.default_rng(5).uniform(-0.02, 0.02, 200))[:, None] * np.stack([np.cos(t), np.sin(t)], 1)
+    assert contour_critical_points(noisy)[0].size == 0  # +-2 % radius noise: below the 5 % persistence
+    assert minor_control_points(noisy)[0].shape == (0, 2)
+    assert contour_critical_points(noisy, persistence=0.0)[0].size > 20  # without the rule: the noise
+    assert contour_critical_points(_ring(1.0, 64))[0].size == 0
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="persistence"):
+            contour_critical_points(noisy, persistence=bad)
+    from skelsph_warp.skeleton import reeb_graph_height
+
+    skel = reeb_graph_height(c_shape_mesh(), levels=2, up_axis="y")
+    with pytest.raises(ValueError, match="persistence"):
+        skel.with_minor_nodes(persistence=-1.0)
+    assert skel.with_minor_nodes(persistence=2.0).n_nodes == skel.n_nodes  # above every pair: no minor node
+    assert skel.with_minor_nodes().n_nodes == skel.n_nodes + 3 * skel.n_nodes
+
+
+def _inside(points, polygon):
+    # even-odd rule, 2D
+    x, y = points[:, 0:1], points[:, 1:2]
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    cross = (a[:, 1] > y) != (b[:, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return (np.count_nonzero(cross & (x < xs), axis=1) % 2) == 1
+
+
+def _boundary_distance(points, polygon):
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    e = b - a
+    w = points[:, None, :] - a[None]
+    s = np.clip(np.einsum("tij,ij->ti", w, e) / np.einsum("ij,ij->i", e, e), 0.0, 1.0)
+    return np.linalg.norm(w - s[..., None] * e[None], axis=2).min(axis=1)
+
+
+def test_minor_points_of_the_c_sections_lie_in_the_middle_of_the_wall():
+    # every section is the same C (wall 0.25 - 0.13 = 0.12 m thick): the same three minor points at
+    # every level (the back, one in each arm), each inside the section and half a wall from its edge
+    from skelsph_warp.skeleton import minor_control_points
+
+    wall = 0.25 - 0.13
+    per_level = []
+    for section, node in _c_sections():
+        points, widths = minor_control_points(section, centre=node)
+        xz, poly = points[:, [0, 2]], section[:, [0, 2]]
+        assert np.all(_inside(xz, poly))
+        assert np.all(_boundary_distance(xz, poly) >= 0.45 * wall)  # the middle of the material, not its surface
+        np.testing.assert_allclose(widths, wall, rtol=0.02)
+        per_level.append(np.sort(np.abs(np.degrees(np.arctan2(xz[:, 1], xz[:, 0])))))
+    assert len(per_level) == 8 and all(len(a) == 3 for a in per_level)
+    spread = np.ptp(np.array(per_level), axis=0)
+    assert np.all(spread < 3.0)  # the same places at every level (degrees about the C's axis)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import _validate
 from .._components import connected_components
-from .contours import minor_control_points
+from .contours import DEFAULT_PERSISTENCE, minor_control_points
 
 
 @dataclass
@@ -200,16 +200,19 @@ class Skeleton:
                     break
         return sink, dist
 
-    def with_minor_nodes(self, cut: float = 1.0, merge: float = 0.25) -> "Skeleton":
+    def with_minor_nodes(self, cut: float = 1.0, merge: float = 0.25,
+                         persistence: float = DEFAULT_PERSISTENCE) -> "Skeleton":
         """This skeleton with the minor control points of its level contours as extra nodes
         (thesis section 6.2, Fig. 6-1: a concave contour's critical points as control points).
 
         For each closed polyline of each node's contour, :func:`minor_control_points` gives
-        points in the middle of the material with the local width w. A point is kept as a node
-        where it lies farther than w / 2 from its node: the node (a band's centroid) then sits
-        outside the material there, e.g. in the hole of a U-shaped band, and its skeletal
-        particle cannot stand for that arm; on a convex contour the minor points gather at the
-        node and none is added. Each new node gets the parent's level, an edge from the parent,
+        points in the middle of the material with the local width w (the critical points of the
+        distance from the node that survive ``persistence``, moved to the centre of the widest
+        disc along the inward ray; the same points wherever the polyline starts). A point is
+        kept as a node where it lies farther than w / 2 from its node: the node (a band's
+        centroid) cannot stand for the material there, e.g. it sits in the hole of a U-shaped
+        band or the band is a long bean whose ends are wider than its middle; on a convex,
+        roughly round contour the minor points gather at the node and none is added. Each new node gets the parent's level, an edge from the parent,
         and as its contour the outline points within ``cut`` w of it (the local cross-section:
         eq. (4.2) over the whole outline would be dominated by the far points); its radius is
         their mean distance. New nodes come after the K old ones, in node order, so old indices
@@ -218,6 +221,7 @@ class Skeleton:
         """
         cut = _validate.positive("cut", cut)
         merge = _validate.positive("merge", merge, allow_zero=True)
+        persistence = _validate.positive("persistence", persistence, allow_zero=True)
         nodes, levels, edges, contours, radius = [], [], [], [], []
         for c in range(self.n_nodes):
             for line in self.contours[c]:
@@ -226,7 +230,8 @@ class Skeleton:
                     pts = pts[:-1]
                 if len(pts) < 4:
                     continue
-                minor, widths = minor_control_points(pts, centre=self.nodes[c], merge=merge)
+                minor, widths = minor_control_points(pts, centre=self.nodes[c], merge=merge,
+                                                     persistence=persistence)
                 for q, w in zip(minor, widths):
                     if np.linalg.norm(q - self.nodes[c]) <= 0.5 * w:
                         continue
