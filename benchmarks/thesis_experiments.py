@@ -23,6 +23,7 @@ Experiments (``--only`` picks some):
   from the key-frames' contours (``keyframe_length_bounds``) in the Fig 5-7 run; (a) the C
   contour's critical points (distance from the centroid) as minor control points, each adapting
   against its share of the outline: kappa h against the local half-width.
+- ``concave_minor_points``: (a) alone (seconds; ``future_work`` includes it).
 
     python benchmarks/thesis_experiments.py --device cpu --out benchmarks/results/cpu/thesis_experiments.json \
         --figures docs
@@ -426,7 +427,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--only", nargs="+", default=None,
-                        choices=["convergence", "fig5_6", "fig5_7", "fig5_8", "fig5_9", "future_work"])
+                        choices=["convergence", "fig5_6", "fig5_7", "fig5_8", "fig5_9", "future_work",
+                                 "concave_minor_points"])
     parser.add_argument("--frames", type=int, default=30, help="fig5_7: frames at 30 fps")
     parser.add_argument("--out", default="benchmarks/results/cpu/thesis_experiments.json")
     parser.add_argument("--figures", default="docs", help="folder for the PNGs ('' for none)")
@@ -435,7 +437,8 @@ def main(argv=None):
     device = wp.get_device(args.device)
     todo = args.only or ["convergence", "fig5_6", "fig5_8", "fig5_9", "fig5_7"]
     runners = {"convergence": convergence, "fig5_6": fig5_6, "fig5_8": fig5_8, "fig5_9": fig5_9,
-               "fig5_7": lambda d: fig5_7(d, args.frames), "future_work": lambda d: future_work(d, args.frames)}
+               "fig5_7": lambda d: fig5_7(d, args.frames), "future_work": lambda d: future_work(d, args.frames),
+               "concave_minor_points": concave_minor_points}
     results = {}
     for name in todo:
         t0 = time.perf_counter()
