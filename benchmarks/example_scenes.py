@@ -162,7 +162,7 @@ def headline(rows) -> list:
     out = []
 
     def pair_key(r):  # a run with minor control points compares with the plain skeleton's
-        options = {k: v for k, v in r["options"].items() if k != "minor_points"}
+        options = {k: v for k, v in r["options"].items() if k not in ("minor_points", "minor_spacing")}
         return r["scene"], r["dx"], json.dumps(options, sort_keys=True)
 
     fixed = {pair_key(r): r for r in rows if _is_default(r) and not r["options"].get("minor_points")}
@@ -257,6 +257,9 @@ def main(argv=None):
     parser.add_argument("--minor-points", action="store_true",
                         help="key-framed objects: also run each case with the minor control points of the level "
                              "contours as extra nodes (compared with the plain skeleton's fixed-h run)")
+    parser.add_argument("--minor-spacing", type=float, default=None,
+                        help="with --minor-points: also minor points along the medial line between the critical "
+                             "points, at most this many local widths apart (Skeleton.with_minor_nodes spacing)")
     parser.add_argument("--reach", nargs="+", default=["h0"], choices=["h0", "contour"],
                         help="control reaches of the controlled runs: h0 (the default, 4 h0 or twice the tube) "
                              "or contour (contour_scale times each node's contour extent)")
@@ -311,7 +314,8 @@ def main(argv=None):
                     if turn != 0.0 and not args.no_unfollowed:
                         variants.append({"turn": math.radians(turn), "follow_rotation": False, **extra})
                 if args.minor_points:
-                    variants += [dict(v, minor_points=True) for v in variants]
+                    spaced = {} if args.minor_spacing is None else {"minor_spacing": args.minor_spacing}
+                    variants += [dict(v, minor_points=True, **spaced) for v in variants]
             for reach in reaches:
                 for mode in args.adaptive:
                     for kw in variants:

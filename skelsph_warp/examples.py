@@ -165,7 +165,7 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
                            interpolation: str = "catmull-rom", builder: str = "height",
                            turn: float = 0.0, gravity_reduction: float = 1.0,
                            follow_rotation: bool = True, minor_points: bool = False,
-                           shape: str = "torus") -> ControlledExample:
+                           shape: str = "torus", minor_spacing: float | None = None) -> ControlledExample:
     """Fluid formed as an object that travels and turns through key-frames (object guiding).
 
     The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane; with
@@ -197,6 +197,9 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
             tube's centre line in the two bands whose centroid lies in the hole and in the two
             bean-shaped bands above and below them; the C gets 24 with 8 levels, three per level:
             the back and each arm, in the middle of the wall).
+        minor_spacing: with ``minor_points``, also minor points along the medial line between
+            them, at most about this many local widths apart [dimensionless; None: off]
+            (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes` ``spacing``).
         shape: the built-in object when ``mesh`` is not given: ``"torus"`` (default) or ``"c"``,
             :func:`~skelsph_warp.skeleton.c_shape_mesh` with its defaults (radii 0.25 / 0.13 m,
             0.36 m tall, open by 90 degrees towards +x; 640 / 549 particles at dx 0.04 for torus
@@ -242,7 +245,8 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
     with _validate.renamed(spacing="dx"):
         pts = fill_mesh(base, dx)
     keys = KeyframedSkeleton(list(zip(times, poses)), interpolation=interpolation, base=base,
-                             builder=builder, levels=levels, up_axis="y", minor_points=minor_points)
+                             builder=builder, levels=levels, up_axis="y", minor_points=minor_points,
+                             minor_spacing=minor_spacing)
     name = "keyframed_c" if shape == "c" else "keyframed_object"
     scene = Scene(dim=3, dx=dx, positions=pts, domain_lo=domain_lo, domain_hi=domain_hi, walls="box",
                   expected_max_speed=2.0, name=name)

@@ -142,8 +142,119 @@ def _segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.linalg.norm(w - s[..., None] * e[None], axis=2).min(axis=1)
 
 
+def medial_spacing(name: str, spacing) -> float:
+    """``spacing`` of :func:`minor_control_points` checked: None or 0 -> 0.0 (off), else a finite
+    number >= 1 [local widths]; ValueError naming ``name`` otherwise."""
+    if spacing is None:
+        return 0.0
+    if isinstance(spacing, bool) or not isinstance(spacing, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected a number of local widths (or None / 0 for off), got {spacing!r}")
+    spacing = float(spacing)
+    if spacing == 0.0:
+        return 0.0
+    if not np.isfinite(spacing) or spacing < 1.0:
+        raise ValueError(f"{name}: must be None / 0 (off) or a finite number of local widths >= 1, got {spacing!r}")
+    return spacing
+
+
+def _golden_depth(pt, normal, lo, hi, a, b) -> tuple[float, float]:
+    """On the ray pt + t normal, t in [lo, hi]: the t of the largest distance D to the outline
+    (edges a -> b) by golden-section search, and that D [m]."""
+    def depth(t):
+        return _segment_distance(pt + np.asarray(t, dtype=np.float64).reshape(-1, 1) * normal, a, b)
+
+    g = 0.5 * (np.sqrt(5.0) - 1.0)
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = depth(x1)[0], depth(x2)[0]
+    for _ in range(48):  # golden section: the bracket shrinks to 1e-10 of its length
+        if f1 < f2:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + g * (hi - lo)
+            f2 = depth(x2)[0]
+        else:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - g * (hi - lo)
+            f1 = depth(x1)[0]
+    best = 0.5 * (lo + hi)
+    return best, float(depth(best)[0])
+
+
+def _medial_fill(q2, sign, a, b, points, widths, spacing):
+    """The medial-line points of :func:`minor_control_points` (``spacing``): farthest-point
+    sampling of the outline samples' widest-disc centres, seeded with ``points``."""
+    m = len(q2)
+    e = b - a
+    length = np.linalg.norm(e, axis=1)
+    step = length.sum() / 256.0
+    origins, normals, own = [], [], []
+    for i in range(m):
+        u_in, u_out = e[i - 1] / max(length[i - 1], 1e-300), e[i] / max(length[i], 1e-300)
+        vn = sign * (np.array([-u_in[1], u_in[0]]) + np.array([-u_out[1], u_out[0]]))
+        if np.linalg.norm(vn) < 1e-9:
+            vn = u_out - u_in
+        origins.append(q2[i])
+        normals.append(vn / max(np.linalg.norm(vn), 1e-300))
+        own.append((i - 1) % m)
+        n_e = max(1, int(np.ceil(length[i] / step - 1e-9)))
+        en = sign * np.array([-u_out[1], u_out[0]])
+        for j in range(1, n_e):  # interior samples at j / n_e: the same set walked either way
+            origins.append(a[i] + (j / n_e) * e[i])
+            normals.append(en)
+            own.append(-1 - i)
+    o, nrm = np.asarray(origins), np.asarray(normals)
+    # ray o + s n against every edge, not the edges the sample lies on
+    denom = nrm[:, None, 0] * e[None, :, 1] - nrm[:, None, 1] * e[None, :, 0]
+    w = a[None] - o[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / denom
+        u = (w[..., 0] * nrm[:, None, 1] - w[..., 1] * nrm[:, None, 0]) / denom
+    ok = (np.abs(denom) > 1e-300) & (s > 1e-9) & (u >= 0.0) & (u <= 1.0)
+    for t_i, k in enumerate(own):
+        if k >= 0:  # a vertex: its two edges
+            ok[t_i, [k, (k + 1) % m]] = False
+        else:
+            ok[t_i, -1 - k] = False
+    has_exit = ok.any(axis=1)
+    exit_s = np.where(ok, s, np.inf).min(axis=1)
+    o, nrm, exit_s = o[has_exit], nrm[has_exit], exit_s[has_exit]
+    if not len(o):
+        return [], []
+    frac = np.linspace(0.0, 1.0, 33)
+    tt = exit_s[:, None] * frac[None]  # (T, 33)
+    depth = _segment_distance((o[:, None] + tt[..., None] * nrm[:, None]).reshape(-1, 2), a, b).reshape(tt.shape)
+    scale = float(np.abs(q2).max())
+    # the first sample within rounding of the largest (a plateau, e.g. a ray along a straight arm,
+    # takes its nearest end)
+    k = np.argmax(depth >= depth.max(axis=1, keepdims=True) - 1e-9 * scale, axis=1)
+    rows = np.arange(len(o))
+    radius = depth[rows, k]
+    good = radius > 1e-9 * scale
+    o, nrm, tt, k, radius = o[good], nrm[good], tt[good], k[good], radius[good]
+    centres = o + tt[np.arange(len(o)), k][:, None] * nrm
+    def gap(pt, width):  # how far each sample's disc reaches beyond the disc of a point, in its widths
+        return (np.linalg.norm(centres - pt, axis=1) + radius - 0.5 * width) / width
+
+    near = np.min([gap(pt, width) for pt, width in zip(points, widths)], axis=0)
+    new_points, new_widths = [], []
+    for _ in range(len(centres)):
+        worst = np.round(near, 9)
+        top = np.flatnonzero(worst == worst.max())
+        c = _lex_first(centres, top) if len(top) > 1 else int(top[0])
+        if near[c] <= 0.5 * spacing:
+            break
+        lo_t, hi_t = tt[c, max(k[c] - 1, 0)], tt[c, min(k[c] + 1, tt.shape[1] - 1)]
+        best, r = _golden_depth(o[c], nrm[c], lo_t, hi_t, a, b)
+        pt = o[c] + best * nrm[c]
+        new_points.append(pt)
+        new_widths.append(2.0 * r)
+        near = np.minimum(near, gap(pt, 2.0 * r))
+        near[c] = min(near[c], 0.0)
+    return new_points, new_widths
+
+
 def minor_control_points(contour, centre=None, merge: float = 0.25,
-                         persistence: float = DEFAULT_PERSISTENCE) -> tuple[np.ndarray, np.ndarray]:
+                         persistence: float = DEFAULT_PERSISTENCE,
+                         spacing: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Minor control points of a concave level contour (thesis section 6.2): one per critical
     point of :func:`contour_critical_points`, moved inward to the middle of the material there,
     with the local width.
@@ -161,6 +272,22 @@ def minor_control_points(contour, centre=None, merge: float = 0.25,
     ``merge`` widths of a member); the result does not depend on where the outline starts or
     which way it runs.
 
+    ``spacing`` (local widths [dimensionless]; None or 0: off) adds points along the material's
+    medial line between the critical points, so that a long arm whose middle is far from every
+    critical point is held too: the outline is sampled (every vertex, and each edge at steps of
+    at most 1/256 of the perimeter), each sample is moved inward to the centre of its widest
+    disc as above (on the edge's inward normal; the vertex's bisector at a vertex), and, starting
+    from the critical points' minor points, the sample whose disc reaches farthest beyond every
+    point's disc, in units of that point's width, is added (refined like the others) until every
+    sample's disc lies within ``spacing / 2`` widths beyond a point's disc: along a wall of even
+    width neighbouring points are then at most ``spacing`` widths apart (farthest-point order
+    halves the gaps, so they come out between ``spacing / 4`` and ``spacing`` widths), and the
+    small discs of the medial axis' branches into convex corners, which lie inside the disc of
+    the point next to them, add none.
+    A contour without critical points (round) still gets none. It must be at least 1 (closer
+    points would overlap by more than half their width, and the corners' branches would get
+    points of their own).
+
     Returns ``(points (K, D), widths (K,))`` in the contour's coordinates, widest first.
     Limitations: planar outlines only (a 3D contour is taken in its best-fit plane); a ray that
     leaves the outline without meeting it again (an open contour) drops that critical point;
@@ -170,6 +297,7 @@ def minor_control_points(contour, centre=None, merge: float = 0.25,
     p = np.asarray(contour, dtype=np.float64)
     q2_all, origin, basis = _planar_outline(p, "contour")
     merge = _validate.positive("merge", merge, allow_zero=True)
+    spacing = medial_spacing("spacing", spacing)
     idx, _ = contour_critical_points(p, centre, persistence)
     keep = _distinct(p)
     where = {int(k): j for j, k in enumerate(keep)}
@@ -201,26 +329,9 @@ def minor_control_points(contour, centre=None, merge: float = 0.25,
             continue
         exit_s = float(s[ok].min())
 
-        def depth(t):
-            return _segment_distance(pt + np.asarray(t, dtype=np.float64).reshape(-1, 1) * normal, a, b)
-
         t = np.linspace(0.0, exit_s, 65)
-        k = int(np.argmax(depth(t)))
-        lo, hi = t[max(k - 1, 0)], t[min(k + 1, len(t) - 1)]
-        g = 0.5 * (np.sqrt(5.0) - 1.0)
-        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        f1, f2 = depth(x1)[0], depth(x2)[0]
-        for _ in range(48):  # golden section: the bracket shrinks to 1e-10 of its length
-            if f1 < f2:
-                lo, x1, f1 = x1, x2, f2
-                x2 = lo + g * (hi - lo)
-                f2 = depth(x2)[0]
-            else:
-                hi, x2, f2 = x2, x1, f1
-                x1 = hi - g * (hi - lo)
-                f1 = depth(x1)[0]
-        best = 0.5 * (lo + hi)
-        radius = float(depth(best)[0])
+        k = int(np.argmax(_segment_distance(pt + t[:, None] * normal, a, b)))
+        best, radius = _golden_depth(pt, normal, t[max(k - 1, 0)], t[min(k + 1, len(t) - 1)], a, b)
         if radius <= 0.0:
             continue
         candidates.append((pt + best * normal, 2.0 * radius))
@@ -245,6 +356,9 @@ def minor_control_points(contour, centre=None, merge: float = 0.25,
         members = [candidates[i] for i in range(n) if root(i) == r]
         points.append(np.mean([c[0] for c in members], axis=0))
         widths.append(float(np.mean([c[1] for c in members])))
+    if points and spacing:
+        more_points, more_widths = _medial_fill(q2, sign, a, b, points, widths, spacing)
+        points, widths = points + more_points, widths + more_widths
     if points:  # widest first, exact ties by position
         order = sorted(range(len(points)), key=lambda k: (-widths[k], tuple(points[k])))
         points, widths = [points[k] for k in order], [widths[k] for k in order]

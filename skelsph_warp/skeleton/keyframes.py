@@ -41,7 +41,8 @@ class KeyframedSkeleton:
     ``nodes`` points and correspond by arc length; transform keys move the base skeleton and
     keep its order. The graph edges and levels are those of the first key. ``minor_points=True``
     (transform keys only) adds the base skeleton's minor control points as nodes
-    (:meth:`Skeleton.with_minor_nodes`, thesis section 6.2).
+    (:meth:`Skeleton.with_minor_nodes`, thesis section 6.2); ``minor_spacing`` [local widths;
+    None: off] adds minor points along the medial line between them (its ``spacing``).
 
     Node positions are interpolated in time, ``linear`` or ``catmull-rom`` (cubic Hermite
     with tangents (p_{i+1} - p_{i-1}) / (t_{i+1} - t_{i-1}), one-sided at the ends), and
@@ -77,7 +78,7 @@ class KeyframedSkeleton:
 
     def __init__(self, keys, interpolation: str = "linear", base=None, builder: str = "height",
                  levels: int = 16, up_axis="y", nodes: int = 16, radius: float | None = None,
-                 closed: bool = False, minor_points: bool = False):
+                 closed: bool = False, minor_points: bool = False, minor_spacing: float | None = None):
         self.interpolation = _validate.choice("interpolation", interpolation, INTERPOLATIONS)
         _validate.choice("builder", builder, ("height", "extended"))
         keys = list(keys)
@@ -96,6 +97,12 @@ class KeyframedSkeleton:
         self.times = times
         if not isinstance(minor_points, bool):
             raise ValueError(f"minor_points: expected True or False, got {minor_points!r}")
+        from .contours import medial_spacing
+
+        minor_spacing = medial_spacing("minor_spacing", minor_spacing)
+        if minor_spacing and not minor_points:
+            raise ValueError(f"minor_spacing: {minor_spacing!r} needs minor_points=True (it spaces the minor points "
+                             "along the medial line)")
         if minor_points and not all(_key_kind(item) == "transform" for _, item in keys):
             raise ValueError("minor_points: only with 4x4 transform keys of a base mesh (minor points of mesh or "
                              "path keys have no correspondence across keys)")
@@ -115,7 +122,7 @@ class KeyframedSkeleton:
                 if base_skel is None:
                     base_skel = build(base)
                     if minor_points:
-                        base_skel = base_skel.with_minor_nodes()
+                        base_skel = base_skel.with_minor_nodes(spacing=minor_spacing or None)
                 skeletons.append(base_skel.transformed(_validate.transform_matrix(f"keys[{i}]", item)))
                 continue
             if kind == "path":
