@@ -137,6 +137,18 @@ def test_minor_points_do_not_depend_on_where_the_outline_starts_or_its_direction
                 assert sorted(k2.tolist()) == sorted(kinds.tolist()), (name, shift)
                 assert len(p2) == len(points) and _same_points(p2, points, tol), (name, shift)
                 np.testing.assert_allclose(np.sort(w2), np.sort(widths), rtol=1e-9, err_msg=name)
+    # with points along the medial line (spacing): the same points too, for shifts spread over
+    # the outline and both directions (every shift of every shape would take a minute on CPU)
+    for name in ("C", "ellipse", "D", "C mesh section"):
+        outline, centre = shapes[name][:2]
+        points, widths = minor_control_points(outline, centre, spacing=1.5)
+        assert len(points) > shapes[name][3] or name == "D", name  # the medial line adds points (the D: none)
+        tol = 1e-9 * np.abs(outline).max()
+        for walk in (outline, outline[::-1]):
+            for shift in range(0, len(outline), max(1, len(outline) // 6) + 1):
+                p2, w2 = minor_control_points(np.roll(walk, -shift, axis=0), centre, spacing=1.5)
+                assert len(p2) == len(points) and _same_points(p2, points, tol), (name, shift)
+                np.testing.assert_allclose(np.sort(w2), np.sort(widths), rtol=1e-9, err_msg=name)
 
 
 def test_round_contours_have_no_critical_points_and_the_threshold_is_checked():
@@ -146,6 +158,10 @@ def test_round_contours_have_no_critical_points_and_the_threshold_is_checked():
     noisy = (1.0 + np.random.default_rng(5).uniform(-0.02, 0.02, 200))[:, None] * np.stack([np.cos(t), np.sin(t)], 1)
     assert contour_critical_points(noisy)[0].size == 0  # +-2 % radius noise: below the 5 % persistence
     assert minor_control_points(noisy)[0].shape == (0, 2)
+    assert minor_control_points(noisy, spacing=1.0)[0].shape == (0, 2)  # no critical point: no medial line
+    for bad in (-1.0, 0.5, float("nan"), float("inf"), "1", True):
+        with pytest.raises(ValueError, match="spacing"):
+            minor_control_points(noisy, spacing=bad)
     assert contour_critical_points(noisy, persistence=0.0)[0].size > 20  # without the rule: the noise
     assert contour_critical_points(_ring(1.0, 64))[0].size == 0
     for bad in (-0.1, float("nan")):
@@ -158,6 +174,17 @@ def test_round_contours_have_no_critical_points_and_the_threshold_is_checked():
         skel.with_minor_nodes(persistence=-1.0)
     assert skel.with_minor_nodes(persistence=2.0).n_nodes == skel.n_nodes  # above every pair: no minor node
     assert skel.with_minor_nodes().n_nodes == skel.n_nodes + 3 * skel.n_nodes
+    with pytest.raises(ValueError, match="spacing"):
+        skel.with_minor_nodes(spacing=0.9)
+    plain = skel.with_minor_nodes()
+    for off in (None, 0, 0.0):  # off: today's nodes, exactly
+        np.testing.assert_array_equal(skel.with_minor_nodes(spacing=off).nodes, plain.nodes)
+    from skelsph_warp.skeleton import KeyframedSkeleton
+
+    with pytest.raises(ValueError, match="minor_spacing"):
+        KeyframedSkeleton([(0.0, np.eye(4))], base=c_shape_mesh(), levels=2, minor_spacing=2.0)
+    with pytest.raises(ValueError, match="minor_spacing"):
+        KeyframedSkeleton([(0.0, np.eye(4))], base=c_shape_mesh(), levels=2, minor_points=True, minor_spacing=-2.0)
 
 
 def _inside(points, polygon):
@@ -195,3 +222,30 @@ def test_minor_points_of_the_c_sections_lie_in_the_middle_of_the_wall():
     assert len(per_level) == 8 and all(len(a) == 3 for a in per_level)
     spread = np.ptp(np.array(per_level), axis=0)
     assert np.all(spread < 3.0)  # the same places at every level (degrees about the C's axis)
+
+
+def test_medial_minor_points_of_the_c_sections_hold_the_arms_at_mid_wall():
+    # spacing 2: between the back (180 deg) and each arm end (66.6 deg) one more point, half way
+    # along the arm, each in the middle of the wall; neighbours at most 2 walls apart along it
+    from skelsph_warp.skeleton import minor_control_points
+
+    wall, r_mid = 0.25 - 0.13, 0.19
+    for spacing, per_level in ((2.0, 5), (1.5, 9)):
+        levels = []
+        for section, node in _c_sections():
+            points, widths = minor_control_points(section, centre=node, spacing=spacing)
+            xz, poly = points[:, [0, 2]], section[:, [0, 2]]
+            assert np.all(_inside(xz, poly))
+            assert np.all(_boundary_distance(xz, poly) >= 0.45 * wall)
+            np.testing.assert_allclose(widths, wall, rtol=0.02)
+            np.testing.assert_allclose(np.linalg.norm(xz, axis=1), r_mid, atol=0.01)
+            angle = np.sort(np.degrees(np.arctan2(xz[:, 1], xz[:, 0])) % 360.0)
+            gaps = np.radians(np.diff(angle)) * r_mid
+            assert np.all(gaps <= spacing * wall * 1.01) and np.all(gaps >= 0.25 * spacing * wall), (spacing, gaps)
+            levels.append(angle)
+        assert all(len(a) == per_level for a in levels), (spacing, [len(a) for a in levels])
+        assert np.all(np.ptp(np.array(levels), axis=0) < 3.0)
+    from skelsph_warp.skeleton import reeb_graph_height
+
+    skel = reeb_graph_height(c_shape_mesh(), levels=2, up_axis="y")
+    assert skel.with_minor_nodes(spacing=2.0).n_nodes == skel.n_nodes + 5 * skel.n_nodes

@@ -208,7 +208,9 @@ def _medial_fill(q2, sign, a, b, points, widths, spacing):
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / denom
         u = (w[..., 0] * nrm[:, None, 1] - w[..., 1] * nrm[:, None, 0]) / denom
-    ok = (np.abs(denom) > 1e-300) & (s > 1e-9) & (u >= 0.0) & (u <= 1.0)
+    # u within 1e-9 of the edge's ends: a ray through a vertex meets one of its two edges, whichever
+    # way rounding falls
+    ok = (np.abs(denom) > 1e-300) & (s > 1e-9) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
     for t_i, k in enumerate(own):
         if k >= 0:  # a vertex: its two edges
             ok[t_i, [k, (k + 1) % m]] = False
