@@ -258,8 +258,9 @@ def main(argv=None):
                         help="key-framed objects: also run each case with the minor control points of the level "
                              "contours as extra nodes (compared with the plain skeleton's fixed-h run)")
     parser.add_argument("--minor-spacing", type=float, default=None,
-                        help="with --minor-points: also minor points along the medial line between the critical "
-                             "points, at most this many local widths apart (Skeleton.with_minor_nodes spacing)")
+                        help="with --minor-points: minor points along the medial line between the critical "
+                             "points, at most this many local widths apart (Skeleton.with_minor_nodes spacing; "
+                             "default the library's DEFAULT_MEDIAL_SPACING; 0: the critical points only)")
     parser.add_argument("--reach", nargs="+", default=["h0"], choices=["h0", "contour"],
                         help="control reaches of the controlled runs: h0 (the default, 4 h0 or twice the tube) "
                              "or contour (contour_scale times each node's contour extent)")

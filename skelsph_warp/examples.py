@@ -40,6 +40,7 @@ from .assembly import ShotDescription
 from .sampling import Emitter, fill_mesh
 from .scene import Scene
 from .skeleton import KeyframedSkeleton, c_shape_mesh, load_mesh, path_line_skeleton, tube_mesh
+from .skeleton.contours import DEFAULT_MEDIAL_SPACING
 from .solver import FluidParams
 
 
@@ -165,7 +166,8 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
                            interpolation: str = "catmull-rom", builder: str = "height",
                            turn: float = 0.0, gravity_reduction: float = 1.0,
                            follow_rotation: bool = True, minor_points: bool = False,
-                           shape: str = "torus", minor_spacing: float | None = None) -> ControlledExample:
+                           shape: str = "torus",
+                           minor_spacing: float | None = DEFAULT_MEDIAL_SPACING) -> ControlledExample:
     """Fluid formed as an object that travels and turns through key-frames (object guiding).
 
     The mesh (default: a torus of radius 0.25 m, tube 0.09 m, standing in the x-y plane; with
@@ -195,10 +197,11 @@ def keyframed_object_scene(dx: float = 0.03, mesh=None, levels: int = 8, duratio
         minor_points: add the minor control points of the level contours as control nodes
             (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes`; the torus gets 8, on the
             tube's centre line in the two bands whose centroid lies in the hole and in the two
-            bean-shaped bands above and below them; the C gets 24 with 8 levels, three per level:
-            the back and each arm, in the middle of the wall).
+            bean-shaped bands above and below them; the C gets 40 with 8 levels, five per level:
+            the back, each arm's end and each arm's middle, in the middle of the wall).
         minor_spacing: with ``minor_points``, also minor points along the medial line between
-            them, at most about this many local widths apart [dimensionless; None: off]
+            the critical points, at most about this many local widths apart [dimensionless;
+            default ``DEFAULT_MEDIAL_SPACING``; None or 0: the critical points only, the C's 24]
             (:meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes` ``spacing``).
         shape: the built-in object when ``mesh`` is not given: ``"torus"`` (default) or ``"c"``,
             :func:`~skelsph_warp.skeleton.c_shape_mesh` with its defaults (radii 0.25 / 0.13 m,

@@ -173,16 +173,16 @@ def test_round_contours_have_no_critical_points_and_the_threshold_is_checked():
     with pytest.raises(ValueError, match="persistence"):
         skel.with_minor_nodes(persistence=-1.0)
     assert skel.with_minor_nodes(persistence=2.0).n_nodes == skel.n_nodes  # above every pair: no minor node
-    assert skel.with_minor_nodes().n_nodes == skel.n_nodes + 3 * skel.n_nodes
+    assert skel.with_minor_nodes(spacing=None).n_nodes == skel.n_nodes + 3 * skel.n_nodes  # critical points only
     with pytest.raises(ValueError, match="spacing"):
         skel.with_minor_nodes(spacing=0.9)
-    plain = skel.with_minor_nodes()
-    for off in (None, 0, 0.0):  # off: today's nodes, exactly
+    plain = skel.with_minor_nodes(spacing=None)
+    for off in (0, 0.0):  # off: the critical points' nodes, exactly
         np.testing.assert_array_equal(skel.with_minor_nodes(spacing=off).nodes, plain.nodes)
     from skelsph_warp.skeleton import KeyframedSkeleton
 
     with pytest.raises(ValueError, match="minor_spacing"):
-        KeyframedSkeleton([(0.0, np.eye(4))], base=c_shape_mesh(), levels=2, minor_spacing=2.0)
+        KeyframedSkeleton([(0.0, np.eye(4))], base=c_shape_mesh(), levels=2, minor_spacing=3.0)
     with pytest.raises(ValueError, match="minor_spacing"):
         KeyframedSkeleton([(0.0, np.eye(4))], base=c_shape_mesh(), levels=2, minor_points=True, minor_spacing=-2.0)
 
@@ -249,3 +249,19 @@ def test_medial_minor_points_of_the_c_sections_hold_the_arms_at_mid_wall():
 
     skel = reeb_graph_height(c_shape_mesh(), levels=2, up_axis="y")
     assert skel.with_minor_nodes(spacing=2.0).n_nodes == skel.n_nodes + 5 * skel.n_nodes
+    assert skel.with_minor_nodes().n_nodes == skel.n_nodes + 5 * skel.n_nodes  # the default: DEFAULT_MEDIAL_SPACING
+
+
+def test_medial_spacing_leaves_the_torus_nodes_unchanged():
+    # the torus' bands are round or bean-shaped: their medial points lie within half a width of
+    # the band's node or of a critical point's, so the default spacing adds none
+    import trimesh
+
+    from skelsph_warp.skeleton import reeb_graph_height
+
+    skel = reeb_graph_height(trimesh.creation.torus(0.25, 0.09, major_sections=48, minor_sections=24), levels=8,
+                             up_axis="y")
+    a, b = skel.with_minor_nodes(spacing=None), skel.with_minor_nodes()
+    assert a.n_nodes == skel.n_nodes + 8
+    np.testing.assert_array_equal(a.nodes, b.nodes)
+    np.testing.assert_array_equal(a.radius, b.radius)

@@ -24,6 +24,13 @@ from .. import _validate
 #: sampled arc) and cancels
 DEFAULT_PERSISTENCE = 0.05
 
+#: default ``spacing`` of :meth:`~skelsph_warp.skeleton.Skeleton.with_minor_nodes` (minor points
+#: along the medial line, at most this many local widths apart) [dimensionless]: chosen on the
+#: key-framed C (docs/adaptive_kernels.md, "Minor points along the medial line"), where 1.5 held
+#: the fluid rigidly (no small-scale energy left) and None left the arms' middles uncovered;
+#: :func:`minor_control_points` itself defaults to None (critical points only)
+DEFAULT_MEDIAL_SPACING = 2.0
+
 
 def _planar_outline(contour, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M, 2) coordinates of a closed, ordered contour in its own plane, the plane's origin and

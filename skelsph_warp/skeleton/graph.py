@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import _validate
 from .._components import connected_components
-from .contours import DEFAULT_PERSISTENCE, medial_spacing, minor_control_points
+from .contours import DEFAULT_MEDIAL_SPACING, DEFAULT_PERSISTENCE, medial_spacing, minor_control_points
 
 
 @dataclass
@@ -201,7 +201,8 @@ class Skeleton:
         return sink, dist
 
     def with_minor_nodes(self, cut: float = 1.0, merge: float = 0.25,
-                         persistence: float = DEFAULT_PERSISTENCE, spacing: float | None = None) -> "Skeleton":
+                         persistence: float = DEFAULT_PERSISTENCE,
+                         spacing: float | None = DEFAULT_MEDIAL_SPACING) -> "Skeleton":
         """This skeleton with the minor control points of its level contours as extra nodes
         (thesis section 6.2, Fig. 6-1: a concave contour's critical points as control points).
 
@@ -216,10 +217,11 @@ class Skeleton:
         and as its contour the outline points within ``cut`` w of it (the local cross-section:
         eq. (4.2) over the whole outline would be dominated by the far points); its radius is
         their mean distance. New nodes come after the K old ones, in node order, so old indices
-        stay. ``spacing`` [local widths; None or 0: off] also adds points along the material's
+        stay. ``spacing`` [local widths; default :data:`~.contours.DEFAULT_MEDIAL_SPACING`;
+        None or 0: the critical points only, as before] also adds points along the material's
         medial line between the critical points, at most about ``spacing`` widths apart
         (:func:`minor_control_points`), so that the middle of a long arm is held too; they are
-        kept by the same rule. Limitations: planar outlines only; a key-framed skeleton gets them through
+        kept by the same rule (the C gets 5 per level instead of 3; the torus's 8 stay the same). Limitations: planar outlines only; a key-framed skeleton gets them through
         transform keys only (:class:`KeyframedSkeleton` ``minor_points``).
         """
         cut = _validate.positive("cut", cut)

@@ -19,6 +19,7 @@ import numpy as np
 import trimesh
 
 from .. import _validate, motion
+from .contours import DEFAULT_MEDIAL_SPACING, medial_spacing
 from .correspondence import match_nodes, node_rotations
 from .graph import Skeleton
 from .paths import path_line_skeleton, polyline_tangents
@@ -42,7 +43,9 @@ class KeyframedSkeleton:
     keep its order. The graph edges and levels are those of the first key. ``minor_points=True``
     (transform keys only) adds the base skeleton's minor control points as nodes
     (:meth:`Skeleton.with_minor_nodes`, thesis section 6.2); ``minor_spacing`` [local widths;
-    None: off] adds minor points along the medial line between them (its ``spacing``).
+    default :data:`~.contours.DEFAULT_MEDIAL_SPACING`; None or 0: the critical points only] adds
+    minor points along the medial line between them (its ``spacing``); a value other than the
+    default without ``minor_points`` is rejected.
 
     Node positions are interpolated in time, ``linear`` or ``catmull-rom`` (cubic Hermite
     with tangents (p_{i+1} - p_{i-1}) / (t_{i+1} - t_{i-1}), one-sided at the ends), and
@@ -78,7 +81,8 @@ class KeyframedSkeleton:
 
     def __init__(self, keys, interpolation: str = "linear", base=None, builder: str = "height",
                  levels: int = 16, up_axis="y", nodes: int = 16, radius: float | None = None,
-                 closed: bool = False, minor_points: bool = False, minor_spacing: float | None = None):
+                 closed: bool = False, minor_points: bool = False,
+                 minor_spacing: float | None = DEFAULT_MEDIAL_SPACING):
         self.interpolation = _validate.choice("interpolation", interpolation, INTERPOLATIONS)
         _validate.choice("builder", builder, ("height", "extended"))
         keys = list(keys)
@@ -97,10 +101,8 @@ class KeyframedSkeleton:
         self.times = times
         if not isinstance(minor_points, bool):
             raise ValueError(f"minor_points: expected True or False, got {minor_points!r}")
-        from .contours import medial_spacing
-
         minor_spacing = medial_spacing("minor_spacing", minor_spacing)
-        if minor_spacing and not minor_points:
+        if minor_spacing not in (0.0, DEFAULT_MEDIAL_SPACING) and not minor_points:
             raise ValueError(f"minor_spacing: {minor_spacing!r} needs minor_points=True (it spaces the minor points "
                              "along the medial line)")
         if minor_points and not all(_key_kind(item) == "transform" for _, item in keys):
