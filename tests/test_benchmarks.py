@@ -170,3 +170,13 @@ def test_adaptive_passes_smoke(tmp_path):
     assert [r["mode"] for r in marks] == ["skeletal", "sparse"] and all(r["ms_pair_passes"]["fixed h"] > 0 for r in marks)
     assert pilot["identical"] and pilot["cells_counts_identical"] and pilot["cells_rho_max_rel_diff"] < 1e-5
     assert (tmp_path / "adaptive_passes_cpu.json").exists()
+
+
+def test_c_minor_coverage_counts_the_medial_nodes():
+    # the minor nodes' summed region weight on the C after one frame: the medial points (spacing 2)
+    # add two nodes per level and leave fewer particles uncovered than the critical points alone
+    mod = load("c_minor_coverage")
+    none, medial = mod.coverage(0.08, None, "cpu"), mod.coverage(0.08, 2.0, "cpu")
+    assert none["minor_nodes"] == 24 and medial["minor_nodes"] == 40
+    assert medial["share_below_0.1"] <= none["share_below_0.1"]
+    assert medial["arms_middle_median"] > none["arms_middle_median"]
