@@ -36,7 +36,7 @@ import math
 
 import warp as wp
 
-from .bundles import CellGrid, EquationOfState, SortedParticles, Walls
+from .bundles import CellGrid, EquationOfState, FluidConstants, SortedParticles, Walls
 from .cells import adapted_row_visit_func, visit_plan_func
 from .forces import wall_pressure_func
 from .smoothing import smoothing_kernel
@@ -221,3 +221,62 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
         wall_v[b] = no_slip_wall_velocity(s)
 
     return wall_no_slip_velocity
+
+
+@functools.lru_cache(maxsize=None)
+def wall_pressure_sums_kernel(kernel_name: str, dim: int):
+    """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
+
+    Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
+    sum_f W(r_bf, h_f))`` over the fluid's cell list, the traversal of
+    :func:`wall_velocity_kernel`. It replaces the fluid-side scatter of the density pass
+    (atomics on ``wall_sum``, which serialise where a warp of neighbouring fluid particles adds to
+    the same wall particle; measured in ``benchmarks/NOTES.md``, ``pair_pass_anatomy.py``). A
+    gather, so the sums do not depend on thread order; wall particles out of the fluid's reach
+    get (0, 0) and keep the rest mass.
+
+    Inputs ``(walls, particles, cells, rho_sorted [kg/m^d], p_sorted [Pa], fluid)``, the sorted
+    density and pressure of the density pass just run; output ``wall_sum``.
+    """
+    w = smoothing_kernel(kernel_name, dim).w
+    support = float(smoothing_kernel(kernel_name, dim).support)
+    visit_plan = visit_plan_func(dim, False, False, False)
+    fluid_row = adapted_row_visit_func(dim, True)
+
+    @wp.func
+    def fluid_pressure_sums(x_b: wp.vec3, gravity: wp.vec3, lo: int, hi: int, particles: SortedParticles,
+                            rho_sorted: wp.array(dtype=float), p_sorted: wp.array(dtype=float)) -> wp.vec2:
+        xh = particles.xh
+        s = wp.vec2(0.0)
+        for j in range(lo, hi):
+            q = xh[j]
+            r_vec = x_b - wp.vec3(q[0], q[1], q[2])
+            w_bf = w(wp.length(r_vec), q[3])
+            if w_bf > 0.0:
+                s += wp.vec2((p_sorted[j] + rho_sorted[j] * wp.dot(gravity, r_vec)) * w_bf, w_bf)
+        return s
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def wall_pressure_sums(
+        walls: Walls,
+        particles: SortedParticles,
+        cells: CellGrid,
+        rho_sorted: wp.array(dtype=float),
+        p_sorted: wp.array(dtype=float),
+        fluid: FluidConstants,
+        wall_sum: wp.array(dtype=wp.vec2),
+    ):
+        b = wp.tid()
+        x_b = walls.x[b]
+        gravity = fluid.gravity_now[0]
+        t = visit_plan(x_b, 0.0, cells, walls, 0.0)
+        s = wp.vec2(0.0)
+        bound = wp.static(support) * cells.h_top[0]  # kappa * the largest length present
+        for ra in range(-t.reach, t.reach + 1):
+            for rb in range(-t.reach_z, t.reach_z + 1):
+                r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support), bound)
+                s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, p_sorted)
+                s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, p_sorted)
+        wall_sum[b] = s
+
+    return wall_pressure_sums

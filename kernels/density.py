@@ -4,11 +4,13 @@
 Wall particles add ``psi_b W(r_ib, h_i)`` (Akinci et al. 2012) so that fluid next to a wall
 sees a full neighbourhood; ``psi_b`` is the rest mass a wall particle stands for.
 
-The solver's step uses :func:`density_pressure_cells_kernel` (:func:`density_pressure_kernel`
-with the HashGrid search), which fuses the summation, the equation of state and the fluid's
-share of the wall pressure extrapolation (Adami et al. 2012, eq. 27), scattered by atomics into
-the wall particles the fluid touches: walls far from any fluid then cost nothing (a 3D tank has
-about as many wall as fluid particles). Kernels read the ``@wp.struct`` bundles of
+The solver's step uses :func:`density_pressure_cells_kernel`, which fuses the summation and
+the equation of state; the wall particles then gather their share of the wall pressure
+extrapolation (Adami et al. 2012, eq. 27) from the fluid
+(:func:`kernels.boundary.wall_pressure_sums_kernel`). With the HashGrid search,
+:func:`density_pressure_kernel` scatters that share by atomics into the wall particles the
+fluid touches instead (the reference path; on CUDA the atomics serialise where a warp of
+neighbouring fluid particles adds to the same wall particle). Kernels read the ``@wp.struct`` bundles of
 ``kernels/bundles.py``; the arrays they write come last.
 """
 
@@ -18,7 +20,7 @@ import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
-from .forces import pressure_func, wall_scatter_func
+from .forces import pressure_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 
 
@@ -201,7 +203,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
     and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted``, ``p_sorted``,
-    ``rho`` [kg/m^d], ``p`` [Pa] and adds to ``wall_sum`` (zeroed before the launch). Fixed h:
+    ``rho`` [kg/m^d], ``p`` [Pa]; the walls' pressure sums are gathered after it
+    (:func:`kernels.boundary.wall_pressure_sums_kernel`), not scattered from here. Fixed h:
     the 3^d cells are read as 3^(d-1) merged rows (:func:`kernels.cells.row_visit_func`).
     ``adaptive``: h varies, visit ``cells.reach`` cells each way as rows, trimmed to the cells in
     reach (:func:`kernels.cells.adapted_row_visit_func`).
@@ -215,7 +218,6 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     fluid_row = adapted_row_visit_func(dim, True)
     wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
-    wall_scatter_range = wall_scatter_func(kernel_name, dim)
 
     @wp.kernel(module="unique", enable_backward=False)
     def density_pressure_cells(
@@ -227,9 +229,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         p_sorted: wp.array(dtype=float),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
-        wall_sum: wp.array(dtype=wp.vec2),
     ):
-        gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
         k = wp.tid()
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
@@ -266,21 +266,6 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         i = cells.order[k]
         rho[i] = rho_i
         p[i] = p_i
-        if wp.static(has_walls):
-            if t.near == 0:
-                return
-            if wp.static(not adaptive):
-                for a in range(-1, 2):
-                    for b in range(-t.reach_z, t.reach_z + 1):
-                        rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
-            else:
-                for a in range(-t.reach, t.reach + 1):
-                    for b in range(-t.reach_z, t.reach_z + 1):
-                        rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support, fluid.support * h_i)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
-                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
 
     return density_pressure_cells
 

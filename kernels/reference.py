@@ -3,6 +3,11 @@
 
 import warp as wp
 
+from .bundles import CellGrid
+from .cells import cell_key, cell_of, row_visit_func
+
+_row_visit_3d = row_visit_func(3)
+
 
 @wp.func
 def cubic_spline_3d(r: float, h: float) -> float:
@@ -28,3 +33,68 @@ def bare_hashgrid_density(
     for j in wp.hash_grid_query(grid, x_i, radius):
         s += mass * cubic_spline_3d(wp.length(x_i - x[j]), h)
     rho[i] = s
+
+
+# --- pieces of the solver's cell density pass, for benchmarks/pair_pass_anatomy.py: each adds
+# one thing the production pass does, so a timing difference names its cost.
+
+@wp.kernel
+def cells27_density(xh: wp.array(dtype=wp.vec4), cells: CellGrid, h: float, mass: float, rho: wp.array(dtype=float)):
+    """Fixed-h density over the solver's cell sort, the 27 cells one by one, uniform mass."""
+    k = wp.tid()
+    q = xh[k]
+    x_i = wp.vec3(q[0], q[1], q[2])
+    c = cell_of(x_i, 1.0 / cells.width)
+    s = float(0.0)
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for d in range(-1, 2):
+                key = cell_key(c + wp.vec3i(a, b, d), cells.dims)
+                for j in range(cells.start[key], cells.end[key]):
+                    p = xh[j]
+                    s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+    rho[k] = s
+
+
+@wp.kernel
+def rows_density(xh: wp.array(dtype=wp.vec4), cells: CellGrid, h: float, mass: float, rho: wp.array(dtype=float)):
+    """As :func:`cells27_density`, the 9 merged rows of the production pass (``row_visit_func``)."""
+    k = wp.tid()
+    q = xh[k]
+    x_i = wp.vec3(q[0], q[1], q[2])
+    c = cell_of(x_i, 1.0 / cells.width)
+    radius_sq = 4.0 * h * h
+    s = float(0.0)
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            r = _row_visit_3d(x_i, c, a, b, cells, radius_sq)
+            for j in range(r[0], r[1]):
+                p = xh[j]
+                s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+            for j in range(r[2], r[3]):
+                p = xh[j]
+                s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+    rho[k] = s
+
+
+@wp.kernel
+def rows_density_masses(xh: wp.array(dtype=wp.vec4), m: wp.array(dtype=float), cells: CellGrid,
+                        rho: wp.array(dtype=float)):
+    """As :func:`rows_density` with per-particle mass and each particle's h from ``xh``."""
+    k = wp.tid()
+    q = xh[k]
+    x_i = wp.vec3(q[0], q[1], q[2])
+    h = q[3]
+    c = cell_of(x_i, 1.0 / cells.width)
+    radius_sq = 4.0 * h * h
+    s = float(0.0)
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            r = _row_visit_3d(x_i, c, a, b, cells, radius_sq)
+            for j in range(r[0], r[1]):
+                p = xh[j]
+                s += m[j] * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+            for j in range(r[2], r[3]):
+                p = xh[j]
+                s += m[j] * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+    rho[k] = s

@@ -512,6 +512,7 @@ class Simulation:
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
+            self._wall_pressure_sums = bk.wall_pressure_sums_kernel(self.kernel, self.dim) if self.has_walls else None
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
                 self._far_marks, self._no_slip, self.pressure_scale)
@@ -533,10 +534,13 @@ class Simulation:
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
         self._face_range = 0.25 * self.dx  # d0 of the wall-face repulsion: resting fluid sits dx/2 from a face
         # the wall-mass pass, last reader of the wall sums in a sub-step, leaves them ready for the
-        # next one (zeroed for summation, this step's scatter moved in for continuity): no zeroing
-        # or copy of its own per sub-step
-        self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure,
-                                                     "roll" if p.density == "continuity" else "zero")
+        # next one (zeroed for the HashGrid's scatter, this step's scatter moved in for continuity,
+        # kept where the cell path's gather overwrites them): no zeroing or copy of its own per sub-step
+        if p.density == "continuity":
+            after = "roll"
+        else:
+            after = "keep" if self._use_cells else "zero"
+        self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure, after)
         self._eos = bundles.make_eos(p.rest_density, self.eos_stiffness, p.gamma)
         # the bundle names the device array of this sub-step's g (gravity_array), which the ramp
         # rewrites on the device: built once, no host read per pass, captured graphs follow the ramp
@@ -798,7 +802,11 @@ class Simulation:
         fluid = self._fluid
         cells = self._gather_sorted(velocities=True)
         wp.launch(self._density_pressure_cells, n, inputs=[self._sorted, cells, self._walls, fluid],
-                  outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum])
+                  outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p])
+        if self.has_walls:  # the walls gather their Adami sums from the fluid (no atomics)
+            wp.launch(self._wall_pressure_sums, self.wall_x.shape[0],
+                      inputs=[self._walls, self._sorted, cells, self._rho_sorted, self._p_sorted, fluid],
+                      outputs=[self.wall_sum])
         self._wall_velocities(cells)
         wp.launch(self._accel_cells, n,
                   inputs=[self._sorted, self._v_sorted, self._rho_sorted, self._p_sorted, cells, self._walls,

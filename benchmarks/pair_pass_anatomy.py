@@ -1,0 +1,115 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Where the fixed-h density pass' time goes: the production pass against stripped-down copies.
+
+On the 3D dam break of ``throughput.py`` (one sub-step run first, so the cell sort is the
+solver's own), each row times one kernel over the same sorted particles; each row adds one thing
+the production pass does (``kernels/reference.py``):
+
+  bare_hashgrid      wp.HashGrid query, 27 cells, uniform mass (throughput.py's reference row)
+  cells27            the solver's cell sort, 27 cells one by one, uniform mass
+  rows               the 9 merged rows of the production traversal
+  rows_masses        + per-particle mass and h from xh
+  production_nowall  density_pressure_cells without walls (pressure, sorted and scattered writes)
+  production         the solver's pass (walls: near flags and the wall particles' density terms)
+  production_b128    the same at 128 threads per block (Warp's default is 256)
+  wall_sums          the walls' gather of their Adami sums that follows it (no atomics)
+  forces             the solver's force pass, for scale
+
+Reads the solver's sorted arrays (private fields: a diagnostic, like adaptive_passes.py).
+
+    python benchmarks/pair_pass_anatomy.py --device cuda:0 --n 1e6 --out DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import warp as wp
+
+from skelsph_warp.kernels import density as dk
+from skelsph_warp.kernels import reference
+from skelsph_warp.neighbors import NeighborGrid
+from skelsph_warp.scene import dam_break
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+def time_launch(fn, device, repeat: int) -> float:
+    fn()
+    wp.synchronize_device(device)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        wp.synchronize_device(device)
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best * 1e3
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--n", type=float, default=1e6)
+    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    wp.init()
+    device = wp.get_device(args.device)
+    with wp.ScopedDevice(device):
+        side = max(4, round(args.n ** (1.0 / 3.0)))
+        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
+        sim.run_substeps(2)
+        wp.synchronize_device(device)
+        n, h, m = sim.n, sim.h0, sim.particle_mass
+        cells = sim.cells.bundle
+        xh = sim._xh
+        rho = wp.zeros(n, dtype=float)
+        scratch = [wp.zeros(n, dtype=float) for _ in range(4)]
+        wall_sum = wp.zeros(max(1, sim.wall_x.shape[0]), dtype=wp.vec2)
+        p = sim.params
+        nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure)
+        prod = sim._density_pressure_cells
+        grid = NeighborGrid(h, dim=3)
+        x = sim.state.x[:n]
+        grid.build(x)
+        prod_in = [sim._sorted, cells, sim._walls, sim._fluid]
+        prod_out = scratch
+        rows = {
+            "bare_hashgrid": lambda: wp.launch(reference.bare_hashgrid_density, n,
+                                               (grid.id, x, h, m, grid.query_radius, rho)),
+            "cells27": lambda: wp.launch(reference.cells27_density, n, (xh, cells, h, m, rho)),
+            "rows": lambda: wp.launch(reference.rows_density, n, (xh, cells, h, m, rho)),
+            "rows_masses": lambda: wp.launch(reference.rows_density_masses, n, (xh, sim._m_sorted, cells, rho)),
+            "production_nowall": lambda: wp.launch(nowall, n, inputs=prod_in, outputs=prod_out),
+            "production": lambda: wp.launch(prod, n, inputs=prod_in, outputs=prod_out),
+            "production_b128": lambda: wp.launch(prod, n, inputs=prod_in, outputs=prod_out, block_dim=128),
+            "wall_sums": lambda: wp.launch(sim._wall_pressure_sums, sim.wall_x.shape[0],
+                                           inputs=[sim._walls, sim._sorted, cells, sim._rho_sorted, sim._p_sorted,
+                                                   sim._fluid], outputs=[wall_sum]),
+            "forces": lambda: wp.launch(sim._accel_cells, n,
+                                        inputs=[sim._sorted, sim._v_sorted, sim._rho_sorted, sim._p_sorted, cells,
+                                                sim._walls, sim.wall_sum, sim._fluid],
+                                        outputs=[wp.zeros(n, dtype=wp.vec3), sim._limits]),
+        }
+        result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]), "ms": {}}
+        for name, fn in rows.items():
+            ms = time_launch(fn, device, args.repeat)
+            result["ms"][name] = ms
+            print(f"{name:20s} {ms:8.3f} ms", flush=True)
+        if device.is_cuda:
+            result["props"] = {}
+            for name, k in (("cells27", reference.cells27_density), ("rows", reference.rows_density),
+                            ("production", prod), ("wall_sums", sim._wall_pressure_sums),
+                            ("forces", sim._accel_cells)):
+                result["props"][name] = wp.get_cuda_kernel_properties(k)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "pair_pass_anatomy.json"), "w") as f:
+            json.dump(result, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
