@@ -14,6 +14,7 @@ the production pass does (``kernels/reference.py``):
   production_b128    the same at 128 threads per block (Warp's default is 256)
   wall_sums          the walls' gather of their Adami sums that follows it (no atomics)
   forces             the solver's force pass, for scale
+  forces_nowall      the same pass built without walls (its fluid-fluid part)
 
 Reads the solver's sorted arrays (private fields: a diagnostic, like adaptive_passes.py).
 
@@ -30,6 +31,7 @@ import time
 import warp as wp
 
 from skelsph_warp.kernels import density as dk
+from skelsph_warp.kernels import forces as fk
 from skelsph_warp.kernels import reference
 from skelsph_warp.neighbors import NeighborGrid
 from skelsph_warp.scene import dam_break
@@ -72,6 +74,12 @@ def main(argv=None):
         p = sim.params
         nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure)
         prod = sim._density_pressure_cells
+        forces_nowall = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
+                                                           p.clamp_negative_pressure, False, False, False,
+                                                           sim.pressure_scale)
+        accel = wp.zeros(n, dtype=wp.vec3)
+        force_in = [sim._sorted, sim._v_sorted, sim._rho_sorted, sim._p_sorted, cells, sim._walls, sim.wall_sum,
+                    sim._fluid]
         grid = NeighborGrid(h, dim=3)
         x = sim.state.x[:n]
         grid.build(x)
@@ -89,10 +97,8 @@ def main(argv=None):
             "wall_sums": lambda: wp.launch(sim._wall_pressure_sums, sim.wall_x.shape[0],
                                            inputs=[sim._walls, sim._sorted, cells, sim._rho_sorted, sim._p_sorted,
                                                    sim._fluid], outputs=[wall_sum]),
-            "forces": lambda: wp.launch(sim._accel_cells, n,
-                                        inputs=[sim._sorted, sim._v_sorted, sim._rho_sorted, sim._p_sorted, cells,
-                                                sim._walls, sim.wall_sum, sim._fluid],
-                                        outputs=[wp.zeros(n, dtype=wp.vec3), sim._limits]),
+            "forces": lambda: wp.launch(sim._accel_cells, n, inputs=force_in, outputs=[accel, sim._limits]),
+            "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim._limits]),
         }
         result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]), "ms": {}}
         for name, fn in rows.items():

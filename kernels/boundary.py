@@ -37,7 +37,7 @@ import math
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, SortedParticles, Walls
-from .cells import adapted_row_visit_func, visit_plan_func
+from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
 from .forces import wall_pressure_func
 from .smoothing import smoothing_kernel
 
@@ -224,7 +224,7 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
 
 
 @functools.lru_cache(maxsize=None)
-def wall_pressure_sums_kernel(kernel_name: str, dim: int):
+def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True):
     """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
@@ -235,6 +235,10 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int):
     gather, so the sums do not depend on thread order; wall particles out of the fluid's reach
     get (0, 0) and keep the rest mass.
 
+    ``adaptive`` False (every length h0): the 3^(d-1) merged rows of the fixed-h passes within
+    the cell width kappa h0, cheaper for the many wall particles no fluid reaches; True: the
+    adapted rows within kappa * (largest h of each cell).
+
     Inputs ``(walls, particles, cells, rho_sorted [kg/m^d], p_sorted [Pa], fluid)``, the sorted
     density and pressure of the density pass just run; output ``wall_sum``.
     """
@@ -242,6 +246,7 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int):
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     fluid_row = adapted_row_visit_func(dim, True)
+    row_visit = row_visit_func(dim)
 
     @wp.func
     def fluid_pressure_sums(x_b: wp.vec3, gravity: wp.vec3, lo: int, hi: int, particles: SortedParticles,
@@ -271,12 +276,20 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int):
         gravity = fluid.gravity_now[0]
         t = visit_plan(x_b, 0.0, cells, walls, 0.0)
         s = wp.vec2(0.0)
-        bound = wp.static(support) * cells.h_top[0]  # kappa * the largest length present
-        for ra in range(-t.reach, t.reach + 1):
-            for rb in range(-t.reach_z, t.reach_z + 1):
-                r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support), bound)
-                s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, p_sorted)
-                s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, p_sorted)
+        if wp.static(not adaptive):
+            radius_sq = cells.width * cells.width  # kappa h0: the cell width
+            for ra in range(-1, 2):
+                for rb in range(-t.reach_z, t.reach_z + 1):
+                    r = row_visit(x_b, t.c, ra, rb, cells, radius_sq)
+                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, p_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, p_sorted)
+        else:
+            bound = wp.static(support) * cells.h_top[0]  # kappa * the largest length present
+            for ra in range(-t.reach, t.reach + 1):
+                for rb in range(-t.reach_z, t.reach_z + 1):
+                    r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support), bound)
+                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, p_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, p_sorted)
         wall_sum[b] = s
 
     return wall_pressure_sums

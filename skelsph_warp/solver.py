@@ -512,7 +512,8 @@ class Simulation:
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
-            self._wall_pressure_sums = bk.wall_pressure_sums_kernel(self.kernel, self.dim) if self.has_walls else None
+            self._wall_pressure_sums = (bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive)
+                                        if self.has_walls else None)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
                 self._far_marks, self._no_slip, self.pressure_scale)

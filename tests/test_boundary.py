@@ -180,3 +180,49 @@ def test_fill_box_stays_inside_its_box():
     assert len(fill_box([0.0, 0.0], [1.0, 1.0], 0.1)) == 100  # whole multiples keep their count
     s = dam_break(a=1.0, dx=1.0 / 27.0, dim=3)
     assert np.all(s.positions < s.domain_hi)
+
+
+def wall_sums_float64(x, h, rho, p, xb, g):
+    """sum_f ((p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f), W(r_bf, h_f)) per wall particle, float64, 2D."""
+    from test_adaptive import cubic_w
+
+    r_vec = xb[:, None, :] - x[None, :, :]
+    w = cubic_w(np.linalg.norm(r_vec, axis=-1), h[None, :], 2)
+    return np.stack([((p[None, :] + rho[None, :] * (r_vec @ g)) * w).sum(1), w.sum(1)], -1)
+
+
+def assert_sums_match(got, expected):
+    assert (expected[:, 1] > 0).sum() > 20  # the floor and side layers next to the water
+    scale = np.abs(expected).max(axis=0)
+    err = np.abs(got - expected).max(axis=0)
+    assert err[0] < 1e-5 * scale[0] and err[1] < 1e-5 * scale[1]
+
+
+def test_wall_sums_gathered_from_the_fluid(device):
+    """The walls' Adami et al. (2012) eq. 27 sums, which the cell path gathers per wall particle
+    (``kernels.boundary.wall_pressure_sums_kernel``), equal a float64 brute force over the fluid
+    state the density pass saw: sum_f ((p_f + rho_f g.(x_b - x_f)) W_bf, W_bf). Fixed h (the
+    merged-row traversal), at the priming pass of construction."""
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(), device=device)
+    n = sim.n
+    f64 = lambda a: a.numpy()[:n].astype(np.float64)  # noqa: E731
+    expected = wall_sums_float64(f64(sim.state.x), f64(sim.state.h), f64(sim.state.rho), f64(sim.state.p),
+                                 sim.wall_x.numpy().astype(np.float64), np.array(sim.params.gravity, dtype=np.float64))
+    assert_sums_match(sim.wall_sum.numpy(), expected)
+
+
+def test_wall_sums_gathered_with_adapted_lengths(device):
+    """As above with AKDE lengths (the adapted-row traversal, each fluid particle's own h): the
+    sums of the step's density pass, from the sorted x, h, rho and p it read (white box)."""
+    from skelsph_warp import adaptive as ad
+
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(), device=device)
+    sim.set_smoothing_update(ad.AdaptiveSmoothing("all", k=1.5, alpha=0.5))  # k: every length grows
+    sim.step()
+    n = sim.n
+    xh = sim._xh.numpy()[:n].astype(np.float64)
+    assert xh[:, 3].min() > 1.3 * sim.h0  # kappa h beyond one cell next to the walls: the wide rows are read
+    f64 = lambda a: a.numpy()[:n].astype(np.float64)  # noqa: E731
+    expected = wall_sums_float64(xh[:, :3], xh[:, 3], f64(sim._rho_sorted), f64(sim._p_sorted),
+                                 sim.wall_x.numpy().astype(np.float64), np.array(sim.params.gravity, dtype=np.float64))
+    assert_sums_match(sim.wall_sum.numpy(), expected)

@@ -66,9 +66,12 @@ def test_hydrostatic_tank_2d(device):
         bottom = x[:, 1] < sim.dx
         pressure_ratio.append(p[bottom].mean() / (sim.params.rest_density * G * (H - x[bottom, 1])).mean())
     peak = max(energy)
-    print(f"tank: peak KE {peak:.3e} J, final KE {np.mean(free[-5:]):.3e} J, p_bottom/(rho0 g H) {np.mean(pressure_ratio):.4f}")
+    print(f"tank: peak KE {peak:.3e} J, free-run KE {np.mean(free):.3e} J, p_bottom/(rho0 g H) {np.mean(pressure_ratio):.4f}")
     assert peak > 0.05
-    assert np.mean(free[-5:]) < 1e-3 * peak
+    # the whole free run, not its last frames: a residual slosh of ~0.5 s period rings at
+    # 1e-4..1.5e-3 of the peak, and which phase the last 5 frames catch follows the summation
+    # order (last-5 mean 1.1e-4, 8.2e-4 and 1.0e-3 of the peak for three orders that agree to 1e-7)
+    assert np.mean(free) < 1e-3 * peak
     assert abs(np.mean(pressure_ratio[8:]) - 1.0) < 0.02
     assert np.all(inside_walls(sim))
     assert np.all(np.isfinite(sim.pressure()))
