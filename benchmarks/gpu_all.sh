@@ -19,9 +19,9 @@
 # bash benchmarks/gpu_all.sh /tmp/g part5` checks it end to end on a CPU. part6 likewise takes
 # SKELSPH_DEVICE, PART6_LARGE (default "--n 1e6 --repeat 3"), PART6_SMALL (default "--n 1e4
 # --steps 200 --repeat 5"), PART6_PASSES (default "--n 1e6 --repeat 20") and PART6_COUNT (default
-# "--n 1e4 --time"): `SKELSPH_DEVICE=cpu PART6_LARGE="--n 2e3 --steps 2" PART6_SMALL="--n 1e3
+# "--n 1e4 --time") and PART6_ANATOMY (default "--n 1e6"): `SKELSPH_DEVICE=cpu PART6_LARGE="--n 2e3 --steps 2" PART6_SMALL="--n 1e3
 # --steps 2" PART6_PASSES="--n 2e3 --repeat 1" PART6_COUNT="--n 1e3 --steps 1"
-# bash benchmarks/gpu_all.sh /tmp/g part6` runs it on a CPU.
+# PART6_ANATOMY="--n 1e3 --repeat 1" bash benchmarks/gpu_all.sh /tmp/g part6` runs it on a CPU.
 #
 # Needs the package importable (PYTHONPATH or an install) and a CUDA device as cuda:0; run from
 # the repository root (part2 runs tests/ from there). SKELSPH_COMMIT names the commit in the
@@ -65,7 +65,9 @@ run_part() {
       timeout 60 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
         ${PART6_SMALL:---n 1e4 --steps 200 --repeat 5} --out "$dir/overhead_small"
       timeout 90 python3 "$HERE/adaptive_passes.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
-        ${PART6_PASSES:---n 1e6 --repeat 20} --out "$dir/passes" ;;
+        ${PART6_PASSES:---n 1e6 --repeat 20} --out "$dir/passes"
+      timeout 60 python3 "$HERE/pair_pass_anatomy.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        ${PART6_ANATOMY:---n 1e6} --out "$dir/anatomy" ;;
     *) echo "unknown part $part (part1..part6, all)"; return 2 ;;
   esac
 }

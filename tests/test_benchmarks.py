@@ -161,6 +161,14 @@ def test_launch_count_smoke(tmp_path):
     assert (tmp_path / "lc.json").exists()
 
 
+def test_pair_pass_anatomy_smoke(tmp_path):
+    """gpu_all.sh part6 runs it at 1M: every row launches on the solver's own sort and is timed."""
+    res = load("pair_pass_anatomy").main(["--device", "cpu", "--n", "1e3", "--repeat", "1", "--out", str(tmp_path)])
+    assert set(res["ms"]) >= {"bare_hashgrid", "cells27", "rows", "production", "wall_sums", "forces", "forces_nowall"}
+    assert all(ms > 0.0 for ms in res["ms"].values()) and res["walls"] > 0
+    assert (tmp_path / "pair_pass_anatomy.json").exists()
+
+
 def test_adaptive_passes_smoke(tmp_path):
     """gpu_all.sh part6 runs it at 1M: the far-mark rules and the three pilots run, and the pilot on
     the solver's cells gives the HashGrid pilot's neighbour counts and its densities to rounding."""
