@@ -98,6 +98,7 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
     if frames is None:
         frames = int(math.ceil(example.duration / example.frame_dt - 1e-9))
     t0 = time.perf_counter()
+    stiffness_set = bool(control) and "stiffness" in control  # k_a given here, not the scene's own
     sim, control = example.build(device, controlled=controlled, adaptive=ADAPTIVE[adaptive], control=control)
     t_setup = time.perf_counter() - t0
     if example.targets:
@@ -127,7 +128,7 @@ def run(example, device, frames: int | None, controlled: bool = True, samples: i
     scale = control.contour_scale if controlled and control is not None else None
     return {"scene": example.name, "controlled": controlled, "adaptive": adaptive, "reach": reach,
             "contour_scale": scale, "stiffness": control.stiffness if controlled and control is not None else None,
-            "device": str(device),
+            "stiffness_set": stiffness_set, "device": str(device),
             "dx": example.scene.dx, "particles": int(sim.n), "frames": frames, "sim_time": sim.time,
             "substeps": steps, "setup_s": t_setup, "seconds_per_frame": wall / frames,
             "ms_per_substep": 1e3 * wall / max(steps, 1),
@@ -144,8 +145,9 @@ def _mean(rows, key):
 
 
 def _is_default(r) -> bool:
-    # the baseline: controlled, fixed h, the reach from h0
-    return r["controlled"] and r["adaptive"] == "none" and r.get("reach", "h0") == "h0"
+    # the baseline: controlled, fixed h, the reach from h0, the scene's own stiffness
+    return (r["controlled"] and r["adaptive"] == "none" and r.get("reach", "h0") == "h0"
+            and not r.get("stiffness_set", False))
 
 
 def headline(rows) -> list:
@@ -270,7 +272,10 @@ def main(argv=None):
     parser.add_argument("--stiffness", nargs="+", default=["scene"],
                         help="reach contour: also run each contour case with these control stiffnesses k_a "
                              "[1/s^2] ('scene': the scene's own; the damping follows, 2 sqrt(k_a)); the h0 "
-                             "baseline keeps the scene's")
+                             "baseline keeps the scene's (--stiffness-h0: the h0 cases too)")
+    parser.add_argument("--stiffness-h0", action="store_true",
+                        help="run the h0-reach cases with each --stiffness too, so that a contour case has an "
+                             "h0 case of its own stiffness to compare with")
     parser.add_argument("--cost-rounds", type=int, default=0,
                         help="after the runs, time every controlled case again this many times, interleaved, "
                              "over --cost-frames frames; the headline's cost ratio then is the sub-step ratio of "
@@ -299,6 +304,8 @@ def main(argv=None):
     for reach in args.reach:
         if reach == "h0":
             reaches.append({})
+            if args.stiffness_h0:
+                reaches.extend({"stiffness": float(k_a)} for k_a in args.stiffness if k_a != "scene")
         else:
             for k_a in args.stiffness:
                 stiff = {} if k_a == "scene" else {"stiffness": float(k_a)}

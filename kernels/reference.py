@@ -38,6 +38,27 @@ def bare_hashgrid_density(
 # --- pieces of the solver's cell density pass, for benchmarks/pair_pass_anatomy.py: each adds
 # one thing the production pass does, so a timing difference names its cost.
 
+@wp.func
+def range_density(x_i: wp.vec3, h: float, lo: int, hi: int, xh: wp.array(dtype=wp.vec4), mass: float) -> float:
+    # sum over sorted slots [lo, hi) of mass W(|x_i - x_j|, h), one mass for all
+    s = float(0.0)
+    for j in range(lo, hi):
+        p = xh[j]
+        s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+    return s
+
+
+@wp.func
+def range_density_masses(x_i: wp.vec3, h: float, lo: int, hi: int, xh: wp.array(dtype=wp.vec4),
+                         m: wp.array(dtype=float)) -> float:
+    # as range_density with each particle's own mass
+    s = float(0.0)
+    for j in range(lo, hi):
+        p = xh[j]
+        s += m[j] * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+    return s
+
+
 @wp.kernel
 def cells27_density(xh: wp.array(dtype=wp.vec4), cells: CellGrid, h: float, mass: float, rho: wp.array(dtype=float)):
     """Fixed-h density over the solver's cell sort, the 27 cells one by one, uniform mass."""
@@ -50,9 +71,7 @@ def cells27_density(xh: wp.array(dtype=wp.vec4), cells: CellGrid, h: float, mass
         for b in range(-1, 2):
             for d in range(-1, 2):
                 key = cell_key(c + wp.vec3i(a, b, d), cells.dims)
-                for j in range(cells.start[key], cells.end[key]):
-                    p = xh[j]
-                    s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+                s += range_density(x_i, h, cells.start[key], cells.end[key], xh, mass)
     rho[k] = s
 
 
@@ -63,17 +82,11 @@ def rows_density(xh: wp.array(dtype=wp.vec4), cells: CellGrid, h: float, mass: f
     q = xh[k]
     x_i = wp.vec3(q[0], q[1], q[2])
     c = cell_of(x_i, 1.0 / cells.width)
-    radius_sq = 4.0 * h * h
     s = float(0.0)
     for a in range(-1, 2):
         for b in range(-1, 2):
-            r = _row_visit_3d(x_i, c, a, b, cells, radius_sq)
-            for j in range(r[0], r[1]):
-                p = xh[j]
-                s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
-            for j in range(r[2], r[3]):
-                p = xh[j]
-                s += mass * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+            r = _row_visit_3d(x_i, c, a, b, cells, 4.0 * h * h)
+            s += range_density(x_i, h, r[0], r[1], xh, mass) + range_density(x_i, h, r[2], r[3], xh, mass)
     rho[k] = s
 
 
@@ -86,15 +99,9 @@ def rows_density_masses(xh: wp.array(dtype=wp.vec4), m: wp.array(dtype=float), c
     x_i = wp.vec3(q[0], q[1], q[2])
     h = q[3]
     c = cell_of(x_i, 1.0 / cells.width)
-    radius_sq = 4.0 * h * h
     s = float(0.0)
     for a in range(-1, 2):
         for b in range(-1, 2):
-            r = _row_visit_3d(x_i, c, a, b, cells, radius_sq)
-            for j in range(r[0], r[1]):
-                p = xh[j]
-                s += m[j] * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
-            for j in range(r[2], r[3]):
-                p = xh[j]
-                s += m[j] * cubic_spline_3d(wp.length(x_i - wp.vec3(p[0], p[1], p[2])), h)
+            r = _row_visit_3d(x_i, c, a, b, cells, 4.0 * h * h)
+            s += range_density_masses(x_i, h, r[0], r[1], xh, m) + range_density_masses(x_i, h, r[2], r[3], xh, m)
     rho[k] = s
