@@ -120,6 +120,12 @@ def test_example_scenes_c_scene_and_stiffness(tmp_path):
                                                                          ("keyframed_c", "contour", 300.0)]
     items = mod.headline(rows)
     assert [i["stiffness"] for i in items] == [100.0, 300.0] and all(i["scene"] == "keyframed_c" for i in items)
+    # --stiffness-h0: an h0 run at each given k_a too; the baseline stays the scene's own stiffness
+    rows = mod.main(["--device", "cpu", "--dx", "0.08", "--frames", "2", "--scenes", "keyframed_c",
+                     "--reach", "h0", "--stiffness", "scene", "300", "--stiffness-h0"])
+    assert [(r["reach"], r["stiffness"], r["stiffness_set"]) for r in rows] == [("h0", 100.0, False), ("h0", 300.0, True)]
+    (item,) = mod.headline(rows)
+    assert item["stiffness"] == 300.0 and item["cost"]["fixed_s_per_frame"] == rows[0]["seconds_per_frame"]
 
 
 def test_stream_tube_loss_smoke(tmp_path):
