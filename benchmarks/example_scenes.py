@@ -150,6 +150,47 @@ def _is_default(r) -> bool:
             and not r.get("stiffness_set", False))
 
 
+def _pair_item(r, base) -> dict:
+    """Run ``r`` against run ``base``: the ratios and goal flags of :func:`headline`."""
+    share_keys = ("fraction_within_1.5_tube_radii", "fraction_inside_key_mesh")
+    item = {"scene": r["scene"], "dx": r["dx"], "options": r["options"], "adaptive": r["adaptive"],
+            "reach": r.get("reach", "h0"), "contour_scale": r.get("contour_scale"), "stiffness": r.get("stiffness"),
+            "particles": r["particles"]}
+    for key, name in (("detached_mass_fraction", "detached_mass_fraction"),
+                      ("small_scale_energy_fraction", "small_scale_energy_fraction"),
+                      ("tracking_error_mean", "tracking_error"),
+                      ("tracking_error_common_mean", "tracking_error_common")):
+        a, b = _mean(r["samples"], key), _mean(base["samples"], key)
+        item[name] = {"fixed": b, "adapted": a, "ratio": (a / b) if a is not None and b else None}
+    for key in share_keys:
+        a, b = _mean(r["samples"], key), _mean(base["samples"], key)
+        if a is not None:
+            item[key] = {"fixed": b, "adapted": a, "difference": a - b}
+    item["cost"] = {"fixed_s_per_frame": base["seconds_per_frame"], "adapted_s_per_frame": r["seconds_per_frame"],
+                    "ratio": r["seconds_per_frame"] / base["seconds_per_frame"]}
+    if r.get("cost_rounds") and base.get("cost_rounds"):
+        # interleaved rounds (--cost-rounds): the fastest warm ms per sub-step of each, so that
+        # load from other processes on a shared machine does not land on one run only, times
+        # the sub-steps per frame of the whole runs (a control that lets the fluid fly fast
+        # takes more of them)
+        a, b = min(r["cost_rounds"]), min(base["cost_rounds"])
+        steps = r["substeps"] / base["substeps"]
+        item["cost"].update(fixed_ms_per_substep_interleaved=b, adapted_ms_per_substep_interleaved=a,
+                            substep_ratio=steps, ratio_run=item["cost"]["ratio"], ratio=steps * a / b,
+                            rounds=len(r["cost_rounds"]), frames_per_round=r.get("cost_frames"))
+    if "cpu" in str(r.get("device")) and r.get("process_cpu_s_per_frame") and base.get("process_cpu_s_per_frame"):
+        # on the CPU device: this process's CPU seconds, which other processes' load does not
+        # inflate as it does the wall time of a shared machine
+        a, b = r["process_cpu_s_per_frame"], base["process_cpu_s_per_frame"]
+        item["cost"].update(fixed_cpu_s_per_frame=b, adapted_cpu_s_per_frame=a, ratio_wall=item["cost"]["ratio"],
+                            ratio=a / b)
+    d, t, c = item["detached_mass_fraction"]["ratio"], item["tracking_error"]["ratio"], item["cost"]["ratio"]
+    item["goal_met"] = bool(d is not None and t is not None and d >= 1.5 and t <= 1.1 and c <= 1.3)
+    tc = item["tracking_error_common"]["ratio"]
+    item["goal_met_common"] = bool(d is not None and tc is not None and d >= 1.5 and tc <= 1.1 and c <= 1.3)
+    return item
+
+
 def headline(rows) -> list:
     """Each controlled run that adapts h or takes its reach from the contour against the
     fixed-h run with the default reach (h0) of the same scene and options.
@@ -160,6 +201,8 @@ def headline(rows) -> list:
     both) and the tracking shares (within the tube / inside the key mesh), and the cost ratio
     (wall seconds per frame). Goal of issue 12: detail >= 1.5x at tracking error <= 1.1x and
     cost <= 1.3x (``goal_met`` reads the own-region error; ``goal_met_common`` the common one).
+    A run with minor points also gets ``against_minor_h0``: the same figures against the h0 run
+    with minor points of its own options, where there is one.
     """
     out = []
 
@@ -168,46 +211,20 @@ def headline(rows) -> list:
         return r["scene"], r["dx"], json.dumps(options, sort_keys=True)
 
     fixed = {pair_key(r): r for r in rows if _is_default(r) and not r["options"].get("minor_points")}
-    share_keys = ("fraction_within_1.5_tube_radii", "fraction_inside_key_mesh")
+    # a minor-point run also against the h0 run with minor points of its own options (where the
+    # plain skeleton's default loses fluid, as the C's does, that is the baseline that tracks)
+    def own_key(r):
+        return r["scene"], r["dx"], json.dumps(r["options"], sort_keys=True)
+
+    minor_fixed = {own_key(r): r for r in rows if _is_default(r) and r["options"].get("minor_points")}
     for r in rows:
         base = fixed.get(pair_key(r))
         if not r["controlled"] or r is base or base is None:
             continue
-        item = {"scene": r["scene"], "dx": r["dx"], "options": r["options"], "adaptive": r["adaptive"],
-                "reach": r.get("reach", "h0"), "contour_scale": r.get("contour_scale"), "stiffness": r.get("stiffness"),
-                "particles": r["particles"]}
-        for key, name in (("detached_mass_fraction", "detached_mass_fraction"),
-                          ("small_scale_energy_fraction", "small_scale_energy_fraction"),
-                          ("tracking_error_mean", "tracking_error"),
-                          ("tracking_error_common_mean", "tracking_error_common")):
-            a, b = _mean(r["samples"], key), _mean(base["samples"], key)
-            item[name] = {"fixed": b, "adapted": a, "ratio": (a / b) if a is not None and b else None}
-        for key in share_keys:
-            a, b = _mean(r["samples"], key), _mean(base["samples"], key)
-            if a is not None:
-                item[key] = {"fixed": b, "adapted": a, "difference": a - b}
-        item["cost"] = {"fixed_s_per_frame": base["seconds_per_frame"], "adapted_s_per_frame": r["seconds_per_frame"],
-                        "ratio": r["seconds_per_frame"] / base["seconds_per_frame"]}
-        if r.get("cost_rounds") and base.get("cost_rounds"):
-            # interleaved rounds (--cost-rounds): the fastest warm ms per sub-step of each, so that
-            # load from other processes on a shared machine does not land on one run only, times
-            # the sub-steps per frame of the whole runs (a control that lets the fluid fly fast
-            # takes more of them)
-            a, b = min(r["cost_rounds"]), min(base["cost_rounds"])
-            steps = r["substeps"] / base["substeps"]
-            item["cost"].update(fixed_ms_per_substep_interleaved=b, adapted_ms_per_substep_interleaved=a,
-                                substep_ratio=steps, ratio_run=item["cost"]["ratio"], ratio=steps * a / b,
-                                rounds=len(r["cost_rounds"]), frames_per_round=r.get("cost_frames"))
-        if "cpu" in str(r.get("device")) and r.get("process_cpu_s_per_frame") and base.get("process_cpu_s_per_frame"):
-            # on the CPU device: this process's CPU seconds, which other processes' load does not
-            # inflate as it does the wall time of a shared machine
-            a, b = r["process_cpu_s_per_frame"], base["process_cpu_s_per_frame"]
-            item["cost"].update(fixed_cpu_s_per_frame=b, adapted_cpu_s_per_frame=a, ratio_wall=item["cost"]["ratio"],
-                                ratio=a / b)
-        d, t, c = item["detached_mass_fraction"]["ratio"], item["tracking_error"]["ratio"], item["cost"]["ratio"]
-        item["goal_met"] = bool(d is not None and t is not None and d >= 1.5 and t <= 1.1 and c <= 1.3)
-        tc = item["tracking_error_common"]["ratio"]
-        item["goal_met_common"] = bool(d is not None and tc is not None and d >= 1.5 and tc <= 1.1 and c <= 1.3)
+        item = _pair_item(r, base)
+        minor_base = minor_fixed.get(own_key(r))
+        if r["options"].get("minor_points") and minor_base is not None and minor_base is not r:
+            item["against_minor_h0"] = _pair_item(r, minor_base)
         out.append(item)
     return out
 

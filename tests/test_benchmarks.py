@@ -107,6 +107,13 @@ def test_example_scenes_merge_and_minor_points(tmp_path):
     assert [(i["reach"], bool(i["options"].get("minor_points"))) for i in items] == [("contour", False),
                                                                                      ("contour", True)]
     assert (tmp_path / "example_scenes_ab_cpu.json").exists()
+    # with an h0 run that has minor points too, a contour run with minor points is also compared with it
+    rows = mod.main(common + ["--reach", "h0", "contour", "--minor-points", "--tag", "_c"])
+    items = {(i["reach"], bool(i["options"].get("minor_points"))): i for i in mod.headline(rows)}
+    minor_h0 = next(r for r in rows if r["reach"] == "h0" and r["options"].get("minor_points"))
+    assert "against_minor_h0" not in items[("h0", True)] and "against_minor_h0" not in items[("contour", False)]
+    against = items[("contour", True)]["against_minor_h0"]
+    assert against["cost"]["fixed_s_per_frame"] == minor_h0["seconds_per_frame"]
 
 
 def test_example_scenes_c_scene_and_stiffness(tmp_path):
