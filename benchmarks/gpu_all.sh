@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 # Every GPU table of the project in parts that each finish in <= 9 minutes on one H100/H200.
 #
+#   bash benchmarks/gpu_all.sh OUTDIR part0    # the quick check (<= 5 min): throughput at 1e4 and 1e6, the
+#                                              # pass anatomy at 1M, adapted h at 1M, the CUDA test selection
 #   bash benchmarks/gpu_all.sh OUTDIR part1    # throughput (1e4..4e6, both density modes, references)
 #   bash benchmarks/gpu_all.sh OUTDIR part2    # adaptive overhead at 1M + CUDA test selection
 #   bash benchmarks/gpu_all.sh OUTDIR part3    # example scenes, dx 0.01, controlled and uncontrolled
@@ -12,7 +14,7 @@
 #   bash benchmarks/gpu_all.sh OUTDIR part6    # issue 15 lever 4 / small N: adapted-h rows and the pilot on
 #                                              # the solver's cells (adaptive overhead at 1M and 1e4, the
 #                                              # pair passes at 1M), device work per sub-step with times
-#   bash benchmarks/gpu_all.sh OUTDIR all      # the six in a row (about 45 minutes)
+#   bash benchmarks/gpu_all.sh OUTDIR all      # parts 1-6 in a row (about 45 minutes)
 #
 # part5 takes SKELSPH_DEVICE (default cuda:0), PART5_ARGS and PART5_PASSES_ARGS (default: the sizes
 # above), so that `SKELSPH_DEVICE=cpu PART5_ARGS=--quick PART5_PASSES_ARGS="--n 2e3 --repeat 2"
@@ -28,7 +30,7 @@
 # JSON where the checkout has no .git. Each part writes under OUTDIR/<part>/ and a log; a part
 # cut short by `timeout` keeps what it wrote (the scripts write partial results as they go).
 set -u
-OUT=${1:?usage: gpu_all.sh OUTDIR part1|part2|part3|part4|part5|part6|all}
+OUT=${1:?usage: gpu_all.sh OUTDIR part0|part1|part2|part3|part4|part5|part6|all}
 PART=${2:-all}
 HERE=$(cd "$(dirname "$0")" && pwd)
 export PYTHONUNBUFFERED=1
@@ -41,6 +43,11 @@ run_part() {
   mkdir -p "$dir"
   echo "== $part at $SKELSPH_COMMIT, $(date -u +%H:%M:%S)"
   case $part in
+    part0)
+      timeout 70 python3 "$HERE/pair_pass_anatomy.py" --device cuda:0 --n 1e6 --out "$dir/anatomy"
+      timeout 80 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e6 --out "$dir/throughput"
+      timeout 40 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --out "$dir/overhead"
+      timeout 110 python3 -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
     part1)
       timeout 530 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e5 1e6 4e6 --out "$dir" ;;
     part2)
@@ -68,7 +75,7 @@ run_part() {
         ${PART6_PASSES:---n 1e6 --repeat 20} --out "$dir/passes"
       timeout 60 python3 "$HERE/pair_pass_anatomy.py" --device "${SKELSPH_DEVICE:-cuda:0}" \
         ${PART6_ANATOMY:---n 1e6} --out "$dir/anatomy" ;;
-    *) echo "unknown part $part (part1..part6, all)"; return 2 ;;
+    *) echo "unknown part $part (part0..part6, all)"; return 2 ;;
   esac
 }
 
