@@ -10,9 +10,11 @@ the production pass does (``kernels/reference.py``):
   rows               the 9 merged rows of the production traversal
   rows_masses        + per-particle mass and h from xh
   production_nowall  density_pressure_cells without walls (pressure, sorted and scattered writes)
-  production         the solver's pass (walls: near flags and the wall particles' density terms)
+  production         the solver's pass with walls (near flags, the wall particles' density terms),
+                     the walls' Adami sums left to the gather below (FluidParams.wall_sums "gather")
   production_b128    the same at 128 threads per block (Warp's default is 256)
   wall_sums          the walls' gather of their Adami sums that follows it (no atomics)
+  production_scatter the pass that scatters those sums by atomics instead ("scatter", the CPU's choice)
   forces             the solver's force pass, for scale
   forces_nowall      the same pass built without walls (its fluid-fluid part)
 
@@ -62,7 +64,7 @@ def main(argv=None):
     device = wp.get_device(args.device)
     with wp.ScopedDevice(device):
         side = max(4, round(args.n ** (1.0 / 3.0)))
-        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
+        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(wall_sums="gather"), device=device)
         sim.run_substeps(2)
         wp.synchronize_device(device)
         n, h, m = sim.n, sim.h0, sim.particle_mass
@@ -74,6 +76,8 @@ def main(argv=None):
         p = sim.params
         nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure)
         prod = sim._density_pressure_cells
+        scatter = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
+                                                   wall_scatter=True)
         forces_nowall = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
                                                            p.clamp_negative_pressure, False, False, False,
                                                            sim.pressure_scale)
@@ -84,7 +88,7 @@ def main(argv=None):
         x = sim.state.x[:n]
         grid.build(x)
         prod_in = [sim._sorted, cells, sim._walls, sim._fluid]
-        prod_out = scratch
+        prod_out = scratch + [wall_sum]
         rows = {
             "bare_hashgrid": lambda: wp.launch(reference.bare_hashgrid_density, n,
                                                (grid.id, x, h, m, grid.query_radius, rho)),
@@ -94,6 +98,7 @@ def main(argv=None):
             "production_nowall": lambda: wp.launch(nowall, n, inputs=prod_in, outputs=prod_out),
             "production": lambda: wp.launch(prod, n, inputs=prod_in, outputs=prod_out),
             "production_b128": lambda: wp.launch(prod, n, inputs=prod_in, outputs=prod_out, block_dim=128),
+            "production_scatter": lambda: wp.launch(scatter, n, inputs=prod_in, outputs=prod_out),
             "wall_sums": lambda: wp.launch(sim._wall_pressure_sums, sim.wall_x.shape[0],
                                            inputs=[sim._walls, sim._sorted, cells, sim._rho_sorted, sim._p_sorted,
                                                    sim._fluid], outputs=[wall_sum]),

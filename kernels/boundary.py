@@ -229,11 +229,12 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True)
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
     sum_f W(r_bf, h_f))`` over the fluid's cell list, the traversal of
-    :func:`wall_velocity_kernel`. It replaces the fluid-side scatter of the density pass
-    (atomics on ``wall_sum``, which serialise where a warp of neighbouring fluid particles adds to
-    the same wall particle; measured in ``benchmarks/NOTES.md``, ``pair_pass_anatomy.py``). A
-    gather, so the sums do not depend on thread order; wall particles out of the fluid's reach
-    get (0, 0) and keep the rest mass.
+    :func:`wall_velocity_kernel`. The CUDA alternative to the density pass' fluid-side scatter
+    (atomics on ``wall_sum``, which serialise there where a warp of neighbouring fluid particles
+    adds to the same wall particle); on a CPU the scatter is the cheaper, since it never visits
+    the wall particles no fluid reaches (``FluidParams.wall_sums``; measured in
+    ``benchmarks/NOTES.md`` v9, ``pair_pass_anatomy.py``). A gather, so the sums do not depend
+    on thread order; wall particles out of the fluid's reach get (0, 0) and keep the rest mass.
 
     ``adaptive`` False (every length h0): the 3^(d-1) merged rows of the fixed-h passes within
     the cell width kappa h0, cheaper for the many wall particles no fluid reaches; True: the

@@ -5,13 +5,14 @@ Wall particles add ``psi_b W(r_ib, h_i)`` (Akinci et al. 2012) so that fluid nex
 sees a full neighbourhood; ``psi_b`` is the rest mass a wall particle stands for.
 
 The solver's step uses :func:`density_pressure_cells_kernel`, which fuses the summation and
-the equation of state; the wall particles then gather their share of the wall pressure
-extrapolation (Adami et al. 2012, eq. 27) from the fluid
-(:func:`kernels.boundary.wall_pressure_sums_kernel`). With the HashGrid search,
-:func:`density_pressure_kernel` scatters that share by atomics into the wall particles the
-fluid touches instead (the reference path; on CUDA the atomics serialise where a warp of
-neighbouring fluid particles adds to the same wall particle). Kernels read the ``@wp.struct`` bundles of
-``kernels/bundles.py``; the arrays they write come last.
+the equation of state (:func:`density_pressure_kernel` with the HashGrid search). The wall
+pressure extrapolation (Adami et al. 2012, eq. 27) needs per wall particle sums over the fluid:
+on a CPU the density pass scatters the fluid's share into the wall particles it touches (walls
+far from any fluid cost nothing; a 3D tank has about as many wall as fluid particles); on CUDA
+the wall particles gather them after the pass (:func:`kernels.boundary.wall_pressure_sums_kernel`),
+since atomics from a warp of neighbouring fluid particles on one wall particle serialise
+(``FluidParams.wall_sums``; measured in ``benchmarks/NOTES.md`` v9). Kernels read the
+``@wp.struct`` bundles of ``kernels/bundles.py``; the arrays they write come last.
 """
 
 import functools
@@ -20,7 +21,7 @@ import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
-from .forces import pressure_func
+from .forces import pressure_func, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 
 
@@ -198,13 +199,16 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
 
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
-                                  adaptive: bool = False, far_marks: bool = False):
+                                  adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
     and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted``, ``p_sorted``,
-    ``rho`` [kg/m^d], ``p`` [Pa]; the walls' pressure sums are gathered after it
-    (:func:`kernels.boundary.wall_pressure_sums_kernel`), not scattered from here. Fixed h:
+    ``rho`` [kg/m^d], ``p`` [Pa]. ``wall_scatter``: also add the fluid's share of the walls'
+    Adami sums into ``wall_sum`` (zeroed before the launch) by atomics, the CPU's choice;
+    otherwise ``wall_sum`` is not touched and the walls gather their sums after this pass
+    (:func:`kernels.boundary.wall_pressure_sums_kernel`, the CUDA choice: atomics on one wall
+    particle from a warp of fluid neighbours serialise). Fixed h:
     the 3^d cells are read as 3^(d-1) merged rows (:func:`kernels.cells.row_visit_func`).
     ``adaptive``: h varies, visit ``cells.reach`` cells each way as rows, trimmed to the cells in
     reach (:func:`kernels.cells.adapted_row_visit_func`).
@@ -218,6 +222,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     fluid_row = adapted_row_visit_func(dim, True)
     wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
+    scatter = walls and wall_scatter
+    wall_scatter_range = wall_scatter_func(kernel_name, dim)
 
     @wp.kernel(module="unique", enable_backward=False)
     def density_pressure_cells(
@@ -229,6 +235,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         p_sorted: wp.array(dtype=float),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
     ):
         k = wp.tid()
         q = particles.xh[k]
@@ -266,6 +273,22 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         i = cells.order[k]
         rho[i] = rho_i
         p[i] = p_i
+        if wp.static(scatter):
+            if t.near == 0:
+                return
+            gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
+            if wp.static(not adaptive):
+                for a in range(-1, 2):
+                    for b in range(-t.reach_z, t.reach_z + 1):
+                        rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
+            else:
+                for a in range(-t.reach, t.reach + 1):
+                    for b in range(-t.reach_z, t.reach_z + 1):
+                        rw = wall_row(x_i, h_i, t.c, a, b, t.reach, walls.cells, fluid.support, fluid.support * h_i)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[0], rw[1], walls, wall_sum)
+                        wall_scatter_range(x_i, h_i, rho_i, p_i, gravity, rw[2], rw[3], walls, wall_sum)
 
     return density_pressure_cells
 

@@ -102,7 +102,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .adaptive import CONTOUR_REFERENCES, DEFAULT_H_MIN_RATIO, MODES, READINGS
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
-    from .solver import DENSITY_MODES, EOS_NAMES, NEIGHBOR_SEARCHES, WALL_VELOCITIES
+    from .solver import DENSITY_MODES, EOS_NAMES, NEIGHBOR_SEARCHES, WALL_SUMS, WALL_VELOCITIES
     from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
@@ -143,6 +143,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
                                               "lattice's gradient moment M (exact hydrostatic pressure)"),
         "wall_velocity": _choice(FROM_CODE, "what the viscous term sees of a wall: rest, or no_slip (the fluid's "
                                  "velocity mirrored, Adami et al. 2012)", WALL_VELOCITIES),
+        "wall_sums": _choice(FROM_CODE, "how the walls' pressure sums are made: auto (gather on CUDA, scatter on "
+                             "the CPU), gather, scatter", WALL_SUMS),
     }
     adaptive = {
         "mode": _choice(FROM_CODE, "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse",

@@ -49,6 +49,7 @@ from .scene import Scene, wall_particles
 
 DENSITY_MODES = ("summation", "continuity")
 WALL_VELOCITIES = ("rest", "no_slip")
+WALL_SUMS = ("auto", "gather", "scatter")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
@@ -108,6 +109,13 @@ class FluidParams:
             the face vanishes at the face (a no-slip wall; one gather over the wall particles per
             sub-step, ``neighbor_search="cells"`` only). Static walls only. See
             ``docs/validation.md`` for what it does to the dam break.
+        wall_sums: how the walls' Adami et al. (2012) eq. 27 sums are made in the cell path:
+            ``"scatter"`` from the density pass by atomics (fluid particles near walls only),
+            ``"gather"`` by one pass over the wall particles after it (no atomics), ``"auto"``
+            (default) gather on CUDA, scatter on the CPU: on an H100 the scatter took 2 of the
+            density pass' 4.2 ms at 1M (a warp's atomics on one wall particle serialise), on a
+            CPU the gather's visit of every wall particle costs more (``benchmarks/NOTES.md`` v9).
+            The same sums either way, to float rounding. The HashGrid path always scatters.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -140,6 +148,7 @@ class FluidParams:
     density_reinit_every: int = 0
     wall_velocity: str = "rest"
     calibrate_pressure_gradient: bool = False
+    wall_sums: str = "auto"
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -179,6 +188,7 @@ class FluidParams:
             raise ValueError(f"density_reinit_every: expected an integer >= 0, got {self.density_reinit_every!r}")
         self.density_reinit_every = int(self.density_reinit_every)
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
+        _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
         if not isinstance(self.calibrate_pressure_gradient, (bool, np.bool_)):
             raise ValueError(f"calibrate_pressure_gradient: expected true or false, got {self.calibrate_pressure_gradient!r}")
         self.calibrate_pressure_gradient = bool(self.calibrate_pressure_gradient)
@@ -491,6 +501,9 @@ class Simulation:
         self._accel_kernel = fk.fluid_acceleration_kernel(
             self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, self.pressure_scale)
         self._use_cells = p.neighbor_search == "cells"
+        # the walls gather their Adami sums after the density pass (CUDA) or it scatters them (CPU)
+        self._wall_gather = self._use_cells and (
+            p.wall_sums == "gather" or (p.wall_sums == "auto" and self.device.is_cuda))
         self._no_slip = False
         if self._use_cells:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
@@ -510,10 +523,11 @@ class Simulation:
                           (self.wall_x, self.wall_cells.inv_cell, self.wall_cells.dims, self._reach,
                            self._reach if self.dim == 3 else 0, self.wall_near), device=self.device)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
-                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks)
+                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks,
+                not self._wall_gather)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             self._wall_pressure_sums = (bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive)
-                                        if self.has_walls else None)
+                                        if self.has_walls and self._wall_gather else None)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
                 self._far_marks, self._no_slip, self.pressure_scale)
@@ -535,12 +549,12 @@ class Simulation:
         self._dt_cap = p.max_dt if p.max_dt is not None else 1.0e30
         self._face_range = 0.25 * self.dx  # d0 of the wall-face repulsion: resting fluid sits dx/2 from a face
         # the wall-mass pass, last reader of the wall sums in a sub-step, leaves them ready for the
-        # next one (zeroed for the HashGrid's scatter, this step's scatter moved in for continuity,
-        # kept where the cell path's gather overwrites them): no zeroing or copy of its own per sub-step
+        # next one (zeroed for a scatter, this step's scatter moved in for continuity, kept where
+        # the walls' gather overwrites them): no zeroing or copy of its own per sub-step
         if p.density == "continuity":
             after = "roll"
         else:
-            after = "keep" if self._use_cells else "zero"
+            after = "keep" if self._wall_gather else "zero"
         self._wall_mass_kernel = bk.wall_mass_kernel(p.eos, p.clamp_negative_pressure, after)
         self._eos = bundles.make_eos(p.rest_density, self.eos_stiffness, p.gamma)
         # the bundle names the device array of this sub-step's g (gravity_array), which the ramp
@@ -803,8 +817,8 @@ class Simulation:
         fluid = self._fluid
         cells = self._gather_sorted(velocities=True)
         wp.launch(self._density_pressure_cells, n, inputs=[self._sorted, cells, self._walls, fluid],
-                  outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p])
-        if self.has_walls:  # the walls gather their Adami sums from the fluid (no atomics)
+                  outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum])
+        if self._wall_pressure_sums is not None:  # the walls gather their Adami sums (no atomics)
             wp.launch(self._wall_pressure_sums, self.wall_x.shape[0],
                       inputs=[self._walls, self._sorted, cells, self._rho_sorted, self._p_sorted, fluid],
                       outputs=[self.wall_sum])

@@ -169,7 +169,9 @@ def test_launch_count_smoke(tmp_path):
         assert row["host_reads_per_substep"] == 0, name
         assert not any(k.startswith(("array.zero_", "array.fill_", "copy")) for k in items) or name == "akde", (name, items)
         assert "HashGrid.build" not in items, name
-    assert res["scenes"]["fixed"]["items_per_substep"] == 11  # rebin, sort, ranges, gather, 2 pair passes, wall sums (gather), face, walls, dt, integrate
+    # rebin, sort, ranges, gather, 2 pair passes, face, walls, dt, integrate (on CUDA the walls gather
+    # their pressure sums in one more launch; the CPU density pass scatters them)
+    assert res["scenes"]["fixed"]["items_per_substep"] == 10
     assert res["scenes"]["akde"]["items"]["launch pilot_density_cells"] == 1
     assert (tmp_path / "lc.json").exists()
 

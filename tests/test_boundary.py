@@ -203,7 +203,8 @@ def test_wall_sums_gathered_from_the_fluid(device):
     (``kernels.boundary.wall_pressure_sums_kernel``), equal a float64 brute force over the fluid
     state the density pass saw: sum_f ((p_f + rho_f g.(x_b - x_f)) W_bf, W_bf). Fixed h (the
     merged-row traversal), at the priming pass of construction."""
-    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(), device=device)
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(wall_sums="gather"),
+                     device=device)
     n = sim.n
     f64 = lambda a: a.numpy()[:n].astype(np.float64)  # noqa: E731
     expected = wall_sums_float64(f64(sim.state.x), f64(sim.state.h), f64(sim.state.rho), f64(sim.state.p),
@@ -216,7 +217,8 @@ def test_wall_sums_gathered_with_adapted_lengths(device):
     sums of the step's density pass, from the sorted x, h, rho and p it read (white box)."""
     from skelsph_warp import adaptive as ad
 
-    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(), device=device)
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(wall_sums="gather"),
+                     device=device)
     sim.set_smoothing_update(ad.AdaptiveSmoothing("all", k=1.5, alpha=0.5))  # k: every length grows
     sim.step()
     n = sim.n
@@ -226,3 +228,32 @@ def test_wall_sums_gathered_with_adapted_lengths(device):
     expected = wall_sums_float64(xh[:, :3], xh[:, 3], f64(sim._rho_sorted), f64(sim._p_sorted),
                                  sim.wall_x.numpy().astype(np.float64), np.array(sim.params.gravity, dtype=np.float64))
     assert_sums_match(sim.wall_sum.numpy(), expected)
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_wall_sums_gather_and_scatter_run_alike(device, adaptive):
+    """FluidParams.wall_sums: the walls' gather and the density pass' scatter are the same sums in
+    another order, so a tank run either way agrees to float rounding (fixed and AKDE lengths);
+    "auto" picks the gather on CUDA and the scatter on the CPU."""
+    from skelsph_warp import adaptive as ad
+
+    runs = {}
+    for mode in ("gather", "scatter", "auto"):
+        sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(wall_sums=mode),
+                         device=device)
+        if adaptive:
+            sim.set_smoothing_update(ad.AdaptiveSmoothing("all", k=1.5, alpha=0.5))
+        sim.run_substeps(40)
+        runs[mode] = (sim.positions(), sim.wall_psi.numpy())
+    (xg, pg), (xs, ps) = runs["gather"], runs["scatter"]
+    assert np.abs(xg - xs).max() < 1e-6 and np.abs(pg - ps).max() < 1e-5 * np.abs(ps).max()
+    picked = "gather" if device.startswith("cuda") else "scatter"
+    if device.startswith("cuda"):  # other passes' float atomics may add in any order there
+        assert np.abs(runs["auto"][0] - runs[picked][0]).max() < 1e-6
+    else:
+        assert np.array_equal(runs["auto"][0], runs[picked][0])
+
+
+def test_wall_sums_is_validated():
+    with pytest.raises(ValueError, match="wall_sums"):
+        FluidParams(wall_sums="both")
