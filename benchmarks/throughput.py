@@ -69,6 +69,13 @@ def kernel_breakdown(fn, device, repeats: int) -> dict:
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
+def substep_breakdown(sim, device, count: int) -> dict:
+    """Mean ms per sub-step of each kernel over ``count`` eager sub-steps (no graph, so each
+    kernel is timed on its own; the one frame-end fill before them is 1/count of a memset)."""
+    total = kernel_breakdown(lambda: sim.run_substeps(count, capture=False), device, 1)
+    return {k: v / count for k, v in total.items()}
+
+
 def mean_neighbors(x: wp.array, h: wp.array, h0: float, device) -> float:
     counts = NeighborGrid(h0, dim=3, device=device).neighbor_counts(x, h)
     return float(counts.numpy().mean()) if x.shape[0] else 0.0
@@ -113,8 +120,8 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
         "particle_steps_per_s": sim.n / seconds,
         "mean_neighbors": nb,
         "pair_interactions_per_s": sim.n * nb / seconds,
-        "kernels_ms": kernel_breakdown(lambda: sim._substep(), device, min(repeats, 20)),
-        "cuda_graphs": bool(sim._graphs),
+        "kernels_ms": substep_breakdown(sim, device, min(repeats, 20)),
+        "cuda_graphs": sim.captured_graphs > 0,
     }
     if search == "cells":
         row["candidates_per_neighbor"] = candidates_per_neighbor(sim)

@@ -911,10 +911,25 @@ class Simulation:
             graph = self._graphs[self._graph_key(count)] = capture.graph
         wp.capture_launch(graph)
 
-    def run_substeps(self, count: int):
-        """``count`` sub-steps at the time-step limits with no frame end and no host sync (benchmarks)."""
+    def run_substeps(self, count: int, capture: bool = True):
+        """``count`` sub-steps at the time-step limits with no frame end and no host sync (benchmarks).
+
+        ``capture`` False: every sub-step's kernels are launched one by one, never from a CUDA
+        graph, so that a profiler or a launch counter sees each of them (the frame-end reset is
+        one fill before the first).
+        """
         self._t_end.fill_(1.0e300)
-        self._launch_substeps(int(count))
+        if capture:
+            self._launch_substeps(int(count))
+        else:
+            for _ in range(int(count)):
+                self._substep()
+
+    @property
+    def captured_graphs(self) -> int:
+        """How many CUDA graphs of sub-step batches are held (0 on the CPU, or where a hook is not
+        graph safe and every sub-step runs eagerly)."""
+        return len(self._graphs)
 
     def advance(self, frame_dt: float) -> int:
         """Advance by exactly ``frame_dt`` [s] in sub-steps within the limits; returns their count.

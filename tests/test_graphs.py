@@ -77,3 +77,15 @@ def test_controlled_run_replays_graphs_like_eager(device, adaptive, density):
         if graphs:
             assert sim._graphs, "a controlled, adapted run should replay captured graphs"
     np.testing.assert_allclose(out[True], out[False], atol=1e-4)
+
+
+def test_run_substeps_without_capture(device):
+    """run_substeps(count, capture=False) launches each sub-step eagerly (what a profiler needs):
+    the same sub-steps as the captured replay, and no graph is captured for it."""
+    eager, replay = disc_sim(device), disc_sim(device)
+    eager.run_substeps(6, capture=False)
+    replay.run_substeps(6)
+    assert eager.stats()["steps"] == replay.stats()["steps"] == 6
+    assert eager.captured_graphs == 0
+    assert replay.captured_graphs == (1 if device.startswith("cuda") else 0)
+    np.testing.assert_allclose(eager.positions(), replay.positions(), atol=1e-6)
