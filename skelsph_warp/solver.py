@@ -112,10 +112,10 @@ class FluidParams:
         wall_sums: how the walls' Adami et al. (2012) eq. 27 sums are made in the cell path:
             ``"scatter"`` from the density pass by atomics (fluid particles near walls only),
             ``"gather"`` by one pass over the wall particles after it (no atomics), ``"auto"``
-            (default) gather on CUDA, scatter on the CPU: on an H100 the scatter took 2 of the
-            density pass' 4.2 ms at 1M (a warp's atomics on one wall particle serialise), on a
-            CPU the gather's visit of every wall particle costs more (``benchmarks/NOTES.md`` v9).
-            The same sums either way, to float rounding. The HashGrid path always scatters.
+            (default) gather on CUDA, where a warp's atomics on one wall particle serialise, and
+            scatter on the CPU, where the gather's visit of every wall particle (most of them far
+            from any fluid) costs more (measured: ``benchmarks/NOTES.md`` v9). The same sums either
+            way, to float rounding. The HashGrid path always scatters.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
