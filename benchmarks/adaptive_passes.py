@@ -151,11 +151,11 @@ def pilot_part(args, device) -> dict:
         sim._sorted_now = False
         rho_c, cnt_c = wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.int32)
         log_c = wp.zeros(n, dtype=wp.float64)
-        cells_kernel = ak.pilot_density_cells_kernel(sim.kernel, 3, True, True, True)
+        cells_kernel = ak.pilot_density_cells_kernel(sim.kernel, 3, True, True, True, False, view.fast_math)
 
         def on_cells():
             wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support, cnt_c],
-                      outputs=[rho_c, cnt_c, log_c])  # (the need mask is read only by mode skeletal's variant)
+                      outputs=[rho_c, cnt_c, log_c], block_dim=view.block_dim)  # (need: mode skeletal's only)
 
         t_sep = t_one = t_built = t_cells = math.inf
         for _ in range(args.repeat):

@@ -13,9 +13,12 @@ the production pass does (``kernels/reference.py``):
   production         the solver's pass with walls (near flags, the wall particles' density terms),
                      the walls' Adami sums left to the gather below (FluidParams.wall_sums "gather")
   production_b128    the same at 128 threads per block (Warp's default is 256)
+  production_ieee    the same built with IEEE division, square root and pow (FluidParams.fast_math
+                     False; on the CPU the same kernel as production: the option is CUDA's)
   wall_sums          the walls' gather of their Adami sums that follows it (no atomics)
   production_scatter the pass that scatters those sums by atomics instead ("scatter", the CPU's choice)
   forces             the solver's force pass, for scale
+  forces_ieee        the same built with IEEE arithmetic (as production_ieee)
   forces_nowall      the same pass built without walls (its fluid-fluid part)
 
 Reads the solver's sorted arrays (private fields: a diagnostic, like adaptive_passes.py).
@@ -74,15 +77,22 @@ def main(argv=None):
         scratch = [wp.zeros(n, dtype=float) for _ in range(4)]
         wall_sum = wp.zeros(max(1, sim.wall_x.shape[0]), dtype=wp.vec2)
         p = sim.params
-        nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure)
+        fast = p.fast_math and device.is_cuda  # the solver's choice (FluidParams.fast_math)
+        nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure,
+                                                  fast_math=fast)
         prod = sim._density_pressure_cells
+        prod_ieee = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure)
         scatter = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
-                                                   wall_scatter=True)
+                                                   wall_scatter=True, fast_math=fast)
         forces_nowall = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
                                                            p.clamp_negative_pressure, False, False, False,
-                                                           sim.pressure_scale)
+                                                           sim.pressure_scale, fast)
+        forces_ieee = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, True, p.eos,
+                                                         p.clamp_negative_pressure, False, False, False,
+                                                         sim.pressure_scale, False)
         accel = wp.zeros(n, dtype=wp.vec3)
-        force_in = [sim._sorted, sim._v_sorted, sim._rho_sorted, sim._p_sorted, cells, sim._walls, sim.wall_sum,
+        wall_pr = wp.zeros_like(sim.wall_pr)
+        force_in = [sim._sorted, sim._v_sorted, sim._rho_sorted, sim._pr_sorted, cells, sim._walls, sim.wall_pr,
                     sim._fluid]
         grid = NeighborGrid(h, dim=3)
         x = sim.state.x[:n]
@@ -98,14 +108,16 @@ def main(argv=None):
             "production_nowall": lambda: wp.launch(nowall, n, inputs=prod_in, outputs=prod_out),
             "production": lambda: wp.launch(prod, n, inputs=prod_in, outputs=prod_out),
             "production_b128": lambda: wp.launch(prod, n, inputs=prod_in, outputs=prod_out, block_dim=128),
+            "production_ieee": lambda: wp.launch(prod_ieee, n, inputs=prod_in, outputs=prod_out),
             "production_scatter": lambda: wp.launch(scatter, n, inputs=prod_in, outputs=prod_out),
             "wall_sums": lambda: wp.launch(sim._wall_pressure_sums, sim.wall_x.shape[0],
-                                           inputs=[sim._walls, sim._sorted, cells, sim._rho_sorted, sim._p_sorted,
-                                                   sim._fluid], outputs=[wall_sum]),
-            "forces": lambda: wp.launch(sim._accel_cells, n, inputs=force_in, outputs=[accel, sim._limits]),
-            "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim._limits]),
+                                           inputs=[sim._walls, sim._sorted, cells, sim._rho_sorted, sim._pr_sorted,
+                                                   sim._fluid], outputs=[wall_sum, wall_pr]),
+            "forces": lambda: wp.launch(sim._accel_cells, n, inputs=force_in, outputs=[accel, sim._limit_slots]),
+            "forces_ieee": lambda: wp.launch(forces_ieee, n, inputs=force_in, outputs=[accel, sim._limit_slots]),
+            "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim._limit_slots]),
         }
-        result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]), "ms": {}}
+        result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]), "fast_math": fast, "ms": {}}
         for name, fn in rows.items():
             ms = time_launch(fn, device, args.repeat)
             result["ms"][name] = ms
@@ -113,8 +125,9 @@ def main(argv=None):
         if device.is_cuda:
             result["props"] = {}
             for name, k in (("cells27", reference.cells27_density), ("rows", reference.rows_density),
-                            ("production", prod), ("wall_sums", sim._wall_pressure_sums),
-                            ("forces", sim._accel_cells)):
+                            ("production", prod), ("production_ieee", prod_ieee),
+                            ("wall_sums", sim._wall_pressure_sums), ("forces", sim._accel_cells),
+                            ("forces_ieee", forces_ieee)):
                 result["props"][name] = wp.get_cuda_kernel_properties(k)
     if args.out:
         os.makedirs(args.out, exist_ok=True)

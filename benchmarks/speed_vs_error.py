@@ -38,22 +38,28 @@ from skelsph_warp.validation import dimensionless_time, surge_front, surge_front
 G = 9.81
 
 
-def _make(scene, kernel, h_mode, device, density="summation"):
-    sim = Simulation(scene, FluidParams(kernel=kernel, density=density), device=device)
+def _make(scene, kernel, h_mode, device, density="summation", fast_math=True):
+    sim = Simulation(scene, FluidParams(kernel=kernel, density=density, fast_math=fast_math), device=device)
     if h_mode == "akde":
         sim.set_smoothing_update(AdaptiveSmoothing(mode="all", k=1.0, alpha=0.5))
     return sim
 
 
-def _warm(kernel, h_mode, device, dim=2, density="summation"):
+def _fast(sim) -> bool:
+    """Whether the run's pair passes used CUDA's approximate arithmetic (FluidParams.fast_math)."""
+    return bool(sim.params.fast_math and sim.device.is_cuda)
+
+
+def _warm(kernel, h_mode, device, dim=2, density="summation", fast_math=True):
     """Compile every kernel of a configuration on a tiny scene so timings exclude compilation."""
-    sim = _make(dam_break(a=0.1, dx=0.025, dim=dim), kernel, h_mode, device, density)
+    sim = _make(dam_break(a=0.1, dx=0.025, dim=dim), kernel, h_mode, device, density, fast_math)
     sim.advance(0.002)
 
 
-def run_dam_break(resolution: int, kernel: str, h_mode: str, device, density: str = "summation") -> dict:
+def run_dam_break(resolution: int, kernel: str, h_mode: str, device, density: str = "summation",
+                  fast_math: bool = True) -> dict:
     a = 0.146
-    sim = _make(dam_break(a=a, dx=a / resolution, dim=2), kernel, h_mode, device, density)
+    sim = _make(dam_break(a=a, dx=a / resolution, dim=2), kernel, h_mode, device, density, fast_math)
     T, Z = [0.0], [1.0]
     t_end = 2.55 / dimensionless_time(1.0, a)
     wp.synchronize_device(device)
@@ -65,15 +71,16 @@ def run_dam_break(resolution: int, kernel: str, h_mode: str, device, density: st
     wall = time.perf_counter() - t0
     err = surge_front_error(T, Z, T_max=2.5)
     return {"case": "dam_break", "resolution": resolution, "kernel": kernel, "h_mode": h_mode, "density": density,
-            "n": sim.n,
+            "fast_math": _fast(sim), "n": sim.n,
             "error": err["mean"], "error_max": err["max"], "seconds_per_sim_second": wall / sim.time,
             "steps": sim.stats()["steps"]}
 
 
-def run_tank(height_particles: int, kernel: str, h_mode: str, device, density: str = "summation") -> dict:
+def run_tank(height_particles: int, kernel: str, h_mode: str, device, density: str = "summation",
+             fast_math: bool = True) -> dict:
     H = 0.4
     dx = H / height_particles
-    sim = _make(hydrostatic_tank(width=0.1, height=H, dx=dx, dim=2), kernel, h_mode, device, density)
+    sim = _make(hydrostatic_tank(width=0.1, height=H, dx=dx, dim=2), kernel, h_mode, device, density, fast_math)
     sim.params.initial_pressure = "zero"
     for _ in range(10):
         sim.advance(0.025)
@@ -89,7 +96,7 @@ def run_tank(height_particles: int, kernel: str, h_mode: str, device, density: s
         ratios.append(p[bottom].mean() / (sim.params.rest_density * G * (H - x[bottom, 1])).mean())
     wall = time.perf_counter() - t0
     return {"case": "tank", "resolution": height_particles, "kernel": kernel, "h_mode": h_mode, "density": density,
-            "n": sim.n,
+            "fast_math": _fast(sim), "n": sim.n,
             "error": abs(float(np.mean(ratios[8:])) - 1.0), "seconds_per_sim_second": wall / 0.5,
             "steps": sim.stats()["steps"]}
 
@@ -119,15 +126,19 @@ def run_density(device, quick: bool) -> list:
 
 
 def table(rows) -> str:
-    lines = ["| case | resolution | kernel | h | density | N | error | s per simulated s |",
-             "|---|---:|---|---|---|---:|---:|---:|"]
+    lines = ["| case | resolution | kernel | h | density | arithmetic | N | error | s per simulated s |",
+             "|---|---:|---|---|---|---|---:|---:|---:|"]
     for r in rows:
         if r["case"] == "density":
             continue
         lines.append(f"| {r['case']} | {r['resolution']} | {r['kernel']} | {r['h_mode']} | "
-                     f"{r.get('density', 'summation')} | {r['n']:,} | "
+                     f"{r.get('density', 'summation')} | {_arithmetic(r)} | {r['n']:,} | "
                      f"{100 * r['error']:.2f}% | {r['seconds_per_sim_second']:.2f} |")
     return "\n".join(lines)
+
+
+def _arithmetic(row) -> str:
+    return "fast" if row.get("fast_math") else "IEEE"
 
 
 def pareto_plot(rows, path):
@@ -139,12 +150,13 @@ def pareto_plot(rows, path):
     cases = [c for c in ("dam_break", "tank", "tank_ramp") if any(r["case"] == c for r in rows)]
     fig, axes = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4), squeeze=False)
     for ax, case in zip(axes[0], cases):
-        for (kernel, h_mode, dens) in sorted({(r["kernel"], r["h_mode"], r.get("density", "summation"))
-                                              for r in rows if r["case"] == case}):
+        for (kernel, h_mode, dens, arith) in sorted({(r["kernel"], r["h_mode"], r.get("density", "summation"),
+                                                       _arithmetic(r)) for r in rows if r["case"] == case}):
             rs = sorted((r for r in rows if r["case"] == case and r["kernel"] == kernel and r["h_mode"] == h_mode
-                         and r.get("density", "summation") == dens), key=lambda r: r["resolution"])
+                         and r.get("density", "summation") == dens and _arithmetic(r) == arith),
+                        key=lambda r: r["resolution"])
             ax.loglog([r["seconds_per_sim_second"] for r in rs], [max(r["error"], 1e-5) for r in rs], "o-",
-                      label=f"{kernel}, h {h_mode}, {dens}")
+                      label=f"{kernel}, h {h_mode}, {dens}, {arith}")
             for r in rs:
                 ax.annotate(str(r["resolution"]), (r["seconds_per_sim_second"], max(r["error"], 1e-5)), fontsize=7)
         ax.set_xlabel("wall seconds per simulated second")
@@ -165,6 +177,9 @@ def main(argv=None):
     parser.add_argument("--densities", nargs="+", default=["summation", "continuity"],
                         choices=["summation", "continuity"],
                         help="fluid density modes (continuity rows run with fixed h only)")
+    parser.add_argument("--fast-math", nargs="+", default=["on"], choices=["on", "off"],
+                        help="FluidParams.fast_math (CUDA only: a CPU run is IEEE either way); 'off' rows "
+                             "run with fixed h only")
     parser.add_argument("--density", action="store_true", help="also run the density-estimation rows")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
@@ -182,20 +197,23 @@ def main(argv=None):
     for kernel in kernels:
         for h_mode in h_modes:
             for dens in densities:
-                if dens == "continuity" and h_mode != "fixed":
-                    continue
-                _warm(kernel, h_mode, device, density=dens)
-                for res in resolutions:
-                    rows.append(run_dam_break(res, kernel, h_mode, device, dens))
-                    print(rows[-1], flush=True)
-                if h_mode == "fixed":
-                    for res in tank_res:
-                        rows.append(run_tank(res, kernel, h_mode, device, dens))
+                for fast in [m == "on" for m in args.fast_math]:
+                    if (dens == "continuity" or not fast) and h_mode != "fixed":
+                        continue
+                    _warm(kernel, h_mode, device, density=dens, fast_math=fast)
+                    for res in resolutions:
+                        rows.append(run_dam_break(res, kernel, h_mode, device, dens, fast))
                         print(rows[-1], flush=True)
-                    if dens == "summation":  # the ramped tank's script builds its own (summation) runs
+                    if h_mode == "fixed":
                         for res in tank_res:
-                            rows.append(run_tank_ramp(int(round(res * 45 / 40)), kernel, device))
+                            rows.append(run_tank(res, kernel, h_mode, device, dens, fast))
                             print(rows[-1], flush=True)
+                        # the ramped tank's script builds its own runs (summation, default arithmetic)
+                        if dens == "summation" and fast:
+                            for res in tank_res:
+                                row = run_tank_ramp(int(round(res * 45 / 40)), kernel, device)
+                                rows.append(dict(row, fast_math=bool(device.is_cuda)))
+                                print(rows[-1], flush=True)
     if args.density:
         rows += run_density(device, args.quick)
     meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),

@@ -98,22 +98,28 @@ def candidates_per_neighbor(sim) -> dict:
 
 
 def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
-                 density: str = "summation") -> tuple[dict, dict]:
+                 density: str = "summation", fast_math: bool = True) -> tuple[dict, dict]:
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)
     if wp.get_device(device).is_cuda:
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
-    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density), device=device)
+    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math),
+                     device=device)
     batch = 10
     step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
     for _ in range(2):
         step()
+    cuda = wp.get_device(device).is_cuda
+    if cuda:
+        wp.synchronize_device(device)
+        mem_warm = wp.get_mempool_used_mem_current(device)
     seconds = time_calls(step, device, max(1, repeats // batch)) / batch
     nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
+    ieee = "_ieee" if (cuda and not fast_math) else ""
     row = {
-        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else ""),
+        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else "") + ieee,
         "n": sim.n,
         "wall_particles": int(sim.wall_x.shape[0]),
         "ms_per_step": seconds * 1e3,
@@ -122,7 +128,11 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
         "pair_interactions_per_s": sim.n * nb / seconds,
         "kernels_ms": substep_breakdown(sim, device, min(repeats, 20)),
         "cuda_graphs": sim.captured_graphs > 0,
+        "finite": bool(np.isfinite(sim.positions()).all() and np.isfinite(sim.velocities()).all()),
     }
+    if cuda:  # the timed sub-steps allocate nothing (graphs replay into the same arrays)
+        wp.synchronize_device(device)
+        row["memory_growth_bytes"] = int(wp.get_mempool_used_mem_current(device) - mem_warm)
     if search == "cells":
         row["candidates_per_neighbor"] = candidates_per_neighbor(sim)
     if wp.get_device(device).is_cuda:
@@ -243,6 +253,8 @@ def main(argv=None):
     parser.add_argument("--densities", nargs="+", default=["summation", "continuity"],
                         choices=["summation", "continuity"], help="density modes of the cells rows")
     parser.add_argument("--no-hashgrid", action="store_true", help="skip the HashGrid solver rows")
+    parser.add_argument("--ieee", action="store_true",
+                        help="CUDA: also a fixed-h row with FluidParams(fast_math=False), IEEE arithmetic")
     parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
@@ -255,6 +267,8 @@ def main(argv=None):
         rows += [solver_row, ref_row]
         for density in args.densities[1:]:
             rows.append(bench_solver(n, device, repeats, "cells", density)[0])
+        if args.ieee and device.is_cuda:
+            rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], fast_math=False)[0])
         if not args.quick and not args.no_hashgrid:
             rows.append(bench_solver(n, device, repeats, "hashgrid")[0])
         if not args.no_reference:

@@ -465,7 +465,7 @@ def pilot_density_count_kernel(kernel_name: str, dim: int, walls: bool):
 
 @functools.lru_cache(maxsize=None)
 def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool,
-                               masked: bool = False):
+                               masked: bool = False, fast_math: bool = False):
     """The pilot density rho~_i at h0 (eq. 2.19/4.3) over the solver's cell-sorted particles.
 
     Every pilot length is h0 and the cells are kappa h0 wide, so the fixed-h traversal of
@@ -478,7 +478,8 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
     writes in a pass of its own). Walls (``walls``): ``psi_b W(r_ib, h0)``, as the HashGrid pilot.
     Same sums as :func:`pilot_density_count_kernel` / the HashGrid summation, in row order.
     ``masked`` (mode ``skeletal``): only particles with ``need[i]`` != 0 are summed (``need`` is
-    read only then).
+    read only then). ``fast_math``: CUDA's approximate arithmetic, as the solver's pair passes
+    (``FluidParams.fast_math``; the float64 log is not affected).
     """
     w = smoothing_kernel(kernel_name, dim).w
     row_visit = row_visit_func(dim)
@@ -494,23 +495,27 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         mass = particles.mass
         rho = float(0.0)
         n = float(0.0)
+        radius = support * h0
         for j in range(lo, hi):
             s = xh[j]
-            r = wp.length(x_i - wp.vec3(s[0], s[1], s[2]))
-            rho += density_contribution(mass[j], w(r, h0))
-            if wp.static(count_neighbors):
-                if j != k and r < support * h0:
-                    n += 1.0
+            r_sq = wp.length_sq(x_i - wp.vec3(s[0], s[1], s[2]))
+            if r_sq < radius * radius:  # (W vanishes beyond: no square root, no mass load)
+                rho += density_contribution(mass[j], w(wp.sqrt(r_sq), h0))
+                if wp.static(count_neighbors):
+                    if j != k:
+                        n += 1.0
         return wp.vec2(rho, n)
 
     @wp.func
-    def wall_pilot_range(x_i: wp.vec3, h0: float, lo: int, hi: int, walls: Walls) -> float:
+    def wall_pilot_range(x_i: wp.vec3, h0: float, lo: int, hi: int, walls: Walls, radius_sq: float) -> float:
         rho = float(0.0)
         for b in range(lo, hi):
-            rho += density_contribution(walls.psi[b], w(wp.length(x_i - walls.x[b]), h0))
+            r_sq = wp.length_sq(x_i - walls.x[b])
+            if r_sq < radius_sq:
+                rho += density_contribution(walls.psi[b], w(wp.sqrt(r_sq), h0))
         return rho
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def pilot_density_cells(
         particles: SortedParticles,
         cells: CellGrid,
@@ -545,8 +550,8 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
                 if wp.static(has_walls):
                     if t.near != 0:
                         rw = row_visit(x_i, t.c, a, b, walls.cells, radius_sq)
-                        rho_i += wall_pilot_range(x_i, h0, rw[0], rw[1], walls)
-                        rho_i += wall_pilot_range(x_i, h0, rw[2], rw[3], walls)
+                        rho_i += wall_pilot_range(x_i, h0, rw[0], rw[1], walls, radius_sq)
+                        rho_i += wall_pilot_range(x_i, h0, rw[2], rw[3], walls, radius_sq)
         i = cells.order[k]
         rho[i] = rho_i
         if wp.static(count_neighbors):

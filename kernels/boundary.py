@@ -38,7 +38,7 @@ import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, SortedParticles, Walls
 from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
-from .forces import wall_pressure_func
+from .forces import wall_pressure_func, wall_pressure_term_func
 from .smoothing import smoothing_kernel
 
 # forward only: nothing differentiates through the solver, and the adjoints' code is compile
@@ -125,6 +125,23 @@ def wall_mass_kernel(eos: str, clamp_negative: bool, after: str = "keep"):
 
 
 @functools.lru_cache(maxsize=None)
+def wall_pressure_terms_kernel(eos: str, clamp_negative: bool):
+    """``wall_pr[b] = p_b / rho_b^2`` of every wall particle from its sums (Adami et al. 2012, eq. 27,
+    and the EOS inverse: ``kernels.forces.wall_pressure_term_func``), once per wall particle, so the
+    force pass does not evaluate the EOS inverse (a pow) for every fluid-wall pair. The scatter's
+    step (``FluidParams.wall_sums``); the gather writes the same terms itself
+    (:func:`wall_pressure_sums_kernel`)."""
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def wall_pressure_terms(wall_sum: wp.array(dtype=wp.vec2), law: EquationOfState, wall_pr: wp.array(dtype=float)):
+        b = wp.tid()
+        wall_pr[b] = wall_pressure_term(wall_sum[b], law)
+
+    return wall_pressure_terms
+
+
+@functools.lru_cache(maxsize=None)
 def lattice_sum_kernel(kernel_name: str, dim: int):
     """dx^d sum_j W(|x_j|, h) over lattice offsets x_j (atomic into ``out[0]``)."""
     w = smoothing_kernel(kernel_name, dim).w
@@ -165,7 +182,7 @@ def no_slip_wall_velocity(sums: wp.vec4) -> wp.vec3:
 
 
 @functools.lru_cache(maxsize=None)
-def wall_velocity_kernel(kernel_name: str, dim: int):
+def wall_velocity_kernel(kernel_name: str, dim: int, fast_math: bool = False):
     """The no-slip velocity of every (static) wall particle from the fluid around it.
 
     Each wall particle b gathers ``sum_f u_f W(r_bf, h_f)`` and ``sum_f W(r_bf, h_f)`` over the
@@ -178,7 +195,8 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
 
     Inputs ``(walls: Walls, particles: SortedParticles, cells: CellGrid, v)`` (``v`` [m/s] in the
     caller's order, read through ``cells.order``), output ``wall_v`` [m/s]: the array ``walls.v``
-    names, which the no-slip pair passes read.
+    names, which the no-slip pair passes read. ``fast_math`` as in
+    :func:`kernels.density.density_pressure_cells_kernel`.
     """
     w = smoothing_kernel(kernel_name, dim).w
     support = float(smoothing_kernel(kernel_name, dim).support)
@@ -194,13 +212,16 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
         s = wp.vec4(0.0)
         for j in range(lo, hi):
             q = xh[j]
-            w_bf = w(wp.length(x_b - wp.vec3(q[0], q[1], q[2])), q[3])
-            if w_bf > 0.0:
-                u = v[order[j]]
-                s += wp.vec4(u[0] * w_bf, u[1] * w_bf, u[2] * w_bf, w_bf)
+            r_sq = wp.length_sq(x_b - wp.vec3(q[0], q[1], q[2]))
+            radius = wp.static(support) * q[3]
+            if r_sq < radius * radius:
+                w_bf = w(wp.sqrt(r_sq), q[3])
+                if w_bf > 0.0:
+                    u = v[order[j]]
+                    s += wp.vec4(u[0] * w_bf, u[1] * w_bf, u[2] * w_bf, w_bf)
         return s
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_no_slip_velocity(
         walls: Walls,
         particles: SortedParticles,
@@ -224,7 +245,8 @@ def wall_velocity_kernel(kernel_name: str, dim: int):
 
 
 @functools.lru_cache(maxsize=None)
-def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True):
+def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
+                              clamp_negative: bool = True, fast_math: bool = False):
     """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
@@ -240,37 +262,46 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True)
     the cell width kappa h0, cheaper for the many wall particles no fluid reaches; True: the
     adapted rows within kappa * (largest h of each cell).
 
-    Inputs ``(walls, particles, cells, rho_sorted [kg/m^d], p_sorted [Pa], fluid)``, the sorted
-    density and pressure of the density pass just run; output ``wall_sum``.
+    Inputs ``(walls, particles, cells, rho_sorted [kg/m^d], pr_sorted, fluid)``, the sorted
+    density and pressure term p/rho^2 of the density pass just run (p_f = pr_f rho_f^2); outputs
+    ``wall_sum`` and ``wall_pr``, each wall particle's p_b/rho_b^2 under the scene's EOS (``eos``,
+    ``clamp_negative``; :func:`wall_pressure_terms_kernel`), which the force pass reads.
+    ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`.
     """
     w = smoothing_kernel(kernel_name, dim).w
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     fluid_row = adapted_row_visit_func(dim, True)
     row_visit = row_visit_func(dim)
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
 
     @wp.func
     def fluid_pressure_sums(x_b: wp.vec3, gravity: wp.vec3, lo: int, hi: int, particles: SortedParticles,
-                            rho_sorted: wp.array(dtype=float), p_sorted: wp.array(dtype=float)) -> wp.vec2:
+                            rho_sorted: wp.array(dtype=float), pr_sorted: wp.array(dtype=float)) -> wp.vec2:
         xh = particles.xh
         s = wp.vec2(0.0)
         for j in range(lo, hi):
             q = xh[j]
             r_vec = x_b - wp.vec3(q[0], q[1], q[2])
-            w_bf = w(wp.length(r_vec), q[3])
-            if w_bf > 0.0:
-                s += wp.vec2((p_sorted[j] + rho_sorted[j] * wp.dot(gravity, r_vec)) * w_bf, w_bf)
+            r_sq = wp.length_sq(r_vec)
+            radius = wp.static(support) * q[3]
+            if r_sq < radius * radius:
+                w_bf = w(wp.sqrt(r_sq), q[3])
+                if w_bf > 0.0:
+                    rho_j = rho_sorted[j]
+                    s += wp.vec2((pr_sorted[j] * rho_j * rho_j + rho_j * wp.dot(gravity, r_vec)) * w_bf, w_bf)
         return s
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums(
         walls: Walls,
         particles: SortedParticles,
         cells: CellGrid,
         rho_sorted: wp.array(dtype=float),
-        p_sorted: wp.array(dtype=float),
+        pr_sorted: wp.array(dtype=float),
         fluid: FluidConstants,
         wall_sum: wp.array(dtype=wp.vec2),
+        wall_pr: wp.array(dtype=float),
     ):
         b = wp.tid()
         x_b = walls.x[b]
@@ -282,15 +313,16 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True)
             for ra in range(-1, 2):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = row_visit(x_b, t.c, ra, rb, cells, radius_sq)
-                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, p_sorted)
-                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, p_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, pr_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, pr_sorted)
         else:
             bound = wp.static(support) * cells.h_top[0]  # kappa * the largest length present
             for ra in range(-t.reach, t.reach + 1):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support), bound)
-                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, p_sorted)
-                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, p_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, pr_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, pr_sorted)
         wall_sum[b] = s
+        wall_pr[b] = wall_pressure_term(s, fluid.eos)
 
     return wall_pressure_sums

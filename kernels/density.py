@@ -22,7 +22,7 @@ import warp as wp
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
 from .forces import pressure_func, wall_scatter_func
-from .smoothing import pair_kernel_funcs, smoothing_kernel
+from .smoothing import pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 
 
 @wp.func
@@ -152,6 +152,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
     ``[lo, hi)`` (the second entries: Shepard's denominator; ``vr`` holds each slot's (v, rho))."""
     w = smoothing_kernel(kernel_name, dim).w
     w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[0]
+    support = float(smoothing_kernel(kernel_name, dim).support)
 
     @wp.func
     def fluid_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, particles: SortedParticles) -> float:
@@ -160,16 +161,21 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
         rho = float(0.0)
         for j in range(lo, hi):
             s = xh[j]
-            rho += density_contribution(mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
+            r_sq = wp.length_sq(x_i - wp.vec3(s[0], s[1], s[2]))
+            if pair_within_support_sq(r_sq, h_i, s[3], wp.static(support)):
+                rho += density_contribution(mass[j], w_ij(wp.sqrt(r_sq), h_i, s[3]))
         return rho
 
     @wp.func
     def wall_density_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, walls: Walls) -> float:
         wall_x = walls.x
         psi = walls.psi
+        radius_sq = wp.static(support * support) * h_i * h_i
         rho = float(0.0)
         for b in range(lo, hi):
-            rho += density_contribution(psi[b], w(wp.length(x_i - wall_x[b]), h_i))
+            r_sq = wp.length_sq(x_i - wall_x[b])
+            if r_sq < radius_sq:
+                rho += density_contribution(psi[b], w(wp.sqrt(r_sq), h_i))
         return rho
 
     @wp.func
@@ -180,18 +186,23 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
         out = wp.vec2(0.0)
         for j in range(lo, hi):
             s = xh[j]
-            mw = density_contribution(mass[j], w_ij(wp.length(x_i - wp.vec3(s[0], s[1], s[2])), h_i, s[3]))
-            out += wp.vec2(mw, mw / vr[j][3])
+            r_sq = wp.length_sq(x_i - wp.vec3(s[0], s[1], s[2]))
+            if pair_within_support_sq(r_sq, h_i, s[3], wp.static(support)):
+                mw = density_contribution(mass[j], w_ij(wp.sqrt(r_sq), h_i, s[3]))
+                out += wp.vec2(mw, mw / vr[j][3])
         return out
 
     @wp.func
     def wall_shepard_range(x_i: wp.vec3, h_i: float, lo: int, hi: int, walls: Walls, rho0: float) -> wp.vec2:
         wall_x = walls.x
         psi = walls.psi
+        radius_sq = wp.static(support * support) * h_i * h_i
         out = wp.vec2(0.0)
         for b in range(lo, hi):
-            mw = density_contribution(psi[b], w(wp.length(x_i - wall_x[b]), h_i))
-            out += wp.vec2(mw, mw / rho0)
+            r_sq = wp.length_sq(x_i - wall_x[b])
+            if r_sq < radius_sq:
+                mw = density_contribution(psi[b], w(wp.sqrt(r_sq), h_i))
+                out += wp.vec2(mw, mw / rho0)
         return out
 
     return fluid_density_range, wall_density_range, fluid_shepard_range, wall_shepard_range
@@ -199,11 +210,13 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool):
 
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
-                                  adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False):
+                                  adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
+                                  fast_math: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
-    and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted``, ``p_sorted``,
+    and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted`` [kg/m^d],
+    ``pr_sorted`` (the pressure term p/rho^2 the force pass reads per neighbour [Pa m^(2d)/kg^2]),
     ``rho`` [kg/m^d], ``p`` [Pa]. ``wall_scatter``: also add the fluid's share of the walls'
     Adami sums into ``wall_sum`` (zeroed before the launch) by atomics, the CPU's choice;
     otherwise ``wall_sum`` is not touched and the walls gather their sums after this pass
@@ -213,7 +226,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     ``adaptive``: h varies, visit ``cells.reach`` cells each way as rows, trimmed to the cells in
     reach (:func:`kernels.cells.adapted_row_visit_func`).
     ``far_marks`` (with ``adaptive``): only particles that ``cells.far`` or their own length send
-    wide visit ``cells.reach`` cells.
+    wide visit ``cells.reach`` cells. ``fast_math``: CUDA's approximate division, square root and
+    pow (``FluidParams.fast_math``; the CPU build ignores it).
     """
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive)[:2]
     pressure = pressure_func(eos, clamp_negative)
@@ -225,14 +239,14 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     scatter = walls and wall_scatter
     wall_scatter_range = wall_scatter_func(kernel_name, dim)
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
         particles: SortedParticles,
         cells: CellGrid,
         walls: Walls,
         fluid: FluidConstants,
         rho_sorted: wp.array(dtype=float),
-        p_sorted: wp.array(dtype=float),
+        pr_sorted: wp.array(dtype=float),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
@@ -269,7 +283,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                             rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         p_i = pressure(rho_i, fluid.eos)
         rho_sorted[k] = rho_i
-        p_sorted[k] = p_i
+        pr_sorted[k] = p_i / (rho_i * rho_i)
         i = cells.order[k]
         rho[i] = rho_i
         p[i] = p_i
@@ -295,14 +309,14 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
 
 @functools.lru_cache(maxsize=None)
 def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adaptive: bool = False,
-                                 far_marks: bool = False):
+                                 far_marks: bool = False, fast_math: bool = False):
     """Re-initialise integrated densities with the Shepard filter (Colagrossi & Landrini 2003):
     ``rho_i = (sum_j m_j W_ij + sum_b psi_b W_ib) / (sum_j (m_j/rho_j) W_ij + sum_b (psi_b/rho0) W_ib)``.
 
     Unlike the plain sum of eq. (2.4) it keeps rho near rho0 where the kernel is cut by the free
     surface (numerator and denominator lose the same neighbours), so a continuity run can reset
     its accumulated drift without the surface deficit. Reads the sorted (v, rho) of ``vr`` and
-    writes ``rho[order[k]]`` [kg/m^d].
+    writes ``rho[order[k]]`` [kg/m^d]. ``fast_math`` as in :func:`density_pressure_cells_kernel`.
     """
     fluid_shepard_range, wall_shepard_range = density_range_funcs(kernel_name, dim, not adaptive)[2:]
     has_walls = walls
@@ -311,7 +325,7 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     wall_row = adapted_row_visit_func(dim, False)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def shepard_density_cells(
         particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),

@@ -22,7 +22,8 @@ import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
-from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support, smoothing_kernel
+from .integrate import limit_slot
+from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
 
@@ -157,38 +158,36 @@ def pair_acceleration_funcs(kernel_name: str, dim: int, viscosity: str, eos: str
                             uniform_h: bool = False, pressure_scale: float = 1.0):
     """The acceleration one fluid neighbour j, or one wall particle b, gives particle i.
 
+    Both take a pair the caller found within support (``pair_within_support_sq``; a wall
+    particle within kappa h_i) and the neighbour's pressure term p/rho^2 (``pr_j``, ``pr_b``),
+    which the passes compute once per particle instead of once per pair.
     ``pressure_scale`` (1: off) multiplies the pressure term: 1/M, M the lattice's gradient
     moment (:func:`calibrated_pressure_acceleration`), a build-time constant."""
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[1]
     viscosity_acceleration = viscosity_acceleration_func(viscosity)
-    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
     scaled = pressure_scale != 1.0
     scale = float(pressure_scale)
 
     @wp.func
     def fluid_pair_acceleration(r_vec: wp.vec3, v_ij: wp.vec3, h_i: float, h_j: float, rho_i: float, rho_j: float,
-                                pr_i: float, p_j: float, m_j: float, fluid: FluidConstants) -> wp.vec3:
-        acc = wp.vec3(0.0)
-        if pair_within_support(wp.length(r_vec), h_i, h_j, fluid.support):
-            gw = grad_w_ij(r_vec, h_i, h_j)
-            acc = pressure_acceleration(m_j, pr_i, p_j / (rho_j * rho_j), gw)
-            if wp.static(scaled):
-                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
-            rho_ij = 0.5 * (rho_i + rho_j)
-            acc += viscosity_acceleration(m_j, rho_ij, v_ij, r_vec, gw, mean_smoothing_length(h_i, h_j), fluid)
+                                pr_i: float, pr_j: float, m_j: float, fluid: FluidConstants) -> wp.vec3:
+        gw = grad_w_ij(r_vec, h_i, h_j)
+        acc = pressure_acceleration(m_j, pr_i, pr_j, gw)
+        if wp.static(scaled):
+            acc = calibrated_pressure_acceleration(acc, wp.static(scale))
+        rho_ij = 0.5 * (rho_i + rho_j)
+        acc += viscosity_acceleration(m_j, rho_ij, v_ij, r_vec, gw, mean_smoothing_length(h_i, h_j), fluid)
         return acc
 
     @wp.func
     def wall_pair_acceleration(r_vec: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, psi: float,
-                               wall_sum: wp.vec2, fluid: FluidConstants) -> wp.vec3:
-        acc = wp.vec3(0.0)
-        if wp.length(r_vec) < fluid.support * h_i:
-            gw = grad_w(r_vec, h_i)
-            acc = pressure_acceleration(psi, pr_i, wall_pressure_term(wall_sum, fluid.eos), gw)
-            if wp.static(scaled):
-                acc = calibrated_pressure_acceleration(acc, wp.static(scale))
-            acc += viscosity_acceleration(psi, rho_i, v_i, r_vec, gw, h_i, fluid)
+                               pr_b: float, fluid: FluidConstants) -> wp.vec3:
+        gw = grad_w(r_vec, h_i)
+        acc = pressure_acceleration(psi, pr_i, pr_b, gw)
+        if wp.static(scaled):
+            acc = calibrated_pressure_acceleration(acc, wp.static(scale))
+        acc += viscosity_acceleration(psi, rho_i, v_i, r_vec, gw, h_i, fluid)
         return acc
 
     return fluid_pair_acceleration, wall_pair_acceleration
@@ -204,6 +203,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
     """
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative,
                                                     pressure_scale=pressure_scale)
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
     has_walls = walls
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -231,10 +231,19 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
         acc = gravity
         for j in wp.hash_grid_query(particles.grid, x_i, particles.radius):
             if j != i:
-                acc += fluid_pair(x_i - x[j], v_i - v[j], h_i, h[j], rho_i, rho[j], pr_i, p[j], mass[j], fluid)
+                r_vec = x_i - x[j]
+                h_j = h[j]
+                if pair_within_support_sq(wp.length_sq(r_vec), h_i, h_j, fluid.support):
+                    rho_j = rho[j]
+                    acc += fluid_pair(r_vec, v_i - v[j], h_i, h_j, rho_i, rho_j, pr_i, p[j] / (rho_j * rho_j),
+                                      mass[j], fluid)
         if wp.static(has_walls):
+            radius_sq = fluid.support * fluid.support * h_i * h_i
             for b in wp.hash_grid_query(walls.grid, x_i, particles.radius):
-                acc += wall_pair(x_i - walls.x[b], v_i, h_i, rho_i, pr_i, walls.psi[b], wall_sum[b], fluid)
+                r_vec = x_i - walls.x[b]
+                if wp.length_sq(r_vec) < radius_sq:
+                    acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, walls.psi[b],
+                                     wall_pressure_term(wall_sum[b], fluid.eos), fluid)
         a[i] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
@@ -246,16 +255,20 @@ def wall_scatter_func(kernel_name: str, dim: int):
     """Fluid particle i's share of the wall sums of Adami et al. (2012), eq. 27, for the wall
     particles in ``[lo, hi)``: ``wall_sum[b] += ((p_i + rho_i g.(x_b - x_i)) W_bi, W_bi)``."""
     w = smoothing_kernel(kernel_name, dim).w
+    support = float(smoothing_kernel(kernel_name, dim).support)
 
     @wp.func
     def wall_scatter_range(x_i: wp.vec3, h_i: float, rho_i: float, p_i: float, gravity: wp.vec3, lo: int, hi: int,
                            walls: Walls, wall_sum: wp.array(dtype=wp.vec2)):
         wall_x = walls.x
+        radius_sq = wp.static(support * support) * h_i * h_i
         for b in range(lo, hi):
             r_vec = wall_x[b] - x_i
-            w_bf = w(wp.length(r_vec), h_i)
-            if w_bf > 0.0:
-                wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
+            r_sq = wp.length_sq(r_vec)
+            if r_sq < radius_sq:
+                w_bf = w(wp.sqrt(r_sq), h_i)
+                if w_bf > 0.0:
+                    wp.atomic_add(wall_sum, b, wp.vec2((p_i + rho_i * wp.dot(gravity, r_vec)) * w_bf, w_bf))
 
     return wall_scatter_range
 
@@ -263,16 +276,20 @@ def wall_scatter_func(kernel_name: str, dim: int):
 @functools.lru_cache(maxsize=None)
 def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
-                                    no_slip: bool = False, pressure_scale: float = 1.0):
+                                    no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
-    fixed h reads merged rows, ``adaptive`` and ``far_marks`` as in
-    :func:`density_pressure_cells_kernel`. Reads the sorted v, rho, p the density pass left;
-    writes ``a[order[k]]`` [m/s^2] and max |a|^2 into ``a_max_sq[0]``. ``no_slip``: the viscous
-    terms against wall particle b use ``u_i - walls.v[b]`` (the mirrored velocity of
-    ``kernels.boundary.wall_velocity_kernel``) instead of ``u_i`` (walls at rest); ``walls.v`` is
-    read only then."""
+    fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
+    :func:`density_pressure_cells_kernel`. Reads the sorted v, rho and pressure terms p/rho^2
+    (``pr_sorted``) the density pass left and each wall particle's p_b/rho_b^2 (``wall_pr``:
+    :func:`kernels.boundary.wall_pressure_sums_kernel` or
+    :func:`kernels.boundary.wall_pressure_terms_kernel`); writes ``a[order[k]]`` [m/s^2] and
+    max |a|^2 into the acceleration slots of ``a_max_sq`` (``kernels.integrate.limit_slot``:
+    ``limit_slots``, which ``choose_time_step`` folds). ``no_slip``: the viscous terms against wall particle b use
+    ``u_i - walls.v[b]`` (the mirrored velocity of ``kernels.boundary.wall_velocity_kernel``)
+    instead of ``u_i`` (walls at rest); ``walls.v`` is read only then."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
                                                     pressure_scale)
+    support = float(smoothing_kernel(kernel_name, dim).support)
     has_walls = walls
     row_visit = row_visit_func(dim)
     fluid_row = adapted_row_visit_func(dim, True)
@@ -282,39 +299,43 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     @wp.func
     def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
                     particles: SortedParticles, v_sorted: wp.array(dtype=wp.vec3), rho_sorted: wp.array(dtype=float),
-                    p_sorted: wp.array(dtype=float), fluid: FluidConstants) -> wp.vec3:
+                    pr_sorted: wp.array(dtype=float), fluid: FluidConstants) -> wp.vec3:
         xh = particles.xh
         m_sorted = particles.mass
         acc = wp.vec3(0.0)
         for j in range(lo, hi):
-            if j != k:
-                s = xh[j]
-                acc += fluid_pair(x_i - wp.vec3(s[0], s[1], s[2]), v_i - v_sorted[j], h_i, s[3], rho_i,
-                                  rho_sorted[j], pr_i, p_sorted[j], m_sorted[j], fluid)
+            s = xh[j]
+            r_vec = x_i - wp.vec3(s[0], s[1], s[2])
+            if j != k and pair_within_support_sq(wp.length_sq(r_vec), h_i, s[3], wp.static(support)):
+                acc += fluid_pair(r_vec, v_i - v_sorted[j], h_i, s[3], rho_i, rho_sorted[j], pr_i, pr_sorted[j],
+                                  m_sorted[j], fluid)
         return acc
 
     @wp.func
     def wall_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, lo: int, hi: int,
-                   walls: Walls, wall_sum: wp.array(dtype=wp.vec2), fluid: FluidConstants) -> wp.vec3:
+                   walls: Walls, wall_pr: wp.array(dtype=float), fluid: FluidConstants) -> wp.vec3:
         wall_x = walls.x
         psi = walls.psi
+        radius_sq = wp.static(support * support) * h_i * h_i
         acc = wp.vec3(0.0)
         for b in range(lo, hi):
-            v_ib = v_i
-            if wp.static(no_slip):
-                v_ib = v_i - walls.v[b]
-            acc += wall_pair(x_i - wall_x[b], v_ib, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
+            r_vec = x_i - wall_x[b]
+            if wp.length_sq(r_vec) < radius_sq:
+                v_ib = v_i
+                if wp.static(no_slip):
+                    v_ib = v_i - walls.v[b]
+                acc += wall_pair(r_vec, v_ib, h_i, rho_i, pr_i, psi[b], wall_pr[b], fluid)
         return acc
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
         particles: SortedParticles,
         v_sorted: wp.array(dtype=wp.vec3),
         rho_sorted: wp.array(dtype=float),
-        p_sorted: wp.array(dtype=float),
+        pr_sorted: wp.array(dtype=float),
         cells: CellGrid,
         walls: Walls,
-        wall_sum: wp.array(dtype=wp.vec2),
+        wall_pr: wp.array(dtype=float),
         fluid: FluidConstants,
         a: wp.array(dtype=wp.vec3),
         a_max_sq: wp.array(dtype=float),
@@ -326,7 +347,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         h_i = q[3]
         v_i = v_sorted[k]
         rho_i = rho_sorted[k]
-        pr_i = p_sorted[k] / (rho_i * rho_i)
+        pr_i = pr_sorted[k]
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         acc = gravity
         if wp.static(not adaptive):
@@ -335,30 +356,30 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = row_visit(x_i, t.c, ra, rb, cells, radius_sq)
                     acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted, rho_sorted,
-                                       p_sorted, fluid)
+                                       pr_sorted, fluid)
                     acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted, rho_sorted,
-                                       p_sorted, fluid)
+                                       pr_sorted, fluid)
                     if wp.static(has_walls):
                         if t.near != 0:
                             rw = row_visit(x_i, t.c, ra, rb, walls.cells, radius_sq)
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_pr, fluid)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_pr, fluid)
         else:
             bound = fluid.support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
             for ra in range(-t.reach, t.reach + 1):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support, bound)
                     acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted,
-                                       rho_sorted, p_sorted, fluid)
+                                       rho_sorted, pr_sorted, fluid)
                     acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted,
-                                       rho_sorted, p_sorted, fluid)
+                                       rho_sorted, pr_sorted, fluid)
                     if wp.static(has_walls):
                         if t.near != 0:
                             rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support, fluid.support * h_i)
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_sum, fluid)
-                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_sum, fluid)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_pr, fluid)
+                            acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_pr, fluid)
         a[cells.order[k]] = acc
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+        wp.atomic_max(a_max_sq, limit_slot(k), wp.dot(acc, acc))
 
     return fluid_acceleration_cells
 
@@ -382,7 +403,8 @@ def density_diffusion_rate(volume_j: float, rho_i: float, rho_j: float, rho_h_ji
 @functools.lru_cache(maxsize=None)
 def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                  clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
-                                 far_marks: bool = False, no_slip: bool = False, pressure_scale: float = 1.0):
+                                 far_marks: bool = False, no_slip: bool = False, pressure_scale: float = 1.0,
+                                 fast_math: bool = False):
     """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
 
     Reads each particle's density from the state (integrated with the positions) instead of
@@ -396,8 +418,10 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     pass scatters the current sums into ``wall_sum_next`` (zeroed before the launch; the solver
     copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
     ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour. Writes ``a``,
-    ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` and ``wall_sum_next``.
-    ``no_slip``: as in :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``walls.v``).
+    ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` (the acceleration
+    slots of ``kernels.integrate``'s ``limit_slots``) and ``wall_sum_next``.
+    ``no_slip``: as in :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``walls.v``);
+    ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`.
     """
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, not adaptive)[1]
@@ -405,6 +429,8 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     viscosity_acceleration = viscosity_acceleration_func(viscosity)
     wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
                                         pressure_scale)[1]
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    support = float(smoothing_kernel(kernel_name, dim).support)
     scaled = pressure_scale != 1.0
     scale = float(pressure_scale)
     wall_scatter = wall_scatter_func(kernel_name, dim)
@@ -430,7 +456,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
                 s = xh[j]
                 r_vec = x_i - wp.vec3(s[0], s[1], s[2])
                 h_j = s[3]
-                if pair_within_support(wp.length(r_vec), h_i, h_j, fluid.support):
+                if pair_within_support_sq(wp.length_sq(r_vec), h_i, h_j, wp.static(support)):
                     u = vr[j]
                     rho_j = u[3]
                     m_j = m_sorted[j]
@@ -457,19 +483,21 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         # (acceleration, continuity sum)
         wall_x = walls.x
         psi = walls.psi
+        radius_sq = wp.static(support * support) * h_i * h_i
         acc = wp.vec3(0.0)
         cont = float(0.0)
         for b in range(lo, hi):
             r_vec = x_i - wall_x[b]
-            v_ib = v_i
-            if wp.static(no_slip):
-                v_ib = v_i - walls.v[b]
-            acc += wall_pair(r_vec, v_ib, h_i, rho_i, pr_i, psi[b], wall_sum[b], fluid)
-            if wp.length(r_vec) < fluid.support * h_i:
+            if wp.length_sq(r_vec) < radius_sq:
+                v_ib = v_i
+                if wp.static(no_slip):
+                    v_ib = v_i - walls.v[b]
+                acc += wall_pair(r_vec, v_ib, h_i, rho_i, pr_i, psi[b], wall_pressure_term(wall_sum[b], fluid.eos),
+                                 fluid)
                 cont += continuity_density_rate(psi[b] / fluid.eos.rho0, v_i, grad_w(r_vec, h_i))
         return wp.vec4(acc[0], acc[1], acc[2], cont)
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def continuity_pass_cells(
         particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),
@@ -542,6 +570,6 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
             rate += fluid.delta * h_i * fluid.c0 * diff
         drho[i] = rate
         p[i] = p_i
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+        wp.atomic_max(a_max_sq, limit_slot(k), wp.dot(acc, acc))
 
     return continuity_pass_cells

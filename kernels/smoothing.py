@@ -93,6 +93,14 @@ def pair_within_support(r: float, h_i: float, h_j: float, support: float) -> boo
     return r < support * wp.max(h_i, h_j)
 
 
+@wp.func
+def pair_within_support_sq(r_sq: float, h_i: float, h_j: float, support: float) -> bool:
+    # the rule of pair_within_support on r^2: the pair loops reject most candidates (about 5 of
+    # every 6 in a 3D cell traversal) before taking a square root or loading anything else
+    radius = support * wp.max(h_i, h_j)
+    return r_sq < radius * radius
+
+
 # normalisation sigma_d so that the kernel integrates to one
 _SIGMA = {
     ("cubic", 2): 10.0 / (7.0 * math.pi),

@@ -145,6 +145,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
                                  "velocity mirrored, Adami et al. 2012)", WALL_VELOCITIES),
         "wall_sums": _choice(FROM_CODE, "how the walls' pressure sums are made: auto (gather on CUDA, scatter on "
                              "the CPU), gather, scatter", WALL_SUMS),
+        "fast_math": Option(("bool",), FROM_CODE, "CUDA: approximate division, square root and pow in the cell "
+                            "pair passes (the CPU ignores it)"),
     }
     adaptive = {
         "mode": _choice(FROM_CODE, "where kernel lengths adapt: none, all (AKDE), skeletal (thesis 4.4), sparse",

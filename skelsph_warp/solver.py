@@ -116,6 +116,12 @@ class FluidParams:
             scatter on the CPU, where the gather's visit of every wall particle (most of them far
             from any fluid) costs more (measured: ``benchmarks/NOTES.md`` v9). The same sums either
             way, to float rounding. The HashGrid path always scatters.
+        fast_math: on CUDA, build the cell pair passes (density, forces, continuity, the walls'
+            gathers) with approximate division, square root and pow (nvcc's ``--use_fast_math``:
+            a few ulp per operation, denormals flushed to zero) instead of IEEE-rounded ones. The
+            pair loops divide several times per pair, and the IEEE forms also cost registers.
+            Default on; off reproduces the IEEE arithmetic (the CPU build ignores the option:
+            its results are the same either way). Speed and error of both: ``benchmarks/NOTES.md``.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -149,6 +155,7 @@ class FluidParams:
     wall_velocity: str = "rest"
     calibrate_pressure_gradient: bool = False
     wall_sums: str = "auto"
+    fast_math: bool = True
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -189,6 +196,9 @@ class FluidParams:
         self.density_reinit_every = int(self.density_reinit_every)
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
         _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
+        if not isinstance(self.fast_math, (bool, np.bool_)):
+            raise ValueError(f"fast_math: expected true or false, got {self.fast_math!r}")
+        self.fast_math = bool(self.fast_math)
         if not isinstance(self.calibrate_pressure_gradient, (bool, np.bool_)):
             raise ValueError(f"calibrate_pressure_gradient: expected true or false, got {self.calibrate_pressure_gradient!r}")
         self.calibrate_pressure_gradient = bool(self.calibrate_pressure_gradient)
@@ -365,6 +375,8 @@ class Simulation:
             self._allocate_sorted(max(capacity, 1))
             self._build_walls()
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
+            # the cell passes' max |a|^2 and the integration's max |v|^2, spread over slots (integrate.py)
+            self._limit_slots = wp.zeros(ik.LIMIT_SLOTS_SIZE, dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
             self._gravity_now = wp.array([wp.vec3(*g)], dtype=wp.vec3)  # this sub-step's g [m/s^2]
             self._ramp_gravity()
@@ -409,7 +421,8 @@ class Simulation:
         if self.params.density == "continuity":  # (v, rho) sorted, d rho/dt
             self._vr, self._drho = z(wp.vec4), z(float)
         else:  # the summation pass's outputs the force pass reads
-            self._v_sorted, self._rho_sorted, self._p_sorted = z(wp.vec3), z(float), z(float)
+            # v, rho and the pressure term p/rho^2 each neighbour load reads
+            self._v_sorted, self._rho_sorted, self._pr_sorted = z(wp.vec3), z(float), z(float)
         # the gather's output of the velocity form this density mode does not read (never written)
         self._no_v = wp.zeros(1, dtype=wp.vec3, device=self.device)
         self._no_vr = wp.zeros(1, dtype=wp.vec4, device=self.device)
@@ -469,6 +482,7 @@ class Simulation:
         # layer; on a multi-layer wall it doubles the outer layer's weight, measured +8% density)
         self.wall_psi = wp.full(len(xb), self.particle_mass, dtype=float)
         self.wall_sum = wp.zeros(len(xb), dtype=wp.vec2)  # Adami eq. 27 numerator, denominator
+        self.wall_pr = wp.zeros(max(len(xb), 1), dtype=float)  # p_b / rho_b^2 the cell force pass reads
         self.wall_v = wp.zeros(max(len(xb), 1), dtype=wp.vec3)  # the walls' velocity the viscous terms see
         self._wall_sum_next = wp.zeros(len(xb), dtype=wp.vec2)  # continuity: filled for the next step
         self.wall_grid = NeighborGrid(self.h0, dim=self.dim, device=self.device)
@@ -505,6 +519,9 @@ class Simulation:
         self._wall_gather = self._use_cells and (
             p.wall_sums == "gather" or (p.wall_sums == "auto" and self.device.is_cuda))
         self._no_slip = False
+        # CUDA's approximate division, square root and pow in the cell pair passes (the CPU build
+        # ignores the option: passing False there keeps one compiled variant per kernel)
+        fast = self._fast_math = bool(p.fast_math) and self.device.is_cuda
         if self._use_cells:
             # cells are kappa*h0 wide; adapted lengths up to h_max need `reach` cells each way
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
@@ -524,23 +541,27 @@ class Simulation:
                            self._reach if self.dim == 3 else 0, self.wall_near), device=self.device)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks,
-                not self._wall_gather)
+                not self._wall_gather, fast)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
-            self._wall_pressure_sums = (bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive)
-                                        if self.has_walls and self._wall_gather else None)
+            # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
+            self._wall_pressure_sums = (
+                bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive, p.eos, p.clamp_negative_pressure, fast)
+                if self.has_walls and self._wall_gather else None)
+            self._wall_pressure_terms = (bk.wall_pressure_terms_kernel(p.eos, p.clamp_negative_pressure)
+                                         if self.has_walls and not self._wall_gather else None)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
-                self._far_marks, self._no_slip, self.pressure_scale)
+                self._far_marks, self._no_slip, self.pressure_scale, fast)
             if self._no_slip:
-                self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim)
+                self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim, fast)
             if p.density == "continuity":
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
-                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale)
+                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale, fast)
                 # fluid neighbours only: wall particles would pull the filtered density near a wall
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
-                                                                self._far_marks)
+                                                                self._far_marks, fast)
         self._continuity = p.density == "continuity"
         # dp/drho at rho0: c0^2 for Tait (gamma B / rho0), k for the linear form
         self._sound_speed_sq = self.c0**2 if p.eos == "tait" else self.eos_stiffness
@@ -728,11 +749,12 @@ class Simulation:
                 ik.choose_time_step,
                 1,
                 (self._limits, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
-                 self._time, self._t_end, self._dt, self._dt_stats, self.h_max),
+                 self._time, self._t_end, self._dt, self._dt_stats, self.h_max, self._limit_slots),
             )
             if n:
                 wp.launch(ik.symplectic_euler, n,
-                          (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
+                          (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limit_slots, self._wall_hits))
+                wp.launch(ik.fold_velocity_limit, 1, (self._limits, self._limit_slots))
                 if self._continuity:
                     wp.launch(ik.integrate_density, n, (self._drho, self._dt, s.rho))
 
@@ -767,6 +789,7 @@ class Simulation:
                       inputs=[self.wall_sum, self._eos, self.particle_mass, self._wall_sum_next],
                       outputs=[self.wall_psi])
             self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
+            self._limit_slots.zero_()
 
     def _sort_cells(self):
         """Bin and sort the particles and gather x and mass in cell order before a smoothing
@@ -783,7 +806,8 @@ class Simulation:
         smoothing update that declares ``uses_sim_cells`` runs; None otherwise."""
         if not self._sorted_now:
             return None
-        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls))
+        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls), self._fast_math,
+                          self.pair_block_dim(self.n))
 
     def _gather_sorted(self, velocities: bool):
         """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
@@ -812,21 +836,35 @@ class Simulation:
         wp.launch(self._accel_kernel, n, inputs=[particles, s.v, s.rho, s.p, self._walls, self.wall_sum, fluid],
                   outputs=[s.a, self._limits])
 
+    def pair_block_dim(self, threads: int) -> int:
+        """Threads per block of a pair pass over ``threads`` threads: Warp's 256, halved (down to one
+        warp) while that leaves fewer than two blocks per SM, so that a small scene's pair passes,
+        latency-bound, run on every SM of the GPU instead of a few. The CPU ignores it."""
+        block = 256
+        if self.device.is_cuda:
+            while block > 32 and -(-threads // block) < 2 * self.device.sm_count:
+                block //= 2
+        return block
+
     def _pair_passes_cells(self):
         s, n = self.state, self.n
         fluid = self._fluid
+        nb = self.wall_x.shape[0]
         cells = self._gather_sorted(velocities=True)
         wp.launch(self._density_pressure_cells, n, inputs=[self._sorted, cells, self._walls, fluid],
-                  outputs=[self._rho_sorted, self._p_sorted, s.rho, s.p, self.wall_sum])
+                  outputs=[self._rho_sorted, self._pr_sorted, s.rho, s.p, self.wall_sum],
+                  block_dim=self.pair_block_dim(n))
         if self._wall_pressure_sums is not None:  # the walls gather their Adami sums (no atomics)
-            wp.launch(self._wall_pressure_sums, self.wall_x.shape[0],
-                      inputs=[self._walls, self._sorted, cells, self._rho_sorted, self._p_sorted, fluid],
-                      outputs=[self.wall_sum])
+            wp.launch(self._wall_pressure_sums, nb,
+                      inputs=[self._walls, self._sorted, cells, self._rho_sorted, self._pr_sorted, fluid],
+                      outputs=[self.wall_sum, self.wall_pr], block_dim=self.pair_block_dim(nb))
+        elif self._wall_pressure_terms is not None:  # the density pass scattered them
+            wp.launch(self._wall_pressure_terms, nb, inputs=[self.wall_sum, self._eos], outputs=[self.wall_pr])
         self._wall_velocities(cells)
         wp.launch(self._accel_cells, n,
-                  inputs=[self._sorted, self._v_sorted, self._rho_sorted, self._p_sorted, cells, self._walls,
-                          self.wall_sum, fluid],
-                  outputs=[s.a, self._limits])
+                  inputs=[self._sorted, self._v_sorted, self._rho_sorted, self._pr_sorted, cells, self._walls,
+                          self.wall_pr, fluid],
+                  outputs=[s.a, self._limit_slots], block_dim=self.pair_block_dim(n))
 
     def _wall_velocities(self, cells: bundles.CellGrid):
         """No-slip walls: each wall particle's mirrored fluid velocity (``kernels/boundary.py``)
@@ -834,7 +872,8 @@ class Simulation:
         force pass reads it."""
         if self._no_slip and self.n:
             wp.launch(self._wall_velocity_kernel, self.wall_x.shape[0],
-                      inputs=[self._walls, self._sorted, cells, self.state.v], outputs=[self.wall_v])
+                      inputs=[self._walls, self._sorted, cells, self.state.v], outputs=[self.wall_v],
+                      block_dim=self.pair_block_dim(self.wall_x.shape[0]))
 
     def _pair_pass_continuity(self):
         """One pair pass: accelerations and d rho/dt (eq. 2.18), pressure from the integrated rho.
@@ -846,7 +885,8 @@ class Simulation:
         cells = self._gather_sorted(velocities=False)
 
         def reinitialise():
-            wp.launch(self._shepard, n, inputs=[self._sorted, self._vr, cells, self._walls, fluid], outputs=[s.rho])
+            wp.launch(self._shepard, n, inputs=[self._sorted, self._vr, cells, self._walls, fluid], outputs=[s.rho],
+                      block_dim=self.pair_block_dim(n))
             wp.launch(ck.gather_velocity_density, n, inputs=[c.order, s.v, s.rho], outputs=[self._vr])
 
         if p.density_reinit_every > 0:
@@ -858,7 +898,8 @@ class Simulation:
         self._wall_velocities(cells)
         # wall_sum_next is moved into wall_sum (and zeroed) by the wall-mass pass (_boundary_terms)
         wp.launch(self._continuity_pass, n, inputs=[self._sorted, self._vr, cells, self._walls, self.wall_sum, fluid],
-                  outputs=[s.a, self._drho, s.p, self._limits, self._wall_sum_next])
+                  outputs=[s.a, self._drho, s.p, self._limit_slots, self._wall_sum_next],
+                  block_dim=self.pair_block_dim(n))
 
     def step(self) -> float:
         """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""

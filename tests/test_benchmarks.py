@@ -169,9 +169,10 @@ def test_launch_count_smoke(tmp_path):
         assert row["host_reads_per_substep"] == 0, name
         assert not any(k.startswith(("array.zero_", "array.fill_", "copy")) for k in items) or name == "akde", (name, items)
         assert "HashGrid.build" not in items, name
-    # rebin, sort, ranges, gather, 2 pair passes, face, walls, dt, integrate (on CUDA the walls gather
-    # their pressure sums in one more launch; the CPU density pass scatters them)
-    assert res["scenes"]["fixed"]["items_per_substep"] == 10
+    # rebin, sort, ranges, gather, 2 pair passes, the walls' pressure terms (on CUDA their gather of
+    # the sums writes them; the CPU density pass scatters the sums, one small pass makes the terms),
+    # face, walls, dt, integrate, the fold of max |v|^2 (kernels/integrate.py)
+    assert res["scenes"]["fixed"]["items_per_substep"] == 12
     assert res["scenes"]["akde"]["items"]["launch pilot_density_cells"] == 1
     assert (tmp_path / "lc.json").exists()
 

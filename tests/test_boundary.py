@@ -225,7 +225,8 @@ def test_wall_sums_gathered_with_adapted_lengths(device):
     xh = sim._xh.numpy()[:n].astype(np.float64)
     assert xh[:, 3].min() > 1.3 * sim.h0  # kappa h beyond one cell next to the walls: the wide rows are read
     f64 = lambda a: a.numpy()[:n].astype(np.float64)  # noqa: E731
-    expected = wall_sums_float64(xh[:, :3], xh[:, 3], f64(sim._rho_sorted), f64(sim._p_sorted),
+    rho = f64(sim._rho_sorted)
+    expected = wall_sums_float64(xh[:, :3], xh[:, 3], rho, f64(sim._pr_sorted) * rho * rho,
                                  sim.wall_x.numpy().astype(np.float64), np.array(sim.params.gravity, dtype=np.float64))
     assert_sums_match(sim.wall_sum.numpy(), expected)
 
@@ -252,6 +253,28 @@ def test_wall_sums_gather_and_scatter_run_alike(device, adaptive):
         assert np.abs(runs["auto"][0] - runs[picked][0]).max() < 1e-6
     else:
         assert np.array_equal(runs["auto"][0], runs[picked][0])
+
+
+def test_wall_pressure_terms_follow_the_sums(device):
+    """The cell force pass reads each wall particle's p_b/rho_b^2 (``Simulation.wall_pr``), made
+    once per wall particle instead of once per fluid-wall pair: by the walls' gather, or from the
+    scattered sums (``kernels.boundary.wall_pressure_terms_kernel``). At the priming pass of
+    construction the gather's terms equal Adami et al.'s eq. 27 pressure of its sums and the Tait
+    inverse in float64, and the scatter's equal the gather's."""
+    terms = {}
+    for mode in ("gather", "scatter"):
+        sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(wall_sums=mode),
+                         device=device)
+        terms[mode] = sim.wall_pr.numpy().astype(np.float64)
+        if mode == "gather":  # the wall-mass pass keeps the gathered sums
+            s = sim.wall_sum.numpy().astype(np.float64)
+            law = sim.params
+            p_b = np.where(s[:, 1] > 0, s[:, 0] / np.where(s[:, 1] > 0, s[:, 1], 1.0), 0.0).clip(min=0.0)
+            rho_b = law.rest_density * np.maximum(1.0 + p_b / sim.eos_stiffness, 1e-6) ** (1.0 / law.gamma)
+            expected = p_b / rho_b**2
+            assert (expected > 0).sum() > 20  # the floor and side layers under the water
+            assert np.abs(terms[mode] - expected).max() < 1e-5 * expected.max()
+    assert np.abs(terms["scatter"] - terms["gather"]).max() < 1e-5 * terms["gather"].max()
 
 
 def test_wall_sums_is_validated():

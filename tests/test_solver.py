@@ -248,3 +248,57 @@ def test_cell_list_matches_hashgrid(device, dim, adaptive):
     for got, ref in zip(out["cells"], out["hashgrid"]):
         scale = np.abs(ref).max()
         np.testing.assert_allclose(got, ref, atol=1e-4 * scale)
+
+
+def test_fast_math_is_validated():
+    with pytest.raises(ValueError, match="fast_math"):
+        FluidParams(fast_math="yes")
+
+
+def test_fast_math_changes_rounding_only(device):
+    """FluidParams.fast_math: CUDA's approximate division, square root and pow in the cell pair
+    passes move a 2D tank run by rounding only; the CPU build ignores the option (the same run,
+    bit for bit: one compiled variant per kernel)."""
+    runs = []
+    for fast in (True, False):
+        sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(fast_math=fast),
+                         device=device)
+        sim.run_substeps(40)
+        runs.append(sim.positions())
+    if device.startswith("cuda"):
+        assert 0.0 < np.abs(runs[0] - runs[1]).max() < 1e-5  # dx = 0.01 m
+    else:
+        assert np.array_equal(runs[0], runs[1])
+
+
+def test_pair_block_dim_spreads_small_scenes(device):
+    """Simulation.pair_block_dim: on CUDA a pair pass over few threads runs in blocks small enough
+    to give every SM two of them (down to one warp); large passes keep Warp's 256; the CPU, where
+    blocks mean nothing, always gets 256."""
+    import warp as wp
+
+    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(), device=device)
+    if not device.startswith("cuda"):
+        assert sim.pair_block_dim(10_000) == 256
+        return
+    sms = wp.get_device(device).sm_count
+    assert sim.pair_block_dim(10**7) == 256
+    for threads in (100, 10_000, 100_000):
+        b = sim.pair_block_dim(threads)
+        assert 32 <= b <= 256 and (b == 32 or -(-threads // b) >= 2 * sms), (threads, b)
+        assert b == 256 or -(-threads // (2 * b)) < 2 * sms, (threads, b)  # the largest such block
+
+
+def test_spread_maxima_fold_to_the_exact_max(device):
+    """kernels.integrate's limit slots: the integration's max |v|^2, spread over slots (one
+    address per thread of a warp), folds into limits[V_MAX_SQ] exactly after each sub-step, and
+    every slot is zero between sub-steps (what a resume saves is ``limits`` alone)."""
+    from skelsph_warp.kernels import integrate as ik
+
+    sim = Simulation(dam_break(a=0.1, dx=0.01, dim=2), FluidParams(), device=device)
+    sim.run_substeps(5)
+    v = sim.velocities().astype(np.float64)
+    want = (v**2).sum(axis=1).max()
+    assert want > 0.0
+    assert abs(float(sim._limits.numpy()[ik.V_MAX_SQ]) - want) <= 1e-5 * want
+    assert not sim._limit_slots.numpy().any()
