@@ -155,7 +155,7 @@ def pilot_part(args, device) -> dict:
 
         def on_cells():
             wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support, cnt_c],
-                      outputs=[rho_c, cnt_c, log_c], block_dim=view.block_dim)  # (need: mode skeletal's only)
+                      outputs=[rho_c, cnt_c, log_c])  # (the need mask: mode skeletal's only)
 
         t_sep = t_one = t_built = t_cells = math.inf
         for _ in range(args.repeat):

@@ -4,10 +4,12 @@
 #
 #   bash benchmarks/gpu_all.sh OUTDIR part0    # the quick check (<= 5 min): throughput at 1e4 and 1e6, the
 #                                              # pass anatomy at 1M, adapted h at 1M, the CUDA test selection
-#   bash benchmarks/gpu_all.sh OUTDIR part1    # throughput (1e4..4e6, both density modes, references)
+#   bash benchmarks/gpu_all.sh OUTDIR part1    # throughput (1e4..1e6, both density modes, IEEE rows, references;
+#                                              # then 4e6 and 1e7: memory, growth, finite)
 #   bash benchmarks/gpu_all.sh OUTDIR part2    # adaptive overhead at 1M + CUDA test selection
 #   bash benchmarks/gpu_all.sh OUTDIR part3    # example scenes, dx 0.01, controlled and uncontrolled
-#   bash benchmarks/gpu_all.sh OUTDIR part4    # speed against error (dam break, tank; both density modes)
+#   bash benchmarks/gpu_all.sh OUTDIR part4    # speed against error (dam break, tank; both density modes,
+#                                              # fast math on and off)
 #   bash benchmarks/gpu_all.sh OUTDIR part5    # issue 15 levers 3/4: control low pass, grid against exact
 #                                              # gather (1M dam break, example scenes at dx 0.01; tracking
 #                                              # runs at dx 0.02); far marks and fused sparse pilot at 1M
@@ -45,18 +47,20 @@ run_part() {
   case $part in
     part0)
       timeout 70 python3 "$HERE/pair_pass_anatomy.py" --device cuda:0 --n 1e6 --out "$dir/anatomy"
-      timeout 80 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e6 --out "$dir/throughput"
+      timeout 90 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e6 --ieee --out "$dir/throughput"
       timeout 40 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --out "$dir/overhead"
       timeout 110 python3 -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
     part1)
-      timeout 530 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e5 1e6 4e6 --out "$dir" ;;
+      timeout 300 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e5 1e6 --ieee --out "$dir"
+      timeout 200 python3 "$HERE/throughput.py" --device cuda:0 --sizes 4e6 1e7 --ieee --no-hashgrid --no-reference \
+        --densities summation --out "$dir/large" ;;
     part2)
       timeout 240 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --out "$dir"
       timeout 290 python3 -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
     part3)
       timeout 530 python3 "$HERE/example_scenes.py" --device cuda:0 --dx 0.01 --baseline --out "$dir" ;;
     part4)
-      timeout 530 python3 "$HERE/speed_vs_error.py" --device cuda:0 --kernels cubic --out "$dir" ;;
+      timeout 530 python3 "$HERE/speed_vs_error.py" --device cuda:0 --kernels cubic --fast-math on off --out "$dir" ;;
     part5)
       timeout 150 python3 "$HERE/control_low_pass.py" --device "${SKELSPH_DEVICE:-cuda:0}" --parts filter \
         ${PART5_ARGS:---n 1e6 --dam-time 0.2 --dx 0.01 --frames 24} --out "$dir/filter"

@@ -74,7 +74,8 @@ def main(argv=None):
         cells = sim.cells.bundle
         xh = sim._xh
         rho = wp.zeros(n, dtype=float)
-        scratch = [wp.zeros(n, dtype=float) for _ in range(4)]
+        scratch = [wp.zeros(n, dtype=wp.vec4), wp.zeros(n, dtype=wp.vec2), wp.zeros(n, dtype=float),
+                   wp.zeros(n, dtype=float)]  # the density pass' outputs: vr, pm, rho, p
         wall_sum = wp.zeros(max(1, sim.wall_x.shape[0]), dtype=wp.vec2)
         p = sim.params
         fast = p.fast_math and device.is_cuda  # the solver's choice (FluidParams.fast_math)
@@ -92,8 +93,7 @@ def main(argv=None):
                                                          sim.pressure_scale, False)
         accel = wp.zeros(n, dtype=wp.vec3)
         wall_pr = wp.zeros_like(sim.wall_pr)
-        force_in = [sim._sorted, sim._v_sorted, sim._rho_sorted, sim._pr_sorted, cells, sim._walls, sim.wall_pr,
-                    sim._fluid]
+        force_in = [sim._sorted, sim._vr, sim._pm, cells, sim._walls, sim.wall_pr, sim._fluid]
         grid = NeighborGrid(h, dim=3)
         x = sim.state.x[:n]
         grid.build(x)
@@ -111,11 +111,10 @@ def main(argv=None):
             "production_ieee": lambda: wp.launch(prod_ieee, n, inputs=prod_in, outputs=prod_out),
             "production_scatter": lambda: wp.launch(scatter, n, inputs=prod_in, outputs=prod_out),
             "wall_sums": lambda: wp.launch(sim._wall_pressure_sums, sim.wall_x.shape[0],
-                                           inputs=[sim._walls, sim._sorted, cells, sim._rho_sorted, sim._pr_sorted,
-                                                   sim._fluid], outputs=[wall_sum, wall_pr]),
-            "forces": lambda: wp.launch(sim._accel_cells, n, inputs=force_in, outputs=[accel, sim._limit_slots]),
-            "forces_ieee": lambda: wp.launch(forces_ieee, n, inputs=force_in, outputs=[accel, sim._limit_slots]),
-            "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim._limit_slots]),
+                                           inputs=[sim._walls, sim._sorted, cells, sim._vr, sim._pm, sim._fluid], outputs=[wall_sum, wall_pr]),
+            "forces": lambda: wp.launch(sim._accel_cells, n, inputs=force_in, outputs=[accel, sim._limits]),
+            "forces_ieee": lambda: wp.launch(forces_ieee, n, inputs=force_in, outputs=[accel, sim._limits]),
+            "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim._limits]),
         }
         result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]), "fast_math": fast, "ms": {}}
         for name, fn in rows.items():

@@ -262,8 +262,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     the cell width kappa h0, cheaper for the many wall particles no fluid reaches; True: the
     adapted rows within kappa * (largest h of each cell).
 
-    Inputs ``(walls, particles, cells, rho_sorted [kg/m^d], pr_sorted, fluid)``, the sorted
-    density and pressure term p/rho^2 of the density pass just run (p_f = pr_f rho_f^2); outputs
+    Inputs ``(walls, particles, cells, vr, pm, fluid)``: the sorted (v, rho) and (p/rho^2, m) of
+    the density pass just run (p_f = (p/rho^2)_f rho_f^2); outputs
     ``wall_sum`` and ``wall_pr``, each wall particle's p_b/rho_b^2 under the scene's EOS (``eos``,
     ``clamp_negative``; :func:`wall_pressure_terms_kernel`), which the force pass reads.
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`.
@@ -277,7 +277,7 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
 
     @wp.func
     def fluid_pressure_sums(x_b: wp.vec3, gravity: wp.vec3, lo: int, hi: int, particles: SortedParticles,
-                            rho_sorted: wp.array(dtype=float), pr_sorted: wp.array(dtype=float)) -> wp.vec2:
+                            vr: wp.array(dtype=wp.vec4), pm: wp.array(dtype=wp.vec2)) -> wp.vec2:
         xh = particles.xh
         s = wp.vec2(0.0)
         for j in range(lo, hi):
@@ -288,8 +288,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
             if r_sq < radius * radius:
                 w_bf = w(wp.sqrt(r_sq), q[3])
                 if w_bf > 0.0:
-                    rho_j = rho_sorted[j]
-                    s += wp.vec2((pr_sorted[j] * rho_j * rho_j + rho_j * wp.dot(gravity, r_vec)) * w_bf, w_bf)
+                    rho_j = vr[j][3]
+                    s += wp.vec2((pm[j][0] * rho_j * rho_j + rho_j * wp.dot(gravity, r_vec)) * w_bf, w_bf)
         return s
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
@@ -297,8 +297,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         walls: Walls,
         particles: SortedParticles,
         cells: CellGrid,
-        rho_sorted: wp.array(dtype=float),
-        pr_sorted: wp.array(dtype=float),
+        vr: wp.array(dtype=wp.vec4),
+        pm: wp.array(dtype=wp.vec2),
         fluid: FluidConstants,
         wall_sum: wp.array(dtype=wp.vec2),
         wall_pr: wp.array(dtype=float),
@@ -313,15 +313,15 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
             for ra in range(-1, 2):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = row_visit(x_b, t.c, ra, rb, cells, radius_sq)
-                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, pr_sorted)
-                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, pr_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, vr, pm)
+                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, vr, pm)
         else:
             bound = wp.static(support) * cells.h_top[0]  # kappa * the largest length present
             for ra in range(-t.reach, t.reach + 1):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = fluid_row(x_b, 0.0, t.c, ra, rb, t.reach, cells, wp.static(support), bound)
-                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, rho_sorted, pr_sorted)
-                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, rho_sorted, pr_sorted)
+                    s += fluid_pressure_sums(x_b, gravity, r[0], r[1], particles, vr, pm)
+                    s += fluid_pressure_sums(x_b, gravity, r[2], r[3], particles, vr, pm)
         wall_sum[b] = s
         wall_pr[b] = wall_pressure_term(s, fluid.eos)
 

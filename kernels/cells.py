@@ -214,24 +214,20 @@ def gather_positions_mass(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.
 
 
 @functools.lru_cache(maxsize=None)
-def gather_sorted_kernel(positions: bool, velocity: str):
+def gather_sorted_kernel(positions: bool):
     """The cell-ordered copies a sub-step's pair passes read, in one launch (thread k, slot k):
     ``xh`` (x and h in one vec4: one 16-byte load per neighbour) and ``m_sorted`` (``positions``;
     else only h goes into ``xh``, whose x a sort before a smoothing update gathered:
     :func:`gather_positions_mass`), each cell's largest h into ``cell_h_max`` (zeroed by the
-    build; the adapted-h passes skip cells by it), and the velocities: ``velocity = "v"`` the
-    sorted v (``out_v``), ``"vr"`` (v, rho) packed in one vec4 (``out_vr``, what the one-pass
-    continuity step loads per neighbour). The array of the other velocity form is not touched."""
-    if velocity not in ("v", "vr"):
-        raise ValueError(f"velocity: expected 'v' or 'vr', got {velocity!r}")
-    packed = velocity == "vr"
+    build; the adapted-h passes skip cells by it), and (v, rho) packed in one vec4 (``out_vr``:
+    one 16-byte load per neighbour; the summation density pass overwrites rho with this
+    sub-step's, the continuity pass reads the state's)."""
 
     @wp.kernel(module="unique", enable_backward=False)
     def gather_sorted(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
                       h: wp.array(dtype=float), mass: wp.array(dtype=float), v: wp.array(dtype=wp.vec3),
                       rho: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float),
-                      cell_h_max: wp.array(dtype=float), out_v: wp.array(dtype=wp.vec3),
-                      out_vr: wp.array(dtype=wp.vec4)):
+                      cell_h_max: wp.array(dtype=float), out_vr: wp.array(dtype=wp.vec4)):
         k = wp.tid()
         i = order[k]
         h_i = h[i]
@@ -244,10 +240,7 @@ def gather_sorted_kernel(positions: bool, velocity: str):
             xh[k] = wp.vec4(q[0], q[1], q[2], h_i)
         wp.atomic_max(cell_h_max, keys[k], h_i)
         u = v[i]
-        if wp.static(packed):
-            out_vr[k] = wp.vec4(u[0], u[1], u[2], rho[i])
-        else:
-            out_v[k] = u
+        out_vr[k] = wp.vec4(u[0], u[1], u[2], rho[i])
 
     return gather_sorted
 
@@ -275,17 +268,24 @@ def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.v
 
 
 @wp.func
-def merged_row(k0: int, k1: int, k2: int, cell_start: wp.array(dtype=wp.int32),
+def merged_row(k0: int, k1: int, k2: int, use_0: bool, use_2: bool, cell_start: wp.array(dtype=wp.int32),
                cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
     # three cells adjacent along the key's fastest axis hold one contiguous range of the sorted
     # arrays (empty cells have start = end = 0, so the ends come from the outer non-empty cells);
-    # where the table wraps between two of them, two ranges: (lo_a, hi_a, lo_b, hi_b)
+    # where the table wraps between two of them, two ranges: (lo_a, hi_a, lo_b, hi_b). An outer
+    # cell not used (use_0, use_2 False: out of reach) is read as empty.
     s0 = cell_start[k0]
     e0 = cell_end[k0]
     s1 = cell_start[k1]
     e1 = cell_end[k1]
     s2 = cell_start[k2]
     e2 = cell_end[k2]
+    if not use_0:  # read as empty (start = end = 0)
+        s0 = 0
+        e0 = 0
+    if not use_2:
+        s2 = 0
+        e2 = 0
     if k2 == k0 + 2:
         lo = s2
         if e1 > s1:
@@ -324,7 +324,11 @@ def row_visit_func(dim: int):
     them (two where the hash table wraps inside the row). The 3^d cells become 3^(d-1) rows
     (9 in 3D, 3 in 2D): the same candidates, a third of the range look-ups and loops. A row whose
     cross-section lies beyond ``radius`` of ``x_i`` is skipped (returned empty): with cells
-    kappa h wide, a corner row of 3D is out of reach for about 21% of the particles.
+    kappa h wide, a corner row of 3D is out of reach for about 21% of the particles. Of the rest,
+    each outer cell of the row is left out where it lies beyond ``radius`` (the row's chord
+    through the support does not reach it: about a fifth of the outer cells of the side rows,
+    more of the corner rows): a prefix or suffix of the range whose candidates the pair rule
+    would reject, so the sums are the same, in the same order.
     ``b`` is unused in 2D (loop it over 0 only).
     """
     three_d = dim == 3
@@ -339,18 +343,28 @@ def row_visit_func(dim: int):
             lo_y = float(c[1] + b) * cell
             ex = wp.max(wp.max(lo_x - x_i[0], x_i[0] - (lo_x + cell)), 0.0)
             ey = wp.max(wp.max(lo_y - x_i[1], x_i[1] - (lo_y + cell)), 0.0)
-            if ex * ex + ey * ey >= radius_sq:
+            cross = ex * ex + ey * ey
+            if cross >= radius_sq:
                 return wp.vec4i(0, 0, 0, 0)
+            e_lo = x_i[2] - float(c[2]) * cell  # to the own cell's faces along the row
+            e_hi = float(c[2] + 1) * cell - x_i[2]
             k0 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] - 1), dims)
             k1 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2]), dims)
             k2 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] + 1), dims)
-            return merged_row(k0, k1, k2, cells.start, cells.end)
+            return merged_row(k0, k1, k2, cross + e_lo * e_lo < radius_sq, cross + e_hi * e_hi < radius_sq,
+                              cells.start, cells.end)
         else:
             # 2D: slow axis x; the row runs along y (z is one cell)
+            lo_x = float(c[0] + a) * cell
+            ex = wp.max(wp.max(lo_x - x_i[0], x_i[0] - (lo_x + cell)), 0.0)
+            cross = ex * ex
+            e_lo = x_i[1] - float(c[1]) * cell
+            e_hi = float(c[1] + 1) * cell - x_i[1]
             k0 = cell_key(wp.vec3i(c[0] + a, c[1] - 1, c[2]), dims)
             k1 = cell_key(wp.vec3i(c[0] + a, c[1], c[2]), dims)
             k2 = cell_key(wp.vec3i(c[0] + a, c[1] + 1, c[2]), dims)
-            return merged_row(k0, k1, k2, cells.start, cells.end)
+            return merged_row(k0, k1, k2, cross + e_lo * e_lo < radius_sq, cross + e_hi * e_hi < radius_sq,
+                              cells.start, cells.end)
 
     return row_visit
 

@@ -215,9 +215,10 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
-    and, through ``cells.order``, to the caller's arrays: writes ``rho_sorted`` [kg/m^d],
-    ``pr_sorted`` (the pressure term p/rho^2 the force pass reads per neighbour [Pa m^(2d)/kg^2]),
-    ``rho`` [kg/m^d], ``p`` [Pa]. ``wall_scatter``: also add the fluid's share of the walls'
+    and, through ``cells.order``, to the caller's arrays: writes the density rho [kg/m^d] into
+    the w of the sorted (v, rho) ``vr`` (its v from the gather), ``pm`` = (p/rho^2, m) per sorted
+    slot (the pressure term [Pa m^(2d)/kg^2] and mass the force pass reads per neighbour, with
+    ``vr``: two vector loads), and ``rho`` [kg/m^d], ``p`` [Pa] in the caller's order. ``wall_scatter``: also add the fluid's share of the walls'
     Adami sums into ``wall_sum`` (zeroed before the launch) by atomics, the CPU's choice;
     otherwise ``wall_sum`` is not touched and the walls gather their sums after this pass
     (:func:`kernels.boundary.wall_pressure_sums_kernel`, the CUDA choice: atomics on one wall
@@ -245,8 +246,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         cells: CellGrid,
         walls: Walls,
         fluid: FluidConstants,
-        rho_sorted: wp.array(dtype=float),
-        pr_sorted: wp.array(dtype=float),
+        vr: wp.array(dtype=wp.vec4),
+        pm: wp.array(dtype=wp.vec2),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
@@ -282,8 +283,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                             rho_i += wall_density_range(x_i, h_i, rw[0], rw[1], walls)
                             rho_i += wall_density_range(x_i, h_i, rw[2], rw[3], walls)
         p_i = pressure(rho_i, fluid.eos)
-        rho_sorted[k] = rho_i
-        pr_sorted[k] = p_i / (rho_i * rho_i)
+        vr[k][3] = rho_i  # (its v from the gather)
+        pm[k] = wp.vec2(p_i / (rho_i * rho_i), particles.mass[k])
         i = cells.order[k]
         rho[i] = rho_i
         p[i] = p_i

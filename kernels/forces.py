@@ -22,7 +22,6 @@ import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import adapted_row_visit_func, row_visit_func, visit_plan_func
-from .integrate import limit_slot
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial")
@@ -279,12 +278,12 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
-    :func:`density_pressure_cells_kernel`. Reads the sorted v, rho and pressure terms p/rho^2
-    (``pr_sorted``) the density pass left and each wall particle's p_b/rho_b^2 (``wall_pr``:
+    :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
+    (p/rho^2, m) ``pm`` the density pass left (two vector loads), and each wall particle's
+    p_b/rho_b^2 (``wall_pr``:
     :func:`kernels.boundary.wall_pressure_sums_kernel` or
     :func:`kernels.boundary.wall_pressure_terms_kernel`); writes ``a[order[k]]`` [m/s^2] and
-    max |a|^2 into the acceleration slots of ``a_max_sq`` (``kernels.integrate.limit_slot``:
-    ``limit_slots``, which ``choose_time_step`` folds). ``no_slip``: the viscous terms against wall particle b use
+    max |a|^2 into ``a_max_sq[0]``. ``no_slip``: the viscous terms against wall particle b use
     ``u_i - walls.v[b]`` (the mirrored velocity of ``kernels.boundary.wall_velocity_kernel``)
     instead of ``u_i`` (walls at rest); ``walls.v`` is read only then."""
     fluid_pair, wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos, clamp_negative, not adaptive,
@@ -298,17 +297,18 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
 
     @wp.func
     def fluid_range(x_i: wp.vec3, v_i: wp.vec3, h_i: float, rho_i: float, pr_i: float, k: int, lo: int, hi: int,
-                    particles: SortedParticles, v_sorted: wp.array(dtype=wp.vec3), rho_sorted: wp.array(dtype=float),
-                    pr_sorted: wp.array(dtype=float), fluid: FluidConstants) -> wp.vec3:
+                    particles: SortedParticles, vr: wp.array(dtype=wp.vec4), pm: wp.array(dtype=wp.vec2),
+                    fluid: FluidConstants) -> wp.vec3:
         xh = particles.xh
-        m_sorted = particles.mass
         acc = wp.vec3(0.0)
         for j in range(lo, hi):
             s = xh[j]
             r_vec = x_i - wp.vec3(s[0], s[1], s[2])
             if j != k and pair_within_support_sq(wp.length_sq(r_vec), h_i, s[3], wp.static(support)):
-                acc += fluid_pair(r_vec, v_i - v_sorted[j], h_i, s[3], rho_i, rho_sorted[j], pr_i, pr_sorted[j],
-                                  m_sorted[j], fluid)
+                u = vr[j]
+                q = pm[j]
+                acc += fluid_pair(r_vec, v_i - wp.vec3(u[0], u[1], u[2]), h_i, s[3], rho_i, u[3], pr_i, q[0], q[1],
+                                  fluid)
         return acc
 
     @wp.func
@@ -330,9 +330,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
         particles: SortedParticles,
-        v_sorted: wp.array(dtype=wp.vec3),
-        rho_sorted: wp.array(dtype=float),
-        pr_sorted: wp.array(dtype=float),
+        vr: wp.array(dtype=wp.vec4),
+        pm: wp.array(dtype=wp.vec2),
         cells: CellGrid,
         walls: Walls,
         wall_pr: wp.array(dtype=float),
@@ -345,9 +344,10 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         h_i = q[3]
-        v_i = v_sorted[k]
-        rho_i = rho_sorted[k]
-        pr_i = pr_sorted[k]
+        u_i = vr[k]
+        v_i = wp.vec3(u_i[0], u_i[1], u_i[2])
+        rho_i = u_i[3]
+        pr_i = pm[k][0]
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         acc = gravity
         if wp.static(not adaptive):
@@ -355,10 +355,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
             for ra in range(-1, 2):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = row_visit(x_i, t.c, ra, rb, cells, radius_sq)
-                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted, rho_sorted,
-                                       pr_sorted, fluid)
-                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted, rho_sorted,
-                                       pr_sorted, fluid)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, pm, fluid)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, pm, fluid)
                     if wp.static(has_walls):
                         if t.near != 0:
                             rw = row_visit(x_i, t.c, ra, rb, walls.cells, radius_sq)
@@ -369,17 +367,15 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
             for ra in range(-t.reach, t.reach + 1):
                 for rb in range(-t.reach_z, t.reach_z + 1):
                     r = fluid_row(x_i, h_i, t.c, ra, rb, t.reach, cells, fluid.support, bound)
-                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, v_sorted,
-                                       rho_sorted, pr_sorted, fluid)
-                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, v_sorted,
-                                       rho_sorted, pr_sorted, fluid)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[0], r[1], particles, vr, pm, fluid)
+                    acc += fluid_range(x_i, v_i, h_i, rho_i, pr_i, k, r[2], r[3], particles, vr, pm, fluid)
                     if wp.static(has_walls):
                         if t.near != 0:
                             rw = wall_row(x_i, h_i, t.c, ra, rb, t.reach, walls.cells, fluid.support, fluid.support * h_i)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[0], rw[1], walls, wall_pr, fluid)
                             acc += wall_range(x_i, v_i, h_i, rho_i, pr_i, rw[2], rw[3], walls, wall_pr, fluid)
         a[cells.order[k]] = acc
-        wp.atomic_max(a_max_sq, limit_slot(k), wp.dot(acc, acc))
+        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return fluid_acceleration_cells
 
@@ -418,8 +414,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     pass scatters the current sums into ``wall_sum_next`` (zeroed before the launch; the solver
     copies it into ``wall_sum`` after): the wall pressure lags the fluid by one sub-step.
     ``vr``: sorted (v, rho) packed in a vec4, one 16-byte load per neighbour. Writes ``a``,
-    ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` (the acceleration
-    slots of ``kernels.integrate``'s ``limit_slots``) and ``wall_sum_next``.
+    ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` and ``wall_sum_next``.
     ``no_slip``: as in :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``walls.v``);
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`.
     """
@@ -570,6 +565,6 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
             rate += fluid.delta * h_i * fluid.c0 * diff
         drho[i] = rate
         p[i] = p_i
-        wp.atomic_max(a_max_sq, limit_slot(k), wp.dot(acc, acc))
+        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return continuity_pass_cells

@@ -16,39 +16,6 @@ A_MAX_SQ = wp.constant(0)  # max |a|^2 over fluid particles this step [m^2/s^4]
 V_MAX_SQ = wp.constant(1)  # max |v|^2 after the last integration [m^2/s^2]
 H_MIN = wp.constant(2)  # smallest smoothing length this step [m] (h0 while h is fixed)
 
-# The two hottest maxima, max |a|^2 of the cell pair passes and max |v|^2 of the integration,
-# are reduced into LIMIT_SLOTS slots a 32-byte sector apart (thread i into slot i % LIMIT_SLOTS)
-# and folded by one thread: a million float atomics on one address serialise (a float atomic
-# max is a compare-and-swap loop; benchmarks/NOTES.md v10). The `limit_slots` array holds the
-# acceleration slots first, then the velocity slots; both are zero between sub-steps.
-LIMIT_SLOTS = wp.constant(64)
-LIMIT_STRIDE = wp.constant(8)
-V_SLOTS = wp.constant(64 * 8)  # offset of the velocity slots
-LIMIT_SLOTS_SIZE = 2 * 64 * 8
-
-
-@wp.func
-def limit_slot(i: int) -> int:
-    # thread i's slot: neighbouring threads of a warp update different sectors
-    return (i % LIMIT_SLOTS) * LIMIT_STRIDE
-
-
-@wp.func
-def fold_slots(m: float, slots: wp.array(dtype=float), offset: int) -> float:
-    # max of m and the LIMIT_SLOTS slots from offset, which are reset to 0
-    for k in range(LIMIT_SLOTS):
-        m = wp.max(m, slots[offset + k * LIMIT_STRIDE])
-        slots[offset + k * LIMIT_STRIDE] = 0.0
-    return m
-
-
-@wp.kernel
-def fold_velocity_limit(limits: wp.array(dtype=float), limit_slots: wp.array(dtype=float)):
-    """One thread, after the integration: limits[V_MAX_SQ] = max(it, the velocity slots), the
-    slots reset, so that between sub-steps the maxima sit in ``limits`` alone (what a resume saves)."""
-    limits[V_MAX_SQ] = fold_slots(limits[V_MAX_SQ], limit_slots, V_SLOTS)
-
-
 # indices into the `dt_stats` array
 DT_MIN = wp.constant(0)
 DT_MAX = wp.constant(1)
@@ -133,17 +100,14 @@ def choose_time_step(
     dt: wp.array(dtype=float),
     dt_stats: wp.array(dtype=float),
     h_reset: float,
-    limit_slots: wp.array(dtype=float),
 ):
     """One thread: dt = min(CFL, force, viscous, user cap, time left in the frame), each
-    limit at the smallest smoothing length of the step (max |a|^2: ``limits[A_MAX_SQ]`` and the
-    acceleration slots of ``limit_slots``). Resets the maxima for the next step, and
+    limit at the smallest smoothing length of the step. Resets the maxima for the next step, and
     limits[H_MIN] to ``h_reset`` [m] (h0 for fixed h, the bound h_max with adapted h, where
     :func:`length_extremes_reduce` sets it next step)."""
     h_min = limits[H_MIN]
-    a_max_sq = fold_slots(limits[A_MAX_SQ], limit_slots, 0)
     dt_cfl = cfl_time_step(h_min, c0, wp.sqrt(limits[V_MAX_SQ]), cfl)
-    dt_force = force_time_step(h_min, wp.sqrt(a_max_sq), force_factor)
+    dt_force = force_time_step(h_min, wp.sqrt(limits[A_MAX_SQ]), force_factor)
     dt_visc = viscous_time_step(h_min, nu, viscous_factor)
     step = wp.min(wp.min(dt_cfl, dt_force), wp.min(dt_visc, dt_user_max))
     which = int(0)
@@ -185,15 +149,14 @@ def symplectic_euler(
     box_hi: wp.vec3,
     v: wp.array(dtype=wp.vec3),
     x: wp.array(dtype=wp.vec3),
-    limit_slots: wp.array(dtype=float),
+    limits: wp.array(dtype=float),
     wall_hits: wp.array(dtype=wp.int32),
 ):
     """v += a dt; x += v dt; then keep x inside [box_lo, box_hi] (no leaks, ever).
 
     The clamp is a safety net behind the wall particles: a particle that would cross a wall
     is put back on it with its normal velocity removed, and counted in ``wall_hits``.
-    Use +-inf bounds for open sides. Max |v|^2 goes into the velocity slots of ``limit_slots``
-    (:func:`fold_velocity_limit` folds them into ``limits``).
+    Use +-inf bounds for open sides.
     """
     i = wp.tid()
     step = dt[0]
@@ -213,7 +176,7 @@ def symplectic_euler(
     x[i] = x_i
     if hit != 0:
         wp.atomic_add(wall_hits, 0, 1)
-    wp.atomic_max(limit_slots, V_SLOTS + limit_slot(i), wp.dot(v_i, v_i))
+    wp.atomic_max(limits, V_MAX_SQ, wp.dot(v_i, v_i))
 
 
 @wp.kernel

@@ -563,8 +563,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                       inputs=[view.particles, view.cells, view.walls, h0, float(sim.support),
                               self._need if skeletal else self._no_int],
                       outputs=[self._rho_pilot, self._neighbor_count if not skeletal else self._no_int,
-                               self._log_rho if not skeletal else self._no_f64], device=self._device,
-                      block_dim=view.block_dim)
+                               self._log_rho if not skeletal else self._no_f64], device=self._device)
             return None, view
         if self._pilot_grid is None or self._pilot_grid.h_max != h0 or self._pilot_grid.device != self._device:
             self._pilot_grid = NeighborGrid(h0, dim=int(sim.dim), support=float(sim.support), device=self._device)

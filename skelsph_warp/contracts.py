@@ -93,8 +93,6 @@ class SortedView:
         has_walls: whether the scene has wall particles.
         fast_math: whether the solver builds its pair passes with CUDA's approximate arithmetic
             (``FluidParams.fast_math`` on a CUDA device), for a gather that should match them.
-        block_dim: threads per block the solver gives a pass over its particles
-            (:meth:`~skelsph_warp.solver.Simulation.pair_block_dim`).
     """
 
     cells: object
@@ -102,7 +100,6 @@ class SortedView:
     walls: object
     has_walls: bool
     fast_math: bool = False
-    block_dim: int = 256
 
 
 @runtime_checkable

@@ -375,8 +375,6 @@ class Simulation:
             self._allocate_sorted(max(capacity, 1))
             self._build_walls()
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
-            # the cell passes' max |a|^2 and the integration's max |v|^2, spread over slots (integrate.py)
-            self._limit_slots = wp.zeros(ik.LIMIT_SLOTS_SIZE, dtype=float)
             self._time = wp.zeros(1, dtype=wp.float64)
             self._gravity_now = wp.array([wp.vec3(*g)], dtype=wp.vec3)  # this sub-step's g [m/s^2]
             self._ramp_gravity()
@@ -418,14 +416,11 @@ class Simulation:
         self._h_partial = wp.zeros((capacity + ik.LENGTH_CHUNK - 1) // ik.LENGTH_CHUNK, dtype=wp.vec2,
                                    device=self.device)  # per-chunk (min, max) of h
         self._sorted = bundles.make_sorted_particles(self._xh, self._m_sorted)
-        if self.params.density == "continuity":  # (v, rho) sorted, d rho/dt
-            self._vr, self._drho = z(wp.vec4), z(float)
-        else:  # the summation pass's outputs the force pass reads
-            # v, rho and the pressure term p/rho^2 each neighbour load reads
-            self._v_sorted, self._rho_sorted, self._pr_sorted = z(wp.vec3), z(float), z(float)
-        # the gather's output of the velocity form this density mode does not read (never written)
-        self._no_v = wp.zeros(1, dtype=wp.vec3, device=self.device)
-        self._no_vr = wp.zeros(1, dtype=wp.vec4, device=self.device)
+        self._vr = z(wp.vec4)  # (v, rho) sorted: one 16-byte load per neighbour
+        if self.params.density == "continuity":
+            self._drho = z(float)
+        else:  # (p/rho^2, m) sorted, from the summation pass: the force pass's other load
+            self._pm = z(wp.vec2)
 
     def _hydrostatic_positions(self, x: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
         """Compress each vertical lattice column so its density matches p = rho0 g depth;
@@ -749,12 +744,11 @@ class Simulation:
                 ik.choose_time_step,
                 1,
                 (self._limits, self.c0, self._nu, p.cfl, p.force_factor, p.viscous_factor, self._dt_cap,
-                 self._time, self._t_end, self._dt, self._dt_stats, self.h_max, self._limit_slots),
+                 self._time, self._t_end, self._dt, self._dt_stats, self.h_max),
             )
             if n:
                 wp.launch(ik.symplectic_euler, n,
-                          (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limit_slots, self._wall_hits))
-                wp.launch(ik.fold_velocity_limit, 1, (self._limits, self._limit_slots))
+                          (s.a, self._dt, self.box_lo, self.box_hi, s.v, s.x, self._limits, self._wall_hits))
                 if self._continuity:
                     wp.launch(ik.integrate_density, n, (self._drho, self._dt, s.rho))
 
@@ -789,7 +783,6 @@ class Simulation:
                       inputs=[self.wall_sum, self._eos, self.particle_mass, self._wall_sum_next],
                       outputs=[self.wall_psi])
             self._limits[ik.A_MAX_SQ:ik.A_MAX_SQ + 1].zero_()
-            self._limit_slots.zero_()
 
     def _sort_cells(self):
         """Bin and sort the particles and gather x and mass in cell order before a smoothing
@@ -806,21 +799,18 @@ class Simulation:
         smoothing update that declares ``uses_sim_cells`` runs; None otherwise."""
         if not self._sorted_now:
             return None
-        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls), self._fast_math,
-                          self.pair_block_dim(self.n))
+        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls), self._fast_math)
 
-    def _gather_sorted(self, velocities: bool):
+    def _gather_sorted(self):
         """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
         s, n, c = self.state, self.n, self.cells
         positions = not self._sorted_now  # else sorted before the smoothing update: put its lengths in
         if positions:
             c.build(s.x, n)
         self._sorted_now = False
-        # x (or only the new h), mass, the cells' largest h and the velocities, in one launch
-        out_v, out_vr = (self._v_sorted, self._no_vr) if velocities else (self._no_v, self._vr)
-        wp.launch(ck.gather_sorted_kernel(positions, "v" if velocities else "vr"), n,
-                  inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, s.rho],
-                  outputs=[self._xh, self._m_sorted, c.cell_h_max, out_v, out_vr])
+        # x (or only the new h), mass, the cells' largest h and (v, rho), in one launch
+        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, s.rho],
+                  outputs=[self._xh, self._m_sorted, c.cell_h_max, self._vr])
         cells = c.bundle  # after the build: it may have reallocated the order
         if self._far_marks:  # flag the cells that lengths beyond one cell reach
             wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0],
@@ -836,35 +826,22 @@ class Simulation:
         wp.launch(self._accel_kernel, n, inputs=[particles, s.v, s.rho, s.p, self._walls, self.wall_sum, fluid],
                   outputs=[s.a, self._limits])
 
-    def pair_block_dim(self, threads: int) -> int:
-        """Threads per block of a pair pass over ``threads`` threads: Warp's 256, halved (down to one
-        warp) while that leaves fewer than two blocks per SM, so that a small scene's pair passes,
-        latency-bound, run on every SM of the GPU instead of a few. The CPU ignores it."""
-        block = 256
-        if self.device.is_cuda:
-            while block > 32 and -(-threads // block) < 2 * self.device.sm_count:
-                block //= 2
-        return block
-
     def _pair_passes_cells(self):
         s, n = self.state, self.n
         fluid = self._fluid
         nb = self.wall_x.shape[0]
-        cells = self._gather_sorted(velocities=True)
+        cells = self._gather_sorted()
         wp.launch(self._density_pressure_cells, n, inputs=[self._sorted, cells, self._walls, fluid],
-                  outputs=[self._rho_sorted, self._pr_sorted, s.rho, s.p, self.wall_sum],
-                  block_dim=self.pair_block_dim(n))
+                  outputs=[self._vr, self._pm, s.rho, s.p, self.wall_sum])
         if self._wall_pressure_sums is not None:  # the walls gather their Adami sums (no atomics)
-            wp.launch(self._wall_pressure_sums, nb,
-                      inputs=[self._walls, self._sorted, cells, self._rho_sorted, self._pr_sorted, fluid],
-                      outputs=[self.wall_sum, self.wall_pr], block_dim=self.pair_block_dim(nb))
+            wp.launch(self._wall_pressure_sums, nb, inputs=[self._walls, self._sorted, cells, self._vr, self._pm, fluid],
+                      outputs=[self.wall_sum, self.wall_pr])
         elif self._wall_pressure_terms is not None:  # the density pass scattered them
             wp.launch(self._wall_pressure_terms, nb, inputs=[self.wall_sum, self._eos], outputs=[self.wall_pr])
         self._wall_velocities(cells)
         wp.launch(self._accel_cells, n,
-                  inputs=[self._sorted, self._v_sorted, self._rho_sorted, self._pr_sorted, cells, self._walls,
-                          self.wall_pr, fluid],
-                  outputs=[s.a, self._limit_slots], block_dim=self.pair_block_dim(n))
+                  inputs=[self._sorted, self._vr, self._pm, cells, self._walls, self.wall_pr, fluid],
+                  outputs=[s.a, self._limits])
 
     def _wall_velocities(self, cells: bundles.CellGrid):
         """No-slip walls: each wall particle's mirrored fluid velocity (``kernels/boundary.py``)
@@ -872,8 +849,7 @@ class Simulation:
         force pass reads it."""
         if self._no_slip and self.n:
             wp.launch(self._wall_velocity_kernel, self.wall_x.shape[0],
-                      inputs=[self._walls, self._sorted, cells, self.state.v], outputs=[self.wall_v],
-                      block_dim=self.pair_block_dim(self.wall_x.shape[0]))
+                      inputs=[self._walls, self._sorted, cells, self.state.v], outputs=[self.wall_v])
 
     def _pair_pass_continuity(self):
         """One pair pass: accelerations and d rho/dt (eq. 2.18), pressure from the integrated rho.
@@ -882,11 +858,10 @@ class Simulation:
         the choice is made on the device (``wp.capture_if``), so captured graphs keep it."""
         s, p, n, c = self.state, self.params, self.n, self.cells
         fluid = self._fluid
-        cells = self._gather_sorted(velocities=False)
+        cells = self._gather_sorted()
 
         def reinitialise():
-            wp.launch(self._shepard, n, inputs=[self._sorted, self._vr, cells, self._walls, fluid], outputs=[s.rho],
-                      block_dim=self.pair_block_dim(n))
+            wp.launch(self._shepard, n, inputs=[self._sorted, self._vr, cells, self._walls, fluid], outputs=[s.rho])
             wp.launch(ck.gather_velocity_density, n, inputs=[c.order, s.v, s.rho], outputs=[self._vr])
 
         if p.density_reinit_every > 0:
@@ -898,8 +873,7 @@ class Simulation:
         self._wall_velocities(cells)
         # wall_sum_next is moved into wall_sum (and zeroed) by the wall-mass pass (_boundary_terms)
         wp.launch(self._continuity_pass, n, inputs=[self._sorted, self._vr, cells, self._walls, self.wall_sum, fluid],
-                  outputs=[s.a, self._drho, s.p, self._limit_slots, self._wall_sum_next],
-                  block_dim=self.pair_block_dim(n))
+                  outputs=[s.a, self._drho, s.p, self._limits, self._wall_sum_next])
 
     def step(self) -> float:
         """One sub-step with dt from the limits; returns dt [s] (reads it back: a host sync)."""

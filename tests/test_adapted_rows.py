@@ -80,7 +80,7 @@ def test_no_slip_wall_velocity_rows_match_brute_force(dim, adapted):
                        * ([1, 1, 1] if dim == 3 else [1, 1, 0]))
     sim.step()  # x, h and v of the pass: read them before the integration moved x and v
     # re-run the gather on the state the step ended with (the cell list is rebuilt on it)
-    cells = sim._gather_sorted(velocities=True)
+    cells = sim._gather_sorted()
     sim._wall_velocities(cells)
     got = sim.wall_v.numpy()[: sim.wall_x.shape[0]].astype(np.float64)
     xf = sim.state.x.numpy()[:n].astype(np.float64)

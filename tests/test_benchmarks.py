@@ -171,8 +171,8 @@ def test_launch_count_smoke(tmp_path):
         assert "HashGrid.build" not in items, name
     # rebin, sort, ranges, gather, 2 pair passes, the walls' pressure terms (on CUDA their gather of
     # the sums writes them; the CPU density pass scatters the sums, one small pass makes the terms),
-    # face, walls, dt, integrate, the fold of max |v|^2 (kernels/integrate.py)
-    assert res["scenes"]["fixed"]["items_per_substep"] == 12
+    # face, walls, dt, integrate
+    assert res["scenes"]["fixed"]["items_per_substep"] == 11
     assert res["scenes"]["akde"]["items"]["launch pilot_density_cells"] == 1
     assert (tmp_path / "lc.json").exists()
 

@@ -225,8 +225,8 @@ def test_wall_sums_gathered_with_adapted_lengths(device):
     xh = sim._xh.numpy()[:n].astype(np.float64)
     assert xh[:, 3].min() > 1.3 * sim.h0  # kappa h beyond one cell next to the walls: the wide rows are read
     f64 = lambda a: a.numpy()[:n].astype(np.float64)  # noqa: E731
-    rho = f64(sim._rho_sorted)
-    expected = wall_sums_float64(xh[:, :3], xh[:, 3], rho, f64(sim._pr_sorted) * rho * rho,
+    rho = sim._vr.numpy()[:n, 3].astype(np.float64)
+    expected = wall_sums_float64(xh[:, :3], xh[:, 3], rho, sim._pm.numpy()[:n, 0].astype(np.float64) * rho * rho,
                                  sim.wall_x.numpy().astype(np.float64), np.array(sim.params.gravity, dtype=np.float64))
     assert_sums_match(sim.wall_sum.numpy(), expected)
 

@@ -271,28 +271,9 @@ def test_fast_math_changes_rounding_only(device):
         assert np.array_equal(runs[0], runs[1])
 
 
-def test_pair_block_dim_spreads_small_scenes(device):
-    """Simulation.pair_block_dim: on CUDA a pair pass over few threads runs in blocks small enough
-    to give every SM two of them (down to one warp); large passes keep Warp's 256; the CPU, where
-    blocks mean nothing, always gets 256."""
-    import warp as wp
-
-    sim = Simulation(hydrostatic_tank(width=0.1, height=0.06, dx=0.01, dim=2), FluidParams(), device=device)
-    if not device.startswith("cuda"):
-        assert sim.pair_block_dim(10_000) == 256
-        return
-    sms = wp.get_device(device).sm_count
-    assert sim.pair_block_dim(10**7) == 256
-    for threads in (100, 10_000, 100_000):
-        b = sim.pair_block_dim(threads)
-        assert 32 <= b <= 256 and (b == 32 or -(-threads // b) >= 2 * sms), (threads, b)
-        assert b == 256 or -(-threads // (2 * b)) < 2 * sms, (threads, b)  # the largest such block
-
-
-def test_spread_maxima_fold_to_the_exact_max(device):
-    """kernels.integrate's limit slots: the integration's max |v|^2, spread over slots (one
-    address per thread of a warp), folds into limits[V_MAX_SQ] exactly after each sub-step, and
-    every slot is zero between sub-steps (what a resume saves is ``limits`` alone)."""
+def test_velocity_limit_is_the_exact_max(device):
+    """The integration's atomic max of |v|^2, which the next sub-step's CFL limit reads, is the
+    largest |v|^2 of the particles it moved (kernels.integrate.symplectic_euler)."""
     from skelsph_warp.kernels import integrate as ik
 
     sim = Simulation(dam_break(a=0.1, dx=0.01, dim=2), FluidParams(), device=device)
@@ -301,4 +282,40 @@ def test_spread_maxima_fold_to_the_exact_max(device):
     want = (v**2).sum(axis=1).max()
     assert want > 0.0
     assert abs(float(sim._limits.numpy()[ik.V_MAX_SQ]) - want) <= 1e-5 * want
-    assert not sim._limit_slots.numpy().any()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_trimmed_rows_find_every_neighbour(device, dim):
+    """kernels.cells.row_visit_func: the merged rows, pruned by their cross-section and with each
+    outer cell left out where it lies beyond kappa h, find exactly the neighbours the 3^d cells
+    find, particle by particle, from fewer candidates."""
+    from skelsph_warp.kernels import cells as ck
+    import warp as wp
+
+    sim = Simulation(dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3), FluidParams(), device=device)
+    sim.run_substeps(3)
+    assert_rows_find_every_neighbour(sim, dim)
+    # a sparse cloud: rows with empty cells next to out-of-reach occupied ones
+    rng = np.random.default_rng(3)
+    dx = 0.01
+    x = rng.uniform(0.0, 20 * dx, size=(300 if dim == 2 else 600, dim))
+    cloud = Simulation(Scene(dim=dim, dx=dx, positions=x, velocities=np.zeros_like(x), walls="none",
+                             expected_max_speed=1.0), FluidParams(), device=device)
+    cloud.run_substeps(1)
+    assert_rows_find_every_neighbour(cloud, dim, sparse=True)
+
+
+def assert_rows_find_every_neighbour(sim, dim, sparse=False):
+    from skelsph_warp.kernels import cells as ck
+    import warp as wp
+
+    counts = {}
+    for rows in (False, True):
+        out = wp.zeros(sim.n, dtype=wp.vec2i, device=sim.device)
+        wp.launch(ck.candidate_count_kernel(dim, rows), sim.n, inputs=[sim._xh, sim.cells.bundle, sim.support * sim.h0],
+                  outputs=[out], device=sim.device)
+        counts[rows] = out.numpy()
+    assert np.array_equal(counts[True][:, 1], counts[False][:, 1])
+    assert counts[True][:, 1].min() >= 1 and counts[True][:, 1].max() > 1
+    if not sparse:
+        assert counts[True][:, 0].sum() < (0.9 if dim == 3 else 0.95) * counts[False][:, 0].sum()
