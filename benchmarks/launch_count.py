@@ -108,15 +108,16 @@ def install(counter: Counter):
     counter.wrap(wp.array, "numpy", "array.numpy (host read)")
 
 
-def build(scene: str, n: float, device):
-    """(sim, step) for one scene kind; ``step()`` runs one sub-step eagerly."""
+def build(scene: str, n: float, device, dx: float = 0.04, frames: int = 3):
+    """(sim, step) for one scene kind; ``step()`` runs one sub-step eagerly. The example scenes
+    are built at ``dx`` [m] and run ``frames`` frames first (emitters primed, regions chosen)."""
     if scene in ("path", "object", "path_skeletal"):
         from skelsph_warp import examples
 
         fn = examples.path_following_scene if scene.startswith("path") else examples.keyframed_object_scene
-        ex = fn(dx=0.04)
+        ex = fn(dx=dx)
         sim, _ = ex.build(device=device, adaptive={"mode": "skeletal"} if scene == "path_skeletal" else None)
-        ex.run(sim, frames=3)  # emitters primed, regions chosen, contours uploaded
+        ex.run(sim, frames=frames)  # emitters primed, regions chosen, contours uploaded
     else:
         import adaptive_overhead as ao
         from skelsph_warp.scene import dam_break
@@ -144,7 +145,9 @@ def build(scene: str, n: float, device):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--n", type=float, default=1e4, help="dam-break particles (the example scenes use dx 0.04)")
+    ap.add_argument("--n", type=float, default=1e4, help="dam-break particles")
+    ap.add_argument("--dx", type=float, default=0.04, help="the example scenes' particle spacing [m]")
+    ap.add_argument("--frames", type=int, default=3, help="frames the example scenes run before counting")
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
     ap.add_argument("--steps", type=int, default=3, help="sub-steps counted (the table gives the mean per sub-step)")
     ap.add_argument("--time", action="store_true", help="time each counted call (device synchronised around it)")
@@ -165,7 +168,7 @@ def _count(args, device, counter):
     result = {"device": str(device), "device_name": device.name, "warp": wp.config.version,
               "date": datetime.date.today().isoformat(), "commit": _commit(), "steps": args.steps, "scenes": {}}
     for scene in args.scenes:
-        sim, step = build(scene, args.n, device)
+        sim, step = build(scene, args.n, device, args.dx, args.frames)
         step()  # one more warm-up: the counted sub-steps repeat it
         counter.count.clear()
         counter.seconds.clear()

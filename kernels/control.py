@@ -309,36 +309,51 @@ def contour_region_extents(
         radius[c] = wp.max(scale * keyed_contour_extent(key_time, key_extent, time[0], c), min_radius[c])
 
 
+# Every particle of a region adds to the same node's sums: tens of thousands of atomics on a few
+# addresses serialise (0.65 ms a sub-step for the torus at dx 0.01 on an H100, benchmarks/NOTES.md
+# v10), so particle i adds into one of REGION_SLOTS partial sums of its node (slot i % REGION_SLOTS),
+# and one thread per node adds the partials up.
+REGION_SLOTS = wp.constant(64)
+
+
 @wp.kernel
 def accumulate_regions(
     x: wp.array(dtype=wp.vec3),
     center: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
     n_nodes: int,
-    weight_sum: wp.array(dtype=float),
-    weighted_x: wp.array(dtype=wp.vec3),
+    partial: wp.array(dtype=wp.vec4),
 ):
-    """The regions' weight sums sum_j w_j and sum_j w_j x_j, one thread per particle."""
+    """The regions' weight sums (sum_j w_j x_j, sum_j w_j), one thread per particle, into the
+    partial sums ``partial[c * REGION_SLOTS + slot]`` (zero before; :func:`coarse_centres` adds
+    them up and zeroes them)."""
     i = wp.tid()
     x_i = x[i]
+    slot = i % REGION_SLOTS
     for c in range(n_nodes):
         r_c = radius[c]
         if r_c > 0.0:
             r = wp.length(x_i - center[c])
             if r < r_c:
                 w = control_weight(r, r_c)
-                wp.atomic_add(weight_sum, c, w)
-                wp.atomic_add(weighted_x, c, w * x_i)
+                wp.atomic_add(partial, c * REGION_SLOTS + slot, wp.vec4(w * x_i[0], w * x_i[1], w * x_i[2], w))
 
 
 @wp.kernel
-def coarse_centres(weight_sum: wp.array(dtype=float), weighted_x: wp.array(dtype=wp.vec3),
-                   coarse_x: wp.array(dtype=wp.vec3)):
-    """The region's low-pass position sum_j w_j x_j / sum_j w_j that object guiding pulls to
-    the target (sum_j w_j >= 1: the skeletal particle itself has w = 1)."""
+def coarse_centres(partial: wp.array(dtype=wp.vec4), weight_sum: wp.array(dtype=float),
+                   weighted_x: wp.array(dtype=wp.vec3), coarse_x: wp.array(dtype=wp.vec3)):
+    """One thread per node: the region's sums from the partials of :func:`accumulate_regions`
+    (zeroed for the next sub-step) and its low-pass position sum_j w_j x_j / sum_j w_j that object
+    guiding pulls to the target (sum_j w_j >= 1: the skeletal particle itself has w = 1)."""
     c = wp.tid()
-    if weight_sum[c] > 0.0:
-        coarse_x[c] = weighted_x[c] / weight_sum[c]
+    s = wp.vec4(0.0)
+    for k in range(REGION_SLOTS):
+        s += partial[c * REGION_SLOTS + k]
+        partial[c * REGION_SLOTS + k] = wp.vec4(0.0)
+    weight_sum[c] = s[3]
+    weighted_x[c] = wp.vec3(s[0], s[1], s[2])
+    if s[3] > 0.0:
+        coarse_x[c] = weighted_x[c] / s[3]
 
 
 @wp.func

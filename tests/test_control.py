@@ -405,3 +405,29 @@ def test_small_scale_energy_and_detached_groups(device):
     assert g["groups"] == 4 and g["largest"] == n
     assert g["small_groups"] == 3 and g["small_group_particles"] == 4
     assert g["sizes"] == [n, 2, 1, 1]
+
+
+def test_region_sums_match_float64(device):
+    """Each region's weight sum sum_j w_j and low-pass centre sum_j w_j x_j / sum_j w_j, which
+    the particles add into per-node partial sums (``kernels.control.accumulate_regions``, one
+    of REGION_SLOTS slots each) and one thread per node adds up, equal a float64 sum over the
+    particles inside the region, at every apply (the partials start from zero each time)."""
+    bar = np.array([[-0.25, 0.0], [0.25, 0.0]])
+    keys = KeyframedSkeleton([(0.0, bar), (2.0, bar + [0.2, 0.0])], nodes=5, radius=0.05)
+    sim = zero_g_sim(disc(0.3, 0.02), 0.02, device=device)
+    control = SkeletalControl(keys, mode="object")
+    sim.add_force(control)
+    sim.advance(0.05)
+    for _ in range(2):  # twice on the same state: the same sums, not twice them
+        control.apply(sim)
+        x = sim.state.x.numpy()[: sim.n].astype(np.float64)
+        centre = control.center.numpy().astype(np.float64)
+        radius = control.region_radius.numpy().astype(np.float64)
+        active = np.flatnonzero(radius > 0)
+        assert len(active) >= 3
+        for c in active:
+            r2 = ((x - centre[c]) ** 2).sum(axis=1) / radius[c] ** 2
+            w = np.where(r2 < 1.0, (1.0 - r2) ** 3, 0.0)
+            assert (w > 0).sum() > 10
+            assert control.weight_sum.numpy()[c] == pytest.approx(w.sum(), rel=1e-5)
+            np.testing.assert_allclose(control.coarse_x.numpy()[c], (w[:, None] * x).sum(0) / w.sum(), atol=1e-6)
