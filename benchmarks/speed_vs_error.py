@@ -218,7 +218,8 @@ def main(argv=None):
         rows += run_density(device, args.quick)
     meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
             "warp": wp.__version__, "commit": os.environ.get("SKELSPH_COMMIT", "")}
-    md = f"Device: {meta['device']}, {meta['date']}, Warp {meta['warp']}\n\n" + table(rows) + "\n"
+    md = (f"Device: {meta['device']}, commit {meta['commit'] or 'unknown'}, {meta['date']}, Warp {meta['warp']}\n\n"
+          + table(rows) + "\n")
     print(md)
     if args.out:
         os.makedirs(args.out, exist_ok=True)
