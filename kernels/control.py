@@ -237,11 +237,8 @@ def store_nearest(best_index: wp.array(dtype=wp.int32), skeletal_index: wp.array
 
 @wp.func
 def open_region(c: int, s: int, x: wp.array(dtype=wp.vec3), center: wp.array(dtype=wp.vec3),
-                radius: wp.array(dtype=float), weight_sum: wp.array(dtype=float),
-                weighted_x: wp.array(dtype=wp.vec3)) -> bool:
-    # node c's region starts empty at its skeletal particle s; s < 0 (none) closes it (R_c = 0)
-    weight_sum[c] = 0.0
-    weighted_x[c] = wp.vec3(0.0)
+                radius: wp.array(dtype=float)) -> bool:
+    # node c's region is centred on its skeletal particle s; s < 0 (none) closes it (R_c = 0)
     if s < 0:
         radius[c] = 0.0
         return False
@@ -258,14 +255,12 @@ def region_extents(
     min_radius: wp.array(dtype=float),
     center: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
-    weight_sum: wp.array(dtype=float),
-    weighted_x: wp.array(dtype=wp.vec3),
 ):
     """Each node's region, one thread per node: centre (its skeletal particle) and radius
     R_c = max(factor * h0, R_min,c) from the reference length h0 [m] and the contour, not the
-    skeletal particle's adapted h; R_c = 0 marks an inactive node. Clears the coarse-centre sums."""
+    skeletal particle's adapted h; R_c = 0 marks an inactive node."""
     c = wp.tid()
-    if open_region(c, skeletal_index[c], x, center, radius, weight_sum, weighted_x):
+    if open_region(c, skeletal_index[c], x, center, radius):
         radius[c] = wp.max(radius_factor * h0, min_radius[c])
 
 
@@ -297,15 +292,13 @@ def contour_region_extents(
     min_radius: wp.array(dtype=float),
     center: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
-    weight_sum: wp.array(dtype=float),
-    weighted_x: wp.array(dtype=wp.vec3),
 ):
     """``region_extents`` with the reach from the node's level contour: R_c = max(scale * e_c(t),
     R_min,c) [m], e_c the contour's extent about the node at the device time (key-frames
     interpolated, :func:`keyed_contour_extent`). Still independent of the adapted h: a thin part
     of the skeleton controls the fluid inside its contour, and the fluid outside is free."""
     c = wp.tid()
-    if open_region(c, skeletal_index[c], x, center, radius, weight_sum, weighted_x):
+    if open_region(c, skeletal_index[c], x, center, radius):
         radius[c] = wp.max(scale * keyed_contour_extent(key_time, key_extent, time[0], c), min_radius[c])
 
 
@@ -341,7 +334,7 @@ def accumulate_regions(
 
 @wp.kernel
 def coarse_centres(partial: wp.array(dtype=wp.vec4), weight_sum: wp.array(dtype=float),
-                   weighted_x: wp.array(dtype=wp.vec3), coarse_x: wp.array(dtype=wp.vec3)):
+                   coarse_x: wp.array(dtype=wp.vec3)):
     """One thread per node: the region's sums from the partials of :func:`accumulate_regions`
     (zeroed for the next sub-step) and its low-pass position sum_j w_j x_j / sum_j w_j that object
     guiding pulls to the target (sum_j w_j >= 1: the skeletal particle itself has w = 1)."""
@@ -351,9 +344,8 @@ def coarse_centres(partial: wp.array(dtype=wp.vec4), weight_sum: wp.array(dtype=
         s += partial[c * REGION_SLOTS + k]
         partial[c * REGION_SLOTS + k] = wp.vec4(0.0)
     weight_sum[c] = s[3]
-    weighted_x[c] = wp.vec3(s[0], s[1], s[2])
     if s[3] > 0.0:
-        coarse_x[c] = weighted_x[c] / s[3]
+        coarse_x[c] = wp.vec3(s[0], s[1], s[2]) / s[3]
 
 
 @wp.func

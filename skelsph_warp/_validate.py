@@ -71,6 +71,12 @@ def dimension(dim) -> int:
     return int(dim)
 
 
+def boolean(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected true or false, got {value!r}")
+    return bool(value)
+
+
 def choice(name: str, value, allowed) -> str:
     if value not in allowed:
         raise ValueError(f"{name}: unknown value {value!r}; allowed: {', '.join(map(str, allowed))}")

@@ -274,7 +274,6 @@ class SkeletalControl(ForceTermBase):
             self.coarse_x = wp.zeros(k, dtype=wp.vec3)
             self.weight_sum = wp.zeros(k, dtype=float)
             self.skeletal_index = wp.full(k, -1, dtype=wp.int32)
-            self._weighted_x = wp.zeros(k, dtype=wp.vec3)
             self._region_partial = wp.zeros(k * ck.REGION_SLOTS, dtype=wp.vec4)  # (sum w x, sum w) per slot
             self._best_distance = wp.zeros(k, dtype=wp.int32)
             self._best_index = wp.zeros(k, dtype=wp.int32)
@@ -327,15 +326,13 @@ class SkeletalControl(ForceTermBase):
             if self.reach == "contour":
                 wp.launch(ck.contour_region_extents, k,
                           (s.x, self._key_time, self._key_extent, self._device_time(sim), self.skeletal_index,
-                           self.contour_scale, self._min_radius, self.center, self.region_radius, self.weight_sum,
-                           self._weighted_x))
+                           self.contour_scale, self._min_radius, self.center, self.region_radius))
             else:
                 wp.launch(ck.region_extents, k,
                           (s.x, float(sim.h0), self.skeletal_index, self.radius, self._min_radius, self.center,
-                           self.region_radius,
-                           self.weight_sum, self._weighted_x))
+                           self.region_radius))
             wp.launch(ck.accumulate_regions, n, (s.x, self.center, self.region_radius, k, self._region_partial))
-            wp.launch(ck.coarse_centres, k, (self._region_partial, self.weight_sum, self._weighted_x, self.coarse_x))
+            wp.launch(ck.coarse_centres, k, (self._region_partial, self.weight_sum, self.coarse_x))
             if self._offsets_pending:
                 wp.launch(ck.record_rest_offsets, k,
                           (self.coarse_x, self.target_x, self.target_r, self.weight_sum, self.offset))

@@ -196,12 +196,9 @@ class FluidParams:
         self.density_reinit_every = int(self.density_reinit_every)
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
         _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
-        if not isinstance(self.fast_math, (bool, np.bool_)):
-            raise ValueError(f"fast_math: expected true or false, got {self.fast_math!r}")
-        self.fast_math = bool(self.fast_math)
-        if not isinstance(self.calibrate_pressure_gradient, (bool, np.bool_)):
-            raise ValueError(f"calibrate_pressure_gradient: expected true or false, got {self.calibrate_pressure_gradient!r}")
-        self.calibrate_pressure_gradient = bool(self.calibrate_pressure_gradient)
+        self.fast_math = _validate.boolean("fast_math", self.fast_math)
+        self.calibrate_pressure_gradient = _validate.boolean("calibrate_pressure_gradient",
+                                                             self.calibrate_pressure_gradient)
         if self.wall_velocity == "no_slip" and self.neighbor_search != "cells":
             raise ValueError('wall_velocity: "no_slip" runs in the cell-list pair passes only; '
                              f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
