@@ -9,9 +9,12 @@ the particles with fewer than 20 neighbours or a pilot density below half the ge
 ``skeletal_band`` is ``skeletal`` with ``contour_band=0.25`` (the thesis' distance criterion,
 section 6.2: adapt only where a contour point lies within 0.25 H of the kernel's circumference).
 Reports ms per step and the ratio to the fixed-h step (``--repeat R``: R interleaved rounds,
-the fastest counts).
+the fastest counts). ``--cellwise`` adds, after each ``skeletal`` / ``sparse`` row, the same
+scene with no cell left plain (``*_cellwise``: every particle reads the adapted rows with per-cell
+tests, the traversal before the far marks' plain cells), timed in the same rounds.
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
+    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --repeat 3
     python benchmarks/adaptive_overhead.py --quick
     python benchmarks/adaptive_overhead.py --n 1.6e4 --steps 10 --repeat 5 --modes fixed skeletal skeletal_band sparse
 """
@@ -27,6 +30,8 @@ import numpy as np
 import warp as wp
 
 from skelsph_warp.adaptive import AdaptiveSmoothing
+from skelsph_warp.kernels import cells as ck
+from skelsph_warp.kernels.bundles import CellGrid
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
 
@@ -36,6 +41,56 @@ from throughput import write_results  # noqa: E402  (benchmarks/throughput.py)
 BOUNDS = dict(h_min_ratio=0.5, h_max_ratio=2.0)
 MODES = ("fixed", "akde", "skeletal", "skeletal_band", "sparse")
 DEFAULT_MODES = ("fixed", "akde", "skeletal", "sparse")  # skeletal_band: ask for it with --modes
+CELLWISE = "_cellwise"  # suffix of the rows with no plain cell (--cellwise)
+
+
+@wp.kernel
+def mark_far_cells_cellwise(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
+                            cell_far: wp.array(dtype=wp.int32)):
+    """``kernels.cells.mark_far_cells`` (same arguments, same marks), and every particle's own
+    cell at least ``CELL_NEAR_LENGTH``: no cell stays plain, so every particle reads the adapted
+    rows with per-cell tests (3^d of them where its own length fits one cell), as before the
+    plain cells. Costs one atomic per particle more than the library's marks."""
+    q = xh[wp.tid()]
+    h_j = q[3]
+    cell = cells.width
+    x = wp.vec3(q[0], q[1], q[2])
+    c = ck.cell_of(x, 1.0 / cell)
+    wp.atomic_max(cell_far, ck.cell_key(c, cells.dims), ck.CELL_NEAR_LENGTH)
+    if h_j == h0:
+        return
+    radius = support * h_j
+    reach = cells.reach
+    if radius <= cell:
+        reach = 1
+    near_z = wp.min(reach_z, 1)
+    for dz in range(-reach_z, reach_z + 1):
+        for dy in range(-reach, reach + 1):
+            for dx in range(-reach, reach + 1):
+                cc = c + wp.vec3i(dx, dy, dz)
+                key = ck.cell_key(cc, cells.dims)
+                if cells.end[key] > cells.start[key]:
+                    if wp.max(wp.abs(dx), wp.abs(dy)) <= 1 and wp.abs(dz) <= near_z:
+                        wp.atomic_max(cell_far, key, ck.CELL_NEAR_LENGTH)
+                    elif ck.cell_distance_sq(x, cc, cell) < radius * radius:
+                        wp.atomic_max(cell_far, key, ck.CELL_FAR)
+
+
+class _Marks:
+    """Puts ``mark_far_cells_cellwise`` in place of the library's marks while a cellwise row is
+    built or timed (the solver looks ``kernels.cells.mark_far_cells`` up at each launch; a CUDA
+    graph keeps the kernel it captured)."""
+
+    def __init__(self, cellwise: bool):
+        self.cellwise = cellwise
+
+    def __enter__(self):
+        self.saved = ck.mark_far_cells
+        if self.cellwise:
+            ck.mark_far_cells = mark_far_cells_cellwise
+
+    def __exit__(self, *exc):
+        ck.mark_far_cells = self.saved
 
 
 def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
@@ -63,11 +118,12 @@ def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
 def build(mode: str, n_target: float, device):
     side = max(4, round(n_target ** (1.0 / 3.0)))
     sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
-    updater = make_updater(mode, sim)
+    updater = make_updater(mode.removesuffix(CELLWISE), sim)
     if updater is not None:
         sim.set_smoothing_update(updater)
-    sim.run_substeps(3)
-    wp.synchronize_device(device)
+    with _Marks(mode.endswith(CELLWISE)):
+        sim.run_substeps(3)
+        wp.synchronize_device(device)
     return sim, updater
 
 
@@ -84,7 +140,8 @@ def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
     samples = [[] for _ in modes]
     for _ in range(repeat):
         for k, (sim, _) in enumerate(built):
-            samples[k].append(time_steps(sim, steps))
+            with _Marks(modes[k].endswith(CELLWISE)):
+                samples[k].append(time_steps(sim, steps))
     rows = []
     for mode, (sim, updater), ms in zip(modes, built, samples):
         h = sim.smoothing_length()
@@ -104,7 +161,12 @@ def main(argv=None):
     parser.add_argument("--out", default=None)
     parser.add_argument("--repeat", type=int, default=1, help="interleaved timing rounds; the fastest counts")
     parser.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, help="rows to time (first: the base)")
+    parser.add_argument("--cellwise", action="store_true",
+                        help="after each skeletal/sparse row, the same scene with no plain cell (the traversal before)")
     args = parser.parse_args(argv)
+    if args.cellwise:
+        args.modes = [m for mode in args.modes
+                      for m in ((mode, mode + CELLWISE) if mode in ("skeletal", "skeletal_band", "sparse") else (mode,))]
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))

@@ -46,26 +46,33 @@ import adaptive_overhead  # noqa: E402  (its scene and updaters)
 
 
 @wp.kernel
-def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int,
+def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
                         cell_far: wp.array(dtype=wp.int32)):
     """The rule before issue 15's lever 4 (commit 2b668be): every non-empty cell within kappa h_j
-    (same arguments as ``kernels.cells.mark_far_cells``)."""
+    of a long particle j far, the 3^d cells around j's own included (same arguments as
+    ``kernels.cells.mark_far_cells``, whose near-length marks it keeps)."""
     q = xh[wp.tid()]
-    radius = support * q[3]
-    cell = cells.width
-    if radius <= cell:
+    h_j = q[3]
+    if h_j == h0:
         return
+    radius = support * h_j
+    cell = cells.width
     x = wp.vec3(q[0], q[1], q[2])
     c = cell_of(x, 1.0 / cell)
     reach = cells.reach
+    if radius <= cell:
+        reach = 1
+    near_z = wp.min(reach_z, 1)
     for dz in range(-reach_z, reach_z + 1):
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
                 cc = c + wp.vec3i(dx, dy, dz)
                 key = cell_key(cc, cells.dims)
                 if cells.end[key] > cells.start[key]:
-                    if cell_distance_sq(x, cc, cell) < radius * radius:
-                        cell_far[key] = 1
+                    if wp.max(wp.abs(dx), wp.abs(dy)) <= 1 and wp.abs(dz) <= near_z:
+                        wp.atomic_max(cell_far, key, cells_mod.CELL_NEAR_LENGTH)
+                    if radius > cell and cell_distance_sq(x, cc, cell) < radius * radius:
+                        wp.atomic_max(cell_far, key, cells_mod.CELL_FAR)
 
 
 def _timed(fn, device) -> float:
@@ -84,7 +91,7 @@ def _wide_share(sim) -> float:
     cell = np.floor(xs / c.cell).astype(np.int64)
     dims = np.array([int(c.dims[k]) for k in range(3)])
     keys = ((cell[:, 0] % dims[0]) * dims[1] + cell[:, 1] % dims[1]) * dims[2] + cell[:, 2] % dims[2]
-    far = c.cell_far.numpy()[keys] != 0
+    far = c.cell_far.numpy()[keys] == cells_mod.CELL_FAR
     return float(np.mean(far | (sim.support * h > c.cell)))
 
 

@@ -17,9 +17,12 @@ the worst case (``cell_h_max`` is filled by :func:`gather_sorted_kernel`).
 
 Only a particle whose support passes one cell (kappa h > cell) can reach beyond the 3^d
 cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells such particles
-reach, and a particle with kappa h_i <= cell in an unflagged cell visits 3^d cells. Where
-few lengths grow (skeletal particles, sparse AKDE) the wide traversal stays near them; where
-most do (AKDE on all particles) the marks cost more than they save and are left off.
+reach (``CELL_FAR``), and a particle with kappa h_i <= cell in a cell not flagged far visits
+3^d cells. It also flags the 3^d cells around every length other than h0
+(``CELL_NEAR_LENGTH``): a particle in a cell left unflagged sees only lengths h0 and reads the
+fixed-h rows (no per-cell tests, no largest-h loads). Where few lengths change (skeletal
+particles, sparse AKDE) the wide and per-cell traversals stay near them; where most do (AKDE
+on all particles) the marks cost more than they save and are left off.
 
 The pair kernels read the table as one :class:`~skelsph_warp.kernels.bundles.CellGrid`
 (``cells``: start, end, order, h_max, far, width, dims, reach). Both traversals read rows: the
@@ -92,38 +95,53 @@ def clear_far_marks(keys: wp.array(dtype=wp.int32), cell_far: wp.array(dtype=wp.
     cell_far[keys[wp.tid()]] = 0
 
 
+#: ``cells.far`` values (:func:`mark_far_cells`): no length other than h0 within the 3^d cells
+#: around this cell (the fixed-h rows serve it), a length other than h0 there (the 3^d rows with
+#: per-cell lengths), and a length beyond one cell reaches it from farther (the wide rows)
+CELL_PLAIN = wp.constant(0)
+CELL_NEAR_LENGTH = wp.constant(1)
+CELL_FAR = wp.constant(2)
+
+
 @wp.kernel
-def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int,
+def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
                    cell_far: wp.array(dtype=wp.int32)):
-    """cell_far[key] = 1 for each non-empty cell within kappa h_j of a particle j whose support
-    passes one cell, except the 3^d cells around j's own: particles there reach j's cell in
-    their own 3^d traversal and find j by the pair rule; only those farther need the wide one.
-    ``cell_far`` is the array ``cells.far`` names (this kernel writes it, the pair passes read
-    it); ``reach_z``: ``cells.reach`` in 3D, 0 in 2D."""
+    """Flag the non-empty cells around each particle j whose length is not ``h0`` [m] in
+    ``cell_far`` (the array ``cells.far`` names; this kernel writes it, the pair passes read it):
+    ``CELL_NEAR_LENGTH`` for the 3^d cells around j's own (particles there reach j's cell in their
+    own 3^d traversal, but must read per-cell lengths), ``CELL_FAR`` where j's support passes one
+    cell, for the cells beyond those within kappa h_j of j (only those need the wide traversal).
+    Cells left ``CELL_PLAIN`` see only lengths h0 in their 3^d block: the fixed-h rows are exact
+    there. The largest flag wins (``atomic_max``). ``reach_z``: ``cells.reach`` in 3D, 0 in 2D."""
     q = xh[wp.tid()]
-    radius = support * q[3]
-    cell = cells.width
-    if radius <= cell:
+    h_j = q[3]
+    if h_j == h0:
         return
+    radius = support * h_j
+    cell = cells.width
     x = wp.vec3(q[0], q[1], q[2])
     c = cell_of(x, 1.0 / cell)
     reach = cells.reach
+    if radius <= cell:
+        reach = 1
+    near_z = wp.min(reach_z, 1)
     for dz in range(-reach_z, reach_z + 1):
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
-                if wp.max(wp.max(wp.abs(dx), wp.abs(dy)), wp.abs(dz)) > 1:
-                    cc = c + wp.vec3i(dx, dy, dz)
-                    key = cell_key(cc, cells.dims)
-                    if cells.end[key] > cells.start[key]:
-                        if cell_distance_sq(x, cc, cell) < radius * radius:
-                            cell_far[key] = 1
+                cc = c + wp.vec3i(dx, dy, dz)
+                key = cell_key(cc, cells.dims)
+                if cells.end[key] > cells.start[key]:
+                    if wp.max(wp.abs(dx), wp.abs(dy)) <= 1 and wp.abs(dz) <= near_z:
+                        wp.atomic_max(cell_far, key, CELL_NEAR_LENGTH)
+                    elif cell_distance_sq(x, cc, cell) < radius * radius:
+                        wp.atomic_max(cell_far, key, CELL_FAR)
 
 
 @wp.func
 def particle_reach(h_i: float, key: int, cells: CellGrid, support: float) -> int:
     # cells each way particle i must visit: 1 when its own support fits one cell and no
-    # longer-reaching particle flagged its cell, else the bound's reach
-    if support * h_i <= cells.width and cells.far[key] == 0:
+    # longer-reaching particle flagged its cell far, else the bound's reach
+    if support * h_i <= cells.width and cells.far[key] < CELL_FAR:
         return 1
     return cells.reach
 
@@ -136,6 +154,7 @@ class VisitPlan:
     near: int  # 1: a wall particle lies within reach of the own cell
     reach: int  # cells visited each way in x and y
     reach_z: int  # cells visited each way in z (0 in 2D)
+    plain: int  # 1: every length in the 3^d cells around c is h0 (far marks only; the fixed-h rows)
 
 
 @functools.lru_cache(maxsize=None)
@@ -144,7 +163,8 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
 
     ``near`` is 0 without walls (``has_walls`` False: no wall work); ``reach`` is
     ``cells.reach`` or, with ``adaptive`` and ``far_marks``, :func:`particle_reach`; ``reach_z``
-    equals ``reach`` in 3D and is 0 in 2D.
+    equals ``reach`` in 3D and is 0 in 2D; ``plain`` is 1 (``adaptive`` and ``far_marks`` only)
+    where the own cell is unflagged (``CELL_PLAIN``: h_i and every length in the 3^d block is h0).
     """
     three_d = dim == 3
 
@@ -157,8 +177,12 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
         if wp.static(has_walls):
             plan.near = walls.near[cell_key(c, cells.dims)]
         plan.reach = cells.reach
+        plan.plain = 0
         if wp.static(adaptive and far_marks):
-            plan.reach = particle_reach(h_i, cell_key(c, cells.dims), cells, support)
+            key = cell_key(c, cells.dims)
+            plan.reach = particle_reach(h_i, key, cells, support)
+            if cells.far[key] == CELL_PLAIN:
+                plan.plain = 1
         plan.reach_z = 0
         if wp.static(three_d):
             plan.reach_z = plan.reach

@@ -241,10 +241,10 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     pressure = pressure_func(eos, clamp_negative)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None)
+                                           summed_rows_func(wall_density_range) if walls else None, far_marks)
     scatter = walls and wall_scatter
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows) if scatter else None
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, far_marks) if scatter else None
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
@@ -295,7 +295,7 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     fluid_shepard_range, wall_shepard_range = density_range_funcs(kernel_name, dim, not adaptive)[2:]
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     shepard_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_shepard_range),
-                                            summed_rows_func(wall_shepard_range) if walls else None)
+                                            summed_rows_func(wall_shepard_range) if walls else None, far_marks)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def shepard_density_cells(

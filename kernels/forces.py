@@ -434,7 +434,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         return acc
 
     acceleration_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                                summed_rows_func(wall_range) if walls else None)
+                                                summed_rows_func(wall_range) if walls else None, far_marks)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
@@ -613,7 +613,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         wall_scatter(ctx.scatter, r[2], r[3])
         return sums
 
-    continuity_sums = cell_pair_traversal_func(dim, adaptive, fluid_rows, wall_rows if walls else None)
+    continuity_sums = cell_pair_traversal_func(dim, adaptive, fluid_rows, wall_rows if walls else None, far_marks)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def continuity_pass_cells(

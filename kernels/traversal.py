@@ -132,7 +132,8 @@ def slot_rows_func(slot_func):
 
 
 @functools.lru_cache(maxsize=None)
-def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None):
+def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None, far_marks: bool = False,
+                             plain_fluid_rows=None):
     """``traverse(ctx, acc, x_i, h_i, plan, cells, walls, support, radius_sq) -> acc``: ``acc``
     after the row funcs of every row of the block around ``plan.c``.
 
@@ -144,7 +145,12 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     each way, fluid rows trimmed to ``support * max(h_i, h_max of the cell)`` within the bound
     ``support * max(h_i, cells.h_top[0])``, wall rows to the own radius ``support * h_i``
     (``radius_sq`` unused). A wall particle gathering from the fluid passes ``h_i = 0``: the
-    bound is then the largest length present.
+    bound is then the largest length present. ``far_marks`` (with ``adaptive``; the plan's
+    ``plain``, ``kernels.cells.mark_far_cells``): a particle whose 3^d block holds only lengths h0
+    reads the fixed-h rows trimmed to ``radius_sq`` (its own kappa h_i = kappa h0, so the
+    candidates the per-cell tests would keep, the sums in the same order), with
+    ``plain_fluid_rows`` for the fluid table where given (e.g. one kernel evaluation per pair:
+    every h_j there equals h_i), else ``fluid_rows``.
     """
     visit_fluid = fluid_rows is not None
     visit_walls = wall_rows is not None
@@ -152,30 +158,43 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     row_visit = row_visit_func(dim)
     fluid_row_visit = adapted_row_visit_func(dim, True)
     wall_row_visit = adapted_row_visit_func(dim, False)
+    plain_rows = adaptive and far_marks
+    # the fluid rows of the fixed-h traversal (fixed h, or a plain particle's)
+    fluid_rows_plain = plain_fluid_rows if plain_rows and plain_fluid_rows is not None else fluid_rows
+
+    @wp.func
+    def fixed_rows(ctx: context, acc: accumulator, x_i: wp.vec3, plan: VisitPlan, cells: CellGrid, walls: Walls,
+                   radius_sq: float) -> accumulator:
+        c = plan.c
+        reach_z = wp.min(plan.reach_z, 1)  # (a plain particle's plan may carry the bound's reach)
+        for a in range(-1, 2):
+            for b in range(-reach_z, reach_z + 1):
+                if wp.static(visit_fluid):
+                    acc = fluid_rows_plain(ctx, row_visit(x_i, c, a, b, cells, radius_sq), acc)
+                if wp.static(visit_walls):
+                    if plan.near != 0:
+                        acc = wall_rows(ctx, row_visit(x_i, c, a, b, walls.cells, radius_sq), acc)
+        return acc
 
     @wp.func
     def traverse(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
                  walls: Walls, support: float, radius_sq: float) -> accumulator:
         c = plan.c
         if wp.static(not adaptive):
-            for a in range(-1, 2):
-                for b in range(-plan.reach_z, plan.reach_z + 1):
-                    if wp.static(visit_fluid):
-                        acc = fluid_rows(ctx, row_visit(x_i, c, a, b, cells, radius_sq), acc)
-                    if wp.static(visit_walls):
-                        if plan.near != 0:
-                            acc = wall_rows(ctx, row_visit(x_i, c, a, b, walls.cells, radius_sq), acc)
-        else:
-            reach = plan.reach
-            bound = support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
-            for a in range(-reach, reach + 1):
-                for b in range(-plan.reach_z, plan.reach_z + 1):
-                    if wp.static(visit_fluid):
-                        acc = fluid_rows(ctx, fluid_row_visit(x_i, h_i, c, a, b, reach, cells, support, bound), acc)
-                    if wp.static(visit_walls):
-                        if plan.near != 0:
-                            acc = wall_rows(ctx, wall_row_visit(x_i, h_i, c, a, b, reach, walls.cells, support,
-                                                                support * h_i), acc)
+            return fixed_rows(ctx, acc, x_i, plan, cells, walls, radius_sq)
+        if wp.static(plain_rows):
+            if plan.plain != 0:
+                return fixed_rows(ctx, acc, x_i, plan, cells, walls, radius_sq)
+        reach = plan.reach
+        bound = support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
+        for a in range(-reach, reach + 1):
+            for b in range(-plan.reach_z, plan.reach_z + 1):
+                if wp.static(visit_fluid):
+                    acc = fluid_rows(ctx, fluid_row_visit(x_i, h_i, c, a, b, reach, cells, support, bound), acc)
+                if wp.static(visit_walls):
+                    if plan.near != 0:
+                        acc = wall_rows(ctx, wall_row_visit(x_i, h_i, c, a, b, reach, walls.cells, support,
+                                                            support * h_i), acc)
         return acc
 
     return traverse

@@ -8,8 +8,10 @@ kappa max(h_i, h_j) has j's cell inside the cells i visits: checked pair by pair
 
 import numpy as np
 import pytest
+import warp as wp
 
 from skelsph_warp.adaptive import AdaptiveSmoothing
+from skelsph_warp.kernels.cells import CELL_FAR, CELL_PLAIN
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
 
@@ -37,7 +39,7 @@ def test_every_pair_lies_within_the_cells_its_particle_visits(device, dim):
     cell = np.floor(xs / c.cell).astype(np.int64)
     dims = np.array([int(c.dims[k]) for k in range(3)])
     keys = ((cell[:, 0] % dims[0]) * dims[1] + cell[:, 1] % dims[1]) * dims[2] + cell[:, 2] % dims[2]
-    far = c.cell_far.numpy()[keys] != 0
+    far = c.cell_far.numpy()[keys] == CELL_FAR
     short = sim.support * h <= c.cell
     reach = np.where(short & ~far, 1, sim.cells.reach)
     d = np.linalg.norm(xs[:, None] - xs[None], axis=-1)
@@ -47,3 +49,74 @@ def test_every_pair_lies_within_the_cells_its_particle_visits(device, dim):
     assert np.all(gap[i, j] <= reach[i]), "a neighbour lies beyond the cells its particle visits"
     # and the marks stay near the long lengths: most particles take the narrow traversal
     assert far.mean() < 0.7 and (reach == 1).sum() > 0.3 * sim.n
+
+
+class _GivenLengths:
+    """A smoothing update writing given lengths [m] every step; ``few``: the solver's far marks."""
+
+    graph_safe = True
+    uses_sim_grid = False
+    local_frame = True
+
+    def __init__(self, h, few):
+        self.h = np.asarray(h, np.float32)
+        self.grows_few_lengths = few
+
+    def h_bounds(self, sim):
+        return 0.5 * sim.h0, 2.5 * sim.h0
+
+    def update(self, sim):
+        wp.copy(sim.state.h, wp.array(self.h, dtype=float, device=sim.device), count=sim.n)
+
+
+def _mixed_lengths(n, h0, seed=3):
+    """h0 on most particles; a few long (past one cell), a few between, a few short."""
+    rng = np.random.default_rng(seed)
+    h = np.full(n, h0)
+    picks = rng.choice(n, 6, replace=False)
+    h[picks[:2]] = 2.4 * h0
+    h[picks[2:4]] = 1.3 * h0
+    h[picks[4:]] = 0.6 * h0
+    return h
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim):
+    """With far marks, a particle whose 3^d block holds only lengths h0 (``CELL_PLAIN``) reads the
+    fixed-h rows; every other one the per-cell or wide rows. The sums must be those of the wide
+    traversal for every particle (no far marks), bit for bit on the CPU (same candidates that pass
+    the pair rule, in the same row order): a long length missing from its 3^d block's marks loses
+    the pairs beyond kappa h0 (about a tenth of a neighbour's share of rho)."""
+    scene = dam_break(a=0.1, dx=0.1 / (24 if dim == 2 else 14), dim=dim, jitter=0.3)
+    n = len(scene.positions)
+    out = {}
+    for few in (True, False):
+        sim = Simulation(scene, FluidParams(), device=device)
+        h = _mixed_lengths(n, sim.h0)
+        sim.set_smoothing_update(_GivenLengths(h, few))
+        assert sim.far_marks == few and sim.cells.reach == 3
+        for _ in range(2):
+            sim.step()
+        out[few] = (sim.density(), sim.state.a.numpy()[: sim.n].copy(), sim.positions())
+        if few:
+            c = sim.cells
+            xs = sim.state.x.numpy()[: sim.n].astype(np.float64)
+            cell = np.floor(xs / c.cell).astype(np.int64)
+            dims = np.array([int(c.dims[k]) for k in range(3)])
+            keys = ((cell[:, 0] % dims[0]) * dims[1] + cell[:, 1] % dims[1]) * dims[2] + cell[:, 2] % dims[2]
+            marks = c.cell_far.numpy()[keys]
+            plain = marks == CELL_PLAIN
+            assert 0.2 * n < plain.sum() < n  # both traversals run
+            hs = sim.smoothing_length()
+            other = hs != np.float32(sim.h0)
+            gap = np.abs(cell[plain][:, None] - cell[other][None]).max(axis=-1)
+            # a plain particle's 3^d block holds no length other than h0
+            assert other.sum() == 6 and gap.min() > 1
+    (rho, a, x), (rho_ref, a_ref, x_ref) = out[True], out[False]
+    if device == "cpu":
+        np.testing.assert_array_equal(rho, rho_ref)
+        np.testing.assert_array_equal(a, a_ref)
+        np.testing.assert_array_equal(x, x_ref)
+    else:  # (fast math: each traversal's code is compiled on its own)
+        np.testing.assert_allclose(rho, rho_ref, rtol=1e-5)
+        np.testing.assert_allclose(a, a_ref, atol=1e-4 * np.abs(a_ref).max())

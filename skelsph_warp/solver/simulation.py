@@ -679,8 +679,9 @@ class Simulation:
         cells = c.bundle  # after the build: it may have reallocated the order
         if self._wall_activity:  # the wall particles the walls' gathers serve this sub-step
             self.boundaries.find_active(self._xh, cells, n)
-        if self._far_marks:  # flag the cells that lengths beyond one cell reach
-            wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0],
+        if self._far_marks:  # flag the cells near lengths other than h0, and those lengths beyond one cell reach
+            wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0,
+                                                    self.h0],
                       outputs=[c.cell_far])
         return cells
 
