@@ -39,7 +39,7 @@ from .bundles import CellGrid, GridParticles, SortedParticles, Walls
 from .cells import visit_plan_func
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
-from .traversal import cell_pair_traversal_func, own_radius_traversal_func, slot_rows_func
+from .traversal import cell_pair_traversal_func, own_radius_row_func, own_radius_traversal_func, slot_rows_func
 
 # slots of the int32 counter array every adaptation kernel writes
 CLAMPED_AT_MIN = 0
@@ -407,8 +407,11 @@ def mark_skeletal_neighborhoods(
 def mark_skeletal_neighborhoods_cells_kernel(dim: int):
     """:func:`mark_skeletal_neighborhoods` over the solver's cell sort (own-radius rows of
     :func:`kernels.traversal.own_radius_traversal_func`): ``need[j] = 1`` for each skeletal particle and the particles
-    within its support kappa * ``slot_h[s]``."""
-    mark_neighbors = own_radius_traversal_func(dim, slot_rows_func(mark_neighbor))
+    within its support kappa * ``slot_h[s]``. Launched over ``(skeletal particles,
+    kernels.traversal.own_radius_rows(dim, cells.reach))`` threads, one row each: a few dozen
+    skeletal particles' whole neighbourhoods, one thread each, would leave a GPU almost idle while
+    each walks some thousand candidates in turn."""
+    mark_row = own_radius_row_func(dim, slot_rows_func(mark_neighbor))
 
     @wp.kernel(module="unique", enable_backward=False)
     def mark_skeletal_neighborhoods_cells(
@@ -420,15 +423,16 @@ def mark_skeletal_neighborhoods_cells_kernel(dim: int):
         support: float,
         need: wp.array(dtype=wp.int32),
     ):
-        s = wp.tid()
+        s, row = wp.tid()
         i = skeletal_index[s]
         if i < 0:
             return
-        need[i] = 1
+        if row == 0:
+            need[i] = 1
         x_i = x[i]
         radius = support * slot_h[s]
         ctx = NeighborMarks(x_i=x_i, radius=radius, particles=particles, order=cells.order, need=need)
-        mark_neighbors(ctx, int(0), x_i, radius, cells)
+        mark_row(ctx, int(0), x_i, radius, cells, row)  # (the flags are its output)
 
     return mark_skeletal_neighborhoods_cells
 

@@ -223,3 +223,32 @@ def own_radius_traversal_func(dim: int, fluid_rows):
         return acc
 
     return traverse
+
+
+@functools.lru_cache(maxsize=None)
+def own_radius_row_func(dim: int, fluid_rows):
+    """``visit(ctx, acc, x, radius, cells, row) -> acc``: row ``row`` alone of
+    :func:`own_radius_traversal_func`'s block, ``row`` in ``[0, own_radius_rows(dim, cells.reach))``
+    (row-major over (a, b)), so one thread per row can share a point's rows (a launch of
+    ``(points, rows)`` threads where each row's work is independent, e.g. flags)."""
+    three_d = dim == 3
+    own_rows = adapted_row_visit_func(dim, False)
+    context, accumulator = context_and_result(fluid_rows)
+
+    @wp.func
+    def visit(ctx: context, acc: accumulator, x: wp.vec3, radius: float, cells: CellGrid, row: int) -> accumulator:
+        c = cell_of(x, 1.0 / cells.width)
+        side = 2 * cells.reach + 1
+        a = row - cells.reach
+        b = int(0)
+        if wp.static(three_d):
+            a = row // side - cells.reach
+            b = row % side - cells.reach
+        return fluid_rows(ctx, own_rows(x, radius, c, a, b, cells.reach, cells, 1.0, radius), acc)
+
+    return visit
+
+
+def own_radius_rows(dim: int, reach: int) -> int:
+    """Rows of :func:`own_radius_traversal_func`'s block: (2 reach + 1)^(d - 1)."""
+    return (2 * int(reach) + 1) ** (int(dim) - 1)

@@ -101,6 +101,7 @@ from .kernels import adaptive as ak
 from .kernels import bundles
 from .kernels import density as dk
 from .kernels.smoothing import KERNEL_NAMES, SUPPORT
+from .kernels.traversal import own_radius_rows
 from .neighbors import NeighborGrid
 
 MODES = ("none", "all", "skeletal", "sparse")
@@ -602,7 +603,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             if skeletal:  # rho~ only where eq. (4.5) reads it: the skeletal particles' supports
                 self._need.zero_()
                 if self._n_skeletal:
-                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim), self._n_skeletal,
+                    rows = own_radius_rows(dim, view.cells.reach)  # one thread per (skeletal particle, row)
+                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim), (self._n_skeletal, rows),
                               inputs=[view.particles, view.cells, s.x, self._skeletal_index, self._slot_h,
                                       float(sim.support)],
                               outputs=[self._need], device=self._device)
