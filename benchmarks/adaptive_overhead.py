@@ -9,12 +9,17 @@ the particles with fewer than 20 neighbours or a pilot density below half the ge
 ``skeletal_band`` is ``skeletal`` with ``contour_band=0.25`` (the thesis' distance criterion,
 section 6.2: adapt only where a contour point lies within 0.25 H of the kernel's circumference).
 Reports ms per step and the ratio to the fixed-h step (``--repeat R``: R interleaved rounds,
-the fastest counts). ``--cellwise`` adds, after each ``skeletal`` / ``sparse`` row, the same
-scene with no cell left plain (``*_cellwise``: every particle reads the adapted rows with per-cell
-tests, the traversal before the far marks' plain cells), timed in the same rounds.
+the fastest counts). Where few lengths adapt (``skeletal``, ``sparse``: far marks) the
+particles whose 3^d block holds only lengths h0 read the fixed-h rows: ``--plain-launch`` picks
+how (``split``: a launch of the fixed-h kernels for them and one of the adapted kernels for the
+rest; ``branch``: one launch, a branch per particle; ``both``: a row of each, ``mode:split`` and
+``mode:branch``; default: the solver's choice, split on CUDA), and ``--cellwise`` adds a row
+``mode:cellwise`` with no cell left plain (every particle on the adapted rows with per-cell tests,
+the adapted kernel as before the plain cells, plus one launch that finds no plain particle), all
+timed in the same interleaved rounds.
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
-    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --repeat 3
+    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --plain-launch both --repeat 3
     python benchmarks/adaptive_overhead.py --quick
     python benchmarks/adaptive_overhead.py --n 1.6e4 --steps 10 --repeat 5 --modes fixed skeletal skeletal_band sparse
 """
@@ -41,7 +46,7 @@ from throughput import write_results  # noqa: E402  (benchmarks/throughput.py)
 BOUNDS = dict(h_min_ratio=0.5, h_max_ratio=2.0)
 MODES = ("fixed", "akde", "skeletal", "skeletal_band", "sparse")
 DEFAULT_MODES = ("fixed", "akde", "skeletal", "sparse")  # skeletal_band: ask for it with --modes
-CELLWISE = "_cellwise"  # suffix of the rows with no plain cell (--cellwise)
+VARIANTS = {"split": True, "branch": False, "cellwise": True}  # row suffix -> Simulation.split_plain_cells
 
 
 @wp.kernel
@@ -116,12 +121,16 @@ def make_updater(mode: str, sim) -> AdaptiveSmoothing | None:
 
 
 def build(mode: str, n_target: float, device):
+    """``mode``: a row of MODES, or ``mode:variant`` (VARIANTS)."""
+    base, _, variant = mode.partition(":")
     side = max(4, round(n_target ** (1.0 / 3.0)))
     sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
-    updater = make_updater(mode.removesuffix(CELLWISE), sim)
+    if variant:
+        sim.split_plain_cells = VARIANTS[variant]  # read when the update is set
+    updater = make_updater(base, sim)
     if updater is not None:
         sim.set_smoothing_update(updater)
-    with _Marks(mode.endswith(CELLWISE)):
+    with _Marks(variant == "cellwise"):
         sim.run_substeps(3)
         wp.synchronize_device(device)
     return sim, updater
@@ -140,7 +149,7 @@ def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
     samples = [[] for _ in modes]
     for _ in range(repeat):
         for k, (sim, _) in enumerate(built):
-            with _Marks(modes[k].endswith(CELLWISE)):
+            with _Marks(modes[k].endswith(":cellwise")):
                 samples[k].append(time_steps(sim, steps))
     rows = []
     for mode, (sim, updater), ms in zip(modes, built, samples):
@@ -161,12 +170,15 @@ def main(argv=None):
     parser.add_argument("--out", default=None)
     parser.add_argument("--repeat", type=int, default=1, help="interleaved timing rounds; the fastest counts")
     parser.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, help="rows to time (first: the base)")
+    parser.add_argument("--plain-launch", choices=("default", "split", "branch", "both"), default="default",
+                        help="how skeletal/sparse rows run the particles of plain cells (default: the solver's choice)")
     parser.add_argument("--cellwise", action="store_true",
                         help="after each skeletal/sparse row, the same scene with no plain cell (the traversal before)")
     args = parser.parse_args(argv)
-    if args.cellwise:
-        args.modes = [m for mode in args.modes
-                      for m in ((mode, mode + CELLWISE) if mode in ("skeletal", "skeletal_band", "sparse") else (mode,))]
+    few = ("skeletal", "skeletal_band", "sparse")
+    variants = {"default": [""], "split": [":split"], "branch": [":branch"], "both": [":split", ":branch"]}
+    suffixes = variants[args.plain_launch] + ([":cellwise"] if args.cellwise else [])
+    args.modes = [m for mode in args.modes for m in ([mode + v for v in suffixes] if mode in few else [mode])]
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))

@@ -163,8 +163,8 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
 
     ``near`` is 0 without walls (``has_walls`` False: no wall work); ``reach`` is
     ``cells.reach`` or, with ``adaptive`` and ``far_marks``, :func:`particle_reach`; ``reach_z``
-    equals ``reach`` in 3D and is 0 in 2D; ``plain`` is 1 (``adaptive`` and ``far_marks`` only)
-    where the own cell is unflagged (``CELL_PLAIN``: h_i and every length in the 3^d block is h0).
+    equals ``reach`` in 3D and is 0 in 2D; ``plain`` is 1 (``far_marks`` only) where the own
+    cell is unflagged (``CELL_PLAIN``: h_i and every length in the 3^d block is h0).
     """
     three_d = dim == 3
 
@@ -178,9 +178,10 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
             plan.near = walls.near[cell_key(c, cells.dims)]
         plan.reach = cells.reach
         plan.plain = 0
-        if wp.static(adaptive and far_marks):
+        if wp.static(far_marks):
             key = cell_key(c, cells.dims)
-            plan.reach = particle_reach(h_i, key, cells, support)
+            if wp.static(adaptive):
+                plan.reach = particle_reach(h_i, key, cells, support)
             if cells.far[key] == CELL_PLAIN:
                 plan.plain = 1
         plan.reach_z = 0
@@ -189,6 +190,30 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
         return plan
 
     return visit_plan
+
+
+CELL_SUBSETS = ("all", "plain", "marked")
+
+
+@functools.lru_cache(maxsize=None)
+def cell_subset_func(subset: str):
+    """``in_subset(plan) -> bool``: whether a pair pass launched for ``subset`` of the particles
+    handles this one: ``"all"``; ``"plain"``, the particles in ``CELL_PLAIN`` cells (with far
+    marks, a launch of the fixed-h kernel: every length it meets is h0); ``"marked"``, the others
+    (a launch of the adapted kernel). The two launches together are one pass over every particle,
+    each at its own kernel's register count."""
+    if subset not in CELL_SUBSETS:
+        raise ValueError(f"cell_subset: expected one of {CELL_SUBSETS}, got {subset!r}")
+
+    @wp.func
+    def in_subset(plan: VisitPlan) -> bool:
+        if wp.static(subset == "plain"):
+            return plan.plain != 0
+        if wp.static(subset == "marked"):
+            return plan.plain == 0
+        return True
+
+    return in_subset
 
 
 @wp.kernel

@@ -20,7 +20,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import visit_plan_func
+from .cells import cell_subset_func, visit_plan_func
 from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 from .traversal import cell_pair_traversal_func, fluid_pairs_func, sorted_position, summed_rows_func, visited_rows_func
@@ -216,7 +216,8 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
-                                  fast_math: bool = False, moving: bool = False, sided: bool = False):
+                                  fast_math: bool = False, moving: bool = False, sided: bool = False,
+                                  cell_subset: str = "all"):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -236,15 +237,22 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     pow (``FluidParams.fast_math``; the CPU build ignores it). ``moving`` (colliders that move):
     the scatter uses g - a_w (``walls.acc``); ``sided`` (thin walls): a wall particle and a fluid
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
+    ``cell_subset`` (with ``far_marks``; ``kernels.cells.cell_subset_func``): ``"plain"`` or
+    ``"marked"``, this launch's share of the particles (``"plain"`` built with ``adaptive`` False:
+    the fixed-h kernel), else ``"all"``.
     """
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
+    if cell_subset != "all" and not far_marks:
+        raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
+    in_subset = cell_subset_func(cell_subset)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
+    plain_branch = far_marks and cell_subset == "all"  # (a "marked" launch meets no plain particle)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None, far_marks)
+                                           summed_rows_func(wall_density_range) if walls else None, plain_branch)
     scatter = walls and wall_scatter
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, far_marks) if scatter else None
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, plain_branch) if scatter else None
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
@@ -261,6 +269,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         k = wp.tid()
         x_i, h_i = sorted_position(particles, k)
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        if not in_subset(t):
+            return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = DensityContext(x_i=x_i, h_i=h_i, particles=particles, walls=walls, vr=vr, rho0=fluid.eos.rho0)
         rho_i = density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)

@@ -21,7 +21,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import visit_plan_func
+from .cells import cell_subset_func, visit_plan_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 from .traversal import cell_pair_traversal_func, fluid_pairs_func, sorted_motion, sorted_position, summed_rows_func
 
@@ -375,7 +375,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False,
                                     colliders: bool = False, sided: bool = False, wall_motion: bool = True,
-                                    free_slip: bool = True):
+                                    free_slip: bool = True, cell_subset: str = "all"):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
     :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
@@ -390,7 +390,11 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     no-slip ghost) weighted by the wall's coupling ``walls.coupling[b]`` (0: free slip);
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
-    reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one)."""
+    reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
+    ``cell_subset`` as in :func:`kernels.density.density_pressure_cells_kernel`."""
+    if cell_subset != "all" and not far_marks:
+        raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
+    in_subset = cell_subset_func(cell_subset)
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
                                                                        pressure_scale)[:3]
@@ -434,7 +438,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         return acc
 
     acceleration_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                                summed_rows_func(wall_range) if walls else None, far_marks)
+                                                summed_rows_func(wall_range) if walls else None,
+                                                far_marks and cell_subset == "all")
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
@@ -454,6 +459,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         v_i, rho_i = sorted_motion(vr, k)
         pr_i = pm[k][0]
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        if not in_subset(t):
+            return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = AccelerationContext(x_i=x_i, v_i=v_i, h_i=h_i, rho_i=rho_i, pr_i=pr_i, k=k, particles=particles, vr=vr,
                                   pm=pm, walls=walls, wall_pr=wall_pr, fluid=fluid)

@@ -80,13 +80,17 @@ def _mixed_lengths(n, h0, seed=3):
     return h
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim):
+@pytest.mark.parametrize("dim,split", [(2, None), (3, None), (3, True), (3, False)])
+def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, monkeypatch):
     """With far marks, a particle whose 3^d block holds only lengths h0 (``CELL_PLAIN``) reads the
     fixed-h rows; every other one the per-cell or wide rows. The sums must be those of the wide
     traversal for every particle (no far marks), bit for bit on the CPU (same candidates that pass
     the pair rule, in the same row order): a long length missing from its 3^d block's marks loses
-    the pairs beyond kappa h0 (about a tenth of a neighbour's share of rho)."""
+    the pairs beyond kappa h0 (about a tenth of a neighbour's share of rho). ``split``
+    (``Simulation.split_plain_cells``; None: by device): the plain particles in a launch of the
+    fixed-h kernels, the rest in one of the adapted kernels; on the CPU the walls' scattered sums
+    then add in another order (the plain particles' shares first), so float32 rounding apart."""
+    monkeypatch.setattr(Simulation, "split_plain_cells", split)
     scene = dam_break(a=0.1, dx=0.1 / (24 if dim == 2 else 14), dim=dim, jitter=0.3)
     n = len(scene.positions)
     out = {}
@@ -113,10 +117,10 @@ def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim):
             # a plain particle's 3^d block holds no length other than h0
             assert other.sum() == 6 and gap.min() > 1
     (rho, a, x), (rho_ref, a_ref, x_ref) = out[True], out[False]
-    if device == "cpu":
+    if device == "cpu" and not split:
         np.testing.assert_array_equal(rho, rho_ref)
         np.testing.assert_array_equal(a, a_ref)
         np.testing.assert_array_equal(x, x_ref)
-    else:  # (fast math: each traversal's code is compiled on its own)
+    else:  # (fast math: each traversal's code is compiled on its own; the split's wall sums)
         np.testing.assert_allclose(rho, rho_ref, rtol=1e-5)
         np.testing.assert_allclose(a, a_ref, atol=1e-4 * np.abs(a_ref).max())

@@ -47,6 +47,14 @@ class SummationHashGrid:
                   outputs=[s.a, sim._limits])
 
 
+def launch_pass(kernel, n: int, inputs: list, outputs: list) -> None:
+    """Launch one pair pass over ``n`` particles: ``kernel``, or each kernel of a ``(plain,
+    marked)`` pair in turn (far marks on CUDA: the particles that meet only lengths h0 in a launch
+    of the fixed-h kernel, the rest in one of the adapted kernel; ``kernels.cells.cell_subset_func``)."""
+    for each in kernel if isinstance(kernel, tuple) else (kernel,):
+        wp.launch(each, n, inputs=inputs, outputs=outputs)
+
+
 class SummationCells:
     """Summation density and pair forces on the cell-sorted particles: the gather, the density
     pass, the walls' pressure terms, the no-slip wall velocities, the force pass."""
@@ -68,17 +76,17 @@ class SummationCells:
         fluid = sim._fluid
         nb = sim.wall_x.shape[0]
         cells = sim._gather_sorted()
-        wp.launch(k["density_pressure"], n, inputs=[sim._sorted, cells, sim._walls, fluid],
-                  outputs=[sim._vr, sim._pm, s.rho, s.p, sim.wall_sum])
+        launch_pass(k["density_pressure"], n, inputs=[sim._sorted, cells, sim._walls, fluid],
+                    outputs=[sim._vr, sim._pm, s.rho, s.p, sim.wall_sum])
         if k["wall_pressure_sums"] is not None:  # the walls gather their Adami sums (no atomics)
             wp.launch(k["wall_pressure_sums"], nb, inputs=[sim._walls, sim._sorted, cells, sim._vr, sim._pm, fluid],
                       outputs=[sim.wall_sum, sim.wall_pr])
         elif k["wall_pressure_terms"] is not None:  # the density pass scattered them
             wp.launch(k["wall_pressure_terms"], nb, inputs=[sim.wall_sum, sim._eos], outputs=[sim.wall_pr])
         wall_velocities(sim, k["wall_velocity"], cells)
-        wp.launch(k["acceleration"], n,
-                  inputs=[sim._sorted, sim._vr, sim._pm, cells, sim._walls, sim.wall_pr, fluid],
-                  outputs=[s.a, sim._limits])
+        launch_pass(k["acceleration"], n,
+                    inputs=[sim._sorted, sim._vr, sim._pm, cells, sim._walls, sim.wall_pr, fluid],
+                    outputs=[s.a, sim._limits])
         if k["strain_rate"] is not None:
             self._eddy_viscosity(sim, cells)
 

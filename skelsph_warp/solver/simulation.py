@@ -97,6 +97,13 @@ class Simulation:
         capacity: Room for particles added later by emitters (default: the initial count).
     """
 
+    #: Where few lengths adapt (far marks) and density is summed: True runs the particles whose
+    #: 3^d block holds only lengths h0 in a launch of the fixed-h pair kernels and the rest in one
+    #: of the adapted kernels; False, one launch of the adapted kernels with a branch per particle;
+    #: None (default), True on CUDA, False on the CPU. Read when the smoothing update is set
+    #: (benchmarks/adaptive_overhead.py ``--plain-launch`` sets it to compare both).
+    split_plain_cells: bool | None = None
+
     def __init__(self, scene: Scene, params: FluidParams | None = None, device=None, capacity: int | None = None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a skelsph_warp.scene.Scene, got {type(scene).__name__}")
@@ -322,9 +329,14 @@ class Simulation:
                 bw.move(self._time, self._reach, rebuild_grid=True)  # places them and flags the near cells
             else:
                 bw.mark_near(self._reach)
-            self._density_pressure_cells = dk.density_pressure_cells_kernel(
-                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks,
-                not self._wall_gather, fast, **variant)
+            # far marks on CUDA (summation): the particles that meet only lengths h0 run the fixed-h
+            # kernel, the others the adapted one, two launches (each at its own register count)
+            split = self._far_marks and p.density == "summation" and (
+                self.split_plain_cells if self.split_plain_cells is not None else self.device.is_cuda)
+            subsets = (("plain", False), ("marked", True)) if split else (("all", adaptive),)
+            self._density_pressure_cells = tuple(dk.density_pressure_cells_kernel(
+                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
+                not self._wall_gather, fast, **variant, cell_subset=subset) for subset, adapted in subsets)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
@@ -333,11 +345,15 @@ class Simulation:
                 if self.has_walls and self._wall_gather else None)
             self._wall_pressure_terms = (bk.wall_pressure_terms_kernel(p.eos, p.clamp_negative_pressure)
                                          if self.has_walls and not self._wall_gather else None)
-            self._accel_cells = fk.fluid_acceleration_cells_kernel(
-                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
+            self._accel_cells = tuple(fk.fluid_acceleration_cells_kernel(
+                self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adapted,
                 self._far_marks, self._no_slip, self.pressure_scale, fast,
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
-                    "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}))
+                    "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}),
+                cell_subset=subset) for subset, adapted in subsets)
+            if not split:  # one kernel each
+                self._density_pressure_cells, = self._density_pressure_cells
+                self._accel_cells, = self._accel_cells
             if self._no_slip:
                 self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim, fast, **variant)
             if p.viscosity == "laminar_sps":
