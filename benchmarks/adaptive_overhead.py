@@ -13,7 +13,7 @@ the fastest counts). Where few lengths adapt (``skeletal``, ``sparse``: far mark
 particles whose 3^d block holds only lengths h0 read the fixed-h rows: ``--plain-launch`` picks
 how (``split``: a launch of the fixed-h kernels for them and one of the adapted kernels for the
 rest; ``branch``: one launch, a branch per particle; ``both``: a row of each, ``mode:split`` and
-``mode:branch``; default: the solver's choice, split on CUDA), and ``--cellwise`` adds a row
+``mode:branch``; default: the solver's, split), and ``--cellwise`` adds a row
 ``mode:cellwise`` with no cell left plain (every particle on the adapted rows with per-cell tests,
 the adapted kernel as before the plain cells, plus one launch that finds no plain particle), all
 timed in the same interleaved rounds.
@@ -30,6 +30,7 @@ import argparse
 import datetime
 import os
 import sys
+import time
 
 import numpy as np
 import warp as wp
@@ -136,10 +137,24 @@ def build(mode: str, n_target: float, device):
     return sim, updater
 
 
-def time_steps(sim, steps: int) -> float:
+def time_steps(sim, steps: int) -> tuple[float, float]:
+    """(wall, CPU process) ms per sub-step."""
+    cpu = time.process_time()
     with wp.ScopedTimer("steps", print=False, synchronize=True) as timer:
         sim.run_substeps(steps)
-    return timer.elapsed / steps
+    return timer.elapsed / steps, 1e3 * (time.process_time() - cpu) / steps
+
+
+def plain_share(sim) -> float | None:
+    """Share of the particles in cells the far marks left plain (None: no far marks)."""
+    if not sim.far_marks:
+        return None
+    c = sim.cells
+    x = sim.state.x.numpy()[: sim.n].astype(np.float64)
+    cell = np.floor(x / c.cell).astype(np.int64)
+    dims = np.array([int(c.dims[k]) for k in range(3)])
+    keys = ((cell[:, 0] % dims[0]) * dims[1] + cell[:, 1] % dims[1]) * dims[2] + cell[:, 2] % dims[2]
+    return float(np.mean(c.cell_far.numpy()[keys] == ck.CELL_PLAIN))
 
 
 def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
@@ -147,16 +162,19 @@ def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
     (on a shared CPU the minimum is the least disturbed sample)."""
     built = [build(mode, n_target, device) for mode in modes]
     samples = [[] for _ in modes]
+    cpu_samples = [[] for _ in modes]
     for _ in range(repeat):
         for k, (sim, _) in enumerate(built):
             with _Marks(modes[k].endswith(":cellwise")):
-                samples[k].append(time_steps(sim, steps))
+                wall_ms, cpu_ms = time_steps(sim, steps)
+                samples[k].append(wall_ms)
+                cpu_samples[k].append(cpu_ms)
     rows = []
-    for mode, (sim, updater), ms in zip(modes, built, samples):
+    for mode, (sim, updater), ms, cpu_ms in zip(modes, built, samples, cpu_samples):
         h = sim.smoothing_length()
         adapted = updater.report().adapted if updater is not None else 0
         rows.append({"mode": mode, "adapted_last_step": adapted, "n": sim.n, "ms_per_step": min(ms),
-                     "ms_per_step_rounds": ms, "h_min": float(h.min()), "h_mean": float(h.mean()),
+                     "ms_per_step_rounds": ms, "cpu_ms_per_step_rounds": cpu_ms, "plain_share": plain_share(sim), "h_min": float(h.min()), "h_mean": float(h.mean()),
                      "h_max": float(h.max())})
     return rows
 
@@ -190,11 +208,12 @@ def main(argv=None):
     meta = {"device": device.name if device.is_cuda else "cpu", "date": datetime.date.today().isoformat(),
             "warp": wp.__version__, "commit": os.environ.get("SKELSPH_COMMIT", "")}
     md = [f"Device: {meta['device']}, {meta['date']}, Warp {meta['warp']}", "",
-          f"| h mode | N | ms / step | x {rows[0]['mode']} | adapted | h min / mean / max [m] |",
-          "|---|---:|---:|---:|---:|---|"]
+          f"| h mode | N | ms / step | x {rows[0]['mode']} | adapted | plain cells' share | h min / mean / max [m] |",
+          "|---|---:|---:|---:|---:|---:|---|"]
     for r in rows:
+        share = "-" if r["plain_share"] is None else f"{r['plain_share']:.3f}"
         md.append(f"| {r['mode']} | {r['n']:,} | {r['ms_per_step']:.3f} | {r['ratio_to_fixed']:.2f} | {r['adapted_last_step']} | "
-                  f"{r['h_min']:.4f} / {r['h_mean']:.4f} / {r['h_max']:.4f} |")
+                  f"{share} | {r['h_min']:.4f} / {r['h_mean']:.4f} / {r['h_max']:.4f} |")
     md = "\n".join(md) + "\n"
     print(md)
     if args.out:

@@ -80,14 +80,14 @@ def _mixed_lengths(n, h0, seed=3):
     return h
 
 
-@pytest.mark.parametrize("dim,split", [(2, None), (3, None), (3, True), (3, False)])
+@pytest.mark.parametrize("dim,split", [(2, False), (3, False), (2, True), (3, True)])
 def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, monkeypatch):
     """With far marks, a particle whose 3^d block holds only lengths h0 (``CELL_PLAIN``) reads the
     fixed-h rows; every other one the per-cell or wide rows. The sums must be those of the wide
     traversal for every particle (no far marks), bit for bit on the CPU (same candidates that pass
     the pair rule, in the same row order): a long length missing from its 3^d block's marks loses
     the pairs beyond kappa h0 (about a tenth of a neighbour's share of rho). ``split``
-    (``Simulation.split_plain_cells``; None: by device): the plain particles in a launch of the
+    (``Simulation.split_plain_cells``, the default): the plain particles in a launch of the
     fixed-h kernels, the rest in one of the adapted kernels; on the CPU the walls' scattered sums
     then add in another order (the plain particles' shares first), so float32 rounding apart."""
     monkeypatch.setattr(Simulation, "split_plain_cells", split)

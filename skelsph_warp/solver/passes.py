@@ -49,8 +49,9 @@ class SummationHashGrid:
 
 def launch_pass(kernel, n: int, inputs: list, outputs: list) -> None:
     """Launch one pair pass over ``n`` particles: ``kernel``, or each kernel of a ``(plain,
-    marked)`` pair in turn (far marks on CUDA: the particles that meet only lengths h0 in a launch
-    of the fixed-h kernel, the rest in one of the adapted kernel; ``kernels.cells.cell_subset_func``)."""
+    marked)`` pair in turn (far marks: the particles that meet only lengths h0 in a launch of the
+    fixed-h kernel, the rest in one of the adapted kernel; ``kernels.cells.cell_subset_func``,
+    ``Simulation.split_plain_cells``)."""
     for each in kernel if isinstance(kernel, tuple) else (kernel,):
         wp.launch(each, n, inputs=inputs, outputs=outputs)
 

@@ -97,12 +97,14 @@ class Simulation:
         capacity: Room for particles added later by emitters (default: the initial count).
     """
 
-    #: Where few lengths adapt (far marks) and density is summed: True runs the particles whose
-    #: 3^d block holds only lengths h0 in a launch of the fixed-h pair kernels and the rest in one
-    #: of the adapted kernels; False, one launch of the adapted kernels with a branch per particle;
-    #: None (default), True on CUDA, False on the CPU. Read when the smoothing update is set
-    #: (benchmarks/adaptive_overhead.py ``--plain-launch`` sets it to compare both).
-    split_plain_cells: bool | None = None
+    #: Where few lengths adapt (far marks) and density is summed: True (default) runs the particles
+    #: whose 3^d block holds only lengths h0 in a launch of the fixed-h pair kernels and the rest in
+    #: one of the adapted kernels (on CUDA each at its own register count; on the CPU the walls'
+    #: scattered sums then add in another order, float32 rounding apart); False, one launch of the
+    #: adapted kernels with a branch per particle (the sums of the wide traversal, bit for bit on
+    #: the CPU). Read when the smoothing update is set (benchmarks/adaptive_overhead.py
+    #: ``--plain-launch`` compares both; benchmarks/NOTES.md has the figures).
+    split_plain_cells: bool = True
 
     def __init__(self, scene: Scene, params: FluidParams | None = None, device=None, capacity: int | None = None):
         if not isinstance(scene, Scene):
@@ -329,10 +331,9 @@ class Simulation:
                 bw.move(self._time, self._reach, rebuild_grid=True)  # places them and flags the near cells
             else:
                 bw.mark_near(self._reach)
-            # far marks on CUDA (summation): the particles that meet only lengths h0 run the fixed-h
-            # kernel, the others the adapted one, two launches (each at its own register count)
-            split = self._far_marks and p.density == "summation" and (
-                self.split_plain_cells if self.split_plain_cells is not None else self.device.is_cuda)
+            # far marks (summation): the particles that meet only lengths h0 run the fixed-h kernel,
+            # the others the adapted one, two launches (each at its own register count)
+            split = self._far_marks and p.density == "summation" and bool(self.split_plain_cells)
             subsets = (("plain", False), ("marked", True)) if split else (("all", adaptive),)
             self._density_pressure_cells = tuple(dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
