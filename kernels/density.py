@@ -217,7 +217,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
                                   fast_math: bool = False, moving: bool = False, sided: bool = False,
-                                  cell_subset: str = "all"):
+                                  cell_subset: str = "all", density_given: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -239,8 +239,12 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
     ``cell_subset`` (with ``far_marks``; ``kernels.cells.cell_subset_func``): ``"plain"`` or
     ``"marked"``, this launch's share of the particles (``"plain"`` built with ``adaptive`` False:
-    the fixed-h kernel), else ``"all"``.
+    the fixed-h kernel), else ``"all"``. ``density_given`` (with ``"plain"``): rho_i is not summed
+    but read from the w of ``vr`` (the gather put there the density at h0 a smoothing update left,
+    ``contracts`` ``gives_h0_density``: every length these particles meet is h0, so it is theirs).
     """
+    if density_given and cell_subset != "plain":
+        raise ValueError("density_given: only for cell_subset 'plain'")
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
     if cell_subset != "all" and not far_marks:
@@ -273,7 +277,10 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
             return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = DensityContext(x_i=x_i, h_i=h_i, particles=particles, walls=walls, vr=vr, rho0=fluid.eos.rho0)
-        rho_i = density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+        if wp.static(density_given):
+            rho_i = vr[k][3]
+        else:
+            rho_i = density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
         p_i = pressure(rho_i, fluid.eos)
         vr[k][3] = rho_i  # (its v from the gather)
         pm[k] = wp.vec2(p_i / (rho_i * rho_i), particles.mass[k])

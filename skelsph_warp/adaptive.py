@@ -451,6 +451,18 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         return self.mode != "none" and self.pilot == "density"
 
     @property
+    def gives_h0_density(self) -> bool:
+        """True in modes ``all`` and ``sparse`` with the density pilot on the solver's cells, every
+        step (``every = 1``): each update leaves rho~ at h0 with walls (eq. 2.19) in
+        :meth:`h0_density`, the fixed-h density of this sub-step's positions, which the solver
+        takes for the particles whose cells see only lengths h0 (``contracts``)."""
+        return self.mode in ("all", "sparse") and self.pilot == "density" and self.every == 1
+
+    def h0_density(self) -> wp.array:
+        """rho~_i [kg/m^d] at h0 of the latest update, in particle order (:attr:`gives_h0_density`)."""
+        return self._rho_pilot
+
+    @property
     def graph_safe(self) -> bool:
         """Whether :meth:`update` is device launches only on arrays that stay put (CUDA graphs):
         ``every = 1`` (the adapt-or-not choice is counted on the host) and the buffers, skeletal

@@ -26,6 +26,10 @@ Each declares three flags the solver reads instead of probing for attributes:
 - ``uses_sim_cells`` (smoothing updates only, optional, default False): the update gathers
   through :attr:`ParticleView.sorted_view`, so a solver on cell passes sorts the particles
   before the update (instead of after it) and hands it the sort (:class:`SortedView`);
+- ``gives_h0_density`` (smoothing updates only, optional, default False): every update leaves
+  the density at h0 of this sub-step's positions, walls included (the fixed-h sum of eq. 2.4),
+  in ``h0_density()`` (a device array in particle order): a solver with far marks takes rho
+  there for the particles whose 3^d cells hold only lengths h0, instead of summing it again;
 
 optional methods of both kinds (declared below with their defaults in :data:`OPTIONAL`,
 given by the base classes; the solver reads them through :func:`declared`, never by probing):
@@ -207,6 +211,8 @@ OPTIONAL = {
     "local_frame": False,  # reads state.x only relative to other particles or shifts by sim.origin
     "graph_epoch": 0,  # bumped when a graph-safe plug-in replaces an array its launches read
     "uses_sim_cells": False,  # smoothing updates: gathers through ParticleView.sorted_view
+    "gives_h0_density": False,  # smoothing updates: each update leaves rho at h0 in h0_density()
+    "h0_density": None,  # smoothing updates: h0_density() -> wp.array (particle order) after update()
     "time_scale": None,  # force terms: time_scale(sim) -> [s], +inf where missing
     "on_compact": None,  # force terms: on_compact(sim, new_index) after particles were removed
     "on_frame": None,  # on_frame(t) after each output frame [s]

@@ -124,3 +124,27 @@ def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, 
     else:  # (fast math: each traversal's code is compiled on its own; the split's wall sums)
         np.testing.assert_allclose(rho, rho_ref, rtol=1e-5)
         np.testing.assert_allclose(a, a_ref, atol=1e-4 * np.abs(a_ref).max())
+
+
+def test_plain_particles_take_the_updates_density_at_h0(device, monkeypatch):
+    """AKDE mode ``sparse`` leaves the density at h0 (its pilot, walls included: ``gives_h0_density``);
+    with split launches the plain particles take it instead of summing it again. Every length they
+    meet is h0, so it is the density the fixed-h kernel sums: the same to float32 summation order
+    (the pilot adds a wrapped row's two ranges first). A stale or wrong density (last step's, or the
+    pilot without walls) is off by far more than this."""
+    scene = dam_break(a=0.1, dx=0.1 / 14, dim=3, jitter=0.3)
+    out = {}
+    for split in (True, False):
+        monkeypatch.setattr(Simulation, "split_plain_cells", split)
+        sim = Simulation(scene, FluidParams(), device=device)
+        up = AdaptiveSmoothing("sparse", k=1.2, sparse_neighbors=20, sparse_density_fraction=0.8, h_max_ratio=2.0)
+        sim.set_smoothing_update(up)
+        assert sim.far_marks and up.gives_h0_density
+        for _ in range(3):
+            sim.step()
+        assert 0 < up.report().adapted < 0.5 * sim.n
+        out[split] = (sim.density(), sim.state.a.numpy()[: sim.n].copy(), sim.smoothing_length())
+    (rho, a, h), (rho_ref, a_ref, h_ref) = out[True], out[False]
+    np.testing.assert_allclose(rho, rho_ref, rtol=2e-6)
+    np.testing.assert_allclose(a, a_ref, atol=2e-5 * np.abs(a_ref).max())
+    np.testing.assert_allclose(h, h_ref, rtol=2e-6)

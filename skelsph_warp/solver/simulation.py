@@ -165,6 +165,7 @@ class Simulation:
         self.inflows = InflowZones(self.dim, self.origin, self.device)  #: emitter nozzles (add_inflow)
         self._smoothing_update = None
         self._far_marks = False
+        self._h0_density = False  # the plain particles take the update's density at h0 (_specialise)
         self._presort = False  # the smoothing update reads the cell sort (uses_sim_cells): sort before it
         self._sorted_now = False
         self._continuity_started = False
@@ -335,9 +336,14 @@ class Simulation:
             # the others the adapted one, two launches (each at its own register count)
             split = self._far_marks and p.density == "summation" and bool(self.split_plain_cells)
             subsets = (("plain", False), ("marked", True)) if split else (("all", adaptive),)
+            # an update that leaves the density at h0 (contracts: gives_h0_density) hands it to the
+            # plain particles through the gather: no second sum for them
+            self._h0_density = split and self._presort and bool(
+                declared(self._smoothing_update, "gives_h0_density"))
             self._density_pressure_cells = tuple(dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
-                not self._wall_gather, fast, **variant, cell_subset=subset) for subset, adapted in subsets)
+                not self._wall_gather, fast, **variant, cell_subset=subset,
+                density_given=self._h0_density and subset == "plain") for subset, adapted in subsets)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
@@ -691,7 +697,10 @@ class Simulation:
             c.build(s.x, n)
         self._sorted_now = False
         # x (or only the new h), mass, the cells' largest h and (v, rho), in one launch
-        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, s.rho],
+        # (v, rho) for the pair passes: summation overwrites rho, but the plain particles keep the
+        # density at h0 the update left where it gives one (_specialise)
+        rho = declared(self._smoothing_update, "h0_density")() if self._h0_density else s.rho
+        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, rho],
                   outputs=[self._xh, self._m_sorted, c.cell_h_max, self._vr])
         cells = c.bundle  # after the build: it may have reallocated the order
         if self._wall_activity:  # the wall particles the walls' gathers serve this sub-step
