@@ -16,10 +16,12 @@ rest; ``branch``: one launch, a branch per particle; ``both``: a row of each, ``
 ``mode:branch``; default: the solver's, split), and ``--cellwise`` adds a row
 ``mode:cellwise`` with no cell left plain (every particle on the adapted rows with per-cell tests,
 the adapted kernel as before the plain cells, plus one launch that finds no plain particle), all
-timed in the same interleaved rounds.
+timed in the same interleaved rounds. ``--max-registers 85`` adds ``mode:r85``: the adapted-h kernels
+built with CUDA ``__maxnreg__(85)`` (``Simulation.adapted_max_registers``; the CPU ignores it).
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --plain-launch both --repeat 3
+    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --max-registers 85 64 --repeat 3
     python benchmarks/adaptive_overhead.py --quick
     python benchmarks/adaptive_overhead.py --n 1.6e4 --steps 10 --repeat 5 --modes fixed skeletal skeletal_band sparse
 """
@@ -126,8 +128,10 @@ def build(mode: str, n_target: float, device):
     base, _, variant = mode.partition(":")
     side = max(4, round(n_target ** (1.0 / 3.0)))
     sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
-    if variant:
-        sim.split_plain_cells = VARIANTS[variant]  # read when the update is set
+    if variant.startswith("r"):  # mode:rNN, the adapted kernels at NN registers
+        sim.adapted_max_registers = int(variant[1:])  # read when the update is set
+    elif variant:
+        sim.split_plain_cells = VARIANTS[variant]
     updater = make_updater(base, sim)
     if updater is not None:
         sim.set_smoothing_update(updater)
@@ -190,13 +194,21 @@ def main(argv=None):
     parser.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, help="rows to time (first: the base)")
     parser.add_argument("--plain-launch", choices=("default", "split", "branch", "both"), default="default",
                         help="how skeletal/sparse rows run the particles of plain cells (default: the solver's choice)")
+    parser.add_argument("--max-registers", type=int, nargs="*", default=[],
+                        help="after each adapted row, rows mode:rNN with the adapted kernels capped at NN registers (CUDA)")
     parser.add_argument("--cellwise", action="store_true",
                         help="after each skeletal/sparse row, the same scene with no plain cell (the traversal before)")
     args = parser.parse_args(argv)
+    for r in args.max_registers:
+        if r < 1:
+            parser.error(f"--max-registers: expected register counts >= 1, got {r}")
     few = ("skeletal", "skeletal_band", "sparse")
     variants = {"default": [""], "split": [":split"], "branch": [":branch"], "both": [":split", ":branch"]}
     suffixes = variants[args.plain_launch] + ([":cellwise"] if args.cellwise else [])
     args.modes = [m for mode in args.modes for m in ([mode + v for v in suffixes] if mode in few else [mode])]
+    args.modes = [m for mode in args.modes
+                  for m in ([mode] + ([f"{mode.partition(':')[0]}:r{r}" for r in args.max_registers]
+                                      if mode != "fixed" and not mode.partition(":")[2] else []))]
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))

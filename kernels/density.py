@@ -217,7 +217,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
                                   fast_math: bool = False, moving: bool = False, sided: bool = False,
-                                  cell_subset: str = "all", density_given: bool = False):
+                                  cell_subset: str = "all", density_given: bool = False, max_registers: int = 0):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -242,9 +242,14 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     the fixed-h kernel), else ``"all"``. ``density_given`` (with ``"plain"``): rho_i is not summed
     but read from the w of ``vr`` (the gather put there the density at h0 a smoothing update left,
     ``contracts`` ``gives_h0_density``: every length these particles meet is h0, so it is theirs).
+    ``max_registers`` (CUDA, 0: the compiler's choice): ``__maxnreg__`` of the kernel, e.g. 85 lets
+    three blocks of 256 threads share an SM's 64k registers (the adapted kernels use ~110-120).
     """
     if density_given and cell_subset != "plain":
         raise ValueError("density_given: only for cell_subset 'plain'")
+    max_registers = int(max_registers)
+    if max_registers < 0:
+        raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
     if cell_subset != "all" and not far_marks:
@@ -258,7 +263,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
     scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, plain_branch) if scatter else None
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
+               cuda_max_registers=max_registers or None)
     def density_pressure_cells(
         particles: SortedParticles,
         cells: CellGrid,

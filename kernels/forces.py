@@ -375,7 +375,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False,
                                     colliders: bool = False, sided: bool = False, wall_motion: bool = True,
-                                    free_slip: bool = True, cell_subset: str = "all"):
+                                    free_slip: bool = True, cell_subset: str = "all", max_registers: int = 0):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
     :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
@@ -391,9 +391,12 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
     reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
-    ``cell_subset`` as in :func:`kernels.density.density_pressure_cells_kernel`."""
+    ``cell_subset`` and ``max_registers`` as in :func:`kernels.density.density_pressure_cells_kernel`."""
     if cell_subset != "all" and not far_marks:
         raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
+    max_registers = int(max_registers)
+    if max_registers < 0:
+        raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
     in_subset = cell_subset_func(cell_subset)
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
@@ -441,7 +444,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                                 summed_rows_func(wall_range) if walls else None,
                                                 far_marks and cell_subset == "all")
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
+               cuda_max_registers=max_registers or None)
     def fluid_acceleration_cells(
         particles: SortedParticles,
         vr: wp.array(dtype=wp.vec4),

@@ -105,6 +105,10 @@ class Simulation:
     #: the CPU). Read when the smoothing update is set (benchmarks/adaptive_overhead.py
     #: ``--plain-launch`` compares both; benchmarks/NOTES.md has the figures).
     split_plain_cells: bool = True
+    #: CUDA ``__maxnreg__`` of the adapted-h density and force kernels (0, default: the compiler's
+    #: choice, ~110-120 registers, two blocks of 256 threads per SM; 85 allows three, with spills).
+    #: Read when the smoothing update is set (benchmarks/adaptive_overhead.py ``--max-registers``).
+    adapted_max_registers: int = 0
 
     def __init__(self, scene: Scene, params: FluidParams | None = None, device=None, capacity: int | None = None):
         if not isinstance(scene, Scene):
@@ -343,7 +347,8 @@ class Simulation:
             self._density_pressure_cells = tuple(dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
                 not self._wall_gather, fast, **variant, cell_subset=subset,
-                density_given=self._h0_density and subset == "plain") for subset, adapted in subsets)
+                density_given=self._h0_density and subset == "plain",
+                max_registers=self.adapted_max_registers if adapted else 0) for subset, adapted in subsets)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
@@ -357,7 +362,8 @@ class Simulation:
                 self._far_marks, self._no_slip, self.pressure_scale, fast,
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
                     "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}),
-                cell_subset=subset) for subset, adapted in subsets)
+                cell_subset=subset, max_registers=self.adapted_max_registers if adapted else 0)
+                for subset, adapted in subsets)
             if not split:  # one kernel each
                 self._density_pressure_cells, = self._density_pressure_cells
                 self._accel_cells, = self._accel_cells
