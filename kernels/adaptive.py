@@ -251,6 +251,45 @@ def mark_neighbor(ctx: NeighborMarks, slot: int, acc: int) -> int:
 
 
 @functools.lru_cache(maxsize=None)
+def skeletal_neighbor_rows_kernel(dim: int):
+    """Eq. (4.5)'s neighbour sums of each skeletal particle s, one row at a time: thread (s, row)
+    writes ``row_density[s * rows + row]`` = sum of rho~_j and ``row_count[...]`` = the count of the
+    particles j != i within kappa ``slot_h[s]`` in own-radius row ``row`` of the solver's cell sort
+    (:func:`kernels.traversal.own_radius_row_func`, ``rows`` =
+    ``kernels.traversal.own_radius_rows(dim, cells.reach)``). :func:`skeletal_length_kernel` with
+    ``on_cells`` adds them up in row order: the rows of a few dozen skeletal particles spread over
+    as many threads as there are rows, instead of one thread walking some thousand candidates."""
+    neighbor_row = own_radius_row_func(dim, slot_rows_func(add_neighbor_density))
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def skeletal_neighbor_rows(
+        particles: SortedParticles,
+        cells: CellGrid,
+        x: wp.array(dtype=wp.vec3),
+        pilot_density: wp.array(dtype=float),
+        support: float,
+        skeletal_index: wp.array(dtype=wp.int32),
+        slot_h: wp.array(dtype=float),
+        rows: int,
+        row_density: wp.array(dtype=float),
+        row_count: wp.array(dtype=wp.int32),
+    ):
+        s, row = wp.tid()
+        i = skeletal_index[s]
+        if i < 0:
+            return
+        x_i = x[i]
+        radius = support * slot_h[s]
+        ctx = NeighborDensities(x_i=x_i, i=i, radius=radius, particles=particles, order=cells.order,
+                                pilot_density=pilot_density)
+        sums = neighbor_row(ctx, NeighborDensitySum(density_sum=float(0.0), neighbors=int(0)), x_i, radius, cells, row)
+        row_density[s * rows + row] = sums.density_sum
+        row_count[s * rows + row] = sums.neighbors
+
+    return skeletal_neighbor_rows
+
+
+@functools.lru_cache(maxsize=None)
 def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool = False, on_cells: int = 0):
     """One thread per skeletal particle s: the relaxed eq. (4.6), h of the previous step.
 
@@ -264,8 +303,9 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
     ``slot_h[s]`` carries the length from step to step (it belongs to the skeleton node, so a
     re-chosen particle inherits it); the neighbours of eq. (4.5) are the particles j != i within
     the current support kappa*h: queried on the HashGrid ``grid``, or with ``on_cells`` (the
-    dimension, 2 or 3; 0: HashGrid) on own-radius rows of the solver's cell sort (``particles``,
-    ``cells``; the same neighbours, summed in row order). Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
+    dimension, 2 or 3; 0: HashGrid) the ``rows`` per-row sums ``row_density`` / ``row_count`` that
+    :func:`skeletal_neighbor_rows_kernel` left from own-radius rows of the solver's cell sort, added
+    in row order (the same neighbours; float32 summation order by row). Contour points of slot s: ``contour_start[s]:contour_start[s+1]``.
     A slot whose index is -1 (path guiding: no particle captured yet) is skipped and keeps its length;
     where two slots hold one particle, the lower slot's length is the particle's.
 
@@ -279,8 +319,7 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
     if reading not in READINGS:
         raise ValueError(f"reading: expected one of {READINGS}, got {reading!r}")
     product = reading == "product"
-    cells_dim = int(on_cells)  # 0: HashGrid queries on ``grid``; 2 or 3: rows over ``cells`` (that dimension)
-    neighbor_densities = own_radius_traversal_func(cells_dim if cells_dim else 3, slot_rows_func(add_neighbor_density))
+    cells_dim = int(on_cells)  # 0: HashGrid queries on ``grid``; 2 or 3: the row sums over ``cells`` (that dimension)
 
     @wp.kernel(module="unique", enable_backward=False)  # (no adjoint of the rows' in-place index writes)
     def skeletal_lengths(
@@ -301,6 +340,9 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
         node_h_max: wp.array(dtype=float),
         h_min: float,
         h_max: float,
+        rows: int,
+        row_density: wp.array(dtype=float),
+        row_count: wp.array(dtype=wp.int32),
         slot_h: wp.array(dtype=float),
         h: wp.array(dtype=float),
         counters: wp.array(dtype=wp.int32),
@@ -322,13 +364,10 @@ def skeletal_length_kernel(reading: str, banded: bool = False, node_bounds: bool
                     if wp.length(x[j] - x_i) < radius:
                         density_sum += pilot_density[j]
                         neighbors += 1
-        else:
-            ctx = NeighborDensities(x_i=x_i, i=i, radius=radius, particles=particles, order=cells.order,
-                                    pilot_density=pilot_density)
-            sums = neighbor_densities(ctx, NeighborDensitySum(density_sum=density_sum, neighbors=neighbors), x_i,
-                                      radius, cells)
-            density_sum = sums.density_sum
-            neighbors = sums.neighbors
+        else:  # the rows' sums of skeletal_neighbor_rows_kernel, in row order
+            for row in range(rows):
+                density_sum += row_density[s * rows + row]
+                neighbors += row_count[s * rows + row]
         w_d = density_weight(rho_i, neighbor_mean_density(density_sum, neighbors, rho_i), k, alpha)
 
         big_h = circumference * h_i

@@ -389,6 +389,7 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         self._capacity = 0
         self._pilot_h0 = None
         self._skeletal_index = None
+        self._row_density = self._row_count = None  # eq. (4.5)'s per-row sums (_reserve_row_sums)
         self._pilot_grid = None
         self._last = None
         self._control = None
@@ -543,12 +544,20 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                     on_cells = int(sim.dim) if view is not None else 0
                     where = ((0, view.particles, view.cells) if view is not None
                              else (grid.id, bundles.SortedParticles(), bundles.CellGrid()))
+                    rows = own_radius_rows(int(sim.dim), view.cells.reach) if view is not None else 0
+                    self._reserve_row_sums(self._n_skeletal * rows)
+                    if view is not None:  # eq. (4.5)'s sums row by row, one thread per (skeletal particle, row)
+                        wp.launch(ak.skeletal_neighbor_rows_kernel(int(sim.dim)), (self._n_skeletal, rows),
+                                  inputs=[view.particles, view.cells, s.x, self._rho_pilot, sim.support,
+                                          self._skeletal_index, self._slot_h, rows],
+                                  outputs=[self._row_density, self._row_count], device=self._device)
                     wp.launch(
                         ak.skeletal_length_kernel(self.reading, banded, self._node_h_max is not None, on_cells),
                         self._n_skeletal,
                         inputs=[*where, s.x, self._rho_pilot, sim.support, self._skeletal_index, self._contour_start,
                                 self._contour_points, self.k, self.alpha, circumference, self.relaxation,
-                                self.contour_band if banded else 0.0, self._node_h_max_dev, lo, hi],
+                                self.contour_band if banded else 0.0, self._node_h_max_dev, lo, hi, rows,
+                                self._row_density, self._row_count],
                         outputs=[self._slot_h, s.h, counters],
                         device=self._device,
                     )
@@ -693,6 +702,15 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                 self._neighbor_count = wp.zeros(count_len, dtype=wp.int32, device=device)
         if self.mode == "skeletal":
             self._prepare_skeletal(sim, n, device)
+
+    def _reserve_row_sums(self, size: int):
+        """Room for eq. (4.5)'s per-row sums (one float, one count per skeletal particle and row)."""
+        have = self._row_density
+        if have is None or have.shape[0] < size or have.device != self._device:
+            size = max(size, 1)
+            self._row_density = wp.zeros(size, dtype=float, device=self._device)
+            self._row_count = wp.zeros(size, dtype=wp.int32, device=self._device)
+            self.graph_epoch += 1
 
     def _prepare_skeletal(self, sim, n: int, device):
         fresh = self._skeletal_index is None
