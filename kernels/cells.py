@@ -122,10 +122,11 @@ def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float,
     x = wp.vec3(q[0], q[1], q[2])
     c = cell_of(x, 1.0 / cell)
     reach = cells.reach
-    if radius <= cell:
+    if radius <= cell:  # only the 3^d block
         reach = 1
     near_z = wp.min(reach_z, 1)
-    for dz in range(-reach_z, reach_z + 1):
+    far_z = wp.min(reach_z, reach)
+    for dz in range(-far_z, far_z + 1):
         for dy in range(-reach, reach + 1):
             for dx in range(-reach, reach + 1):
                 cc = c + wp.vec3i(dx, dy, dz)
