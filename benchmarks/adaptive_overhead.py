@@ -17,11 +17,13 @@ rest; ``branch``: one launch, a branch per particle; ``both``: a row of each, ``
 ``mode:cellwise`` with no cell left plain (every particle on the adapted rows with per-cell tests,
 the adapted kernel as before the plain cells, plus one launch that finds no plain particle), all
 timed in the same interleaved rounds. ``--max-registers 85`` adds ``mode:r85``: the adapted-h kernels
-built with CUDA ``__maxnreg__(85)`` (``Simulation.adapted_max_registers``; the CPU ignores it).
+built with CUDA ``__maxnreg__(85)`` (``Simulation.adapted_max_registers``; the CPU ignores it);
+``--walls-apart`` adds ``mode:walls``, their wall rows in a launch of their own
+(``Simulation.adapted_walls_apart``).
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --plain-launch both --repeat 3
-    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --max-registers 85 64 --repeat 3
+    python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --max-registers 85 --walls-apart --repeat 3
     python benchmarks/adaptive_overhead.py --quick
     python benchmarks/adaptive_overhead.py --n 1.6e4 --steps 10 --repeat 5 --modes fixed skeletal skeletal_band sparse
 """
@@ -130,6 +132,8 @@ def build(mode: str, n_target: float, device):
     sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(), device=device)
     if variant.startswith("r"):  # mode:rNN, the adapted kernels at NN registers
         sim.adapted_max_registers = int(variant[1:])  # read when the update is set
+    elif variant == "walls":  # mode:walls, the adapted kernels' wall rows in a launch of their own
+        sim.adapted_walls_apart = True
     elif variant:
         sim.split_plain_cells = VARIANTS[variant]
     updater = make_updater(base, sim)
@@ -196,6 +200,8 @@ def main(argv=None):
                         help="how skeletal/sparse rows run the particles of plain cells (default: the solver's choice)")
     parser.add_argument("--max-registers", type=int, nargs="*", default=[],
                         help="after each adapted row, rows mode:rNN with the adapted kernels capped at NN registers (CUDA)")
+    parser.add_argument("--walls-apart", action="store_true",
+                        help="after each adapted row, a row mode:walls with the adapted kernels' wall rows in a launch of their own")
     parser.add_argument("--cellwise", action="store_true",
                         help="after each skeletal/sparse row, the same scene with no plain cell (the traversal before)")
     args = parser.parse_args(argv)
@@ -208,6 +214,7 @@ def main(argv=None):
     args.modes = [m for mode in args.modes for m in ([mode + v for v in suffixes] if mode in few else [mode])]
     args.modes = [m for mode in args.modes
                   for m in ([mode] + ([f"{mode.partition(':')[0]}:r{r}" for r in args.max_registers]
+                                      + ([f"{mode}:walls"] if args.walls_apart else [])
                                       if mode != "fixed" and not mode.partition(":")[2] else []))]
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)

@@ -194,6 +194,9 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
 
 
 CELL_SUBSETS = ("all", "plain", "marked")
+#: how a cell density or force pass reads the wall table (``wall_part``): in the one traversal, or
+#: in a launch of the fluid rows and one of the wall rows for the particles near a wall
+WALL_PARTS = ("with", "fluid", "walls")
 
 
 @functools.lru_cache(maxsize=None)

@@ -20,7 +20,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import cell_subset_func, visit_plan_func
+from .cells import WALL_PARTS, cell_subset_func, visit_plan_func
 from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 from .traversal import cell_pair_traversal_func, fluid_pairs_func, sorted_position, summed_rows_func, visited_rows_func
@@ -217,7 +217,8 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
                                   fast_math: bool = False, moving: bool = False, sided: bool = False,
-                                  cell_subset: str = "all", density_given: bool = False, max_registers: int = 0):
+                                  cell_subset: str = "all", density_given: bool = False, max_registers: int = 0,
+                                  wall_part: str = "with"):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -244,12 +245,22 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     ``contracts`` ``gives_h0_density``: every length these particles meet is h0, so it is theirs).
     ``max_registers`` (CUDA, 0: the compiler's choice): ``__maxnreg__`` of the kernel, e.g. 85 lets
     three blocks of 256 threads share an SM's 64k registers (the adapted kernels use ~110-120).
+    ``wall_part`` (with ``walls``): ``"with"`` sums fluid and wall rows in one traversal; ``"fluid"``
+    sums the fluid rows only and, for a particle near a wall, leaves the partial sum in the w of
+    ``vr`` for a second launch with ``"walls"``, which adds the wall rows and finishes those particles
+    (the adapted kernel's wall rows cost it ~40 registers; apart, rho = fluid sum + wall sum, another
+    float32 order than the rows interleaved).
     """
     if density_given and cell_subset != "plain":
         raise ValueError("density_given: only for cell_subset 'plain'")
     max_registers = int(max_registers)
     if max_registers < 0:
         raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
+    if wall_part not in WALL_PARTS:
+        raise ValueError(f"wall_part: expected one of {WALL_PARTS}, got {wall_part!r}")
+    with_fluid = wall_part != "walls"
+    with_walls = walls and wall_part != "fluid"
+    walls_later = walls and wall_part == "fluid"  # a near-wall particle waits for the "walls" launch
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
     if cell_subset != "all" and not far_marks:
@@ -257,9 +268,9 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     in_subset = cell_subset_func(cell_subset)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     plain_branch = far_marks and cell_subset == "all"  # (a "marked" launch meets no plain particle)
-    density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None, plain_branch)
-    scatter = walls and wall_scatter
+    density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range) if with_fluid else None,
+                                           summed_rows_func(wall_density_range) if with_walls else None, plain_branch)
+    scatter = walls and wall_scatter and wall_part != "fluid"
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
     scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, plain_branch) if scatter else None
 
@@ -281,12 +292,21 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         if not in_subset(t):
             return
+        if wp.static(wall_part == "walls"):
+            if t.near == 0:
+                return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = DensityContext(x_i=x_i, h_i=h_i, particles=particles, walls=walls, vr=vr, rho0=fluid.eos.rho0)
         if wp.static(density_given):
             rho_i = vr[k][3]
+        elif wp.static(wall_part == "walls"):  # the fluid launch's partial sum, then the wall rows
+            rho_i = density_sum(ctx, vr[k][3], x_i, h_i, t, cells, walls, fluid.support, radius_sq)
         else:
             rho_i = density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+        if wp.static(walls_later):
+            if t.near != 0:  # finished by the "walls" launch
+                vr[k][3] = rho_i
+                return
         p_i = pressure(rho_i, fluid.eos)
         vr[k][3] = rho_i  # (its v from the gather)
         pm[k] = wp.vec2(p_i / (rho_i * rho_i), particles.mass[k])

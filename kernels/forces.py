@@ -21,7 +21,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import cell_subset_func, visit_plan_func
+from .cells import WALL_PARTS, cell_subset_func, visit_plan_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 from .traversal import cell_pair_traversal_func, fluid_pairs_func, sorted_motion, sorted_position, summed_rows_func
 
@@ -375,7 +375,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False,
                                     colliders: bool = False, sided: bool = False, wall_motion: bool = True,
-                                    free_slip: bool = True, cell_subset: str = "all", max_registers: int = 0):
+                                    free_slip: bool = True, cell_subset: str = "all", max_registers: int = 0,
+                                    wall_part: str = "with"):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
     :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
@@ -391,12 +392,19 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
     reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
-    ``cell_subset`` and ``max_registers`` as in :func:`kernels.density.density_pressure_cells_kernel`."""
+    ``cell_subset``, ``max_registers`` and ``wall_part`` as in
+    :func:`kernels.density.density_pressure_cells_kernel` (``"fluid"`` leaves a near-wall particle's
+    partial acceleration in ``a``, ``"walls"`` adds the wall rows to it and finishes it)."""
     if cell_subset != "all" and not far_marks:
         raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
     max_registers = int(max_registers)
     if max_registers < 0:
         raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
+    if wall_part not in WALL_PARTS:
+        raise ValueError(f"wall_part: expected one of {WALL_PARTS}, got {wall_part!r}")
+    with_fluid = wall_part != "walls"
+    with_walls = walls and wall_part != "fluid"
+    walls_later = walls and wall_part == "fluid"  # a near-wall particle waits for the "walls" launch
     in_subset = cell_subset_func(cell_subset)
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
@@ -440,9 +448,9 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                     acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, psi[b], ctx.wall_pr[b], ctx.fluid)
         return acc
 
-    acceleration_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                                summed_rows_func(wall_range) if walls else None,
-                                                far_marks and cell_subset == "all")
+    acceleration_sum = cell_pair_traversal_func(
+        dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support)) if with_fluid else None,
+        summed_rows_func(wall_range) if with_walls else None, far_marks and cell_subset == "all")
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
                cuda_max_registers=max_registers or None)
@@ -465,10 +473,20 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         if not in_subset(t):
             return
+        if wp.static(wall_part == "walls"):
+            if t.near == 0:
+                return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = AccelerationContext(x_i=x_i, v_i=v_i, h_i=h_i, rho_i=rho_i, pr_i=pr_i, k=k, particles=particles, vr=vr,
                                   pm=pm, walls=walls, wall_pr=wall_pr, fluid=fluid)
-        acc = acceleration_sum(ctx, gravity, x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+        start = gravity
+        if wp.static(wall_part == "walls"):  # the fluid launch's partial sum
+            start = a[cells.order[k]]
+        acc = acceleration_sum(ctx, start, x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+        if wp.static(walls_later):
+            if t.near != 0:  # finished by the "walls" launch
+                a[cells.order[k]] = acc
+                return
         a[cells.order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 

@@ -156,3 +156,28 @@ def test_length_pass_gives_the_extremes(n):
     wp.launch(ik.length_extremes_chunks, chunks, (h, n, chunk, partial), device="cpu")
     wp.launch(ik.length_extremes_reduce, 1, (partial, chunks, limits, top), device="cpu")
     assert limits.numpy()[ik.H_MIN] == h_np[:n].min() and top.numpy()[0] == h_np[:n].max()
+
+
+@pytest.mark.parametrize("mode", ["all", "sparse"])
+def test_wall_rows_apart_match_the_one_traversal(device, mode, monkeypatch):
+    """``Simulation.adapted_walls_apart``: the adapted density and force kernels sum the fluid rows in
+    one launch and add the wall rows for the particles near a wall in a second; the same terms, so
+    the same density and accelerations to float32 summation order (a near-wall particle whose wall
+    share were dropped, or counted twice, is off by ~1e-2 of rho)."""
+    from skelsph_warp.adaptive import AdaptiveSmoothing
+
+    scene = dam_break(a=0.1, dx=0.1 / 10, dim=3, jitter=0.3)
+    out = {}
+    for apart in (False, True):
+        monkeypatch.setattr(Simulation, "adapted_walls_apart", apart)
+        sim = Simulation(scene, FluidParams(), device=device)
+        opts = dict(sparse_neighbors=20, sparse_density_fraction=0.8) if mode == "sparse" else {}
+        sim.set_smoothing_update(AdaptiveSmoothing(mode, k=1.2, h_max_ratio=2.0, **opts))
+        kernels = sim.pass_kernels["density_pressure"]
+        assert len(kernels if isinstance(kernels, tuple) else (kernels,)) == (1 if mode == "all" else 2) + apart
+        for _ in range(2):
+            sim.step()
+        out[apart] = (sim.density(), sim.state.a.numpy()[: sim.n].copy())
+    (rho, a), (rho_ref, a_ref) = out[True], out[False]
+    np.testing.assert_allclose(rho, rho_ref, rtol=1e-5)
+    np.testing.assert_allclose(a, a_ref, atol=1e-4 * np.abs(a_ref).max())

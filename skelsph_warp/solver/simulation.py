@@ -109,6 +109,12 @@ class Simulation:
     #: choice, ~110-120 registers, two blocks of 256 threads per SM; 85 allows three, with spills).
     #: Read when the smoothing update is set (benchmarks/adaptive_overhead.py ``--max-registers``).
     adapted_max_registers: int = 0
+    #: True: the adapted-h density and force kernels read the wall table in a launch of their own
+    #: for the particles near a wall, after one over the fluid rows (76 / 80 registers each instead
+    #: of 111 / 118 on CUDA: three blocks per SM instead of two; rho and a of near-wall particles
+    #: then add fluid and wall sums in another float32 order). Default False: one traversal, the
+    #: sums as before. Read when the smoothing update is set (adaptive_overhead.py ``--walls-apart``).
+    adapted_walls_apart: bool = False
 
     def __init__(self, scene: Scene, params: FluidParams | None = None, device=None, capacity: int | None = None):
         if not isinstance(scene, Scene):
@@ -344,11 +350,15 @@ class Simulation:
             # plain particles through the gather: no second sum for them
             self._h0_density = split and self._presort and bool(
                 declared(self._smoothing_update, "gives_h0_density"))
+            # the adapted kernels' wall rows in a launch of their own (adapted_walls_apart)
+            apart = ("fluid", "walls") if self.adapted_walls_apart and self.has_walls else ("with",)
+            launches = [(subset, adapted, part) for subset, adapted in subsets for part in (apart if adapted else ("with",))]
             self._density_pressure_cells = tuple(dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
                 not self._wall_gather, fast, **variant, cell_subset=subset,
                 density_given=self._h0_density and subset == "plain",
-                max_registers=self.adapted_max_registers if adapted else 0) for subset, adapted in subsets)
+                max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
+                for subset, adapted, part in launches)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
@@ -362,9 +372,9 @@ class Simulation:
                 self._far_marks, self._no_slip, self.pressure_scale, fast,
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
                     "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}),
-                cell_subset=subset, max_registers=self.adapted_max_registers if adapted else 0)
-                for subset, adapted in subsets)
-            if not split:  # one kernel each
+                cell_subset=subset, max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
+                for subset, adapted, part in launches)
+            if len(launches) == 1:  # one kernel each
                 self._density_pressure_cells, = self._density_pressure_cells
                 self._accel_cells, = self._accel_cells
             if self._no_slip:
