@@ -131,7 +131,8 @@ def test_plain_particles_take_the_updates_density_at_h0(device, monkeypatch):
     with split launches the plain particles take it instead of summing it again. Every length they
     meet is h0, so it is the density the fixed-h kernel sums: the same to float32 summation order
     (the pilot adds a wrapped row's two ranges first). A stale or wrong density (last step's, or the
-    pilot without walls) is off by far more than this."""
+    pilot without walls) is off by far more than this; pair passes run out of turn
+    (``pair_passes()``) have no fresh one and sum it."""
     scene = dam_break(a=0.1, dx=0.1 / 14, dim=3, jitter=0.3)
     out = {}
     for split in (True, False):
@@ -143,8 +144,15 @@ def test_plain_particles_take_the_updates_density_at_h0(device, monkeypatch):
         for _ in range(3):
             sim.step()
         assert 0 < up.report().adapted < 0.5 * sim.n
-        out[split] = (sim.density(), sim.state.a.numpy()[: sim.n].copy(), sim.smoothing_length())
-    (rho, a, h), (rho_ref, a_ref, h_ref) = out[True], out[False]
+        assert sim.h0_density_now == split
+        stepped = (sim.density(), sim.state.a.numpy()[: sim.n].copy(), sim.smoothing_length())
+        # pass run out of turn (the positions moved since the update): the plain particles sum again
+        sim.wall_sum.zero_()
+        sim.pair_passes()
+        assert not sim.h0_density_now
+        out[split] = stepped + (sim.density(),)
+    (rho, a, h, rho_out), (rho_ref, a_ref, h_ref, rho_out_ref) = out[True], out[False]
     np.testing.assert_allclose(rho, rho_ref, rtol=2e-6)
     np.testing.assert_allclose(a, a_ref, atol=2e-5 * np.abs(a_ref).max())
     np.testing.assert_allclose(h, h_ref, rtol=2e-6)
+    np.testing.assert_allclose(rho_out, rho_out_ref, rtol=2e-6)

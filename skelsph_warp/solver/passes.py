@@ -63,8 +63,11 @@ class SummationCells:
     name = "summation"
 
     def __init__(self, density_pressure, acceleration, wall_pressure_sums=None, wall_pressure_terms=None,
-                 wall_velocity=None, eddy=None):
+                 wall_velocity=None, eddy=None, density_pressure_summed=None):
         strain, eddy_viscosity = eddy if eddy is not None else (None, None)
+        # density_pressure_summed: the density kernels for a gather without the update's density at
+        # h0 (Simulation.h0_density_now False), where density_pressure's plain kernel reads it
+        self._summed = density_pressure_summed
         self.kernels = MappingProxyType({"density_pressure": density_pressure, "acceleration": acceleration,
                                          "wall_pressure_sums": wall_pressure_sums,
                                          "wall_pressure_terms": wall_pressure_terms, "wall_velocity": wall_velocity,
@@ -77,7 +80,8 @@ class SummationCells:
         fluid = sim._fluid
         nb = sim.wall_x.shape[0]
         cells = sim._gather_sorted()
-        launch_pass(k["density_pressure"], n, inputs=[sim._sorted, cells, sim._walls, fluid],
+        density = k["density_pressure"] if self._summed is None or sim.h0_density_now else self._summed
+        launch_pass(density, n, inputs=[sim._sorted, cells, sim._walls, fluid],
                     outputs=[sim._vr, sim._pm, s.rho, s.p, sim.wall_sum])
         if k["wall_pressure_sums"] is not None:  # the walls gather their Adami sums (no atomics)
             wp.launch(k["wall_pressure_sums"], nb, inputs=[sim._walls, sim._sorted, cells, sim._vr, sim._pm, fluid],

@@ -176,6 +176,9 @@ class Simulation:
         self._smoothing_update = None
         self._far_marks = False
         self._h0_density = False  # the plain particles take the update's density at h0 (_specialise)
+        self._h0_fresh = False  # an update left this sub-step's density at h0 (consumed by the gather)
+        self.h0_density_now = False  #: the last gather handed the update's density at h0 to the pair passes
+        self._density_pressure_summed = None
         self._presort = False  # the smoothing update reads the cell sort (uses_sim_cells): sort before it
         self._sorted_now = False
         self._continuity_started = False
@@ -353,12 +356,16 @@ class Simulation:
             # the adapted kernels' wall rows in a launch of their own (adapted_walls_apart)
             apart = ("fluid", "walls") if self.adapted_walls_apart and self.has_walls else ("with",)
             launches = [(subset, adapted, part) for subset, adapted in subsets for part in (apart if adapted else ("with",))]
-            self._density_pressure_cells = tuple(dk.density_pressure_cells_kernel(
-                self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
-                not self._wall_gather, fast, **variant, cell_subset=subset,
-                density_given=self._h0_density and subset == "plain",
-                max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
-                for subset, adapted, part in launches)
+            def density_kernels(given: bool) -> tuple:
+                return tuple(dk.density_pressure_cells_kernel(
+                    self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
+                    not self._wall_gather, fast, **variant, cell_subset=subset, density_given=given and subset == "plain",
+                    max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
+                    for subset, adapted, part in launches)
+
+            self._density_pressure_cells = density_kernels(self._h0_density)
+            # pair passes run out of turn (walls' priming, pair_passes()) have no fresh density at h0
+            self._density_pressure_summed = density_kernels(False) if self._h0_density else None
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
@@ -437,7 +444,7 @@ class Simulation:
         elif self._use_cells:
             self.density_scheme = passes.SummationCells(self._density_pressure_cells, self._accel_cells,
                                                         self._wall_pressure_sums, self._wall_pressure_terms,
-                                                        wall_velocity, self._eddy_kernels)
+                                                        wall_velocity, self._eddy_kernels, self._density_pressure_summed)
         else:
             self.density_scheme = passes.SummationHashGrid(self._density_pressure_kernel, self._accel_kernel)
 
@@ -621,6 +628,7 @@ class Simulation:
                     if self._presort:  # the update gathers through this sub-step's cell sort
                         self._sort_cells()
                     self._smoothing_update.update(self.view)
+                    self._h0_fresh = self._h0_density  # its density at h0 is this sub-step's
                     # the smallest h into the time-step limits, the largest into cells.h_top (the
                     # adapted-h rows trim by it): chunk extremes, then one thread
                     chunk = ik.length_chunk(n)
@@ -715,7 +723,9 @@ class Simulation:
         # x (or only the new h), mass, the cells' largest h and (v, rho), in one launch
         # (v, rho) for the pair passes: summation overwrites rho, but the plain particles keep the
         # density at h0 the update left where it gives one (_specialise)
-        rho = declared(self._smoothing_update, "h0_density")() if self._h0_density else s.rho
+        self.h0_density_now = self._h0_fresh  # (read by the density scheme: which plain kernel)
+        self._h0_fresh = False
+        rho = declared(self._smoothing_update, "h0_density")() if self.h0_density_now else s.rho
         wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, rho],
                   outputs=[self._xh, self._m_sorted, c.cell_h_max, self._vr])
         cells = c.bundle  # after the build: it may have reallocated the order
