@@ -39,7 +39,7 @@ from .bundles import CellGrid, GridParticles, SortedParticles, Walls
 from .cells import visit_plan_func
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
-from .traversal import cell_pair_traversal_func, own_radius_row_func, own_radius_traversal_func, slot_rows_func
+from .traversal import cell_pair_traversal_func, own_radius_row_func, slot_rows_func
 
 # slots of the int32 counter array every adaptation kernel writes
 CLAMPED_AT_MIN = 0
@@ -445,7 +445,7 @@ def mark_skeletal_neighborhoods(
 @functools.lru_cache(maxsize=None)
 def mark_skeletal_neighborhoods_cells_kernel(dim: int):
     """:func:`mark_skeletal_neighborhoods` over the solver's cell sort (own-radius rows of
-    :func:`kernels.traversal.own_radius_traversal_func`): ``need[j] = 1`` for each skeletal particle and the particles
+    :func:`kernels.traversal.own_radius_row_func`): ``need[j] = 1`` for each skeletal particle and the particles
     within its support kappa * ``slot_h[s]``. Launched over ``(skeletal particles,
     kernels.traversal.own_radius_rows(dim, cells.reach))`` threads, one row each: a few dozen
     skeletal particles' whole neighbourhoods, one thread each, would leave a GPU almost idle while

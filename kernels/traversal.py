@@ -201,36 +201,14 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
 
 
 @functools.lru_cache(maxsize=None)
-def own_radius_traversal_func(dim: int, fluid_rows):
-    """``traverse(ctx, acc, x, radius, cells) -> acc``: the fluid table's rows around a point
-    ``x`` [m] (a skeletal particle's position, not a sorted slot), ``cells.reach`` cells each way,
-    each row trimmed to the cells within ``radius`` [m] of ``x`` (the adapted rows with the own
-    radius; ``radius`` must not exceed ``cells.reach`` cells). ``fluid_rows`` as in
-    :func:`cell_pair_traversal_func`; the caller tests each slot's distance."""
-    three_d = dim == 3
-    own_rows = adapted_row_visit_func(dim, False)
-    context, accumulator = context_and_result(fluid_rows)
-
-    @wp.func
-    def traverse(ctx: context, acc: accumulator, x: wp.vec3, radius: float, cells: CellGrid) -> accumulator:
-        c = cell_of(x, 1.0 / cells.width)
-        reach_b = int(0)
-        if wp.static(three_d):
-            reach_b = cells.reach
-        for a in range(-cells.reach, cells.reach + 1):
-            for b in range(-reach_b, reach_b + 1):
-                acc = fluid_rows(ctx, own_rows(x, radius, c, a, b, cells.reach, cells, 1.0, radius), acc)
-        return acc
-
-    return traverse
-
-
-@functools.lru_cache(maxsize=None)
 def own_radius_row_func(dim: int, fluid_rows):
-    """``visit(ctx, acc, x, radius, cells, row) -> acc``: row ``row`` alone of
-    :func:`own_radius_traversal_func`'s block, ``row`` in ``[0, own_radius_rows(dim, cells.reach))``
-    (row-major over (a, b)), so one thread per row can share a point's rows (a launch of
-    ``(points, rows)`` threads where each row's work is independent, e.g. flags)."""
+    """``visit(ctx, acc, x, radius, cells, row) -> acc``: row ``row`` of the fluid table's block of
+    ``cells.reach`` cells each way around a point ``x`` [m] (a skeletal particle's position, not a
+    sorted slot), ``row`` in ``[0, own_radius_rows(dim, cells.reach))`` (row-major over (a, b)),
+    trimmed to the cells within ``radius`` [m] of ``x`` (the adapted rows with the own radius;
+    ``radius`` must not exceed ``cells.reach`` cells). ``fluid_rows`` as in
+    :func:`cell_pair_traversal_func`; the caller tests each slot's distance. One thread per row
+    shares a point's rows out (a launch of ``(points, rows)`` threads, each row's work its own)."""
     three_d = dim == 3
     own_rows = adapted_row_visit_func(dim, False)
     context, accumulator = context_and_result(fluid_rows)
@@ -250,5 +228,5 @@ def own_radius_row_func(dim: int, fluid_rows):
 
 
 def own_radius_rows(dim: int, reach: int) -> int:
-    """Rows of :func:`own_radius_traversal_func`'s block: (2 reach + 1)^(d - 1)."""
+    """Rows of :func:`own_radius_row_func`'s block: (2 reach + 1)^(d - 1)."""
     return (2 * int(reach) + 1) ** (int(dim) - 1)
