@@ -35,7 +35,11 @@ __all__ = ["MemoryEstimate", "estimate_run_memory", "check_run_memory", "physica
 SOLVER_BYTES_PER_PARTICLE = 120  # state, cell-sorted copies, grids [B per particle of capacity], measured
 HOST_BYTES_PER_PARTICLE = 120  # a frame's snapshot and USD samples [B per particle]
 BYTES_PER_WALL_PARTICLE = 123  # wall arrays, their cells and host copies [B], measured
-BYTES_PER_SURFACE_NODE = 16  # colour field and marching-cubes scratch [B per grid node]
+#: device bytes per liquid-surface grid node while a grid is meshed: field and momentum (16),
+#: marching cubes' vertex pass (three int32 per edge triple, 36), and 12 for the block's mesh (a
+#: surface through a fraction of its cells; a froth with a vertex on most edges would need more).
+#: ``surface.SurfaceReconstructor`` sizes its blocks by this figure, so the estimate and the grid agree.
+BYTES_PER_SURFACE_NODE = 64
 SHELL_BYTES_PER_COORDINATE = 16  # wall_particles: float64 rows kept plane by plane, and their concatenation
 
 

@@ -44,6 +44,7 @@ import numpy as np
 import warp as wp
 
 from . import _validate
+from .memory import BYTES_PER_SURFACE_NODE
 
 __all__ = ["SurfaceMesh", "SurfaceReconstructor", "DEFAULT_CUBE_FRACTION", "DEFAULT_ISO",
            "DEFAULT_SMOOTHING", "DEFAULT_MAX_NODES", "DEFAULT_GRID_BUDGET", "BYTES_PER_GRID_NODE"]
@@ -53,10 +54,7 @@ DEFAULT_ISO = 0.5  #: default iso level of the colour field (half-way between li
 DEFAULT_SMOOTHING = 1.0  #: default splat length in units of each particle's own h
 DEFAULT_MAX_NODES = 2**34  #: bounding-box grid nodes per frame before the cube is coarsened
 DEFAULT_GRID_BUDGET = 2**31  #: default grid memory per frame [B] (2 GiB: the 1M frame of surface_timing.py stays dense)
-#: device bytes per grid node while a grid is meshed: field and momentum (16), marching cubes'
-#: vertex pass (three int32 per edge triple, 36), and 12 for the block's mesh (a surface through
-#: a fraction of its cells; a froth with a vertex on most edges would need more)
-BYTES_PER_GRID_NODE = 64
+BYTES_PER_GRID_NODE = BYTES_PER_SURFACE_NODE  #: device bytes per grid node while meshed (``memory.BYTES_PER_SURFACE_NODE``)
 MIN_BLOCK_CUBES = 8  #: the smallest block [cubes per side] a grid budget must allow
 
 

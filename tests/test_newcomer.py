@@ -41,13 +41,14 @@ def test_a_fine_dx_is_refused_before_allocating(tmp_path, capsys):
 def test_memory_estimate_counts_capacity_walls_and_surface():
     from skelsph_warp.memory import check_run_memory, estimate_run_memory
     from skelsph_warp.scene import Scene, fill_box
+    from skelsph_warp.surface import BYTES_PER_GRID_NODE
 
     dx = 0.02
     scene = Scene(dim=3, dx=dx, positions=fill_box([0, 0, 0], [0.2, 0.2, 0.2], dx), domain_lo=np.zeros(3),
                   domain_hi=np.ones(3), walls="open_box")
     small = estimate_run_memory(scene, 1.2, None)
     stream = estimate_run_memory(scene, 1.2, 10**6, surface_nodes=10**6)
-    assert stream["fluid"] > 100 * small["fluid"] and stream["surface grid"] == 16 * 10**6
+    assert stream["fluid"] > 100 * small["fluid"] and stream["surface grid"] == BYTES_PER_GRID_NODE * 10**6 == 64 * 10**6
     assert small["walls"] > 0 and estimate_run_memory(Scene(dim=3, dx=dx, positions=scene.positions,
                                                             walls="none"), 1.2, None)["walls"] == 0
     with pytest.raises(ValueError, match=r"dx: 0.02 m needs about .* more than this machine's 0.0977 GiB"):
