@@ -43,7 +43,7 @@ from .bundles import CellGrid, EquationOfState, FluidConstants, SortedParticles,
 from .cells import visit_plan_func
 from .forces import wall_pressure_func, wall_pressure_term_func
 from .smoothing import smoothing_kernel
-from .traversal import cell_pair_traversal_func, context_and_result, summed_rows_func
+from .traversal import cell_pair_traversal_func, context_and_result, lane_step_func, lane_sum_func, summed_rows_func
 
 # forward only: nothing differentiates through the solver, and the adjoints' code is compile
 # time spent for nothing (measured in benchmarks/NOTES.md, issue 14)
@@ -227,21 +227,23 @@ class WallPressureGather:
 
 
 @functools.lru_cache(maxsize=None)
-def gathered_fluid_func(kernel_name: str, dim: int, sided: bool, gather_term):
+def gathered_fluid_func(kernel_name: str, dim: int, sided: bool, gather_term, lanes: bool = False):
     """A wall particle's gather over one range of fluid slots, a range func ``(ctx, lo, hi) -> T``
     of ``kernels.traversal``: the sum of ``gather_term(ctx, j, r_vec, W(r, h_j)) -> T`` over the
     fluid slots j of ``[lo, hi)`` within kappa h_j of ``ctx.x_b`` with W > 0 (the pair rule of the
     Adami sums: the fluid particle's own support), ``r_vec = x_b - x_j`` [m]; ``sided``: only fluid
-    on the wall particle's side (``ctx.n_b``, :func:`facing_fluid`)."""
+    on the wall particle's side (``ctx.n_b``, :func:`facing_fluid`); ``lanes``: every L-th slot from
+    ``lo`` (``kernels.traversal.lane_step_func``)."""
     w = smoothing_kernel(kernel_name, dim).w
     support = float(smoothing_kernel(kernel_name, dim).support)
     context, accumulator = context_and_result(gather_term)
+    step = lane_step_func(lanes)
 
     @wp.func
     def gathered_fluid(ctx: context, lo: int, hi: int) -> accumulator:
         xh = ctx.particles.xh
         s = accumulator(0.0)
-        for j in range(lo, hi):
+        for j in range(lo, hi, step()):
             q = xh[j]
             r_vec = ctx.x_b - wp.vec3(q[0], q[1], q[2])
             r_sq = wp.length_sq(r_vec)
@@ -322,7 +324,7 @@ def wall_velocity_kernel(kernel_name: str, dim: int, fast_math: bool = False, mo
 @functools.lru_cache(maxsize=None)
 def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
                               clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
-                              sided: bool = False):
+                              sided: bool = False, lanes: bool = False):
     """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
@@ -348,18 +350,21 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`. ``moving`` (colliders):
     p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f (x_w - x_f) W_wf] / sum_f W_wf with the wall's
     acceleration ``walls.acc``; ``sided``: only fluid on the wall particle's side counts.
+    ``lanes``: several lanes per wall particle, launched ``wp.launch_tiled(kernel, dim=n_walls,
+    block_dim=L)`` (``kernels.traversal``; the sums in another order than one lane's).
     """
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    lane_sum = lane_sum_func(wp.vec2)
 
     @wp.func
     def pressure_term(ctx: WallPressureGather, j: int, r_vec: wp.vec3, w_bf: float) -> wp.vec2:
         rho_j = ctx.vr[j][3]
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
-    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range))
+    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, lanes)
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, lanes)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums(
@@ -390,4 +395,37 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         wall_sum[b] = s
         wall_pr[b] = wall_pressure_term(s, fluid.eos)
 
-    return wall_pressure_sums
+    if not lanes:
+        return wall_pressure_sums
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
+    def wall_pressure_sums_lanes(
+        walls: Walls,
+        particles: SortedParticles,
+        cells: CellGrid,
+        vr: wp.array(dtype=wp.vec4),
+        pm: wp.array(dtype=wp.vec2),
+        fluid: FluidConstants,
+        wall_sum: wp.array(dtype=wp.vec2),
+        wall_pr: wp.array(dtype=float),
+    ):
+        tid, lane = wp.tid()  # as wall_pressure_sums; a block's lanes leave together
+        if tid >= walls.active_count[0]:
+            return
+        b = walls.active[tid]
+        x_b = walls.x[b]
+        gravity = fluid.gravity_now[0]
+        if wp.static(moving):
+            gravity = gravity - walls.acc[b]  # Adami et al. (2012) eq. 27: the wall's own acceleration
+        n_b = wp.vec4(0.0)
+        if wp.static(sided):
+            n_b = walls.normal[b]
+        t = visit_plan(x_b, 0.0, cells, walls, 0.0)
+        ctx = WallPressureGather(x_b=x_b, n_b=n_b, gravity=gravity, particles=particles, vr=vr, pm=pm)
+        s = lane_sum(pressure_sums(ctx, wp.vec2(0.0), x_b, 0.0, t, cells, walls, wp.static(support),
+                                   cells.width * cells.width, lane))
+        if lane == 0:
+            wall_sum[b] = s
+            wall_pr[b] = wall_pressure_term(s, fluid.eos)
+
+    return wall_pressure_sums_lanes

@@ -23,7 +23,8 @@ from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, W
 from .cells import visit_plan_func
 from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
-from .traversal import cell_pair_traversal_func, fluid_pairs_func, sorted_position, summed_rows_func, visited_rows_func
+from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_position,
+                        summed_rows_func, visited_rows_func)
 
 
 @wp.func
@@ -159,12 +160,14 @@ class DensityContext:
 
 
 @functools.lru_cache(maxsize=None)
-def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool = False):
+def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool = False, lanes: bool = False):
     """Eq. (2.4) over one range of sorted slots, range funcs ``(ctx: DensityContext, lo, hi)`` of
     ``kernels.traversal``: ``(sum_j m_j W_ij, sum_j (m_j/rho_j) W_ij)`` of fluid slots
     ``[lo, hi)`` and ``(sum_b psi_b W_ib, sum_b (psi_b/rho0) W_ib)`` of wall particles
     ``[lo, hi)`` (the second entries: Shepard's denominator; ``ctx.vr`` holds each slot's (v, rho)).
-    ``sided`` (thin walls): only wall particles that face x_i count (``kernels.forces.wall_facing``)."""
+    ``sided`` (thin walls): only wall particles that face x_i count (``kernels.forces.wall_facing``).
+    ``lanes``: every L-th slot from ``lo`` (``kernels.traversal.lane_step_func``)."""
+    step = lane_step_func(lanes)
     w = smoothing_kernel(kernel_name, dim).w
     w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[0]
     support = float(smoothing_kernel(kernel_name, dim).support)
@@ -179,7 +182,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
         psi = ctx.walls.psi
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         rho = float(0.0)
-        for b in range(lo, hi):
+        for b in range(lo, hi, step()):
             r_sq = wp.length_sq(ctx.x_i - wall_x[b])
             if r_sq < radius_sq:
                 if wp.static(sided):
@@ -201,22 +204,23 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
         rho0 = ctx.rho0
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         out = wp.vec2(0.0)
-        for b in range(lo, hi):
+        for b in range(lo, hi, step()):
             r_sq = wp.length_sq(ctx.x_i - wall_x[b])
             if r_sq < radius_sq:
                 mw = density_contribution(psi[b], w(wp.sqrt(r_sq), ctx.h_i))
                 out += wp.vec2(mw, mw / rho0)
         return out
 
-    fluid_density_range = fluid_pairs_func(fluid_density_term, support, self_pair=True)
-    fluid_shepard_range = fluid_pairs_func(fluid_shepard_term, support, self_pair=True)
+    fluid_density_range = fluid_pairs_func(fluid_density_term, support, self_pair=True, lanes=lanes)
+    fluid_shepard_range = fluid_pairs_func(fluid_shepard_term, support, self_pair=True, lanes=lanes)
     return fluid_density_range, wall_density_range, fluid_shepard_range, wall_shepard_range
 
 
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
-                                  fast_math: bool = False, moving: bool = False, sided: bool = False):
+                                  fast_math: bool = False, moving: bool = False, sided: bool = False,
+                                  lanes: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -236,15 +240,20 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     pow (``FluidParams.fast_math``; the CPU build ignores it). ``moving`` (colliders that move):
     the scatter uses g - a_w (``walls.acc``); ``sided`` (thin walls): a wall particle and a fluid
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
+    ``lanes``: several lanes per particle, launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``
+    (``kernels.traversal``): each lane sums its share of the candidates, the lanes' sums are added
+    (``wp.tile_sum``) before the EOS, and each lane scatters its share into the walls (the sums in
+    another order than one lane's: not bit-identical).
     """
-    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
+    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes)[:2]
     pressure = pressure_func(eos, clamp_negative)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None)
+                                           summed_rows_func(wall_density_range) if walls else None, lanes)
     scatter = walls and wall_scatter
-    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows) if scatter else None
+    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided, lanes))
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, lanes) if scatter else None
+    lane_sum = lane_sum_func(float)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
@@ -278,7 +287,43 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                                       wall_sum=wall_sum)
             scatter_into_walls(into, int(0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
 
-    return density_pressure_cells
+    if not lanes:
+        return density_pressure_cells
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
+    def density_pressure_cells_lanes(
+        particles: SortedParticles,
+        cells: CellGrid,
+        walls: Walls,
+        fluid: FluidConstants,
+        vr: wp.array(dtype=wp.vec4),
+        pm: wp.array(dtype=wp.vec2),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        wall_sum: wp.array(dtype=wp.vec2),
+    ):
+        k, lane = wp.tid()
+        x_i, h_i = sorted_position(particles, k)
+        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        radius_sq = fluid.support * fluid.support * h_i * h_i
+        ctx = DensityContext(x_i=x_i, h_i=h_i, particles=particles, walls=walls, vr=vr, rho0=fluid.eos.rho0)
+        rho_i = lane_sum(density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane))
+        p_i = pressure(rho_i, fluid.eos)
+        if lane == 0:
+            vr[k][3] = rho_i  # (its v from the gather)
+            pm[k] = wp.vec2(p_i / (rho_i * rho_i), particles.mass[k])
+            i = cells.order[k]
+            rho[i] = rho_i
+            p[i] = p_i
+        if wp.static(scatter):
+            if t.near == 0:
+                return
+            gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
+            into = WallScatterContext(x_i=x_i, h_i=h_i, rho_i=rho_i, p_i=p_i, gravity=gravity, walls=walls,
+                                      wall_sum=wall_sum)
+            scatter_into_walls(into, int(0), x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane)
+
+    return density_pressure_cells_lanes
 
 
 @functools.lru_cache(maxsize=None)

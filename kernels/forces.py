@@ -23,7 +23,8 @@ import warp as wp
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import visit_plan_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
-from .traversal import cell_pair_traversal_func, fluid_pairs_func, sorted_motion, sorted_position, summed_rows_func
+from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_motion,
+                        sorted_position, summed_rows_func)
 
 VISCOSITY_MODELS = ("none", "laminar", "artificial", "laminar_sps")  # laminar_sps: + kernels/turbulence.py
 
@@ -305,21 +306,23 @@ class WallScatterContext:
 
 
 @functools.lru_cache(maxsize=None)
-def wall_scatter_func(kernel_name: str, dim: int, moving: bool = False, sided: bool = False):
+def wall_scatter_func(kernel_name: str, dim: int, moving: bool = False, sided: bool = False, lanes: bool = False):
     """Fluid particle i's share of the wall sums of Adami et al. (2012), eq. 27, for the wall
     particles in ``[lo, hi)``: ``wall_sum[b] += ((p_i + rho_i g.(x_b - x_i)) W_bi, W_bi)``, a
     range func ``(ctx: WallScatterContext, lo, hi)`` of ``kernels.traversal``.
     ``moving`` (build time): g - a_b in place of g, a_b the wall's acceleration (``walls.acc``);
-    ``sided``: only wall particles that face x_i (:func:`wall_facing`)."""
+    ``sided``: only wall particles that face x_i (:func:`wall_facing`); ``lanes``: every L-th wall
+    particle from ``lo`` (``kernels.traversal.lane_step_func``)."""
     w = smoothing_kernel(kernel_name, dim).w
     support = float(smoothing_kernel(kernel_name, dim).support)
+    step = lane_step_func(lanes)
     if moving or sided:
 
         @wp.func
         def wall_scatter_moving(ctx: WallScatterContext, lo: int, hi: int):
             wall_x = ctx.walls.x
             radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
-            for b in range(lo, hi):
+            for b in range(lo, hi, step()):
                 r_vec = wall_x[b] - ctx.x_i
                 r_sq = wp.length_sq(r_vec)
                 if r_sq < radius_sq:
@@ -340,7 +343,7 @@ def wall_scatter_func(kernel_name: str, dim: int, moving: bool = False, sided: b
     def wall_scatter_range(ctx: WallScatterContext, lo: int, hi: int):
         wall_x = ctx.walls.x
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
-        for b in range(lo, hi):
+        for b in range(lo, hi, step()):
             r_vec = wall_x[b] - ctx.x_i
             r_sq = wp.length_sq(r_vec)
             if r_sq < radius_sq:
@@ -375,7 +378,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False,
                                     colliders: bool = False, sided: bool = False, wall_motion: bool = True,
-                                    free_slip: bool = True):
+                                    free_slip: bool = True, lanes: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
     :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
@@ -390,12 +393,16 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     no-slip ghost) weighted by the wall's coupling ``walls.coupling[b]`` (0: free slip);
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
-    reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one)."""
+    reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
+    ``lanes``: several lanes per particle, launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``
+    (``kernels.traversal``; the sums in another order than one lane's)."""
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
                                                                        pressure_scale)[:3]
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
+    step = lane_step_func(lanes)
+    lane_sum = lane_sum_func(wp.vec3)
 
     @wp.func
     def fluid_term(ctx: AccelerationContext, j: int, r_vec: wp.vec3, r_sq: float, h_j: float) -> wp.vec3:
@@ -410,7 +417,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         psi = ctx.walls.psi
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         acc = wp.vec3(0.0)
-        for b in range(lo, hi):
+        for b in range(lo, hi, step()):
             r_vec = ctx.x_i - wall_x[b]
             if wp.length_sq(r_vec) < radius_sq:
                 if wp.static(colliders):
@@ -433,8 +440,9 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                     acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, psi[b], ctx.wall_pr[b], ctx.fluid)
         return acc
 
-    acceleration_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                                summed_rows_func(wall_range) if walls else None)
+    acceleration_sum = cell_pair_traversal_func(dim, adaptive,
+                                                summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes)),
+                                                summed_rows_func(wall_range) if walls else None, lanes)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
@@ -461,7 +469,36 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         a[cells.order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
-    return fluid_acceleration_cells
+    if not lanes:
+        return fluid_acceleration_cells
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
+    def fluid_acceleration_cells_lanes(
+        particles: SortedParticles,
+        vr: wp.array(dtype=wp.vec4),
+        pm: wp.array(dtype=wp.vec2),
+        cells: CellGrid,
+        walls: Walls,
+        wall_pr: wp.array(dtype=float),
+        fluid: FluidConstants,
+        a: wp.array(dtype=wp.vec3),
+        a_max_sq: wp.array(dtype=float),
+    ):
+        k, lane = wp.tid()
+        x_i, h_i = sorted_position(particles, k)
+        v_i, rho_i = sorted_motion(vr, k)
+        pr_i = pm[k][0]
+        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
+        radius_sq = fluid.support * fluid.support * h_i * h_i
+        ctx = AccelerationContext(x_i=x_i, v_i=v_i, h_i=h_i, rho_i=rho_i, pr_i=pr_i, k=k, particles=particles, vr=vr,
+                                  pm=pm, walls=walls, wall_pr=wall_pr, fluid=fluid)
+        part = acceleration_sum(ctx, wp.vec3(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane)
+        acc = fluid.gravity_now[0] + lane_sum(part)  # this sub-step's g [m/s^2] and the lanes' pair terms
+        if lane == 0:
+            a[cells.order[k]] = acc
+            wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+
+    return fluid_acceleration_cells_lanes
 
 
 @wp.func

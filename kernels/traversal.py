@@ -24,6 +24,16 @@ What a pass brings (closed over at build time, so the generated code is the pass
 
 The sums run in the row order of the tables, the two ranges of a row in order, so a pass on
 this traversal sums exactly as one written out by hand.
+
+Several lanes per particle (``lanes``, build time): a pass launched with
+``wp.launch_tiled(kernel, dim=n, block_dim=L)`` gives each particle a block of L threads; lane
+l takes the slots ``lo + l, lo + l + L, ...`` of every range (:func:`lane_rows`; the range funcs
+step by :func:`lane_step_func`) and the kernel adds the lanes' partial sums with
+:func:`lane_sum_func` before its per-particle epilogue. A small scene then puts L times more
+threads on the card (a pair pass at 1e4 particles fills 2.5 warps per SM with one lane). The
+sums' order changes (not bit-identical to one lane). On the CPU a tiled launch runs one lane per
+particle unless ``wp.config.enable_cpu_blocks`` is set; the kernels read the lane count of the
+launch (``wp.block_dim()``), so they are right either way.
 """
 
 import functools
@@ -33,6 +43,46 @@ import warp as wp
 from .bundles import CellGrid, SortedParticles, Walls
 from .cells import VisitPlan, adapted_row_visit_func, cell_of, row_visit_func
 from .smoothing import pair_within_support_sq
+
+
+@wp.func
+def one_lane() -> int:
+    return 1
+
+
+@wp.func
+def launch_lanes() -> int:
+    # the lanes per particle of a tiled launch: its block (1 on a CPU without wp.config.enable_cpu_blocks)
+    return wp.block_dim()
+
+
+def lane_step_func(lanes: bool):
+    """The step of a range func's slot loop: 1, or with ``lanes`` the launch's lanes per particle."""
+    return launch_lanes if lanes else one_lane
+
+
+@wp.func
+def whole_rows(r: wp.vec4i, lane: int) -> wp.vec4i:
+    return r
+
+
+@wp.func
+def lane_rows(r: wp.vec4i, lane: int) -> wp.vec4i:
+    # lane l's share of a row starts l slots in (its range func steps by the lane count); an empty
+    # range stays empty
+    return wp.vec4i(r[0] + lane, r[1], r[2] + lane, r[3])
+
+
+@functools.lru_cache(maxsize=None)
+def lane_sum_func(value_type):
+    """``lane_sum(x) -> T``: the sum of ``x`` over the lanes of the block (every lane gets it), by
+    ``wp.tile_sum``; every lane of the block must call it. ``value_type``: a scalar or vector type."""
+
+    @wp.func
+    def lane_sum(x: value_type) -> value_type:
+        return wp.tile_extract(wp.tile_sum(wp.tile(x, preserve_type=True)), 0)
+
+    return lane_sum
 
 
 @wp.func
@@ -56,19 +106,21 @@ def context_and_result(func):
 
 
 @functools.lru_cache(maxsize=None)
-def fluid_pairs_func(pair_term, support: float, self_pair: bool = False):
+def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: bool = False):
     """The range func ``(ctx, lo, hi) -> T``: the sum of ``pair_term(ctx, j, r_vec, r_sq, h_j) -> T``
     over the fluid slots j of ``[lo, hi)`` within the pair rule r < ``support`` max(h_i, h_j)
     (``kernels.smoothing.pair_within_support_sq``), in slot order; ``r_vec = x_i - x_j`` [m],
     ``r_sq`` its squared length [m^2], ``h_j`` [m]. Particle i's own slot ``ctx.k`` is left out
     unless ``self_pair`` (the density's self term). The context has the fields ``x_i``, ``h_i``,
-    ``k`` and ``particles`` (``SortedParticles``); ``T(0.0)`` is the empty sum."""
+    ``k`` and ``particles`` (``SortedParticles``); ``T(0.0)`` is the empty sum. ``lanes``: every
+    L-th slot from ``lo`` (:func:`lane_step_func`)."""
     context, accumulator = context_and_result(pair_term)
+    step = lane_step_func(lanes)
 
     @wp.func
     def fluid_pairs(ctx: context, lo: int, hi: int) -> accumulator:
         acc = accumulator(0.0)
-        for j in range(lo, hi):
+        for j in range(lo, hi, step()):
             s = ctx.particles.xh[j]
             r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
             r_sq = wp.length_sq(r_vec)
@@ -132,7 +184,7 @@ def slot_rows_func(slot_func):
 
 
 @functools.lru_cache(maxsize=None)
-def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None):
+def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None, lanes: bool = False):
     """``traverse(ctx, acc, x_i, h_i, plan, cells, walls, support, radius_sq) -> acc``: ``acc``
     after the row funcs of every row of the block around ``plan.c``.
 
@@ -145,6 +197,11 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     ``support * max(h_i, cells.h_top[0])``, wall rows to the own radius ``support * h_i``
     (``radius_sq`` unused). A wall particle gathering from the fluid passes ``h_i = 0``: the
     bound is then the largest length present.
+
+    ``lanes`` (build time): ``traverse(..., radius_sq, lane)`` with this thread's lane of the
+    particle's block last, passing each row to the row funcs as the lane's share
+    (:func:`lane_rows`; their range funcs must step by the lane count, as ``lanes=True`` of
+    :func:`fluid_pairs_func` does).
     """
     visit_fluid = fluid_rows is not None
     visit_walls = wall_rows is not None
@@ -153,30 +210,41 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     fluid_row_visit = adapted_row_visit_func(dim, True)
     wall_row_visit = adapted_row_visit_func(dim, False)
 
+    share = lane_rows if lanes else whole_rows
+
     @wp.func
-    def traverse(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
-                 walls: Walls, support: float, radius_sq: float) -> accumulator:
+    def traverse_lane(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
+                      walls: Walls, support: float, radius_sq: float, lane: int) -> accumulator:
         c = plan.c
         if wp.static(not adaptive):
             for a in range(-1, 2):
                 for b in range(-plan.reach_z, plan.reach_z + 1):
                     if wp.static(visit_fluid):
-                        acc = fluid_rows(ctx, row_visit(x_i, c, a, b, cells, radius_sq), acc)
+                        acc = fluid_rows(ctx, share(row_visit(x_i, c, a, b, cells, radius_sq), lane), acc)
                     if wp.static(visit_walls):
                         if plan.near != 0:
-                            acc = wall_rows(ctx, row_visit(x_i, c, a, b, walls.cells, radius_sq), acc)
+                            acc = wall_rows(ctx, share(row_visit(x_i, c, a, b, walls.cells, radius_sq), lane), acc)
         else:
             reach = plan.reach
             bound = support * wp.max(h_i, cells.h_top[0])  # no length this sub-step reaches farther
             for a in range(-reach, reach + 1):
                 for b in range(-plan.reach_z, plan.reach_z + 1):
                     if wp.static(visit_fluid):
-                        acc = fluid_rows(ctx, fluid_row_visit(x_i, h_i, c, a, b, reach, cells, support, bound), acc)
+                        acc = fluid_rows(ctx, share(fluid_row_visit(x_i, h_i, c, a, b, reach, cells, support, bound),
+                                                    lane), acc)
                     if wp.static(visit_walls):
                         if plan.near != 0:
-                            acc = wall_rows(ctx, wall_row_visit(x_i, h_i, c, a, b, reach, walls.cells, support,
-                                                                support * h_i), acc)
+                            acc = wall_rows(ctx, share(wall_row_visit(x_i, h_i, c, a, b, reach, walls.cells, support,
+                                                                      support * h_i), lane), acc)
         return acc
+
+    if lanes:
+        return traverse_lane
+
+    @wp.func
+    def traverse(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
+                 walls: Walls, support: float, radius_sq: float) -> accumulator:
+        return traverse_lane(ctx, acc, x_i, h_i, plan, cells, walls, support, radius_sq, 0)
 
     return traverse
 

@@ -128,8 +128,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .adaptive import CONTOUR_REFERENCES, DEFAULT_H_MIN_RATIO, MODES, PILOTS, READINGS
     from .kernels.forces import VISCOSITY_MODELS
     from .kernels.smoothing import KERNEL_NAMES
-    from .solver import (DENSITY_MODES, EOS_NAMES, FLUID_LIMITS, MAX_SETTLE, NEIGHBOR_SEARCHES, WALL_SUMS,
-                         WALL_VELOCITIES)
+    from .solver import (DENSITY_MODES, EOS_NAMES, FLUID_LIMITS, MAX_SETTLE, NEIGHBOR_SEARCHES, PAIR_LANE_COUNTS,
+                         WALL_SUMS, WALL_VELOCITIES)
     from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
@@ -174,6 +174,9 @@ def _section_options() -> dict[str, dict[str, Option]]:
                                  "velocity mirrored, Adami et al. 2012)", WALL_VELOCITIES),
         "wall_sums": _choice(FROM_CODE, "how the walls' pressure sums are made: auto (gather on CUDA, scatter on "
                              "the CPU), gather, scatter", WALL_SUMS),
+        "pair_lanes": Option(("integer", "string"), FROM_CODE, "lanes per particle of the fixed-h summation pair "
+                             "passes: auto (32 on CUDA below 1e5 particles, else 1) or 1, 2, 4, ... 64",
+                             choices=("auto",), lo=1, hi=max(PAIR_LANE_COUNTS)),
         "fast_math": Option(("bool",), FROM_CODE, "CUDA: approximate division, square root and pow in the cell "
                             "pair passes (the CPU ignores it)"),
         "thin_walls": Option(("bool",), FROM_CODE, "colliders: a wall particle sees only the fluid on its side of "

@@ -9,6 +9,7 @@ import warp as wp
 
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
+from skelsph_warp.solver.passes import launch_pair_pass
 
 NO_SLIP = {"wall_velocity": "no_slip", "viscosity": "laminar", "kinematic_viscosity": 1e-3}
 
@@ -55,9 +56,9 @@ def test_gathers_over_active_walls_equal_gathers_over_all(device, dim, adapted):
     every = bw.bundle_over_all()
     sums, terms = wp.zeros(nb, dtype=wp.vec2, device=device), wp.zeros(nb, dtype=float, device=device)
     vel = wp.zeros(nb, dtype=wp.vec3, device=device)
-    wp.launch(k["wall_pressure_sums"], nb, inputs=[every, sim.sorted_particles, cells, sim.sorted_velocity_density,
-                                                   sim.sorted_pressure_mass, sim.fluid_constants],
-              outputs=[sums, terms], device=device)
+    launch_pair_pass(k["wall_pressure_sums"], nb, sim.pair_lanes,  # (CUDA: several lanes per wall particle)
+                     inputs=[every, sim.sorted_particles, cells, sim.sorted_velocity_density, sim.sorted_pressure_mass,
+                             sim.fluid_constants], outputs=[sums, terms])
     wp.launch(k["wall_velocity"], nb, inputs=[every, sim.sorted_particles, cells, sim.state.v], outputs=[vel],
               device=device)
     active = bw.active.numpy()[: bw.active_count_now()]

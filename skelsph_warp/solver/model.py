@@ -24,6 +24,12 @@ DENSITY_MODES = ("summation", "continuity")
 WALL_VELOCITIES = ("rest", "no_slip")
 WALL_SUMS = ("auto", "gather", "scatter")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
+PAIR_LANE_COUNTS = (1, 2, 4, 8, 16, 32, 64)  # lanes per particle FluidParams.pair_lanes takes besides "auto"
+#: pair_lanes "auto": on CUDA, scenes of fewer particles (the capacity at construction) than this
+#: run AUTO_PAIR_LANES lanes per particle in the fixed-h summation passes; larger ones fill the card
+#: with one lane (a prediction until measured: benchmarks/NOTES.md, "Several lanes per particle")
+PAIR_LANES_BELOW = 100_000
+AUTO_PAIR_LANES = 32
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
 #: (lo, hi) of each numeric :class:`FluidParams` field, inclusive (0 where 0 is allowed): what a
@@ -133,6 +139,20 @@ class FluidParams:
         collider_safety_net: after each sub-step, put a particle that crossed into a collider's
             solid back on its surface (mesh query near colliders only; Coulomb friction of
             ``Collider.friction``), counted in ``stats()["collider_corrections"]``. Default on.
+        pair_lanes: lanes (threads) per particle in the fixed-h summation pair passes of the cell
+            path (density with its EOS and wall scatter, the walls' gather of their Adami sums, the
+            forces): L lanes share one particle's candidates (lane l takes every L-th slot of each
+            row) and their partial sums are added with ``wp.tile_sum`` before the particle's
+            epilogue, so a small scene puts L times more threads on the card. ``"auto"`` (default):
+            ``AUTO_PAIR_LANES`` (32, one warp per particle) on CUDA where the capacity at construction
+            is below ``PAIR_LANES_BELOW`` (1e5 particles) and the lengths are fixed, else 1; an integer
+            of ``PAIR_LANE_COUNTS`` sets it (1: one lane, the sums bit-identical to the solver before
+            the option). The sums run in another order with L > 1 (float rounding, about 1e-6
+            relative). On the CPU a tiled launch runs one lane per particle (unless
+            ``wp.config.enable_cpu_blocks`` is set: cooperative fibers, slower there), so ``"auto"``
+            keeps one lane there. Summation density, ``neighbor_search="cells"`` and fixed h only
+            (an explicit L > 1 with adapted lengths is refused when the simulation specialises its
+            passes). Measured: ``benchmarks/NOTES.md``.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -167,6 +187,7 @@ class FluidParams:
     wall_velocity: str = "rest"
     calibrate_pressure_gradient: bool = False
     wall_sums: str = "auto"
+    pair_lanes: int | str = "auto"
     fast_math: bool = True
     thin_walls: bool = True
     collider_safety_net: bool = True
@@ -216,6 +237,17 @@ class FluidParams:
         self.density_reinit_every = int(self.density_reinit_every)
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
         _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
+        lanes = self.pair_lanes
+        if lanes != "auto" and (isinstance(lanes, bool) or not isinstance(lanes, (int, np.integer))
+                                or int(lanes) not in PAIR_LANE_COUNTS):
+            raise ValueError(f'pair_lanes: expected "auto" or one of {", ".join(map(str, PAIR_LANE_COUNTS))}, '
+                             f"got {lanes!r}")
+        if lanes != "auto":
+            self.pair_lanes = int(lanes)
+            if self.pair_lanes > 1 and (self.density != "summation" or self.neighbor_search != "cells"):
+                raise ValueError(f'pair_lanes: {self.pair_lanes} lanes per particle run in the cell path\'s summation '
+                                 f'passes only; set density = "summation" and neighbor_search = "cells" (got '
+                                 f'{self.density!r}, {self.neighbor_search!r}) or pair_lanes = 1')
         self.fast_math = _validate.boolean("fast_math", self.fast_math)
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
@@ -225,6 +257,22 @@ class FluidParams:
             raise ValueError('wall_velocity: "no_slip" runs in the cell-list pair passes only; '
                              f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
 
+
+
+def pair_lanes_for(params: FluidParams, cuda: bool, adaptive: bool, capacity: int) -> int:
+    """Lanes per particle of the fixed-h summation pair passes (``FluidParams.pair_lanes``) for a
+    run with ``capacity`` particle slots on a CUDA device (``cuda``) or the CPU; ``adaptive``: the
+    lengths vary (the cell traversal visits more than one cell each way). Raises ValueError naming
+    ``pair_lanes`` where an explicit L > 1 meets adapted lengths."""
+    lanes = params.pair_lanes
+    if lanes == "auto":
+        small = capacity < PAIR_LANES_BELOW
+        return AUTO_PAIR_LANES if (cuda and small and not adaptive
+                                   and params.density == "summation" and params.neighbor_search == "cells") else 1
+    if lanes > 1 and adaptive:
+        raise ValueError(f"pair_lanes: {lanes} lanes per particle need fixed smoothing lengths (this run adapts "
+                         "them); set pair_lanes = 1 or \"auto\"")
+    return lanes
 
 
 def _lattice_offsets(dim: int, smoothing_ratio: float) -> np.ndarray:

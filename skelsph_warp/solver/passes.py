@@ -47,14 +47,26 @@ class SummationHashGrid:
                   outputs=[s.a, sim._limits])
 
 
+def launch_pair_pass(kernel, n: int, lanes: int, inputs, outputs) -> None:
+    """One pair pass over ``n`` particles: ``lanes`` > 1 gives each a block of that many lanes
+    (``wp.launch_tiled``; the pass built with ``lanes=True``, ``kernels.traversal``)."""
+    if lanes > 1:
+        wp.launch_tiled(kernel, dim=n, block_dim=lanes, inputs=inputs, outputs=outputs)
+    else:
+        wp.launch(kernel, n, inputs=inputs, outputs=outputs)
+
+
 class SummationCells:
     """Summation density and pair forces on the cell-sorted particles: the gather, the density
-    pass, the walls' pressure terms, the no-slip wall velocities, the force pass."""
+    pass, the walls' pressure terms, the no-slip wall velocities, the force pass. ``lanes``: lanes
+    per particle of the density pass, the walls' gather and the force pass (``FluidParams.pair_lanes``;
+    those kernels built with ``lanes=True`` where it exceeds 1)."""
 
     name = "summation"
 
     def __init__(self, density_pressure, acceleration, wall_pressure_sums=None, wall_pressure_terms=None,
-                 wall_velocity=None, eddy=None):
+                 wall_velocity=None, eddy=None, lanes: int = 1):
+        self.lanes = int(lanes)
         strain, eddy_viscosity = eddy if eddy is not None else (None, None)
         self.kernels = MappingProxyType({"density_pressure": density_pressure, "acceleration": acceleration,
                                          "wall_pressure_sums": wall_pressure_sums,
@@ -68,17 +80,19 @@ class SummationCells:
         fluid = sim._fluid
         nb = sim.wall_x.shape[0]
         cells = sim._gather_sorted()
-        wp.launch(k["density_pressure"], n, inputs=[sim._sorted, cells, sim._walls, fluid],
-                  outputs=[sim._vr, sim._pm, s.rho, s.p, sim.wall_sum])
+        lanes = self.lanes
+        launch_pair_pass(k["density_pressure"], n, lanes, inputs=[sim._sorted, cells, sim._walls, fluid],
+                         outputs=[sim._vr, sim._pm, s.rho, s.p, sim.wall_sum])
         if k["wall_pressure_sums"] is not None:  # the walls gather their Adami sums (no atomics)
-            wp.launch(k["wall_pressure_sums"], nb, inputs=[sim._walls, sim._sorted, cells, sim._vr, sim._pm, fluid],
-                      outputs=[sim.wall_sum, sim.wall_pr])
+            launch_pair_pass(k["wall_pressure_sums"], nb, lanes,
+                             inputs=[sim._walls, sim._sorted, cells, sim._vr, sim._pm, fluid],
+                             outputs=[sim.wall_sum, sim.wall_pr])
         elif k["wall_pressure_terms"] is not None:  # the density pass scattered them
             wp.launch(k["wall_pressure_terms"], nb, inputs=[sim.wall_sum, sim._eos], outputs=[sim.wall_pr])
         wall_velocities(sim, k["wall_velocity"], cells)
-        wp.launch(k["acceleration"], n,
-                  inputs=[sim._sorted, sim._vr, sim._pm, cells, sim._walls, sim.wall_pr, fluid],
-                  outputs=[s.a, sim._limits])
+        launch_pair_pass(k["acceleration"], n, lanes,
+                         inputs=[sim._sorted, sim._vr, sim._pm, cells, sim._walls, sim.wall_pr, fluid],
+                         outputs=[s.a, sim._limits])
         if k["strain_rate"] is not None:
             self._eddy_viscosity(sim, cells)
 

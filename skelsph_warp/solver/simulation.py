@@ -48,7 +48,7 @@ from ..neighbors import CellList, NeighborGrid
 from ..boundary.walls import WallSet
 from ..kernels import colliders as colk
 from ..scene import Scene
-from .model import MAX_FRAME_DT, MAX_SETTLE, FluidParams, derive_model
+from .model import MAX_FRAME_DT, MAX_SETTLE, FluidParams, derive_model, pair_lanes_for
 from . import passes
 from .inflow import InflowZones
 from .state import State
@@ -286,6 +286,7 @@ class Simulation:
     def _specialise(self):
         p = self.params
         self._eddy_kernels = None  # laminar_sps: (strain-rate pass, eddy-viscosity pass)
+        self._pair_lanes = 1
         self._density_pressure_kernel = dk.density_pressure_kernel(
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
@@ -322,6 +323,10 @@ class Simulation:
                 bw.move(self._time, self._reach, rebuild_grid=True)  # places them and flags the near cells
             else:
                 bw.mark_near(self._reach)
+            # several lanes per particle in the fixed-h summation passes (FluidParams.pair_lanes)
+            self._pair_lanes = lanes = pair_lanes_for(p, self.device.is_cuda, adaptive, self.state.x.shape[0])
+            if lanes > 1:
+                variant["lanes"] = True
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks,
                 not self._wall_gather, fast, **variant)
@@ -337,7 +342,9 @@ class Simulation:
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
                 self._far_marks, self._no_slip, self.pressure_scale, fast,
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
-                    "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}))
+                    "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}),
+                **({"lanes": True} if lanes > 1 else {}))
+            variant.pop("lanes", None)  # (the no-slip velocity gather runs one lane per wall particle)
             if self._no_slip:
                 self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim, fast, **variant)
             if p.viscosity == "laminar_sps":
@@ -398,7 +405,7 @@ class Simulation:
         elif self._use_cells:
             self.density_scheme = passes.SummationCells(self._density_pressure_cells, self._accel_cells,
                                                         self._wall_pressure_sums, self._wall_pressure_terms,
-                                                        wall_velocity, self._eddy_kernels)
+                                                        wall_velocity, self._eddy_kernels, self._pair_lanes)
         else:
             self.density_scheme = passes.SummationHashGrid(self._density_pressure_kernel, self._accel_kernel)
 
@@ -914,8 +921,16 @@ class Simulation:
         ``wall_velocity`` (no-slip walls); on the HashGrid: ``density_pressure``,
         ``acceleration``; continuity: ``continuity`` (eq. 2.18 with the forces), ``shepard`` (its
         re-initialisation), ``wall_velocity``. Their inputs are the bundles below, in the order
-        the scheme's ``run`` passes them."""
+        the scheme's ``run`` passes them; ``density_pressure``, ``wall_pressure_sums`` and
+        ``acceleration`` of the cells launch with :attr:`pair_lanes` lanes per particle."""
         return self.density_scheme.kernels
+
+    @property
+    def pair_lanes(self) -> int:
+        """Lanes per particle of the cell path's summation passes (``FluidParams.pair_lanes``, as
+        chosen for this run): where it exceeds 1 those kernels launch as
+        ``wp.launch_tiled(kernel, dim=n, block_dim=pair_lanes)`` (``solver.passes.launch_pair_pass``)."""
+        return self._pair_lanes
 
     sorted_particles = property(lambda self: self._sorted, doc="the cell-ordered (x, h) and mass "
                                 "(:class:`~skelsph_warp.kernels.bundles.SortedParticles`) of the last pair passes")
