@@ -23,10 +23,18 @@ the production pass does (``kernels/reference.py``):
   forces             the solver's force pass, for scale
   forces_ieee        the same built with IEEE arithmetic (as production_ieee)
   forces_nowall      the same pass built without walls (its fluid-fluid part)
+  production_lanesL  the production pass with L lanes per particle (FluidParams.pair_lanes; one
+                     block of L threads per particle, wp.launch_tiled), for each L of --lanes
+  wall_sums_lanesL   the walls' gather with L lanes per wall particle
+  forces_lanesL      the force pass with L lanes per particle
+
+The solver here runs one lane (``pair_lanes=1``), so the rows above the lanes rows are the one-lane
+passes at every N; the lanes rows time the same sorted particles in the same process.
 
 Reads the solver's sorted arrays (private fields: a diagnostic, like adaptive_passes.py).
 
     python benchmarks/pair_pass_anatomy.py --device cuda:0 --n 1e6 --out DIR
+    python benchmarks/pair_pass_anatomy.py --device cuda:0 --n 1e4 --lanes 8 32 --out DIR
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ import time
 
 import warp as wp
 
+from skelsph_warp.kernels import boundary as bk
 from skelsph_warp.kernels import density as dk
 from skelsph_warp.kernels import forces as fk
 from skelsph_warp.kernels import reference
@@ -45,6 +54,7 @@ from skelsph_warp.kernels import wall_activity
 from skelsph_warp.neighbors import NeighborGrid
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
+from skelsph_warp.solver.passes import launch_pair_pass
 
 
 def time_launch(fn, device, repeat: int) -> float:
@@ -65,13 +75,16 @@ def main(argv=None):
     ap.add_argument("--device", default=None)
     ap.add_argument("--n", type=float, default=1e6)
     ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--lanes", type=int, nargs="*", default=[32],
+                    help="lanes per particle of the lanes rows (none: no lanes rows)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     wp.init()
     device = wp.get_device(args.device)
     with wp.ScopedDevice(device):
         side = max(4, round(args.n ** (1.0 / 3.0)))
-        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(wall_sums="gather"), device=device)
+        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(wall_sums="gather", pair_lanes=1),
+                         device=device)
         sim.run_substeps(2)
         wp.synchronize_device(device)
         n, h, m = sim.n, sim.h0, sim.particle_mass
@@ -127,6 +140,20 @@ def main(argv=None):
             "forces_ieee": lambda: wp.launch(forces_ieee, n, inputs=force_in, outputs=[accel, sim.limits]),
             "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim.limits]),
         }
+        for lanes in args.lanes:  # the same passes with several lanes per particle (kernels/traversal.py)
+            many = {"lanes": True}
+            prod_l = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
+                                                      fast_math=fast, **many)
+            sums_l = bk.wall_pressure_sums_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure, fast, **many)
+            forces_l = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, True, p.eos,
+                                                          p.clamp_negative_pressure, False, False, False,
+                                                          sim.pressure_scale, fast, **many)
+            rows[f"production_lanes{lanes}"] = (lambda k=prod_l, l=lanes: launch_pair_pass(
+                k, n, l, inputs=prod_in, outputs=prod_out))
+            rows[f"wall_sums_lanes{lanes}"] = (lambda k=sums_l, l=lanes: launch_pair_pass(
+                k, sim.wall_x.shape[0], l, inputs=[walls, sorted_, cells, vr, pm, fluid], outputs=[wall_sum, wall_pr]))
+            rows[f"forces_lanes{lanes}"] = (lambda k=forces_l, l=lanes: launch_pair_pass(
+                k, n, l, inputs=force_in, outputs=[accel, sim.limits]))
         result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]),
                   "active_walls": sim.boundaries.active_count_now(), "fast_math": fast, "ms": {}}
         print(f"wall particles {result['walls']}, with fluid within reach {result['active_walls']} "

@@ -17,6 +17,11 @@ plot + a markdown table with ``--out``.
 
     python benchmarks/throughput.py --device cuda:0 --sizes 1e4 1e5 1e6 4e6 --out benchmarks/results
     python benchmarks/throughput.py --quick            # CPU smoke run (CI)
+    python benchmarks/throughput.py --device cuda:0 --sizes 1e4 3e4 1e5 --lanes 1 8 32 \
+        --densities summation --no-hashgrid --no-reference --out DIR   # lanes per particle, 1 against L
+
+``--lanes``: the summation cells row once per lanes count (``FluidParams.pair_lanes``; on the CPU a
+tiled launch runs one lane, so the rows there time the lanes' kernels at one lane).
 """
 
 from __future__ import annotations
@@ -98,15 +103,15 @@ def candidates_per_neighbor(sim) -> dict:
 
 
 def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
-                 density: str = "summation", fast_math: bool = True) -> tuple[dict, dict]:
+                 density: str = "summation", fast_math: bool = True, pair_lanes="auto") -> tuple[dict, dict]:
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)
     if wp.get_device(device).is_cuda:
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
-    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math),
-                     device=device)
+    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math,
+                                        pair_lanes=pair_lanes), device=device)
     batch = 10
     step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
     for _ in range(2):
@@ -121,8 +126,10 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
     nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
     ieee = "_ieee" if (cuda and not fast_math) else ""
     row = {
-        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else "") + ieee,
+        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else "") + ieee
+                + ("" if pair_lanes == "auto" else f"_lanes{pair_lanes}"),
         "n": sim.n,
+        "pair_lanes": sim.pair_lanes,  # lanes per particle of the summation passes (FluidParams.pair_lanes)
         "wall_particles": int(sim.wall_x.shape[0]),
         # served by the walls' gather in the last sub-step (kernels/wall_activity.py; None: the sums scattered)
         "active_wall_particles": (sim.boundaries.active_count_now() if search == "cells" and density == "summation"
@@ -278,6 +285,9 @@ def main(argv=None):
     parser.add_argument("--no-hashgrid", action="store_true", help="skip the HashGrid solver rows")
     parser.add_argument("--ieee", action="store_true",
                         help="CUDA: also a fixed-h row with FluidParams(fast_math=False), IEEE arithmetic")
+    parser.add_argument("--lanes", type=int, nargs="+", default=None,
+                        help="lanes per particle of the summation cells rows (FluidParams.pair_lanes), one row "
+                             "each, in this order, in place of the default row (pair_lanes auto)")
     parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
@@ -286,8 +296,12 @@ def main(argv=None):
     repeats = args.repeats or (3 if args.quick else (50 if device.is_cuda else 5))
     rows = []
     for n in sizes:
-        solver_row, ref_row = bench_solver(n, device, repeats, "cells", args.densities[0])
+        lanes = args.lanes if args.lanes else ["auto"]
+        solver_row, ref_row = bench_solver(n, device, repeats, "cells", args.densities[0], pair_lanes=lanes[0])
         rows += [solver_row, ref_row]
+        for more in lanes[1:]:  # the same scene, process and device: lanes 1 against L
+            rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], pair_lanes=more)[0])
+            print(f"N={rows[-1]['n']:,} lanes {more}: {rows[-1]['ms_per_step']:.3f} ms/step", flush=True)
         for density in args.densities[1:]:
             rows.append(bench_solver(n, device, repeats, "cells", density)[0])
         if args.ieee and device.is_cuda:

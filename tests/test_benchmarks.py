@@ -183,7 +183,8 @@ def test_launch_count_smoke(tmp_path):
 def test_pair_pass_anatomy_smoke(tmp_path):
     """gpu_all.sh part6 runs it at 1M: every row launches on the solver's own sort and is timed."""
     res = load("pair_pass_anatomy").main(["--device", "cpu", "--n", "1e3", "--repeat", "1", "--out", str(tmp_path)])
-    assert set(res["ms"]) >= {"bare_hashgrid", "cells27", "rows", "production", "wall_sums", "forces", "forces_nowall"}
+    assert set(res["ms"]) >= {"bare_hashgrid", "cells27", "rows", "production", "wall_sums", "forces", "forces_nowall",
+                              "production_lanes32", "wall_sums_lanes32", "forces_lanes32"}
     assert all(ms > 0.0 for ms in res["ms"].values()) and res["walls"] > 0
     assert (tmp_path / "pair_pass_anatomy.json").exists()
 
