@@ -130,6 +130,7 @@ def _section_options() -> dict[str, dict[str, Option]]:
     from .kernels.smoothing import KERNEL_NAMES
     from .solver import (DENSITY_MODES, EOS_NAMES, FLUID_LIMITS, MAX_SETTLE, NEIGHBOR_SEARCHES, PAIR_LANE_COUNTS,
                          WALL_SUMS, WALL_VELOCITIES)
+    from .solver.model import AUTO_PAIR_LANES, PAIR_LANES_BELOW
     from .surface import DEFAULT_CUBE_FRACTION, SurfaceReconstructor
 
     try:
@@ -175,7 +176,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "wall_sums": _choice(FROM_CODE, "how the walls' pressure sums are made: auto (gather on CUDA, scatter on "
                              "the CPU), gather, scatter", WALL_SUMS),
         "pair_lanes": Option(("integer", "string"), FROM_CODE, "lanes per particle of the fixed-h summation pair "
-                             "passes: auto (32 on CUDA below 1e5 particles, else 1) or 1, 2, 4, ... 64",
+                             f"passes: auto ({AUTO_PAIR_LANES} on CUDA below {PAIR_LANES_BELOW:,} particles, else 1) "
+                             f"or one of {', '.join(map(str, PAIR_LANE_COUNTS))}",
                              choices=("auto",), lo=1, hi=max(PAIR_LANE_COUNTS)),
         "fast_math": Option(("bool",), FROM_CODE, "CUDA: approximate division, square root and pow in the cell "
                             "pair passes (the CPU ignores it)"),
