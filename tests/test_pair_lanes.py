@@ -9,8 +9,11 @@ set; the tests set it around the lanes' launches so the split and the tile combi
 
 import numpy as np
 import pytest
+import trimesh
 import warp as wp
 
+from skelsph_warp import motion as mo
+from skelsph_warp.boundary import Collider, RigidMotion
 from skelsph_warp.scene import Scene, dam_break, fill_box
 from skelsph_warp.solver import FluidParams, Simulation
 from skelsph_warp.solver.model import AUTO_PAIR_LANES, PAIR_LANES_BELOW, pair_lanes_for
@@ -137,6 +140,38 @@ def test_simulation_with_lanes_follows_one_lane(device, cpu_blocks):
     assert np.abs(x2 - x1).max() < 1e-5 * 0.146
     assert_close(r2, r1, "density")
     assert np.abs(v2 - v1).max() < 1e-3 * max(np.abs(v1).max(), 1e-3)
+
+
+def turning_paddle_scene():
+    """2D water stirred by a turning blade (a moving collider: g - a_w, the side rule, the walls'
+    own velocity in the viscous terms), as in tests/test_colliders.py."""
+    dx = 0.01
+    times = np.arange(25) / 24.0
+    mats = np.repeat(np.eye(4)[None], len(times), 0)
+    for k, t in enumerate(times):
+        mats[k, :3, :3] = mo.rotation_matrix(np.array([0.0, 0.0, -2.0 * np.pi * t]))
+        mats[k, :3, 3] = [0.15, 0.1, 0.0]
+    blade = Collider.from_mesh("paddle", trimesh.creation.box(extents=(0.02, 0.1, 1.0)),
+                               motion=RigidMotion.from_matrices(times, mats))
+    return Scene(dim=2, dx=dx, positions=fill_box([0, 0], [0.3, 0.17], dx), domain_lo=[0, 0], domain_hi=[0.3, 0.3],
+                 expected_max_speed=1.5, colliders=[blade])
+
+
+@pytest.mark.parametrize("wall_sums", ["gather", "scatter"])
+def test_moving_collider_with_lanes_follows_one_lane(wall_sums, cpu_blocks):
+    """The collider variants of the three passes (moving walls, thin-wall side rule, coupling)
+    with 8 lanes against one, over 20 sub-steps of a turning paddle (CPU, fibers)."""
+    runs = []
+    for lanes in (1, 8):
+        sim = Simulation(turning_paddle_scene(), FluidParams(pair_lanes=lanes, wall_sums=wall_sums,
+                                                             viscosity="laminar", wall_velocity="no_slip"),
+                         device="cpu")
+        sim.run_substeps(20, capture=False)
+        runs.append((sim.positions(), sim.density()))
+    (x1, r1), (x2, r2) = runs
+    assert not np.array_equal(r1, r2)
+    assert np.abs(x2 - x1).max() < 1e-5 * 0.3
+    assert_close(r2, r1, "density")
 
 
 def test_cpu_tiled_launch_without_cpu_blocks_runs_one_lane():
