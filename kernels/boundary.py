@@ -350,21 +350,21 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`. ``moving`` (colliders):
     p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f (x_w - x_f) W_wf] / sum_f W_wf with the wall's
     acceleration ``walls.acc``; ``sided``: only fluid on the wall particle's side counts.
-    ``lanes``: several lanes per wall particle, launched ``wp.launch_tiled(kernel, dim=n_walls,
-    block_dim=L)`` (``kernels.traversal``; the sums in another order than one lane's).
+    ``lanes``: several lanes per wall particle (:func:`wall_pressure_sums_lanes_kernel`).
     """
+    if lanes:
+        return wall_pressure_sums_lanes_kernel(kernel_name, dim, adaptive, eos, clamp_negative, fast_math, moving, sided)
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
-    lane_sum = lane_sum_func(wp.vec2)
 
     @wp.func
     def pressure_term(ctx: WallPressureGather, j: int, r_vec: wp.vec3, w_bf: float) -> wp.vec2:
         rho_j = ctx.vr[j][3]
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
-    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, lanes)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, lanes)
+    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term)
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range))
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums(
@@ -395,8 +395,29 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         wall_sum[b] = s
         wall_pr[b] = wall_pressure_term(s, fluid.eos)
 
-    if not lanes:
-        return wall_pressure_sums
+    return wall_pressure_sums
+
+
+@functools.lru_cache(maxsize=None)
+def wall_pressure_sums_lanes_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
+                                    clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
+                                    sided: bool = False):
+    """:func:`wall_pressure_sums_kernel` with several lanes per wall particle (its ``lanes=True``):
+    launched ``wp.launch_tiled(kernel, dim=n_walls, block_dim=L)``, each lane gathers its share of
+    the fluid candidates (``kernels.traversal``), the lanes' sums are added (``wp.tile_sum``) and
+    lane 0 writes. The sums run in another order than one lane's (not bit-identical)."""
+    support = float(smoothing_kernel(kernel_name, dim).support)
+    visit_plan = visit_plan_func(dim, False, False, False)
+    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
+    lane_sum = lane_sum_func(wp.vec2)
+
+    @wp.func
+    def pressure_term(ctx: WallPressureGather, j: int, r_vec: wp.vec3, w_bf: float) -> wp.vec2:
+        rho_j = ctx.vr[j][3]
+        return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
+
+    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, True)
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, True)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums_lanes(

@@ -240,20 +240,19 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     pow (``FluidParams.fast_math``; the CPU build ignores it). ``moving`` (colliders that move):
     the scatter uses g - a_w (``walls.acc``); ``sided`` (thin walls): a wall particle and a fluid
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
-    ``lanes``: several lanes per particle, launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``
-    (``kernels.traversal``): each lane sums its share of the candidates, the lanes' sums are added
-    (``wp.tile_sum``) before the EOS, and each lane scatters its share into the walls (the sums in
-    another order than one lane's: not bit-identical).
+    ``lanes``: several lanes per particle (:func:`density_pressure_cells_lanes_kernel`).
     """
-    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes)[:2]
+    if lanes:
+        return density_pressure_cells_lanes_kernel(kernel_name, dim, walls, eos, clamp_negative, adaptive, far_marks,
+                                                   wall_scatter, fast_math, moving, sided)
+    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None, lanes)
+                                           summed_rows_func(wall_density_range) if walls else None)
     scatter = walls and wall_scatter
-    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided, lanes))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, lanes) if scatter else None
-    lane_sum = lane_sum_func(float)
+    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows) if scatter else None
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
@@ -287,8 +286,27 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                                       wall_sum=wall_sum)
             scatter_into_walls(into, int(0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
 
-    if not lanes:
-        return density_pressure_cells
+    return density_pressure_cells
+
+
+@functools.lru_cache(maxsize=None)
+def density_pressure_cells_lanes_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
+                                        adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
+                                        fast_math: bool = False, moving: bool = False, sided: bool = False):
+    """:func:`density_pressure_cells_kernel` with several lanes per particle (its ``lanes=True``):
+    launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``, ``k, lane = wp.tid()``; each lane
+    sums its share of the candidates (``kernels.traversal``), the lanes' sums are added
+    (``wp.tile_sum``) before the EOS, lane 0 writes, and each lane scatters its share into the
+    walls. The sums run in another order than one lane's (not bit-identical)."""
+    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, True)[:2]
+    pressure = pressure_func(eos, clamp_negative)
+    visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
+    density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
+                                           summed_rows_func(wall_density_range) if walls else None, True)
+    scatter = walls and wall_scatter
+    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided, True))
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, True) if scatter else None
+    lane_sum = lane_sum_func(float)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells_lanes(

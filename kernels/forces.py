@@ -394,15 +394,13 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
     reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
-    ``lanes``: several lanes per particle, launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``
-    (``kernels.traversal``; the sums in another order than one lane's)."""
+    ``lanes``: several lanes per particle (:func:`fluid_acceleration_cells_lanes_kernel`)."""
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
                                                                        pressure_scale)[:3]
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     step = lane_step_func(lanes)
-    lane_sum = lane_sum_func(wp.vec3)
 
     @wp.func
     def fluid_term(ctx: AccelerationContext, j: int, r_vec: wp.vec3, r_sq: float, h_j: float) -> wp.vec3:
@@ -443,6 +441,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     acceleration_sum = cell_pair_traversal_func(dim, adaptive,
                                                 summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes)),
                                                 summed_rows_func(wall_range) if walls else None, lanes)
+    if lanes:
+        return fluid_acceleration_cells_lanes_kernel(visit_plan, acceleration_sum, fast_math)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
@@ -469,8 +469,17 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         a[cells.order[k]] = acc
         wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
-    if not lanes:
-        return fluid_acceleration_cells
+    return fluid_acceleration_cells
+
+
+@functools.lru_cache(maxsize=None)
+def fluid_acceleration_cells_lanes_kernel(visit_plan, acceleration_sum, fast_math: bool):
+    """The kernel of :func:`fluid_acceleration_cells_kernel` with ``lanes=True`` around its visit plan and
+    its lanes' traversal ``acceleration_sum`` (``kernels.traversal``): launched
+    ``wp.launch_tiled(kernel, dim=n, block_dim=L)``, each lane sums its share of the pair terms,
+    the lanes' sums are added (``wp.tile_sum``) to g and lane 0 writes. The sums run in another
+    order than one lane's (not bit-identical)."""
+    lane_sum = lane_sum_func(wp.vec3)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells_lanes(
