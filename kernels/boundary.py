@@ -353,7 +353,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     ``lanes``: several lanes per wall particle (:func:`wall_pressure_sums_lanes_kernel`).
     """
     if lanes:
-        return wall_pressure_sums_lanes_kernel(kernel_name, dim, adaptive, eos, clamp_negative, fast_math, moving, sided)
+        return wall_pressure_sums_lanes_kernel(kernel_name, dim, adaptive, eos, clamp_negative, fast_math, moving,
+                                               sided)
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
