@@ -31,6 +31,9 @@
 #                                              # dx 0.01 / 0.0075 / 0.005 (27k / 64k / 216k particles, 1.25 s;
 #                                              # benchmarks/lobovsky.py, PART11_DX), then SPHERIC Test 2 P1-P8
 #                                              # (face probe) at dx 0.02 for 2 s (PART11_T2_END)
+#   bash benchmarks/gpu_all.sh OUTDIR lanes    # issue 30 lever 3: lanes per particle 1 / 8 / 32 at 1e4, 3e4,
+#                                              # 1e5 (throughput) and per pass at 1e4 (anatomy), the lanes
+#                                              # tests on CUDA (LANES_SIZES, default "1e4 3e4 1e5")
 #   bash benchmarks/gpu_all.sh OUTDIR all      # parts 1-6 in a row (about 45 minutes)
 #
 # part5 takes SKELSPH_DEVICE (default cuda:0), PART5_ARGS and PART5_PASSES_ARGS (default: the sizes
@@ -124,7 +127,14 @@ run_part() {
         --out "$dir/lobovsky"
       timeout 190 python3 "$HERE/spheric_test2.py" --device "${SKELSPH_DEVICE:-cuda:0}" --dx 0.02 \
         --end-time "${PART11_T2_END:-2}" --out "$dir/spheric_test2_p1p8" ;;
-    *) echo "unknown part $part (part0..part11, surface, all)"; return 2 ;;
+    lanes)
+      timeout 300 python3 "$HERE/throughput.py" --device "${SKELSPH_DEVICE:-cuda:0}" --sizes ${LANES_SIZES:-1e4 3e4 1e5} \
+        --lanes 1 8 32 --densities summation --no-hashgrid --no-reference --out "$dir/throughput"
+      timeout 90 python3 "$HERE/pair_pass_anatomy.py" --device "${SKELSPH_DEVICE:-cuda:0}" --n 1e4 --lanes 8 32 \
+        --out "$dir/anatomy_1e4"
+      timeout 150 python3 -m pytest -q -k cuda tests/test_pair_lanes.py tests/test_wall_activity.py 2>&1 \
+        | tee "$dir/pytest_cuda.log" | tail -3 ;;
+    *) echo "unknown part $part (part0..part11, surface, lanes, all)"; return 2 ;;
   esac
 }
 
