@@ -67,14 +67,14 @@ run_part() {
       timeout 70 python3 "$HERE/pair_pass_anatomy.py" --device cuda:0 --n 1e6 --out "$dir/anatomy"
       timeout 90 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e6 --ieee --out "$dir/throughput"
       timeout 40 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --out "$dir/overhead"
-      timeout 110 python3 -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
+      timeout 110 python3 -P -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
     part1)
       timeout 300 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 1e5 1e6 --ieee --out "$dir"
       timeout 200 python3 "$HERE/throughput.py" --device cuda:0 --sizes 4e6 1e7 --ieee --no-hashgrid --no-reference \
         --densities summation --out "$dir/large" ;;
     part2)
       timeout 240 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --out "$dir"
-      timeout 290 python3 -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
+      timeout 290 python3 -P -m pytest -q -k cuda tests 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
     part3)
       timeout 530 python3 "$HERE/example_scenes.py" --device cuda:0 --dx 0.01 --baseline --out "$dir" ;;
     part4)
@@ -110,17 +110,17 @@ run_part() {
         --out "$dir/collider_cost" ;;
     part10)
       for shot in shot guided; do
-        timeout 200 python3 -m skelsph_warp run "examples/stage_shot/$shot.toml" --device "${SKELSPH_DEVICE:-cuda:0}" \
+        timeout 200 python3 -P -m skelsph_warp run "examples/stage_shot/$shot.toml" --device "${SKELSPH_DEVICE:-cuda:0}" \
           --set scene.dx=0.02 -f -o "$dir/stage_$shot.usdc"
       done
       timeout 200 python3 "$HERE/nozzle_near_wall.py" --device "${SKELSPH_DEVICE:-cuda:0}" --out "$dir"
-      timeout 120 python3 -m pytest -q tests/test_emitters_sinks.py tests/test_stage.py 2>&1 | tee "$dir/pytest.log" | tail -3 ;;
+      timeout 120 python3 -P -m pytest -q tests/test_emitters_sinks.py tests/test_stage.py 2>&1 | tee "$dir/pytest.log" | tail -3 ;;
     surface)
       for n in ${SURFACE_SIZES:-1e6 1e7}; do
         timeout 420 python3 "$HERE/surface_timing.py" --device "${SKELSPH_DEVICE:-cuda:0}" --sizes "$n" \
           --scenes pool two_blobs --methods warp warp_dense warp_blocked --out "$dir/surface_blocked_$n.json"
       done
-      timeout 120 python3 -m pytest -q -k cuda tests/test_surface.py tests/test_surface_blocked.py 2>&1 \
+      timeout 120 python3 -P -m pytest -q -k cuda tests/test_surface.py tests/test_surface_blocked.py 2>&1 \
         | tee "$dir/pytest_cuda.log" | tail -3 ;;
     part11)
       timeout 560 python3 "$HERE/lobovsky.py" --device "${SKELSPH_DEVICE:-cuda:0}" --dx ${PART11_DX:-0.01 0.0075 0.005} \
@@ -132,7 +132,7 @@ run_part() {
         --lanes 1 8 32 --densities summation --no-hashgrid --no-reference --out "$dir/throughput"
       timeout 90 python3 "$HERE/pair_pass_anatomy.py" --device "${SKELSPH_DEVICE:-cuda:0}" --n 1e4 --lanes 8 32 \
         --out "$dir/anatomy_1e4"
-      timeout 150 python3 -m pytest -q -k cuda tests/test_pair_lanes.py tests/test_wall_activity.py 2>&1 \
+      timeout 150 python3 -P -m pytest -q -k cuda tests/test_pair_lanes.py tests/test_wall_activity.py 2>&1 \
         | tee "$dir/pytest_cuda.log" | tail -3 ;;
     *) echo "unknown part $part (part0..part11, surface, lanes, all)"; return 2 ;;
   esac
