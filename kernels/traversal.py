@@ -27,12 +27,19 @@ this traversal sums exactly as one written out by hand.
 """
 
 import functools
+import inspect
 
 import warp as wp
 
 from .bundles import CellGrid, SortedParticles, Walls
 from .cells import VisitPlan, adapted_row_visit_func, cell_of, row_visit_func
 from .smoothing import pair_within_support_sq
+
+
+# the pass kernel calls its traversal once per particle: left to the compiler's heuristic, a large
+# traversal (the continuity pass') stays out of line and copies its context and bundles by value
+# for each particle (a Warp without the inline hint keeps that heuristic)
+inlined_func = functools.partial(wp.func, inline=True) if "inline" in inspect.signature(wp.func).parameters else wp.func
 
 
 @wp.func
@@ -153,7 +160,7 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     fluid_row_visit = adapted_row_visit_func(dim, True)
     wall_row_visit = adapted_row_visit_func(dim, False)
 
-    @wp.func
+    @inlined_func
     def traverse(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
                  walls: Walls, support: float, radius_sq: float) -> accumulator:
         c = plan.c
