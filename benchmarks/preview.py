@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Preview against final: cost and how closely the merged-particle preview follows the shot.
+"""Preview against final: cost and how closely the coarse preview follows the shot.
 
-Runs a scene twice on one device, as the final run and as a preview (particles merged into
-groups of their summed mass, ``skelsph_warp.build(..., preview=factor)``), after a short warm-up
+Runs a scene twice on one device, as the final run and as a preview (the shot at factor times
+the particle spacing, ``skelsph_warp.build(..., preview=factor)``), after a short warm-up
 so neither pays for Warp's compiling. Per frame it records the fluid's centre of mass, the
 share within 1.5 tube radii of the path (path guiding) and, at the key times of a key-framed
 scene, the share inside the object. Writes JSON::
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", default="default")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--factor", type=int, default=2, help="merge factor (group side in dx)")
+    p.add_argument("--factor", type=int, default=2, help="coarsening factor (dx' / dx)")
     p.add_argument("--frames", type=int, default=None, help="default: the scene's")
     p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
     p.add_argument("--out", required=True, help="JSON file to write")

@@ -67,9 +67,9 @@ def build(config="default", device=None, preview: int | None = None, **tables) -
             :class:`~skelsph_warp.config.SceneConfig`.
         device: Warp device (``"cpu"``, ``"cuda:0"``, ``"auto"``); default the scene's
             ``run.device`` (``auto``).
-        preview: a merge factor (2, 3 or 4): a quick preview of the same shot with particles
-            merged into groups of their summed mass (thesis section 6.2,
-            :mod:`skelsph_warp.preview`); None: the final run.
+        preview: a coarsening factor (2, 3 or 4): a quick preview of the same shot at
+            ``preview`` times the particle spacing, each particle standing for ``preview^d``
+            (thesis section 6.2, :mod:`skelsph_warp.preview`); None: the final run.
         **tables: keys to set in the scene's tables before building, e.g.
             ``fluid={"viscosity": "laminar"}``, ``scene={"dx": 0.02}``, ``output={"fps": 30}``.
 
@@ -174,7 +174,7 @@ class Run:
             or None.
         emitters: emitters fed before each frame's sub-steps.
         guide_mesh: the mesh shown with the skeleton (a trimesh), or None.
-        preview: the merge factor of a preview run, or None.
+        preview: the coarsening factor of a preview run, or None.
         builder_result: what the scene's builder returned (the coarse scene's for a preview).
         fps, frames_default: the scene's frame rate and frame count (frames 0..frames_default-1).
         frame: index of the frame the state is at (0 after building).

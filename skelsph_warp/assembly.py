@@ -235,7 +235,7 @@ class AssembledShot:
             or None.
         fps, frames: the shot's frame rate and frame count (the scene file's ``[output]`` over
             the description's timing).
-        preview: the merge factor of a preview run, or None.
+        preview: the coarsening factor of a preview run, or None.
         built: what the scene's builder returned (a Scene or a description).
         plugins: name -> plug-in set on the simulation, by its registered name
             (:mod:`skelsph_warp.plugins`: ``control``, ``adaptive`` and the scene's registered
@@ -325,7 +325,7 @@ def _named(where: str | None, key: str = ""):
 
 
 def assemble(description, device=None, *, params=None, control: dict | None = None, adaptive: dict | None = None,
-             controlled: bool = True, masses=None, where: str | None = None, surface_nodes: int = 0,
+             controlled: bool = True, where: str | None = None, surface_nodes: int = 0,
              plugins: dict | None = None) -> AssembledShot:
     """Assemble a description (or a bare Scene) on ``device``: the simulation, the emitters
     primed (their first layers in it), the control force, the smoothing update.
@@ -340,7 +340,6 @@ def assemble(description, device=None, *, params=None, control: dict | None = No
             (``mode`` none, all, sparse or skeletal); None or mode none keeps h fixed.
         controlled: add the control force where the description has a skeleton (False: an
             uncontrolled baseline of the same scene).
-        masses: (G,) masses [kg] of the first G particles (a preview's merged groups), or None.
         where: a scene file's name: errors become :class:`~skelsph_warp.config.SceneFileError`
             s naming it and the table (``fluid.``, ``control.``, ``adaptive.``); None: plain
             ValueErrors.
@@ -357,8 +356,6 @@ def assemble(description, device=None, *, params=None, control: dict | None = No
     description = ShotDescription.of(description)
     params = params if params is not None else (description.params or FluidParams())
     capacity = description.capacity
-    if masses is not None and capacity is not None:
-        capacity = max(capacity, len(masses))
     from .memory import check_run_memory
 
     with _named(where, "scene."):
@@ -372,9 +369,6 @@ def assemble(description, device=None, *, params=None, control: dict | None = No
             table = "fluid." if str(err).split(":", 1)[0] in params.__dataclass_fields__ else ""
             raise SceneFileError(f"{where}: {table}{err}") from None
         with _named(where):
-            if masses is not None and len(masses):
-                sim.state.mass.assign(np.concatenate(
-                    [np.asarray(masses, dtype=np.float32), sim.state.mass.numpy()[len(masses):]]))
             for e in description.emitters:
                 e.reset()
                 e.emit_into(sim)
@@ -436,38 +430,35 @@ def fluid_params(base, table: dict):
     return FluidParams(**merged)
 
 
-def _preview(builder: str, scene_args: dict, fine: ShotDescription, factor, fluid: dict, where: str, stage=None):
-    """The scene again at dx' = factor * dx with its starting fluid merged into groups of
-    their summed mass (:mod:`skelsph_warp.preview`); returns (coarse description, builder's
-    coarse result, group masses or None)."""
+def _preview(builder: str, scene_args: dict, fine: ShotDescription, factor, where: str, stage=None):
+    """The scene built again at dx' = factor * dx (:mod:`skelsph_warp.preview`): its starting
+    fluid on the builder's own lattice at dx', emitters slowed to the final run's mass flow;
+    returns (coarse description, builder's coarse result)."""
     from .builders import builder_arguments, call_builder
-    from .preview import PREVIEW_FACTORS, merge_groups
-    from .solver import lattice_density_factor
+    from .preview import PREVIEW_FACTORS
 
     if isinstance(factor, bool) or factor not in PREVIEW_FACTORS:
-        raise SceneFileError(f"{where}: preview: expected a merge factor in {PREVIEW_FACTORS}, got {factor!r}")
+        raise SceneFileError(f"{where}: preview: expected a coarsening factor in {PREVIEW_FACTORS}, got {factor!r}")
     if "dx" not in builder_arguments(builder):
         raise SceneFileError(f"{where}: preview: scene builder {builder!r} has no dx to coarsen")
     scene = fine.scene
     dx = float(scene.dx) * factor
-    built = call_builder(builder, {**scene_args, "dx": dx}, stage=stage)
+    try:
+        built = call_builder(builder, {**scene_args, "dx": dx}, stage=stage)
+    except ValueError as err:  # e.g. a fluid box thinner than dx'
+        raise SceneFileError(f"{where}: preview {factor}: at dx' = {factor} x {float(scene.dx):g} = {dx:g} m, "
+                             f"{err}") from None
     coarse = ShotDescription.of(built)
+    if len(scene.positions) and not len(coarse.scene.positions):
+        raise SceneFileError(f"{where}: preview {factor}: the starting fluid holds no particle at dx' = {dx:g} m "
+                             f"(thinner than {factor} dx everywhere); use a smaller factor")
     # emitters: the coarse nozzle's disc of factor*dx spacing covers a different area than
     # the fine one; slow its layers so the mass flow [kg/s] is the final run's where it can
     for fe, ce in zip(fine.emitters, coarse.emitters):
         wanted = fe.rate / factor ** scene.dim  # coarse particles weigh factor^d fine ones
         if 0.0 < wanted < ce.rate:
             ce.layer_interval = len(ce.pattern) / wanted
-    mass = None
-    if len(scene.positions):
-        with _named(where, "fluid."):
-            p = fluid_params(fine.params, fluid)
-        # the final run's particle mass (rho0 dx^d over the kernel's lattice sum, as Simulation sets it)
-        m = p.rest_density * float(scene.dx) ** scene.dim / lattice_density_factor(p.kernel, scene.dim,
-                                                                                  p.smoothing_ratio)
-        x, v, mass, _ = merge_groups(scene.positions, scene.velocities, m, dx)
-        coarse.scene.positions, coarse.scene.velocities = x, v
-    return coarse, built, mass
+    return coarse, built
 
 
 def _surface_nodes(output: dict, scene) -> int:
@@ -583,8 +574,8 @@ def assemble_scene(config: SceneConfig, device=None, *, settle: bool = True, pre
             :func:`skelsph_warp.config.load_scene`).
         device: Warp device; default the scene's ``run.device``.
         settle: run the scene's ``run.settle`` phase (damped settling before frame 0).
-        preview: a merge factor (2, 3 or 4) for a quick preview with particles merged into
-            groups of their summed mass (:mod:`skelsph_warp.preview`), or None.
+        preview: a coarsening factor (2, 3 or 4) for a quick preview of the same shot at
+            ``factor`` times the particle spacing (:mod:`skelsph_warp.preview`), or None.
 
     Raises:
         SceneFileError: a key the builder, the fluid model, the control, the smoothing update or
@@ -608,7 +599,6 @@ def assemble_scene(config: SceneConfig, device=None, *, settle: bool = True, pre
         except ValueError as err:
             raise SceneFileError(f"{where}: run.{err}") from None
 
-    masses = None
     with _named(where):  # call_builder names the scene key
         built = call_builder(builder, config.scene, stage=config.stage)
         try:
@@ -617,8 +607,7 @@ def assemble_scene(config: SceneConfig, device=None, *, settle: bool = True, pre
             raise TypeError(f"builder {builder!r} returned {type(built).__name__}, not a Scene or a "
                             "ShotDescription") from None
         if preview is not None:
-            description, built, masses = _preview(builder, config.scene, description, preview, config.fluid, where,
-                                                  config.stage)
+            description, built = _preview(builder, config.scene, description, preview, where, config.stage)
         _add_emitters_and_sinks(config, description, device, where)
     _add_colliders(description, config.collider_objects(), where)
     fps, frames = _timing(description, output, where)
@@ -633,8 +622,7 @@ def assemble_scene(config: SceneConfig, device=None, *, settle: bool = True, pre
 
     import warp as wp
 
-    shot = assemble(description, device, params=params, control=control, adaptive=adaptive, masses=masses,
-                    where=where, surface_nodes=_surface_nodes(output, description.scene), plugins=config.plugins)
+    shot = assemble(description, device, params=params, control=control, adaptive=adaptive, where=where, surface_nodes=_surface_nodes(output, description.scene), plugins=config.plugins)
     with wp.ScopedDevice(device), _named(where):
         shot.surface = _surface(output, shot.sim, params, description.scene, device, where)
         if settle and run["settle"] > 0.0:

@@ -94,8 +94,8 @@ def _parser() -> _Parser:
     r.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second of time codes: frame k "
                    "sits at time code k and is the state at t = k/F s (default: the scene's, 24)")
     r.add_argument("--preview", nargs="?", type=int, const=2, choices=(2, 3, 4), metavar="FACTOR",
-                   help="a quick preview of the same shot: particles merged into groups of their summed mass, "
-                   "FACTOR dx wide (default 2; thesis section 6.2); default output out/<name>_preview.usdc")
+                   help="a quick preview of the same shot at FACTOR times the particle spacing, each particle "
+                   "standing for FACTOR^d (default 2; thesis section 6.2); default output out/<name>_preview.usdc")
     r.add_argument("--resume", metavar="OUT.usdc", help="continue the stopped run of this cache from its last "
                    "finished frame (--frames / --end-time: the shot's length, default the stopped run's)")
     r.add_argument("--device", metavar="DEVICE", help="cpu, cuda, cuda:N or auto (default: the scene's run.device, "
@@ -434,7 +434,7 @@ def _run_locked(args, config, out: Path, tables: dict) -> int:
         else:
             run = api.Run(config, preview=args.preview)  # on the scene's run.device (--device sets it)
             _check_frames_agree(args, run)
-            kind = f"preview, groups of {args.preview}^{run.sim.dim} merged, " if args.preview else ""
+            kind = f"preview at {args.preview} dx, " if args.preview else ""
             _say(args, f"skelsph: {run.name} ({kind}{config.builder}, {run.sim.dim}D, {run.sim.n:,} particles at "
                        f"frame 0) on {run.device}: {run.frames_default} frames at {run.fps:g} fps -> {out}")
     except BaseException:

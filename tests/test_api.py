@@ -300,34 +300,16 @@ def test_warp_filter_counts_compiles_and_drops_the_driver_warning():
         wo.set_compile_callback(None)
 
 
-def test_merge_groups_keeps_mass_momentum_and_centre():
-    from skelsph_warp.preview import merge_groups
-
-    rng = np.random.default_rng(3)
-    x = rng.uniform(0.0, 1.0, (500, 3))
-    v = rng.normal(size=(500, 3))
-    m = rng.uniform(1.0, 2.0, 500)
-    gx, gv, gm, group = merge_groups(x, v, m, 0.25)
-    assert len(gm) == len(np.unique(np.floor(x / 0.25), axis=0)) <= 64
-    assert gm.sum() == pytest.approx(m.sum())
-    np.testing.assert_allclose(gm @ gx, m @ x, rtol=1e-12)  # centre of mass
-    np.testing.assert_allclose(gm @ gv, m @ v, rtol=1e-12)  # momentum
-    assert np.all(np.abs(gx - x[np.argmax(group[:, None] == np.arange(len(gm)), axis=0)]) < 0.25)  # in its cube
-    with pytest.raises(ValueError, match="cell"):
-        merge_groups(x, v, m, 0.0)
-
-
-def test_preview_merges_the_fluid_into_groups_of_summed_mass(tmp_path):
+def test_preview_samples_the_fluid_at_the_coarse_spacing(tmp_path):
     final = build("keyframed_torus", device="cpu", scene={"dx": 0.06})
     preview = build("keyframed_torus", device="cpu", preview=2, scene={"dx": 0.06})
     assert preview.preview == 2 and preview.scene.dx == pytest.approx(0.12)
     a, b = final.snapshot(), preview.snapshot()
-    assert len(b["ids"]) < len(a["ids"]) / 2  # 1/8 inside; a ring 3 dx thick is mostly edge groups
-    assert b["mass"].sum() == pytest.approx(a["mass"].sum(), rel=1e-6)
+    assert len(b["ids"]) < len(a["ids"]) / 2  # 1/8 inside; a ring 3 dx thick is mostly edge cells
+    np.testing.assert_allclose(b["mass"], 8 * a["mass"].max(), rtol=1e-6)  # the rest density at dx'
     np.testing.assert_allclose(b["mass"] @ b["positions"] / b["mass"].sum(),
                                a["mass"] @ a["positions"] / a["mass"].sum(), atol=1e-5)
-    assert b["mass"].max() == pytest.approx(8 * a["mass"].max()) and b["mass"].min() < b["mass"].max()
-    with pytest.raises(SceneFileError, match="preview: expected a merge factor"):
+    with pytest.raises(SceneFileError, match="preview: expected a coarsening factor"):
         build("keyframed_torus", preview=5)
     out = preview.write_usd(tmp_path / "p.usdc", 2)
     assert out["frames"] == 2

@@ -83,6 +83,17 @@ def test_preview_smoke(tmp_path):
     assert doc["summary"]["centroid_gap_max_m"] >= 0.0 and doc["commit"]
 
 
+def test_preview_at_rest_smoke(tmp_path):
+    import json
+
+    out = tmp_path / "rest.json"
+    assert load("preview_at_rest").main(["--hi", "0.16", "0.08", "0.1", "--factors", "2", "--substeps", "3",
+                                         "--seconds", "0.05", "--out", str(out)]) == 0
+    final, preview = json.loads(out.read_text())["runs"]
+    assert final["particles"] == 8 * 4 * 5 and preview["particles"] == 4 * 2 * 2 and preview["dx"] == 0.04
+    assert 0.0 <= preview["max_speed_first_substeps"] < 1.0 and preview["mass_kg"] < final["mass_kg"]
+
+
 def test_example_scenes_contour_reach_headline(tmp_path):
     # --reach contour runs pair with the default-reach fixed-h run; --cost-rounds re-times them
     mod = load("example_scenes")

@@ -341,9 +341,9 @@ def test_preview_writes_beside_the_final(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", *TINY_DAM, "--preview", "--frames", "2"]) == 0
     text = capsys.readouterr().out
-    assert "preview, groups of 2^2 merged" in text and "50 particles" in text
+    assert "preview at 2 dx" in text and "50 particles" in text
     frames = read_frames(tmp_path / "out" / "dam_break_2d_preview.usdc")
-    assert sorted(frames) == [0.0, 1.0] and len(frames[0.0]["ids"]) == 50  # 200 particles in groups of 4
+    assert sorted(frames) == [0.0, 1.0] and len(frames[0.0]["ids"]) == 50  # 200 particles at dx, 50 at 2 dx
     msg = one_line_error(capsys, main(["run", *TINY_DAM, "--preview", "5"]))
     assert "--preview" in msg and "invalid choice" in msg
     cache = tmp_path / "out" / "dam_break_2d_preview.usdc"
