@@ -447,7 +447,7 @@ def _preview(builder: str, scene_args: dict, fine: ShotDescription, factor, wher
         built = call_builder(builder, {**scene_args, "dx": dx}, stage=stage)
     except ValueError as err:  # e.g. a fluid box thinner than dx'
         raise SceneFileError(f"{where}: preview {factor}: at dx' = {factor} x {float(scene.dx):g} = {dx:g} m, "
-                             f"{err}") from None
+                             f"{err} (or a smaller preview factor)") from None
     coarse = ShotDescription.of(built)
     if len(scene.positions) and not len(coarse.scene.positions):
         raise SceneFileError(f"{where}: preview {factor}: the starting fluid holds no particle at dx' = {dx:g} m "

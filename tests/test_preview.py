@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from skelsph_warp import build
+from skelsph_warp.config import SceneFileError
 
 DX = 0.02
 BOX = {"builder": "box", "lo": [0.0, 0.0, 0.0], "hi": [0.24, 0.16, 0.3], "dx": DX}  # 15 layers across z
@@ -29,3 +30,10 @@ def test_preview_of_a_box_with_a_layer_count_the_factor_does_not_divide_stays_at
         sim.run_substeps(1)
         top = max(top, float(np.linalg.norm(sim.state.v.numpy()[: sim.n], axis=1).max()))
     assert top < limit, f"preview {factor}: max |v| = {top:.3g} m/s in the first 60 sub-steps of a fluid at rest"
+
+
+def test_preview_of_fluid_thinner_than_the_coarse_spacing_is_refused_naming_the_factor():
+    thin = {**BOX, "hi": [0.24, 0.16, 0.03]}  # one layer of 0.02 across z
+    with pytest.raises(SceneFileError, match=r"preview 2: at dx' = 2 x 0.02 = 0.04 m, scene.dx: .*smaller preview factor"):
+        build({"name": "thin", "scene": thin}, device="cpu", preview=2)
+    assert build({"name": "thin", "scene": thin}, device="cpu").sim.n == 12 * 8
