@@ -56,6 +56,7 @@ def main(argv=None):
     if args.repeats < 1:
         parser.error(f"--repeats: expected at least 1, got {args.repeats}")
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no banner or module-load lines between the JSON lines
     import skelsph_warp
 
     for density in args.densities:

@@ -352,3 +352,12 @@ def test_lobovsky_smoke(tmp_path):
     assert set(run["sensors"]) == {"S1", "S2", "S3", "S4"} and run["meta"]["particles"] == 216
     assert run["sensors"]["S2"]["face"]["peak"] == 0.0  # the water has not reached the wall
     assert (tmp_path / "lobovsky_dx0.05.json").exists() and (tmp_path / "lobovsky_summary.md").exists()
+
+
+def test_step_cpu_time_smoke(capsys):
+    import json
+
+    load("step_cpu_time").main(["--size", "512", "--repeats", "2", "--densities", "continuity"])
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["density"] == "continuity" and row["n"] == 512 and row["repeats"] == 2
+    assert 0.0 < row["ms_wall_min"] <= row["ms_wall_median"] and 0.0 < row["ms_cpu_min"] <= row["ms_cpu_median"]
