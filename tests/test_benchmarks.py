@@ -83,6 +83,17 @@ def test_preview_smoke(tmp_path):
     assert doc["summary"]["centroid_gap_max_m"] >= 0.0 and doc["commit"]
 
 
+def test_preview_at_rest_smoke(tmp_path):
+    import json
+
+    out = tmp_path / "rest.json"
+    assert load("preview_at_rest").main(["--hi", "0.16", "0.08", "0.1", "--factors", "2", "--substeps", "3",
+                                         "--seconds", "0.05", "--out", str(out)]) == 0
+    final, preview = json.loads(out.read_text())["runs"]
+    assert final["particles"] == 8 * 4 * 5 and preview["particles"] == 4 * 2 * 2 and preview["dx"] == 0.04
+    assert 0.0 <= preview["max_speed_first_substeps"] < 1.0 and preview["mass_kg"] < final["mass_kg"]
+
+
 def test_example_scenes_contour_reach_headline(tmp_path):
     # --reach contour runs pair with the default-reach fixed-h run; --cost-rounds re-times them
     mod = load("example_scenes")
@@ -342,3 +353,12 @@ def test_lobovsky_smoke(tmp_path):
     assert set(run["sensors"]) == {"S1", "S2", "S3", "S4"} and run["meta"]["particles"] == 216
     assert run["sensors"]["S2"]["face"]["peak"] == 0.0  # the water has not reached the wall
     assert (tmp_path / "lobovsky_dx0.05.json").exists() and (tmp_path / "lobovsky_summary.md").exists()
+
+
+def test_step_cpu_time_smoke(capsys):
+    import json
+
+    load("step_cpu_time").main(["--size", "512", "--repeats", "2", "--densities", "continuity"])
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["density"] == "continuity" and row["n"] == 512 and row["repeats"] == 2
+    assert 0.0 < row["ms_wall_min"] <= row["ms_wall_median"] and 0.0 < row["ms_cpu_min"] <= row["ms_cpu_median"]
