@@ -24,9 +24,17 @@ the production pass does (``kernels/reference.py``):
   forces_ieee        the same built with IEEE arithmetic (as production_ieee)
   forces_nowall      the same pass built without walls (its fluid-fluid part)
 
+With ``--row-subcells 2`` (``FluidParams.row_subcells``: the solver's tables sorted by half-cells,
+its passes trimming rows by them) two rows more time the passes trimming by whole cells on the same
+sorted data, and ``candidates_per_neighbor`` gives both traversals' count:
+
+  production_nowall_whole  production_nowall with rows trimmed by whole cells (row_subcells 1)
+  forces_nowall_whole      forces_nowall likewise
+
 Reads the solver's sorted arrays (private fields: a diagnostic, like adaptive_passes.py).
 
     python benchmarks/pair_pass_anatomy.py --device cuda:0 --n 1e6 --out DIR
+    python benchmarks/pair_pass_anatomy.py --device cuda:0 --n 1e6 --row-subcells 2 --out DIR2
 """
 
 from __future__ import annotations
@@ -36,8 +44,10 @@ import json
 import os
 import time
 
+import numpy as np
 import warp as wp
 
+from skelsph_warp.kernels import cells as ck
 from skelsph_warp.kernels import density as dk
 from skelsph_warp.kernels import forces as fk
 from skelsph_warp.kernels import reference
@@ -60,18 +70,38 @@ def time_launch(fn, device, repeat: int) -> float:
     return best * 1e3
 
 
+def candidates_per_neighbor(sim) -> dict:
+    """Candidates visited per neighbour found (within kappa h0) by the fixed-h rows trimmed by
+    whole cells ("rows") and, on a half-cell sorted table, by half-cells ("half_rows")."""
+    out = {}
+    n = sim.n
+    for name, subcells in (("rows", 1), ("half_rows", 2)):
+        if subcells > sim.cells.row_subcells:
+            continue
+        counts = wp.zeros(n, dtype=wp.vec2i)
+        wp.launch(ck.candidate_count_kernel(3, True, subcells), n,
+                  inputs=[sim.sorted_particles.xh, sim.cells.bundle, sim.support * sim.h0], outputs=[counts])
+        v = counts.numpy().astype(np.float64)
+        out[name] = float(v[:, 0].sum() / max(v[:, 1].sum(), 1.0))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", default=None)
     ap.add_argument("--n", type=float, default=1e6)
     ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--row-subcells", type=int, default=None, choices=[1, 2],
+                    help="FluidParams.row_subcells of the solver (default: its default)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     wp.init()
     device = wp.get_device(args.device)
     with wp.ScopedDevice(device):
         side = max(4, round(args.n ** (1.0 / 3.0)))
-        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(wall_sums="gather"), device=device)
+        options = {} if args.row_subcells is None else {"row_subcells": args.row_subcells}
+        sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(wall_sums="gather", **options),
+                         device=device)
         sim.run_substeps(2)
         wp.synchronize_device(device)
         n, h, m = sim.n, sim.h0, sim.particle_mass
@@ -84,18 +114,20 @@ def main(argv=None):
         wall_sum = wp.zeros(max(1, sim.wall_x.shape[0]), dtype=wp.vec2)
         p = sim.params
         fast = p.fast_math and device.is_cuda  # the solver's choice (FluidParams.fast_math)
+        subcells = p.row_subcells
         nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure,
-                                                  fast_math=fast)
+                                                  fast_math=fast, row_subcells=subcells)
         prod = kernels["density_pressure"]
-        prod_ieee = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure)
+        prod_ieee = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
+                                                     row_subcells=subcells)
         scatter = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
-                                                   wall_scatter=True, fast_math=fast)
+                                                   wall_scatter=True, fast_math=fast, row_subcells=subcells)
         forces_nowall = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
                                                            p.clamp_negative_pressure, False, False, False,
-                                                           sim.pressure_scale, fast)
+                                                           sim.pressure_scale, fast, row_subcells=subcells)
         forces_ieee = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, True, p.eos,
                                                          p.clamp_negative_pressure, False, False, False,
-                                                         sim.pressure_scale, False)
+                                                         sim.pressure_scale, False, row_subcells=subcells)
         accel = wp.zeros(n, dtype=wp.vec3)
         wall_pr = wp.zeros_like(sim.wall_pr)
         sorted_, vr, pm = sim.sorted_particles, sim.sorted_velocity_density, sim.sorted_pressure_mass
@@ -127,8 +159,20 @@ def main(argv=None):
             "forces_ieee": lambda: wp.launch(forces_ieee, n, inputs=force_in, outputs=[accel, sim.limits]),
             "forces_nowall": lambda: wp.launch(forces_nowall, n, inputs=force_in, outputs=[accel, sim.limits]),
         }
+        if subcells == 2:  # the whole-cell rows on the same half-cell sorted data
+            nowall_whole = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure,
+                                                            fast_math=fast)
+            forces_whole = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
+                                                              p.clamp_negative_pressure, False, False, False,
+                                                              sim.pressure_scale, fast)
+            rows["production_nowall_whole"] = lambda: wp.launch(nowall_whole, n, inputs=prod_in, outputs=prod_out)
+            rows["forces_nowall_whole"] = lambda: wp.launch(forces_whole, n, inputs=force_in,
+                                                            outputs=[accel, sim.limits])
         result = {"device": device.name, "n": n, "walls": int(sim.wall_x.shape[0]),
-                  "active_walls": sim.boundaries.active_count_now(), "fast_math": fast, "ms": {}}
+                  "active_walls": sim.boundaries.active_count_now(), "fast_math": fast, "row_subcells": subcells,
+                  "candidates_per_neighbor": candidates_per_neighbor(sim), "ms": {}}
+        print("candidates per neighbour: " + ", ".join(f"{k} {v:.3f}" for k, v in
+                                                       result["candidates_per_neighbor"].items()), flush=True)
         print(f"wall particles {result['walls']}, with fluid within reach {result['active_walls']} "
               f"({result['active_walls'] / max(result['walls'], 1):.1%})", flush=True)
         for name, fn in rows.items():

@@ -54,6 +54,18 @@ def time_calls(fn, device, repeats: int) -> float:
     return (time.perf_counter() - t0) / repeats
 
 
+def time_calls_with_cpu(fn, device, repeats: int) -> tuple[float, float]:
+    """As :func:`time_calls`, with this process' CPU seconds per call beside the wall seconds
+    (on a shared CPU the two differ by the time the others took)."""
+    fn()
+    _sync(device)
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(repeats):
+        fn()
+    _sync(device)
+    return (time.perf_counter() - t0) / repeats, (time.process_time() - c0) / repeats
+
+
 def kernel_breakdown(fn, device, repeats: int) -> dict:
     """Mean ms per call of each kernel name launched by ``fn`` (CUDA event timing)."""
     if not wp.get_device(device).is_cuda:
@@ -88,24 +100,31 @@ def candidates_per_neighbor(sim) -> dict:
 
     c, n = sim.cells, sim.n
     out = {}
-    for rows in (False, True):
+    # half-cell rows need a table sorted by half-cells (FluidParams.row_subcells 2)
+    for name, rows, subcells in (("cells", False, 1), ("rows", True, 1), ("half_rows", True, 2)):
+        if subcells > c.row_subcells:
+            continue
         counts = wp.zeros(n, dtype=wp.vec2i, device=sim.device)
-        wp.launch(ck.candidate_count_kernel(sim.dim, rows), n, inputs=[sim.sorted_particles.xh, c.bundle, sim.support * sim.h0],
-                  outputs=[counts], device=sim.device)
+        wp.launch(ck.candidate_count_kernel(sim.dim, rows, subcells), n,
+                  inputs=[sim.sorted_particles.xh, c.bundle, sim.support * sim.h0], outputs=[counts], device=sim.device)
         v = counts.numpy().astype(np.float64)
-        out["rows" if rows else "cells"] = float(v[:, 0].sum() / max(v[:, 1].sum(), 1.0))
+        out[name] = float(v[:, 0].sum() / max(v[:, 1].sum(), 1.0))
     return out
 
 
 def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
-                 density: str = "summation", fast_math: bool = True) -> tuple[dict, dict]:
+                 density: str = "summation", fast_math: bool = True, row_subcells: int | None = None,
+                 suffix: str = "") -> tuple[dict, dict]:
+    """One solver row (``row_subcells`` None: ``FluidParams``' default; ``suffix`` ends the row's
+    name) and the bare HashGrid density row on the same particles."""
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)
     if wp.get_device(device).is_cuda:
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
-    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math),
+    options = {} if row_subcells is None else {"row_subcells": row_subcells}
+    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math, **options),
                      device=device)
     batch = 10
     step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
@@ -115,19 +134,22 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
     if cuda:
         wp.synchronize_device(device)
         mem_warm = wp.get_mempool_used_mem_current(device)
-    seconds = time_calls(step, device, max(1, repeats // batch)) / batch
+    seconds, cpu_seconds = time_calls_with_cpu(step, device, max(1, repeats // batch))
+    seconds, cpu_seconds = seconds / batch, cpu_seconds / batch
     if cuda:  # the solver's high-water mark, before this benchmark's own probes below allocate theirs
         solver_high = wp.get_mempool_used_mem_high(device)
     nb = mean_neighbors(sim.state.x[: sim.n], sim.state.h[: sim.n], sim.h0, device)
     ieee = "_ieee" if (cuda and not fast_math) else ""
     row = {
-        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else "") + ieee,
+        "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else "") + ieee + suffix,
         "n": sim.n,
+        "row_subcells": sim.params.row_subcells,
         "wall_particles": int(sim.wall_x.shape[0]),
         # served by the walls' gather in the last sub-step (kernels/wall_activity.py; None: the sums scattered)
         "active_wall_particles": (sim.boundaries.active_count_now() if search == "cells" and density == "summation"
                                   and sim.pass_kernels["wall_pressure_sums"] is not None else None),
         "ms_per_step": seconds * 1e3,
+        "cpu_ms_per_step": cpu_seconds * 1e3,  # this process' CPU time (all threads) per step
         "particle_steps_per_s": sim.n / seconds,
         "mean_neighbors": nb,
         "pair_interactions_per_s": sim.n * nb / seconds,
@@ -278,6 +300,9 @@ def main(argv=None):
     parser.add_argument("--no-hashgrid", action="store_true", help="skip the HashGrid solver rows")
     parser.add_argument("--ieee", action="store_true",
                         help="CUDA: also a fixed-h row with FluidParams(fast_math=False), IEEE arithmetic")
+    parser.add_argument("--row-subcells", type=int, nargs="+", default=None, choices=[1, 2],
+                        help="FluidParams.row_subcells of the cells rows (default: its default); more than one: "
+                             "each further value adds rows named _sub<value>, run right after the first's at each size")
     parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
     args = parser.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
@@ -285,11 +310,17 @@ def main(argv=None):
     sizes = args.sizes or ([2e3] if args.quick else ([1e4, 1e5, 1e6] if device.is_cuda else [1e4, 5e4]))
     repeats = args.repeats or (3 if args.quick else (50 if device.is_cuda else 5))
     rows = []
+    subcells = args.row_subcells or [None]
     for n in sizes:
-        solver_row, ref_row = bench_solver(n, device, repeats, "cells", args.densities[0])
+        solver_row, ref_row = bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=subcells[0])
         rows += [solver_row, ref_row]
+        for value in subcells[1:]:  # the other values right after the first, on the same warm device
+            rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=value,
+                                     suffix=f"_sub{value}")[0])
         for density in args.densities[1:]:
-            rows.append(bench_solver(n, device, repeats, "cells", density)[0])
+            for i, value in enumerate(subcells):
+                rows.append(bench_solver(n, device, repeats, "cells", density, row_subcells=value,
+                                         suffix=f"_sub{value}" if i else "")[0])
         if args.ieee and device.is_cuda:
             rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], fast_math=False)[0])
         if not args.quick and not args.no_hashgrid:
@@ -318,6 +349,8 @@ def main(argv=None):
             if "candidates_per_neighbor" in r:
                 cpn = r["candidates_per_neighbor"]
                 md += f"; candidates per neighbour {cpn['cells']:.2f} (27 cells) -> {cpn['rows']:.2f} (9 rows)"
+                if "half_rows" in cpn:
+                    md += f" -> {cpn['half_rows']:.2f} (9 rows by half-cells)"
             if "bytes_per_particle" in r:
                 md += (f"; GPU memory {r['bytes_per_particle']:.0f} B/particle (solver; "
                        f"{r['bytes_per_particle_with_probes']:.0f} with this benchmark's neighbour probes)")

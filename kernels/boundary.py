@@ -322,7 +322,7 @@ def wall_velocity_kernel(kernel_name: str, dim: int, fast_math: bool = False, mo
 @functools.lru_cache(maxsize=None)
 def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
                               clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
-                              sided: bool = False):
+                              sided: bool = False, row_subcells: int = 1):
     """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
@@ -348,6 +348,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`. ``moving`` (colliders):
     p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f (x_w - x_f) W_wf] / sum_f W_wf with the wall's
     acceleration ``walls.acc``; ``sided``: only fluid on the wall particle's side counts.
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
@@ -359,7 +361,7 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
     fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range))
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums(

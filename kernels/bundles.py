@@ -36,6 +36,7 @@ class CellGrid:
     h_max: wp.array(dtype=float)  # largest h in each cell [m] (adapted h; filled by the gather)
     far: wp.array(dtype=wp.int32)  # 1: a particle whose support passes one cell reaches this cell
     h_top: wp.array(dtype=float)  # [1]: the largest h of this sub-step's particles [m] (adapted h; the solver's length pass)
+    split: wp.array(dtype=wp.int32)  # first slot of each cell's upper half along the rows' axis (row sub-cells 2)
     width: float  # cell width kappa h0 [m]
     dims: wp.vec3i  # cells in the hash table along x, y, z
     reach: int  # cells each way a pair pass visits: ceil(h_max / h0)
@@ -105,11 +106,14 @@ class FluidConstants:
     inv_cs2: float  # 1 / (dp/drho at rho0) [s^2/m^2]: the hydrostatic part removed from the diffusion
 
 
-def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int = 1, h_top=None) -> CellGrid:
+def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int = 1, h_top=None,
+                   split=None) -> CellGrid:
     g = CellGrid()
     g.start, g.end, g.order, g.h_max, g.far = start, end, order, h_max, far
     if h_top is not None:
         g.h_top = h_top
+    if split is not None:
+        g.split = split
     g.width, g.dims, g.reach = float(width), dims, int(reach)
     return g
 

@@ -76,20 +76,21 @@ def cell_distance_sq(x: wp.vec3, c: wp.vec3i, cell: float) -> float:
 
 
 @wp.kernel
-def clear_cells(keys: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
+def clear_cells(keys: wp.array(dtype=wp.int32), key_shift: int, cell_start: wp.array(dtype=wp.int32),
                 cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float)):
-    """Empty the cells the previous build filled (cheaper than clearing the whole table)."""
+    """Empty the cells the previous build filled (cheaper than clearing the whole table);
+    ``key_shift``: the sort keys' half-cell bit (:func:`rebin_cells`)."""
     k = wp.tid()
-    key = keys[k]
+    key = keys[k] >> key_shift
     cell_start[key] = 0
     cell_end[key] = 0
     cell_h_max[key] = 0.0
 
 
 @wp.kernel
-def clear_far_marks(keys: wp.array(dtype=wp.int32), cell_far: wp.array(dtype=wp.int32)):
+def clear_far_marks(keys: wp.array(dtype=wp.int32), key_shift: int, cell_far: wp.array(dtype=wp.int32)):
     """Clear the far flags of the cells the previous build filled (only filled cells are flagged)."""
-    cell_far[keys[wp.tid()]] = 0
+    cell_far[keys[wp.tid()] >> key_shift] = 0
 
 
 @wp.kernel
@@ -167,37 +168,65 @@ def visit_plan_func(dim: int, has_walls: bool, adaptive: bool, far_marks: bool):
     return visit_plan
 
 
+@wp.func
+def sort_key(x: wp.vec3, inv_cell: float, dims: wp.vec3i, key_shift: int, fast_axis: int) -> int:
+    # the cell's key, and with key_shift 1 the half of the cell along the rows' axis as its
+    # lowest bit: cells stay contiguous in the sorted arrays, each sorted lower half first
+    # (floor(2t) - 2 floor(t) is 0 or 1 exactly: the doubling is exact)
+    c = cell_of(x, inv_cell)
+    key = cell_key(c, dims)
+    if key_shift == 0:
+        return key
+    t = x[fast_axis] * inv_cell
+    return (key << 1) + (int(wp.floor(2.0 * t)) - 2 * c[fast_axis])
+
+
 @wp.kernel
 def rebin_cells(x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i, n: int, n_old: int, far_marks: int,
-                keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
-                cell_end: wp.array(dtype=wp.int32), cell_h_max: wp.array(dtype=float),
-                cell_far: wp.array(dtype=wp.int32)):
+                key_shift: int, fast_axis: int, keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32),
+                cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32),
+                cell_h_max: wp.array(dtype=float), cell_far: wp.array(dtype=wp.int32)):
     """One launch over max(n, n_old) threads: empty the cells the previous build's (sorted)
     ``keys[0:n_old]`` filled (:func:`clear_cells`, and their far flags where ``far_marks`` != 0),
     then key particle i < n by its cell and reset ``order``. Thread i reads and writes only
-    ``keys[i]``, and the cell tables are only cleared here, so the two halves do not race."""
+    ``keys[i]``, and the cell tables are only cleared here, so the two halves do not race.
+    ``key_shift`` 1 (row sub-cells): the key's lowest bit is the half-cell along ``fast_axis``
+    (the rows' axis: 2 in 3D, 1 in 2D; :func:`sort_key`); 0: the cell's key alone."""
     i = wp.tid()
     if i < n_old:
-        old = keys[i]
+        old = keys[i] >> key_shift
         cell_start[old] = 0
         cell_end[old] = 0
         cell_h_max[old] = 0.0
         if far_marks != 0:
             cell_far[old] = 0
     if i < n:
-        keys[i] = cell_key(cell_of(x[i], inv_cell), dims)
+        keys[i] = sort_key(x[i], inv_cell, dims, key_shift, fast_axis)
         order[i] = i
 
 
 @wp.kernel
-def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, cell_start: wp.array(dtype=wp.int32),
-                     cell_end: wp.array(dtype=wp.int32)):
+def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, key_shift: int, cell_start: wp.array(dtype=wp.int32),
+                     cell_end: wp.array(dtype=wp.int32), cell_split: wp.array(dtype=wp.int32)):
+    """Each cell's range ``[start, end)`` of the sorted keys; with ``key_shift`` 1 also
+    ``cell_split``, the first slot of the cell's upper half along the rows' axis (``end`` where
+    that half is empty): one write per non-empty cell, so no clearing is needed (an empty
+    cell's stale split is clamped to its empty range by the readers)."""
     k = wp.tid()
-    key = keys[k]
-    if k == 0 or keys[k - 1] != key:
+    sub = keys[k]
+    key = sub >> key_shift
+    first = k == 0 or (keys[k - 1] >> key_shift) != key
+    last = k == n - 1 or (keys[k + 1] >> key_shift) != key
+    if first:
         cell_start[key] = k
-    if k == n - 1 or keys[k + 1] != key:
+    if last:
         cell_end[key] = k + 1
+    if key_shift != 0:
+        if (sub & 1) == 1:
+            if first or keys[k - 1] != sub:  # the upper half begins here
+                cell_split[key] = k
+        elif last:  # the cell has no upper half
+            cell_split[key] = k + 1
 
 
 @wp.kernel
@@ -221,10 +250,12 @@ def gather_sorted_kernel(positions: bool):
     :func:`gather_positions_mass`), each cell's largest h into ``cell_h_max`` (zeroed by the
     build; the adapted-h passes skip cells by it), and (v, rho) packed in one vec4 (``out_vr``:
     one 16-byte load per neighbour; the summation density pass overwrites rho with this
-    sub-step's, the continuity pass reads the state's)."""
+    sub-step's, the continuity pass reads the state's). ``key_shift``: the sort keys' half-cell bit
+    (:func:`rebin_cells`)."""
 
     @wp.kernel(module="unique", enable_backward=False)
-    def gather_sorted(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
+    def gather_sorted(order: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int32), key_shift: int,
+                      x: wp.array(dtype=wp.vec3),
                       h: wp.array(dtype=float), mass: wp.array(dtype=float), v: wp.array(dtype=wp.vec3),
                       rho: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float),
                       cell_h_max: wp.array(dtype=float), out_vr: wp.array(dtype=wp.vec4)):
@@ -238,7 +269,7 @@ def gather_sorted_kernel(positions: bool):
         else:
             q = xh[k]
             xh[k] = wp.vec4(q[0], q[1], q[2], h_i)
-        wp.atomic_max(cell_h_max, keys[k], h_i)
+        wp.atomic_max(cell_h_max, keys[k] >> key_shift, h_i)
         u = v[i]
         out_vr[k] = wp.vec4(u[0], u[1], u[2], rho[i])
 
@@ -268,24 +299,11 @@ def mark_wall_cells(wall_x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.v
 
 
 @wp.func
-def merged_row(k0: int, k1: int, k2: int, use_0: bool, use_2: bool, cell_start: wp.array(dtype=wp.int32),
-               cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
-    # three cells adjacent along the key's fastest axis hold one contiguous range of the sorted
-    # arrays (empty cells have start = end = 0, so the ends come from the outer non-empty cells);
-    # where the table wraps between two of them, two ranges: (lo_a, hi_a, lo_b, hi_b). An outer
-    # cell not used (use_0, use_2 False: out of reach) is read as empty.
-    s0 = cell_start[k0]
-    e0 = cell_end[k0]
-    s1 = cell_start[k1]
-    e1 = cell_end[k1]
-    s2 = cell_start[k2]
-    e2 = cell_end[k2]
-    if not use_0:  # read as empty (start = end = 0)
-        s0 = 0
-        e0 = 0
-    if not use_2:
-        s2 = 0
-        e2 = 0
+def merged_ranges(k0: int, k1: int, k2: int, s0: int, e0: int, s1: int, e1: int, s2: int, e2: int) -> wp.vec4i:
+    # three ranges of cells k0, k1, k2, adjacent along the key's fastest axis, hold one
+    # contiguous range of the sorted arrays (an empty range is (0, 0), so the ends come from
+    # the outer non-empty ones); where the table wraps between two of them, two ranges:
+    # (lo_a, hi_a, lo_b, hi_b)
     if k2 == k0 + 2:
         lo = s2
         if e1 > s1:
@@ -315,8 +333,65 @@ def merged_row(k0: int, k1: int, k2: int, use_0: bool, use_2: bool, cell_start: 
     return wp.vec4i(s0, e0, lo, hi)
 
 
+@wp.func
+def merged_row(k0: int, k1: int, k2: int, use_0: bool, use_2: bool, cell_start: wp.array(dtype=wp.int32),
+               cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
+    # the three whole cells (:func:`merged_ranges`; empty cells have start = end = 0); an outer
+    # cell not used (use_0, use_2 False: out of reach) is read as empty
+    s0 = cell_start[k0]
+    e0 = cell_end[k0]
+    s2 = cell_start[k2]
+    e2 = cell_end[k2]
+    if not use_0:  # read as empty (start = end = 0)
+        s0 = 0
+        e0 = 0
+    if not use_2:
+        s2 = 0
+        e2 = 0
+    return merged_ranges(k0, k1, k2, s0, e0, cell_start[k1], cell_end[k1], s2, e2)
+
+
+@wp.func
+def half_cells(key: int, use_lower: bool, use_upper: bool, cells: CellGrid) -> wp.vec2i:
+    # the slots of cell `key`'s halves in use along the rows' axis, the lower half first in the
+    # sorted arrays ([start, split) and [split, end)); (0, 0) when none is used or both are
+    # empty. The clamp reads an empty cell's stale split as its empty range.
+    s = cells.start[key]
+    e = cells.end[key]
+    m = wp.clamp(cells.split[key], s, e)
+    lo = s
+    hi = e
+    if not use_lower:
+        lo = m
+    if not use_upper:
+        hi = m
+    if hi <= lo:
+        return wp.vec2i(0, 0)
+    return wp.vec2i(lo, hi)
+
+
+@wp.func
+def merged_half_row(x_f: float, c_f: int, k0: int, k1: int, k2: int, cross: float, cells: CellGrid,
+                    radius_sq: float) -> wp.vec4i:
+    # the row of cells k0, k1, k2 (own cell c_f along the row, x_f the particle's coordinate
+    # there) trimmed to the half-cells whose box lies within the radius: of the six, about five
+    # (the row's chord through the support 2 sqrt(r^2 - cross) long, r the cell width)
+    cell = cells.width
+    half = 0.5 * cell
+    lo_c = float(c_f) * cell
+    d_own = x_f - lo_c  # to the own cell's lower face
+    d_mid = d_own - half  # past the own cell's middle (< 0: in its lower half)
+    e_hi = lo_c + cell - x_f  # to the own cell's upper face
+    dl = wp.max(d_mid, 0.0)
+    du = wp.max(-d_mid, 0.0)
+    r0 = half_cells(k0, cross + (d_own + half) * (d_own + half) < radius_sq, cross + d_own * d_own < radius_sq, cells)
+    r1 = half_cells(k1, cross + dl * dl < radius_sq, cross + du * du < radius_sq, cells)
+    r2 = half_cells(k2, cross + e_hi * e_hi < radius_sq, cross + (e_hi + half) * (e_hi + half) < radius_sq, cells)
+    return merged_ranges(k0, k1, k2, r0[0], r0[1], r1[0], r1[1], r2[0], r2[1])
+
+
 @functools.lru_cache(maxsize=None)
-def row_visit_func(dim: int):
+def row_visit_func(dim: int, subcells: int = 1):
     """The fixed-h traversal as rows: ``(lo_a, hi_a, lo_b, hi_b)`` of the row ``(a, b)``.
 
     A row is the three cells around a particle's own along the key's fastest axis (z in 3D,
@@ -329,9 +404,16 @@ def row_visit_func(dim: int):
     through the support does not reach it: about a fifth of the outer cells of the side rows,
     more of the corner rows): a prefix or suffix of the range whose candidates the pair rule
     would reject, so the sums are the same, in the same order.
+
+    ``subcells`` 2 (``FluidParams.row_subcells``; the table built with
+    ``CellList(row_subcells=2)``, whose ``split`` marks each cell's halves along the row): the
+    row is trimmed by half-cells instead, to at most five of its six (2.5 cells instead of 3,
+    fewer along the chords of the side and corner rows): fewer candidates, every one within
+    ``radius`` still visited, the sums in the table's slot order.
     ``b`` is unused in 2D (loop it over 0 only).
     """
     three_d = dim == 3
+    halves = subcells == 2
 
     @wp.func
     def row_visit(x_i: wp.vec3, c: wp.vec3i, a: int, b: int, cells: CellGrid, radius_sq: float) -> wp.vec4i:
@@ -346,11 +428,13 @@ def row_visit_func(dim: int):
             cross = ex * ex + ey * ey
             if cross >= radius_sq:
                 return wp.vec4i(0, 0, 0, 0)
-            e_lo = x_i[2] - float(c[2]) * cell  # to the own cell's faces along the row
-            e_hi = float(c[2] + 1) * cell - x_i[2]
             k0 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] - 1), dims)
             k1 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2]), dims)
             k2 = cell_key(wp.vec3i(c[0] + a, c[1] + b, c[2] + 1), dims)
+            if wp.static(halves):
+                return merged_half_row(x_i[2], c[2], k0, k1, k2, cross, cells, radius_sq)
+            e_lo = x_i[2] - float(c[2]) * cell  # to the own cell's faces along the row
+            e_hi = float(c[2] + 1) * cell - x_i[2]
             return merged_row(k0, k1, k2, cross + e_lo * e_lo < radius_sq, cross + e_hi * e_hi < radius_sq,
                               cells.start, cells.end)
         else:
@@ -358,11 +442,15 @@ def row_visit_func(dim: int):
             lo_x = float(c[0] + a) * cell
             ex = wp.max(wp.max(lo_x - x_i[0], x_i[0] - (lo_x + cell)), 0.0)
             cross = ex * ex
-            e_lo = x_i[1] - float(c[1]) * cell
-            e_hi = float(c[1] + 1) * cell - x_i[1]
             k0 = cell_key(wp.vec3i(c[0] + a, c[1] - 1, c[2]), dims)
             k1 = cell_key(wp.vec3i(c[0] + a, c[1], c[2]), dims)
             k2 = cell_key(wp.vec3i(c[0] + a, c[1] + 1, c[2]), dims)
+            if wp.static(halves):
+                if cross >= radius_sq:
+                    return wp.vec4i(0, 0, 0, 0)
+                return merged_half_row(x_i[1], c[1], k0, k1, k2, cross, cells, radius_sq)
+            e_lo = x_i[1] - float(c[1]) * cell
+            e_hi = float(c[1] + 1) * cell - x_i[1]
             return merged_row(k0, k1, k2, cross + e_lo * e_lo < radius_sq, cross + e_hi * e_hi < radius_sq,
                               cells.start, cells.end)
 
@@ -456,11 +544,11 @@ def adapted_row_visit_func(dim: int, cell_lengths: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def candidate_count_kernel(dim: int, rows: bool):
+def candidate_count_kernel(dim: int, rows: bool, subcells: int = 1):
     """Candidates each particle's fixed-h traversal visits (3^d cells, or the pruned rows of
-    :func:`row_visit_func`) and how many of them lie within ``radius``: the benchmark's
-    candidates-per-neighbour figure."""
-    row_visit = row_visit_func(dim)
+    :func:`row_visit_func` with ``subcells``) and how many of them lie within ``radius``: the
+    benchmark's candidates-per-neighbour figure."""
+    row_visit = row_visit_func(dim, subcells)
     three_d = dim == 3
 
     @wp.kernel(module="unique", enable_backward=False)

@@ -216,7 +216,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
-                                  fast_math: bool = False, moving: bool = False, sided: bool = False):
+                                  fast_math: bool = False, moving: bool = False, sided: bool = False, row_subcells: int = 1):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -236,15 +236,17 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     pow (``FluidParams.fast_math``; the CPU build ignores it). ``moving`` (colliders that move):
     the scatter uses g - a_w (``walls.acc``); ``sided`` (thin walls): a wall particle and a fluid
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None)
+                                           summed_rows_func(wall_density_range) if walls else None, subcells=row_subcells)
     scatter = walls and wall_scatter
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows) if scatter else None
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, subcells=row_subcells) if scatter else None
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
@@ -283,7 +285,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
 
 @functools.lru_cache(maxsize=None)
 def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adaptive: bool = False,
-                                 far_marks: bool = False, fast_math: bool = False):
+                                 far_marks: bool = False, fast_math: bool = False, row_subcells: int = 1):
     """Re-initialise integrated densities with the Shepard filter (Colagrossi & Landrini 2003):
     ``rho_i = (sum_j m_j W_ij + sum_b psi_b W_ib) / (sum_j (m_j/rho_j) W_ij + sum_b (psi_b/rho0) W_ib)``.
 
@@ -291,11 +293,13 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     surface (numerator and denominator lose the same neighbours), so a continuity run can reset
     its accumulated drift without the surface deficit. Reads the sorted (v, rho) of ``vr`` and
     writes ``rho[order[k]]`` [kg/m^d]. ``fast_math`` as in :func:`density_pressure_cells_kernel`.
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     fluid_shepard_range, wall_shepard_range = density_range_funcs(kernel_name, dim, not adaptive)[2:]
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     shepard_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_shepard_range),
-                                            summed_rows_func(wall_shepard_range) if walls else None)
+                                            summed_rows_func(wall_shepard_range) if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def shepard_density_cells(

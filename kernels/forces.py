@@ -375,7 +375,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     clamp_negative: bool = True, adaptive: bool = False, far_marks: bool = False,
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False,
                                     colliders: bool = False, sided: bool = False, wall_motion: bool = True,
-                                    free_slip: bool = True):
+                                    free_slip: bool = True, row_subcells: int = 1):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
     :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
@@ -390,7 +390,10 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     no-slip ghost) weighted by the wall's coupling ``walls.coupling[b]`` (0: free slip);
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
-    reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one)."""
+    reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
+    """
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
                                                                        pressure_scale)[:3]
@@ -434,7 +437,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         return acc
 
     acceleration_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                                summed_rows_func(wall_range) if walls else None)
+                                                summed_rows_func(wall_range) if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def fluid_acceleration_cells(
@@ -510,7 +513,7 @@ class ContinuitySums:
 def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, walls: bool, eos: str = "tait",
                                  clamp_negative: bool = True, diffusion: bool = True, adaptive: bool = False,
                                  far_marks: bool = False, no_slip: bool = False, pressure_scale: float = 1.0,
-                                 fast_math: bool = False):
+                                 fast_math: bool = False, row_subcells: int = 1):
     """The whole pair work of a step in one pass: accelerations and d rho/dt (eq. 2.18).
 
     Reads each particle's density from the state (integrated with the positions) instead of
@@ -527,6 +530,8 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
     ``drho``, ``p`` (the EOS of the state's rho) at ``order[k]``, ``a_max_sq`` and ``wall_sum_next``.
     ``no_slip``: as in :func:`fluid_acceleration_cells_kernel` (the viscous terms see ``walls.v``);
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`.
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     pressure = pressure_func(eos, clamp_negative)
@@ -613,7 +618,7 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         wall_scatter(ctx.scatter, r[2], r[3])
         return sums
 
-    continuity_sums = cell_pair_traversal_func(dim, adaptive, fluid_rows, wall_rows if walls else None)
+    continuity_sums = cell_pair_traversal_func(dim, adaptive, fluid_rows, wall_rows if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def continuity_pass_cells(

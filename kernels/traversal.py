@@ -132,7 +132,7 @@ def slot_rows_func(slot_func):
 
 
 @functools.lru_cache(maxsize=None)
-def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None):
+def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None, subcells: int = 1):
     """``traverse(ctx, acc, x_i, h_i, plan, cells, walls, support, radius_sq) -> acc``: ``acc``
     after the row funcs of every row of the block around ``plan.c``.
 
@@ -144,12 +144,14 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     each way, fluid rows trimmed to ``support * max(h_i, h_max of the cell)`` within the bound
     ``support * max(h_i, cells.h_top[0])``, wall rows to the own radius ``support * h_i``
     (``radius_sq`` unused). A wall particle gathering from the fluid passes ``h_i = 0``: the
-    bound is then the largest length present.
+    bound is then the largest length present. ``subcells`` (fixed h): the rows trimmed by whole
+    cells (1) or by half-cells (2: both tables built with ``row_subcells=2``;
+    :func:`kernels.cells.row_visit_func`).
     """
     visit_fluid = fluid_rows is not None
     visit_walls = wall_rows is not None
     context, accumulator = context_and_result(fluid_rows if visit_fluid else wall_rows)
-    row_visit = row_visit_func(dim)
+    row_visit = row_visit_func(dim, subcells)
     fluid_row_visit = adapted_row_visit_func(dim, True)
     wall_row_visit = adapted_row_visit_func(dim, False)
 

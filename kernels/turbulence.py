@@ -79,12 +79,15 @@ class EddyViscosityContext:
 
 @functools.lru_cache(maxsize=None)
 def strain_rate_cells_kernel(kernel_name: str, dim: int, walls: bool, colliders: bool = False, sided: bool = False,
-                             wall_motion: bool = False):
+                             wall_motion: bool = False, row_subcells: int = 1):
     """nu_t [m^2/s] per sorted slot k from the SPH velocity gradient (module docstring).
 
     Reads the sorted (v, rho) ``vr`` and (p/rho^2, m) ``pm`` of the density pass. Wall particles
     count with velocity 0, or ``walls.v[b]`` where ``wall_motion`` (moving colliders or no-slip
-    walls); ``sided``: a wall particle counts only for fluid on its side (thin walls)."""
+    walls); ``sided``: a wall particle counts only for fluid on its side (thin walls).
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
+    """
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, True)[1]
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     support = float(smoothing_kernel(kernel_name, dim).support)
@@ -115,7 +118,7 @@ def strain_rate_cells_kernel(kernel_name: str, dim: int, walls: bool, colliders:
         return g
 
     gradient_sum = cell_pair_traversal_func(dim, False, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                            summed_rows_func(wall_range) if walls else None)
+                                            summed_rows_func(wall_range) if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False)
     def strain_rate_cells(
@@ -143,11 +146,14 @@ def strain_rate_cells_kernel(kernel_name: str, dim: int, walls: bool, colliders:
 
 @functools.lru_cache(maxsize=None)
 def eddy_viscosity_cells_kernel(kernel_name: str, dim: int, walls: bool, colliders: bool = False, sided: bool = False,
-                                wall_motion: bool = False, free_slip: bool = False):
+                                wall_motion: bool = False, free_slip: bool = False, row_subcells: int = 1):
     """Adds the eddy-viscous acceleration (eq. 2.17 with nu_ij = (nu_t,i + nu_t,j) / 2; nu_t,i against
     a wall particle, weighted by its coupling where ``free_slip`` walls exist) to ``a[order[k]]``
     [m/s^2], and max |a|^2 of the sum into ``a_max_sq[0]``. Wall velocities as in
-    :func:`strain_rate_cells_kernel`."""
+    :func:`strain_rate_cells_kernel`.
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
+    """
     grad_w_ij = pair_kernel_funcs(kernel_name, dim, True)[1]
     grad_w = smoothing_kernel(kernel_name, dim).grad_w
     support = float(smoothing_kernel(kernel_name, dim).support)
@@ -182,7 +188,7 @@ def eddy_viscosity_cells_kernel(kernel_name: str, dim: int, walls: bool, collide
         return acc
 
     eddy_sum = cell_pair_traversal_func(dim, False, summed_rows_func(fluid_pairs_func(fluid_term, support)),
-                                        summed_rows_func(wall_range) if walls else None)
+                                        summed_rows_func(wall_range) if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False)
     def eddy_viscosity_cells(

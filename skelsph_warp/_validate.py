@@ -124,6 +124,14 @@ def choice(name: str, value, allowed) -> str:
     return value
 
 
+def integer_choice(name: str, value, allowed) -> int:
+    """``value`` as an int if it is one of the integers ``allowed`` (a bool or a fractional number is refused)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not float(value).is_integer() or int(value) not in allowed:
+        raise ValueError(f"{name}: expected one of {', '.join(map(str, allowed))}, got {value!r}")
+    return int(value)
+
+
 def _numeric_array(name: str, value, what: str) -> np.ndarray:
     # a numpy view of ``value`` (a Warp array is copied to the host) with a numeric dtype
     wp = sys.modules.get("warp")  # no Warp loaded: value cannot be a Warp array

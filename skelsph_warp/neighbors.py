@@ -118,10 +118,19 @@ class CellList:
         capacity: Particles the buffers hold (grown on demand).
         support: kappa.
         device: Warp device.
+        row_subcells: 1 or 2. With 2 each cell is sorted by its halves along the rows' axis (z in
+            3D, y in 2D), lower half first, and ``split`` (``bundle.split``) holds the first slot
+            of each cell's upper half, which the fixed-h rows of ``row_visit_func(dim, 2)`` trim
+            by; the cells, their ranges and every other table stay those of full cells (one
+            int32 per table slot more: 8 MiB in 3D).
     """
 
-    def __init__(self, cell_h: float, dim: int = 3, capacity: int = 0, support: float = SUPPORT, device=None):
+    def __init__(self, cell_h: float, dim: int = 3, capacity: int = 0, support: float = SUPPORT, device=None,
+                 row_subcells: int = 1):
         self.dim = _validate.dimension(dim)
+        self.row_subcells = _validate.integer_choice("row_subcells", row_subcells, (1, 2))
+        self.key_shift = self.row_subcells - 1  # the sort key's half-cell bit
+        self.fast_axis = 2 if self.dim == 3 else 1  # the rows' axis
         self.support = _validate.positive("support", support)
         self.device = wp.get_device(device)
         self.cell = self.support * _validate.positive("cell_h", cell_h)
@@ -130,6 +139,7 @@ class CellList:
         self.cell_start = wp.zeros(cells, dtype=wp.int32, device=self.device)
         self.cell_end = wp.zeros(cells, dtype=wp.int32, device=self.device)
         self.cell_h_max = wp.zeros(cells, dtype=float, device=self.device)
+        self.cell_split = wp.zeros(cells if self.key_shift else 1, dtype=wp.int32, device=self.device)
         self.cell_far = wp.zeros(1, dtype=wp.int32, device=self.device)  # sized by enable_far_marks()
         # the largest h present this sub-step [m], written by the solver's length pass
         # (kernels.integrate.length_extremes_reduce); the adapted-h rows trim by it
@@ -147,7 +157,8 @@ class CellList:
         rebuilt after a buffer is reallocated or the reach changes."""
         if self._bundle is None:
             self._bundle = bundles.make_cell_grid(self.cell_start, self.cell_end, self.order, self.cell_h_max,
-                                                  self.cell_far, self.cell, self.dims, self.reach, self.h_top)
+                                                  self.cell_far, self.cell, self.dims, self.reach, self.h_top,
+                                                  self.cell_split)
         return self._bundle
 
     def set_reach(self, reach: int):
@@ -169,12 +180,12 @@ class CellList:
 
     def _clear(self):
         if self.count:
-            wp.launch(ck.clear_cells, self.count, inputs=[self.keys],
+            wp.launch(ck.clear_cells, self.count, inputs=[self.keys, self.key_shift],
                                                   outputs=[self.cell_start, self.cell_end, self.cell_h_max],
                       device=self.device)
             if self._far_marks:
                 wp.launch(ck.clear_far_marks, self.count,
-                          inputs=[self.keys], outputs=[self.cell_far], device=self.device)
+                          inputs=[self.keys, self.key_shift], outputs=[self.cell_far], device=self.device)
             self.count = 0
 
     def _reserve(self, capacity: int):
@@ -212,9 +223,9 @@ class CellList:
         old, self.count = self.count, n
         # the previous build's cells emptied and the new keys written in one launch
         wp.launch(ck.rebin_cells, max(n, old),
-                  inputs=[x, self.inv_cell, self.dims, n, old, int(self._far_marks)],
+                  inputs=[x, self.inv_cell, self.dims, n, old, int(self._far_marks), self.key_shift, self.fast_axis],
                   outputs=[self.keys, self.order, self.cell_start, self.cell_end, self.cell_h_max, self.cell_far],
                   device=self.device)
         wp.utils.radix_sort_pairs(self.keys, self.order, n)
-        wp.launch(ck.find_cell_ranges, n, inputs=[self.keys, n],
-                                          outputs=[self.cell_start, self.cell_end], device=self.device)
+        wp.launch(ck.find_cell_ranges, n, inputs=[self.keys, n, self.key_shift],
+                  outputs=[self.cell_start, self.cell_end, self.cell_split], device=self.device)

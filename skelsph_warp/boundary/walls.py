@@ -57,6 +57,8 @@ class WallSet:
             collider get a layer per side (:class:`~skelsph_warp.boundary.mesh.MeshBoundary`).
         continuity: the solver integrates density (``FluidParams.density = "continuity"``): the
             sums scattered for the next sub-step get an array of their own (``sums_next``).
+        row_subcells: the walls' cell list sorted by half-cells along the rows' axis (2) or not
+            (1), as the fluid's (``FluidParams.row_subcells``; :class:`CellList`).
 
     Arrays a scene never reads are one-element placeholders (memory per particle, issue 30):
     ``sums_next`` without continuity, ``v`` for walls at rest in a tank alone, the collider rows
@@ -68,7 +70,7 @@ class WallSet:
 
     def __init__(self, scene, dx: float, h0: float, support: float, shell_h: float, particle_mass: float,
                  origin: np.ndarray, velocity_mode: str, device, thin_walls: bool = False,
-                 continuity: bool = False):
+                 continuity: bool = False, row_subcells: int = 1):
         self.dim = scene.dim
         self.device = device
         self.dx = float(dx)
@@ -129,7 +131,7 @@ class WallSet:
                 self.v = self.u if self.has_colliders else wp.zeros(1, dtype=wp.vec3)
             self.grid = NeighborGrid(h0, dim=self.dim, device=device)
             self._grid_built = False
-            self.cells = CellList(h0, dim=self.dim, capacity=nb, device=device)
+            self.cells = CellList(h0, dim=self.dim, capacity=nb, device=device, row_subcells=row_subcells)
             self.near = wp.zeros_like(self.cells.cell_start)  # cells with a wall particle in reach
             # the wall particles with fluid within reach, found each sub-step (find_active)
             self.active = wp.zeros(max(nb, 1), dtype=wp.int32)

@@ -133,6 +133,15 @@ class FluidParams:
         collider_safety_net: after each sub-step, put a particle that crossed into a collider's
             solid back on its surface (mesh query near colliders only; Coulomb friction of
             ``Collider.friction``), counted in ``stats()["collider_corrections"]``. Default on.
+        row_subcells: 1 or 2 (default 1): the fixed-h pair passes (density, forces, continuity,
+            Shepard, SPS, the walls' gathers) read each row of three cells along the rows' axis
+            (z in 3D, y in 2D) trimmed by whole cells (1) or by half-cells (2: the cell tables are
+            sorted by half-cell and keep each cell's split, ``kernels/cells.py``), which visits
+            fewer candidates per neighbour (3D: ``benchmarks/NOTES.md``, "row sub-cells"). The
+            neighbours found are the same; the order of the sums within a cell changes (results
+            agree to float rounding, not bit for bit). Costs one int32 per cell-table slot of the
+            fluid's and the walls' tables (8 MiB each in 3D). Adapted-h passes read whole cells
+            either way.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -168,6 +177,7 @@ class FluidParams:
     calibrate_pressure_gradient: bool = False
     wall_sums: str = "auto"
     fast_math: bool = True
+    row_subcells: int = 1
     thin_walls: bool = True
     collider_safety_net: bool = True
 
@@ -217,6 +227,7 @@ class FluidParams:
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
         _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
         self.fast_math = _validate.boolean("fast_math", self.fast_math)
+        self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
         self.calibrate_pressure_gradient = _validate.boolean("calibrate_pressure_gradient",

@@ -130,7 +130,8 @@ class Simulation:
         # the boundary room: the tank and the colliders as one set of wall particles
         with wp.ScopedDevice(self.device):
             self.boundaries = WallSet(scene, self.dx, self.h0, self.support, self.h0, self.particle_mass, self.origin,
-                                      p.wall_velocity, self.device, p.thin_walls, p.density == "continuity")
+                                      p.wall_velocity, self.device, p.thin_walls, p.density == "continuity",
+                                      p.row_subcells)
         x0, v0 = scene.positions, scene.velocities
         self.removed_inside_colliders = 0  #: fluid particles removed at construction: they started in a collider
         if self.boundaries.has_colliders and len(x0):
@@ -173,7 +174,8 @@ class Simulation:
                 self.state.rho.assign(np.concatenate([rho_init, np.full(self.state.rho.shape[0] - n,
                                                                         p.rest_density)]).astype(np.float32))
             self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
-            self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device)
+            self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device,
+                                  row_subcells=p.row_subcells)
             self._allocate_sorted(max(capacity, 1))
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
             self._term_time_scale = wp.full(1, np.float32(3.0e38), dtype=float)  # the force terms' shortest [s]
@@ -305,6 +307,9 @@ class Simulation:
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
             self.cells.set_reach(self._reach)
             adaptive = self._reach > 1
+            # the fixed-h rows trimmed by half-cells (FluidParams.row_subcells); the adapted rows
+            # read whole cells of the same tables, so they take one variant only
+            rows = {"row_subcells": 1 if adaptive else p.row_subcells}
             # far marks pay where few lengths grow past one cell (the updater says so)
             self._far_marks = adaptive and self._smoothing_update is not None and bool(
                 self._smoothing_update.grows_few_lengths)
@@ -324,18 +329,18 @@ class Simulation:
                 bw.mark_near(self._reach)
             self._density_pressure_cells = dk.density_pressure_cells_kernel(
                 self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive, self._far_marks,
-                not self._wall_gather, fast, **variant)
+                not self._wall_gather, fast, **variant, **rows)
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
                 bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive, p.eos, p.clamp_negative_pressure, fast,
-                                             **variant)
+                                             **variant, **rows)
                 if self.has_walls and self._wall_gather else None)
             self._wall_pressure_terms = (bk.wall_pressure_terms_kernel(p.eos, p.clamp_negative_pressure)
                                          if self.has_walls and not self._wall_gather else None)
             self._accel_cells = fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adaptive,
-                self._far_marks, self._no_slip, self.pressure_scale, fast,
+                self._far_marks, self._no_slip, self.pressure_scale, fast, **rows,
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
                     "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}))
             if self._no_slip:
@@ -345,18 +350,19 @@ class Simulation:
                     raise ValueError("viscosity: 'laminar_sps' needs density = 'summation' and fixed smoothing lengths")
                 sps = {"colliders": colliders, "sided": sided, "wall_motion": moving or self._no_slip}
                 self._eddy_kernels = (
-                    tk.strain_rate_cells_kernel(self.kernel, self.dim, self.has_walls, **sps),
-                    tk.eddy_viscosity_cells_kernel(self.kernel, self.dim, self.has_walls, **sps, free_slip=colliders and any(
+                    tk.strain_rate_cells_kernel(self.kernel, self.dim, self.has_walls, **sps, **rows),
+                    tk.eddy_viscosity_cells_kernel(self.kernel, self.dim, self.has_walls, **sps, **rows, free_slip=colliders and any(
                         m.collider.slip == "free_slip" for m in bw.meshes)))
             self._sided = sided
             if p.density == "continuity":
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
-                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale, fast)
+                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale, fast,
+                    **rows)
                 # fluid neighbours only: wall particles would pull the filtered density near a wall
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
-                                                                self._far_marks, fast)
+                                                                self._far_marks, fast, **rows)
         # the walls' gathers (Adami sums, no-slip velocities) serve only the wall particles with
         # fluid within reach, listed after each cell sort (kernels/wall_activity.py)
         self._wall_activity = self.has_walls and self._use_cells and (self._wall_gather or self._no_slip)
@@ -490,7 +496,8 @@ class Simulation:
             with wp.ScopedDevice(self.device):
                 self.boundaries = WallSet(self.scene, self.dx, self.h0, self.support, self.h_max, self.particle_mass,
                                           self.origin, self.params.wall_velocity, self.device,
-                                          self.params.thin_walls, self.params.density == "continuity")
+                                          self.params.thin_walls, self.params.density == "continuity",
+                                          self.params.row_subcells)
         self._specialise()
         if resized:
             self._prime_walls()
@@ -674,7 +681,7 @@ class Simulation:
             c.build(s.x, n)
         self._sorted_now = False
         # x (or only the new h), mass, the cells' largest h and (v, rho), in one launch
-        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, s.rho],
+        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, c.key_shift, s.x, s.h, s.mass, s.v, s.rho],
                   outputs=[self._xh, self._m_sorted, c.cell_h_max, self._vr])
         cells = c.bundle  # after the build: it may have reallocated the order
         if self._wall_activity:  # the wall particles the walls' gathers serve this sub-step
