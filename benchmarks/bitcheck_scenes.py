@@ -11,6 +11,10 @@ their bits too).
     python3 -m venv /tmp/basevenv && /tmp/basevenv/bin/pip install -q /tmp/base
     /tmp/basevenv/bin/python benchmarks/bitcheck_scenes.py --write /tmp/bitref
     python benchmarks/bitcheck_scenes.py --ref /tmp/bitref
+    python benchmarks/bitcheck_scenes.py --ref /tmp/bitref --fluid row_subcells=1   # a path pinned
+
+Against a commit before ``FluidParams.row_subcells`` (whose 3D default, half-cell rows, sums in
+another order) pin the old path with ``--fluid row_subcells=1``.
 
 (A plain install of the old commit, not ``PYTHONPATH=/tmp/base``: with an editable install of
 the new tree in the environment, ``skelsph_warp.kernels`` would still resolve to the new
@@ -22,6 +26,7 @@ Exits 1 when any scene differs (or is missing from the reference), 0 when all ma
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -54,12 +59,15 @@ VARIANTS = {
 ARRAYS = ("positions", "velocities", "density", "pressure", "smoothing_length", "ids", "skeletal_flags")
 
 
-def run_scene(name: str, frames: int, dx: float | None) -> dict[str, np.ndarray]:
+def run_scene(name: str, frames: int, dx: float | None, fluid: dict | None = None) -> dict[str, np.ndarray]:
+    """The arrays after ``frames`` frames; ``fluid``: keys over the run's ``[fluid]`` table."""
     import skelsph_warp
 
     scene, tables = VARIANTS.get(name, (name, {}))
     dx = COARSE_DX.get(scene) if dx is None else dx
     tables = {**tables, "scene": {"dx": dx}} if dx is not None else dict(tables)
+    if fluid:
+        tables["fluid"] = {**tables.get("fluid", {}), **fluid}
     run = skelsph_warp.build(scene, device="cpu", **tables)
     for _ in range(frames):
         run.advance_frame()
@@ -81,13 +89,25 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=8)
     p.add_argument("--scenes", nargs="*", default=None,
                    help="built-in scene names or VARIANTS keys (default: all of both)")
+    p.add_argument("--fluid", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="[fluid] keys over every scene's, e.g. row_subcells=1 (a value is read as JSON, else "
+                        "as a string)")
     args = p.parse_args(argv)
+    fluid = {}
+    for item in args.fluid:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            p.error(f"--fluid: expected KEY=VALUE, got {item!r}")
+        try:
+            fluid[key] = json.loads(value)
+        except json.JSONDecodeError:
+            fluid[key] = value
 
     names = args.scenes or sorted(builtin_scenes()) + list(VARIANTS)
     failed = []
     for name in names:
         start = time.perf_counter()
-        arrays = run_scene(name, args.frames, None)
+        arrays = run_scene(name, args.frames, None, fluid)
         took = time.perf_counter() - start
         n = len(arrays["ids"])
         if args.write is not None:

@@ -114,7 +114,7 @@ def main(argv=None):
         wall_sum = wp.zeros(max(1, sim.wall_x.shape[0]), dtype=wp.vec2)
         p = sim.params
         fast = p.fast_math and device.is_cuda  # the solver's choice (FluidParams.fast_math)
-        subcells = p.row_subcells
+        subcells = sim.row_subcells
         nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure,
                                                   fast_math=fast, row_subcells=subcells)
         prod = kernels["density_pressure"]

@@ -41,8 +41,14 @@ from throughput import write_results  # noqa: E402  (benchmarks/throughput.py)
 G = 9.81
 
 
+#: FluidParams keys every run of this script's own takes (``--row-subcells``; the ramped tank's runs
+#: are built by benchmarks/hydrostatic_tank.py and take its defaults)
+FLUID_OPTIONS: dict = {}
+
+
 def _make(scene, kernel, h_mode, device, density="summation", fast_math=True):
-    sim = Simulation(scene, FluidParams(kernel=kernel, density=density, fast_math=fast_math), device=device)
+    sim = Simulation(scene, FluidParams(kernel=kernel, density=density, fast_math=fast_math, **FLUID_OPTIONS),
+                     device=device)
     if h_mode == "akde":
         sim.set_smoothing_update(AdaptiveSmoothing(mode="all", k=1.0, alpha=0.5))
     return sim
@@ -74,7 +80,7 @@ def run_dam_break(resolution: int, kernel: str, h_mode: str, device, density: st
     wall = time.perf_counter() - t0
     err = surge_front_error(T, Z, T_max=2.5)
     return {"case": "dam_break", "resolution": resolution, "kernel": kernel, "h_mode": h_mode, "density": density,
-            "fast_math": _fast(sim), "n": sim.n,
+            "fast_math": _fast(sim), "row_subcells": sim.row_subcells, "n": sim.n,
             "error": err["mean"], "error_max": err["max"], "seconds_per_sim_second": wall / sim.time,
             "steps": sim.stats()["steps"]}
 
@@ -99,7 +105,7 @@ def run_tank(height_particles: int, kernel: str, h_mode: str, device, density: s
         ratios.append(p[bottom].mean() / (sim.params.rest_density * G * (H - x[bottom, 1])).mean())
     wall = time.perf_counter() - t0
     return {"case": "tank", "resolution": height_particles, "kernel": kernel, "h_mode": h_mode, "density": density,
-            "fast_math": _fast(sim), "n": sim.n,
+            "fast_math": _fast(sim), "row_subcells": sim.row_subcells, "n": sim.n,
             "error": abs(float(np.mean(ratios[8:])) - 1.0), "seconds_per_sim_second": wall / 0.5,
             "steps": sim.stats()["steps"]}
 
@@ -184,8 +190,14 @@ def main(argv=None):
                         help="FluidParams.fast_math (CUDA only: a CPU run is IEEE either way); 'off' rows "
                              "run with fixed h only")
     parser.add_argument("--density", action="store_true", help="also run the density-estimation rows")
+    parser.add_argument("--row-subcells", type=int, default=None, choices=[1, 2],
+                        help="FluidParams.row_subcells of the dam-break and tank runs (default: its default)")
+    parser.add_argument("--no-ramp", action="store_true", help="skip the ramped tank rows")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    FLUID_OPTIONS.clear()
+    if args.row_subcells is not None:
+        FLUID_OPTIONS["row_subcells"] = args.row_subcells
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     densities = args.densities
@@ -212,7 +224,7 @@ def main(argv=None):
                             rows.append(run_tank(res, kernel, h_mode, device, dens, fast))
                             print(rows[-1], flush=True)
                         # the ramped tank's script builds its own runs (summation, default arithmetic)
-                        if dens == "summation" and fast:
+                        if dens == "summation" and fast and not args.no_ramp:
                             for res in tank_res:
                                 row = run_tank_ramp(int(round(res * 45 / 40)), kernel, device)
                                 rows.append(dict(row, fast_math=bool(device.is_cuda)))

@@ -143,7 +143,7 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
     row = {
         "name": f"skelsph_{search}" + ("_continuity" if density == "continuity" else "") + ieee + suffix,
         "n": sim.n,
-        "row_subcells": sim.params.row_subcells,
+        "row_subcells": sim.row_subcells,
         "wall_particles": int(sim.wall_x.shape[0]),
         # served by the walls' gather in the last sub-step (kernels/wall_activity.py; None: the sums scattered)
         "active_wall_particles": (sim.boundaries.active_count_now() if search == "cells" and density == "summation"

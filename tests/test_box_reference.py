@@ -7,7 +7,9 @@ sums, no-slip walls, continuity density, the HashGrid passes).
 The reference arrays in ``tests/data/box_reference.npz`` were written by the solver before the
 boundary room, at b4d5878 (fde5971 plus the held wall mass of issue 29), with
 ``python tests/test_box_reference.py --write`` under Warp 1.20.1 on x86-64; another Warp version may
-round differently, so the test skips there (rewrite the references at b4d5878)."""
+round differently, so the test skips there (rewrite the references at b4d5878). Every case runs with
+``FluidParams.row_subcells = 1``, the whole-cell rows of that solver (the 3D default, half-cell
+rows, sums in another order: tests/test_row_subcells.py bounds the difference)."""
 
 import os
 import sys
@@ -36,7 +38,8 @@ FRAMES, FRAME_DT = 3, 0.02
 
 def run_case(name):
     make_scene, params = CASES[name]
-    sim = Simulation(make_scene(), FluidParams(**params), device="cpu")
+    # the path of the solver the references were written by: rows trimmed by whole cells
+    sim = Simulation(make_scene(), FluidParams(**{"row_subcells": 1, **params}), device="cpu")
     for _ in range(FRAMES):
         sim.advance(FRAME_DT)
     return {"x": sim.positions(), "v": sim.velocities(), "rho": sim.density(), "p": sim.pressure()}

@@ -18,6 +18,22 @@ def test_row_subcells_is_validated():
         with pytest.raises(ValueError, match="row_subcells"):
             FluidParams(row_subcells=bad)
     assert FluidParams(row_subcells=2.0).row_subcells == 2
+    assert FluidParams().row_subcells is None
+
+
+def test_row_subcells_default_by_dimension():
+    """None (the default): half-cell rows in 3D, whole cells in 2D (DEFAULT_ROW_SUBCELLS), the
+    fluid's and the walls' tables alike."""
+    from skelsph_warp.solver import DEFAULT_ROW_SUBCELLS
+
+    assert DEFAULT_ROW_SUBCELLS == {2: 1, 3: 2}
+    for dim in (2, 3):
+        sim = Simulation(dam_break(a=0.1, dx=0.1 / 4, dim=dim), FluidParams(), device="cpu")
+        assert sim.row_subcells == DEFAULT_ROW_SUBCELLS[dim]
+        assert sim.cells.row_subcells == sim.boundaries.cells.row_subcells == sim.row_subcells
+        assert sim.cells.cell_split.shape[0] == (sim.cells.cell_start.shape[0] if dim == 3 else 1)
+    pinned = Simulation(dam_break(a=0.1, dx=0.1 / 4, dim=3), FluidParams(row_subcells=1), device="cpu")
+    assert pinned.row_subcells == 1 and pinned.boundaries.cells.row_subcells == 1
 
 
 def candidate_counts(sim, rows: bool, subcells: int) -> np.ndarray:

@@ -12,13 +12,13 @@ module in the manner of Newton's model / state / solver split:
 Every name is importable from ``skelsph_warp.solver``.
 """
 
-from .model import (DEFAULT_SMOOTHING_RATIO, DENSITY_MODES, FLUID_LIMITS, FRAME_PRECISION, MAX_FRAME_DT, MAX_SETTLE,
+from .model import (DEFAULT_ROW_SUBCELLS, DEFAULT_SMOOTHING_RATIO, DENSITY_MODES, FLUID_LIMITS, FRAME_PRECISION, MAX_FRAME_DT, MAX_SETTLE,
                     NEIGHBOR_SEARCHES, WALL_SUMS, WALL_VELOCITIES, DerivedModel, FluidParams, derive_model,
                     lattice_density_factor, lattice_gradient_moment, scene_origin)
 from .simulation import Simulation, SimulationView
 from .state import State
 from ..eos import EOS_NAMES
 
-__all__ = ["DEFAULT_SMOOTHING_RATIO", "DENSITY_MODES", "EOS_NAMES", "FLUID_LIMITS", "FRAME_PRECISION", "MAX_FRAME_DT",
+__all__ = ["DEFAULT_ROW_SUBCELLS", "DEFAULT_SMOOTHING_RATIO", "DENSITY_MODES", "EOS_NAMES", "FLUID_LIMITS", "FRAME_PRECISION", "MAX_FRAME_DT",
            "MAX_SETTLE", "NEIGHBOR_SEARCHES", "WALL_SUMS", "WALL_VELOCITIES", "DerivedModel", "FluidParams", "Simulation",
            "SimulationView", "State", "derive_model", "lattice_density_factor", "lattice_gradient_moment", "scene_origin"]

@@ -54,6 +54,12 @@ def _bounded(name: str, value, allow_zero: bool = False) -> float:
     return _validate.positive(name, value, allow_zero=allow_zero, lo=lo, hi=hi)
 
 
+#: ``FluidParams.row_subcells`` where it is None, by dimension: half-cell rows in 3D (measured
+#: faster on the CPU at 1e5 particles, fewer candidates at every size; benchmarks/NOTES.md "row
+#: sub-cells"), whole cells in 2D
+DEFAULT_ROW_SUBCELLS = {2: 1, 3: 2}
+
+
 @dataclass
 class FluidParams:
     """Physics and numerics of a WCSPH run (SI units).
@@ -133,15 +139,17 @@ class FluidParams:
         collider_safety_net: after each sub-step, put a particle that crossed into a collider's
             solid back on its surface (mesh query near colliders only; Coulomb friction of
             ``Collider.friction``), counted in ``stats()["collider_corrections"]``. Default on.
-        row_subcells: 1 or 2 (default 1): the fixed-h pair passes (density, forces, continuity,
-            Shepard, SPS, the walls' gathers) read each row of three cells along the rows' axis
-            (z in 3D, y in 2D) trimmed by whole cells (1) or by half-cells (2: the cell tables are
-            sorted by half-cell and keep each cell's split, ``kernels/cells.py``), which visits
-            fewer candidates per neighbour (3D: ``benchmarks/NOTES.md``, "row sub-cells"). The
-            neighbours found are the same; the order of the sums within a cell changes (results
-            agree to float rounding, not bit for bit). Costs one int32 per cell-table slot of the
-            fluid's and the walls' tables (8 MiB each in 3D). Adapted-h passes read whole cells
-            either way.
+        row_subcells: 1, 2 or None (default: ``DEFAULT_ROW_SUBCELLS``, 2 in 3D and 1 in 2D): the
+            fixed-h pair passes (density, forces, continuity, Shepard, SPS, the walls' gathers)
+            read each row of three cells along the rows' axis (z in 3D, y in 2D) trimmed by whole
+            cells (1) or by half-cells (2: the cell tables are sorted by half-cell and keep each
+            cell's split, ``kernels/cells.py``), which visits about a fifth fewer candidates per
+            neighbour (3D dam break at 1M: 4.89 -> 3.95; ``benchmarks/NOTES.md``, "row
+            sub-cells"). The neighbours found are the same; the order of the sums within a cell
+            changes, so 1 and 2 agree to float rounding, not bit for bit (1 is the path of the
+            solver before the option). Costs one int32 per cell-table slot of the fluid's and the
+            walls' tables (8 MiB each in 3D, 4 MiB in 2D). Adapted-h passes read whole cells
+            either way. The value a run uses: ``Simulation.row_subcells``.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -177,7 +185,7 @@ class FluidParams:
     calibrate_pressure_gradient: bool = False
     wall_sums: str = "auto"
     fast_math: bool = True
-    row_subcells: int = 1
+    row_subcells: int | None = None
     thin_walls: bool = True
     collider_safety_net: bool = True
 
@@ -227,7 +235,8 @@ class FluidParams:
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
         _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
         self.fast_math = _validate.boolean("fast_math", self.fast_math)
-        self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
+        if self.row_subcells is not None:
+            self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
         self.calibrate_pressure_gradient = _validate.boolean("calibrate_pressure_gradient",

@@ -48,7 +48,7 @@ from ..neighbors import CellList, NeighborGrid
 from ..boundary.walls import WallSet
 from ..kernels import colliders as colk
 from ..scene import Scene
-from .model import MAX_FRAME_DT, MAX_SETTLE, FluidParams, derive_model
+from .model import DEFAULT_ROW_SUBCELLS, MAX_FRAME_DT, MAX_SETTLE, FluidParams, derive_model
 from . import passes
 from .inflow import InflowZones
 from .state import State
@@ -108,6 +108,8 @@ class Simulation:
         p = self.params
         self.device = wp.get_device(device)
         self.dim = scene.dim
+        #: the fixed-h rows trimmed by whole cells (1) or half-cells (2): FluidParams.row_subcells
+        self.row_subcells = p.row_subcells if p.row_subcells is not None else DEFAULT_ROW_SUBCELLS[self.dim]
         self.kernel = p.kernel
         m = self.model = derive_model(scene, p)  #: the derived model (solver/model.py)
         self.support, self.dx, self.h0 = m.support, m.dx, m.h0
@@ -131,7 +133,7 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             self.boundaries = WallSet(scene, self.dx, self.h0, self.support, self.h0, self.particle_mass, self.origin,
                                       p.wall_velocity, self.device, p.thin_walls, p.density == "continuity",
-                                      p.row_subcells)
+                                      self.row_subcells)
         x0, v0 = scene.positions, scene.velocities
         self.removed_inside_colliders = 0  #: fluid particles removed at construction: they started in a collider
         if self.boundaries.has_colliders and len(x0):
@@ -175,7 +177,7 @@ class Simulation:
                                                                         p.rest_density)]).astype(np.float32))
             self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
             self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device,
-                                  row_subcells=p.row_subcells)
+                                  row_subcells=self.row_subcells)
             self._allocate_sorted(max(capacity, 1))
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
             self._term_time_scale = wp.full(1, np.float32(3.0e38), dtype=float)  # the force terms' shortest [s]
@@ -309,7 +311,7 @@ class Simulation:
             adaptive = self._reach > 1
             # the fixed-h rows trimmed by half-cells (FluidParams.row_subcells); the adapted rows
             # read whole cells of the same tables, so they take one variant only
-            rows = {"row_subcells": 1 if adaptive else p.row_subcells}
+            rows = {"row_subcells": 1 if adaptive else self.row_subcells}
             # far marks pay where few lengths grow past one cell (the updater says so)
             self._far_marks = adaptive and self._smoothing_update is not None and bool(
                 self._smoothing_update.grows_few_lengths)
@@ -497,7 +499,7 @@ class Simulation:
                 self.boundaries = WallSet(self.scene, self.dx, self.h0, self.support, self.h_max, self.particle_mass,
                                           self.origin, self.params.wall_velocity, self.device,
                                           self.params.thin_walls, self.params.density == "continuity",
-                                          self.params.row_subcells)
+                                          self.row_subcells)
         self._specialise()
         if resized:
             self._prime_walls()
