@@ -80,6 +80,34 @@ def test_half_cell_rows_find_every_neighbour(device, dim):
     assert_split_marks_the_halves(cloud)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rebuilt_table_reads_emptied_cells_as_empty(device, dim):
+    """CellList(row_subcells=2) rebuilt over a moved cloud: a cell the previous build filled and
+    this one leaves empty keeps a stale split (not cleared), which the half-cell rows must read
+    as an empty range; every neighbour is found once, as the 3^d cells find it."""
+    from skelsph_warp.neighbors import CellList
+
+    rng = np.random.default_rng(dim)
+    h, kappa, n = 0.01, 2.0, 400
+    cells = CellList(h, dim=dim, capacity=n, support=kappa, row_subcells=2, device=device)
+    for shift in (0.0, 0.037, 0.081):  # each build moves the cloud, emptying cells the last one filled
+        x = np.zeros((n, 3), np.float32)
+        x[:, :dim] = rng.uniform(0.0, 12 * kappa * h, size=(n, dim)) + shift
+        cells.build(wp.array(x, dtype=wp.vec3, device=device), n)
+    start, end, split = cells.cell_start.numpy(), cells.cell_end.numpy(), cells.cell_split.numpy()
+    assert np.any((start == end) & (split > 0))  # stale splits present
+    order = cells.order.numpy()[:n]
+    xh = wp.array(np.c_[x[order], np.full(n, h, np.float32)], dtype=wp.vec4, device=device)
+    counts = {}
+    for rows, subcells in ((False, 1), (True, 2)):
+        out = wp.zeros(n, dtype=wp.vec2i, device=device)
+        wp.launch(ck.candidate_count_kernel(dim, rows, subcells), n, inputs=[xh, cells.bundle, kappa * h],
+                  outputs=[out], device=device)
+        counts[subcells] = out.numpy()
+    assert np.array_equal(counts[2][:, 1], counts[1][:, 1]) and counts[1][:, 1].max() > 1
+    assert counts[2][:, 0].sum() < counts[1][:, 0].sum()
+
+
 CASES = {
     # density, the walls' gather of their Adami sums, the SPS strain-rate and eddy passes, forces
     "dam_break_3d_sps_gather": (3, {"viscosity": "laminar_sps", "wall_sums": "gather"}),
