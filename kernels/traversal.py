@@ -159,8 +159,19 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     def traverse(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
                  walls: Walls, support: float, radius_sq: float) -> accumulator:
         c = plan.c
-        if wp.static(not adaptive):
+        if wp.static(not adaptive and subcells == 1):
             for a in range(-1, 2):
+                for b in range(-plan.reach_z, plan.reach_z + 1):
+                    if wp.static(visit_fluid):
+                        acc = fluid_rows(ctx, row_visit(x_i, c, a, b, cells, radius_sq), acc)
+                    if wp.static(visit_walls):
+                        if plan.near != 0:
+                            acc = wall_rows(ctx, row_visit(x_i, c, a, b, walls.cells, radius_sq), acc)
+        elif wp.static(not adaptive):
+            # the same rows by half-cells; the loop over a kept rolled (plan.reach is 1 with fixed
+            # h, but not a constant, so Warp does not unroll it): unrolled, the larger body made
+            # the CPU build of the walled passes slower than whole cells (benchmarks/NOTES.md)
+            for a in range(-plan.reach, plan.reach + 1):
                 for b in range(-plan.reach_z, plan.reach_z + 1):
                     if wp.static(visit_fluid):
                         acc = fluid_rows(ctx, row_visit(x_i, c, a, b, cells, radius_sq), acc)
