@@ -21,8 +21,14 @@ reach, and a particle with kappa h_i <= cell in an unflagged cell visits 3^d cel
 few lengths grow (skeletal particles, sparse AKDE) the wide traversal stays near them; where
 most do (AKDE on all particles) the marks cost more than they save and are left off.
 
+Row sub-cells (``FluidParams.row_subcells`` 2): the sort key's lowest bit is the particle's half
+of its cell along the rows' axis (:func:`sort_key`), so each cell is sorted lower half first and
+``split`` marks where its upper half begins (:func:`find_cell_ranges`); the fixed-h rows then
+trim by half-cells (:func:`row_visit_func` with ``subcells`` 2). The cells, their ranges and
+every table keyed on them stay those of whole cells, so every other traversal reads them as before.
+
 The pair kernels read the table as one :class:`~skelsph_warp.kernels.bundles.CellGrid`
-(``cells``: start, end, order, h_max, far, width, dims, reach). Both traversals read rows: the
+(``cells``: start, end, order, h_max, far, split, width, dims, reach). Both traversals read rows: the
 cells along the key's fastest axis (z in 3D, y in 2D) are one contiguous range of the sorted
 arrays. Pair loop pattern (see :func:`fluid_acceleration_cells_kernel` in forces.py)::
 

@@ -54,9 +54,9 @@ def _bounded(name: str, value, allow_zero: bool = False) -> float:
     return _validate.positive(name, value, allow_zero=allow_zero, lo=lo, hi=hi)
 
 
-#: ``FluidParams.row_subcells`` where it is None, by dimension: half-cell rows in 3D (measured
-#: faster on the CPU at 1e5 particles, fewer candidates at every size; benchmarks/NOTES.md "row
-#: sub-cells"), whole cells in 2D
+#: ``FluidParams.row_subcells`` where it is None, by dimension: half-cell rows in 3D (a fifth fewer
+#: candidates; the CPU step 7-14 % faster at 1e4-1e5; benchmarks/NOTES.md "row sub-cells"), whole
+#: cells in 2D (faster there too, 6-8 %, but the 2D validation tables were made with them)
 DEFAULT_ROW_SUBCELLS = {2: 1, 3: 2}
 
 
