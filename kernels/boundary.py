@@ -324,7 +324,7 @@ def wall_velocity_kernel(kernel_name: str, dim: int, fast_math: bool = False, mo
 @functools.lru_cache(maxsize=None)
 def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
                               clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
-                              sided: bool = False, lanes: bool = False):
+                              sided: bool = False, lanes: bool = False, row_subcells: int = 1):
     """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
@@ -351,10 +351,12 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f (x_w - x_f) W_wf] / sum_f W_wf with the wall's
     acceleration ``walls.acc``; ``sided``: only fluid on the wall particle's side counts.
     ``lanes``: several lanes per wall particle (:func:`wall_pressure_sums_lanes_kernel`).
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     if lanes:
         return wall_pressure_sums_lanes_kernel(kernel_name, dim, adaptive, eos, clamp_negative, fast_math, moving,
-                                               sided)
+                                               sided, row_subcells)
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
@@ -365,7 +367,7 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
     fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range))
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums(
@@ -402,7 +404,7 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
 @functools.lru_cache(maxsize=None)
 def wall_pressure_sums_lanes_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
                                     clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
-                                    sided: bool = False):
+                                    sided: bool = False, row_subcells: int = 1):
     """:func:`wall_pressure_sums_kernel` with several lanes per wall particle (its ``lanes=True``):
     launched ``wp.launch_tiled(kernel, dim=n_walls, block_dim=L)``, each lane gathers its share of
     the fluid candidates (``kernels.traversal``), the lanes' sums are added (``wp.tile_sum``) and
@@ -418,7 +420,7 @@ def wall_pressure_sums_lanes_kernel(kernel_name: str, dim: int, adaptive: bool =
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
     fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, True)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, True)
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, True, row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums_lanes(

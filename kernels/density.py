@@ -220,7 +220,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
                                   fast_math: bool = False, moving: bool = False, sided: bool = False,
-                                  lanes: bool = False):
+                                  lanes: bool = False, row_subcells: int = 1):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -241,18 +241,20 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     the scatter uses g - a_w (``walls.acc``); ``sided`` (thin walls): a wall particle and a fluid
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
     ``lanes``: several lanes per particle (:func:`density_pressure_cells_lanes_kernel`).
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     if lanes:
         return density_pressure_cells_lanes_kernel(kernel_name, dim, walls, eos, clamp_negative, adaptive, far_marks,
-                                                   wall_scatter, fast_math, moving, sided)
+                                                   wall_scatter, fast_math, moving, sided, row_subcells)
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
     pressure = pressure_func(eos, clamp_negative)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None)
+                                           summed_rows_func(wall_density_range) if walls else None, subcells=row_subcells)
     scatter = walls and wall_scatter
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows) if scatter else None
+    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, subcells=row_subcells) if scatter else None
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def density_pressure_cells(
@@ -292,7 +294,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
 @functools.lru_cache(maxsize=None)
 def density_pressure_cells_lanes_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
                                         adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
-                                        fast_math: bool = False, moving: bool = False, sided: bool = False):
+                                        fast_math: bool = False, moving: bool = False, sided: bool = False,
+                                        row_subcells: int = 1):
     """:func:`density_pressure_cells_kernel` with several lanes per particle (its ``lanes=True``):
     launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``, ``k, lane = wp.tid()``; each lane
     sums its share of the candidates (``kernels.traversal``), the lanes' sums are added
@@ -302,10 +305,12 @@ def density_pressure_cells_lanes_kernel(kernel_name: str, dim: int, walls: bool,
     pressure = pressure_func(eos, clamp_negative)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None, True)
+                                           summed_rows_func(wall_density_range) if walls else None, True,
+                                           row_subcells)
     scatter = walls and wall_scatter
     scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided, True))
-    scatter_into_walls = cell_pair_traversal_func(dim, adaptive, None, scatter_rows, True) if scatter else None
+    scatter_into_walls = (cell_pair_traversal_func(dim, adaptive, None, scatter_rows, True, row_subcells)
+                          if scatter else None)
     lane_sum = lane_sum_func(float)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
@@ -346,7 +351,7 @@ def density_pressure_cells_lanes_kernel(kernel_name: str, dim: int, walls: bool,
 
 @functools.lru_cache(maxsize=None)
 def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adaptive: bool = False,
-                                 far_marks: bool = False, fast_math: bool = False):
+                                 far_marks: bool = False, fast_math: bool = False, row_subcells: int = 1):
     """Re-initialise integrated densities with the Shepard filter (Colagrossi & Landrini 2003):
     ``rho_i = (sum_j m_j W_ij + sum_b psi_b W_ib) / (sum_j (m_j/rho_j) W_ij + sum_b (psi_b/rho0) W_ib)``.
 
@@ -354,11 +359,13 @@ def shepard_density_cells_kernel(kernel_name: str, dim: int, walls: bool, adapti
     surface (numerator and denominator lose the same neighbours), so a continuity run can reset
     its accumulated drift without the surface deficit. Reads the sorted (v, rho) of ``vr`` and
     writes ``rho[order[k]]`` [kg/m^d]. ``fast_math`` as in :func:`density_pressure_cells_kernel`.
+    ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
+    ``FluidParams.row_subcells``).
     """
     fluid_shepard_range, wall_shepard_range = density_range_funcs(kernel_name, dim, not adaptive)[2:]
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     shepard_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_shepard_range),
-                                            summed_rows_func(wall_shepard_range) if walls else None)
+                                            summed_rows_func(wall_shepard_range) if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def shepard_density_cells(

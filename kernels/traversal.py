@@ -191,7 +191,8 @@ def slot_rows_func(slot_func):
 
 
 @functools.lru_cache(maxsize=None)
-def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None, lanes: bool = False):
+def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None, lanes: bool = False,
+                             subcells: int = 1):
     """``traverse(ctx, acc, x_i, h_i, plan, cells, walls, support, radius_sq) -> acc``: ``acc``
     after the row funcs of every row of the block around ``plan.c``.
 
@@ -209,11 +210,13 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     particle's block last, passing each row to the row funcs as the lane's share
     (:func:`lane_rows`; their range funcs must step by the lane count, as ``lanes=True`` of
     :func:`fluid_pairs_func` does).
+    ``subcells`` (fixed h): the rows trimmed by whole cells (1) or by half-cells (2: both tables
+    built with ``row_subcells=2``; :func:`kernels.cells.row_visit_func`).
     """
     visit_fluid = fluid_rows is not None
     visit_walls = wall_rows is not None
     context, accumulator = context_and_result(fluid_rows if visit_fluid else wall_rows)
-    row_visit = row_visit_func(dim)
+    row_visit = row_visit_func(dim, subcells)
     fluid_row_visit = adapted_row_visit_func(dim, True)
     wall_row_visit = adapted_row_visit_func(dim, False)
 
@@ -223,8 +226,19 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     def traverse_lane(ctx: context, acc: accumulator, x_i: wp.vec3, h_i: float, plan: VisitPlan, cells: CellGrid,
                       walls: Walls, support: float, radius_sq: float, lane: int) -> accumulator:
         c = plan.c
-        if wp.static(not adaptive):
+        if wp.static(not adaptive and subcells == 1):
             for a in range(-1, 2):
+                for b in range(-plan.reach_z, plan.reach_z + 1):
+                    if wp.static(visit_fluid):
+                        acc = fluid_rows(ctx, share(row_visit(x_i, c, a, b, cells, radius_sq), lane), acc)
+                    if wp.static(visit_walls):
+                        if plan.near != 0:
+                            acc = wall_rows(ctx, share(row_visit(x_i, c, a, b, walls.cells, radius_sq), lane), acc)
+        elif wp.static(not adaptive):
+            # the same rows by half-cells; the loop over a kept rolled (plan.reach is 1 with fixed
+            # h, but not a constant, so Warp does not unroll it): unrolled, the larger body made
+            # the CPU build of the walled passes slower than whole cells (benchmarks/NOTES.md)
+            for a in range(-plan.reach, plan.reach + 1):
                 for b in range(-plan.reach_z, plan.reach_z + 1):
                     if wp.static(visit_fluid):
                         acc = fluid_rows(ctx, share(row_visit(x_i, c, a, b, cells, radius_sq), lane), acc)

@@ -60,6 +60,12 @@ def _bounded(name: str, value, allow_zero: bool = False) -> float:
     return _validate.positive(name, value, allow_zero=allow_zero, lo=lo, hi=hi)
 
 
+#: ``FluidParams.row_subcells`` where it is None, by dimension: half-cell rows in 3D (a fifth fewer
+#: candidates; the CPU step 7-14 % faster at 1e4-1e5; benchmarks/NOTES.md "row sub-cells"), whole
+#: cells in 2D (faster there too, 6-8 %, but the 2D validation tables were made with them)
+DEFAULT_ROW_SUBCELLS = {2: 1, 3: 2}
+
+
 @dataclass
 class FluidParams:
     """Physics and numerics of a WCSPH run (SI units).
@@ -153,6 +159,17 @@ class FluidParams:
             keeps one lane there. Summation density, ``neighbor_search="cells"`` and fixed h only
             (an explicit L > 1 with adapted lengths is refused when the simulation specialises its
             passes). Measured: ``benchmarks/NOTES.md``.
+        row_subcells: 1, 2 or None (default: ``DEFAULT_ROW_SUBCELLS``, 2 in 3D and 1 in 2D): the
+            fixed-h pair passes (density, forces, continuity, Shepard, SPS, the walls' gathers)
+            read each row of three cells along the rows' axis (z in 3D, y in 2D) trimmed by whole
+            cells (1) or by half-cells (2: the cell tables are sorted by half-cell and keep each
+            cell's split, ``kernels/cells.py``), which visits about a fifth fewer candidates per
+            neighbour (3D dam break at 1M: 4.89 -> 3.95; ``benchmarks/NOTES.md``, "row
+            sub-cells"). The neighbours found are the same; the order of the sums within a cell
+            changes, so 1 and 2 agree to float rounding, not bit for bit (1 is the path of the
+            solver before the option). Costs one int32 per cell-table slot of the fluid's and the
+            walls' tables (8 MiB each in 3D, 4 MiB in 2D). Adapted-h passes read whole cells
+            either way. The value a run uses: ``Simulation.row_subcells``.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -189,6 +206,7 @@ class FluidParams:
     wall_sums: str = "auto"
     pair_lanes: int | str = "auto"
     fast_math: bool = True
+    row_subcells: int | None = None
     thin_walls: bool = True
     collider_safety_net: bool = True
 
@@ -249,6 +267,8 @@ class FluidParams:
                                  f'passes only; set density = "summation" and neighbor_search = "cells" (got '
                                  f'{self.density!r}, {self.neighbor_search!r}) or pair_lanes = 1')
         self.fast_math = _validate.boolean("fast_math", self.fast_math)
+        if self.row_subcells is not None:
+            self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
         self.calibrate_pressure_gradient = _validate.boolean("calibrate_pressure_gradient",
