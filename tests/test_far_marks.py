@@ -156,3 +156,67 @@ def test_plain_particles_take_the_updates_density_at_h0(device, monkeypatch):
     np.testing.assert_allclose(a, a_ref, atol=2e-5 * np.abs(a_ref).max())
     np.testing.assert_allclose(h, h_ref, rtol=2e-6)
     np.testing.assert_allclose(rho_out, rho_out_ref, rtol=2e-6)
+
+
+def test_split_plain_launch_trims_by_half_cells_with_the_whole_cell_sums(device, monkeypatch):
+    """3D with row sub-cells (the default there, ``Simulation.row_subcells`` 2): the split launch's
+    fixed-h kernels for the plain particles trim their rows by half-cells of the half-sorted tables.
+    On the same sorted particles they must give, bit for bit, what the fixed-h rows of whole cells
+    give (the trimming drops only candidates outside the radius; the slot order stays), density,
+    pressure terms, the scattered wall sums and the accelerations alike, and leave every other
+    particle to the adapted launch."""
+    from skelsph_warp.kernels import density as dk, forces as fk
+
+    monkeypatch.setattr(Simulation, "split_plain_cells", True)
+    scene = dam_break(a=0.1, dx=0.1 / 14, dim=3, jitter=0.3)
+    params = FluidParams(wall_sums="scatter")
+    sim = Simulation(scene, params, device=device)
+    assert sim.row_subcells == 2
+    sim.set_smoothing_update(_GivenLengths(_mixed_lengths(len(scene.positions), sim.h0), True))
+    for _ in range(2):
+        sim.step()
+    plain_kernel, marked_kernel = sim.pass_kernels["density_pressure"]
+    plain_accel, _ = sim.pass_kernels["acceleration"]
+    n, nb = sim.n, sim.wall_x.shape[0]
+    cells, walls, fluid, sorted_ = sim.cells.bundle, sim.boundaries.bundle, sim.fluid_constants, sim.sorted_particles
+    fast = bool(params.fast_math) and sim.device.is_cuda  # (the solver's choice)
+    common = (sim.kernel, 3, True, params.eos, params.clamp_negative_pressure, False, True)
+
+    def density(kernel):
+        out = [wp.clone(sim.sorted_velocity_density), wp.zeros(n, dtype=wp.vec2), wp.zeros(n, dtype=float),
+               wp.zeros(n, dtype=float), wp.zeros(nb, dtype=wp.vec2)]
+        wp.launch(kernel, n, inputs=[sorted_, cells, walls, fluid], outputs=out)
+        return [a.numpy() for a in out]
+
+    def acceleration(kernel):
+        out = [wp.zeros(n, dtype=wp.vec3), wp.zeros(3, dtype=float)]
+        wp.launch(kernel, n, inputs=[sorted_, sim.sorted_velocity_density, sim.sorted_pressure_mass, cells, walls,
+                                     sim.wall_pr, fluid], outputs=out)
+        return [a.numpy() for a in out]
+
+    runs = {}
+    for subcells in (1, 2):
+        runs[subcells] = (
+            density(dk.density_pressure_cells_kernel(*common, True, fast, cell_subset="plain",
+                                                     row_subcells=subcells)),
+            acceleration(fk.fluid_acceleration_cells_kernel(sim.kernel, 3, params.viscosity, True, params.eos,
+                                                            params.clamp_negative_pressure, False, True, False,
+                                                            sim.pressure_scale, fast, cell_subset="plain",
+                                                            row_subcells=subcells)))
+    solver = (density(plain_kernel), acceleration(plain_accel))
+    (d1, a1), (d2, a2) = runs[1], runs[2]
+    for got in (d2, solver[0]):
+        for x, y in zip(got, d1):
+            np.testing.assert_array_equal(x, y)
+    for got in (a2, solver[1]):
+        for x, y in zip(got, a1):
+            np.testing.assert_array_equal(x, y)
+    # the plain launch wrote the plain particles only, with full sums and pair forces
+    order = sim.cells.order.numpy()[:n]
+    written = d1[2][order] > 0.0
+    assert 0.2 * n < written.sum() < n
+    assert 0.9 < d1[2][order][written].max() / params.rest_density < 1.5
+    assert (d1[4][:, 1] > 0).sum() > 20  # the plain particles' share of the wall sums
+    g = np.asarray(params.gravity, np.float64)
+    assert np.abs(a1[0][order][written] - g).max() > np.linalg.norm(g)
+    assert not np.any(a1[0][order][~written])

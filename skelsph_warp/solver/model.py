@@ -24,6 +24,12 @@ DENSITY_MODES = ("summation", "continuity")
 WALL_VELOCITIES = ("rest", "no_slip")
 WALL_SUMS = ("auto", "gather", "scatter")
 NEIGHBOR_SEARCHES = ("cells", "hashgrid")
+PAIR_LANE_COUNTS = (1, 2, 4, 8, 16, 32, 64)  # lanes per particle FluidParams.pair_lanes takes besides "auto"
+#: pair_lanes "auto": on CUDA, scenes of fewer particles (the capacity at construction) than this
+#: run AUTO_PAIR_LANES lanes per particle in the fixed-h summation passes; larger ones fill the card
+#: with one lane (a prediction until measured: benchmarks/NOTES.md, "Several lanes per particle")
+PAIR_LANES_BELOW = 50_000
+AUTO_PAIR_LANES = 32
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
 #: (lo, hi) of each numeric :class:`FluidParams` field, inclusive (0 where 0 is allowed): what a
@@ -52,6 +58,12 @@ FLUID_LIMITS = {
 def _bounded(name: str, value, allow_zero: bool = False) -> float:
     lo, hi = FLUID_LIMITS[name]
     return _validate.positive(name, value, allow_zero=allow_zero, lo=lo, hi=hi)
+
+
+#: ``FluidParams.row_subcells`` where it is None, by dimension: half-cell rows in 3D (a fifth fewer
+#: candidates; the CPU step 7-14 % faster at 1e4-1e5; benchmarks/NOTES.md "row sub-cells"), whole
+#: cells in 2D (faster there too, 6-8 %, but the 2D validation tables were made with them)
+DEFAULT_ROW_SUBCELLS = {2: 1, 3: 2}
 
 
 @dataclass
@@ -133,6 +145,31 @@ class FluidParams:
         collider_safety_net: after each sub-step, put a particle that crossed into a collider's
             solid back on its surface (mesh query near colliders only; Coulomb friction of
             ``Collider.friction``), counted in ``stats()["collider_corrections"]``. Default on.
+        pair_lanes: lanes (threads) per particle in the fixed-h summation pair passes of the cell
+            path (density with its EOS and wall scatter, the walls' gather of their Adami sums, the
+            forces): L lanes share one particle's candidates (lane l takes every L-th slot of each
+            row) and their partial sums are added with ``wp.tile_sum`` before the particle's
+            epilogue, so a small scene puts L times more threads on the card. ``"auto"`` (default):
+            ``AUTO_PAIR_LANES`` (32, one warp per particle) on CUDA where the capacity at construction
+            is below ``PAIR_LANES_BELOW`` (50,000 particles) and the lengths are fixed, else 1; an integer
+            of ``PAIR_LANE_COUNTS`` sets it (1: one lane, the sums bit-identical to the solver before
+            the option). The sums run in another order with L > 1 (float rounding, about 1e-6
+            relative). On the CPU a tiled launch runs one lane per particle (unless
+            ``wp.config.enable_cpu_blocks`` is set: cooperative fibers, slower there), so ``"auto"``
+            keeps one lane there. Summation density, ``neighbor_search="cells"`` and fixed h only
+            (an explicit L > 1 with adapted lengths is refused when the simulation specialises its
+            passes). Measured: ``benchmarks/NOTES.md``.
+        row_subcells: 1, 2 or None (default: ``DEFAULT_ROW_SUBCELLS``, 2 in 3D and 1 in 2D): the
+            fixed-h pair passes (density, forces, continuity, Shepard, SPS, the walls' gathers)
+            read each row of three cells along the rows' axis (z in 3D, y in 2D) trimmed by whole
+            cells (1) or by half-cells (2: the cell tables are sorted by half-cell and keep each
+            cell's split, ``kernels/cells.py``), which visits about a fifth fewer candidates per
+            neighbour (3D dam break at 1M: 4.89 -> 3.95; ``benchmarks/NOTES.md``, "row
+            sub-cells"). The neighbours found are the same; the order of the sums within a cell
+            changes, so 1 and 2 agree to float rounding, not bit for bit (1 is the path of the
+            solver before the option). Costs one int32 per cell-table slot of the fluid's and the
+            walls' tables (8 MiB each in 3D, 4 MiB in 2D). Adapted-h passes read whole cells
+            either way. The value a run uses: ``Simulation.row_subcells``.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -167,7 +204,9 @@ class FluidParams:
     wall_velocity: str = "rest"
     calibrate_pressure_gradient: bool = False
     wall_sums: str = "auto"
+    pair_lanes: int | str = "auto"
     fast_math: bool = True
+    row_subcells: int | None = None
     thin_walls: bool = True
     collider_safety_net: bool = True
 
@@ -216,7 +255,20 @@ class FluidParams:
         self.density_reinit_every = int(self.density_reinit_every)
         _validate.choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
         _validate.choice("wall_sums", self.wall_sums, WALL_SUMS)
+        lanes = self.pair_lanes
+        if lanes != "auto" and (isinstance(lanes, bool) or not isinstance(lanes, (int, np.integer))
+                                or int(lanes) not in PAIR_LANE_COUNTS):
+            raise ValueError(f'pair_lanes: expected "auto" or one of {", ".join(map(str, PAIR_LANE_COUNTS))}, '
+                             f"got {lanes!r}")
+        if lanes != "auto":
+            self.pair_lanes = int(lanes)
+            if self.pair_lanes > 1 and (self.density != "summation" or self.neighbor_search != "cells"):
+                raise ValueError(f'pair_lanes: {self.pair_lanes} lanes per particle run in the cell path\'s summation '
+                                 f'passes only; set density = "summation" and neighbor_search = "cells" (got '
+                                 f'{self.density!r}, {self.neighbor_search!r}) or pair_lanes = 1')
         self.fast_math = _validate.boolean("fast_math", self.fast_math)
+        if self.row_subcells is not None:
+            self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
         self.calibrate_pressure_gradient = _validate.boolean("calibrate_pressure_gradient",
@@ -225,6 +277,22 @@ class FluidParams:
             raise ValueError('wall_velocity: "no_slip" runs in the cell-list pair passes only; '
                              f'set neighbor_search = "cells" (got {self.neighbor_search!r})')
 
+
+
+def pair_lanes_for(params: FluidParams, cuda: bool, adaptive: bool, capacity: int) -> int:
+    """Lanes per particle of the fixed-h summation pair passes (``FluidParams.pair_lanes``) for a
+    run with ``capacity`` particle slots on a CUDA device (``cuda``) or the CPU; ``adaptive``: the
+    lengths vary (the cell traversal visits more than one cell each way). Raises ValueError naming
+    ``pair_lanes`` where an explicit L > 1 meets adapted lengths."""
+    lanes = params.pair_lanes
+    if lanes == "auto":
+        small = capacity < PAIR_LANES_BELOW
+        return AUTO_PAIR_LANES if (cuda and small and not adaptive
+                                   and params.density == "summation" and params.neighbor_search == "cells") else 1
+    if lanes > 1 and adaptive:
+        raise ValueError(f"pair_lanes: {lanes} lanes per particle need fixed smoothing lengths (this run adapts "
+                         "them); set pair_lanes = 1 or \"auto\"")
+    return lanes
 
 
 def _lattice_offsets(dim: int, smoothing_ratio: float) -> np.ndarray:

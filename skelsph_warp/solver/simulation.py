@@ -48,7 +48,7 @@ from ..neighbors import CellList, NeighborGrid
 from ..boundary.walls import WallSet
 from ..kernels import colliders as colk
 from ..scene import Scene
-from .model import MAX_FRAME_DT, MAX_SETTLE, FluidParams, derive_model
+from .model import DEFAULT_ROW_SUBCELLS, MAX_FRAME_DT, MAX_SETTLE, FluidParams, derive_model, pair_lanes_for
 from . import passes
 from .inflow import InflowZones
 from .state import State
@@ -127,6 +127,8 @@ class Simulation:
         p = self.params
         self.device = wp.get_device(device)
         self.dim = scene.dim
+        #: the fixed-h rows trimmed by whole cells (1) or half-cells (2): FluidParams.row_subcells
+        self.row_subcells = p.row_subcells if p.row_subcells is not None else DEFAULT_ROW_SUBCELLS[self.dim]
         self.kernel = p.kernel
         m = self.model = derive_model(scene, p)  #: the derived model (solver/model.py)
         self.support, self.dx, self.h0 = m.support, m.dx, m.h0
@@ -149,7 +151,8 @@ class Simulation:
         # the boundary room: the tank and the colliders as one set of wall particles
         with wp.ScopedDevice(self.device):
             self.boundaries = WallSet(scene, self.dx, self.h0, self.support, self.h0, self.particle_mass, self.origin,
-                                      p.wall_velocity, self.device, p.thin_walls, p.density == "continuity")
+                                      p.wall_velocity, self.device, p.thin_walls, p.density == "continuity",
+                                      self.row_subcells)
         x0, v0 = scene.positions, scene.velocities
         self.removed_inside_colliders = 0  #: fluid particles removed at construction: they started in a collider
         if self.boundaries.has_colliders and len(x0):
@@ -196,7 +199,8 @@ class Simulation:
                 self.state.rho.assign(np.concatenate([rho_init, np.full(self.state.rho.shape[0] - n,
                                                                         p.rest_density)]).astype(np.float32))
             self.grid = NeighborGrid(self.h_max, dim=self.dim, device=self.device)
-            self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device)
+            self.cells = CellList(self.h0, dim=self.dim, capacity=max(capacity, 1), device=self.device,
+                                  row_subcells=self.row_subcells)
             self._allocate_sorted(max(capacity, 1))
             self._limits = wp.array(np.array([0.0, 0.0, self.h0], np.float32), dtype=float)
             self._term_time_scale = wp.full(1, np.float32(3.0e38), dtype=float)  # the force terms' shortest [s]
@@ -309,6 +313,7 @@ class Simulation:
     def _specialise(self):
         p = self.params
         self._eddy_kernels = None  # laminar_sps: (strain-rate pass, eddy-viscosity pass)
+        self._pair_lanes = 1
         self._density_pressure_kernel = dk.density_pressure_kernel(
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
@@ -328,6 +333,9 @@ class Simulation:
             self._reach = max(1, int(math.ceil(self.h_max / self.h0 - 1e-9)))
             self.cells.set_reach(self._reach)
             adaptive = self._reach > 1
+            # the fixed-h rows trimmed by half-cells (FluidParams.row_subcells); the adapted rows
+            # read whole cells of the same tables, so they take one variant only
+            rows = {"row_subcells": 1 if adaptive else self.row_subcells}
             # far marks pay where few lengths grow past one cell (the updater says so)
             self._far_marks = adaptive and self._smoothing_update is not None and bool(
                 self._smoothing_update.grows_few_lengths)
@@ -345,6 +353,11 @@ class Simulation:
                 bw.move(self._time, self._reach, rebuild_grid=True)  # places them and flags the near cells
             else:
                 bw.mark_near(self._reach)
+            # several lanes per particle in the fixed-h summation passes (FluidParams.pair_lanes;
+            # one lane where lengths adapt, so the split launches below run one lane each)
+            self._pair_lanes = lanes = pair_lanes_for(p, self.device.is_cuda, adaptive, self.state.x.shape[0])
+            if lanes > 1:
+                variant["lanes"] = True
             # far marks (summation): the particles that meet only lengths h0 run the fixed-h kernel,
             # the others the adapted one, two launches (each at its own register count)
             split = self._far_marks and p.density == "summation" and bool(self.split_plain_cells)
@@ -356,10 +369,17 @@ class Simulation:
             # the adapted kernels' wall rows in a launch of their own (adapted_walls_apart)
             apart = ("fluid", "walls") if self.adapted_walls_apart and self.has_walls else ("with",)
             launches = [(subset, adapted, part) for subset, adapted in subsets for part in (apart if adapted else ("with",))]
+
+            def launch_rows(adapted: bool) -> dict:
+                # the fixed-h kernels (the plain launch too: the tables are sorted by half-cells
+                # whenever row_subcells is 2) trim by half-cells, the adapted ones read whole cells
+                return {"row_subcells": 1 if adapted else self.row_subcells}
+
             def density_kernels(given: bool) -> tuple:
                 return tuple(dk.density_pressure_cells_kernel(
                     self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
-                    not self._wall_gather, fast, **variant, cell_subset=subset, density_given=given and subset == "plain",
+                    not self._wall_gather, fast, **variant, **launch_rows(adapted), cell_subset=subset,
+                    density_given=given and subset == "plain",
                     max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
                     for subset, adapted, part in launches)
 
@@ -370,20 +390,22 @@ class Simulation:
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
                 bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive, p.eos, p.clamp_negative_pressure, fast,
-                                             **variant)
+                                             **variant, **rows)
                 if self.has_walls and self._wall_gather else None)
             self._wall_pressure_terms = (bk.wall_pressure_terms_kernel(p.eos, p.clamp_negative_pressure)
                                          if self.has_walls and not self._wall_gather else None)
             self._accel_cells = tuple(fk.fluid_acceleration_cells_kernel(
                 self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure, adapted,
-                self._far_marks, self._no_slip, self.pressure_scale, fast,
+                self._far_marks, self._no_slip, self.pressure_scale, fast, **launch_rows(adapted),
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
                     "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}),
+                **({"lanes": True} if lanes > 1 else {}),
                 cell_subset=subset, max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
                 for subset, adapted, part in launches)
             if len(launches) == 1:  # one kernel each
                 self._density_pressure_cells, = self._density_pressure_cells
                 self._accel_cells, = self._accel_cells
+            variant.pop("lanes", None)  # (the no-slip velocity gather runs one lane per wall particle)
             if self._no_slip:
                 self._wall_velocity_kernel = bk.wall_velocity_kernel(self.kernel, self.dim, fast, **variant)
             if p.viscosity == "laminar_sps":
@@ -391,18 +413,19 @@ class Simulation:
                     raise ValueError("viscosity: 'laminar_sps' needs density = 'summation' and fixed smoothing lengths")
                 sps = {"colliders": colliders, "sided": sided, "wall_motion": moving or self._no_slip}
                 self._eddy_kernels = (
-                    tk.strain_rate_cells_kernel(self.kernel, self.dim, self.has_walls, **sps),
-                    tk.eddy_viscosity_cells_kernel(self.kernel, self.dim, self.has_walls, **sps, free_slip=colliders and any(
+                    tk.strain_rate_cells_kernel(self.kernel, self.dim, self.has_walls, **sps, **rows),
+                    tk.eddy_viscosity_cells_kernel(self.kernel, self.dim, self.has_walls, **sps, **rows, free_slip=colliders and any(
                         m.collider.slip == "free_slip" for m in bw.meshes)))
             self._sided = sided
             if p.density == "continuity":
                 self._continuity_pass = fk.continuity_pass_cells_kernel(
                     self.kernel, self.dim, p.viscosity, self.has_walls, p.eos, p.clamp_negative_pressure,
-                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale, fast)
+                    p.density_diffusion > 0.0, adaptive, self._far_marks, self._no_slip, self.pressure_scale, fast,
+                    **rows)
                 # fluid neighbours only: wall particles would pull the filtered density near a wall
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
-                                                                self._far_marks, fast)
+                                                                self._far_marks, fast, **rows)
         # the walls' gathers (Adami sums, no-slip velocities) serve only the wall particles with
         # fluid within reach, listed after each cell sort (kernels/wall_activity.py)
         self._wall_activity = self.has_walls and self._use_cells and (self._wall_gather or self._no_slip)
@@ -444,7 +467,8 @@ class Simulation:
         elif self._use_cells:
             self.density_scheme = passes.SummationCells(self._density_pressure_cells, self._accel_cells,
                                                         self._wall_pressure_sums, self._wall_pressure_terms,
-                                                        wall_velocity, self._eddy_kernels, self._density_pressure_summed)
+                                                        wall_velocity, self._eddy_kernels, self._pair_lanes,
+                                                        self._density_pressure_summed)
         else:
             self.density_scheme = passes.SummationHashGrid(self._density_pressure_kernel, self._accel_kernel)
 
@@ -536,7 +560,8 @@ class Simulation:
             with wp.ScopedDevice(self.device):
                 self.boundaries = WallSet(self.scene, self.dx, self.h0, self.support, self.h_max, self.particle_mass,
                                           self.origin, self.params.wall_velocity, self.device,
-                                          self.params.thin_walls, self.params.density == "continuity")
+                                          self.params.thin_walls, self.params.density == "continuity",
+                                          self.row_subcells)
         self._specialise()
         if resized:
             self._prime_walls()
@@ -726,7 +751,7 @@ class Simulation:
         self.h0_density_now = self._h0_fresh  # (read by the density scheme: which plain kernel)
         self._h0_fresh = False
         rho = declared(self._smoothing_update, "h0_density")() if self.h0_density_now else s.rho
-        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, s.x, s.h, s.mass, s.v, rho],
+        wp.launch(ck.gather_sorted_kernel(positions), n, inputs=[c.order, c.keys, c.key_shift, s.x, s.h, s.mass, s.v, rho],
                   outputs=[self._xh, self._m_sorted, c.cell_h_max, self._vr])
         cells = c.bundle  # after the build: it may have reallocated the order
         if self._wall_activity:  # the wall particles the walls' gathers serve this sub-step
@@ -967,8 +992,16 @@ class Simulation:
         ``wall_velocity`` (no-slip walls); on the HashGrid: ``density_pressure``,
         ``acceleration``; continuity: ``continuity`` (eq. 2.18 with the forces), ``shepard`` (its
         re-initialisation), ``wall_velocity``. Their inputs are the bundles below, in the order
-        the scheme's ``run`` passes them."""
+        the scheme's ``run`` passes them; ``density_pressure``, ``wall_pressure_sums`` and
+        ``acceleration`` of the cells launch with :attr:`pair_lanes` lanes per particle."""
         return self.density_scheme.kernels
+
+    @property
+    def pair_lanes(self) -> int:
+        """Lanes per particle of the cell path's summation passes (``FluidParams.pair_lanes``, as
+        chosen for this run): where it exceeds 1 those kernels launch as
+        ``wp.launch_tiled(kernel, dim=n, block_dim=pair_lanes)`` (``solver.passes.launch_pair_pass``)."""
+        return self._pair_lanes
 
     sorted_particles = property(lambda self: self._sorted, doc="the cell-ordered (x, h) and mass "
                                 "(:class:`~skelsph_warp.kernels.bundles.SortedParticles`) of the last pair passes")
