@@ -206,8 +206,12 @@ def test_split_plain_launch_trims_by_half_cells_with_the_whole_cell_sums(device,
     solver = (density(plain_kernel), acceleration(plain_accel))
     (d1, a1), (d2, a2) = runs[1], runs[2]
     for got in (d2, solver[0]):
-        for x, y in zip(got, d1):
+        for x, y in zip(got[:4], d1[:4]):
             np.testing.assert_array_equal(x, y)
+        if sim.device.is_cuda:  # (the scatter's atomics add in the order the threads come)
+            np.testing.assert_allclose(got[4], d1[4], rtol=1e-6, atol=1e-6 * np.abs(d1[4]).max())
+        else:
+            np.testing.assert_array_equal(got[4], d1[4])
     for got in (a2, solver[1]):
         for x, y in zip(got, a1):
             np.testing.assert_array_equal(x, y)
