@@ -34,6 +34,11 @@
 #   bash benchmarks/gpu_all.sh OUTDIR lanes    # issue 30 lever 3: lanes per particle 1 / 8 / 32 at 1e4, 3e4,
 #                                              # 1e5 (throughput) and per pass at 1e4 (anatomy), the lanes
 #                                              # tests on CUDA (LANES_SIZES, default "1e4 3e4 1e5")
+#   bash benchmarks/gpu_all.sh OUTDIR levers   # issue 30 levers 1 and 4: the step at 1M with whole against
+#                                              # half-cell rows (throughput, both in one process), the pair
+#                                              # passes per row mode (anatomy), adapted h old (--cellwise)
+#                                              # against new (split plain-cell launch) at 1M, the CUDA tests
+#                                              # of sub-cells, far marks and adapted rows
 #   bash benchmarks/gpu_all.sh OUTDIR all      # parts 1-6 in a row (about 45 minutes)
 #
 # part5 takes SKELSPH_DEVICE (default cuda:0), PART5_ARGS and PART5_PASSES_ARGS (default: the sizes
@@ -134,7 +139,16 @@ run_part() {
         --out "$dir/anatomy_1e4"
       timeout 150 python3 -P -m pytest -q -k cuda tests/test_pair_lanes.py tests/test_wall_activity.py 2>&1 \
         | tee "$dir/pytest_cuda.log" | tail -3 ;;
-    *) echo "unknown part $part (part0..part11, surface, lanes, all)"; return 2 ;;
+    levers)
+      timeout 150 python3 "$HERE/throughput.py" --device "${SKELSPH_DEVICE:-cuda:0}" --sizes ${LEVERS_SIZES:-1e6} \
+        --row-subcells 1 2 --densities summation --out "$dir/throughput"
+      timeout 90 python3 "$HERE/pair_pass_anatomy.py" --device "${SKELSPH_DEVICE:-cuda:0}" --n 1e6 --row-subcells 2 \
+        --lanes --out "$dir/anatomy_1e6"
+      timeout 240 python3 "$HERE/adaptive_overhead.py" --device "${SKELSPH_DEVICE:-cuda:0}" --n 1e6 --cellwise \
+        --plain-launch both --max-registers 85 --walls-apart --repeat 3 --out "$dir/overhead"
+      timeout 150 python3 -P -m pytest -q -k cuda tests/test_row_subcells.py tests/test_far_marks.py \
+        tests/test_adapted_rows.py 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
+    *) echo "unknown part $part (part0..part11, surface, lanes, levers, all)"; return 2 ;;
   esac
 }
 
