@@ -81,15 +81,20 @@ def lane_rows(r: wp.vec4i, lane: int) -> wp.vec4i:
 
 
 @functools.lru_cache(maxsize=None)
-def lane_sum_func(value_type):
+def lane_sum_func(value_type, lanes: bool = True):
     """``lane_sum(x) -> T``: the sum of ``x`` over the lanes of the block (every lane gets it), by
-    ``wp.tile_sum``; every lane of the block must call it. ``value_type``: a scalar or vector type."""
+    ``wp.tile_sum``; every lane of the block must call it. ``value_type``: a scalar or vector type.
+    ``lanes`` False: ``x`` itself (one lane per particle), for a kernel built either way."""
 
     @wp.func
     def lane_sum(x: value_type) -> value_type:
         return wp.tile_extract(wp.tile_sum(wp.tile(x, preserve_type=True)), 0)
 
-    return lane_sum
+    @wp.func
+    def own_sum(x: value_type) -> value_type:
+        return x
+
+    return lane_sum if lanes else own_sum
 
 
 @wp.func
@@ -192,7 +197,8 @@ def slot_rows_func(slot_func):
 
 @functools.lru_cache(maxsize=None)
 def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_rows=None, lanes: bool = False,
-                             subcells: int = 1, far_marks: bool = False, plain_fluid_rows=None):
+                             subcells: int = 1, far_marks: bool = False, plain_fluid_rows=None,
+                             lane_arg: bool = False):
     """``traverse(ctx, acc, x_i, h_i, plan, cells, walls, support, radius_sq) -> acc``: ``acc``
     after the row funcs of every row of the block around ``plan.c``.
 
@@ -216,7 +222,8 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     ``lanes`` (build time): ``traverse(..., radius_sq, lane)`` with this thread's lane of the
     particle's block last, passing each row to the row funcs as the lane's share
     (:func:`lane_rows`; their range funcs must step by the lane count, as ``lanes=True`` of
-    :func:`fluid_pairs_func` does).
+    :func:`fluid_pairs_func` does). ``lane_arg``: that signature also without ``lanes`` (the lane
+    unused), for a kernel built either way.
     ``subcells``: the fixed-h rows trimmed by whole cells (1) or by half-cells (2: both tables
     built with ``row_subcells=2``; :func:`kernels.cells.row_visit_func`); the adapted rows read
     whole cells either way (a half-sorted table keeps each cell's range).
@@ -282,7 +289,7 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
                                                                       support * h_i), lane), acc)
         return acc
 
-    if lanes:
+    if lanes or lane_arg:
         return traverse_lane
 
     @inlined_func
