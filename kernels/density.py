@@ -241,8 +241,11 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     pow (``FluidParams.fast_math``; the CPU build ignores it). ``moving`` (colliders that move):
     the scatter uses g - a_w (``walls.acc``); ``sided`` (thin walls): a wall particle and a fluid
     particle interact only where the fluid is on the wall's side, n_b . (x_i - x_b) > 0.
-    ``lanes``: several lanes per particle (:func:`density_pressure_cells_lanes_kernel`; only with
-    the next four at their defaults).
+    ``lanes``: several lanes per particle (only with the next four at their defaults), launched
+    ``wp.launch_tiled(kernel, dim=n, block_dim=L)``, ``k, lane = wp.tid()``: each lane sums its
+    share of the candidates (``kernels.traversal``), the lanes' sums are added (``wp.tile_sum``)
+    before the EOS, lane 0 writes and each lane scatters its share into the walls. The sums run in
+    another order than one lane's (not bit-identical).
     ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
     ``FluidParams.row_subcells``); also the fixed-h rows of a plain particle with ``far_marks``.
     ``cell_subset`` (with ``far_marks``; ``kernels.cells.cell_subset_func``): ``"plain"`` or
@@ -258,12 +261,9 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     (the adapted kernel's wall rows cost it ~40 registers; apart, rho = fluid sum + wall sum, another
     float32 order than the rows interleaved).
     """
-    if lanes:
-        if cell_subset != "all" or density_given or max_registers or wall_part != "with":
-            raise ValueError("lanes: only with cell_subset 'all', density_given False, max_registers 0 and "
-                             "wall_part 'with'")
-        return density_pressure_cells_lanes_kernel(kernel_name, dim, walls, eos, clamp_negative, adaptive, far_marks,
-                                                   wall_scatter, fast_math, moving, sided, row_subcells)
+    if lanes and (cell_subset != "all" or density_given or max_registers or wall_part != "with"):
+        raise ValueError("lanes: only with cell_subset 'all', density_given False, max_registers 0 and "
+                         "wall_part 'with'")
     if density_given and cell_subset != "plain":
         raise ValueError("density_given: only for cell_subset 'plain'")
     max_registers = int(max_registers)
@@ -274,7 +274,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     with_fluid = wall_part != "walls"
     with_walls = walls and wall_part != "fluid"
     walls_later = walls and wall_part == "fluid"  # a near-wall particle waits for the "walls" launch
-    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided)[:2]
+    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes)[:2]
     pressure = pressure_func(eos, clamp_negative)
     if cell_subset != "all" and not far_marks:
         raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
@@ -282,12 +282,13 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     plain_branch = far_marks and cell_subset == "all"  # (a "marked" launch meets no plain particle)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range) if with_fluid else None,
-                                           summed_rows_func(wall_density_range) if with_walls else None,
-                                           subcells=row_subcells, far_marks=plain_branch)
+                                           summed_rows_func(wall_density_range) if with_walls else None, lanes,
+                                           row_subcells, plain_branch, lane_arg=True)
     scatter = walls and wall_scatter and wall_part != "fluid"
-    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided))
-    scatter_into_walls = (cell_pair_traversal_func(dim, adaptive, None, scatter_rows, subcells=row_subcells,
-                                                   far_marks=plain_branch) if scatter else None)
+    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided, lanes))
+    scatter_into_walls = (cell_pair_traversal_func(dim, adaptive, None, scatter_rows, lanes, row_subcells,
+                                                   plain_branch, lane_arg=True) if scatter else None)
+    lane_sum = lane_sum_func(float, lanes)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
                cuda_max_registers=max_registers or None)
@@ -302,7 +303,11 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         p: wp.array(dtype=float),
         wall_sum: wp.array(dtype=wp.vec2),
     ):
-        k = wp.tid()
+        if wp.static(lanes):
+            k, lane = wp.tid()  # a particle's block of lanes; they leave together
+        else:
+            k = wp.tid()
+            lane = 0
         x_i, h_i = sorted_position(particles, k)
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         if not in_subset(t):
@@ -315,72 +320,17 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         if wp.static(density_given):
             rho_i = vr[k][3]
         elif wp.static(wall_part == "walls"):  # the fluid launch's partial sum, then the wall rows
-            rho_i = density_sum(ctx, vr[k][3], x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+            rho_i = density_sum(ctx, vr[k][3], x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane)
         else:
-            rho_i = density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+            rho_i = lane_sum(density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq,
+                                         lane))
         if wp.static(walls_later):
             if t.near != 0:  # finished by the "walls" launch
                 vr[k][3] = rho_i
                 return
         p_i = pressure(rho_i, fluid.eos)
-        vr[k][3] = rho_i  # (its v from the gather)
-        pm[k] = wp.vec2(p_i / (rho_i * rho_i), particles.mass[k])
-        i = cells.order[k]
-        rho[i] = rho_i
-        p[i] = p_i
-        if wp.static(scatter):
-            if t.near == 0:
-                return
-            gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
-            into = WallScatterContext(x_i=x_i, h_i=h_i, rho_i=rho_i, p_i=p_i, gravity=gravity, walls=walls,
-                                      wall_sum=wall_sum)
-            scatter_into_walls(into, int(0), x_i, h_i, t, cells, walls, fluid.support, radius_sq)
-
-    return density_pressure_cells
-
-
-@functools.lru_cache(maxsize=None)
-def density_pressure_cells_lanes_kernel(kernel_name: str, dim: int, walls: bool, eos: str, clamp_negative: bool,
-                                        adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
-                                        fast_math: bool = False, moving: bool = False, sided: bool = False,
-                                        row_subcells: int = 1):
-    """:func:`density_pressure_cells_kernel` with several lanes per particle (its ``lanes=True``):
-    launched ``wp.launch_tiled(kernel, dim=n, block_dim=L)``, ``k, lane = wp.tid()``; each lane
-    sums its share of the candidates (``kernels.traversal``), the lanes' sums are added
-    (``wp.tile_sum``) before the EOS, lane 0 writes, and each lane scatters its share into the
-    walls. The sums run in another order than one lane's (not bit-identical)."""
-    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, True)[:2]
-    pressure = pressure_func(eos, clamp_negative)
-    visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
-    density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range),
-                                           summed_rows_func(wall_density_range) if walls else None, True,
-                                           row_subcells)
-    scatter = walls and wall_scatter
-    scatter_rows = visited_rows_func(wall_scatter_func(kernel_name, dim, moving, sided, True))
-    scatter_into_walls = (cell_pair_traversal_func(dim, adaptive, None, scatter_rows, True, row_subcells)
-                          if scatter else None)
-    lane_sum = lane_sum_func(float)
-
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
-    def density_pressure_cells_lanes(
-        particles: SortedParticles,
-        cells: CellGrid,
-        walls: Walls,
-        fluid: FluidConstants,
-        vr: wp.array(dtype=wp.vec4),
-        pm: wp.array(dtype=wp.vec2),
-        rho: wp.array(dtype=float),
-        p: wp.array(dtype=float),
-        wall_sum: wp.array(dtype=wp.vec2),
-    ):
-        k, lane = wp.tid()
-        x_i, h_i = sorted_position(particles, k)
-        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
-        radius_sq = fluid.support * fluid.support * h_i * h_i
-        ctx = DensityContext(x_i=x_i, h_i=h_i, particles=particles, walls=walls, vr=vr, rho0=fluid.eos.rho0)
-        rho_i = lane_sum(density_sum(ctx, float(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane))
-        p_i = pressure(rho_i, fluid.eos)
-        if lane == 0:
+        writes = lane == 0 if wp.static(lanes) else True  # lane 0 writes (one lane: no branch, at build time)
+        if writes:
             vr[k][3] = rho_i  # (its v from the gather)
             pm[k] = wp.vec2(p_i / (rho_i * rho_i), particles.mass[k])
             i = cells.order[k]
@@ -394,7 +344,7 @@ def density_pressure_cells_lanes_kernel(kernel_name: str, dim: int, walls: bool,
                                       wall_sum=wall_sum)
             scatter_into_walls(into, int(0), x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane)
 
-    return density_pressure_cells_lanes
+    return density_pressure_cells
 
 
 @functools.lru_cache(maxsize=None)
