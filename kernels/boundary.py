@@ -350,13 +350,13 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     ``fast_math`` as in :func:`kernels.density.density_pressure_cells_kernel`. ``moving`` (colliders):
     p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f (x_w - x_f) W_wf] / sum_f W_wf with the wall's
     acceleration ``walls.acc``; ``sided``: only fluid on the wall particle's side counts.
-    ``lanes``: several lanes per wall particle (:func:`wall_pressure_sums_lanes_kernel`).
+    ``lanes``: several lanes per wall particle, launched ``wp.launch_tiled(kernel, dim=n_walls,
+    block_dim=L)``: each lane gathers its share of the fluid candidates (``kernels.traversal``),
+    the lanes' sums are added (``wp.tile_sum``) and lane 0 writes. The sums run in another order
+    than one lane's (not bit-identical).
     ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
     ``FluidParams.row_subcells``).
     """
-    if lanes:
-        return wall_pressure_sums_lanes_kernel(kernel_name, dim, adaptive, eos, clamp_negative, fast_math, moving,
-                                               sided, row_subcells)
     support = float(smoothing_kernel(kernel_name, dim).support)
     visit_plan = visit_plan_func(dim, False, False, False)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
@@ -366,8 +366,10 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         rho_j = ctx.vr[j][3]
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
-    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), subcells=row_subcells)
+    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, lanes)
+    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, lanes, row_subcells,
+                                             lane_arg=True)
+    lane_sum = lane_sum_func(wp.vec2, lanes)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def wall_pressure_sums(
@@ -380,7 +382,12 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         wall_sum: wp.array(dtype=wp.vec2),
         wall_pr: wp.array(dtype=float),
     ):
-        tid = wp.tid()  # over every wall slot; the wall particles with fluid within reach only
+        # over every wall slot; the wall particles with fluid within reach only (a block's lanes leave together)
+        if wp.static(lanes):
+            tid, lane = wp.tid()
+        else:
+            tid = wp.tid()
+            lane = 0
         if tid >= walls.active_count[0]:
             return
         b = walls.active[tid]
@@ -394,62 +401,11 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         t = visit_plan(x_b, 0.0, cells, walls, 0.0)
         ctx = WallPressureGather(x_b=x_b, n_b=n_b, gravity=gravity, particles=particles, vr=vr, pm=pm)
         # fixed h: the merged rows within the cell width kappa h0; adapted: the bound is kappa * the largest length
-        s = pressure_sums(ctx, wp.vec2(0.0), x_b, 0.0, t, cells, walls, wp.static(support), cells.width * cells.width)
-        wall_sum[b] = s
-        wall_pr[b] = wall_pressure_term(s, fluid.eos)
-
-    return wall_pressure_sums
-
-
-@functools.lru_cache(maxsize=None)
-def wall_pressure_sums_lanes_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
-                                    clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
-                                    sided: bool = False, row_subcells: int = 1):
-    """:func:`wall_pressure_sums_kernel` with several lanes per wall particle (its ``lanes=True``):
-    launched ``wp.launch_tiled(kernel, dim=n_walls, block_dim=L)``, each lane gathers its share of
-    the fluid candidates (``kernels.traversal``), the lanes' sums are added (``wp.tile_sum``) and
-    lane 0 writes. The sums run in another order than one lane's (not bit-identical)."""
-    support = float(smoothing_kernel(kernel_name, dim).support)
-    visit_plan = visit_plan_func(dim, False, False, False)
-    wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
-    lane_sum = lane_sum_func(wp.vec2)
-
-    @wp.func
-    def pressure_term(ctx: WallPressureGather, j: int, r_vec: wp.vec3, w_bf: float) -> wp.vec2:
-        rho_j = ctx.vr[j][3]
-        return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
-
-    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, True)
-    pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, True, row_subcells)
-
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
-    def wall_pressure_sums_lanes(
-        walls: Walls,
-        particles: SortedParticles,
-        cells: CellGrid,
-        vr: wp.array(dtype=wp.vec4),
-        pm: wp.array(dtype=wp.vec2),
-        fluid: FluidConstants,
-        wall_sum: wp.array(dtype=wp.vec2),
-        wall_pr: wp.array(dtype=float),
-    ):
-        tid, lane = wp.tid()  # as wall_pressure_sums; a block's lanes leave together
-        if tid >= walls.active_count[0]:
-            return
-        b = walls.active[tid]
-        x_b = walls.x[b]
-        gravity = fluid.gravity_now[0]
-        if wp.static(moving):
-            gravity = gravity - walls.acc[b]  # Adami et al. (2012) eq. 27: the wall's own acceleration
-        n_b = wp.vec4(0.0)
-        if wp.static(sided):
-            n_b = walls.normal[b]
-        t = visit_plan(x_b, 0.0, cells, walls, 0.0)
-        ctx = WallPressureGather(x_b=x_b, n_b=n_b, gravity=gravity, particles=particles, vr=vr, pm=pm)
         s = lane_sum(pressure_sums(ctx, wp.vec2(0.0), x_b, 0.0, t, cells, walls, wp.static(support),
                                    cells.width * cells.width, lane))
-        if lane == 0:
+        writes = lane == 0 if wp.static(lanes) else True  # lane 0 writes (one lane: no branch, at build time)
+        if writes:
             wall_sum[b] = s
             wall_pr[b] = wall_pressure_term(s, fluid.eos)
 
-    return wall_pressure_sums_lanes
+    return wall_pressure_sums
