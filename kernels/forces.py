@@ -395,8 +395,10 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     ``sided``: a wall particle acts only on fluid on its side (thin walls,
     :func:`wall_facing`). With ``colliders``, ``wall_motion`` False (static walls at rest) skips
     reading ``walls.v`` (zero) and ``free_slip`` False (every wall no-slip) the coupling (one).
-    ``lanes``: several lanes per particle (:func:`fluid_acceleration_cells_lanes_kernel`; only with
-    the next three at their defaults).
+    ``lanes``: several lanes per particle (only with the next three at their defaults), launched
+    ``wp.launch_tiled(kernel, dim=n, block_dim=L)``: each lane sums its share of the pair terms,
+    the lanes' sums are added (``wp.tile_sum``) to g and lane 0 writes. The sums run in another
+    order than one lane's (not bit-identical).
     ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
     ``FluidParams.row_subcells``); also the fixed-h rows of a plain particle with ``far_marks``.
     ``cell_subset``, ``max_registers`` and ``wall_part`` as in
@@ -462,9 +464,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     acceleration_sum = cell_pair_traversal_func(
         dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes)) if with_fluid else None,
         summed_rows_func(wall_range) if with_walls else None, lanes, row_subcells,
-        far_marks=far_marks and cell_subset == "all")
-    if lanes:
-        return fluid_acceleration_cells_lanes_kernel(visit_plan, acceleration_sum, fast_math)
+        far_marks=far_marks and cell_subset == "all", lane_arg=True)
+    lane_sum = lane_sum_func(wp.vec3, lanes)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
                cuda_max_registers=max_registers or None)
@@ -480,7 +481,11 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         a_max_sq: wp.array(dtype=float),
     ):
         gravity = fluid.gravity_now[0]  # this sub-step's g [m/s^2] (a gravity ramp sets it on the device)
-        k = wp.tid()
+        if wp.static(lanes):
+            k, lane = wp.tid()  # a particle's block of lanes; they leave together
+        else:
+            k = wp.tid()
+            lane = 0
         x_i, h_i = sorted_position(particles, k)
         v_i, rho_i = sorted_motion(vr, k)
         pr_i = pm[k][0]
@@ -496,53 +501,21 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         start = gravity
         if wp.static(wall_part == "walls"):  # the fluid launch's partial sum
             start = a[cells.order[k]]
-        acc = acceleration_sum(ctx, start, x_i, h_i, t, cells, walls, fluid.support, radius_sq)
+        if wp.static(lanes):  # g added to the lanes' sum
+            start = wp.vec3(0.0)
+        acc = acceleration_sum(ctx, start, x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane)
+        if wp.static(lanes):
+            acc = gravity + lane_sum(acc)
         if wp.static(walls_later):
             if t.near != 0:  # finished by the "walls" launch
                 a[cells.order[k]] = acc
                 return
-        a[cells.order[k]] = acc
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
-
-    return fluid_acceleration_cells
-
-
-@functools.lru_cache(maxsize=None)
-def fluid_acceleration_cells_lanes_kernel(visit_plan, acceleration_sum, fast_math: bool):
-    """The kernel of :func:`fluid_acceleration_cells_kernel` with ``lanes=True`` around its visit plan and
-    its lanes' traversal ``acceleration_sum`` (``kernels.traversal``): launched
-    ``wp.launch_tiled(kernel, dim=n, block_dim=L)``, each lane sums its share of the pair terms,
-    the lanes' sums are added (``wp.tile_sum``) to g and lane 0 writes. The sums run in another
-    order than one lane's (not bit-identical)."""
-    lane_sum = lane_sum_func(wp.vec3)
-
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
-    def fluid_acceleration_cells_lanes(
-        particles: SortedParticles,
-        vr: wp.array(dtype=wp.vec4),
-        pm: wp.array(dtype=wp.vec2),
-        cells: CellGrid,
-        walls: Walls,
-        wall_pr: wp.array(dtype=float),
-        fluid: FluidConstants,
-        a: wp.array(dtype=wp.vec3),
-        a_max_sq: wp.array(dtype=float),
-    ):
-        k, lane = wp.tid()
-        x_i, h_i = sorted_position(particles, k)
-        v_i, rho_i = sorted_motion(vr, k)
-        pr_i = pm[k][0]
-        t = visit_plan(x_i, h_i, cells, walls, fluid.support)
-        radius_sq = fluid.support * fluid.support * h_i * h_i
-        ctx = AccelerationContext(x_i=x_i, v_i=v_i, h_i=h_i, rho_i=rho_i, pr_i=pr_i, k=k, particles=particles, vr=vr,
-                                  pm=pm, walls=walls, wall_pr=wall_pr, fluid=fluid)
-        part = acceleration_sum(ctx, wp.vec3(0.0), x_i, h_i, t, cells, walls, fluid.support, radius_sq, lane)
-        acc = fluid.gravity_now[0] + lane_sum(part)  # this sub-step's g [m/s^2] and the lanes' pair terms
-        if lane == 0:
+        writes = lane == 0 if wp.static(lanes) else True  # lane 0 writes (one lane: no branch, at build time)
+        if writes:
             a[cells.order[k]] = acc
             wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
 
-    return fluid_acceleration_cells_lanes
+    return fluid_acceleration_cells
 
 
 @wp.func
