@@ -209,3 +209,17 @@ def test_pair_lanes_needs_the_summation_cells():
         with pytest.raises(ValueError, match="pair_lanes"):
             FluidParams(pair_lanes=4, **other)
     FluidParams(pair_lanes=1, density="continuity")  # one lane is every pass' own
+
+
+@pytest.mark.parametrize("option", [{"cell_subset": "plain", "far_marks": True, "adaptive": True},
+                                    {"density_given": True}, {"max_registers": 85}, {"wall_part": "fluid"}])
+def test_lanes_refuse_the_split_launches(option):
+    """The lanes build of the density and force passes takes none of the split-launch options."""
+    from skelsph_warp.kernels.density import density_pressure_cells_kernel
+    from skelsph_warp.kernels.forces import fluid_acceleration_cells_kernel
+
+    with pytest.raises(ValueError, match="lanes: only with"):
+        density_pressure_cells_kernel("cubic", 2, True, "tait", True, lanes=True, **option)
+    if "density_given" not in option:
+        with pytest.raises(ValueError, match="lanes: only with"):
+            fluid_acceleration_cells_kernel("cubic", 2, "artificial", True, lanes=True, **option)
