@@ -206,6 +206,21 @@ CELL_SUBSETS = ("all", "plain", "marked")
 WALL_PARTS = ("with", "fluid", "walls")
 
 
+def split_launch_parts(walls: bool, cell_subset: str, far_marks: bool, max_registers: int, wall_part: str):
+    """The split-launch options of a cell density or force pass checked (a bad one raises
+    ``ValueError`` naming it): ``(max_registers, with_fluid, with_walls, walls_later)``, whether the
+    launch reads the fluid rows, the wall rows, and leaves a near-wall particle to a ``"walls"``
+    launch."""
+    if cell_subset != "all" and not far_marks:
+        raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
+    max_registers = int(max_registers)
+    if max_registers < 0:
+        raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
+    if wall_part not in WALL_PARTS:
+        raise ValueError(f"wall_part: expected one of {WALL_PARTS}, got {wall_part!r}")
+    return max_registers, wall_part != "walls", walls and wall_part != "fluid", walls and wall_part == "fluid"
+
+
 @functools.lru_cache(maxsize=None)
 def cell_subset_func(subset: str):
     """``in_subset(plan) -> bool``: whether a pair pass launched for ``subset`` of the particles

@@ -20,7 +20,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import WALL_PARTS, cell_subset_func, visit_plan_func
+from .cells import cell_subset_func, split_launch_parts, visit_plan_func
 from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_position,
@@ -266,18 +266,10 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                          "wall_part 'with'")
     if density_given and cell_subset != "plain":
         raise ValueError("density_given: only for cell_subset 'plain'")
-    max_registers = int(max_registers)
-    if max_registers < 0:
-        raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
-    if wall_part not in WALL_PARTS:
-        raise ValueError(f"wall_part: expected one of {WALL_PARTS}, got {wall_part!r}")
-    with_fluid = wall_part != "walls"
-    with_walls = walls and wall_part != "fluid"
-    walls_later = walls and wall_part == "fluid"  # a near-wall particle waits for the "walls" launch
+    max_registers, with_fluid, with_walls, walls_later = split_launch_parts(walls, cell_subset, far_marks,
+                                                                             max_registers, wall_part)
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes)[:2]
     pressure = pressure_func(eos, clamp_negative)
-    if cell_subset != "all" and not far_marks:
-        raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
     in_subset = cell_subset_func(cell_subset)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     plain_branch = far_marks and cell_subset == "all"  # (a "marked" launch meets no plain particle)

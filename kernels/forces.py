@@ -21,7 +21,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import WALL_PARTS, cell_subset_func, visit_plan_func
+from .cells import cell_subset_func, split_launch_parts, visit_plan_func
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_motion,
                         sorted_position, summed_rows_func)
@@ -407,16 +407,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     """
     if lanes and (cell_subset != "all" or max_registers or wall_part != "with"):
         raise ValueError("lanes: only with cell_subset 'all', max_registers 0 and wall_part 'with'")
-    if cell_subset != "all" and not far_marks:
-        raise ValueError(f"cell_subset: {cell_subset!r} needs far_marks")
-    max_registers = int(max_registers)
-    if max_registers < 0:
-        raise ValueError(f"max_registers: expected an integer >= 0 (0: the compiler's choice), got {max_registers}")
-    if wall_part not in WALL_PARTS:
-        raise ValueError(f"wall_part: expected one of {WALL_PARTS}, got {wall_part!r}")
-    with_fluid = wall_part != "walls"
-    with_walls = walls and wall_part != "fluid"
-    walls_later = walls and wall_part == "fluid"  # a near-wall particle waits for the "walls" launch
+    max_registers, with_fluid, with_walls, walls_later = split_launch_parts(walls, cell_subset, far_marks,
+                                                                             max_registers, wall_part)
     in_subset = cell_subset_func(cell_subset)
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,

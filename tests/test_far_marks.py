@@ -224,3 +224,18 @@ def test_split_plain_launch_trims_by_half_cells_with_the_whole_cell_sums(device,
     g = np.asarray(params.gravity, np.float64)
     assert np.abs(a1[0][order][written] - g).max() > np.linalg.norm(g)
     assert not np.any(a1[0][order][~written])
+
+
+@pytest.mark.parametrize("option, key", [({"cell_subset": "plain"}, "cell_subset"),
+                                         ({"cell_subset": "marked", "far_marks": True, "max_registers": -1},
+                                          "max_registers"),
+                                         ({"wall_part": "both"}, "wall_part")])
+def test_split_launch_options_are_checked(option, key):
+    """The density and force factories name a bad split-launch option (before building a kernel)."""
+    from skelsph_warp.kernels.density import density_pressure_cells_kernel
+    from skelsph_warp.kernels.forces import fluid_acceleration_cells_kernel
+
+    with pytest.raises(ValueError, match=key):
+        density_pressure_cells_kernel("cubic", 2, True, "tait", True, adaptive=True, **option)
+    with pytest.raises(ValueError, match=key):
+        fluid_acceleration_cells_kernel("cubic", 2, "artificial", True, adaptive=True, **option)
