@@ -14,9 +14,9 @@ from skelsph_warp.solver.passes import launch_pair_pass
 NO_SLIP = {"wall_velocity": "no_slip", "viscosity": "laminar", "kinematic_viscosity": 1e-3}
 
 
-def _sim(dim: int, device: str, adapted: bool = False) -> Simulation:
+def _sim(dim: int, device: str, adapted: bool = False, listed: bool = True) -> Simulation:
     scene = dam_break(a=0.1, dx=0.1 / 8, dim=dim, jitter=0.3)
-    sim = Simulation(scene, FluidParams(wall_sums="gather", **NO_SLIP), device=device)
+    sim = Simulation(scene, FluidParams(wall_sums="gather", active_wall_list=listed, **NO_SLIP), device=device)
     if adapted:
         from skelsph_warp import adaptive as ad
 
@@ -68,3 +68,24 @@ def test_gathers_over_active_walls_equal_gathers_over_all(device, dim, adapted):
     assert np.array_equal(sim.wall_pr.numpy()[active], terms.numpy()[active])
     assert np.array_equal(sim.wall_v.numpy()[:nb][active], vel.numpy()[active])
     assert len(idle) and not s_all[idle].any() and not vel.numpy()[idle].any()
+
+
+@pytest.mark.parametrize("dim,adapted", [(3, False), (2, True)])
+def test_without_the_list_every_wall_is_served_and_the_run_is_the_same(device, dim, adapted):
+    """``active_wall_list`` off (the default): every wall particle is listed once, for good, and
+    three sub-steps give the listed run's positions, velocities, densities and pressures bit for
+    bit on the CPU (unlisted wall particles are read by no fluid particle)."""
+    listed, every = _sim(dim, device, adapted), _sim(dim, device, adapted, listed=False)
+    assert FluidParams().active_wall_list is False
+    bw = every.boundaries
+    assert bw.active_count_now() == bw.count
+    assert np.array_equal(bw.active.numpy()[: bw.count], np.arange(bw.count))
+    assert listed.boundaries.active_count_now() < bw.count
+    for a, b in ((listed.state.x, every.state.x), (listed.state.v, every.state.v),
+                 (listed.state.rho, every.state.rho), (listed.state.p, every.state.p)):
+        if wp.get_device(device).is_cpu:
+            assert np.array_equal(a.numpy(), b.numpy())
+        else:  # (CUDA: the gathers' order is fixed, the fluid passes' too; allow rounding anyway)
+            np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="active_wall_list"):
+        FluidParams(active_wall_list="yes")

@@ -306,6 +306,13 @@ class WallSet:
                       inputs=[self.x, self.count, cells, self._stamp, self._reached],
                       outputs=[self.active_count, self.active], device=self.device)
 
+    def serve_every_wall(self) -> None:
+        """List every wall particle as active, once, instead of :meth:`find_active` each sub-step
+        (``FluidParams.active_wall_list`` off): the gathers then serve them all."""
+        self.active.assign(wp.array(np.arange(max(self.count, 1), dtype=np.int32), dtype=wp.int32,
+                                    device=self.device))
+        self.active_count.fill_(self.count)
+
     def bundle_over_all(self) -> bundles.Walls:
         """The walls' bundle with every wall particle listed as active: the gathers run over all
         of them, as without :meth:`find_active` (benchmarks and tests compare the two)."""

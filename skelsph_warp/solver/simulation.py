@@ -426,9 +426,12 @@ class Simulation:
                 # towards rho0 (their volume psi/rho0), a pressure drop at every re-initialisation
                 self._shepard = dk.shepard_density_cells_kernel(self.kernel, self.dim, False, adaptive,
                                                                 self._far_marks, fast, **rows)
-        # the walls' gathers (Adami sums, no-slip velocities) serve only the wall particles with
-        # fluid within reach, listed after each cell sort (kernels/wall_activity.py)
-        self._wall_activity = self.has_walls and self._use_cells and (self._wall_gather or self._no_slip)
+        # the walls' gathers (Adami sums, no-slip velocities) serve the wall particles with fluid
+        # within reach, listed after each cell sort (kernels/wall_activity.py), or all of them
+        gathers = self.has_walls and self._use_cells and (self._wall_gather or self._no_slip)
+        self._wall_activity = gathers and p.active_wall_list
+        if gathers and not p.active_wall_list:
+            self.boundaries.serve_every_wall()
         if p.viscosity == "laminar_sps" and not self._use_cells:
             raise ValueError("viscosity: 'laminar_sps' needs neighbor_search = 'cells'")
         self._continuity = p.density == "continuity"
