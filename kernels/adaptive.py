@@ -250,6 +250,28 @@ def mark_neighbor(ctx: NeighborMarks, slot: int, acc: int) -> int:
     return acc
 
 
+@wp.struct
+class SkeletalSupports:
+    """What an own-radius visit of the skeletal particles over the solver's cell sort reads: the
+    sorted fluid and its cells, the positions ``x`` [m] in the caller's order, each skeletal slot's
+    particle id ``skeletal_index`` (-1: unused) and length ``slot_h`` [m], and kappa ``support``."""
+
+    particles: SortedParticles
+    cells: CellGrid
+    x: wp.array(dtype=wp.vec3)
+    skeletal_index: wp.array(dtype=wp.int32)
+    slot_h: wp.array(dtype=float)
+    support: float
+
+
+def skeletal_supports(particles, cells, x, skeletal_index, slot_h, support: float) -> SkeletalSupports:
+    """The :class:`SkeletalSupports` bundle of one launch."""
+    sk = SkeletalSupports()
+    sk.particles, sk.cells, sk.x = particles, cells, x
+    sk.skeletal_index, sk.slot_h, sk.support = skeletal_index, slot_h, float(support)
+    return sk
+
+
 @functools.lru_cache(maxsize=None)
 def skeletal_neighbor_rows_kernel(dim: int):
     """Eq. (4.5)'s neighbour sums of each skeletal particle s, one row at a time: thread (s, row)
@@ -263,26 +285,22 @@ def skeletal_neighbor_rows_kernel(dim: int):
 
     @wp.kernel(module="unique", enable_backward=False)
     def skeletal_neighbor_rows(
-        particles: SortedParticles,
-        cells: CellGrid,
-        x: wp.array(dtype=wp.vec3),
+        sk: SkeletalSupports,
         pilot_density: wp.array(dtype=float),
-        support: float,
-        skeletal_index: wp.array(dtype=wp.int32),
-        slot_h: wp.array(dtype=float),
         rows: int,
         row_density: wp.array(dtype=float),
         row_count: wp.array(dtype=wp.int32),
     ):
         s, row = wp.tid()
-        i = skeletal_index[s]
+        i = sk.skeletal_index[s]
         if i < 0:
             return
-        x_i = x[i]
-        radius = support * slot_h[s]
-        ctx = NeighborDensities(x_i=x_i, i=i, radius=radius, particles=particles, order=cells.order,
+        x_i = sk.x[i]
+        radius = sk.support * sk.slot_h[s]
+        ctx = NeighborDensities(x_i=x_i, i=i, radius=radius, particles=sk.particles, order=sk.cells.order,
                                 pilot_density=pilot_density)
-        sums = neighbor_row(ctx, NeighborDensitySum(density_sum=float(0.0), neighbors=int(0)), x_i, radius, cells, row)
+        sums = neighbor_row(ctx, NeighborDensitySum(density_sum=float(0.0), neighbors=int(0)), x_i, radius, sk.cells,
+                            row)
         row_density[s * rows + row] = sums.density_sum
         row_count[s * rows + row] = sums.neighbors
 
@@ -454,24 +472,19 @@ def mark_skeletal_neighborhoods_cells_kernel(dim: int):
 
     @wp.kernel(module="unique", enable_backward=False)
     def mark_skeletal_neighborhoods_cells(
-        particles: SortedParticles,
-        cells: CellGrid,
-        x: wp.array(dtype=wp.vec3),
-        skeletal_index: wp.array(dtype=wp.int32),
-        slot_h: wp.array(dtype=float),
-        support: float,
+        sk: SkeletalSupports,
         need: wp.array(dtype=wp.int32),
     ):
         s, row = wp.tid()
-        i = skeletal_index[s]
+        i = sk.skeletal_index[s]
         if i < 0:
             return
         if row == 0:
             need[i] = 1
-        x_i = x[i]
-        radius = support * slot_h[s]
-        ctx = NeighborMarks(x_i=x_i, radius=radius, particles=particles, order=cells.order, need=need)
-        mark_row(ctx, int(0), x_i, radius, cells, row)  # (the flags are its output)
+        x_i = sk.x[i]
+        radius = sk.support * sk.slot_h[s]
+        ctx = NeighborMarks(x_i=x_i, radius=radius, particles=sk.particles, order=sk.cells.order, need=need)
+        mark_row(ctx, int(0), x_i, radius, sk.cells, row)  # (the flags are its output)
 
     return mark_skeletal_neighborhoods_cells
 

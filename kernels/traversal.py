@@ -240,6 +240,16 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
     share = lane_rows if lanes else whole_rows
 
     @inlined_func
+    def fixed_row(ctx: context, acc: accumulator, x_i: wp.vec3, c: wp.vec3i, a: int, b: int, plan: VisitPlan,
+                  cells: CellGrid, walls: Walls, radius_sq: float, lane: int) -> accumulator:
+        if wp.static(visit_fluid):
+            acc = fluid_rows_plain(ctx, share(row_visit(x_i, c, a, b, cells, radius_sq), lane), acc)
+        if wp.static(visit_walls):
+            if plan.near != 0:
+                acc = wall_rows(ctx, share(row_visit(x_i, c, a, b, walls.cells, radius_sq), lane), acc)
+        return acc
+
+    @inlined_func
     def fixed_rows(ctx: context, acc: accumulator, x_i: wp.vec3, plan: VisitPlan, cells: CellGrid, walls: Walls,
                    radius_sq: float, lane: int) -> accumulator:
         c = plan.c
@@ -247,11 +257,7 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
         if wp.static(subcells == 1):
             for a in range(-1, 2):
                 for b in range(-reach_z, reach_z + 1):
-                    if wp.static(visit_fluid):
-                        acc = fluid_rows_plain(ctx, share(row_visit(x_i, c, a, b, cells, radius_sq), lane), acc)
-                    if wp.static(visit_walls):
-                        if plan.near != 0:
-                            acc = wall_rows(ctx, share(row_visit(x_i, c, a, b, walls.cells, radius_sq), lane), acc)
+                    acc = fixed_row(ctx, acc, x_i, c, a, b, plan, cells, walls, radius_sq, lane)
         else:
             # the same rows by half-cells; the loop over a kept rolled (its bound is not a
             # constant, so Warp does not unroll it): unrolled, the larger body made the CPU build
@@ -259,11 +265,7 @@ def cell_pair_traversal_func(dim: int, adaptive: bool, fluid_rows=None, wall_row
             reach = wp.min(plan.reach, 1)
             for a in range(-reach, reach + 1):
                 for b in range(-reach_z, reach_z + 1):
-                    if wp.static(visit_fluid):
-                        acc = fluid_rows_plain(ctx, share(row_visit(x_i, c, a, b, cells, radius_sq), lane), acc)
-                    if wp.static(visit_walls):
-                        if plan.near != 0:
-                            acc = wall_rows(ctx, share(row_visit(x_i, c, a, b, walls.cells, radius_sq), lane), acc)
+                    acc = fixed_row(ctx, acc, x_i, c, a, b, plan, cells, walls, radius_sq, lane)
         return acc
 
     @inlined_func

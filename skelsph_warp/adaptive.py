@@ -547,9 +547,10 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                     rows = own_radius_rows(int(sim.dim), view.cells.reach) if view is not None else 0
                     self._reserve_row_sums(self._n_skeletal * rows)
                     if view is not None:  # eq. (4.5)'s sums row by row, one thread per (skeletal particle, row)
+                        sk = ak.skeletal_supports(view.particles, view.cells, s.x, self._skeletal_index, self._slot_h,
+                                                  sim.support)
                         wp.launch(ak.skeletal_neighbor_rows_kernel(int(sim.dim)), (self._n_skeletal, rows),
-                                  inputs=[view.particles, view.cells, s.x, self._rho_pilot, sim.support,
-                                          self._skeletal_index, self._slot_h, rows],
+                                  inputs=[sk, self._rho_pilot, rows],
                                   outputs=[self._row_density, self._row_count], device=self._device)
                     wp.launch(
                         ak.skeletal_length_kernel(self.reading, banded, self._node_h_max is not None, on_cells),
@@ -625,9 +626,10 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                 self._need.zero_()
                 if self._n_skeletal:
                     rows = own_radius_rows(dim, view.cells.reach)  # one thread per (skeletal particle, row)
+                    sk = ak.skeletal_supports(view.particles, view.cells, s.x, self._skeletal_index, self._slot_h,
+                                              sim.support)
                     wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim), (self._n_skeletal, rows),
-                              inputs=[view.particles, view.cells, s.x, self._skeletal_index, self._slot_h,
-                                      float(sim.support)],
+                              inputs=[sk],
                               outputs=[self._need], device=self._device)
             wp.launch(ak.pilot_density_cells_kernel(sim.kernel, dim, bool(view.has_walls), self._counts_neighbors,
                                                     not skeletal, skeletal, view.fast_math), n,

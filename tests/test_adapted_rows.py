@@ -17,23 +17,7 @@ import warp as wp
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
 
-
-class _GivenLengths:
-    """A smoothing update writing given lengths [m] (one per particle) every step."""
-
-    graph_safe = True
-    uses_sim_grid = False
-    local_frame = True
-
-    def __init__(self, h, few):
-        self.h = np.asarray(h, np.float32)
-        self.grows_few_lengths = few
-
-    def h_bounds(self, sim):
-        return 0.5 * sim.h0, 2.5 * sim.h0
-
-    def update(self, sim):
-        wp.copy(sim.state.h, wp.array(self.h, dtype=float, device=sim.device), count=sim.n)
+from given_lengths import GivenLengths
 
 
 @pytest.mark.parametrize("dim,few,top", [(2, False, 2.5), (3, False, 2.5), (3, True, 2.5), (3, False, 1.3)])
@@ -52,7 +36,7 @@ def test_adapted_rows_match_hashgrid(device, dim, few, top):
             rng = np.random.default_rng(7)
         else:
             h = h0 * np.random.default_rng(7).uniform(0.5, top, n)
-        sim.set_smoothing_update(_GivenLengths(h, few))
+        sim.set_smoothing_update(GivenLengths(h, few))
         assert search == "hashgrid" or (sim.cells.reach == 3 and sim.far_marks == few)
         sim.step()
         if search == "cells":
@@ -75,7 +59,7 @@ def test_no_slip_wall_velocity_rows_match_brute_force(dim, adapted):
     sim = Simulation(scene, FluidParams(wall_velocity="no_slip", viscosity="laminar", kinematic_viscosity=1e-3),
                      device="cpu")
     if adapted:
-        sim.set_smoothing_update(_GivenLengths(sim.h0 * np.random.default_rng(3).uniform(0.5, 2.5, n), False))
+        sim.set_smoothing_update(GivenLengths(sim.h0 * np.random.default_rng(3).uniform(0.5, 2.5, n), False))
     sim.state.v.assign(np.random.default_rng(5).normal(size=(sim.state.v.shape[0], 3)).astype(np.float32)
                        * ([1, 1, 1] if dim == 3 else [1, 1, 0]))
     sim.step()  # x, h and v of the pass: read them before the integration moved x and v

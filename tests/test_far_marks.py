@@ -15,6 +15,8 @@ from skelsph_warp.kernels.cells import CELL_FAR, CELL_PLAIN
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
 
+from given_lengths import GivenLengths
+
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_every_pair_lies_within_the_cells_its_particle_visits(device, dim):
@@ -51,24 +53,6 @@ def test_every_pair_lies_within_the_cells_its_particle_visits(device, dim):
     assert far.mean() < 0.7 and (reach == 1).sum() > 0.3 * sim.n
 
 
-class _GivenLengths:
-    """A smoothing update writing given lengths [m] every step; ``few``: the solver's far marks."""
-
-    graph_safe = True
-    uses_sim_grid = False
-    local_frame = True
-
-    def __init__(self, h, few):
-        self.h = np.asarray(h, np.float32)
-        self.grows_few_lengths = few
-
-    def h_bounds(self, sim):
-        return 0.5 * sim.h0, 2.5 * sim.h0
-
-    def update(self, sim):
-        wp.copy(sim.state.h, wp.array(self.h, dtype=float, device=sim.device), count=sim.n)
-
-
 def _mixed_lengths(n, h0, seed=3):
     """h0 on most particles; a few long (past one cell), a few between, a few short."""
     rng = np.random.default_rng(seed)
@@ -97,7 +81,7 @@ def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, 
     for few in (True, False):
         sim = Simulation(scene, FluidParams(), device=device)
         h = _mixed_lengths(n, sim.h0)
-        sim.set_smoothing_update(_GivenLengths(h, few))
+        sim.set_smoothing_update(GivenLengths(h, few))
         assert sim.far_marks == few and sim.cells.reach == 3
         for _ in range(2):
             sim.step()
@@ -172,7 +156,7 @@ def test_split_plain_launch_trims_by_half_cells_with_the_whole_cell_sums(device,
     params = FluidParams(wall_sums="scatter")
     sim = Simulation(scene, params, device=device)
     assert sim.row_subcells == 2
-    sim.set_smoothing_update(_GivenLengths(_mixed_lengths(len(scene.positions), sim.h0), True))
+    sim.set_smoothing_update(GivenLengths(_mixed_lengths(len(scene.positions), sim.h0), True))
     for _ in range(2):
         sim.step()
     plain_kernel, marked_kernel = sim.pass_kernels["density_pressure"]
