@@ -386,8 +386,7 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         if wp.static(lanes):
             tid, lane = wp.tid()
         else:
-            tid = wp.tid()
-            lane = 0
+            tid, lane = wp.tid(), 0
         if tid >= walls.active_count[0]:
             return
         b = walls.active[tid]

@@ -222,17 +222,22 @@ def split_launch_parts(walls: bool, cell_subset: str, far_marks: bool, max_regis
 
 
 @functools.lru_cache(maxsize=None)
-def cell_subset_func(subset: str):
+def cell_subset_func(subset: str, wall_part: str = "with"):
     """``in_subset(plan) -> bool``: whether a pair pass launched for ``subset`` of the particles
     handles this one: ``"all"``; ``"plain"``, the particles in ``CELL_PLAIN`` cells (with far
     marks, a launch of the fixed-h kernel: every length it meets is h0); ``"marked"``, the others
     (a launch of the adapted kernel). The two launches together are one pass over every particle,
-    each at its own kernel's register count."""
+    each at its own kernel's register count. ``wall_part`` ``"walls"`` (the wall rows' own launch,
+    ``WALL_PARTS``) also leaves out the particles with no wall particle in reach."""
     if subset not in CELL_SUBSETS:
         raise ValueError(f"cell_subset: expected one of {CELL_SUBSETS}, got {subset!r}")
+    walls_only = wall_part == "walls"
 
     @wp.func
     def in_subset(plan: VisitPlan) -> bool:
+        if wp.static(walls_only):
+            if plan.near == 0:
+                return False
         if wp.static(subset == "plain"):
             return plan.plain != 0
         if wp.static(subset == "marked"):

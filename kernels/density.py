@@ -270,7 +270,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                                                                              max_registers, wall_part)
     fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes)[:2]
     pressure = pressure_func(eos, clamp_negative)
-    in_subset = cell_subset_func(cell_subset)
+    in_subset = cell_subset_func(cell_subset, wall_part)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)
     plain_branch = far_marks and cell_subset == "all"  # (a "marked" launch meets no plain particle)
     density_sum = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_density_range) if with_fluid else None,
@@ -298,15 +298,11 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         if wp.static(lanes):
             k, lane = wp.tid()  # a particle's block of lanes; they leave together
         else:
-            k = wp.tid()
-            lane = 0
+            k, lane = wp.tid(), 0
         x_i, h_i = sorted_position(particles, k)
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         if not in_subset(t):
             return
-        if wp.static(wall_part == "walls"):
-            if t.near == 0:
-                return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = DensityContext(x_i=x_i, h_i=h_i, particles=particles, walls=walls, vr=vr, rho0=fluid.eos.rho0)
         if wp.static(density_given):

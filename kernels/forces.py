@@ -409,7 +409,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         raise ValueError("lanes: only with cell_subset 'all', max_registers 0 and wall_part 'with'")
     max_registers, with_fluid, with_walls, walls_later = split_launch_parts(walls, cell_subset, far_marks,
                                                                              max_registers, wall_part)
-    in_subset = cell_subset_func(cell_subset)
+    in_subset = cell_subset_func(cell_subset, wall_part)
     fluid_pair, wall_pair, coupled_wall_pair = pair_acceleration_funcs(kernel_name, dim, viscosity, eos,
                                                                        clamp_negative, not adaptive,
                                                                        pressure_scale)[:3]
@@ -476,17 +476,13 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         if wp.static(lanes):
             k, lane = wp.tid()  # a particle's block of lanes; they leave together
         else:
-            k = wp.tid()
-            lane = 0
+            k, lane = wp.tid(), 0
         x_i, h_i = sorted_position(particles, k)
         v_i, rho_i = sorted_motion(vr, k)
         pr_i = pm[k][0]
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         if not in_subset(t):
             return
-        if wp.static(wall_part == "walls"):
-            if t.near == 0:
-                return
         radius_sq = fluid.support * fluid.support * h_i * h_i
         ctx = AccelerationContext(x_i=x_i, v_i=v_i, h_i=h_i, rho_i=rho_i, pr_i=pr_i, k=k, particles=particles, vr=vr,
                                   pm=pm, walls=walls, wall_pr=wall_pr, fluid=fluid)
