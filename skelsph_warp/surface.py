@@ -28,7 +28,8 @@ could otherwise put a node on different sides of the level in the two blocks).
 
 Limitations: a frame whose box would need more than ``max_nodes`` grid nodes is meshed with a
 coarser cube (a warning says so, and :attr:`SurfaceMesh.cube_size` records the size used). The
-blocked path's particle-to-block lists take 16 B per (particle, block) pair beside the budget. 3D only: a
+blocked path's particle-to-block lists take 16 B per (particle, block) pair beside the budget while
+they are sorted, then 4 B on the device (and 4 B of block ids on the host) during the block loop. 3D only: a
 2D scene has no surface to mesh (its free surface is a curve).
 """
 
@@ -383,7 +384,8 @@ def bin_particles(particles, reach_per_h, origin, cube, cubes, nblocks, device):
     block_of = _host(keys[:total])
     del keys
     starts = np.concatenate([[0], np.flatnonzero(np.diff(block_of)) + 1, [total]])
-    return block_of[starts[:-1]], starts, ids[:total]
+    # a copy of the sorted half: the scratch half is freed before the block loop, not held by a view
+    return block_of[starts[:-1]], starts, wp.clone(ids[:total])
 
 
 def _weld(parts, cubes, global_shape, origin, cube) -> SurfaceMesh:

@@ -135,3 +135,40 @@ def test_seams_stay_closed_when_blocks_sum_a_shared_node_differently(monkeypatch
     mesh = rec.reconstruct(x, v, m, rho, h)
     tm = trimesh.Trimesh(mesh.points, mesh.faces, process=False)
     assert rec.last_blocks > 20 and tm.is_watertight and tm.is_winding_consistent
+
+
+def test_particle_block_lists_free_their_sort_scratch(monkeypatch):
+    """``bin_particles`` sorts (block, particle) pairs in arrays twice their length (the radix
+    sort's scratch); the ids it returns are their own array, so the scratch is freed before the
+    block loop instead of being held for the whole frame by a view."""
+    import gc
+    import weakref
+
+    from skelsph_warp import surface
+
+    made, returned = [], []
+    empty, bin_particles = wp.empty, surface.bin_particles
+
+    def recorded_empty(*args, **kwargs):
+        a = empty(*args, **kwargs)
+        made.append(weakref.ref(a))
+        return a
+
+    def recorded_bin(*args, **kwargs):
+        monkeypatch.setattr(wp, "empty", recorded_empty)
+        try:
+            out = bin_particles(*args, **kwargs)
+        finally:
+            monkeypatch.setattr(wp, "empty", empty)
+        returned.append(out)
+        return out
+
+    monkeypatch.setattr(surface, "bin_particles", recorded_bin)
+    x, v, m, rho, h = two_drops()
+    rec = SurfaceReconstructor(DX, H, grid_budget=SMALL_BUDGET, device="cpu")
+    rec.reconstruct(x, v, m, rho, h)
+    gc.collect()
+    blocks, starts, ids = returned[0]
+    total = int(starts[-1])
+    assert total > len(x) and ids.shape[0] == total
+    assert [r for r in made if r() is not None and r().shape[0] == 2 * total] == []
