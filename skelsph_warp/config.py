@@ -188,8 +188,9 @@ def _section_options() -> dict[str, dict[str, Option]]:
                              "the surface (no pressure through a wall thinner than the support)"),
         "collider_safety_net": Option(("bool",), FROM_CODE, "colliders: put a particle that crossed into a collider "
                                       "back on its surface after each sub-step (Coulomb friction)"),
-        "active_wall_list": Option(("bool",), FROM_CODE, "the walls' gathers over a per-sub-step list of the wall "
-                                   "particles with fluid within reach instead of over all (same results)"),
+        "active_wall_list": Option(("bool", "string"), FROM_CODE, "the walls' gathers over a per-sub-step list of the "
+                                   "wall particles with fluid within reach instead of over all (same results); auto: "
+                                   "where they run several lanes per wall particle", choices=("auto",)),
     }
     for key, (lo, hi) in FLUID_LIMITS.items():  # the same bounds FluidParams applies
         if fluid[key].kinds == ("number",):

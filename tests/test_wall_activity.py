@@ -76,7 +76,9 @@ def test_without_the_list_every_wall_is_served_and_the_run_is_the_same(device, d
     three sub-steps give the listed run's positions, velocities, densities and pressures bit for
     bit on the CPU (unlisted wall particles are read by no fluid particle)."""
     listed, every = _sim(dim, device, adapted), _sim(dim, device, adapted, listed=False)
-    assert FluidParams().active_wall_list is False
+    assert FluidParams().active_wall_list == "auto" and listed.pair_lanes == 1
+    auto = Simulation(dam_break(a=0.1, dx=0.1 / 8, dim=dim), FluidParams(wall_sums="gather", **NO_SLIP), device=device)
+    assert (auto.boundaries.active_count_now() < auto.boundaries.count) == (auto.pair_lanes > 1)
     bw = every.boundaries
     assert bw.active_count_now() == bw.count
     assert np.array_equal(bw.active.numpy()[: bw.count], np.arange(bw.count))
@@ -87,5 +89,6 @@ def test_without_the_list_every_wall_is_served_and_the_run_is_the_same(device, d
             assert np.array_equal(a.numpy(), b.numpy())
         else:  # (CUDA: the gathers' order is fixed, the fluid passes' too; allow rounding anyway)
             np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-5, atol=1e-6)
-    with pytest.raises(ValueError, match="active_wall_list"):
-        FluidParams(active_wall_list="yes")
+    for bad in ("yes", 1, None):
+        with pytest.raises(ValueError, match="active_wall_list"):
+            FluidParams(active_wall_list=bad)

@@ -147,12 +147,14 @@ class FluidParams:
             ``Collider.friction``), counted in ``stats()["collider_corrections"]``. Default on.
         active_wall_list: list the wall particles with fluid within reach after each cell sort
             and run the walls' gathers (Adami sums, no-slip velocities) over that list only
-            (``kernels/wall_activity.py``; three more launches a sub-step). Default off: on an
-            H200 the gathers over the list took as long as over every wall particle (an idle wall
-            particle's rows are empty cells, cheap to read) while the list cost 0.066 ms a
-            sub-step at 1M particles and 0.035 ms at 1e4 (``benchmarks/NOTES.md``, "GPU at
-            3ceb536"). The results are the same either way, bit for bit: an unlisted wall
-            particle is read by no fluid particle.
+            (``kernels/wall_activity.py``; three more launches a sub-step): True, False, or
+            ``"auto"`` (default): on where the walls' gather runs several lanes per wall particle
+            (``pair_lanes`` > 1: an idle wall particle would hold a whole block of lanes), off
+            otherwise. On an H200 with one lane the gather over the list took as long as over every
+            wall particle (an idle wall particle's rows are empty cells, cheap to read) while the
+            list cost 0.066 ms a sub-step at 1M particles; the small scene of 32 lanes was measured
+            with the list (``benchmarks/NOTES.md``, "GPU at 3ceb536"). The results are the same
+            either way, bit for bit: an unlisted wall particle is read by no fluid particle.
         pair_lanes: lanes (threads) per particle in the fixed-h summation pair passes of the cell
             path (density with its EOS and wall scatter, the walls' gather of their Adami sums, the
             forces): L lanes share one particle's candidates (lane l takes every L-th slot of each
@@ -217,7 +219,7 @@ class FluidParams:
     row_subcells: int | None = None
     thin_walls: bool = True
     collider_safety_net: bool = True
-    active_wall_list: bool = False
+    active_wall_list: bool | str = "auto"
 
     def __post_init__(self):
         _validate.choice("kernel", self.kernel, KERNEL_NAMES)
@@ -280,7 +282,10 @@ class FluidParams:
             self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
-        self.active_wall_list = _validate.boolean("active_wall_list", self.active_wall_list)
+        if not (isinstance(self.active_wall_list, str) and self.active_wall_list == "auto"):
+            if not isinstance(self.active_wall_list, (bool, np.bool_)):
+                raise ValueError(f"active_wall_list: expected true, false or \"auto\", got {self.active_wall_list!r}")
+            self.active_wall_list = bool(self.active_wall_list)
         self.calibrate_pressure_gradient = _validate.boolean("calibrate_pressure_gradient",
                                                              self.calibrate_pressure_gradient)
         if self.wall_velocity == "no_slip" and self.neighbor_search != "cells":

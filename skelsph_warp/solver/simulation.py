@@ -429,8 +429,9 @@ class Simulation:
         # the walls' gathers (Adami sums, no-slip velocities) serve the wall particles with fluid
         # within reach, listed after each cell sort (kernels/wall_activity.py), or all of them
         gathers = self.has_walls and self._use_cells and (self._wall_gather or self._no_slip)
-        self._wall_activity = gathers and p.active_wall_list
-        if gathers and not p.active_wall_list:
+        listed = p.active_wall_list if isinstance(p.active_wall_list, bool) else self._pair_lanes > 1
+        self._wall_activity = gathers and listed
+        if gathers and not listed:
             self.boundaries.serve_every_wall()
         if p.viscosity == "laminar_sps" and not self._use_cells:
             raise ValueError("viscosity: 'laminar_sps' needs neighbor_search = 'cells'")
