@@ -223,3 +223,23 @@ def test_lanes_refuse_the_split_launches(option):
     if "density_given" not in option:
         with pytest.raises(ValueError, match="lanes: only with"):
             fluid_acceleration_cells_kernel("cubic", 2, "artificial", True, lanes=True, **option)
+
+
+def test_auto_lanes_read_the_capacity_at_construction(monkeypatch):
+    """``pair_lanes="auto"`` decides by the capacity at construction (FluidParams.pair_lanes): a
+    re-specialisation after emitters grew the arrays (set_smoothing_update) keeps that capacity."""
+    import skelsph_warp.solver.simulation as simulation
+
+    seen = []
+
+    def recorded(params, cuda, adaptive, capacity):
+        seen.append(capacity)
+        return pair_lanes_for(params, cuda, adaptive, capacity)
+
+    monkeypatch.setattr(simulation, "pair_lanes_for", recorded)
+    sim = Simulation(dam_break(a=0.1, dx=0.1 / 4, dim=2), FluidParams(), device="cpu")
+    built = sim.state.x.shape[0]
+    sim.add_particles(np.full((2 * built, 2), 0.05) + np.arange(2 * built)[:, None] * [1e-3, 0.0])
+    assert sim.state.x.shape[0] > built
+    sim.set_smoothing_update(None)
+    assert seen and set(seen) == {built}

@@ -171,6 +171,7 @@ class Simulation:
         if capacity < n:
             raise ValueError(f"capacity: must be >= the initial particle count {n}, got {capacity}")
         self.n = n
+        self._built_capacity = max(capacity, 1)  # pair_lanes "auto" decides by it (FluidParams.pair_lanes)
         self.time = 0.0
         self.dt = 0.0
         self._next_id = n
@@ -355,7 +356,7 @@ class Simulation:
                 bw.mark_near(self._reach)
             # several lanes per particle in the fixed-h summation passes (FluidParams.pair_lanes;
             # one lane where lengths adapt, so the split launches below run one lane each)
-            self._pair_lanes = lanes = pair_lanes_for(p, self.device.is_cuda, adaptive, self.state.x.shape[0])
+            self._pair_lanes = lanes = pair_lanes_for(p, self.device.is_cuda, adaptive, self._built_capacity)
             if lanes > 1:
                 variant["lanes"] = True
             # far marks (summation): the particles that meet only lengths h0 run the fixed-h kernel,
