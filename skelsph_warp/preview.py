@@ -33,9 +33,9 @@ path and share on the path against the final run; results in ``docs/shot.md``).
 Limitations: the coarse lattice holds only the whole coarse cells that fit the region the
 builder fills, so the starting fluid can be up to one coarse layer less per face than the
 final's (less mass, a lower fill level; a box 0.15 m deep at dx 0.02 holds 7 layers, 0.14 m,
-at dx 0.04 three, 0.12 m); fluid thinner than dx' everywhere is refused; groups are not
-split back during the run (the thesis' dynamic split for regions that need detail is not
-built); detail smaller than dx' (thin sheets, drops) is lost by design.
+at dx 0.04 three, 0.12 m); fluid thinner than dx' everywhere is refused; the coarse particles
+are not split during the run (the thesis' dynamic split of groups in regions that need detail
+is not built); detail smaller than dx' (thin sheets, drops) is lost by design.
 """
 
 from __future__ import annotations

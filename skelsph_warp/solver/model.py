@@ -170,12 +170,13 @@ class FluidParams:
             (an explicit L > 1 with adapted lengths is refused when the simulation specialises its
             passes). Measured: ``benchmarks/NOTES.md``.
         row_subcells: 1, 2 or None (default: ``DEFAULT_ROW_SUBCELLS``, 2 in 3D and 1 in 2D): the
-            fixed-h pair passes (density, forces, continuity, Shepard, SPS, the walls' gathers)
+            fixed-h pair passes (density, forces, continuity, Shepard, SPS, the walls' Adami gather;
+            the no-slip velocity gather reads the adapted rows either way)
             read each row of three cells along the rows' axis (z in 3D, y in 2D) trimmed by whole
             cells (1) or by half-cells (2: the cell tables are sorted by half-cell and keep each
             cell's split, ``kernels/cells.py``), which visits about a fifth fewer candidates per
-            neighbour (3D dam break at 1M: 4.89 -> 3.95; ``benchmarks/NOTES.md``, "row
-            sub-cells"). The neighbours found are the same; the order of the sums within a cell
+            neighbour (3D dam break at 1M: 4.89 -> 3.95 a neighbour; ``benchmarks/NOTES.md``,
+            "row sub-cells"). The neighbours found are the same; the order of the sums within a cell
             changes, so 1 and 2 agree to float rounding, not bit for bit (1 is the path of the
             solver before the option). Costs one int32 per cell-table slot of the fluid's and the
             walls' tables (8 MiB each in 3D, 4 MiB in 2D). Adapted-h passes read whole cells
