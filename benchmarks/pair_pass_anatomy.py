@@ -112,8 +112,9 @@ def main(argv=None):
     with wp.ScopedDevice(device):
         side = max(4, round(args.n ** (1.0 / 3.0)))
         options = {} if args.row_subcells is None else {"row_subcells": args.row_subcells}
+        # the list of active walls on: the wall_sums row gathers over it ("auto" leaves it off at one lane)
         sim = Simulation(dam_break(a=1.0, dx=1.0 / side, dim=3), FluidParams(wall_sums="gather", pair_lanes=1,
-                                                                             **options),
+                                                                             active_wall_list=True, **options),
                          device=device)
         sim.run_substeps(2)
         wp.synchronize_device(device)

@@ -197,6 +197,8 @@ def test_pair_pass_anatomy_smoke(tmp_path):
     assert set(res["ms"]) >= {"bare_hashgrid", "cells27", "rows", "production", "wall_sums", "forces", "forces_nowall",
                               "production_lanes32", "wall_sums_lanes32", "forces_lanes32"}
     assert all(ms > 0.0 for ms in res["ms"].values()) and res["walls"] > 0
+    # the wall_sums row's list holds the wall particles with fluid within reach, not all of them
+    assert 0 < res["active_walls"] < res["walls"]
     assert (tmp_path / "pair_pass_anatomy.json").exists()
 
 
