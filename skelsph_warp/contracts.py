@@ -29,7 +29,8 @@ Each declares three flags the solver reads instead of probing for attributes:
 - ``gives_h0_density`` (smoothing updates only, optional, default False): every update leaves
   the density at h0 of this sub-step's positions, walls included (the fixed-h sum of eq. 2.4),
   in ``h0_density()`` (a device array in particle order): a solver with far marks takes rho
-  there for the particles whose 3^d cells hold only lengths h0, instead of summing it again;
+  there for the particles whose 3^d cells hold only lengths h0, instead of summing it again
+  (not with thin-walled colliders: their side rule, ``FluidParams.thin_walls``, is the solver's);
 
 optional methods of both kinds (declared below with their defaults in :data:`OPTIONAL`,
 given by the base classes; the solver reads them through :func:`declared`, never by probing):

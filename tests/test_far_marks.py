@@ -223,3 +223,29 @@ def test_split_launch_options_are_checked(option, key):
         density_pressure_cells_kernel("cubic", 2, True, "tait", True, adaptive=True, **option)
     with pytest.raises(ValueError, match=key):
         fluid_acceleration_cells_kernel("cubic", 2, "artificial", True, adaptive=True, **option)
+
+
+def test_plain_particles_by_a_thin_wall_sum_their_own_density(device, monkeypatch):
+    """A thin-walled collider (``thin_walls``: a particle sees only the wall particles on its side)
+    through the column: the update's density at h0 counts every wall particle in reach, both sides
+    of the plate, so the plain particles sum their own; rho with split launches follows one launch
+    of the adapted kernels to float32 summation order."""
+    import trimesh
+
+    from skelsph_warp.boundary import Collider
+
+    plate = trimesh.creation.box(extents=(0.004, 0.12, 0.04))
+    plate.apply_translation((0.05, 0.08, 0.025))
+    out = {}
+    for split in (True, False):
+        monkeypatch.setattr(Simulation, "split_plain_cells", split)
+        scene = dam_break(a=0.1, dx=0.1 / 14, dim=3, jitter=0.3)
+        scene.colliders = [Collider.from_mesh("plate", plate)]
+        sim = Simulation(scene, FluidParams(), device=device)
+        up = AdaptiveSmoothing("sparse", k=1.2, sparse_neighbors=20, sparse_density_fraction=0.8, h_max_ratio=2.0)
+        sim.set_smoothing_update(up)
+        assert sim.far_marks and up.gives_h0_density and sim.params.thin_walls
+        sim.run_substeps(2, capture=False)
+        assert 0 < up.report().adapted < 0.5 * sim.n
+        out[split] = sim.density()
+    np.testing.assert_allclose(out[True], out[False], rtol=2e-6)

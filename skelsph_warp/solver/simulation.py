@@ -364,8 +364,9 @@ class Simulation:
             split = self._far_marks and p.density == "summation" and bool(self.split_plain_cells)
             subsets = (("plain", False), ("marked", True)) if split else (("all", adaptive),)
             # an update that leaves the density at h0 (contracts: gives_h0_density) hands it to the
-            # plain particles through the gather: no second sum for them
-            self._h0_density = split and self._presort and bool(
+            # plain particles through the gather: no second sum for them. Not with thin walls: that
+            # density counts every wall particle in reach, the side rule only those facing x_i
+            self._h0_density = split and self._presort and not sided and bool(
                 declared(self._smoothing_update, "gives_h0_density"))
             # the adapted kernels' wall rows in a launch of their own (adapted_walls_apart)
             apart = ("fluid", "walls") if self.adapted_walls_apart and self.has_walls else ("with",)
