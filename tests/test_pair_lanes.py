@@ -243,3 +243,21 @@ def test_auto_lanes_read_the_capacity_at_construction(monkeypatch):
     assert sim.state.x.shape[0] > built
     sim.set_smoothing_update(None)
     assert seen and set(seen) == {built}
+
+
+def test_adapted_lengths_refused_with_lanes_leave_the_run_as_it_was():
+    """An explicit L > 1 refuses a smoothing update whose lengths pass one cell; the refusal
+    names pair_lanes and leaves the simulation with fixed h, stepping as before."""
+    from skelsph_warp.adaptive import AdaptiveSmoothing
+
+    runs = []
+    for refuse in (False, True):
+        sim = Simulation(dam_break(a=0.1, dx=0.1 / 4, dim=2), FluidParams(pair_lanes=8), device="cpu")
+        if refuse:
+            with pytest.raises(ValueError, match="pair_lanes"):
+                sim.set_smoothing_update(AdaptiveSmoothing("all", h_max_ratio=2.0))
+            assert sim.smoothing_update is None and sim.h_max == sim.h0
+        sim.run_substeps(3, capture=False)
+        runs.append((sim.positions(), sim.density()))
+    np.testing.assert_array_equal(runs[1][0], runs[0][0])
+    np.testing.assert_array_equal(runs[1][1], runs[0][1])

@@ -553,10 +553,14 @@ class Simulation:
             check_plugin("updater", updater, SmoothingUpdate)
             self._check_frame("updater", updater)
             lo, hi = updater.h_bounds(self.view)
-            self.h_min = _validate.positive("h_bounds()[0]", lo)
-            self.h_max = _validate.positive("h_bounds()[1]", hi)
-            if self.h_min > self.h_max:
+            h_min = _validate.positive("h_bounds()[0]", lo)
+            h_max = _validate.positive("h_bounds()[1]", hi)
+            if h_min > h_max:
                 raise ValueError(f"h_bounds: lower bound {lo} exceeds upper bound {hi}")
+            if self._use_cells:  # refused before anything changes: lanes need fixed h (as _specialise reads it)
+                pair_lanes_for(self.params, self.device.is_cuda, math.ceil(h_max / self.h0 - 1e-9) > 1,
+                               self._built_capacity)
+            self.h_min, self.h_max = h_min, h_max
             self._smoothing_update = updater
             self._limits[ik.H_MIN:].fill_(self.h_max)  # the length pass sets it each step
             self.cells.h_top.fill_(self.h_max)  # likewise: the bound until the first length pass
