@@ -388,8 +388,13 @@ def assemble(description, device=None, *, params=None, control: dict | None = No
 
             with _named(where, "adaptive."):
                 smoothing = AdaptiveSmoothing.for_control(term, **adaptive)
-            with _named(where):
+            try:
                 sim.set_smoothing_update(smoothing)
+            except ValueError as err:  # e.g. fluid.pair_lanes > 1, which needs fixed lengths
+                if where is None:
+                    raise
+                table = "fluid." if str(err).split(":", 1)[0] in params.__dataclass_fields__ else ""
+                raise SceneFileError(f"{where}: {table}{err}") from None
         built = {name: obj for name, obj in (("control", term), ("adaptive", smoothing)) if obj is not None}
         for name, table in (plugins or {}).items():
             from .plugins import KINDS

@@ -62,3 +62,12 @@ def test_description_of_a_scene_and_of_other_things():
                          "output": {"end_time": 0.5, "fps": 10.0}})
     shot = assemble_scene(config, "cpu")
     assert (shot.fps, shot.frames, shot.device, shot.preview) == (10.0, 6, "cpu", None)
+
+
+def test_lanes_with_adapted_lengths_name_the_fluid_key(tmp_path):
+    """An explicit fluid.pair_lanes > 1 meets an [adaptive] mode: the error names the fluid key."""
+    path = tmp_path / "lanes.toml"
+    path.write_text('[scene]\nbuilder = "dam_break"\ndim = 2\ndx = 0.03\n[fluid]\npair_lanes = 4\n'
+                    '[adaptive]\nmode = "all"\n')
+    with pytest.raises(SceneFileError, match=r"lanes\.toml: fluid\.pair_lanes: 4 lanes"):
+        assemble_scene(load_scene(path), "cpu", settle=False)
