@@ -182,8 +182,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "fast_math": Option(("bool",), FROM_CODE, "CUDA: approximate division, square root and pow in the cell "
                             "pair passes (the CPU ignores it)"),
         "row_subcells": _int(FROM_CODE, "fixed-h pair passes: rows trimmed by whole cells (1) or by half-cells "
-                             "along the rows' axis (2: fewer candidates); null: 2 in 3D, 1 in 2D", lo=1, hi=2,
-                             nullable=True),
+                             "along the rows' axis (2: fewer candidates); null: 2 in 3D, 1 in 2D or on the "
+                             "HashGrid", lo=1, hi=2, nullable=True),
         "thin_walls": Option(("bool",), FROM_CODE, "colliders: a wall particle sees only the fluid on its side of "
                              "the surface (no pressure through a wall thinner than the support)"),
         "collider_safety_net": Option(("bool",), FROM_CODE, "colliders: put a particle that crossed into a collider "

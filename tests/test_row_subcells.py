@@ -34,6 +34,9 @@ def test_row_subcells_default_by_dimension():
         assert sim.cells.cell_split.shape[0] == (sim.cells.cell_start.shape[0] if dim == 3 else 1)
     pinned = Simulation(dam_break(a=0.1, dx=0.1 / 4, dim=3), FluidParams(row_subcells=1), device="cpu")
     assert pinned.row_subcells == 1 and pinned.boundaries.cells.row_subcells == 1
+    # the HashGrid path reads no rows: whole cells (no split table, the walls stored as before)
+    grid = Simulation(dam_break(a=0.1, dx=0.1 / 4, dim=3), FluidParams(neighbor_search="hashgrid"), device="cpu")
+    assert grid.row_subcells == 1 and grid.boundaries.cells.row_subcells == grid.cells.row_subcells == 1
 
 
 def candidate_counts(sim, rows: bool, subcells: int) -> np.ndarray:
@@ -139,3 +142,9 @@ def test_half_cell_rows_agree_with_whole_cells(case):
         assert bound > 0.0
         assert np.abs(out[2][name] - out[1][name]).max() <= bound, name
     assert np.abs(out[2]["x"] - out[1]["x"]).max() <= 1e-6 * 0.1
+
+
+def test_row_subcells_two_refuses_the_hashgrid():
+    with pytest.raises(ValueError, match=r"row_subcells: 2 .*neighbor_search 'hashgrid'"):
+        FluidParams(row_subcells=2, neighbor_search="hashgrid")
+    assert FluidParams(row_subcells=1, neighbor_search="hashgrid").row_subcells == 1

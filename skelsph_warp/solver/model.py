@@ -180,7 +180,8 @@ class FluidParams:
             changes, so 1 and 2 agree to float rounding, not bit for bit (1 is the path of the
             solver before the option). Costs one int32 per cell-table slot of the fluid's and the
             walls' tables (8 MiB each in 3D, 4 MiB in 2D). Adapted-h passes read whole cells
-            either way. The value a run uses: ``Simulation.row_subcells``.
+            either way; ``neighbor_search="hashgrid"`` reads no rows, so None means 1 there (2 is
+            refused). The value a run uses: ``Simulation.row_subcells``.
         calibrate_pressure_gradient: divide the pair pressure force by M
             (:func:`lattice_gradient_moment`), the share of -grad p / rho that the symmetric form
             of eq. (2.14) recovers on the rest lattice: with M < 1 a resting column needs a
@@ -281,6 +282,10 @@ class FluidParams:
         self.fast_math = _validate.boolean("fast_math", self.fast_math)
         if self.row_subcells is not None:
             self.row_subcells = _validate.integer_choice("row_subcells", self.row_subcells, (1, 2))
+            if self.row_subcells == 2 and self.neighbor_search != "cells":
+                raise ValueError(f"row_subcells: 2 trims the rows of the cell path's pair passes; neighbor_search "
+                                 f"{self.neighbor_search!r} reads none (set neighbor_search = \"cells\" or leave "
+                                 "row_subcells unset)")
         self.thin_walls = _validate.boolean("thin_walls", self.thin_walls)
         self.collider_safety_net = _validate.boolean("collider_safety_net", self.collider_safety_net)
         if not (isinstance(self.active_wall_list, str) and self.active_wall_list == "auto"):

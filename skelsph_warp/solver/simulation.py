@@ -128,7 +128,8 @@ class Simulation:
         self.device = wp.get_device(device)
         self.dim = scene.dim
         #: the fixed-h rows trimmed by whole cells (1) or half-cells (2): FluidParams.row_subcells
-        self.row_subcells = p.row_subcells if p.row_subcells is not None else DEFAULT_ROW_SUBCELLS[self.dim]
+        self.row_subcells = (p.row_subcells if p.row_subcells is not None
+                             else DEFAULT_ROW_SUBCELLS[self.dim] if p.neighbor_search == "cells" else 1)
         self.kernel = p.kernel
         m = self.model = derive_model(scene, p)  #: the derived model (solver/model.py)
         self.support, self.dx, self.h0 = m.support, m.dx, m.h0
