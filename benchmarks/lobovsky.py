@@ -91,19 +91,20 @@ def sample(x, p, rho, volume, h0, probes) -> dict:
 
 
 def run(dx: float, device: str, end_time: float, sample_dt: float, height: float, diameter: float,
-        progress=None) -> dict:
+        progress=None, row_subcells: int | None = None) -> dict:
     import skelsph_warp
     from skelsph_warp._warp_output import quiet_warp
 
+    fluid = {} if row_subcells is None else {"row_subcells": row_subcells}
     r = skelsph_warp.build("lobovsky_dam_break", device=device,
-                           scene={"dx": dx, "height": height, "duration": end_time})
+                           scene={"dx": dx, "height": height, "duration": end_time}, fluid=fluid)
     sim = r.sim
     h0 = float(sim.h0)
     mass0 = float(np.median(sim.masses()))
     probes = sensors(h0, diameter)
     series = {"t": []}
     steps, k = 0, 0
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     with quiet_warp():
         while True:
             x = np.asarray(sim.positions(), dtype=np.float64)
@@ -119,7 +120,7 @@ def run(dx: float, device: str, end_time: float, sample_dt: float, height: float
             steps += sim.advance(min(k * sample_dt, end_time) - sim.time)
             if progress is not None and k % 100 == 0:
                 progress(sim.time, steps, time.perf_counter() - start)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     out = {name: np.asarray(v, dtype=np.float64) for name, v in series.items()}
     import warp as wp
 
@@ -127,7 +128,8 @@ def run(dx: float, device: str, end_time: float, sample_dt: float, height: float
     out["meta"] = {"dx": dx, "h0": h0, "height": height, "particles": int(sim.n), "substeps": int(steps),
                    "wall_seconds": wall, "device": r.device, "card": dev.name if dev.is_cuda else None,
                    "sound_speed": float(sim.c0), "column": r.scene.extras.get("column"),
-                   "sensor_diameter": diameter, "end_time": float(sim.time), "sample_dt": sample_dt}
+                   "sensor_diameter": diameter, "end_time": float(sim.time), "sample_dt": sample_dt,
+                   "row_subcells": int(sim.row_subcells), "cpu_seconds": cpu}
     return out
 
 
@@ -252,6 +254,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--end-time", type=float, default=1.25, help="simulated time [s]")
     ap.add_argument("--sample-dt", type=float, default=0.001, help="sampling interval [s]")
     ap.add_argument("--sensor-diameter", type=float, default=0.009, help="the face probe's disc [m]")
+    ap.add_argument("--row-subcells", type=int, choices=[1, 2], default=None,
+                    help="FluidParams.row_subcells (default: the scene's; output names gain _sub<value>)")
     ap.add_argument("--no-plot", action="store_true")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
@@ -267,10 +271,11 @@ def main(argv=None) -> dict:
         def progress(t, steps, wall):
             print(f"dx {dx:g}: t = {t:.3f} s, {steps} sub-steps, {wall:.1f} s wall", flush=True)
 
-        sim = run(dx, args.device, args.end_time, args.sample_dt, args.height, args.sensor_diameter, progress)
+        sim = run(dx, args.device, args.end_time, args.sample_dt, args.height, args.sensor_diameter, progress,
+                  args.row_subcells)
         result = {"meta": {**host, **sim["meta"], "data": str(DATA.relative_to(HERE.parent))}}
         result.update(compare(sim, measured, args.height))
-        stem = f"lobovsky_dx{dx:g}"
+        stem = f"lobovsky_dx{dx:g}" + ("" if args.row_subcells is None else f"_sub{args.row_subcells}")
         np.savez_compressed(args.out / f"{stem}.npz", **{k: v for k, v in sim.items() if k != "meta"})
         with open(args.out / f"{stem}.json", "w") as fh:
             json.dump(result, fh, indent=1)
