@@ -241,37 +241,18 @@ def copy_plane_in(plane: wp.array2d(dtype=float), axis: int, index: int, field: 
 
 
 @wp.func
-def first_block(p: float, reach: float, origin: float, cube: float, cubes: int, nblocks: int) -> int:
-    """The first block along one axis whose nodes (with their one-node halo) a splat of radius
-    ``reach`` around ``p`` may touch; block b holds global nodes b cubes - 1 .. (b + 1) cubes + 1.
-    A node of slack covers float32 rounding."""
-    lo = int(wp.floor((p - reach - origin) / cube)) - 1
-    return wp.clamp((lo - 2) / cubes, 0, nblocks - 1)  # clamped at 0: truncation is the floor here
-
-
-@wp.func
-def last_block(p: float, reach: float, origin: float, cube: float, cubes: int, nblocks: int) -> int:
-    """The last block along one axis (see :func:`first_block`)."""
-    hi = int(wp.ceil((p + reach - origin) / cube)) + 1
-    return wp.clamp((hi + 1) / cubes, 0, nblocks - 1)
-
-
-@wp.func
-def first_blocks(p: wp.vec3, reach: float, origin: wp.vec3, cube: float, cubes: wp.vec3i,
-                 nblocks: wp.vec3i) -> wp.vec3i:
-    """:func:`first_block` along x, y, z."""
-    return wp.vec3i(first_block(p[0], reach, origin[0], cube, cubes[0], nblocks[0]),
-                    first_block(p[1], reach, origin[1], cube, cubes[1], nblocks[1]),
-                    first_block(p[2], reach, origin[2], cube, cubes[2], nblocks[2]))
-
-
-@wp.func
-def last_blocks(p: wp.vec3, reach: float, origin: wp.vec3, cube: float, cubes: wp.vec3i,
-                nblocks: wp.vec3i) -> wp.vec3i:
-    """:func:`last_block` along x, y, z."""
-    return wp.vec3i(last_block(p[0], reach, origin[0], cube, cubes[0], nblocks[0]),
-                    last_block(p[1], reach, origin[1], cube, cubes[1], nblocks[1]),
-                    last_block(p[2], reach, origin[2], cube, cubes[2], nblocks[2]))
+def splat_blocks(p: wp.vec3, reach: float, origin: wp.vec3, cube: float, cubes: wp.vec3i, nblocks: wp.vec3i):
+    """The first and last block along x, y, z whose nodes (with their one-node halo) a splat of
+    radius ``reach`` around ``p`` may touch; block b holds global nodes b cubes - 1 .. (b + 1) cubes
+    + 1 along an axis. A node of slack each way covers float32 rounding."""
+    first = wp.vec3i(0)
+    last = wp.vec3i(0)
+    for ax in range(3):
+        lo = int(wp.floor((p[ax] - reach - origin[ax]) / cube)) - 1
+        hi = int(wp.ceil((p[ax] + reach - origin[ax]) / cube)) + 1
+        first[ax] = wp.clamp((lo - 2) / cubes[ax], 0, nblocks[ax] - 1)  # clamped at 0: truncation is the floor here
+        last[ax] = wp.clamp((hi + 1) / cubes[ax], 0, nblocks[ax] - 1)
+    return first, last
 
 
 @wp.kernel
@@ -288,7 +269,8 @@ def count_particle_blocks(
     """The number of blocks each particle's splat (radius ``reach_per_h`` h) may touch."""
     j = wp.tid()
     reach = reach_per_h * h[j]
-    span = last_blocks(x[j], reach, origin, cube, cubes, nblocks) - first_blocks(x[j], reach, origin, cube, cubes, nblocks)
+    first, last = splat_blocks(x[j], reach, origin, cube, cubes, nblocks)
+    span = last - first
     counts[j] = (span[0] + 1) * (span[1] + 1) * (span[2] + 1)
 
 
@@ -309,8 +291,7 @@ def list_particle_blocks(
     :func:`count_particle_blocks`); block key (bx ny + by) nz + bz."""
     j = wp.tid()
     reach = reach_per_h * h[j]
-    a = first_blocks(x[j], reach, origin, cube, cubes, nblocks)
-    b = last_blocks(x[j], reach, origin, cube, cubes, nblocks)
+    a, b = splat_blocks(x[j], reach, origin, cube, cubes, nblocks)
     o = offsets[j]
     for bx in range(a[0], b[0] + 1):
         for by in range(a[1], b[1] + 1):
