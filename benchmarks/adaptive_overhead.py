@@ -62,28 +62,9 @@ def mark_far_cells_cellwise(xh: wp.array(dtype=wp.vec4), cells: CellGrid, suppor
     rows with per-cell tests (3^d of them where its own length fits one cell), as before the
     plain cells. Costs one atomic per particle more than the library's marks."""
     q = xh[wp.tid()]
-    h_j = q[3]
-    cell = cells.width
-    x = wp.vec3(q[0], q[1], q[2])
-    c = ck.cell_of(x, 1.0 / cell)
+    c = ck.cell_of(wp.vec3(q[0], q[1], q[2]), 1.0 / cells.width)
     wp.atomic_max(cell_far, ck.cell_key(c, cells.dims), ck.CELL_NEAR_LENGTH)
-    if h_j == h0:
-        return
-    radius = support * h_j
-    reach = cells.reach
-    if radius <= cell:
-        reach = 1
-    near_z = wp.min(reach_z, 1)
-    for dz in range(-reach_z, reach_z + 1):
-        for dy in range(-reach, reach + 1):
-            for dx in range(-reach, reach + 1):
-                cc = c + wp.vec3i(dx, dy, dz)
-                key = ck.cell_key(cc, cells.dims)
-                if cells.end[key] > cells.start[key]:
-                    if wp.max(wp.abs(dx), wp.abs(dy)) <= 1 and wp.abs(dz) <= near_z:
-                        wp.atomic_max(cell_far, key, ck.CELL_NEAR_LENGTH)
-                    elif ck.cell_distance_sq(x, cc, cell) < radius * radius:
-                        wp.atomic_max(cell_far, key, ck.CELL_FAR)
+    ck.mark_cells_near_length(q, cells, support, reach_z, h0, cell_far)
 
 
 class _Marks:

@@ -110,17 +110,10 @@ CELL_NEAR_LENGTH = wp.constant(1)
 CELL_FAR = wp.constant(2)
 
 
-@wp.kernel
-def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
-                   cell_far: wp.array(dtype=wp.int32)):
-    """Flag the non-empty cells around each particle j whose length is not ``h0`` [m] in
-    ``cell_far`` (the array ``cells.far`` names; this kernel writes it, the pair passes read it):
-    ``CELL_NEAR_LENGTH`` for the 3^d cells around j's own (particles there reach j's cell in their
-    own 3^d traversal, but must read per-cell lengths), ``CELL_FAR`` where j's support passes one
-    cell, for the cells beyond those within kappa h_j of j (only those need the wide traversal).
-    Cells left ``CELL_PLAIN`` see only lengths h0 in their 3^d block: the fixed-h rows are exact
-    there. The largest flag wins (``atomic_max``). ``reach_z``: ``cells.reach`` in 3D, 0 in 2D."""
-    q = xh[wp.tid()]
+@wp.func
+def mark_cells_near_length(q: wp.vec4, cells: CellGrid, support: float, reach_z: int, h0: float,
+                           cell_far: wp.array(dtype=wp.int32)):
+    """:func:`mark_far_cells`' marks of one particle ``q`` = (x [m], h [m])."""
     h_j = q[3]
     if h_j == h0:
         return
@@ -143,6 +136,19 @@ def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float,
                         wp.atomic_max(cell_far, key, CELL_NEAR_LENGTH)
                     elif cell_distance_sq(x, cc, cell) < radius * radius:
                         wp.atomic_max(cell_far, key, CELL_FAR)
+
+
+@wp.kernel
+def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
+                   cell_far: wp.array(dtype=wp.int32)):
+    """Flag the non-empty cells around each particle j whose length is not ``h0`` [m] in
+    ``cell_far`` (the array ``cells.far`` names; this kernel writes it, the pair passes read it):
+    ``CELL_NEAR_LENGTH`` for the 3^d cells around j's own (particles there reach j's cell in their
+    own 3^d traversal, but must read per-cell lengths), ``CELL_FAR`` where j's support passes one
+    cell, for the cells beyond those within kappa h_j of j (only those need the wide traversal).
+    Cells left ``CELL_PLAIN`` see only lengths h0 in their 3^d block: the fixed-h rows are exact
+    there. The largest flag wins (``atomic_max``). ``reach_z``: ``cells.reach`` in 3D, 0 in 2D."""
+    mark_cells_near_length(xh[wp.tid()], cells, support, reach_z, h0, cell_far)
 
 
 @wp.func
