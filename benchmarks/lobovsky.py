@@ -32,7 +32,6 @@ import argparse
 import importlib.util
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -192,13 +191,8 @@ def compare(sim: dict, measured: dict, height: float) -> dict:
 
 
 def plot(runs: list, measured: dict, height: float, path: Path) -> bool:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib is not installed (pip install matplotlib): no plot", file=sys.stderr)
+    plt = T2.pyplot_or_none()
+    if plt is None:
         return False
     T = math.sqrt(height / G)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)

@@ -392,7 +392,8 @@ def compare(sim: dict, measured: dict) -> dict:
     return res
 
 
-def plot(sim: dict, measured: dict, path: Path, label: str) -> bool:
+def pyplot_or_none():
+    """matplotlib's pyplot on the Agg backend, or None (said on stderr) where it is not installed."""
     try:
         import matplotlib
 
@@ -400,6 +401,13 @@ def plot(sim: dict, measured: dict, path: Path, label: str) -> bool:
         import matplotlib.pyplot as plt
     except ImportError:
         print("matplotlib is not installed (pip install matplotlib): no plot", file=sys.stderr)
+        return None
+    return plt
+
+
+def plot(sim: dict, measured: dict, path: Path, label: str) -> bool:
+    plt = pyplot_or_none()
+    if plt is None:
         return False
     t = sim["t"]
     end = float(t[-1])
