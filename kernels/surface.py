@@ -240,59 +240,55 @@ def copy_plane_in(plane: wp.array2d(dtype=float), axis: int, index: int, field: 
         field[u, w, index] = plane[u, w]
 
 
+@wp.struct
+class SplatBlocks:
+    """The blocked grid a frame's splats are binned into: splat radius ``reach_per_h`` h [m per m
+    of h], the grid's ``origin`` [m] and ``cube`` size [m], ``cubes`` per block along each axis
+    and ``nblocks`` along each axis."""
+
+    reach_per_h: float
+    origin: wp.vec3
+    cube: float
+    cubes: wp.vec3i
+    nblocks: wp.vec3i
+
+
 @wp.func
-def splat_blocks(p: wp.vec3, reach: float, origin: wp.vec3, cube: float, cubes: wp.vec3i, nblocks: wp.vec3i):
-    """The first and last block along x, y, z whose nodes (with their one-node halo) a splat of
-    radius ``reach`` around ``p`` may touch; block b holds global nodes b cubes - 1 .. (b + 1) cubes
-    + 1 along an axis. A node of slack each way covers float32 rounding."""
+def splat_blocks(p: wp.vec3, h: float, grid: SplatBlocks):
+    """The first and last block along x, y, z whose nodes (with their one-node halo) the splat of
+    particle ``p`` with length ``h`` may touch; block b holds global nodes b cubes - 1 .. (b + 1)
+    cubes + 1 along an axis. A node of slack each way covers float32 rounding."""
+    reach = grid.reach_per_h * h
     first = wp.vec3i(0)
     last = wp.vec3i(0)
     for ax in range(3):
-        lo = int(wp.floor((p[ax] - reach - origin[ax]) / cube)) - 1
-        hi = int(wp.ceil((p[ax] + reach - origin[ax]) / cube)) + 1
-        first[ax] = wp.clamp((lo - 2) / cubes[ax], 0, nblocks[ax] - 1)  # clamped at 0: truncation is the floor here
-        last[ax] = wp.clamp((hi + 1) / cubes[ax], 0, nblocks[ax] - 1)
+        lo = int(wp.floor((p[ax] - reach - grid.origin[ax]) / grid.cube)) - 1
+        hi = int(wp.ceil((p[ax] + reach - grid.origin[ax]) / grid.cube)) + 1
+        first[ax] = wp.clamp((lo - 2) / grid.cubes[ax], 0, grid.nblocks[ax] - 1)  # at 0: truncation is the floor here
+        last[ax] = wp.clamp((hi + 1) / grid.cubes[ax], 0, grid.nblocks[ax] - 1)
     return first, last
 
 
 @wp.kernel
-def count_particle_blocks(
-    x: wp.array(dtype=wp.vec3),
-    h: wp.array(dtype=float),
-    reach_per_h: float,
-    origin: wp.vec3,
-    cube: float,
-    cubes: wp.vec3i,
-    nblocks: wp.vec3i,
-    counts: wp.array(dtype=wp.int32),
-):
-    """The number of blocks each particle's splat (radius ``reach_per_h`` h) may touch."""
+def count_particle_blocks(x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float), grid: SplatBlocks,
+                          counts: wp.array(dtype=wp.int32)):
+    """The number of blocks each particle's splat may touch."""
     j = wp.tid()
-    reach = reach_per_h * h[j]
-    first, last = splat_blocks(x[j], reach, origin, cube, cubes, nblocks)
+    first, last = splat_blocks(x[j], h[j], grid)
     span = last - first
     counts[j] = (span[0] + 1) * (span[1] + 1) * (span[2] + 1)
 
 
 @wp.kernel
-def list_particle_blocks(
-    x: wp.array(dtype=wp.vec3),
-    h: wp.array(dtype=float),
-    reach_per_h: float,
-    origin: wp.vec3,
-    cube: float,
-    cubes: wp.vec3i,
-    nblocks: wp.vec3i,
-    offsets: wp.array(dtype=wp.int32),
-    block_keys: wp.array(dtype=wp.int32),
-    particle_ids: wp.array(dtype=wp.int32),
-):
+def list_particle_blocks(x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float), grid: SplatBlocks,
+                         offsets: wp.array(dtype=wp.int32), block_keys: wp.array(dtype=wp.int32),
+                         particle_ids: wp.array(dtype=wp.int32)):
     """(block, particle) pairs from ``offsets[j]`` on (the exclusive prefix sum of
     :func:`count_particle_blocks`); block key (bx ny + by) nz + bz."""
     j = wp.tid()
-    reach = reach_per_h * h[j]
-    a, b = splat_blocks(x[j], reach, origin, cube, cubes, nblocks)
+    a, b = splat_blocks(x[j], h[j], grid)
     o = offsets[j]
+    nblocks = grid.nblocks
     for bx in range(a[0], b[0] + 1):
         for by in range(a[1], b[1] + 1):
             for bz in range(a[2], b[2] + 1):

@@ -365,11 +365,13 @@ def bin_particles(particles, reach_per_h, origin, cube, cubes, nblocks, device):
     device array) in ascending order, the dense grid's summation order (a stable sort of
     pairs listed particle by particle). Conservative by a node, so a block left out holds a zero
     field."""
-    from .kernels.surface import count_particle_blocks, list_particle_blocks
+    from .kernels.surface import SplatBlocks, count_particle_blocks, list_particle_blocks
 
     n = particles.n
-    args = [particles.x, particles.h, float(reach_per_h), wp.vec3(*origin), float(cube),
-            wp.vec3i(*(int(c) for c in cubes)), wp.vec3i(*(int(b) for b in nblocks))]
+    grid = SplatBlocks()
+    grid.reach_per_h, grid.origin, grid.cube = float(reach_per_h), wp.vec3(*origin), float(cube)
+    grid.cubes, grid.nblocks = wp.vec3i(*(int(c) for c in cubes)), wp.vec3i(*(int(b) for b in nblocks))
+    args = [particles.x, particles.h, grid]
     counts = wp.empty(n, dtype=wp.int32, device=device)
     wp.launch(count_particle_blocks, dim=n, device=device, inputs=args, outputs=[counts])
     offsets = wp.empty(n, dtype=wp.int32, device=device)
