@@ -160,13 +160,15 @@ class DensityContext:
 
 
 @functools.lru_cache(maxsize=None)
-def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool = False, lanes: bool = False):
+def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool = False, lanes: bool = False,
+                        compact: bool = False):
     """Eq. (2.4) over one range of sorted slots, range funcs ``(ctx: DensityContext, lo, hi)`` of
     ``kernels.traversal``: ``(sum_j m_j W_ij, sum_j (m_j/rho_j) W_ij)`` of fluid slots
     ``[lo, hi)`` and ``(sum_b psi_b W_ib, sum_b (psi_b/rho0) W_ib)`` of wall particles
     ``[lo, hi)`` (the second entries: Shepard's denominator; ``ctx.vr`` holds each slot's (v, rho)).
     ``sided`` (thin walls): only wall particles that face x_i count (``kernels.forces.wall_facing``).
-    ``lanes``: every L-th slot from ``lo`` (``kernels.traversal.lane_step_func``)."""
+    ``lanes``: every L-th slot from ``lo`` (``kernels.traversal.lane_step_func``); ``compact``: the
+    fluid ranges tested into hit masks first (``kernels.traversal.fluid_pairs_func``)."""
     step = lane_step_func(lanes)
     w = smoothing_kernel(kernel_name, dim).w
     w_ij = pair_kernel_funcs(kernel_name, dim, uniform_h)[0]
@@ -211,8 +213,8 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
                 out += wp.vec2(mw, mw / rho0)
         return out
 
-    fluid_density_range = fluid_pairs_func(fluid_density_term, support, self_pair=True, lanes=lanes)
-    fluid_shepard_range = fluid_pairs_func(fluid_shepard_term, support, self_pair=True, lanes=lanes)
+    fluid_density_range = fluid_pairs_func(fluid_density_term, support, self_pair=True, lanes=lanes, compact=compact)
+    fluid_shepard_range = fluid_pairs_func(fluid_shepard_term, support, self_pair=True, lanes=lanes, compact=compact)
     return fluid_density_range, wall_density_range, fluid_shepard_range, wall_shepard_range
 
 
@@ -221,7 +223,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
                                   adaptive: bool = False, far_marks: bool = False, wall_scatter: bool = False,
                                   fast_math: bool = False, moving: bool = False, sided: bool = False,
                                   lanes: bool = False, row_subcells: int = 1, cell_subset: str = "all",
-                                  density_given: bool = False, max_registers: int = 0, wall_part: str = "with"):
+                                  density_given: bool = False, max_registers: int = 0, wall_part: str = "with",
+                                  compact: bool = False):
     """:func:`density_pressure_kernel` over cell-sorted data (see ``kernels/cells.py``).
 
     Thread k handles sorted particle k; results go to the sorted arrays (for the force pass)
@@ -260,6 +263,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     ``vr`` for a second launch with ``"walls"``, which adds the wall rows and finishes those particles
     (the adapted kernel's wall rows cost it ~40 registers; apart, rho = fluid sum + wall sum, another
     float32 order than the rows interleaved).
+    ``compact``: each fluid range tested into hit masks before its pair terms
+    (:func:`kernels.traversal.fluid_pairs_func`; the same sums bit for bit, ``Simulation.compact_pairs``).
     """
     if lanes and (cell_subset != "all" or density_given or max_registers or wall_part != "with"):
         raise ValueError("lanes: only with cell_subset 'all', density_given False, max_registers 0 and "
@@ -268,7 +273,8 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         raise ValueError("density_given: only for cell_subset 'plain'")
     max_registers, with_fluid, with_walls, walls_later = split_launch_parts(walls, cell_subset, far_marks,
                                                                              max_registers, wall_part)
-    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes)[:2]
+    fluid_density_range, wall_density_range = density_range_funcs(kernel_name, dim, not adaptive, sided, lanes,
+                                                                       compact)[:2]
     pressure = pressure_func(eos, clamp_negative)
     in_subset = cell_subset_func(cell_subset, wall_part)
     visit_plan = visit_plan_func(dim, walls, adaptive, far_marks)

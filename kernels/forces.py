@@ -379,7 +379,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                                     no_slip: bool = False, pressure_scale: float = 1.0, fast_math: bool = False,
                                     colliders: bool = False, sided: bool = False, wall_motion: bool = True,
                                     free_slip: bool = True, lanes: bool = False, row_subcells: int = 1,
-                                    cell_subset: str = "all", max_registers: int = 0, wall_part: str = "with"):
+                                    cell_subset: str = "all", max_registers: int = 0, wall_part: str = "with",
+                                    compact: bool = False):
     """:func:`fluid_acceleration_kernel` over cell-sorted data (``kernels/cells.py``);
     fixed h reads merged rows, ``adaptive``, ``far_marks`` and ``fast_math`` as in
     :func:`density_pressure_cells_kernel`. Reads per neighbour the sorted (v, rho) ``vr`` and
@@ -404,6 +405,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
     ``cell_subset``, ``max_registers`` and ``wall_part`` as in
     :func:`kernels.density.density_pressure_cells_kernel` (``"fluid"`` leaves a near-wall particle's
     partial acceleration in ``a``, ``"walls"`` adds the wall rows to it and finishes it).
+    ``compact``: the fluid ranges tested into hit masks before their pair terms, as in
+    :func:`kernels.density.density_pressure_cells_kernel`.
     """
     if lanes and (cell_subset != "all" or max_registers or wall_part != "with"):
         raise ValueError("lanes: only with cell_subset 'all', max_registers 0 and wall_part 'with'")
@@ -454,7 +457,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         return acc
 
     acceleration_sum = cell_pair_traversal_func(
-        dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes)) if with_fluid else None,
+        dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes, compact=compact))
+        if with_fluid else None,
         summed_rows_func(wall_range) if with_walls else None, lanes, row_subcells,
         far_marks=far_marks and cell_subset == "all", lane_arg=True)
     lane_sum = lane_sum_func(wp.vec3, lanes)

@@ -117,17 +117,67 @@ def context_and_result(func):
     return annotations["ctx"], annotations.get("return")
 
 
+#: slots one test phase of a compacted range loop covers: the bits of its hit mask
+HIT_MASK_SLOTS = 32
+
+
+@wp.func
+def lowest_bit_index(m: wp.uint32) -> int:
+    # the index of m's lowest set bit (m != 0): the count of the zeros below it
+    return wp.bit_count((m - wp.uint32(1)) & ~m)
+
+
 @functools.lru_cache(maxsize=None)
-def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: bool = False):
+def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: bool = False,
+                     compact: bool = False):
     """The range func ``(ctx, lo, hi) -> T``: the sum of ``pair_term(ctx, j, r_vec, r_sq, h_j) -> T``
     over the fluid slots j of ``[lo, hi)`` within the pair rule r < ``support`` max(h_i, h_j)
     (``kernels.smoothing.pair_within_support_sq``), in slot order; ``r_vec = x_i - x_j`` [m],
     ``r_sq`` its squared length [m^2], ``h_j`` [m]. Particle i's own slot ``ctx.k`` is left out
     unless ``self_pair`` (the density's self term). The context has the fields ``x_i``, ``h_i``,
     ``k`` and ``particles`` (``SortedParticles``); ``T(0.0)`` is the empty sum. ``lanes``: every
-    L-th slot from ``lo`` (:func:`lane_step_func`)."""
+    L-th slot from ``lo`` (:func:`lane_step_func`).
+
+    ``compact`` (build time): the range in chunks of ``HIT_MASK_SLOTS`` slots, each tested first
+    into a bit mask of its pairs within support, then the pair term on the set bits alone, lowest
+    first. The sum runs in the same slot order (bit-identical), but a warp no longer steps through
+    the pair term for every candidate that one of its 32 particles keeps: one lane in four keeps a
+    candidate of the 3D rows (``benchmarks/NOTES.md``, "Compacted pair loops"). The kept slot's
+    position is loaded again for its term (an L1 hit)."""
     context, accumulator = context_and_result(pair_term)
     step = lane_step_func(lanes)
+
+    @wp.func
+    def within_with_self(ctx: context, j: int, s: wp.vec4) -> bool:
+        r_sq = wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2]))
+        return pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support))
+
+    @wp.func
+    def within_other(ctx: context, j: int, s: wp.vec4) -> bool:
+        r_sq = wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2]))
+        return j != ctx.k and pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support))
+
+    within = within_with_self if self_pair else within_other
+
+    @wp.func
+    def compacted_pairs(ctx: context, lo: int, hi: int) -> accumulator:
+        acc = accumulator(0.0)
+        stride = step()
+        for base in range(lo, hi, wp.static(HIT_MASK_SLOTS) * stride):
+            top = wp.min(base + wp.static(HIT_MASK_SLOTS) * stride, hi)
+            hits = wp.uint32(0)
+            bit = wp.uint32(1)
+            for j in range(base, top, stride):  # test phase: candidates into the hit mask
+                if within(ctx, j, ctx.particles.xh[j]):
+                    hits = hits | bit
+                bit = bit << wp.uint32(1)
+            while hits != wp.uint32(0):  # term phase: the kept slots, in slot order
+                j = base + lowest_bit_index(hits) * stride
+                hits = hits & (hits - wp.uint32(1))
+                s = ctx.particles.xh[j]
+                r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
+                acc += pair_term(ctx, j, r_vec, wp.length_sq(r_vec), s[3])
+        return acc
 
     @wp.func
     def fluid_pairs(ctx: context, lo: int, hi: int) -> accumulator:
@@ -144,7 +194,7 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
                     acc += pair_term(ctx, j, r_vec, r_sq, s[3])
         return acc
 
-    return fluid_pairs
+    return compacted_pairs if compact else fluid_pairs
 
 
 @functools.lru_cache(maxsize=None)

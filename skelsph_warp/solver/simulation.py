@@ -115,6 +115,15 @@ class Simulation:
     #: then add fluid and wall sums in another float32 order). Default False: one traversal, the
     #: sums as before. Read when the smoothing update is set (adaptive_overhead.py ``--walls-apart``).
     adapted_walls_apart: bool = False
+    #: True (default): the cell density and force passes test each fluid range into hit masks
+    #: before their pair terms (``kernels.traversal.fluid_pairs_func`` ``compact``: the same sums bit
+    #: for bit, the pair terms run only for kept candidates); False, the loop that branches per
+    #: candidate. Read when the kernels are specialised (benchmarks/throughput.py ``--pair-loops``
+    #: times both; benchmarks/NOTES.md, "Compacted pair loops").
+    compact_pairs: bool = True
+    #: CUDA ``__maxnreg__`` of the fixed-h one-lane density and force kernels (0, default: the
+    #: compiler's choice). Read when the kernels are specialised (throughput.py ``--max-registers``).
+    fixed_max_registers: int = 0
 
     def __init__(self, scene: Scene, params: FluidParams | None = None, device=None, capacity: int | None = None):
         if not isinstance(scene, Scene):
@@ -378,12 +387,16 @@ class Simulation:
                 # whenever row_subcells is 2) trim by half-cells, the adapted ones read whole cells
                 return {"row_subcells": 1 if adapted else self.row_subcells}
 
+            def registers(adapted: bool) -> int:
+                # the register caps (CUDA experiments, class attributes above); lanes kernels none
+                return int(self.adapted_max_registers) if adapted else (int(self.fixed_max_registers) if lanes == 1 else 0)
+
             def density_kernels(given: bool) -> tuple:
                 return tuple(dk.density_pressure_cells_kernel(
                     self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure, adapted, self._far_marks,
                     not self._wall_gather, fast, **variant, **launch_rows(adapted), cell_subset=subset,
-                    density_given=given and subset == "plain",
-                    max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
+                    density_given=given and subset == "plain", max_registers=registers(adapted), wall_part=part,
+                    compact=bool(self.compact_pairs))
                     for subset, adapted, part in launches)
 
             self._density_pressure_cells = density_kernels(self._h0_density)
@@ -403,7 +416,7 @@ class Simulation:
                 **({"colliders": True, "sided": sided, "wall_motion": moving or p.wall_velocity == "no_slip",
                     "free_slip": any(m.collider.slip == "free_slip" for m in bw.meshes)} if colliders else {}),
                 **({"lanes": True} if lanes > 1 else {}),
-                cell_subset=subset, max_registers=self.adapted_max_registers if adapted else 0, wall_part=part)
+                cell_subset=subset, max_registers=registers(adapted), wall_part=part, compact=bool(self.compact_pairs))
                 for subset, adapted, part in launches)
             if len(launches) == 1:  # one kernel each
                 self._density_pressure_cells, = self._density_pressure_cells

@@ -1,0 +1,84 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The compacted pair loops (``Simulation.compact_pairs``, ``kernels.traversal.fluid_pairs_func``
+``compact``): each fluid range tested into hit masks first, then the pair terms on the kept
+slots in slot order, so the solver's sums are those of the direct loop bit for bit."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from skelsph_warp.adaptive import AdaptiveSmoothing
+from skelsph_warp.kernels import traversal
+from skelsph_warp.scene import dam_break
+from skelsph_warp.solver import FluidParams, Simulation
+
+
+@wp.kernel
+def lowest_bits(masks: wp.array(dtype=wp.uint32), out: wp.array2d(dtype=int)):
+    i = wp.tid()
+    m = masks[i]
+    c = int(0)
+    while m != wp.uint32(0):
+        out[i, c] = traversal.lowest_bit_index(m)
+        m = m & (m - wp.uint32(1))
+        c += 1
+
+
+def test_lowest_bit_index_walks_every_set_bit_in_order(device):
+    rng = np.random.default_rng(3)
+    masks = np.r_[np.uint32(1), np.uint32(1 << 31), np.uint32(0xFFFFFFFF),
+                  rng.integers(1, 2**32, 61, dtype=np.uint64).astype(np.uint32)]
+    out = wp.full((masks.size, 32), -1, dtype=int, device=device)
+    wp.launch(lowest_bits, masks.size, inputs=[wp.array(masks, dtype=wp.uint32, device=device)], outputs=[out],
+              device=device)
+    got = out.numpy()
+    for m, row in zip(masks, got):
+        want = [b for b in range(32) if (int(m) >> b) & 1]
+        assert row[: len(want)].tolist() == want and np.all(row[len(want):] == -1)
+
+
+def run_both(scene, params: FluidParams, steps: int, updater=None, device="cpu") -> dict:
+    out = {}
+    for compact in (False, True):
+        saved = Simulation.compact_pairs
+        Simulation.compact_pairs = compact
+        try:
+            sim = Simulation(scene, params, device=device)
+            if updater is not None:
+                sim.set_smoothing_update(updater())
+        finally:
+            Simulation.compact_pairs = saved
+        sim.run_substeps(steps, capture=False)
+        s = sim.state
+        out[compact] = {name: getattr(s, name).numpy()[: sim.n].copy() for name in ("x", "v", "rho", "p", "a", "h")}
+    return out
+
+
+CASES = {
+    # 3D walled dam break: half-cell rows, the walls' rows in the density and force passes
+    "dam_break_3d": (3, {}, None),
+    # 2D: whole-cell rows, one range per row
+    "dam_break_2d": (2, {}, None),
+    # every length adapted: the adapted-h rows (own support max(h_i, h_j)), self pair in the density
+    "akde_3d": (3, {}, lambda: AdaptiveSmoothing(mode="all", h_min_ratio=0.5, h_max_ratio=2.0)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compacted_loops_sum_as_the_direct_loops(case):
+    dim, params, updater = CASES[case]
+    scene = dam_break(a=0.1, dx=0.1 / (8 if dim == 3 else 16), dim=dim, jitter=0.3)
+    out = run_both(scene, FluidParams(**params), 4, updater)
+    for name in out[False]:
+        np.testing.assert_array_equal(out[True][name], out[False][name], err_msg=name)
+    assert np.abs(out[True]["a"]).max() > 0.0  # the passes ran
+
+
+def test_compacted_loops_with_lanes_sum_as_the_direct_loops_on_cuda():
+    """The lanes kernels (CUDA: one block of 32 lanes per particle) with both loops."""
+    if wp.get_cuda_device_count() == 0:
+        pytest.skip("no CUDA device")
+    scene = dam_break(a=0.1, dx=0.1 / 8, dim=3, jitter=0.3)
+    out = run_both(scene, FluidParams(pair_lanes=32), 4, device="cuda:0")
+    for name in out[False]:
+        np.testing.assert_array_equal(out[True][name], out[False][name], err_msg=name)
