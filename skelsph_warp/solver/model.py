@@ -27,8 +27,9 @@ NEIGHBOR_SEARCHES = ("cells", "hashgrid")
 PAIR_LANE_COUNTS = (1, 2, 4, 8, 16, 32, 64)  # lanes per particle FluidParams.pair_lanes takes besides "auto"
 #: pair_lanes "auto": on CUDA, scenes of fewer particles (the capacity at construction) than this
 #: run AUTO_PAIR_LANES lanes per particle in the fixed-h summation passes; larger ones fill the card
-#: with one lane (a prediction until measured: benchmarks/NOTES.md, "Several lanes per particle")
-PAIR_LANES_BELOW = 50_000
+#: with one lane. The crossover measured on an H100 (benchmarks/NOTES.md, "Lanes per particle:
+#: the crossover"): 32 lanes 0.65x one lane's step at 10,648 particles, 1.24x at 28,830
+PAIR_LANES_BELOW = 20_000
 AUTO_PAIR_LANES = 32
 DEFAULT_SMOOTHING_RATIO = {"cubic": 1.2, "wendland": 1.5}  # h/dx giving <1% lattice density error
 
@@ -161,7 +162,7 @@ class FluidParams:
             row) and their partial sums are added with ``wp.tile_sum`` before the particle's
             epilogue, so a small scene puts L times more threads on the card. ``"auto"`` (default):
             ``AUTO_PAIR_LANES`` (32, one warp per particle) on CUDA where the capacity at construction
-            is below ``PAIR_LANES_BELOW`` (50,000 particles) and the lengths are fixed, else 1; an integer
+            is below ``PAIR_LANES_BELOW`` (20,000 particles) and the lengths are fixed, else 1; an integer
             of ``PAIR_LANE_COUNTS`` sets it (1: one lane, the sums bit-identical to the solver before
             the option). The sums run in another order with L > 1 (float rounding, about 1e-6
             relative). On the CPU a tiled launch runs one lane per particle (unless
