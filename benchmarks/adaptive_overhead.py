@@ -46,7 +46,7 @@ from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from throughput import write_results  # noqa: E402  (benchmarks/throughput.py)
+from throughput import substep_breakdown, write_results  # noqa: E402  (benchmarks/throughput.py)
 
 BOUNDS = dict(h_min_ratio=0.5, h_max_ratio=2.0)
 MODES = ("fixed", "akde", "skeletal", "skeletal_band", "sparse")
@@ -146,9 +146,10 @@ def plain_share(sim) -> float | None:
     return float(np.mean(c.cell_far.numpy()[keys] == ck.CELL_PLAIN))
 
 
-def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
+def time_modes(modes, n_target: float, device, steps: int, repeat: int, kernel_steps: int = 0) -> list:
     """Every mode's sim built first, then ``repeat`` interleaved rounds; the fastest round counts
-    (on a shared CPU the minimum is the least disturbed sample)."""
+    (on a shared CPU the minimum is the least disturbed sample). ``kernel_steps`` > 0 (CUDA): each
+    row also gets its device ms per sub-step by kernel (``throughput.substep_breakdown``)."""
     built = [build(mode, n_target, device) for mode in modes]
     samples = [[] for _ in modes]
     cpu_samples = [[] for _ in modes]
@@ -165,6 +166,13 @@ def time_modes(modes, n_target: float, device, steps: int, repeat: int) -> list:
         rows.append({"mode": mode, "adapted_last_step": adapted, "n": sim.n, "ms_per_step": min(ms),
                      "ms_per_step_rounds": ms, "cpu_ms_per_step_rounds": cpu_ms, "plain_share": plain_share(sim), "h_min": float(h.min()), "h_mean": float(h.mean()),
                      "h_max": float(h.max())})
+        if kernel_steps and wp.get_device(device).is_cuda:
+            with _Marks(mode.endswith(":cellwise")):
+                kernels = substep_breakdown(sim, device, kernel_steps)
+            rows[-1]["kernels_ms"] = kernels
+            rows[-1]["kernels_total_ms"] = sum(kernels.values())
+            top = ", ".join(f"{k} {v:.3f}" for k, v in list(kernels.items())[:14])
+            print(f"{mode}: device {sum(kernels.values()):.3f} ms per sub-step: {top}")
     return rows
 
 
@@ -185,6 +193,9 @@ def main(argv=None):
                         help="after each adapted row, a row mode:walls with the adapted kernels' wall rows in a launch of their own")
     parser.add_argument("--cellwise", action="store_true",
                         help="after each skeletal/sparse row, the same scene with no plain cell (the traversal before)")
+    parser.add_argument("--kernels", type=int, default=0, metavar="K",
+                        help="CUDA: also each row's device time per kernel over K eager sub-steps (no graph), "
+                             "in the JSON and printed")
     args = parser.parse_args(argv)
     for r in args.max_registers:
         if r < 1:
@@ -201,7 +212,7 @@ def main(argv=None):
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))
     steps = args.steps or (3 if args.quick else (50 if device.is_cuda else 10))
-    rows = time_modes(args.modes, n, device, steps, max(1, args.repeat))
+    rows = time_modes(args.modes, n, device, steps, max(1, args.repeat), args.kernels)
     base = rows[0]["ms_per_step"]
     for r in rows:
         r["ratio_to_fixed"] = r["ms_per_step"] / base

@@ -20,6 +20,11 @@ plot + a markdown table with ``--out``.
     python benchmarks/throughput.py --device cuda:0 --sizes 1e4 3e4 1e5 --lanes 1 8 32 \
         --densities summation --no-hashgrid --no-reference --out DIR   # lanes per particle, 1 against L
 
+    python benchmarks/throughput.py --device cuda:0 --sizes 1e6 --pair-loops compact direct --max-registers 40 48 \
+        --densities summation --no-hashgrid --no-reference --out DIR   # the pair loops' builds, register caps
+    python benchmarks/throughput.py --device cuda:0 --sizes 1e4 --lanes 32 --wall-list on off \
+        --densities summation --no-hashgrid --no-reference --out DIR   # the active wall list at 32 lanes
+
 ``--lanes``: the summation cells row once per lanes count (``FluidParams.pair_lanes``; on the CPU a
 tiled launch runs one lane, so the rows there time the lanes' kernels at one lane).
 """
@@ -119,9 +124,13 @@ def candidates_per_neighbor(sim) -> dict:
 
 def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
                  density: str = "summation", fast_math: bool = True, row_subcells: int | None = None,
-                 suffix: str = "", pair_lanes="auto") -> tuple[dict, dict]:
+                 suffix: str = "", pair_lanes="auto", solver_switches: dict | None = None,
+                 wall_list="auto") -> tuple[dict, dict]:
     """One solver row (``row_subcells`` None: ``FluidParams``' default; ``pair_lanes``: ``FluidParams.pair_lanes``; ``suffix`` ends the row's
-    name) and the bare HashGrid density row on the same particles."""
+    name) and the bare HashGrid density row on the same particles. ``solver_switches``: the
+    ``Simulation`` experiment switches (class attributes such as ``compact_pairs``,
+    ``fixed_max_registers``) this row's simulation is built with; ``wall_list``:
+    ``FluidParams.active_wall_list``."""
     side = max(4, round(n_target ** (1.0 / 3.0)))
     a = 1.0
     scene = dam_break(a=a, dx=a / side, dim=3)
@@ -129,9 +138,17 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
         wp.synchronize_device(device)
         mem0 = wp.get_mempool_used_mem_current(device)
     options = {} if row_subcells is None else {"row_subcells": row_subcells}
-    sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math,
-                                        pair_lanes=pair_lanes, **options),
-                     device=device)
+    switches = dict(solver_switches or {})
+    saved = {name: getattr(Simulation, name) for name in switches}
+    try:  # read when the kernels are specialised, in the constructor
+        for name, value in switches.items():
+            setattr(Simulation, name, value)
+        sim = Simulation(scene, FluidParams(neighbor_search=search, density=density, fast_math=fast_math,
+                                            pair_lanes=pair_lanes, active_wall_list=wall_list, **options),
+                         device=device)
+    finally:
+        for name, value in saved.items():
+            setattr(Simulation, name, value)
     batch = 10
     step = lambda: sim.run_substeps(batch)  # noqa: E731 - full sub-steps, dt from the limits
     for _ in range(2):
@@ -151,6 +168,8 @@ def bench_solver(n_target: float, device, repeats: int, search: str = "cells",
                 + ("" if pair_lanes == "auto" else f"_lanes{pair_lanes}"),
         "n": sim.n,
         "pair_lanes": sim.pair_lanes,  # lanes per particle of the summation passes (FluidParams.pair_lanes)
+        "solver_switches": switches,  # Simulation experiment switches set for this row (none: the defaults)
+        "active_wall_list": wall_list,  # FluidParams.active_wall_list
         "row_subcells": sim.row_subcells,
         "wall_particles": int(sim.wall_x.shape[0]),
         # served by the walls' gather in the last sub-step (kernels/wall_activity.py; None: the sums scattered)
@@ -314,8 +333,18 @@ def main(argv=None):
     parser.add_argument("--row-subcells", type=int, nargs="+", default=None, choices=[1, 2],
                         help="FluidParams.row_subcells of the cells rows (default: its default); more than one: "
                              "each further value adds rows named _sub<value>, run right after the first's at each size")
+    parser.add_argument("--pair-loops", nargs="+", default=None, choices=["compact", "direct"],
+                        help="Simulation.compact_pairs of the summation cells rows: each value after the first "
+                             "adds rows named _<value> right after the first's (default: the solver's)")
+    parser.add_argument("--max-registers", type=int, nargs="+", default=None, metavar="R",
+                        help="CUDA: rows _rR with the fixed-h one-lane pair kernels capped at R registers "
+                             "(Simulation.fixed_max_registers), after the first row of each size")
+    parser.add_argument("--wall-list", nargs="+", default=None, choices=["auto", "on", "off"],
+                        help="FluidParams.active_wall_list of the summation cells rows: each value after the first "
+                             "adds rows named _list<value> (for every --lanes value)")
     parser.add_argument("--out", default=None, help="directory for throughput.json / .png / .md")
     args = parser.parse_args(argv)
+    wall_lists = [{"auto": "auto", "on": True, "off": False}[v] for v in (args.wall_list or ["auto"])]
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     sizes = args.sizes or ([2e3] if args.quick else ([1e4, 1e5, 1e6] if device.is_cuda else [1e4, 5e4]))
@@ -324,13 +353,31 @@ def main(argv=None):
     subcells = args.row_subcells or [None]
     for n in sizes:
         lanes = args.lanes if args.lanes else ["auto"]
+        first_loop = {"compact_pairs": args.pair_loops[0] == "compact"} if args.pair_loops else None
         solver_row, ref_row = bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=subcells[0],
-                                           pair_lanes=lanes[0])
+                                           pair_lanes=lanes[0], solver_switches=first_loop,
+                                           wall_list=wall_lists[0])
         rows += [solver_row, ref_row]
         for more in lanes[1:]:  # the same scene, process and device: lanes 1 against L
             rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=subcells[0],
                                      pair_lanes=more)[0])
             print(f"N={rows[-1]['n']:,} lanes {more}: {rows[-1]['ms_per_step']:.3f} ms/step", flush=True)
+        for listed, name in zip(wall_lists[1:], (args.wall_list or [])[1:]):  # the wall list on / off per lanes count
+            for value in lanes:
+                rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=subcells[0],
+                                         pair_lanes=value, wall_list=listed, suffix=f"_list{name}")[0])
+                print(f"N={rows[-1]['n']:,} lanes {value} wall list {name}: {rows[-1]['ms_per_step']:.3f} ms/step",
+                      flush=True)
+        for loop in (args.pair_loops or [])[1:]:  # the pair loops' other build, same scene and process
+            rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=subcells[0],
+                                     pair_lanes=lanes[0], suffix=f"_{loop}",
+                                     solver_switches={"compact_pairs": loop == "compact"})[0])
+            print(f"N={rows[-1]['n']:,} pair loops {loop}: {rows[-1]['ms_per_step']:.3f} ms/step", flush=True)
+        for registers in (args.max_registers or []) if device.is_cuda else []:
+            rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=subcells[0],
+                                     pair_lanes=1, suffix=f"_r{registers}",
+                                     solver_switches={"fixed_max_registers": registers})[0])
+            print(f"N={rows[-1]['n']:,} {registers} registers: {rows[-1]['ms_per_step']:.3f} ms/step", flush=True)
         for value in subcells[1:]:  # the other values right after the first, on the same warm device
             rows.append(bench_solver(n, device, repeats, "cells", args.densities[0], row_subcells=value,
                                      suffix=f"_sub{value}", pair_lanes=lanes[0])[0])
