@@ -39,7 +39,7 @@ from .bundles import CellGrid, GridParticles, SortedParticles, Walls
 from .cells import visit_plan_func
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
-from .traversal import cell_pair_traversal_func, own_radius_row_func, slot_rows_func
+from .traversal import cell_pair_traversal_func, kept_slots_func, own_radius_row_func, slot_rows_func
 
 # slots of the int32 counter array every adaptation kernel writes
 CLAMPED_AT_MIN = 0
@@ -613,7 +613,8 @@ class PilotContext:
 
 @functools.lru_cache(maxsize=None)
 def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool,
-                               masked: bool = False, fast_math: bool = False):
+                               masked: bool = False, fast_math: bool = False, row_subcells: int = 1,
+                               compact: bool = False):
     """The pilot density rho~_i at h0 (eq. 2.19/4.3) over the solver's cell-sorted particles.
 
     Every pilot length is h0 and the cells are kappa h0 wide, so the fixed-h traversal of
@@ -627,10 +628,30 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
     Same sums as :func:`pilot_density_count_kernel` / the HashGrid summation, in row order.
     ``masked`` (mode ``skeletal``): only particles with ``need[i]`` != 0 are summed (``need`` is
     read only then). ``fast_math``: CUDA's approximate arithmetic, as the solver's pair passes
-    (``FluidParams.fast_math``; the float64 log is not affected).
+    (``FluidParams.fast_math``; the float64 log is not affected). ``row_subcells`` 2: the table is
+    sorted by half-cells (``SortedView.row_subcells``) and the rows trim by them; ``compact``: the
+    fluid candidates tested into hit masks before their terms (``kernels.traversal.kept_slots_func``,
+    ``SortedView.compact_pairs``). Neither changes the sums.
     """
     w = smoothing_kernel(kernel_name, dim).w
     visit_plan = visit_plan_func(dim, walls, False, False)  # own cell and near-wall flag; reach 1 below
+
+    @wp.func
+    def within_pilot_support(ctx: PilotContext, j: int, s: wp.vec4) -> bool:
+        radius = ctx.support * ctx.h0
+        return wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2])) < radius * radius
+
+    @wp.func
+    def pilot_term(ctx: PilotContext, j: int, s: wp.vec4) -> wp.vec2:
+        # (m_j W(r_ij, h0), 1 for a neighbour j != i)
+        r = wp.sqrt(wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2])))
+        n = float(0.0)
+        if wp.static(count_neighbors):
+            if j != ctx.k:
+                n = 1.0
+        return wp.vec2(density_contribution(ctx.particles.mass[j], w(r, ctx.h0)), n)
+
+    compacted_pilot_range = kept_slots_func(within_pilot_support, pilot_term)
 
     @wp.func
     def pilot_range(ctx: PilotContext, lo: int, hi: int) -> wp.vec2:
@@ -667,13 +688,20 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         return acc + f
 
     @wp.func
+    def compacted_pilot_rows(ctx: PilotContext, r: wp.vec4i, acc: wp.vec2) -> wp.vec2:
+        f = compacted_pilot_range(ctx, r[0], r[1])
+        f += compacted_pilot_range(ctx, r[2], r[3])
+        return acc + f
+
+    @wp.func
     def wall_pilot_rows(ctx: PilotContext, r: wp.vec4i, acc: wp.vec2) -> wp.vec2:
         rho = acc[0]
         rho += wall_pilot_range(ctx, r[0], r[1])
         rho += wall_pilot_range(ctx, r[2], r[3])
         return wp.vec2(rho, acc[1])
 
-    pilot_sums = cell_pair_traversal_func(dim, False, pilot_rows, wall_pilot_rows if walls else None)
+    pilot_sums = cell_pair_traversal_func(dim, False, compacted_pilot_rows if compact else pilot_rows,
+                                          wall_pilot_rows if walls else None, subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def pilot_density_cells(

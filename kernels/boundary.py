@@ -42,8 +42,10 @@ import warp as wp
 from .bundles import CellGrid, EquationOfState, FluidConstants, SortedParticles, Walls
 from .cells import visit_plan_func
 from .forces import wall_pressure_func, wall_pressure_term_func
+from .integrate import raise_running_max
 from .smoothing import smoothing_kernel
-from .traversal import cell_pair_traversal_func, context_and_result, lane_step_func, lane_sum_func, summed_rows_func
+from .traversal import (cell_pair_traversal_func, context_and_result, kept_slots_func, lane_step_func, lane_sum_func,
+                        summed_rows_func)
 
 # forward only: nothing differentiates through the solver, and the adjoints' code is compile
 # time spent for nothing (measured in benchmarks/NOTES.md, issue 14)
@@ -80,7 +82,7 @@ def wall_face_acceleration(
     if wp.dot(push, push) > 0.0:
         acc = a[i] + push
         a[i] = acc
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+        raise_running_max(a_max_sq, 0, wp.dot(acc, acc))
 
 
 WALL_SUM_AFTER = ("keep", "zero", "roll")
@@ -227,17 +229,39 @@ class WallPressureGather:
 
 
 @functools.lru_cache(maxsize=None)
-def gathered_fluid_func(kernel_name: str, dim: int, sided: bool, gather_term, lanes: bool = False):
+def gathered_fluid_func(kernel_name: str, dim: int, sided: bool, gather_term, lanes: bool = False,
+                        compact: bool = False):
     """A wall particle's gather over one range of fluid slots, a range func ``(ctx, lo, hi) -> T``
     of ``kernels.traversal``: the sum of ``gather_term(ctx, j, r_vec, W(r, h_j)) -> T`` over the
     fluid slots j of ``[lo, hi)`` within kappa h_j of ``ctx.x_b`` with W > 0 (the pair rule of the
     Adami sums: the fluid particle's own support), ``r_vec = x_b - x_j`` [m]; ``sided``: only fluid
     on the wall particle's side (``ctx.n_b``, :func:`facing_fluid`); ``lanes``: every L-th slot from
-    ``lo`` (``kernels.traversal.lane_step_func``)."""
+    ``lo`` (``kernels.traversal.lane_step_func``); ``compact``: the candidates tested into hit masks
+    first (``kernels.traversal.kept_slots_func``; the same sum bit for bit)."""
     w = smoothing_kernel(kernel_name, dim).w
     support = float(smoothing_kernel(kernel_name, dim).support)
     context, accumulator = context_and_result(gather_term)
     step = lane_step_func(lanes)
+
+    @wp.func
+    def kept(ctx: context, j: int, q: wp.vec4) -> bool:
+        r_vec = ctx.x_b - wp.vec3(q[0], q[1], q[2])
+        radius = wp.static(support) * q[3]
+        facing = True
+        if wp.static(sided):
+            facing = facing_fluid(ctx.n_b, r_vec)
+        return wp.length_sq(r_vec) < radius * radius and facing
+
+    @wp.func
+    def kept_term(ctx: context, j: int, q: wp.vec4) -> accumulator:
+        r_vec = ctx.x_b - wp.vec3(q[0], q[1], q[2])
+        w_bf = w(wp.sqrt(wp.length_sq(r_vec)), q[3])
+        if w_bf > 0.0:
+            return gather_term(ctx, j, r_vec, w_bf)
+        return accumulator(0.0)  # (adds nothing: the direct loop's skip)
+
+    if compact:
+        return kept_slots_func(kept, kept_term, lanes)
 
     @wp.func
     def gathered_fluid(ctx: context, lo: int, hi: int) -> accumulator:
@@ -324,7 +348,8 @@ def wall_velocity_kernel(kernel_name: str, dim: int, fast_math: bool = False, mo
 @functools.lru_cache(maxsize=None)
 def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True, eos: str = "tait",
                               clamp_negative: bool = True, fast_math: bool = False, moving: bool = False,
-                              sided: bool = False, lanes: bool = False, row_subcells: int = 1):
+                              sided: bool = False, lanes: bool = False, row_subcells: int = 1,
+                              far_marks: bool = False, compact: bool = False):
     """The Adami et al. (2012) eq. 27 sums of every (static) wall particle from the fluid around it.
 
     Wall particle b gathers ``wall_sum[b] = (sum_f (p_f + rho_f g.(x_b - x_f)) W(r_bf, h_f),
@@ -355,10 +380,16 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     the lanes' sums are added (``wp.tile_sum``) and lane 0 writes. The sums run in another order
     than one lane's (not bit-identical).
     ``row_subcells`` (fixed h): 2 trims the rows by half-cells (:func:`kernels.cells.row_visit_func`;
-    ``FluidParams.row_subcells``).
+    ``FluidParams.row_subcells``); with ``far_marks`` also the rows of a plain wall particle.
+    ``far_marks`` (with ``adaptive``; ``kernels.cells.mark_far_cells``): a wall particle in a cell
+    the marks leave plain (every fluid length within a cell is h0, and no longer one reaches it)
+    reads the fixed-h rows within kappa h0, the others the adapted rows: where few lengths adapt,
+    most wall particles skip the wide block's per-cell tests (the same sums: the cells it drops
+    hold no fluid in reach). ``compact``: the candidates tested into hit masks first
+    (``kernels.traversal.kept_slots_func``; the same sums bit for bit).
     """
     support = float(smoothing_kernel(kernel_name, dim).support)
-    visit_plan = visit_plan_func(dim, False, False, False)
+    visit_plan = visit_plan_func(dim, False, False, far_marks and adaptive)
     wall_pressure_term = wall_pressure_term_func(eos, clamp_negative)
 
     @wp.func
@@ -366,9 +397,9 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
         rho_j = ctx.vr[j][3]
         return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
-    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, lanes)
+    fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, lanes, compact)
     pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, lanes, row_subcells,
-                                             lane_arg=True)
+                                             far_marks=far_marks and adaptive, lane_arg=True)
     lane_sum = lane_sum_func(wp.vec2, lanes)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})

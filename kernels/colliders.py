@@ -17,6 +17,7 @@ from .boundary import wall_face_repulsion
 from .bundles import CellGrid, FluidConstants, SortedParticles, Walls
 from .cells import adapted_row_visit_func, visit_plan_func
 from .forces import pair_acceleration_funcs
+from .integrate import raise_running_max
 from .keyframes import hermite_position, hermite_velocity
 from .smoothing import smoothing_kernel
 
@@ -420,7 +421,7 @@ def collider_face_acceleration(colliders: MeshColliders, poses: BodyPoses, d0: f
     if wp.dot(push, push) > 0.0:
         acc = a[i] + push
         a[i] = acc
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+        raise_running_max(a_max_sq, 0, wp.dot(acc, acc))
 
 
 @functools.lru_cache(maxsize=None)

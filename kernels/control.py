@@ -43,6 +43,7 @@ import functools
 import warp as wp
 
 from .keyframes import hermite_position, hermite_velocity, key_segment, segment_fraction, segment_turn_angle
+from .integrate import raise_running_max
 
 
 @wp.func
@@ -861,6 +862,6 @@ def control_acceleration_kernel(attract_each_particle: bool, rotation: bool = Fa
                 acc = acc * (max_acceleration / mag)
             a_i = a[i] + acc
             a[i] = a_i
-            wp.atomic_max(a_max_sq, 0, wp.dot(a_i, a_i))
+            raise_running_max(a_max_sq, 0, wp.dot(a_i, a_i))
 
     return control_acceleration

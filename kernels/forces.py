@@ -22,6 +22,7 @@ import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import cell_subset_func, split_launch_parts, visit_plan_func
+from .integrate import raise_running_max
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_motion,
                         sorted_position, summed_rows_func)
@@ -279,7 +280,7 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
                     acc += wall_pair(r_vec, v_i, h_i, rho_i, pr_i, walls.psi[b],
                                      wall_pressure_term(wall_sum[b], fluid.eos), fluid)
         a[i] = acc
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+        raise_running_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return fluid_acceleration
 
@@ -505,7 +506,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         writes = lane == 0 if wp.static(lanes) else True  # lane 0 writes (one lane: no branch, at build time)
         if writes:
             a[cells.order[k]] = acc
-            wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+            raise_running_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return fluid_acceleration_cells
 
@@ -702,6 +703,6 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
             rate += fluid.delta * h_i * fluid.c0 * diff
         drho[i] = rate
         p[i] = p_i
-        wp.atomic_max(a_max_sq, 0, wp.dot(acc, acc))
+        raise_running_max(a_max_sq, 0, wp.dot(acc, acc))
 
     return continuity_pass_cells

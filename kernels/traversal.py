@@ -128,6 +128,41 @@ def lowest_bit_index(m: wp.uint32) -> int:
 
 
 @functools.lru_cache(maxsize=None)
+def kept_slots_func(keep, slot_term, lanes: bool = False):
+    """The range func ``(ctx, lo, hi) -> T``: the sum of ``slot_term(ctx, j, xh_j) -> T`` over the
+    sorted slots j of ``[lo, hi)`` (every L-th from ``lo`` with ``lanes``) that
+    ``keep(ctx, j, xh_j) -> bool`` keeps, in slot order; ``xh_j`` is ``ctx.particles.xh[j]``.
+
+    The range runs in chunks of ``HIT_MASK_SLOTS`` slots, each tested first into a bit mask of the
+    slots kept, then the term on the set bits alone, lowest first: a warp no longer steps through
+    the term for every candidate that one of its 32 particles keeps (one lane in four keeps a
+    candidate of the 3D rows; ``benchmarks/NOTES.md``, "Compacted pair loops"). A kept slot's
+    ``xh`` is loaded again for its term (an L1 hit). The sum is the direct loop's bit for bit."""
+    context, accumulator = context_and_result(slot_term)
+    step = lane_step_func(lanes)
+
+    @wp.func
+    def kept_slots(ctx: context, lo: int, hi: int) -> accumulator:
+        acc = accumulator(0.0)
+        stride = step()
+        for base in range(lo, hi, wp.static(HIT_MASK_SLOTS) * stride):
+            top = wp.min(base + wp.static(HIT_MASK_SLOTS) * stride, hi)
+            hits = wp.uint32(0)
+            bit = wp.uint32(1)
+            for j in range(base, top, stride):  # test phase: candidates into the hit mask
+                if keep(ctx, j, ctx.particles.xh[j]):
+                    hits = hits | bit
+                bit = bit << wp.uint32(1)
+            while hits != wp.uint32(0):  # term phase: the kept slots, in slot order
+                j = base + lowest_bit_index(hits) * stride
+                hits = hits & (hits - wp.uint32(1))
+                acc += slot_term(ctx, j, ctx.particles.xh[j])
+        return acc
+
+    return kept_slots
+
+
+@functools.lru_cache(maxsize=None)
 def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: bool = False,
                      compact: bool = False):
     """The range func ``(ctx, lo, hi) -> T``: the sum of ``pair_term(ctx, j, r_vec, r_sq, h_j) -> T``
@@ -136,14 +171,8 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
     ``r_sq`` its squared length [m^2], ``h_j`` [m]. Particle i's own slot ``ctx.k`` is left out
     unless ``self_pair`` (the density's self term). The context has the fields ``x_i``, ``h_i``,
     ``k`` and ``particles`` (``SortedParticles``); ``T(0.0)`` is the empty sum. ``lanes``: every
-    L-th slot from ``lo`` (:func:`lane_step_func`).
-
-    ``compact`` (build time): the range in chunks of ``HIT_MASK_SLOTS`` slots, each tested first
-    into a bit mask of its pairs within support, then the pair term on the set bits alone, lowest
-    first. The sum runs in the same slot order (bit-identical), but a warp no longer steps through
-    the pair term for every candidate that one of its 32 particles keeps: one lane in four keeps a
-    candidate of the 3D rows (``benchmarks/NOTES.md``, "Compacted pair loops"). The kept slot's
-    position is loaded again for its term (an L1 hit)."""
+    L-th slot from ``lo`` (:func:`lane_step_func`). ``compact`` (build time): the candidates tested
+    into hit masks before the pair terms (:func:`kept_slots_func`; the same sum bit for bit)."""
     context, accumulator = context_and_result(pair_term)
     step = lane_step_func(lanes)
 
@@ -157,27 +186,13 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
         r_sq = wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2]))
         return j != ctx.k and pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support))
 
-    within = within_with_self if self_pair else within_other
-
     @wp.func
-    def compacted_pairs(ctx: context, lo: int, hi: int) -> accumulator:
-        acc = accumulator(0.0)
-        stride = step()
-        for base in range(lo, hi, wp.static(HIT_MASK_SLOTS) * stride):
-            top = wp.min(base + wp.static(HIT_MASK_SLOTS) * stride, hi)
-            hits = wp.uint32(0)
-            bit = wp.uint32(1)
-            for j in range(base, top, stride):  # test phase: candidates into the hit mask
-                if within(ctx, j, ctx.particles.xh[j]):
-                    hits = hits | bit
-                bit = bit << wp.uint32(1)
-            while hits != wp.uint32(0):  # term phase: the kept slots, in slot order
-                j = base + lowest_bit_index(hits) * stride
-                hits = hits & (hits - wp.uint32(1))
-                s = ctx.particles.xh[j]
-                r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
-                acc += pair_term(ctx, j, r_vec, wp.length_sq(r_vec), s[3])
-        return acc
+    def slot_pair_term(ctx: context, j: int, s: wp.vec4) -> accumulator:
+        r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
+        return pair_term(ctx, j, r_vec, wp.length_sq(r_vec), s[3])
+
+    if compact:
+        return kept_slots_func(within_with_self if self_pair else within_other, slot_pair_term, lanes)
 
     @wp.func
     def fluid_pairs(ctx: context, lo: int, hi: int) -> accumulator:
@@ -194,7 +209,7 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
                     acc += pair_term(ctx, j, r_vec, r_sq, s[3])
         return acc
 
-    return compacted_pairs if compact else fluid_pairs
+    return fluid_pairs
 
 
 @functools.lru_cache(maxsize=None)

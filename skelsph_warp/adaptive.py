@@ -632,7 +632,9 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
                               inputs=[sk],
                               outputs=[self._need], device=self._device)
             wp.launch(ak.pilot_density_cells_kernel(sim.kernel, dim, bool(view.has_walls), self._counts_neighbors,
-                                                    not skeletal, skeletal, view.fast_math), n,
+                                                    not skeletal, skeletal, view.fast_math,
+                                                    int(view.row_subcells),
+                                                    bool(view.compact_pairs)), n,
                       inputs=[view.particles, view.cells, view.walls, h0, float(sim.support),
                               self._need if skeletal else self._no_int],
                       outputs=[self._rho_pilot, self._neighbor_count if not skeletal else self._no_int,

@@ -118,6 +118,10 @@ class SortedView:
         has_walls: whether the scene has wall particles.
         fast_math: whether the solver builds its pair passes with CUDA's approximate arithmetic
             (``FluidParams.fast_math`` on a CUDA device), for a gather that should match them.
+        row_subcells: 2 where each cell is sorted by its halves along the rows' axis (a fixed-h
+            gather may trim its rows by them, ``kernels.cells.row_visit_func``), else 1.
+        compact_pairs: whether the solver's pair passes test candidates into hit masks first
+            (``kernels.traversal.kept_slots_func``), for a gather that should loop as they do.
     """
 
     cells: object
@@ -125,6 +129,8 @@ class SortedView:
     walls: object
     has_walls: bool
     fast_math: bool = False
+    row_subcells: int = 1
+    compact_pairs: bool = False
 
 
 @runtime_checkable

@@ -82,3 +82,35 @@ def test_compacted_loops_with_lanes_sum_as_the_direct_loops_on_cuda():
     out = run_both(scene, FluidParams(pair_lanes=32), 4, device="cuda:0")
     for name in out[False]:
         np.testing.assert_array_equal(out[True][name], out[False][name], err_msg=name)
+
+
+def test_compacted_wall_gather_sums_as_the_direct_gather():
+    """The walls' gather of their Adami sums (``wall_sums="gather"``, CUDA's choice, here on the CPU)
+    with both loops: the same sums bit for bit."""
+    scene = dam_break(a=0.1, dx=0.1 / 8, dim=3, jitter=0.3)
+    out = run_both(scene, FluidParams(wall_sums="gather"), 4)
+    for name in out[False]:
+        np.testing.assert_array_equal(out[True][name], out[False][name], err_msg=name)
+
+
+def test_plain_wall_particles_gather_as_on_the_adapted_rows(monkeypatch):
+    """Mode ``sparse`` (far marks) with the walls' gather: a wall particle in a plain cell reads the
+    fixed-h rows (``wall_pressure_sums_kernel`` ``far_marks``), the sums of the adapted rows bit for
+    bit, while the lengths near the surface adapt past one cell."""
+    from skelsph_warp.kernels import boundary as bk
+
+    scene = dam_break(a=0.1, dx=0.1 / 8, dim=3, jitter=0.3)
+    out = {}
+    factory = bk.wall_pressure_sums_kernel
+    for marks in (True, False):
+        if not marks:
+            monkeypatch.setattr(bk, "wall_pressure_sums_kernel", lambda *a, **k: factory(*a, **{**k, "far_marks": False}))
+        sim = Simulation(scene, FluidParams(wall_sums="gather"), device="cpu")
+        sim.set_smoothing_update(AdaptiveSmoothing(mode="sparse", sparse_neighbors=20, sparse_density_fraction=0.5,
+                                                   h_min_ratio=0.5, h_max_ratio=2.0))
+        assert sim.far_marks
+        sim.run_substeps(4, capture=False)
+        out[marks] = {name: getattr(sim.state, name).numpy()[: sim.n].copy() for name in ("x", "v", "rho", "h")}
+    assert out[True]["h"].max() > 1.05 * out[True]["h"].min()  # lengths adapted
+    for name in out[False]:
+        np.testing.assert_array_equal(out[True][name], out[False][name], err_msg=name)

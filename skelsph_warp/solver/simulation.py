@@ -406,7 +406,9 @@ class Simulation:
             # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
             self._wall_pressure_sums = (
                 bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive, p.eos, p.clamp_negative_pressure, fast,
-                                             **variant, **rows)
+                                             **variant, row_subcells=self.row_subcells if self._far_marks else rows[
+                                                 "row_subcells"], far_marks=self._far_marks,
+                                             compact=bool(self.compact_pairs))
                 if self.has_walls and self._wall_gather else None)
             self._wall_pressure_terms = (bk.wall_pressure_terms_kernel(p.eos, p.clamp_negative_pressure)
                                          if self.has_walls and not self._wall_gather else None)
@@ -760,7 +762,8 @@ class Simulation:
         smoothing update that declares ``uses_sim_cells`` runs; None otherwise."""
         if not self._sorted_now:
             return None
-        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls), self._fast_math)
+        return SortedView(self.cells.bundle, self._sorted, self._walls, bool(self.has_walls), self._fast_math,
+                          int(self.cells.row_subcells), bool(self.compact_pairs))
 
     def _gather_sorted(self):
         """Bin the particles and gather their cell-ordered copies; returns the cell bundle."""
