@@ -129,19 +129,20 @@ def main(argv=None):
         p = sim.params
         fast = p.fast_math and device.is_cuda  # the solver's choice (FluidParams.fast_math)
         subcells = sim.row_subcells
+        loops = {"compact": bool(sim.compact_pairs)}  # the solver's pair loops (Simulation.compact_pairs)
         nowall = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure,
-                                                  fast_math=fast, row_subcells=subcells)
+                                                  fast_math=fast, row_subcells=subcells, **loops)
         prod = kernels["density_pressure"]
         prod_ieee = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
-                                                     row_subcells=subcells)
+                                                     row_subcells=subcells, **loops)
         scatter = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
-                                                   wall_scatter=True, fast_math=fast, row_subcells=subcells)
+                                                   wall_scatter=True, fast_math=fast, row_subcells=subcells, **loops)
         forces_nowall = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
                                                            p.clamp_negative_pressure, False, False, False,
-                                                           sim.pressure_scale, fast, row_subcells=subcells)
+                                                           sim.pressure_scale, fast, row_subcells=subcells, **loops)
         forces_ieee = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, True, p.eos,
                                                          p.clamp_negative_pressure, False, False, False,
-                                                         sim.pressure_scale, False, row_subcells=subcells)
+                                                         sim.pressure_scale, False, row_subcells=subcells, **loops)
         accel = wp.zeros(n, dtype=wp.vec3)
         wall_pr = wp.zeros_like(sim.wall_pr)
         sorted_, vr, pm = sim.sorted_particles, sim.sorted_velocity_density, sim.sorted_pressure_mass
@@ -176,11 +177,11 @@ def main(argv=None):
         for lanes in args.lanes:  # the same passes with several lanes per particle (kernels/traversal.py)
             many = {"lanes": True, "row_subcells": subcells}
             prod_l = dk.density_pressure_cells_kernel(sim.kernel, 3, True, p.eos, p.clamp_negative_pressure,
-                                                      fast_math=fast, **many)
-            sums_l = bk.wall_pressure_sums_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure, fast, **many)
+                                                      fast_math=fast, **many, **loops)
+            sums_l = bk.wall_pressure_sums_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure, fast, **many, **loops)
             forces_l = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, True, p.eos,
                                                           p.clamp_negative_pressure, False, False, False,
-                                                          sim.pressure_scale, fast, **many)
+                                                          sim.pressure_scale, fast, **many, **loops)
             rows[f"production_lanes{lanes}"] = (lambda k=prod_l, l=lanes: launch_pair_pass(
                 k, n, l, inputs=prod_in, outputs=prod_out))
             rows[f"wall_sums_lanes{lanes}"] = (lambda k=sums_l, l=lanes: launch_pair_pass(
@@ -189,10 +190,10 @@ def main(argv=None):
                 k, n, l, inputs=force_in, outputs=[accel, sim.limits]))
         if subcells == 2:  # the whole-cell rows on the same half-cell sorted data
             nowall_whole = dk.density_pressure_cells_kernel(sim.kernel, 3, False, p.eos, p.clamp_negative_pressure,
-                                                            fast_math=fast)
+                                                            fast_math=fast, **loops)
             forces_whole = fk.fluid_acceleration_cells_kernel(sim.kernel, 3, p.viscosity, False, p.eos,
                                                               p.clamp_negative_pressure, False, False, False,
-                                                              sim.pressure_scale, fast)
+                                                              sim.pressure_scale, fast, **loops)
             rows["production_nowall_whole"] = lambda: wp.launch(nowall_whole, n, inputs=prod_in, outputs=prod_out)
             rows["forces_nowall_whole"] = lambda: wp.launch(forces_whole, n, inputs=force_in,
                                                             outputs=[accel, sim.limits])
