@@ -39,6 +39,16 @@
 #                                              # passes per row mode (anatomy), adapted h old (--cellwise)
 #                                              # against new (split plain-cell launch) at 1M, the CUDA tests
 #                                              # of sub-cells, far marks and adapted rows
+#   bash benchmarks/gpu_all.sh OUTDIR issue30  # issue 30's targets in one part (<= 9 min on one H100): the CUDA
+#                                              # tests (every "-k cuda" test, in ISSUE30_SHARDS parallel pytest
+#                                              # processes, default 4: Warp's compiles are CPU-bound), the step at
+#                                              # 1e4 (32 lanes and one, compacted and direct pair loops, Warp's
+#                                              # example_sph beside) and 1M (both loops, the bare HashGrid gather
+#                                              # beside), 4M (memory, growth), adapted h at 1M with each row's
+#                                              # kernels, colliders at 1M, the surface at 1M, then the sweep part
+#   bash benchmarks/gpu_all.sh OUTDIR sweep    # 4 wedges at dx 0.01, two at a time on 2 GPUs against one GPU
+#                                              # (sweep_wall_time.py; needs Ray, gpu-wheels.sh EXTRA=ray, and two
+#                                              # CUDA devices: with fewer it writes why it did not run)
 #   bash benchmarks/gpu_all.sh OUTDIR all      # parts 1-6 in a row (about 45 minutes)
 #
 # part5 takes SKELSPH_DEVICE (default cuda:0), PART5_ARGS and PART5_PASSES_ARGS (default: the sizes
@@ -55,13 +65,30 @@
 # JSON where the checkout has no .git. Each part writes under OUTDIR/<part>/ and a log; a part
 # cut short by `timeout` keeps what it wrote (the scripts write partial results as they go).
 set -u
-OUT=${1:?usage: gpu_all.sh OUTDIR part0|part1|...|part10|all}
+OUT=${1:?usage: gpu_all.sh OUTDIR part0|part1|...|part11|surface|lanes|levers|issue30|sweep|all}
 PART=${2:-all}
 HERE=$(cd "$(dirname "$0")" && pwd)
 export PYTHONUNBUFFERED=1
 export SKELSPH_COMMIT=${SKELSPH_COMMIT:-$(git -C "$HERE/.." rev-parse --short HEAD 2>/dev/null || echo unknown)}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || true
+
+cuda_tests_sharded() {  # DIR SHARDS: the "-k cuda" tests split by file into SHARDS parallel pytest processes
+  local dir=$1 shards=$2 k
+  python3 -P -m pytest --collect-only -q -k cuda tests 2>/dev/null | grep '::' > "$dir/cuda_tests.txt"
+  # whole files to shards, the largest first onto the shard with the fewest tests (one compile of a module each)
+  cut -d: -f1 "$dir/cuda_tests.txt" | sort | uniq -c | sort -rn | awk -v n="$shards" -v d="$dir" '
+    { best = 0; for (k = 1; k < n; k++) if (load[k] < load[best]) best = k; load[best] += $1; print $2 > (d "/shard" best ".files") }'
+  for k in $(seq 0 $((shards - 1))); do
+    [ -s "$dir/shard$k.files" ] || continue
+    grep -F -f "$dir/shard$k.files" "$dir/cuda_tests.txt" > "$dir/shard$k.ids"
+    timeout "${ISSUE30_TEST_LIMIT:-280}" python3 -P -m pytest -q -rf $(cat "$dir/shard$k.ids") > "$dir/pytest_cuda_shard$k.log" 2>&1 &
+  done
+  wait
+  for k in $(seq 0 $((shards - 1))); do
+    [ -f "$dir/pytest_cuda_shard$k.log" ] && { grep -E "^FAILED|^ERROR" "$dir/pytest_cuda_shard$k.log"; tail -n 1 "$dir/pytest_cuda_shard$k.log"; }
+  done | tee "$dir/pytest_cuda_summary.txt"
+}
 
 run_part() {
   local part=$1 dir="$OUT/$1"
@@ -148,7 +175,33 @@ run_part() {
         --plain-launch both --max-registers 85 --walls-apart --repeat 3 --out "$dir/overhead"
       timeout 150 python3 -P -m pytest -q -k cuda tests/test_row_subcells.py tests/test_far_marks.py \
         tests/test_adapted_rows.py 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
-    *) echo "unknown part $part (part0..part11, surface, lanes, levers, all)"; return 2 ;;
+    issue30)
+      cuda_tests_sharded "$dir" "${ISSUE30_SHARDS:-4}"
+      timeout 80 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 --lanes 32 1 --pair-loops compact direct \
+        --densities summation --no-hashgrid --out "$dir/throughput_1e4"
+      timeout 110 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e6 --pair-loops compact direct \
+        --densities summation --no-hashgrid --no-reference --out "$dir/throughput_1e6"
+      timeout 60 python3 "$HERE/throughput.py" --device cuda:0 --sizes 4e6 --densities summation --no-hashgrid \
+        --no-reference --out "$dir/throughput_4e6"
+      timeout 130 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --kernels 3 --out "$dir/overhead"
+      timeout 120 python3 "$HERE/collider_cost.py" --device cuda:0 --particles 1e6 --steps 30 --rounds 2 \
+        --out "$dir/collider_cost"
+      timeout 90 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool --methods warp_blocked \
+        --repeat 2 --out "$dir/surface_1e6.json"
+      run_part sweep ;;
+    sweep)
+      gpus=$(nvidia-smi -L 2>/dev/null | grep -c '^GPU' || true)
+      if [ "${gpus:-0}" -lt 2 ] || ! python3 -c "import ray" 2>/dev/null; then
+        echo "sweep: not run ($gpus CUDA device(s), ray $(python3 -c 'import ray; print(ray.__version__)' 2>/dev/null || echo missing)):" \
+          "the two-GPU sweep needs two devices and Ray" | tee "$dir/not_run.txt"
+      else
+        # the same 4 wedges (stiffness x adaptive) one at a time on one GPU, then two at a time on two
+        CUDA_VISIBLE_DEVICES=0 timeout 270 python3 "$HERE/sweep_wall_time.py" --device cuda:0 --dx 0.01 --stiffness 0.5 1 \
+          --adaptive none sparse --gpus-per-wedge 1 --out "$dir/sweep_one_gpu.json"
+        CUDA_VISIBLE_DEVICES=0,1 timeout 270 python3 "$HERE/sweep_wall_time.py" --device cuda:0 --dx 0.01 --stiffness 0.5 1 \
+          --adaptive none sparse --gpus-per-wedge 1 --out "$dir/sweep_two_gpus.json"
+      fi ;;
+    *) echo "unknown part $part (part0..part11, surface, lanes, levers, issue30, sweep, all)"; return 2 ;;
   esac
 }
 
