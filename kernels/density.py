@@ -213,8 +213,10 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
                 out += wp.vec2(mw, mw / rho0)
         return out
 
-    fluid_density_range = fluid_pairs_func(fluid_density_term, support, self_pair=True, lanes=lanes, compact=compact)
-    fluid_shepard_range = fluid_pairs_func(fluid_shepard_term, support, self_pair=True, lanes=lanes, compact=compact)
+    fluid_density_range = fluid_pairs_func(fluid_density_term, support, self_pair=True, lanes=lanes, compact=compact,
+                                           uniform_h=uniform_h)
+    fluid_shepard_range = fluid_pairs_func(fluid_shepard_term, support, self_pair=True, lanes=lanes, compact=compact,
+                                           uniform_h=uniform_h)
     return fluid_density_range, wall_density_range, fluid_shepard_range, wall_shepard_range
 
 

@@ -458,7 +458,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         return acc
 
     acceleration_sum = cell_pair_traversal_func(
-        dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes, compact=compact))
+        dim, adaptive, summed_rows_func(fluid_pairs_func(fluid_term, support, lanes=lanes, compact=compact,
+                                                          uniform_h=not adaptive))
         if with_fluid else None,
         summed_rows_func(wall_range) if with_walls else None, lanes, row_subcells,
         far_marks=far_marks and cell_subset == "all", lane_arg=True)

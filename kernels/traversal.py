@@ -127,6 +127,13 @@ def lowest_bit_index(m: wp.uint32) -> int:
     return wp.bit_count((m - wp.uint32(1)) & ~m)
 
 
+@wp.func
+def uniform_within_support_sq(r_sq: float, h_i: float, h_j: float, support: float) -> bool:
+    # pair_within_support_sq where h_j = h_i: its radius without the per-slot max
+    radius = support * h_i
+    return r_sq < radius * radius
+
+
 @functools.lru_cache(maxsize=None)
 def kept_slots_func(keep, slot_term, lanes: bool = False):
     """The range func ``(ctx, lo, hi) -> T``: the sum of ``slot_term(ctx, j, xh_j) -> T`` over the
@@ -164,7 +171,7 @@ def kept_slots_func(keep, slot_term, lanes: bool = False):
 
 @functools.lru_cache(maxsize=None)
 def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: bool = False,
-                     compact: bool = False):
+                     compact: bool = False, uniform_h: bool = False):
     """The range func ``(ctx, lo, hi) -> T``: the sum of ``pair_term(ctx, j, r_vec, r_sq, h_j) -> T``
     over the fluid slots j of ``[lo, hi)`` within the pair rule r < ``support`` max(h_i, h_j)
     (``kernels.smoothing.pair_within_support_sq``), in slot order; ``r_vec = x_i - x_j`` [m],
@@ -172,19 +179,23 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
     unless ``self_pair`` (the density's self term). The context has the fields ``x_i``, ``h_i``,
     ``k`` and ``particles`` (``SortedParticles``); ``T(0.0)`` is the empty sum. ``lanes``: every
     L-th slot from ``lo`` (:func:`lane_step_func`). ``compact`` (build time): the candidates tested
-    into hit masks before the pair terms (:func:`kept_slots_func`; the same sum bit for bit)."""
+    into hit masks before the pair terms (:func:`kept_slots_func`; the same sum bit for bit).
+    ``uniform_h`` (with ``compact``; every length the particle meets is its own, as in the fixed-h
+    passes): the test reads r^2 < (support h_i)^2, the pair rule's value when h_j = h_i, which the
+    compiler keeps out of the slot loop."""
     context, accumulator = context_and_result(pair_term)
     step = lane_step_func(lanes)
+    within_support = uniform_within_support_sq if uniform_h else pair_within_support_sq
 
     @wp.func
     def within_with_self(ctx: context, j: int, s: wp.vec4) -> bool:
         r_sq = wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2]))
-        return pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support))
+        return within_support(r_sq, ctx.h_i, s[3], wp.static(support))
 
     @wp.func
     def within_other(ctx: context, j: int, s: wp.vec4) -> bool:
         r_sq = wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2]))
-        return j != ctx.k and pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support))
+        return j != ctx.k and within_support(r_sq, ctx.h_i, s[3], wp.static(support))
 
     @wp.func
     def slot_pair_term(ctx: context, j: int, s: wp.vec4) -> accumulator:
