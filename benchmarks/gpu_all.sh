@@ -45,7 +45,8 @@
 #                                              # 1e4 (32 lanes and one, compacted and direct pair loops, Warp's
 #                                              # example_sph beside) and 1M (both loops, the bare HashGrid gather
 #                                              # beside), 4M (memory, growth), adapted h at 1M with each row's
-#                                              # kernels, colliders at 1M, the surface at 1M, then the sweep part
+#                                              # kernels, colliders at 1M, the surface at 1M, then the sweep part;
+#                                              # ISSUE30_SKIP="4e6 surface ..." leaves rows out
 #   bash benchmarks/gpu_all.sh OUTDIR sweep    # 4 wedges at dx 0.01, two at a time on 2 GPUs against one GPU
 #                                              # (sweep_wall_time.py; needs Ray, gpu-wheels.sh EXTRA=ray, and two
 #                                              # CUDA devices: with fewer it writes why it did not run)
@@ -175,20 +176,22 @@ run_part() {
         --plain-launch both --max-registers 85 --walls-apart --repeat 3 --out "$dir/overhead"
       timeout 150 python3 -P -m pytest -q -k cuda tests/test_row_subcells.py tests/test_far_marks.py \
         tests/test_adapted_rows.py 2>&1 | tee "$dir/pytest_cuda.log" | tail -3 ;;
-    issue30)
-      cuda_tests_sharded "$dir" "${ISSUE30_SHARDS:-4}"
-      timeout 80 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 --lanes 32 1 --pair-loops compact direct \
-        --densities summation --no-hashgrid --out "$dir/throughput_1e4"
-      timeout 110 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e6 --pair-loops compact direct \
+    issue30)  # ISSUE30_SKIP: rows to leave out, of "tests 1e4 1e6 4e6 adapted colliders surface sweep"
+      skip() { case " ${ISSUE30_SKIP:-} " in *" $1 "*) echo "issue30: $1 skipped (ISSUE30_SKIP)"; return 0 ;; esac; return 1; }
+      skip tests || cuda_tests_sharded "$dir" "${ISSUE30_SHARDS:-4}"
+      skip 1e4 || timeout 80 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e4 --lanes 32 1 \
+        --pair-loops compact direct --densities summation --no-hashgrid --out "$dir/throughput_1e4"
+      skip 1e6 || timeout 110 python3 "$HERE/throughput.py" --device cuda:0 --sizes 1e6 --pair-loops compact direct \
         --densities summation --no-hashgrid --no-reference --out "$dir/throughput_1e6"
-      timeout 60 python3 "$HERE/throughput.py" --device cuda:0 --sizes 4e6 --densities summation --no-hashgrid \
-        --no-reference --out "$dir/throughput_4e6"
-      timeout 130 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --kernels 3 --out "$dir/overhead"
-      timeout 120 python3 "$HERE/collider_cost.py" --device cuda:0 --particles 1e6 --steps 30 --rounds 2 \
-        --out "$dir/collider_cost"
-      timeout 90 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool --methods warp_blocked \
-        --repeat 2 --out "$dir/surface_1e6.json"
-      run_part sweep ;;
+      skip 4e6 || timeout 60 python3 "$HERE/throughput.py" --device cuda:0 --sizes 4e6 --densities summation \
+        --no-hashgrid --no-reference --out "$dir/throughput_4e6"
+      skip adapted || timeout 130 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --kernels 3 \
+        --out "$dir/overhead"
+      skip colliders || timeout 120 python3 "$HERE/collider_cost.py" --device cuda:0 --particles 1e6 --steps 30 \
+        --rounds 2 --out "$dir/collider_cost"
+      skip surface || timeout 90 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool \
+        --methods warp_blocked --repeat 2 --out "$dir/surface_1e6.json"
+      skip sweep || run_part sweep ;;
     sweep)
       gpus=$(nvidia-smi -L 2>/dev/null | grep -c '^GPU' || true)
       if [ "${gpus:-0}" -lt 2 ] || ! python3 -c "import ray" 2>/dev/null; then
