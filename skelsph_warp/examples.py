@@ -160,8 +160,9 @@ def path_following_scene(dx: float = 0.04, path=None, nozzle_radius: float | Non
                          f"{r:.4g} m is below the particle spacing dx = {dx:g} m (at most one particle across "
                          f"the stream); use dx below {r:.4g} m" + (" or a wider nozzle" if nozzle_radius is not None
                                                                    else ""))
-    emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
-                      stop=0.6 * duration)
+    with _validate.renamed(spacing="dx"):  # (its lattice is refused when too fine: the scene's dx)
+        emitter = Emitter(skel.nodes[0], skel.tangents[0], speed=speed, spacing=dx, radius=r, dim=3,
+                          stop=0.6 * duration)
     # a nozzle particle less than a quarter spacing beyond a wall is put back by the clamp on its
     # first step; farther, the nozzle lies in the wall
     _validate.inside_domain("nozzle_radius" if nozzle_radius is not None else "path",

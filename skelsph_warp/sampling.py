@@ -247,6 +247,10 @@ class Emitter:
             u /= np.linalg.norm(u)
             basis = [u, np.cross(d, u)]
         m = int(math.floor(self.radius / self.spacing + 1e-9))
+        points = float(2 * m + 1) ** len(basis)
+        if points > MAX_FILL_CANDIDATES:  # refused before the lattice is built (it would take minutes)
+            raise ValueError(f"spacing: a nozzle of radius {self.radius} m at spacing {self.spacing} m is a lattice of "
+                             f"{points:.3g} points a layer (limit {MAX_FILL_CANDIDATES}); use a larger spacing")
         ticks = self.spacing * np.arange(-m, m + 1)
         coords = np.stack(np.meshgrid(*([ticks] * len(basis)), indexing="ij"), axis=-1).reshape(-1, len(basis))
         if self.shape == "disc":

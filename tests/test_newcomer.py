@@ -7,6 +7,7 @@ import io
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,12 @@ def test_a_fine_dx_is_refused_before_allocating(tmp_path, capsys):
     msg = one_line_error(capsys, main(["run", "--set", "scene.dx=0.0001", "--frames", "2", "-q", "-o",
                                        str(tmp_path / "x.usdc")]))
     assert "scene.dx: 0.0001 m makes a run of" in msg and "int32 ids" in msg
+    # finer still: the path stream's nozzle lattice is refused before it is built (it took minutes)
+    t0 = time.perf_counter()
+    msg = one_line_error(capsys, main(["run", "--set", "scene.dx=0.00001", "--frames", "2", "-q", "-o",
+                                       str(tmp_path / "x.usdc")]))
+    assert "scene.dx: a nozzle of radius" in msg and "use a larger spacing" in msg
+    assert time.perf_counter() - t0 < 20.0
 
 
 def test_memory_estimate_counts_capacity_walls_and_surface():
