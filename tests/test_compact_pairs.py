@@ -74,12 +74,14 @@ def test_compacted_loops_sum_as_the_direct_loops(case):
     assert np.abs(out[True]["a"]).max() > 0.0  # the passes ran
 
 
-def test_compacted_loops_with_lanes_sum_as_the_direct_loops_on_cuda():
-    """The lanes kernels (CUDA: one block of 32 lanes per particle) with both loops."""
+@pytest.mark.parametrize("lanes", [1, 32])
+def test_compacted_loops_sum_as_the_direct_loops_on_cuda(lanes):
+    """On CUDA (fast math), one lane per particle and the lanes kernels (one block of 32 lanes per
+    particle), each with both loops: the compiler keeps the same arithmetic, bit for bit."""
     if wp.get_cuda_device_count() == 0:
         pytest.skip("no CUDA device")
     scene = dam_break(a=0.1, dx=0.1 / 8, dim=3, jitter=0.3)
-    out = run_both(scene, FluidParams(pair_lanes=32), 4, device="cuda:0")
+    out = run_both(scene, FluidParams(pair_lanes=lanes), 4, device="cuda:0")
     for name in out[False]:
         np.testing.assert_array_equal(out[True][name], out[False][name], err_msg=name)
 
