@@ -83,11 +83,14 @@ cuda_tests_sharded() {  # DIR SHARDS: the "-k cuda" tests split by file into SHA
   for k in $(seq 0 $((shards - 1))); do
     [ -s "$dir/shard$k.files" ] || continue
     grep -F -f "$dir/shard$k.files" "$dir/cuda_tests.txt" > "$dir/shard$k.ids"
-    timeout "${ISSUE30_TEST_LIMIT:-280}" python3 -P -m pytest -q -rf $(cat "$dir/shard$k.ids") > "$dir/pytest_cuda_shard$k.log" 2>&1 &
+    # ISSUE30_PYTEST_ARGS="-v --tb=short": a log cut by the limit still names each test's outcome
+    timeout "${ISSUE30_TEST_LIMIT:-280}" python3 -P -m pytest ${ISSUE30_PYTEST_ARGS:--q -rf} $(cat "$dir/shard$k.ids") \
+      > "$dir/pytest_cuda_shard$k.log" 2>&1 &
   done
   wait
   for k in $(seq 0 $((shards - 1))); do
-    [ -f "$dir/pytest_cuda_shard$k.log" ] && { grep -E "^FAILED|^ERROR" "$dir/pytest_cuda_shard$k.log"; tail -n 1 "$dir/pytest_cuda_shard$k.log"; }
+    [ -f "$dir/pytest_cuda_shard$k.log" ] && { grep -E "^FAILED|^ERROR| FAILED| ERROR" "$dir/pytest_cuda_shard$k.log";
+                                             tail -n 1 "$dir/pytest_cuda_shard$k.log"; }
   done | tee "$dir/pytest_cuda_summary.txt"
 }
 
