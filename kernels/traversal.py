@@ -181,8 +181,8 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
     L-th slot from ``lo`` (:func:`lane_step_func`). ``compact`` (build time): the candidates tested
     into hit masks before the pair terms (:func:`kept_slots_func`; the same sum bit for bit).
     ``uniform_h`` (with ``compact``; every length the particle meets is its own, as in the fixed-h
-    passes): the test reads r^2 < (support h_i)^2, the pair rule's value when h_j = h_i, which the
-    compiler keeps out of the slot loop."""
+    passes): the test reads r^2 < (support h_i)^2, the pair rule's value when h_j = h_i, from h_i
+    alone (loop-invariant) instead of a max with each slot's h_j."""
     context, accumulator = context_and_result(pair_term)
     step = lane_step_func(lanes)
     within_support = uniform_within_support_sq if uniform_h else pair_within_support_sq
