@@ -158,9 +158,9 @@ def choose_time_step(
 def raise_running_max(values: wp.array(dtype=float), k: int, value: float):
     """values[k] = max(values[k], value), atomically, skipping the atomic where a plain read shows
     ``value`` is not above what is stored already: a pass over N particles raises one running
-    maximum, and N atomics on one address serialise (1M particles: 0.14 ms of a symplectic Euler
-    pass that moves 48 MB). The maximum is the same whichever threads write; a NaN still goes to
-    the atomic, as before."""
+    maximum, and N atomics on one address serialise (the symplectic Euler pass took 0.14 ms at 1M
+    particles on an H200 for 60 MB of loads and stores). The maximum is the same whichever threads
+    write; a NaN still goes to the atomic, as before."""
     if not (value <= values[k]):
         wp.atomic_max(values, k, value)
 

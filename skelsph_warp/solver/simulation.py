@@ -115,9 +115,10 @@ class Simulation:
     #: then add fluid and wall sums in another float32 order). Default False: one traversal, the
     #: sums as before. Read when the smoothing update is set (adaptive_overhead.py ``--walls-apart``).
     adapted_walls_apart: bool = False
-    #: True (default): the cell density and force passes test each fluid range into hit masks
-    #: before their pair terms (``kernels.traversal.fluid_pairs_func`` ``compact``: the same sums bit
-    #: for bit, the pair terms run only for kept candidates); False, the loop that branches per
+    #: True (default): the cell density and force passes and the walls' gather test each fluid range
+    #: into hit masks before their pair terms (``kernels.traversal.kept_slots_func``: the same sums
+    #: bit for bit, the pair terms run only for kept candidates), and a smoothing update gathering
+    #: through the sort is told so (``SortedView.compact_pairs``); False, the loops that branch per
     #: candidate. Read when the kernels are specialised (benchmarks/throughput.py ``--pair-loops``
     #: times both; benchmarks/NOTES.md, "Compacted pair loops").
     compact_pairs: bool = True
