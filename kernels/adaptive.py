@@ -39,7 +39,7 @@ from .bundles import CellGrid, GridParticles, SortedParticles, Walls
 from .cells import visit_plan_func
 from .density import density_contribution
 from .smoothing import pair_within_support, smoothing_kernel
-from .traversal import cell_pair_traversal_func, kept_slots_func, own_radius_row_func, slot_rows_func
+from .traversal import cell_pair_traversal_func, own_radius_row_func, slot_rows_func, slots_func
 
 # slots of the int32 counter array every adaptation kernel writes
 CLAMPED_AT_MIN = 0
@@ -643,7 +643,8 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
 
     @wp.func
     def pilot_term(ctx: PilotContext, j: int, s: wp.vec4) -> wp.vec2:
-        # (m_j W(r_ij, h0), 1 for a neighbour j != i)
+        # (m_j W(r_ij, h0), 1 for a neighbour j != i): W vanishes beyond kappa h0, so the test
+        # comes first (no square root, no mass load for the others)
         r = wp.sqrt(wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2])))
         n = float(0.0)
         if wp.static(count_neighbors):
@@ -651,25 +652,7 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
                 n = 1.0
         return wp.vec2(density_contribution(ctx.particles.mass[j], w(r, ctx.h0)), n)
 
-    compacted_pilot_range = kept_slots_func(within_pilot_support, pilot_term)
-
-    @wp.func
-    def pilot_range(ctx: PilotContext, lo: int, hi: int) -> wp.vec2:
-        # (sum_j m_j W(r_ij, h0), neighbours j != i within kappa h0)
-        xh = ctx.particles.xh
-        mass = ctx.particles.mass
-        rho = float(0.0)
-        n = float(0.0)
-        radius = ctx.support * ctx.h0
-        for j in range(lo, hi):
-            s = xh[j]
-            r_sq = wp.length_sq(ctx.x_i - wp.vec3(s[0], s[1], s[2]))
-            if r_sq < radius * radius:  # (W vanishes beyond: no square root, no mass load)
-                rho += density_contribution(mass[j], w(wp.sqrt(r_sq), ctx.h0))
-                if wp.static(count_neighbors):
-                    if j != ctx.k:
-                        n += 1.0
-        return wp.vec2(rho, n)
+    pilot_range = slots_func(within_pilot_support, pilot_term, compact=compact)
 
     @wp.func
     def wall_pilot_range(ctx: PilotContext, lo: int, hi: int) -> float:
@@ -688,20 +671,14 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         return acc + f
 
     @wp.func
-    def compacted_pilot_rows(ctx: PilotContext, r: wp.vec4i, acc: wp.vec2) -> wp.vec2:
-        f = compacted_pilot_range(ctx, r[0], r[1])
-        f += compacted_pilot_range(ctx, r[2], r[3])
-        return acc + f
-
-    @wp.func
     def wall_pilot_rows(ctx: PilotContext, r: wp.vec4i, acc: wp.vec2) -> wp.vec2:
         rho = acc[0]
         rho += wall_pilot_range(ctx, r[0], r[1])
         rho += wall_pilot_range(ctx, r[2], r[3])
         return wp.vec2(rho, acc[1])
 
-    pilot_sums = cell_pair_traversal_func(dim, False, compacted_pilot_rows if compact else pilot_rows,
-                                          wall_pilot_rows if walls else None, subcells=row_subcells)
+    pilot_sums = cell_pair_traversal_func(dim, False, pilot_rows, wall_pilot_rows if walls else None,
+                                          subcells=row_subcells)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math})
     def pilot_density_cells(

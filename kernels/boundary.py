@@ -44,7 +44,7 @@ from .cells import visit_plan_func
 from .forces import wall_pressure_func, wall_pressure_term_func
 from .integrate import raise_running_max
 from .smoothing import smoothing_kernel
-from .traversal import (cell_pair_traversal_func, context_and_result, kept_slots_func, lane_step_func, lane_sum_func,
+from .traversal import (cell_pair_traversal_func, context_and_result, lane_sum_func, slots_func,
                         summed_rows_func)
 
 # forward only: nothing differentiates through the solver, and the adjoints' code is compile
@@ -237,11 +237,10 @@ def gathered_fluid_func(kernel_name: str, dim: int, sided: bool, gather_term, la
     Adami sums: the fluid particle's own support), ``r_vec = x_b - x_j`` [m]; ``sided``: only fluid
     on the wall particle's side (``ctx.n_b``, :func:`facing_fluid`); ``lanes``: every L-th slot from
     ``lo`` (``kernels.traversal.lane_step_func``); ``compact``: the candidates tested into hit masks
-    first (``kernels.traversal.kept_slots_func``; the same sum bit for bit)."""
+    first (``kernels.traversal.slots_func``; the same sum bit for bit)."""
     w = smoothing_kernel(kernel_name, dim).w
     support = float(smoothing_kernel(kernel_name, dim).support)
     context, accumulator = context_and_result(gather_term)
-    step = lane_step_func(lanes)
 
     @wp.func
     def kept(ctx: context, j: int, q: wp.vec4) -> bool:
@@ -258,30 +257,9 @@ def gathered_fluid_func(kernel_name: str, dim: int, sided: bool, gather_term, la
         w_bf = w(wp.sqrt(wp.length_sq(r_vec)), q[3])
         if w_bf > 0.0:
             return gather_term(ctx, j, r_vec, w_bf)
-        return accumulator(0.0)  # (adds nothing: the direct loop's skip)
+        return accumulator(0.0)  # (adds nothing: W vanishes at the support's edge)
 
-    if compact:
-        return kept_slots_func(kept, kept_term, lanes)
-
-    @wp.func
-    def gathered_fluid(ctx: context, lo: int, hi: int) -> accumulator:
-        xh = ctx.particles.xh
-        s = accumulator(0.0)
-        for j in range(lo, hi, step()):
-            q = xh[j]
-            r_vec = ctx.x_b - wp.vec3(q[0], q[1], q[2])
-            r_sq = wp.length_sq(r_vec)
-            radius = wp.static(support) * q[3]
-            facing = True
-            if wp.static(sided):
-                facing = facing_fluid(ctx.n_b, r_vec)
-            if r_sq < radius * radius and facing:
-                w_bf = w(wp.sqrt(r_sq), q[3])
-                if w_bf > 0.0:
-                    s += gather_term(ctx, j, r_vec, w_bf)
-        return s
-
-    return gathered_fluid
+    return slots_func(kept, kept_term, lanes, compact)
 
 
 @functools.lru_cache(maxsize=None)

@@ -170,6 +170,31 @@ def kept_slots_func(keep, slot_term, lanes: bool = False):
 
 
 @functools.lru_cache(maxsize=None)
+def direct_slots_func(keep, slot_term, lanes: bool = False):
+    """:func:`kept_slots_func`'s sum with the term under a branch per candidate slot (the loop
+    before the hit masks, ``Simulation.compact_pairs`` False): the same sum bit for bit."""
+    context, accumulator = context_and_result(slot_term)
+    step = lane_step_func(lanes)
+
+    @wp.func
+    def direct_slots(ctx: context, lo: int, hi: int) -> accumulator:
+        acc = accumulator(0.0)
+        for j in range(lo, hi, step()):
+            s = ctx.particles.xh[j]
+            if keep(ctx, j, s):
+                acc += slot_term(ctx, j, s)
+        return acc
+
+    return direct_slots
+
+
+def slots_func(keep, slot_term, lanes: bool = False, compact: bool = False):
+    """The range func summing ``slot_term`` over the slots ``keep`` keeps: with the hit masks of
+    :func:`kept_slots_func` (``compact``) or the branch per slot of :func:`direct_slots_func`."""
+    return (kept_slots_func if compact else direct_slots_func)(keep, slot_term, lanes)
+
+
+@functools.lru_cache(maxsize=None)
 def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: bool = False,
                      compact: bool = False, uniform_h: bool = False):
     """The range func ``(ctx, lo, hi) -> T``: the sum of ``pair_term(ctx, j, r_vec, r_sq, h_j) -> T``
@@ -179,12 +204,11 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
     unless ``self_pair`` (the density's self term). The context has the fields ``x_i``, ``h_i``,
     ``k`` and ``particles`` (``SortedParticles``); ``T(0.0)`` is the empty sum. ``lanes``: every
     L-th slot from ``lo`` (:func:`lane_step_func`). ``compact`` (build time): the candidates tested
-    into hit masks before the pair terms (:func:`kept_slots_func`; the same sum bit for bit).
-    ``uniform_h`` (with ``compact``; every length the particle meets is its own, as in the fixed-h
-    passes): the test reads r^2 < (support h_i)^2, the pair rule's value when h_j = h_i, from h_i
-    alone (loop-invariant) instead of a max with each slot's h_j."""
+    into hit masks before the pair terms (:func:`slots_func`; the same sum bit for bit).
+    ``uniform_h`` (every length the particle meets is its own, as in the fixed-h passes): the test
+    reads r^2 < (support h_i)^2, the pair rule's value when h_j = h_i, from h_i alone
+    (loop-invariant) instead of a max with each slot's h_j."""
     context, accumulator = context_and_result(pair_term)
-    step = lane_step_func(lanes)
     within_support = uniform_within_support_sq if uniform_h else pair_within_support_sq
 
     @wp.func
@@ -202,25 +226,7 @@ def fluid_pairs_func(pair_term, support: float, self_pair: bool = False, lanes: 
         r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
         return pair_term(ctx, j, r_vec, wp.length_sq(r_vec), s[3])
 
-    if compact:
-        return kept_slots_func(within_with_self if self_pair else within_other, slot_pair_term, lanes)
-
-    @wp.func
-    def fluid_pairs(ctx: context, lo: int, hi: int) -> accumulator:
-        acc = accumulator(0.0)
-        for j in range(lo, hi, step()):
-            s = ctx.particles.xh[j]
-            r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
-            r_sq = wp.length_sq(r_vec)
-            if wp.static(self_pair):
-                if pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support)):
-                    acc += pair_term(ctx, j, r_vec, r_sq, s[3])
-            else:
-                if j != ctx.k and pair_within_support_sq(r_sq, ctx.h_i, s[3], wp.static(support)):
-                    acc += pair_term(ctx, j, r_vec, r_sq, s[3])
-        return acc
-
-    return fluid_pairs
+    return slots_func(within_with_self if self_pair else within_other, slot_pair_term, lanes, compact)
 
 
 @functools.lru_cache(maxsize=None)
