@@ -404,11 +404,12 @@ class Simulation:
             # pair passes run out of turn (walls' priming, pair_passes()) have no fresh density at h0
             self._density_pressure_summed = density_kernels(False) if self._h0_density else None
             self._no_slip = self.has_walls and p.wall_velocity == "no_slip"
-            # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums
+            # the walls' pressure terms p_b/rho_b^2: written by their gather, or from the scattered sums;
+            # with far marks a plain wall particle gathers on the fixed-h rows, which trim by half-cells
+            gather_rows = {"row_subcells": self.row_subcells} if self._far_marks else rows
             self._wall_pressure_sums = (
                 bk.wall_pressure_sums_kernel(self.kernel, self.dim, adaptive, p.eos, p.clamp_negative_pressure, fast,
-                                             **variant, row_subcells=self.row_subcells if self._far_marks else rows[
-                                                 "row_subcells"], far_marks=self._far_marks,
+                                             **variant, **gather_rows, far_marks=self._far_marks,
                                              compact=bool(self.compact_pairs))
                 if self.has_walls and self._wall_gather else None)
             self._wall_pressure_terms = (bk.wall_pressure_terms_kernel(p.eos, p.clamp_negative_pressure)
