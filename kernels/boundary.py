@@ -44,6 +44,7 @@ from .cells import visit_plan_func
 from .forces import wall_pressure_func, wall_pressure_term_func
 from .integrate import raise_running_max
 from .smoothing import smoothing_kernel
+from .slot_loads import slot_vec2, slot_vec4
 from .traversal import (cell_pair_traversal_func, context_and_result, lane_sum_func, slots_func,
                         summed_rows_func)
 
@@ -372,8 +373,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
 
     @wp.func
     def pressure_term(ctx: WallPressureGather, j: int, r_vec: wp.vec3, w_bf: float) -> wp.vec2:
-        rho_j = ctx.vr[j][3]
-        return wp.vec2((ctx.pm[j][0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
+        rho_j = slot_vec4(ctx.vr, j)[3]
+        return wp.vec2((slot_vec2(ctx.pm, j)[0] * rho_j * rho_j + rho_j * wp.dot(ctx.gravity, r_vec)) * w_bf, w_bf)
 
     fluid_range = gathered_fluid_func(kernel_name, dim, sided, pressure_term, lanes, compact)
     pressure_sums = cell_pair_traversal_func(dim, adaptive, summed_rows_func(fluid_range), None, lanes, row_subcells,

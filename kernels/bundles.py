@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from .slot_loads import unchecked_slot_array
+
 
 @wp.struct
 class CellGrid:
@@ -119,8 +121,11 @@ def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int
 
 
 def make_sorted_particles(xh, mass) -> SortedParticles:
+    """The pair passes read ``xh`` and ``mass`` by slot (``kernels.slot_loads``): both must be contiguous,
+    ``xh`` 16-byte aligned (a ValueError names the field otherwise)."""
     s = SortedParticles()
-    s.xh, s.mass = xh, mass
+    s.xh = unchecked_slot_array(xh, "SortedParticles.xh", 16)
+    s.mass = unchecked_slot_array(mass, "SortedParticles.mass", 4)
     return s
 
 
@@ -136,13 +141,16 @@ def make_walls(x, psi, grid=0, cells: CellGrid | None = None, near=None, v=None,
     walls at rest (read only by passes built for no-slip walls); ``normal``, ``u``, ``acc``,
     ``body``, ``coupling``: read only by passes built for colliders; ``active``, ``active_count``:
     read only by the walls' gathers (``kernels/boundary.py``), filled each sub-step by
-    ``kernels/wall_activity.py``."""
+    ``kernels/wall_activity.py``. The pair passes read ``x`` and ``psi`` by slot
+    (``kernels.slot_loads``): both must be contiguous (a ValueError names the field otherwise)."""
     w = Walls()
     for name, arr in (("normal", normal), ("u", u), ("acc", acc), ("body", body), ("coupling", coupling),
                       ("active", active), ("active_count", active_count)):
         if arr is not None:
             setattr(w, name, arr)
-    w.x, w.psi, w.grid = x, psi, wp.uint64(grid)
+    w.x = unchecked_slot_array(x, "Walls.x", 4)
+    w.psi = unchecked_slot_array(psi, "Walls.psi", 4)
+    w.grid = wp.uint64(grid)
     if cells is not None:
         w.cells = cells
     if near is not None:

@@ -23,6 +23,7 @@ from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, W
 from .cells import cell_subset_func, split_launch_parts, visit_plan_func
 from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
+from .slot_loads import slot_float, slot_vec3, slot_vec4
 from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_position,
                         summed_rows_func, visited_rows_func)
 
@@ -176,7 +177,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
 
     @wp.func
     def fluid_density_term(ctx: DensityContext, j: int, r_vec: wp.vec3, r_sq: float, h_j: float) -> float:
-        return density_contribution(ctx.particles.mass[j], w_ij(wp.sqrt(r_sq), ctx.h_i, h_j))
+        return density_contribution(slot_float(ctx.particles.mass, j), w_ij(wp.sqrt(r_sq), ctx.h_i, h_j))
 
     @wp.func
     def wall_density_range(ctx: DensityContext, lo: int, hi: int) -> float:
@@ -185,19 +186,19 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         rho = float(0.0)
         for b in range(lo, hi, step()):
-            r_sq = wp.length_sq(ctx.x_i - wall_x[b])
+            r_sq = wp.length_sq(ctx.x_i - slot_vec3(wall_x, b))
             if r_sq < radius_sq:
                 if wp.static(sided):
                     if wall_facing(ctx.walls, b, ctx.x_i):
-                        rho += density_contribution(psi[b], w(wp.sqrt(r_sq), ctx.h_i))
+                        rho += density_contribution(slot_float(psi, b), w(wp.sqrt(r_sq), ctx.h_i))
                 else:
-                    rho += density_contribution(psi[b], w(wp.sqrt(r_sq), ctx.h_i))
+                    rho += density_contribution(slot_float(psi, b), w(wp.sqrt(r_sq), ctx.h_i))
         return rho
 
     @wp.func
     def fluid_shepard_term(ctx: DensityContext, j: int, r_vec: wp.vec3, r_sq: float, h_j: float) -> wp.vec2:
-        mw = density_contribution(ctx.particles.mass[j], w_ij(wp.sqrt(r_sq), ctx.h_i, h_j))
-        return wp.vec2(mw, mw / ctx.vr[j][3])
+        mw = density_contribution(slot_float(ctx.particles.mass, j), w_ij(wp.sqrt(r_sq), ctx.h_i, h_j))
+        return wp.vec2(mw, mw / slot_vec4(ctx.vr, j)[3])
 
     @wp.func
     def wall_shepard_range(ctx: DensityContext, lo: int, hi: int) -> wp.vec2:
@@ -207,9 +208,9 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         out = wp.vec2(0.0)
         for b in range(lo, hi, step()):
-            r_sq = wp.length_sq(ctx.x_i - wall_x[b])
+            r_sq = wp.length_sq(ctx.x_i - slot_vec3(wall_x, b))
             if r_sq < radius_sq:
-                mw = density_contribution(psi[b], w(wp.sqrt(r_sq), ctx.h_i))
+                mw = density_contribution(slot_float(psi, b), w(wp.sqrt(r_sq), ctx.h_i))
                 out += wp.vec2(mw, mw / rho0)
         return out
 

@@ -24,6 +24,7 @@ from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, S
 from .cells import cell_subset_func, split_launch_parts, visit_plan_func
 from .integrate import raise_running_max
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
+from .slot_loads import slot_float, slot_vec2, slot_vec3, slot_vec4
 from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_motion,
                         sorted_position, summed_rows_func)
 
@@ -423,8 +424,8 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
 
     @wp.func
     def fluid_term(ctx: AccelerationContext, j: int, r_vec: wp.vec3, r_sq: float, h_j: float) -> wp.vec3:
-        u = ctx.vr[j]
-        q = ctx.pm[j]
+        u = slot_vec4(ctx.vr, j)
+        q = slot_vec2(ctx.pm, j)
         return fluid_pair(r_vec, ctx.v_i - wp.vec3(u[0], u[1], u[2]), ctx.h_i, h_j, ctx.rho_i, u[3], ctx.pr_i, q[0],
                           q[1], ctx.fluid)
 
@@ -435,7 +436,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         acc = wp.vec3(0.0)
         for b in range(lo, hi, step()):
-            r_vec = ctx.x_i - wall_x[b]
+            r_vec = ctx.x_i - slot_vec3(wall_x, b)
             if wp.length_sq(r_vec) < radius_sq:
                 if wp.static(colliders):
                     facing = True
@@ -448,13 +449,13 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                         coupling = float(1.0)
                         if wp.static(free_slip):
                             coupling = ctx.walls.coupling[b]
-                        acc += coupled_wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, psi[b], ctx.wall_pr[b],
+                        acc += coupled_wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b), slot_float(ctx.wall_pr, b),
                                                  coupling, ctx.fluid)
                 else:
                     v_ib = ctx.v_i
                     if wp.static(no_slip):
                         v_ib = ctx.v_i - ctx.walls.v[b]
-                    acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, psi[b], ctx.wall_pr[b], ctx.fluid)
+                    acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b), slot_float(ctx.wall_pr, b), ctx.fluid)
         return acc
 
     acceleration_sum = cell_pair_traversal_func(

@@ -43,6 +43,7 @@ import warp as wp
 
 from .bundles import CellGrid, SortedParticles, Walls
 from .cells import VisitPlan, adapted_row_visit_func, cell_of, row_visit_func
+from .slot_loads import slot_vec4
 from .smoothing import pair_within_support_sq
 
 
@@ -157,13 +158,13 @@ def kept_slots_func(keep, slot_term, lanes: bool = False):
             hits = wp.uint32(0)
             bit = wp.uint32(1)
             for j in range(base, top, stride):  # test phase: candidates into the hit mask
-                if keep(ctx, j, ctx.particles.xh[j]):
+                if keep(ctx, j, slot_vec4(ctx.particles.xh, j)):
                     hits = hits | bit
                 bit = bit << wp.uint32(1)
             while hits != wp.uint32(0):  # term phase: the kept slots, in slot order
                 j = base + lowest_bit_index(hits) * stride
                 hits = hits & (hits - wp.uint32(1))
-                acc += slot_term(ctx, j, ctx.particles.xh[j])
+                acc += slot_term(ctx, j, slot_vec4(ctx.particles.xh, j))
         return acc
 
     return kept_slots
@@ -180,7 +181,7 @@ def direct_slots_func(keep, slot_term, lanes: bool = False):
     def direct_slots(ctx: context, lo: int, hi: int) -> accumulator:
         acc = accumulator(0.0)
         for j in range(lo, hi, step()):
-            s = ctx.particles.xh[j]
+            s = slot_vec4(ctx.particles.xh, j)
             if keep(ctx, j, s):
                 acc += slot_term(ctx, j, s)
         return acc
