@@ -9,6 +9,7 @@ import warp as wp
 
 from skelsph_warp.scene import dam_break
 from skelsph_warp.solver import FluidParams, Simulation
+from skelsph_warp.solver.model import AUTO_PAIR_LANES
 from skelsph_warp.solver.passes import launch_pair_pass
 
 NO_SLIP = {"wall_velocity": "no_slip", "viscosity": "laminar", "kinematic_viscosity": 1e-3}
@@ -72,11 +73,13 @@ def test_gathers_over_active_walls_equal_gathers_over_all(device, dim, adapted):
 
 @pytest.mark.parametrize("dim,adapted", [(3, False), (2, True)])
 def test_without_the_list_every_wall_is_served_and_the_run_is_the_same(device, dim, adapted):
-    """``active_wall_list`` off (the default): every wall particle is listed once, for good, and
-    three sub-steps give the listed run's positions, velocities, densities and pressures bit for
-    bit on the CPU (unlisted wall particles are read by no fluid particle)."""
+    """``active_wall_list`` off (the default where the pair passes run one lane): every wall particle
+    is listed once, for good, and three sub-steps give the listed run's positions, velocities,
+    densities and pressures bit for bit on the CPU (unlisted wall particles are read by no fluid
+    particle). Both runs take the same lanes (``AUTO_PAIR_LANES`` for CUDA's small fixed-h scene, else one)."""
     listed, every = _sim(dim, device, adapted), _sim(dim, device, adapted, listed=False)
-    assert FluidParams().active_wall_list == "auto" and listed.pair_lanes == 1
+    lanes = AUTO_PAIR_LANES if wp.get_device(device).is_cuda and not adapted else 1
+    assert FluidParams().active_wall_list == "auto" and listed.pair_lanes == every.pair_lanes == lanes
     auto = Simulation(dam_break(a=0.1, dx=0.1 / 8, dim=dim), FluidParams(wall_sums="gather", **NO_SLIP), device=device)
     assert (auto.boundaries.active_count_now() < auto.boundaries.count) == (auto.pair_lanes > 1)
     bw = every.boundaries
