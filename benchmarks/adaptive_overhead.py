@@ -56,7 +56,7 @@ VARIANTS = {"split": True, "branch": False, "cellwise": True}  # row suffix -> S
 
 @wp.kernel
 def mark_far_cells_cellwise(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
-                            cell_far: wp.array(dtype=wp.int32)):
+                            every_cell: int, cell_far: wp.array(dtype=wp.int32)):
     """``kernels.cells.mark_far_cells`` (same arguments, same marks), and every particle's own
     cell at least ``CELL_NEAR_LENGTH``: no cell stays plain, so every particle reads the adapted
     rows with per-cell tests (3^d of them where its own length fits one cell), as before the
@@ -64,7 +64,7 @@ def mark_far_cells_cellwise(xh: wp.array(dtype=wp.vec4), cells: CellGrid, suppor
     q = xh[wp.tid()]
     c = ck.cell_of(wp.vec3(q[0], q[1], q[2]), 1.0 / cells.width)
     wp.atomic_max(cell_far, ck.cell_key(c, cells.dims), ck.CELL_NEAR_LENGTH)
-    ck.mark_cells_near_length(q, cells, support, reach_z, h0, cell_far)
+    ck.mark_cells_near_length(q, cells, support, reach_z, h0, every_cell, cell_far)
 
 
 class _Marks:

@@ -16,7 +16,7 @@ pair rule r < kappa max(h_i, h_j) at a cost that follows the lengths actually pr
 the worst case (``cell_h_max`` is filled by :func:`gather_sorted_kernel`).
 
 Only a particle whose support passes one cell (kappa h > cell) can reach beyond the 3^d
-cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells such particles
+cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells (every cell, for the walls' gather) such particles
 reach (``CELL_FAR``), and a particle with kappa h_i <= cell in a cell not flagged far visits
 3^d cells. It also flags the 3^d cells around every length other than h0
 (``CELL_NEAR_LENGTH``): a particle in a cell left unflagged sees only lengths h0 and reads the
@@ -111,7 +111,7 @@ CELL_FAR = wp.constant(2)
 
 
 @wp.func
-def mark_cells_near_length(q: wp.vec4, cells: CellGrid, support: float, reach_z: int, h0: float,
+def mark_cells_near_length(q: wp.vec4, cells: CellGrid, support: float, reach_z: int, h0: float, every_cell: int,
                            cell_far: wp.array(dtype=wp.int32)):
     """:func:`mark_far_cells`' marks of one particle ``q`` = (x [m], h [m])."""
     h_j = q[3]
@@ -131,7 +131,7 @@ def mark_cells_near_length(q: wp.vec4, cells: CellGrid, support: float, reach_z:
             for dx in range(-reach, reach + 1):
                 cc = c + wp.vec3i(dx, dy, dz)
                 key = cell_key(cc, cells.dims)
-                if cells.end[key] > cells.start[key]:
+                if every_cell != 0 or cells.end[key] > cells.start[key]:
                     if wp.max(wp.abs(dx), wp.abs(dy)) <= 1 and wp.abs(dz) <= near_z:
                         wp.atomic_max(cell_far, key, CELL_NEAR_LENGTH)
                     elif cell_distance_sq(x, cc, cell) < radius * radius:
@@ -140,15 +140,19 @@ def mark_cells_near_length(q: wp.vec4, cells: CellGrid, support: float, reach_z:
 
 @wp.kernel
 def mark_far_cells(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
-                   cell_far: wp.array(dtype=wp.int32)):
+                   every_cell: int, cell_far: wp.array(dtype=wp.int32)):
     """Flag the non-empty cells around each particle j whose length is not ``h0`` [m] in
     ``cell_far`` (the array ``cells.far`` names; this kernel writes it, the pair passes read it):
     ``CELL_NEAR_LENGTH`` for the 3^d cells around j's own (particles there reach j's cell in their
     own 3^d traversal, but must read per-cell lengths), ``CELL_FAR`` where j's support passes one
     cell, for the cells beyond those within kappa h_j of j (only those need the wide traversal).
     Cells left ``CELL_PLAIN`` see only lengths h0 in their 3^d block: the fixed-h rows are exact
-    there. The largest flag wins (``atomic_max``). ``reach_z``: ``cells.reach`` in 3D, 0 in 2D."""
-    mark_cells_near_length(xh[wp.tid()], cells, support, reach_z, h0, cell_far)
+    there. The largest flag wins (``atomic_max``). ``reach_z``: ``cells.reach`` in 3D, 0 in 2D.
+    ``every_cell`` 1: the empty cells too (``cell_far`` cleared whole before): a wall particle's
+    gather reads the mark of its own cell, which may hold no fluid (the walls' gather with far marks,
+    ``kernels.boundary.wall_pressure_sums_kernel``); otherwise only the filled cells, whose particles
+    read them, and the cell build clears exactly those."""
+    mark_cells_near_length(xh[wp.tid()], cells, support, reach_z, h0, every_cell, cell_far)
 
 
 @wp.func

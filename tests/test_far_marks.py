@@ -64,8 +64,9 @@ def _mixed_lengths(n, h0, seed=3):
     return h
 
 
-@pytest.mark.parametrize("dim,split", [(2, False), (3, False), (2, True), (3, True)])
-def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, monkeypatch):
+@pytest.mark.parametrize("dim,split,wall_sums", [(2, False, "auto"), (3, False, "auto"), (2, True, "auto"),
+                                                 (3, True, "auto"), (2, False, "gather"), (3, True, "gather")])
+def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, wall_sums, monkeypatch):
     """With far marks, a particle whose 3^d block holds only lengths h0 (``CELL_PLAIN``) reads the
     fixed-h rows; every other one the per-cell or wide rows. The sums must be those of the wide
     traversal for every particle (no far marks), bit for bit on the CPU (same candidates that pass
@@ -73,13 +74,15 @@ def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, 
     the pairs beyond kappa h0 (about a tenth of a neighbour's share of rho). ``split``
     (``Simulation.split_plain_cells``, the default): the plain particles in a launch of the
     fixed-h kernels, the rest in one of the adapted kernels; on the CPU the walls' scattered sums
-    then add in another order (the plain particles' shares first), so float32 rounding apart."""
+    then add in another order (the plain particles' shares first), so float32 rounding apart.
+    ``wall_sums`` "gather" (CUDA's "auto"): the walls gather their Adami sums, a wall particle in a
+    plain cell on the fixed-h rows; its cell may hold no fluid, so every cell must carry its mark."""
     monkeypatch.setattr(Simulation, "split_plain_cells", split)
     scene = dam_break(a=0.1, dx=0.1 / (24 if dim == 2 else 14), dim=dim, jitter=0.3)
     n = len(scene.positions)
     out = {}
     for few in (True, False):
-        sim = Simulation(scene, FluidParams(), device=device)
+        sim = Simulation(scene, FluidParams(wall_sums=wall_sums), device=device)
         h = _mixed_lengths(n, sim.h0)
         sim.set_smoothing_update(GivenLengths(h, few))
         assert sim.far_marks == few and sim.cells.reach == 3

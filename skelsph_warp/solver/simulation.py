@@ -786,8 +786,13 @@ class Simulation:
         if self._wall_activity:  # the wall particles the walls' gathers serve this sub-step
             self.boundaries.find_active(self._xh, cells, n)
         if self._far_marks:  # flag the cells near lengths other than h0, and those lengths beyond one cell reach
+            # the walls' gather reads the mark of a wall particle's cell, which may hold no fluid: every
+            # cell is marked then, on a table cleared whole (the build clears only the filled cells)
+            every_cell = self._wall_pressure_sums is not None
+            if every_cell:
+                c.cell_far.zero_()
             wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0,
-                                                    self.h0],
+                                                    self.h0, int(every_cell)],
                       outputs=[c.cell_far])
         return cells
 
