@@ -154,15 +154,40 @@ def choose_time_step(
     limits[H_MIN] = h_reset
 
 
+# CUDA (sm_80 and later): the largest of the warp's active lanes' values on its lowest active lane,
+# -1 on the others. A non-negative float's bits order as an unsigned integer does, so one
+# __reduce_max_sync on the bits gives it (a NaN's bits exceed +inf's: a NaN still wins). Elsewhere
+# (the CPU, older cards) every thread keeps its own value.
+_WARP_MAX_TO_LEADER = """
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 800)
+    const unsigned int active = __activemask();
+    const unsigned int best = __reduce_max_sync(active, __float_as_uint(value));
+    return ((threadIdx.x & 31u) == (unsigned int)(__ffs(active) - 1)) ? __uint_as_float(best) : -1.0f;
+#else
+    return value;
+#endif
+"""
+
+
+@wp.func_native(_WARP_MAX_TO_LEADER)
+def warp_max_to_leader(value: float) -> float:
+    """The largest ``value`` (>= 0, or NaN) of the warp's active lanes on one lane, -1 on the rest (CUDA)."""
+    ...
+
+
 @wp.func
 def raise_running_max(values: wp.array(dtype=float), k: int, value: float):
-    """values[k] = max(values[k], value), atomically, skipping the atomic where a plain read shows
-    ``value`` is not above what is stored already: a pass over N particles raises one running
-    maximum, and N atomics on one address serialise (the symplectic Euler pass took 0.14 ms at 1M
-    particles on an H200 for 60 MB of loads and stores). The maximum is the same whichever threads
-    write; a NaN still goes to the atomic, as before."""
-    if not (value <= values[k]):
-        wp.atomic_max(values, k, value)
+    """values[k] = max(values[k], value) for ``value`` >= 0 (a squared norm) or NaN, atomically, with
+    one atomic per warp at most: a pass over N particles raises one running maximum, and N atomics on
+    one address serialise (the symplectic Euler pass took 0.12-0.14 ms at 1M particles on an H100 and an
+    H200 for 60 MB of loads and stores, with a plain read skipping the atomics that could not raise it).
+    The warp's largest value goes to the atomic (``warp_max_to_leader``; every thread's own on the
+    CPU), and only where a plain read shows it above what is stored. The maximum is the same whichever
+    threads write; a NaN still goes to the atomic, as before."""
+    top = warp_max_to_leader(value)
+    if not (top < 0.0):  # this warp's leader (CUDA), every thread (CPU); a NaN too
+        if not (top <= values[k]):
+            wp.atomic_max(values, k, top)
 
 
 @wp.kernel
