@@ -38,6 +38,7 @@ import warp as wp
 from .bundles import CellGrid, GridParticles, SortedParticles, Walls
 from .cells import visit_plan_func
 from .density import density_contribution
+from .slot_loads import slot_float, slot_vec3
 from .smoothing import pair_within_support, smoothing_kernel
 from .traversal import cell_pair_traversal_func, own_radius_row_func, slot_rows_func, slots_func
 
@@ -650,7 +651,7 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         if wp.static(count_neighbors):
             if j != ctx.k:
                 n = 1.0
-        return wp.vec2(density_contribution(ctx.particles.mass[j], w(r, ctx.h0)), n)
+        return wp.vec2(density_contribution(slot_float(ctx.particles.mass, j), w(r, ctx.h0)), n)
 
     pilot_range = slots_func(within_pilot_support, pilot_term, compact=compact)
 
@@ -658,9 +659,9 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
     def wall_pilot_range(ctx: PilotContext, lo: int, hi: int) -> float:
         rho = float(0.0)
         for b in range(lo, hi):
-            r_sq = wp.length_sq(ctx.x_i - ctx.walls.x[b])
+            r_sq = wp.length_sq(ctx.x_i - slot_vec3(ctx.walls.x, b))
             if r_sq < ctx.radius_sq:
-                rho += density_contribution(ctx.walls.psi[b], w(wp.sqrt(r_sq), ctx.h0))
+                rho += density_contribution(slot_float(ctx.walls.psi, b), w(wp.sqrt(r_sq), ctx.h0))
         return rho
 
     @wp.func

@@ -601,13 +601,13 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         diff = float(0.0)
         for j in range(lo, hi):
             if j != ctx.k:
-                s = xh[j]
+                s = slot_vec4(xh, j)
                 r_vec = ctx.x_i - wp.vec3(s[0], s[1], s[2])
                 h_j = s[3]
                 if pair_within_support_sq(wp.length_sq(r_vec), ctx.h_i, h_j, wp.static(support)):
-                    u = ctx.vr[j]
+                    u = slot_vec4(ctx.vr, j)
                     rho_j = u[3]
-                    m_j = m_sorted[j]
+                    m_j = slot_float(m_sorted, j)
                     v_ij = ctx.v_i - wp.vec3(u[0], u[1], u[2])
                     p_j = pressure(rho_j, ctx.fluid.eos)
                     pr_j = p_j / (rho_j * rho_j)
@@ -635,14 +635,15 @@ def continuity_pass_cells_kernel(kernel_name: str, dim: int, viscosity: str, wal
         acc = wp.vec3(0.0)
         cont = float(0.0)
         for b in range(lo, hi):
-            r_vec = ctx.x_i - wall_x[b]
+            r_vec = ctx.x_i - slot_vec3(wall_x, b)
             if wp.length_sq(r_vec) < radius_sq:
                 v_ib = ctx.v_i
                 if wp.static(no_slip):
                     v_ib = ctx.v_i - walls.v[b]
-                acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, psi[b],
-                                 wall_pressure_term(wall_sum[b], fluid.eos), fluid)
-                cont += continuity_density_rate(psi[b] / fluid.eos.rho0, ctx.v_i, grad_w(r_vec, ctx.h_i))
+                psi_b = slot_float(psi, b)
+                acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, psi_b,
+                                 wall_pressure_term(slot_vec2(wall_sum, b), fluid.eos), fluid)
+                cont += continuity_density_rate(psi_b / fluid.eos.rho0, ctx.v_i, grad_w(r_vec, ctx.h_i))
         return wp.vec4(acc[0], acc[1], acc[2], cont)
 
     @wp.func
