@@ -40,7 +40,7 @@ class CellGrid:
     h_top: wp.array(dtype=float)  # [1]: the largest h of this sub-step's particles [m] (adapted h; the solver's length pass)
     split: wp.array(dtype=wp.int32)  # first slot of each cell's upper half along the rows' axis (row sub-cells 2)
     width: float  # cell width kappa h0 [m]
-    dims: wp.vec3i  # cells in the hash table along x, y, z
+    dims: wp.vec3i  # cells in the hash table along x, y, z (each a power of two)
     reach: int  # cells each way a pair pass visits: ceil(h_max / h0)
 
 
@@ -110,12 +110,21 @@ class FluidConstants:
 
 def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int = 1, h_top=None,
                    split=None) -> CellGrid:
+    """``dims``: each a power of two (the keys wrap by a mask, ``kernels.cells.wrap``); the per-cell
+    tables (``start``, ``end``, ``h_max``, ``split``) contiguous, as the pair passes read them by slot
+    (``kernels.slot_loads``). A ValueError names the argument otherwise."""
+    sides = [int(d) for d in dims]
+    if any(d < 1 or d & (d - 1) for d in sides):
+        raise ValueError(f"dims: each side of the cell table must be a power of two, got {sides}")
     g = CellGrid()
-    g.start, g.end, g.order, g.h_max, g.far = start, end, order, h_max, far
+    g.start = unchecked_slot_array(start, "CellGrid.start", 4)
+    g.end = unchecked_slot_array(end, "CellGrid.end", 4)
+    g.h_max = unchecked_slot_array(h_max, "CellGrid.h_max", 4)
+    g.order, g.far = order, far
     if h_top is not None:
         g.h_top = h_top
     if split is not None:
-        g.split = split
+        g.split = unchecked_slot_array(split, "CellGrid.split", 4)
     g.width, g.dims, g.reach = float(width), dims, int(reach)
     return g
 

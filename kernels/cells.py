@@ -47,6 +47,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, Walls
+from .slot_loads import slot_float, slot_int
 
 # forward only: nothing differentiates through the solver, and the adjoints' code is compile
 # time spent for nothing (measured in benchmarks/NOTES.md, issue 14)
@@ -60,10 +61,9 @@ def cell_of(x: wp.vec3, inv_cell: float) -> wp.vec3i:
 
 @wp.func
 def wrap(a: int, n: int) -> int:
-    r = a % n
-    if r < 0:
-        r += n
-    return r
+    # a mod n in [0, n) for a table side n that is a power of two (``make_cell_grid`` checks): a mask,
+    # where a signed remainder by a runtime n costs about 20 instructions (four per row of a pair pass)
+    return a & (n - 1)
 
 
 @wp.func
@@ -427,17 +427,17 @@ def merged_row(k0: int, k1: int, k2: int, use_0: bool, use_2: bool, cell_start: 
                cell_end: wp.array(dtype=wp.int32)) -> wp.vec4i:
     # the three whole cells (:func:`merged_ranges`; empty cells have start = end = 0); an outer
     # cell not used (use_0, use_2 False: out of reach) is read as empty
-    s0 = cell_start[k0]
-    e0 = cell_end[k0]
-    s2 = cell_start[k2]
-    e2 = cell_end[k2]
+    s0 = slot_int(cell_start, k0)
+    e0 = slot_int(cell_end, k0)
+    s2 = slot_int(cell_start, k2)
+    e2 = slot_int(cell_end, k2)
     if not use_0:  # read as empty (start = end = 0)
         s0 = 0
         e0 = 0
     if not use_2:
         s2 = 0
         e2 = 0
-    return merged_ranges(k0, k1, k2, s0, e0, cell_start[k1], cell_end[k1], s2, e2)
+    return merged_ranges(k0, k1, k2, s0, e0, slot_int(cell_start, k1), slot_int(cell_end, k1), s2, e2)
 
 
 @wp.func
@@ -445,9 +445,9 @@ def half_cells(key: int, use_lower: bool, use_upper: bool, cells: CellGrid) -> w
     # the slots of cell `key`'s halves in use along the rows' axis, the lower half first in the
     # sorted arrays ([start, split) and [split, end)); (0, 0) when none is used or both are
     # empty. The clamp reads an empty cell's stale split as its empty range.
-    s = cells.start[key]
-    e = cells.end[key]
-    m = wp.clamp(cells.split[key], s, e)
+    s = slot_int(cells.start, key)
+    e = slot_int(cells.end, key)
+    m = wp.clamp(slot_int(cells.split, key), s, e)
     lo = s
     hi = e
     if not use_lower:
@@ -608,14 +608,14 @@ def adapted_row_visit_func(dim: int, cell_lengths: bool):
         for f in range(f_lo, f_hi + 1):
             cc[fast] = f
             key = cell_key(cc, dims)
-            s = cells.start[key]
-            e_ = cells.end[key]
+            s = slot_int(cells.start, key)
+            e_ = slot_int(cells.end, key)
             if e_ > s:
                 lo_f = float(f) * cell
                 ef = wp.max(wp.max(lo_f - x_i[fast], x_i[fast] - (lo_f + cell)), 0.0)
                 r = r_own
                 if wp.static(cell_lengths):
-                    r = support * wp.max(h_i, cells.h_max[key])
+                    r = support * wp.max(h_i, slot_float(cells.h_max, key))
                 if cross + ef * ef < r * r:
                     if wrap(f, n_fast) >= first:  # before the table wraps
                         if got_a == 0:

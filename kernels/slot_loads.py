@@ -2,7 +2,7 @@
 """Loads of one element of a contiguous array at a slot the pass itself computed (``a[k]``, k >= 0).
 
 A pair pass loads every candidate slot's ``xh`` and each kept neighbour's (v, rho), (p/rho^2, m) and
-mass. Warp's ``a[k]`` is general: it wraps a negative index (Python style), multiplies by the array's
+mass, and each row's cell ranges (``start``, ``end``, ``split`` of the cell tables). Warp's ``a[k]`` is general: it wraps a negative index (Python style), multiplies by the array's
 runtime stride in 64 bits and, on CUDA, checks at run time that a 16-byte element is aligned for one
 wide load (``element_load`` in Warp's ``native/array.h``). In the compacted density pass' PTX that is
 about 12 of the ~21 instructions per candidate slot (``benchmarks/NOTES.md``, "What the test phase
@@ -60,6 +60,12 @@ def slot_vec3(a: wp.array(dtype=wp.vec3), k: int) -> wp.vec3:
 @wp.func_native(_ELEMENT)
 def slot_float(a: wp.array(dtype=float), k: int) -> float:
     """``a[k]`` of a contiguous ``float`` array, ``0 <= k < len(a)``."""
+    ...
+
+
+@wp.func_native(_ELEMENT)
+def slot_int(a: wp.array(dtype=wp.int32), k: int) -> int:
+    """``a[k]`` of a contiguous ``int32`` array, ``0 <= k < len(a)`` (the cell tables' per-cell entries)."""
     ...
 
 

@@ -1,12 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """The pair passes' slot loads (kernels/slot_loads.py): the same elements as ``a[k]``, on every
-device, and the bundles refuse the arrays they could not read (strided, misaligned)."""
+device, and the bundles refuse the arrays they could not read (strided, misaligned); the cell
+keys' mask wrap, and the cell table's power-of-two sides it needs."""
 
 import numpy as np
 import pytest
 import warp as wp
 
 from skelsph_warp.kernels import bundles
+from skelsph_warp.kernels.cells import wrap as cells_wrap
 from skelsph_warp.kernels.slot_loads import slot_float, slot_vec2, slot_vec3, slot_vec4
 
 
@@ -58,3 +60,28 @@ def test_sorted_bundle_refuses_a_misaligned_vec4_array():
     view = wp.array(ptr=raw.ptr + 4, dtype=wp.vec4, shape=(8,), device="cpu")
     with pytest.raises(ValueError, match="SortedParticles.xh.*16 bytes"):
         bundles.make_sorted_particles(view, wp.zeros(8, dtype=float, device="cpu"))
+
+
+def test_cell_grid_refuses_a_side_that_is_not_a_power_of_two():
+    """The cell keys wrap by a mask (``kernels.cells.wrap``): a table side that is not a power of
+    two would alias cells wrongly, so the bundle refuses it, naming ``dims``."""
+    table = [wp.zeros(8, dtype=wp.int32, device="cpu") for _ in range(3)]
+    h_max = wp.zeros(8, dtype=float, device="cpu")
+    bundles.make_cell_grid(table[0], table[1], table[2], h_max, table[2], 0.1, wp.vec3i(2, 4, 1))
+    with pytest.raises(ValueError, match="dims.*power of two"):
+        bundles.make_cell_grid(table[0], table[1], table[2], h_max, table[2], 0.1, wp.vec3i(2, 3, 1))
+
+
+@wp.kernel(enable_backward=False)
+def _wrap_kernel(a: wp.array(dtype=wp.int32), n: int, out: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    out[i] = cells_wrap(a[i], n)
+
+
+def test_cell_wrap_is_the_positive_remainder(device):
+    values = np.arange(-300, 300, 7, dtype=np.int32)
+    for n in (1, 2, 128, 1024):
+        out = wp.zeros(len(values), dtype=wp.int32, device=device)
+        wp.launch(_wrap_kernel, dim=len(values), inputs=[wp.array(values, dtype=wp.int32, device=device), n],
+                  outputs=[out], device=device)
+        np.testing.assert_array_equal(out.numpy(), np.mod(values, n))
