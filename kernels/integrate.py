@@ -49,41 +49,64 @@ def viscous_time_step(h: float, nu: float, factor: float) -> float:
 
 
 LENGTH_CHUNK = 256  # the smallest chunk of length_extremes_chunks (partial buffers: n / 256 entries)
+LENGTH_LANES = 256  # lanes of each block of the length extremes' tiled launches (CUDA; one on the CPU)
 
 
 def length_chunk(n: int) -> int:
-    """Lengths per thread of :func:`length_extremes_chunks` for n particles: about sqrt(n) (and
-    at least ``LENGTH_CHUNK``), so that neither the chunks' loops nor the one-thread loop over the
-    chunks is long (~1,000 each at 1M)."""
+    """Lengths per block of :func:`length_extremes_chunks` for n particles: about sqrt(n) (and at
+    least ``LENGTH_CHUNK``), so that neither a chunk nor the list of chunks is long (~1,000 each at 1M)."""
     return max(LENGTH_CHUNK, int(math.ceil(math.sqrt(max(n, 1)))))
+
+
+@wp.func
+def strided_extremes(h: wp.array(dtype=float), lo: int, hi: int, lane: int, lanes: int) -> wp.vec2:
+    # (min, max) of h[lo + lane], h[lo + lane + lanes], ... below hi, starting from h[lo] (in range
+    # for every lane, so a lane with no entry of its own adds nothing new)
+    e = wp.vec2(h[lo], h[lo])
+    for i in range(lo + lane, hi, lanes):
+        v = h[i]
+        e = wp.vec2(wp.min(e[0], v), wp.max(e[1], v))
+    return e
+
+
+@wp.func
+def block_extremes(e: wp.vec2) -> wp.vec2:
+    # the (min, max) over the block's lanes (every lane must call it)
+    lo = wp.tile_min(wp.tile(e[0]))
+    hi = wp.tile_max(wp.tile(e[1]))
+    return wp.vec2(wp.tile_extract(lo, 0), wp.tile_extract(hi, 0))
 
 
 @wp.kernel
 def length_extremes_chunks(h: wp.array(dtype=float), n: int, chunk: int, partial: wp.array(dtype=wp.vec2)):
-    """(min, max) of h over chunk t = [t chunk, (t + 1) chunk) of the first n lengths [m]: one
-    thread per chunk, no atomics (N atomics on one address serialise on CUDA)."""
-    t = wp.tid()
+    """(min, max) of h over chunk t = [t chunk, (t + 1) chunk) of the first n lengths [m]. Launched
+    ``wp.launch_tiled(dim=chunks, block_dim=LENGTH_LANES)``: a block per chunk, its lanes striding
+    through it (coalesced loads; one thread per chunk took 0.06 ms at 1M on an H200), the lanes'
+    extremes reduced by ``wp.tile_min`` / ``wp.tile_max``. No atomics (N atomics on one address
+    serialise on CUDA). On the CPU one lane walks the chunk. Exact: min and max round nothing."""
+    t, lane = wp.tid()
     lo = t * chunk
-    hi = wp.min(lo + chunk, n)
-    h_lo = h[lo]
-    h_hi = h_lo
-    for i in range(lo + 1, hi):
-        h_lo = wp.min(h_lo, h[i])
-        h_hi = wp.max(h_hi, h[i])
-    partial[t] = wp.vec2(h_lo, h_hi)
+    e = block_extremes(strided_extremes(h, lo, wp.min(lo + chunk, n), lane, wp.block_dim()))
+    if lane == 0:
+        partial[t] = e
 
 
 @wp.kernel
 def length_extremes_reduce(partial: wp.array(dtype=wp.vec2), chunks: int, limits: wp.array(dtype=float),
                            h_top: wp.array(dtype=float)):
-    """One thread: limits[H_MIN] = the smallest length (it sets the step, not the bound) and
-    h_top[0] = the largest (the adapted-h rows trim by it), from the chunks' extremes."""
+    """One block (``wp.launch_tiled(dim=1, block_dim=LENGTH_LANES)``): limits[H_MIN] = the smallest
+    length (it sets the step, not the bound) and h_top[0] = the largest (the adapted-h rows trim by
+    it), from the chunks' extremes, its lanes striding through them."""
+    t, lane = wp.tid()
+    lanes = wp.block_dim()
     e = partial[0]
-    for t in range(1, chunks):
-        p = partial[t]
+    for k in range(lane, chunks, lanes):
+        p = partial[k]
         e = wp.vec2(wp.min(e[0], p[0]), wp.max(e[1], p[1]))
-    limits[H_MIN] = e[0]
-    h_top[0] = e[1]
+    e = block_extremes(e)
+    if lane == 0:
+        limits[H_MIN] = e[0]
+        h_top[0] = e[1]
 
 
 @wp.func

@@ -683,13 +683,13 @@ class Simulation:
                     self._smoothing_update.update(self.view)
                     self._h0_fresh = self._h0_density  # its density at h0 is this sub-step's
                     # the smallest h into the time-step limits, the largest into cells.h_top (the
-                    # adapted-h rows trim by it): chunk extremes, then one thread
+                    # adapted-h rows trim by it): chunk extremes, then one block over them
                     chunk = ik.length_chunk(n)
                     chunks = (n + chunk - 1) // chunk
-                    wp.launch(ik.length_extremes_chunks, chunks,
-                              inputs=[s.h, n, chunk], outputs=[self._h_partial])
-                    wp.launch(ik.length_extremes_reduce, 1,
-                              inputs=[self._h_partial, chunks], outputs=[self._limits, self.cells.h_top])
+                    wp.launch_tiled(ik.length_extremes_chunks, dim=[chunks], inputs=[s.h, n, chunk],
+                                    outputs=[self._h_partial], block_dim=ik.LENGTH_LANES)
+                    wp.launch_tiled(ik.length_extremes_reduce, dim=[1], inputs=[self._h_partial, chunks],
+                                    outputs=[self._limits, self.cells.h_top], block_dim=ik.LENGTH_LANES)
                 # the wall sums come zeroed (summation) or filled (continuity) by the last
                 # sub-step's wall-mass pass (_boundary_terms), or by _prime_walls
                 self.density_scheme.run(self)
