@@ -47,7 +47,7 @@ import adaptive_overhead  # noqa: E402  (its scene and updaters)
 
 @wp.kernel
 def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: float, reach_z: int, h0: float,
-                        cell_far: wp.array(dtype=wp.int32)):
+                        every_cell: int, cell_far: wp.array(dtype=wp.int32)):
     """The rule before issue 15's lever 4 (commit 2b668be): every non-empty cell within kappa h_j
     of a long particle j far, the 3^d cells around j's own included (same arguments as
     ``kernels.cells.mark_far_cells``, whose near-length marks it keeps)."""
@@ -68,7 +68,7 @@ def mark_far_cells_ball(xh: wp.array(dtype=wp.vec4), cells: CellGrid, support: f
             for dx in range(-reach, reach + 1):
                 cc = c + wp.vec3i(dx, dy, dz)
                 key = cell_key(cc, cells.dims)
-                if cells.end[key] > cells.start[key]:
+                if every_cell != 0 or cells.end[key] > cells.start[key]:
                     if wp.max(wp.abs(dx), wp.abs(dy)) <= 1 and wp.abs(dz) <= near_z:
                         wp.atomic_max(cell_far, key, cells_mod.CELL_NEAR_LENGTH)
                     if radius > cell and cell_distance_sq(x, cc, cell) < radius * radius:
