@@ -280,7 +280,9 @@ def main(argv=None) -> list[dict]:
                     row = json.loads(done.stdout.strip().splitlines()[-1])
                 print(json.dumps(row), flush=True)
                 rows.append(row)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    # SKELSPH_COMMIT first (gpu_all.sh sets it: a copied checkout may carry another commit's .git, or none)
+    commit = os.environ.get("SKELSPH_COMMIT") or subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     result = {"benchmark": "surface_timing", "commit": commit, "machine": cpu_model(),
               "cpu_count": os.cpu_count(), "device": args.device, "rows": rows}
     if args.device.startswith("cuda"):
