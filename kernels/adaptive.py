@@ -36,7 +36,7 @@ import math
 import warp as wp
 
 from .bundles import CellGrid, GridParticles, SortedParticles, Walls
-from .cells import visit_plan_func
+from .cells import cell_key, cell_of, visit_plan_func
 from .density import density_contribution
 from .slot_loads import slot_float, slot_vec3
 from .smoothing import pair_within_support, smoothing_kernel
@@ -612,6 +612,33 @@ class PilotContext:
     walls: Walls
 
 
+@wp.kernel
+def list_needed_slots(particles: SortedParticles, cells: CellGrid, need: wp.array(dtype=wp.int32),
+                      needed_count: wp.array(dtype=wp.int32), needed: wp.array(dtype=wp.int32)):
+    """Append the sorted slots of the particles with ``need[i]`` != 0 to ``needed`` (``needed_count``
+    zeroed before), a thread per sorted slot of the cell sort: the first slot of each cell's run
+    (``cells.start``) appends the run's needed slots, in slot order, with one atomic. The list's order
+    does not matter to the masked pilot (each thread writes its own particle); on the CPU it is the
+    slots' order."""
+    k = wp.tid()
+    q = particles.xh[k]
+    key = cell_key(cell_of(wp.vec3(q[0], q[1], q[2]), 1.0 / cells.width), cells.dims)
+    if cells.start[key] != k:  # not the first slot of its cell's run
+        return
+    end = cells.end[key]
+    run = int(0)
+    for j in range(k, end):
+        if need[cells.order[j]] != 0:
+            run += 1
+    if run == 0:
+        return
+    m = wp.atomic_add(needed_count, 0, run)
+    for slot in range(k, end):
+        if need[cells.order[slot]] != 0:
+            needed[m] = slot
+            m += 1
+
+
 @functools.lru_cache(maxsize=None)
 def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool,
                                masked: bool = False, fast_math: bool = False, row_subcells: int = 1,
@@ -627,8 +654,10 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
     ``log_rho`` = log rho~_i in float64, the summand of eq. (2.21) (what ``store_log_density``
     writes in a pass of its own). Walls (``walls``): ``psi_b W(r_ib, h0)``, as the HashGrid pilot.
     Same sums as :func:`pilot_density_count_kernel` / the HashGrid summation, in row order.
-    ``masked`` (mode ``skeletal``): only particles with ``need[i]`` != 0 are summed (``need`` is
-    read only then). ``fast_math``: CUDA's approximate arithmetic, as the solver's pair passes
+    ``masked`` (mode ``skeletal``): only the sorted slots of ``needed`` (the first ``needed_count[0]``,
+    :func:`list_needed_slots`) are summed, thread t the slot ``needed[t]`` (both read only then): the
+    needed particles side by side in the warps, where a launch over every slot with a test of
+    ``need`` left most lanes of the warps it touched idle. ``fast_math``: CUDA's approximate arithmetic, as the solver's pair passes
     (``FluidParams.fast_math``; the float64 log is not affected). ``row_subcells`` 2: the table is
     sorted by half-cells (``SortedView.row_subcells``) and the rows trim by them; ``compact``: the
     fluid candidates tested into hit masks before their terms (``kernels.traversal.kept_slots_func``,
@@ -688,15 +717,17 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         walls: Walls,
         h0: float,
         support: float,
-        need: wp.array(dtype=wp.int32),
+        needed: wp.array(dtype=wp.int32),
+        needed_count: wp.array(dtype=wp.int32),
         rho: wp.array(dtype=float),
         count: wp.array(dtype=wp.int32),
         log_rho: wp.array(dtype=wp.float64),
     ):
         k = wp.tid()
-        if wp.static(masked):
-            if need[cells.order[k]] == 0:
+        if wp.static(masked):  # over the needed slots' list (list_needed_slots); past its count, nothing
+            if k >= needed_count[0]:
                 return
+            k = needed[k]
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         t = visit_plan(x_i, h0, cells, walls, support)
