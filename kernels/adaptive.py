@@ -222,6 +222,11 @@ class NeighborMarks:
     particles: SortedParticles
     order: wp.array(dtype=wp.int32)  # sorted slot -> particle
     need: wp.array(dtype=wp.int32)  # set to 1 for the particles within the radius
+    part: int  # this thread's share of a row: every MARK_PARTS-th slot from the part's own
+
+
+#: threads a row of a skeletal neighbourhood's marks is shared among (flags only: any order is exact)
+MARK_PARTS = 4
 
 
 @wp.struct
@@ -248,6 +253,15 @@ def mark_neighbor(ctx: NeighborMarks, slot: int, acc: int) -> int:
     q = ctx.particles.xh[slot]
     if wp.length(wp.vec3(q[0], q[1], q[2]) - ctx.x_i) < ctx.radius:
         ctx.need[ctx.order[slot]] = 1
+    return acc
+
+
+@wp.func
+def mark_neighbors_of_row(ctx: NeighborMarks, r: wp.vec4i, acc: int) -> int:
+    # the row's two ranges, every MARK_PARTS-th slot from ctx.part on
+    for seg in range(2):
+        for slot in range(r[2 * seg] + ctx.part, r[2 * seg + 1], MARK_PARTS):
+            acc = mark_neighbor(ctx, slot, acc)
     return acc
 
 
@@ -466,25 +480,28 @@ def mark_skeletal_neighborhoods_cells_kernel(dim: int):
     """:func:`mark_skeletal_neighborhoods` over the solver's cell sort (own-radius rows of
     :func:`kernels.traversal.own_radius_row_func`): ``need[j] = 1`` for each skeletal particle and the particles
     within its support kappa * ``slot_h[s]``. Launched over ``(skeletal particles,
-    kernels.traversal.own_radius_rows(dim, cells.reach))`` threads, one row each: a few dozen
-    skeletal particles' whole neighbourhoods, one thread each, would leave a GPU almost idle while
-    each walks some thousand candidates in turn."""
-    mark_row = own_radius_row_func(dim, slot_rows_func(mark_neighbor))
+    kernels.traversal.own_radius_rows(dim, cells.reach), MARK_PARTS)`` threads, a share of one row
+    each (every ``MARK_PARTS``-th slot of it): a few dozen skeletal particles' whole neighbourhoods,
+    one thread each, would leave a GPU almost idle while each walks some thousand candidates in turn
+    (a thread a row still took 0.05 ms at 1M on an H200, 64 points x 25 rows). Flags only, so the
+    shares' order does not matter."""
+    mark_row = own_radius_row_func(dim, mark_neighbors_of_row)
 
     @wp.kernel(module="unique", enable_backward=False)
     def mark_skeletal_neighborhoods_cells(
         sk: SkeletalSupports,
         need: wp.array(dtype=wp.int32),
     ):
-        s, row = wp.tid()
+        s, row, part = wp.tid()
         i = sk.skeletal_index[s]
         if i < 0:
             return
-        if row == 0:
+        if row == 0 and part == 0:
             need[i] = 1
         x_i = sk.x[i]
         radius = sk.support * sk.slot_h[s]
-        ctx = NeighborMarks(x_i=x_i, radius=radius, particles=sk.particles, order=sk.cells.order, need=need)
+        ctx = NeighborMarks(x_i=x_i, radius=radius, particles=sk.particles, order=sk.cells.order, need=need,
+                            part=part)
         mark_row(ctx, int(0), x_i, radius, sk.cells, row)  # (the flags are its output)
 
     return mark_skeletal_neighborhoods_cells

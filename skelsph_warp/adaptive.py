@@ -625,10 +625,11 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             if skeletal:  # rho~ only where eq. (4.5) reads it: the skeletal particles' supports
                 self._need.zero_()
                 if self._n_skeletal:
-                    rows = own_radius_rows(dim, view.cells.reach)  # one thread per (skeletal particle, row)
+                    rows = own_radius_rows(dim, view.cells.reach)  # threads per (skeletal particle, row): MARK_PARTS
                     sk = ak.skeletal_supports(view.particles, view.cells, s.x, self._skeletal_index, self._slot_h,
                                               sim.support)
-                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim), (self._n_skeletal, rows),
+                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim),
+                              (self._n_skeletal, rows, ak.MARK_PARTS),
                               inputs=[sk],
                               outputs=[self._need], device=self._device)
                 # the needed particles' sorted slots, side by side, for the masked pilot

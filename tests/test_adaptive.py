@@ -614,11 +614,19 @@ def test_skeletal_pilot_runs_over_the_needed_slots(device):
     contours = [x[i] + 2.0 * sim.h0 * np.stack([np.cos(t), np.zeros_like(t), np.sin(t)], 1) for i in picks]
     upd = ad.AdaptiveSmoothing(mode="skeletal", skeletal_particles=picks, contours=contours, h_max_ratio=2.0)
     sim.set_smoothing_update(upd)
-    for _ in range(3):
-        x_update = sim.state.x.numpy().copy()  # where the sub-step's update (marks, list, pilot) runs
+    for _ in range(2):
         sim.step()
+    x_update = sim.state.x.numpy().copy()  # where the next sub-step's update (marks, list, pilot) runs
+    h_update = upd._slot_h.numpy().copy()  # the skeletal lengths its marks reach with
+    sim.step()
     n = sim.n
     need = upd._need.numpy()[:n]
+    # the marks (a share of each row a thread): the particles within kappa h_s of a skeletal particle
+    d = np.linalg.norm(x_update[:n, None, :].astype(np.float64) - x_update[picks][None].astype(np.float64), axis=-1)
+    radius = sim.support * h_update[: len(picks)].astype(np.float64)
+    inside = (d < radius[None]).any(axis=1)
+    edge = (np.abs(d - radius[None]) < 1e-5 * radius[None]).any(axis=1)
+    assert np.array_equal((need != 0)[~edge], inside[~edge]) and inside.sum() > 3 * len(picks)
     count = int(upd._needed_count.numpy()[0])
     listed = upd._needed.numpy()[:count]
     assert 0 < count < n and count == need.sum() and len(np.unique(listed)) == count
