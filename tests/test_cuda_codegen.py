@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """The CUDA builds of the pair passes compile without a GPU: Warp's NVRTC turns each variant the
 CUDA solver specialises (fast math, the walls' gather, lanes per particle, half-cell rows, the
-compacted loops, adapted h with far marks, colliders, the skeletal pilot and its slot lists) into sm_90 PTX on any machine, so a CUDA
-codegen error shows in a CPU-only run instead of on the first GPU session."""
+compacted loops, adapted h with far marks, colliders, the skeletal pilot and its slot lists) into
+sm_90 PTX on any machine, so a CUDA codegen error shows in a CPU-only run instead of on the first
+GPU session."""
 
 import pytest
 import warp as wp
