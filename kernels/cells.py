@@ -16,8 +16,9 @@ pair rule r < kappa max(h_i, h_j) at a cost that follows the lengths actually pr
 the worst case (``cell_h_max`` is filled by :func:`gather_sorted_kernel`).
 
 Only a particle whose support passes one cell (kappa h > cell) can reach beyond the 3^d
-cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells (every cell, for the walls' gather) such particles
-reach (``CELL_FAR``), and a particle with kappa h_i <= cell in a cell not flagged far visits
+cells around a neighbour: :func:`mark_far_cells` flags the non-empty cells (every cell, for the
+walls' gather) such particles reach (``CELL_FAR``), and a particle with kappa h_i <= cell in a
+cell not flagged far visits
 3^d cells. It also flags the 3^d cells around every length other than h0
 (``CELL_NEAR_LENGTH``): a particle in a cell left unflagged sees only lengths h0 and reads the
 fixed-h rows (no per-cell tests, no largest-h loads). Where few lengths change (skeletal

@@ -449,13 +449,14 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                         coupling = float(1.0)
                         if wp.static(free_slip):
                             coupling = ctx.walls.coupling[b]
-                        acc += coupled_wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b), slot_float(ctx.wall_pr, b),
-                                                 coupling, ctx.fluid)
+                        acc += coupled_wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b),
+                                                 slot_float(ctx.wall_pr, b), coupling, ctx.fluid)
                 else:
                     v_ib = ctx.v_i
                     if wp.static(no_slip):
                         v_ib = ctx.v_i - ctx.walls.v[b]
-                    acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b), slot_float(ctx.wall_pr, b), ctx.fluid)
+                    acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b),
+                                     slot_float(ctx.wall_pr, b), ctx.fluid)
         return acc
 
     acceleration_sum = cell_pair_traversal_func(

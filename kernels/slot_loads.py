@@ -1,14 +1,15 @@
 # SPDX-License-Identifier: Apache-2.0
 """Loads of one element of a contiguous array at a slot the pass itself computed (``a[k]``, k >= 0).
 
-A pair pass loads every candidate slot's ``xh`` and each kept neighbour's (v, rho), (p/rho^2, m) and
-mass, and each row's cell ranges (``start``, ``end``, ``split`` of the cell tables). Warp's ``a[k]`` is general: it wraps a negative index (Python style), multiplies by the array's
-runtime stride in 64 bits and, on CUDA, checks at run time that a 16-byte element is aligned for one
-wide load (``element_load`` in Warp's ``native/array.h``). In the compacted density pass' PTX that is
-about 12 of the ~21 instructions per candidate slot (``benchmarks/NOTES.md``, "What the test phase
-costs in instructions"), and the pair passes are issue-bound. These loads read ``a.data[k]``: the
-stride is the element's size, known at compile time, so NVCC strength-reduces a slot loop into one
-pointer walk, and a ``vec4`` / ``vec2`` is one 16- / 8-byte load.
+A pair pass loads every candidate slot's ``xh``, each kept neighbour's (v, rho), (p/rho^2, m) and
+mass, and each row's cell ranges (``start``, ``end``, ``split`` of the cell tables). Warp's ``a[k]``
+is general: it wraps a negative index (Python style), multiplies by the array's runtime stride in 64
+bits and, on CUDA, checks at run time that a 16-byte element is aligned for one wide load
+(``element_load`` in Warp's ``native/array.h``). In the compacted density pass' PTX that is about 12
+of the ~21 instructions per candidate slot (``benchmarks/NOTES.md``, "What the test phase costs in
+instructions"), and the pair passes are issue-bound. These loads read ``a.data[k]``: the stride is
+the element's size, known at compile time, so NVCC strength-reduces a slot loop into one pointer
+walk, and a ``vec4`` / ``vec2`` is one 16- / 8-byte load.
 
 Contract (what makes that safe): the array is contiguous and its data pointer aligned to the element's
 size (every array Warp allocates is; ``kernels.bundles`` checks the sorted bundles), and ``0 <= k <
