@@ -364,7 +364,8 @@ def wall_pressure_sums_kernel(kernel_name: str, dim: int, adaptive: bool = True,
     the marks leave plain (every fluid length within a cell is h0, and no longer one reaches it)
     reads the fixed-h rows within kappa h0, the others the adapted rows: where few lengths adapt,
     most wall particles skip the wide block's per-cell tests (the same sums: the cells it drops
-    hold no fluid in reach). ``compact``: the candidates tested into hit masks first
+    hold no fluid in reach). A wall particle's cell may hold no fluid, so the marks must cover every
+    cell (``mark_far_cells`` with ``every_cell``, as the solver launches it where the walls gather). ``compact``: the candidates tested into hit masks first
     (``kernels.traversal.kept_slots_func``; the same sums bit for bit).
     """
     support = float(smoothing_kernel(kernel_name, dim).support)
