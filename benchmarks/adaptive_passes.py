@@ -159,8 +159,8 @@ def pilot_part(args, device) -> dict:
         cells_kernel = ak.pilot_density_cells_kernel(sim.kernel, 3, True, True, True, False, view.fast_math)
 
         def on_cells():
-            wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support, cnt_c],
-                      outputs=[rho_c, cnt_c, log_c])  # (the need mask: mode skeletal's only)
+            wp.launch(cells_kernel, n, inputs=[view.particles, view.cells, view.walls, sim.h0, sim.support, cnt_c, cnt_c],
+                      outputs=[rho_c, cnt_c, log_c])  # (the needed list: mode skeletal's only)
 
         t_sep = t_one = t_built = t_cells = math.inf
         for _ in range(args.repeat):

@@ -36,7 +36,7 @@ import math
 import warp as wp
 
 from .bundles import CellGrid, GridParticles, SortedParticles, Walls
-from .cells import visit_plan_func
+from .cells import cell_key, cell_of, visit_plan_func
 from .density import density_contribution
 from .slot_loads import slot_float, slot_vec3
 from .smoothing import pair_within_support, smoothing_kernel
@@ -222,6 +222,11 @@ class NeighborMarks:
     particles: SortedParticles
     order: wp.array(dtype=wp.int32)  # sorted slot -> particle
     need: wp.array(dtype=wp.int32)  # set to 1 for the particles within the radius
+    part: int  # this thread's share of a row: every MARK_PARTS-th slot from the part's own
+
+
+#: threads a row of a skeletal neighbourhood's marks is shared among (flags only: any order is exact)
+MARK_PARTS = 4
 
 
 @wp.struct
@@ -248,6 +253,15 @@ def mark_neighbor(ctx: NeighborMarks, slot: int, acc: int) -> int:
     q = ctx.particles.xh[slot]
     if wp.length(wp.vec3(q[0], q[1], q[2]) - ctx.x_i) < ctx.radius:
         ctx.need[ctx.order[slot]] = 1
+    return acc
+
+
+@wp.func
+def mark_neighbors_of_row(ctx: NeighborMarks, r: wp.vec4i, acc: int) -> int:
+    # the row's two ranges, every MARK_PARTS-th slot from ctx.part on
+    for seg in range(2):
+        for slot in range(r[2 * seg] + ctx.part, r[2 * seg + 1], MARK_PARTS):
+            acc = mark_neighbor(ctx, slot, acc)
     return acc
 
 
@@ -466,25 +480,28 @@ def mark_skeletal_neighborhoods_cells_kernel(dim: int):
     """:func:`mark_skeletal_neighborhoods` over the solver's cell sort (own-radius rows of
     :func:`kernels.traversal.own_radius_row_func`): ``need[j] = 1`` for each skeletal particle and the particles
     within its support kappa * ``slot_h[s]``. Launched over ``(skeletal particles,
-    kernels.traversal.own_radius_rows(dim, cells.reach))`` threads, one row each: a few dozen
-    skeletal particles' whole neighbourhoods, one thread each, would leave a GPU almost idle while
-    each walks some thousand candidates in turn."""
-    mark_row = own_radius_row_func(dim, slot_rows_func(mark_neighbor))
+    kernels.traversal.own_radius_rows(dim, cells.reach), MARK_PARTS)`` threads, a share of one row
+    each (every ``MARK_PARTS``-th slot of it): a few dozen skeletal particles' whole neighbourhoods,
+    one thread each, would leave a GPU almost idle while each walks some thousand candidates in turn
+    (a thread a row still took 0.05 ms at 1M on an H200, 64 points x 25 rows). Flags only, so the
+    shares' order does not matter."""
+    mark_row = own_radius_row_func(dim, mark_neighbors_of_row)
 
     @wp.kernel(module="unique", enable_backward=False)
     def mark_skeletal_neighborhoods_cells(
         sk: SkeletalSupports,
         need: wp.array(dtype=wp.int32),
     ):
-        s, row = wp.tid()
+        s, row, part = wp.tid()
         i = sk.skeletal_index[s]
         if i < 0:
             return
-        if row == 0:
+        if row == 0 and part == 0:
             need[i] = 1
         x_i = sk.x[i]
         radius = sk.support * sk.slot_h[s]
-        ctx = NeighborMarks(x_i=x_i, radius=radius, particles=sk.particles, order=sk.cells.order, need=need)
+        ctx = NeighborMarks(x_i=x_i, radius=radius, particles=sk.particles, order=sk.cells.order, need=need,
+                            part=part)
         mark_row(ctx, int(0), x_i, radius, sk.cells, row)  # (the flags are its output)
 
     return mark_skeletal_neighborhoods_cells
@@ -612,6 +629,33 @@ class PilotContext:
     walls: Walls
 
 
+@wp.kernel
+def list_needed_slots(particles: SortedParticles, cells: CellGrid, need: wp.array(dtype=wp.int32),
+                      needed_count: wp.array(dtype=wp.int32), needed: wp.array(dtype=wp.int32)):
+    """Append the sorted slots of the particles with ``need[i]`` != 0 to ``needed`` (``needed_count``
+    zeroed before), a thread per sorted slot of the cell sort: the first slot of each cell's run
+    (``cells.start``) appends the run's needed slots, in slot order, with one atomic. The list's order
+    does not matter to the masked pilot (each thread writes its own particle); on the CPU it is the
+    slots' order."""
+    k = wp.tid()
+    q = particles.xh[k]
+    key = cell_key(cell_of(wp.vec3(q[0], q[1], q[2]), 1.0 / cells.width), cells.dims)
+    if cells.start[key] != k:  # not the first slot of its cell's run
+        return
+    end = cells.end[key]
+    run = int(0)
+    for j in range(k, end):
+        if need[cells.order[j]] != 0:
+            run += 1
+    if run == 0:
+        return
+    m = wp.atomic_add(needed_count, 0, run)
+    for slot in range(k, end):
+        if need[cells.order[slot]] != 0:
+            needed[m] = slot
+            m += 1
+
+
 @functools.lru_cache(maxsize=None)
 def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_neighbors: bool, log_density: bool,
                                masked: bool = False, fast_math: bool = False, row_subcells: int = 1,
@@ -627,8 +671,10 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
     ``log_rho`` = log rho~_i in float64, the summand of eq. (2.21) (what ``store_log_density``
     writes in a pass of its own). Walls (``walls``): ``psi_b W(r_ib, h0)``, as the HashGrid pilot.
     Same sums as :func:`pilot_density_count_kernel` / the HashGrid summation, in row order.
-    ``masked`` (mode ``skeletal``): only particles with ``need[i]`` != 0 are summed (``need`` is
-    read only then). ``fast_math``: CUDA's approximate arithmetic, as the solver's pair passes
+    ``masked`` (mode ``skeletal``): only the sorted slots of ``needed`` (the first ``needed_count[0]``,
+    :func:`list_needed_slots`) are summed, thread t the slot ``needed[t]`` (both read only then): the
+    needed particles side by side in the warps, where a launch over every slot with a test of
+    ``need`` left most lanes of the warps it touched idle. ``fast_math``: CUDA's approximate arithmetic, as the solver's pair passes
     (``FluidParams.fast_math``; the float64 log is not affected). ``row_subcells`` 2: the table is
     sorted by half-cells (``SortedView.row_subcells``) and the rows trim by them; ``compact``: the
     fluid candidates tested into hit masks before their terms (``kernels.traversal.kept_slots_func``,
@@ -688,15 +734,17 @@ def pilot_density_cells_kernel(kernel_name: str, dim: int, walls: bool, count_ne
         walls: Walls,
         h0: float,
         support: float,
-        need: wp.array(dtype=wp.int32),
+        needed: wp.array(dtype=wp.int32),
+        needed_count: wp.array(dtype=wp.int32),
         rho: wp.array(dtype=float),
         count: wp.array(dtype=wp.int32),
         log_rho: wp.array(dtype=wp.float64),
     ):
         k = wp.tid()
-        if wp.static(masked):
-            if need[cells.order[k]] == 0:
+        if wp.static(masked):  # over the needed slots' list (list_needed_slots); past its count, nothing
+            if k >= needed_count[0]:
                 return
+            k = needed[k]
         q = particles.xh[k]
         x_i = wp.vec3(q[0], q[1], q[2])
         t = visit_plan(x_i, h0, cells, walls, support)

@@ -42,6 +42,10 @@ class CellGrid:
     width: float  # cell width kappa h0 [m]
     dims: wp.vec3i  # cells in the hash table along x, y, z (each a power of two)
     reach: int  # cells each way a pair pass visits: ceil(h_max / h0)
+    # far marks split: the sorted slots of the particles in cells not CELL_PLAIN, the first
+    # marked_count[0] valid (``kernels.cells.list_marked_slots``); the "marked" launches run over them
+    marked: wp.array(dtype=wp.int32)
+    marked_count: wp.array(dtype=wp.int32)  # [1]
 
 
 @wp.struct
@@ -109,7 +113,7 @@ class FluidConstants:
 
 
 def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int = 1, h_top=None,
-                   split=None) -> CellGrid:
+                   split=None, marked=None, marked_count=None) -> CellGrid:
     """``dims``: each a power of two (the keys wrap by a mask, ``kernels.cells.wrap``); the per-cell
     tables (``start``, ``end``, ``h_max``, ``split``) contiguous, as the pair passes read them by slot
     (``kernels.slot_loads``). A ValueError names the argument otherwise."""
@@ -125,6 +129,8 @@ def make_cell_grid(start, end, order, h_max, far, width: float, dims, reach: int
         g.h_top = h_top
     if split is not None:
         g.split = unchecked_slot_array(split, "CellGrid.split", 4)
+    if marked is not None:
+        g.marked, g.marked_count = marked, marked_count
     g.width, g.dims, g.reach = float(width), dims, int(reach)
     return g
 

@@ -232,6 +232,48 @@ def split_launch_parts(walls: bool, cell_subset: str, far_marks: bool, max_regis
     return max_registers, wall_part != "walls", walls and wall_part != "fluid", walls and wall_part == "fluid"
 
 
+@wp.kernel
+def list_marked_slots(keys: wp.array(dtype=wp.int32), key_shift: int, cells: CellGrid,
+                      marked_count: wp.array(dtype=wp.int32), marked: wp.array(dtype=wp.int32)):
+    """Append the sorted slots of the particles in cells not ``CELL_PLAIN`` to ``marked`` (the
+    array ``cells.marked`` names; ``marked_count`` zeroed before), over the sorted ``keys`` of this
+    build: the first slot of each cell's run appends the run with one atomic. The "marked" launches of
+    a far-marks split run over this list instead of every slot (``cell_subset_func``): their particles
+    sit in the warps side by side, where a launch over every slot left most lanes of the warps it
+    touched idle (2 % of the particles marked). The list's order does not matter to the launches (each
+    thread writes its own particle); on the CPU it is the slots' order."""
+    k = wp.tid()
+    key = keys[k] >> key_shift
+    if k > 0:
+        if (keys[k - 1] >> key_shift) == key:
+            return
+    if cells.far[key] == CELL_PLAIN:
+        return
+    run = cells.end[key] - k  # the cell's slots [k, end)
+    first = wp.atomic_add(marked_count, 0, run)
+    for j in range(run):
+        marked[first + j] = k + j
+
+
+@functools.lru_cache(maxsize=None)
+def listed_slot_func(listed: bool):
+    """``slot(cells, tid) -> k``: the sorted slot thread ``tid`` of a pair pass handles: ``tid``
+    itself, or with ``listed`` (the "marked" launches) entry ``tid`` of ``cells.marked``, -1 past
+    ``cells.marked_count[0]`` (the launch keeps its fixed size: graph safe)."""
+
+    @wp.func
+    def own_slot(cells: CellGrid, tid: int) -> int:
+        return tid
+
+    @wp.func
+    def marked_slot(cells: CellGrid, tid: int) -> int:
+        if tid >= cells.marked_count[0]:
+            return -1
+        return cells.marked[tid]
+
+    return marked_slot if listed else own_slot
+
+
 @functools.lru_cache(maxsize=None)
 def cell_subset_func(subset: str, wall_part: str = "with"):
     """``in_subset(plan) -> bool``: whether a pair pass launched for ``subset`` of the particles

@@ -20,7 +20,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import cell_subset_func, split_launch_parts, visit_plan_func
+from .cells import cell_subset_func, listed_slot_func, split_launch_parts, visit_plan_func
 from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 from .slot_loads import slot_float, slot_vec3, slot_vec4
@@ -290,6 +290,7 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
     scatter_into_walls = (cell_pair_traversal_func(dim, adaptive, None, scatter_rows, lanes, row_subcells,
                                                    plain_branch, lane_arg=True) if scatter else None)
     lane_sum = lane_sum_func(float, lanes)
+    slot_of = listed_slot_func(cell_subset == "marked")  # the marked launch: over the marked cells' list
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
                cuda_max_registers=max_registers or None)
@@ -307,7 +308,10 @@ def density_pressure_cells_kernel(kernel_name: str, dim: int, walls: bool, eos: 
         if wp.static(lanes):
             k, lane = wp.tid()  # a particle's block of lanes; they leave together
         else:
-            k, lane = wp.tid(), 0
+            k, lane = slot_of(cells, wp.tid()), 0
+            if wp.static(cell_subset == "marked"):
+                if k < 0:  # past the marked list
+                    return
         x_i, h_i = sorted_position(particles, k)
         t = visit_plan(x_i, h_i, cells, walls, fluid.support)
         if not in_subset(t):

@@ -21,7 +21,7 @@ import functools
 import warp as wp
 
 from .bundles import CellGrid, EquationOfState, FluidConstants, GridParticles, SortedParticles, Walls
-from .cells import cell_subset_func, split_launch_parts, visit_plan_func
+from .cells import cell_subset_func, listed_slot_func, split_launch_parts, visit_plan_func
 from .integrate import raise_running_max
 from .smoothing import mean_smoothing_length, pair_kernel_funcs, pair_within_support_sq, smoothing_kernel
 from .slot_loads import slot_float, slot_vec2, slot_vec3, slot_vec4
@@ -466,6 +466,7 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         summed_rows_func(wall_range) if with_walls else None, lanes, row_subcells,
         far_marks=far_marks and cell_subset == "all", lane_arg=True)
     lane_sum = lane_sum_func(wp.vec3, lanes)
+    slot_of = listed_slot_func(cell_subset == "marked")  # the marked launch: over the marked cells' list
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": fast_math},
                cuda_max_registers=max_registers or None)
@@ -484,7 +485,10 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
         if wp.static(lanes):
             k, lane = wp.tid()  # a particle's block of lanes; they leave together
         else:
-            k, lane = wp.tid(), 0
+            k, lane = slot_of(cells, wp.tid()), 0
+            if wp.static(cell_subset == "marked"):
+                if k < 0:  # past the marked list
+                    return
         x_i, h_i = sorted_position(particles, k)
         v_i, rho_i = sorted_motion(vr, k)
         pr_i = pm[k][0]

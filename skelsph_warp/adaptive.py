@@ -625,18 +625,24 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             if skeletal:  # rho~ only where eq. (4.5) reads it: the skeletal particles' supports
                 self._need.zero_()
                 if self._n_skeletal:
-                    rows = own_radius_rows(dim, view.cells.reach)  # one thread per (skeletal particle, row)
+                    rows = own_radius_rows(dim, view.cells.reach)  # threads per (skeletal particle, row): MARK_PARTS
                     sk = ak.skeletal_supports(view.particles, view.cells, s.x, self._skeletal_index, self._slot_h,
                                               sim.support)
-                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim), (self._n_skeletal, rows),
+                    wp.launch(ak.mark_skeletal_neighborhoods_cells_kernel(dim),
+                              (self._n_skeletal, rows, ak.MARK_PARTS),
                               inputs=[sk],
                               outputs=[self._need], device=self._device)
+                # the needed particles' sorted slots, side by side, for the masked pilot
+                self._needed_count.zero_()
+                wp.launch(ak.list_needed_slots, n, inputs=[view.particles, view.cells, self._need],
+                          outputs=[self._needed_count, self._needed], device=self._device)
             wp.launch(ak.pilot_density_cells_kernel(sim.kernel, dim, bool(view.has_walls), self._counts_neighbors,
                                                     not skeletal, skeletal, view.fast_math,
                                                     int(view.row_subcells),
                                                     bool(view.compact_pairs)), n,
                       inputs=[view.particles, view.cells, view.walls, h0, float(sim.support),
-                              self._need if skeletal else self._no_int],
+                              self._needed if skeletal else self._no_int,
+                              self._needed_count if skeletal else self._no_int],
                       outputs=[self._rho_pilot, self._neighbor_count if not skeletal else self._no_int,
                                self._log_rho if not skeletal else self._no_f64], device=self._device)
             return None, view
@@ -700,6 +706,8 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             self._rho_pilot = wp.zeros(cap, dtype=float, device=device)
             if self.mode == "skeletal":
                 self._need = wp.zeros(cap, dtype=wp.int32, device=device)
+                self._needed = wp.zeros(cap, dtype=wp.int32, device=device)  # their sorted slots (list_needed_slots)
+                self._needed_count = wp.zeros(1, dtype=wp.int32, device=device)
             if self.mode in ("all", "sparse"):
                 self._log_rho = wp.zeros(cap, dtype=wp.float64, device=device)
                 count_len = cap if self.sparse_neighbors is not None else 1

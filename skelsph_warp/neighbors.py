@@ -141,6 +141,9 @@ class CellList:
         self.cell_h_max = wp.zeros(cells, dtype=float, device=self.device)
         self.cell_split = wp.zeros(cells if self.key_shift else 1, dtype=wp.int32, device=self.device)
         self.cell_far = wp.zeros(1, dtype=wp.int32, device=self.device)  # sized by enable_far_marks()
+        # the slots of the marked (not CELL_PLAIN) cells, listed by list_marked() (far marks only)
+        self.marked = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self.marked_count = wp.zeros(1, dtype=wp.int32, device=self.device)
         # the largest h present this sub-step [m], written by the solver's length pass
         # (kernels.integrate.length_extremes_reduce); the adapted-h rows trim by it
         self.h_top = wp.full(1, float(cell_h), dtype=float, device=self.device)  # h0 until lengths adapt
@@ -158,7 +161,7 @@ class CellList:
         if self._bundle is None:
             self._bundle = bundles.make_cell_grid(self.cell_start, self.cell_end, self.order, self.cell_h_max,
                                                   self.cell_far, self.cell, self.dims, self.reach, self.h_top,
-                                                  self.cell_split)
+                                                  self.cell_split, self.marked, self.marked_count)
         return self._bundle
 
     def set_reach(self, reach: int):
@@ -175,8 +178,18 @@ class CellList:
         if not self._far_marks:
             self._clear()
             self.cell_far = wp.zeros(self.cell_start.shape[0], dtype=wp.int32, device=self.device)
+            self.marked = wp.zeros(max(self.capacity, 1), dtype=wp.int32, device=self.device)
             self._far_marks = True
             self._bundle = None
+
+    def list_marked(self, n: int):
+        """The sorted slots of this build's first ``n`` particles in cells the far marks leave marked
+        (not ``CELL_PLAIN``) into ``marked`` / ``marked_count`` (``kernels.cells.list_marked_slots``;
+        after the marks, no host read). With far marks only."""
+        self.marked_count.zero_()
+        if n:
+            wp.launch(ck.list_marked_slots, n, inputs=[self.keys, self.key_shift, self.bundle],
+                      outputs=[self.marked_count, self.marked], device=self.device)
 
     def _clear(self):
         if self.count:
@@ -195,6 +208,8 @@ class CellList:
         self.capacity = capacity
         self.keys = wp.zeros(2 * capacity, dtype=wp.int32, device=self.device)  # radix sort needs 2x
         self.order = wp.zeros(2 * capacity, dtype=wp.int32, device=self.device)
+        if self._far_marks:
+            self.marked = wp.zeros(capacity, dtype=wp.int32, device=self.device)
         self._bundle = None
 
     @property

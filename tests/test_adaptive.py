@@ -594,3 +594,49 @@ def test_knn_pilot_bad_parameters_are_rejected():
         ad.AdaptiveSmoothing("skeletal", pilot="knn")
     with pytest.raises(ValueError, match="sparse_neighbors"):
         ad.AdaptiveSmoothing("sparse", pilot="knn", sparse_neighbors=4)
+
+
+def test_skeletal_pilot_runs_over_the_needed_slots(device):
+    """Mode skeletal on the solver's cells: the masked pilot runs over the list of the needed particles'
+    sorted slots (``kernels.adaptive.list_needed_slots``). The list holds as many slots as particles are
+    needed, each once, and the pilot density of every needed particle is the unmasked pilot's (the
+    same sums; their order within a cell may follow another sort of the same positions)."""
+    import warp as wp
+
+    from skelsph_warp.kernels import adaptive as ak
+    from skelsph_warp.scene import dam_break
+    from skelsph_warp.solver import FluidParams, Simulation
+
+    sim = Simulation(dam_break(a=0.1, dx=0.1 / 10, dim=3, jitter=0.3), FluidParams(), device=device)
+    x = sim.positions()
+    picks = [3, len(x) // 2, len(x) - 5]
+    t = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    contours = [x[i] + 2.0 * sim.h0 * np.stack([np.cos(t), np.zeros_like(t), np.sin(t)], 1) for i in picks]
+    upd = ad.AdaptiveSmoothing(mode="skeletal", skeletal_particles=picks, contours=contours, h_max_ratio=2.0)
+    sim.set_smoothing_update(upd)
+    for _ in range(2):
+        sim.step()
+    x_update = sim.state.x.numpy().copy()  # where the next sub-step's update (marks, list, pilot) runs
+    h_update = upd._slot_h.numpy().copy()  # the skeletal lengths its marks reach with
+    sim.step()
+    n = sim.n
+    need = upd._need.numpy()[:n]
+    # the marks (a share of each row a thread): the particles within kappa h_s of a skeletal particle
+    d = np.linalg.norm(x_update[:n, None, :].astype(np.float64) - x_update[picks][None].astype(np.float64), axis=-1)
+    radius = sim.support * h_update[: len(picks)].astype(np.float64)
+    inside = (d < radius[None]).any(axis=1)
+    edge = (np.abs(d - radius[None]) < 1e-5 * radius[None]).any(axis=1)
+    assert np.array_equal((need != 0)[~edge], inside[~edge]) and inside.sum() > 3 * len(picks)
+    count = int(upd._needed_count.numpy()[0])
+    listed = upd._needed.numpy()[:count]
+    assert 0 < count < n and count == need.sum() and len(np.unique(listed)) == count
+    sim.state.x.assign(x_update)
+    view = sim.sort_cells()  # the positions of the last update: its pilot's sums, maybe in another order
+    full = wp.zeros(sim.state.x.shape[0], dtype=float, device=device)
+    none = wp.zeros(1, dtype=wp.int32, device=device)
+    wp.launch(ak.pilot_density_cells_kernel(sim.kernel, 3, bool(view.has_walls), False, False, False, view.fast_math,
+                                            int(view.row_subcells), bool(view.compact_pairs)), n,
+              inputs=[view.particles, view.cells, view.walls, sim.h0, float(sim.support), none, none],
+              outputs=[full, none, wp.zeros(1, dtype=wp.float64, device=device)], device=device)
+    ids = np.flatnonzero(need)
+    np.testing.assert_allclose(upd._rho_pilot.numpy()[ids], full.numpy()[ids], rtol=1e-6)

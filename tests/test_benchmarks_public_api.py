@@ -18,8 +18,11 @@ TESTS = ROOT / "tests"
 
 #: test file -> (the private names it may read, why it must)
 TESTS_ALLOWED = {
-    "test_adaptive.py": ({"_node_h_max_dev"}, "white box of graph safety: moving node bounds are copied into the "
-                         "device array captured graphs hold (an unchanged graph_epoch alone cannot show that)"),
+    "test_adaptive.py": ({"_node_h_max_dev", "_slot_h", "_need", "_needed", "_needed_count", "_rho_pilot"},
+                         "white box of graph safety: moving node bounds are copied into the device array captured "
+                         "graphs hold (an unchanged graph_epoch alone cannot show that); white box of mode skeletal's "
+                         "masked pilot: its marks, the list of needed slots and the pilot densities have no public "
+                         "reader, and the skeletal lengths alone would hide a missed slot"),
     "test_control_low_pass.py": ({"_coarse_keys"}, "white box of graph safety: the grid low pass keeps the table "
                                  "captured graphs hold"),
     "test_api.py": ({"_Filter"}, "unit test of the Warp log filter in the private module _warp_output, which "

@@ -1,14 +1,16 @@
 # SPDX-License-Identifier: Apache-2.0
 """The CUDA builds of the pair passes compile without a GPU: Warp's NVRTC turns each variant the
 CUDA solver specialises (fast math, the walls' gather, lanes per particle, half-cell rows, the
-compacted loops, adapted h with far marks, colliders) into sm_90 PTX on any machine, so a CUDA
-codegen error shows in a CPU-only run instead of on the first GPU session."""
+compacted loops, adapted h with far marks, colliders, the skeletal pilot and its slot lists) into
+sm_90 PTX on any machine, so a CUDA codegen error shows in a CPU-only run instead of on the first
+GPU session."""
 
 import pytest
 import warp as wp
 
 from skelsph_warp.kernels import adaptive as ak
 from skelsph_warp.kernels import boundary as bk
+from skelsph_warp.kernels import cells as ck
 from skelsph_warp.kernels import density as dk
 from skelsph_warp.kernels import forces as fk
 from skelsph_warp.kernels import integrate as ik
@@ -37,6 +39,11 @@ def cuda_variants():
                                                                 fast_math=True, row_subcells=2, colliders=True,
                                                                 sided=True, compact=True)),
         ("integrate", ik.symplectic_euler),
+        ("pilot_masked", ak.pilot_density_cells_kernel("cubic", 3, True, False, False, True, True, row_subcells=2,
+                                                       compact=True)),
+        ("skeletal_marks", ak.mark_skeletal_neighborhoods_cells_kernel(3)),
+        ("adaptive_module", ak.list_needed_slots),  # the module's plain kernels (the needed slots' list, ...)
+        ("cells_module", ck.list_marked_slots),  # (the marked slots' list, the far marks, ...)
     ]
     return out
 

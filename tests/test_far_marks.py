@@ -113,6 +113,30 @@ def test_plain_cells_read_the_fixed_rows_with_the_wide_sums(device, dim, split, 
         np.testing.assert_allclose(a, a_ref, atol=1e-4 * np.abs(a_ref).max())
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_marked_launches_run_over_the_marked_cells_slots(device, dim):
+    """With the split (``Simulation.split_plain_cells``) the "marked" launches run over
+    ``CellList.marked``: after each cell build it holds every sorted slot whose cell the far marks leave
+    marked (not ``CELL_PLAIN``), each once, and no other (on the CPU in slot order)."""
+    scene = dam_break(a=0.1, dx=0.1 / (24 if dim == 2 else 14), dim=dim, jitter=0.3)
+    sim = Simulation(scene, FluidParams(), device=device)
+    sim.set_smoothing_update(GivenLengths(_mixed_lengths(len(scene.positions), sim.h0), True))
+    assert sim.far_marks and Simulation.split_plain_cells
+    sim.step()
+    sim.pair_passes()  # the build, the marks and the list of the current positions
+    c = sim.cells
+    n = sim.n
+    keys = c.keys.numpy()[:n] >> c.key_shift
+    want = np.flatnonzero(c.cell_far.numpy()[keys] != CELL_PLAIN)
+    count = int(c.marked_count.numpy()[0])
+    got = c.marked.numpy()[:count]
+    assert 0 < count < n
+    if wp.get_device(device).is_cpu:
+        np.testing.assert_array_equal(got, want)
+    else:
+        np.testing.assert_array_equal(np.sort(got), want)
+
+
 def test_plain_particles_take_the_updates_density_at_h0(device, monkeypatch):
     """AKDE mode ``sparse`` leaves the density at h0 (its pilot, walls included: ``gives_h0_density``);
     with split launches the plain particles take it instead of summing it again. Every length they

@@ -326,6 +326,7 @@ class Simulation:
         p = self.params
         self._eddy_kernels = None  # laminar_sps: (strain-rate pass, eddy-viscosity pass)
         self._pair_lanes = 1
+        self._marked_list = False
         self._density_pressure_kernel = dk.density_pressure_kernel(
             self.kernel, self.dim, self.has_walls, p.eos, p.clamp_negative_pressure)
         self._accel_kernel = fk.fluid_acceleration_kernel(
@@ -373,6 +374,7 @@ class Simulation:
             # far marks (summation): the particles that meet only lengths h0 run the fixed-h kernel,
             # the others the adapted one, two launches (each at its own register count)
             split = self._far_marks and p.density == "summation" and bool(self.split_plain_cells)
+            self._marked_list = split  # the marked launches run over CellList.marked (list_marked)
             subsets = (("plain", False), ("marked", True)) if split else (("all", adaptive),)
             # an update that leaves the density at h0 (contracts: gives_h0_density) hands it to the
             # plain particles through the gather: no second sum for them. Not with thin walls: that
@@ -794,6 +796,8 @@ class Simulation:
             wp.launch(ck.mark_far_cells, n, inputs=[self._xh, cells, self.support, self._reach if self.dim == 3 else 0,
                                                     self.h0, int(every_cell)],
                       outputs=[c.cell_far])
+            if self._marked_list:
+                c.list_marked(n)
         return cells
 
     def step(self) -> float:
