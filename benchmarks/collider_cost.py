@@ -14,7 +14,9 @@ starts from what is left):
 Each run: warm-up sub-steps (compiles, and on CUDA captures the graphs), then ``--steps``
 sub-steps timed with ``Simulation.run_substeps`` between two device syncs, in ``--rounds``
 interleaved rounds (the fastest counts). Prints and writes
-(``--out DIR``) JSON: particles, wall particles, ms per sub-step, the overhead against ``box``.
+(``--out DIR``) JSON: particles, wall particles, ms per sub-step, the overhead against ``box``;
+``--kernels K`` adds each run's device ms per sub-step by kernel over K eager sub-steps (CUDA,
+``throughput.substep_breakdown``): where a collider's cost goes.
 
     python benchmarks/collider_cost.py --device cpu --particles 20000
     python benchmarks/collider_cost.py --device cuda:0 --particles 1000000 --out results/colliders
@@ -27,6 +29,8 @@ import json
 import os
 import time
 
+import sys
+
 import numpy as np
 import trimesh
 import warp as wp
@@ -35,6 +39,9 @@ from skelsph_warp import motion as mo
 from skelsph_warp.boundary import Collider, RigidMotion
 from skelsph_warp.scene import Scene, fill_box
 from skelsph_warp.solver import FluidParams, Simulation
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from throughput import substep_breakdown  # noqa: E402  (benchmarks/throughput.py)
 
 TANK = np.array([1.0, 0.6, 0.5])
 DEPTH = 0.4
@@ -77,6 +84,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the fastest round counts")
+    ap.add_argument("--kernels", type=int, default=0, metavar="K",
+                    help="CUDA: each run's device ms per sub-step by kernel over K eager sub-steps (0: none)")
     ap.add_argument("--out", default=None, help="folder for collider_cost.json")
     args = ap.parse_args(argv)
     wp.init()
@@ -96,6 +105,10 @@ def main(argv=None):
     for name, sim in runs:
         result["runs"][name] = {"ms_per_substep": best[name], "wall_particles": int(sim.boundaries.count),
                                 "collider_corrections": int(sim.stats()["collider_corrections"])}
+        if args.kernels > 0 and wp.get_device(args.device).is_cuda:
+            kernels = substep_breakdown(sim, args.device, args.kernels)
+            result["runs"][name]["kernels_ms"] = kernels
+            result["runs"][name]["kernels_total_ms"] = sum(kernels.values())
     base = result["runs"]["box"]["ms_per_substep"]
     for run in result["runs"].values():
         run["overhead"] = run["ms_per_substep"] / base - 1.0

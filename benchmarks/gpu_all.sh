@@ -191,9 +191,9 @@ run_part() {
       skip adapted || timeout 130 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --kernels 3 \
         --out "$dir/overhead"
       skip colliders || timeout 120 python3 "$HERE/collider_cost.py" --device cuda:0 --particles 1e6 --steps 30 \
-        --rounds 2 --out "$dir/collider_cost"
-      skip surface || timeout 90 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool \
-        --methods warp_blocked --repeat 2 --out "$dir/surface_1e6.json"
+        --rounds 2 --kernels 10 --out "$dir/collider_cost"
+      skip surface || timeout 150 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool \
+        --methods warp_blocked warp_dense --repeat 2 --kernels --out "$dir/surface_1e6.json"
       skip sweep || run_part sweep ;;
     sweep)
       gpus=$(nvidia-smi -L 2>/dev/null | grep -c '^GPU' || true)

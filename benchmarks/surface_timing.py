@@ -27,7 +27,9 @@ triangles, trimesh), its area and volume, the path taken (``dense``/``blocked``,
 cubes per block side), the peak bytes of the Warp arrays made by ``wp.zeros``/``wp.empty`` alive
 at once during a frame (the grids, marching cubes' scratch, the mesh; particle arrays excluded)
 against the dense grid's size (and apart the particle-to-block lists' bytes), peak RSS above the process's baseline [MiB] and, on CUDA, the
-Warp mempool high-water mark [MiB].
+Warp mempool high-water mark [MiB]. ``--kernels`` adds, on CUDA, one more warm frame's device ms
+by kernel, memcpy and memset name with their counts (Warp's CUDA event timing), and the frame's
+wall time outside them: what a block costs beside its kernels.
 
     python benchmarks/surface_timing.py --sizes 1e4 1e5 --out benchmarks/results/cpu/surface_timing.json
     python benchmarks/surface_timing.py --device cuda:0 --sizes 1e4 1e5 1e6 --methods warp \\
@@ -154,8 +156,27 @@ def volume(points, faces) -> float:
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
+def frame_kernels(wp, fn, dev) -> dict:
+    """One call of ``fn`` under Warp's CUDA event timing: ms and count by kernel / copy name,
+    their sum, and the call's wall ms (the rest is host work and waits)."""
+    wp.synchronize_device(dev)
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMCPY | wp.TIMING_MEMSET)
+    t0 = time.perf_counter()
+    fn()
+    wp.synchronize_device(dev)
+    wall = 1000.0 * (time.perf_counter() - t0)
+    table = {}
+    for r in wp.timing_end():
+        name = r.name.split("__locals__")[-1][:48]
+        ms, count = table.get(name, (0.0, 0))
+        table[name] = (ms + r.elapsed, count + 1)
+    table = dict(sorted(table.items(), key=lambda kv: -kv[1][0]))
+    return {"kernels": {k: {"ms": ms, "count": c} for k, (ms, c) in table.items()},
+            "kernels_total_ms": sum(ms for ms, _ in table.values()), "timed_frame_ms": wall}
+
+
 def one_case(method: str, n: int, device: str, repeat: int, scene: str = "pool",
-             block_budget: int = 64 * 2**20, density: str = "summation") -> dict:
+             block_budget: int = 64 * 2**20, density: str = "summation", kernels: bool = False) -> dict:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
@@ -199,6 +220,8 @@ def one_case(method: str, n: int, device: str, repeat: int, scene: str = "pool",
             times.append(time.perf_counter() - t0)
         if dev.is_cuda:
             row["gpu_mempool_high_mib"] = (wp.get_mempool_used_mem_high(dev) - mem0) / 2**20
+            if kernels:
+                row.update(frame_kernels(wp, lambda: rec.reconstruct(x, v, m, rho, h), dev))
         points, faces = mesh.points, mesh.faces
         row["cube_size"] = mesh.cube_size
         row["grid_budget"] = rec.grid_budget
@@ -259,12 +282,14 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--block-budget", type=int, default=64 * 2**20,
                         help="grid_budget of the warp_blocked rows [B] (default 64 MiB)")
     parser.add_argument("--repeat", type=int, default=3, help="warm calls per row (median reported)")
+    parser.add_argument("--kernels", action="store_true",
+                        help="CUDA: one more frame timed by kernel (Warp's CUDA event timing)")
     parser.add_argument("--out", help="JSON file to write")
     parser.add_argument("--case", nargs=3, metavar=("METHOD", "N", "SCENE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.case:
         print(json.dumps(one_case(args.case[0], int(float(args.case[1])), args.device, args.repeat, args.case[2],
-                                  args.block_budget, args.density)))
+                                  args.block_budget, args.density, args.kernels)))
         return []
     rows = []
     for n in args.sizes:
@@ -272,7 +297,7 @@ def main(argv=None) -> list[dict]:
             for method in args.methods:
                 cmd = [sys.executable, __file__, "--case", method, str(int(n)), scene, "--device", args.device,
                        "--repeat", str(args.repeat if n < 5e5 else 1), "--block-budget", str(args.block_budget),
-                       "--density", args.density]
+                       "--density", args.density] + (["--kernels"] if args.kernels else [])
                 done = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ})
                 if done.returncode != 0:
                     row = {"method": method, "n": int(n), "scene": scene, "error": done.stderr.strip().splitlines()[-1:]}
