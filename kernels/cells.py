@@ -362,6 +362,53 @@ def find_cell_ranges(keys: wp.array(dtype=wp.int32), n: int, key_shift: int, cel
 
 
 @wp.kernel
+def key_points(x: wp.array(dtype=wp.vec3), inv_cell: float, dims: wp.vec3i, key_shift: int, fast_axis: int,
+               first: int, keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32)):
+    """Sort key of point ``first + j`` into ``keys[j]``, its index into ``order[j]`` (the moving
+    points of :func:`merge_sorted_runs`; ``x`` holds all points)."""
+    j = wp.tid()
+    keys[j] = sort_key(x[first + j], inv_cell, dims, key_shift, fast_axis)
+    order[j] = first + j
+
+
+@wp.func
+def count_below(keys: wp.array(dtype=wp.int32), n: int, key: int, inclusive: bool) -> int:
+    # how many of the sorted keys[0:n] are < key (<= key where inclusive): a binary search
+    lo = int(0)
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        k = keys[mid]
+        if k < key or (inclusive and k == key):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@wp.kernel
+def merge_sorted_runs(kept_keys: wp.array(dtype=wp.int32), kept_order: wp.array(dtype=wp.int32), kept_n: int,
+                      moved_keys: wp.array(dtype=wp.int32), moved_order: wp.array(dtype=wp.int32), moved_n: int,
+                      keys: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32)):
+    """Merge two sorted runs of (key, index) into ``keys`` / ``order``: kept entry k lands after the
+    moved keys below its key, moved entry j after the kept keys up to its key, so within a key the
+    kept entries come first, as a stable sort of all entries puts them when every kept index is
+    below every moved one. One thread an entry, no atomics."""
+    t = wp.tid()
+    if t < kept_n:
+        key = kept_keys[t]
+        slot = t + count_below(moved_keys, moved_n, key, False)
+        keys[slot] = key
+        order[slot] = kept_order[t]
+    else:
+        j = t - kept_n
+        key = moved_keys[j]
+        slot = j + count_below(kept_keys, kept_n, key, True)
+        keys[slot] = key
+        order[slot] = moved_order[j]
+
+
+@wp.kernel
 def gather_positions_mass(order: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), h: wp.array(dtype=float),
                           mass: wp.array(dtype=float), xh: wp.array(dtype=wp.vec4), m_sorted: wp.array(dtype=float)):
     """x (with the lengths of the step before) and mass in cell order, without the cells' largest

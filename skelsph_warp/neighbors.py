@@ -227,6 +227,47 @@ class CellList:
         self._frozen = True
         self._bundle = None
 
+    def build_after_kept(self, x: wp.array, n: int, kept: int):
+        """:meth:`build` for a set whose first ``kept`` points never move (static walls before the
+        moving colliders' wall particles): their keys are sorted once, at the first call, and
+        each later call keys and sorts only the ``n - kept`` others and merges the two runs
+        (``kernels.cells.merge_sorted_runs``). The same ``order`` and ranges as :meth:`build`
+        (a stable sort of all points), for a sort of the moving points alone.
+
+        Raises:
+            ValueError: ``kept`` outside [0, n], or not the ``kept`` of the first call.
+        """
+        if not 0 <= kept <= n:
+            raise ValueError(f"kept: expected 0 <= kept <= n = {n}, got {kept}")
+        if getattr(self, "_frozen", False):
+            raise RuntimeError("CellList.build_after_kept: this cell list was frozen (its sort buffers are freed)")
+        if getattr(self, "_kept", None) is None:
+            self.build(x, kept)  # the kept points alone, sorted once
+            self._kept = kept
+            self._kept_keys = wp.clone(self.keys[:kept])
+            self._kept_order = wp.clone(self.order[:kept])
+            moved = max(n - kept, 1)
+            self._moved_keys = wp.zeros(2 * moved, dtype=wp.int32, device=self.device)
+            self._moved_order = wp.zeros(2 * moved, dtype=wp.int32, device=self.device)
+        elif kept != self._kept or n - kept > self._moved_keys.shape[0] // 2:
+            raise ValueError(f"kept: this cell list keeps {self._kept} points and sorts up to "
+                             f"{self._moved_keys.shape[0] // 2} others; got kept {kept}, n {n}")
+        self._reserve(n)
+        self._clear()  # the previous build's cells, through its keys
+        moved = n - kept
+        if moved:
+            wp.launch(ck.key_points, moved, inputs=[x, self.inv_cell, self.dims, self.key_shift, self.fast_axis, kept],
+                      outputs=[self._moved_keys, self._moved_order], device=self.device)
+            wp.utils.radix_sort_pairs(self._moved_keys, self._moved_order, moved)
+        self.count = n
+        if n == 0:
+            return
+        wp.launch(ck.merge_sorted_runs, n, inputs=[self._kept_keys, self._kept_order, kept, self._moved_keys,
+                                                   self._moved_order, moved],
+                  outputs=[self.keys, self.order], device=self.device)
+        wp.launch(ck.find_cell_ranges, n, inputs=[self.keys, n, self.key_shift],
+                  outputs=[self.cell_start, self.cell_end, self.cell_split], device=self.device)
+
     def build(self, x: wp.array, n: int):
         """Bin, sort and range the first ``n`` positions of ``x`` (``cell_h_max`` is left to the gather)."""
         if getattr(self, "_frozen", False):

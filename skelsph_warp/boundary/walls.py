@@ -9,8 +9,9 @@ HashGrid, and the pose tables of moving colliders.
 
 - **Static walls** (no collider moves) are sorted into cell order once, on the host.
 - **Moving walls**: :meth:`WallSet.move` runs each sub-step before the pair passes: the poses at
-  the device clock (``kernels.colliders.body_poses``), the wall particles placed rigidly, a cell
-  sort of all wall particles, then each sorted slot's position, normal, velocity
+  the device clock (``kernels.colliders.body_poses``), the moving colliders' wall particles placed
+  rigidly and sorted by cell, merged into the static ones' order (sorted once:
+  :meth:`~skelsph_warp.neighbors.CellList.build_after_kept`), then each sorted slot's position, normal, velocity
   v_w = V + omega x r and acceleration a_w = A + omega x (omega x r), and its mass carried over
   from the slot it had before. No host read: captured CUDA graphs replay it.
 
@@ -185,6 +186,7 @@ class WallSet:
             self.coupling_body = wp.array(coupling, dtype=float)
             self.x_placed = wp.zeros(nb, dtype=wp.vec3)
             self._sorted_once = False
+            self._placed_static = False
         if self.meshes:
             mc = ck.MeshColliders()
             mc.mesh = wp.array(np.array([m.mesh.id for m in self.meshes], np.uint64), dtype=wp.uint64)
@@ -273,9 +275,15 @@ class WallSet:
         wp.launch(ck.body_poses, self.body_count, inputs=[self.keys, clock], outputs=[self.poses], device=self.device)
         if self._sorted_once:  # each slot's mass back to its particle before the slots change
             wp.launch(ck.save_wall_mass, nb, inputs=[self.cells.order, self.psi], outputs=[self.psi_body], device=self.device)
-        wp.launch(ck.place_wall_particles, nb, inputs=[self.x_body, self.body_of, self.poses], outputs=[self.x_placed],
-                  device=self.device)
-        self.cells.build(self.x_placed, nb)
+        # the static colliders' and the tank's particles (the first first_moving) are placed and
+        # sorted once; each sub-step places and sorts the moving ones and merges them in
+        first = 0 if not self._placed_static else self.first_moving
+        if nb > first:
+            wp.launch(ck.place_wall_particles, nb - first,
+                      inputs=[self.x_body[first:], self.body_of[first:], self.poses], outputs=[self.x_placed[first:]],
+                      device=self.device)
+        self._placed_static = True
+        self.cells.build_after_kept(self.x_placed, nb, self.first_moving)
         wp.launch(ck.gather_moving_walls, nb,
                   inputs=[self.cells.order, self.x_placed, self.normal_body, self.body_of, self.psi_body,
                           self.coupling_body, self.poses],
