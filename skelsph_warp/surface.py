@@ -278,15 +278,14 @@ class SurfaceReconstructor:
             for axis in range(3):
                 plane = planes.pop((block - stride[axis], axis), None) if index[axis] > 0 else None
                 if plane is not None:
-                    wp.launch(copy_plane_in, dim=plane.shape, device=device,
-                              inputs=[wp.array(plane, dtype=float, device=device), axis, 0], outputs=[view])
+                    wp.launch(copy_plane_in, dim=plane.shape, device=device, inputs=[plane, axis, 0], outputs=[view])
             for axis in range(3):
                 if index[axis] + 1 < nblocks[axis] and block + stride[axis] in active:
                     other = [mc_nodes[a] for a in range(3) if a != axis]
                     plane = wp.empty(tuple(other), dtype=float, device=device)
                     wp.launch(copy_plane_out, dim=plane.shape, device=device,
                               inputs=[view, axis, int(cubes[axis])], outputs=[plane])
-                    planes[(block, axis)] = _host(plane)
+                    planes[(block, axis)] = plane  # kept on the device (a plane of nodes) until its block
             lower = origin + low * cube
             verts, indices = _marching_cubes(view, threshold, lower, lower + cubes * cube)
             nv = verts.shape[0]
