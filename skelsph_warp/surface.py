@@ -165,8 +165,9 @@ class SurfaceReconstructor:
         and ``reach`` [m] around them, plus two empty cubes, the origin on multiples of the cube
         (so the grid does not slide between frames)."""
         cube = self.cube_size
-        lo = positions.min(axis=0).astype(np.float64) - reach
-        hi = positions.max(axis=0).astype(np.float64) + reach
+        lo, hi = _validate.column_bounds(positions)
+        lo = lo.astype(np.float64) - reach
+        hi = hi.astype(np.float64) + reach
         while True:
             origin = (np.floor(lo / cube) - 2.0) * cube
             shape = tuple(int(k) for k in np.ceil((hi - origin) / cube) + 3)

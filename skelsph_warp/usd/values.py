@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _validate
+
 
 def pxr():
     """The pxr modules, or an ImportError that says how to get them."""
@@ -26,9 +28,8 @@ def extent(points: np.ndarray, radius: np.ndarray | float) -> np.ndarray:
     if len(points) == 0:
         big = np.finfo(np.float32).max
         return np.array([[big, big, big], [-big, -big, -big]], dtype=np.float32)
-    r = np.asarray(radius, dtype=np.float32)
-    r = r[:, None] if r.ndim == 1 else r
-    return np.stack([(points - r).min(axis=0), (points + r).max(axis=0)]).astype(np.float32)
+    lo, hi = _validate.column_bounds(np.asarray(points, dtype=np.float32), np.asarray(radius, dtype=np.float32))
+    return np.stack([lo, hi])
 
 
 
