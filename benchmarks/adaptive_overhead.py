@@ -19,7 +19,8 @@ the adapted kernel as before the plain cells, plus one launch that finds no plai
 timed in the same interleaved rounds. ``--max-registers 85`` adds ``mode:r85``: the adapted-h kernels
 built with CUDA ``__maxnreg__(85)`` (``Simulation.adapted_max_registers``; the CPU ignores it);
 ``--walls-apart`` adds ``mode:walls``, their wall rows in a launch of their own
-(``Simulation.adapted_walls_apart``).
+(``Simulation.adapted_walls_apart``); ``--akde-marks`` adds ``akde:marks``, AKDE with far marks on
+(``AdaptiveSmoothing(far_marks=True)``: each particle on the rows its own length reaches).
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --plain-launch both --repeat 3
@@ -115,9 +116,11 @@ def build(mode: str, n_target: float, device):
         sim.adapted_max_registers = int(variant[1:])  # read when the update is set
     elif variant == "walls":  # mode:walls, the adapted kernels' wall rows in a launch of their own
         sim.adapted_walls_apart = True
-    elif variant:
+    elif variant and variant != "marks":
         sim.split_plain_cells = VARIANTS[variant]
     updater = make_updater(base, sim)
+    if updater is not None and variant == "marks":  # mode:marks, far marks on (AdaptiveSmoothing.far_marks)
+        updater.far_marks = True
     if updater is not None:
         sim.set_smoothing_update(updater)
     with _Marks(variant == "cellwise"):
@@ -193,6 +196,8 @@ def main(argv=None):
                         help="after each adapted row, a row mode:walls with the adapted kernels' wall rows in a launch of their own")
     parser.add_argument("--cellwise", action="store_true",
                         help="after each skeletal/sparse row, the same scene with no plain cell (the traversal before)")
+    parser.add_argument("--akde-marks", action="store_true",
+                        help="after the akde row, a row akde:marks with far marks on (AdaptiveSmoothing.far_marks)")
     parser.add_argument("--kernels", type=int, default=0, metavar="K",
                         help="CUDA: also each row's device time per kernel over K eager sub-steps (no graph), "
                              "in the JSON and printed")
@@ -208,6 +213,8 @@ def main(argv=None):
                   for m in ([mode] + ([f"{mode.partition(':')[0]}:r{r}" for r in args.max_registers]
                                       + ([f"{mode}:walls"] if args.walls_apart else [])
                                       if mode != "fixed" and not mode.partition(":")[2] else []))]
+    if args.akde_marks and "akde" in args.modes:
+        args.modes.insert(args.modes.index("akde") + 1, "akde:marks")
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     device = wp.get_device(args.device)
     n = args.n or (2e3 if args.quick else (1e6 if device.is_cuda else 2e4))

@@ -297,6 +297,12 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
             lower slot's length is the particle's); indices are checked once, at the first
             update). None: the particles flagged in ``sim.state.skeletal`` at the first update,
             in index order.
+        far_marks: whether the solver flags the cells that lengths other than h0 reach and keeps
+            the particles of unflagged cells on the fixed-h traversal (``kernels.cells.mark_far_cells``;
+            exact either way). None (default): on in modes ``skeletal`` and ``sparse``, where few
+            lengths adapt; True also pays in mode ``all`` where most lengths stay near h0 (each
+            particle then reads the rows its own length reaches, not those of the longest);
+            False: every particle on the wide adapted traversal.
     """
 
     def __init__(
@@ -318,8 +324,10 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         node_h_max=None,
         pilot: str = DEFAULT_PILOT,
         pilot_neighbors: int = DEFAULT_PILOT_NEIGHBORS,
+        far_marks: bool | None = None,
     ):
         self.mode = _validate.choice("mode", mode, MODES)
+        self.far_marks = None if far_marks is None else _validate.boolean("far_marks", far_marks)
         self.pilot = _validate.choice("pilot", pilot, PILOTS)
         if isinstance(pilot_neighbors, bool) or not isinstance(pilot_neighbors, (int, np.integer)) \
                 or not 1 <= pilot_neighbors <= 64:
@@ -429,8 +437,11 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
 
     @property
     def grows_few_lengths(self) -> bool:
-        """True where only some lengths adapt (modes ``skeletal``, ``sparse``): the solver then
-        flags the cells the grown ones reach and keeps the rest on the 3^d-cell traversal."""
+        """True where only some lengths adapt (modes ``skeletal``, ``sparse``, or as ``far_marks``
+        says): the solver then flags the cells the grown ones reach and keeps the rest on the
+        3^d-cell traversal."""
+        if self.far_marks is not None:
+            return self.mode != "none" and self.far_marks
         return self.mode in ("skeletal", "sparse")
 
     # -- the solver hook (contracts.SmoothingUpdate) --------------------------------------

@@ -276,3 +276,22 @@ def test_plain_particles_by_a_thin_wall_sum_their_own_density(device, monkeypatc
         assert 0 < up.report().adapted < 0.5 * sim.n
         out[split] = sim.density()
     np.testing.assert_allclose(out[True], out[False], rtol=2e-6)
+
+
+def test_akde_with_far_marks_moves_as_without(device):
+    """AdaptiveSmoothing(mode="all", far_marks=True): every length adapts, most stay within a cell,
+    and the marks keep each particle on the rows its own length reaches; the run is the wide
+    traversal's (bit for bit on the CPU, to float rounding on CUDA), and far_marks is validated."""
+    runs = {}
+    for marks in (None, True):
+        sim = Simulation(dam_break(a=1.0, dx=1.0 / 16, dim=3), FluidParams(), device=device)
+        sim.set_smoothing_update(AdaptiveSmoothing(mode="all", h_min_ratio=0.5, h_max_ratio=2.0, far_marks=marks))
+        sim.run_substeps(20)
+        runs[marks] = (sim.far_marks, sim.positions(), sim.smoothing_length())
+    assert runs[None][0] is False and runs[True][0] is True
+    h = runs[True][2]
+    assert h.min() < sim.h0 < h.max() and np.any(2.0 * h > sim.cells.cell)  # some lengths pass one cell
+    tol = 0.0 if device == "cpu" else 1e-5
+    np.testing.assert_allclose(runs[True][1], runs[None][1], atol=tol, rtol=0)
+    with pytest.raises(ValueError, match="far_marks"):
+        AdaptiveSmoothing(mode="all", far_marks="yes")
