@@ -188,7 +188,7 @@ run_part() {
         --densities summation --no-hashgrid --no-reference --out "$dir/throughput_1e6"
       skip 4e6 || timeout 60 python3 "$HERE/throughput.py" --device cuda:0 --sizes 4e6 --densities summation \
         --no-hashgrid --no-reference --out "$dir/throughput_4e6"
-      skip adapted || timeout 130 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --kernels 3 \
+      skip adapted || timeout 160 python3 "$HERE/adaptive_overhead.py" --device cuda:0 --n 1e6 --repeat 2 --kernels 3 --akde-marks \
         --out "$dir/overhead"
       skip colliders || timeout 120 python3 "$HERE/collider_cost.py" --device cuda:0 --particles 1e6 --steps 30 \
         --rounds 2 --kernels 10 --out "$dir/collider_cost"
