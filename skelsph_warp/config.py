@@ -213,6 +213,8 @@ def _section_options() -> dict[str, dict[str, Option]]:
         "pilot": _choice(FROM_CODE, "modes all, sparse: AKDE pilot density, density (eq. 2.19 at h0) or knn "
                          "(from the distance to the K-th nearest neighbour)", PILOTS),
         "pilot_neighbors": _int(FROM_CODE, "pilot knn: K, 1 to 64", lo=1),
+        "far_marks": Option(("bool",), FROM_CODE, "flag the cells lengths other than h0 reach and keep the rest on "
+                            "the fixed-h traversal (default: on in modes skeletal and sparse)", nullable=True),
         "relaxation": _num(FROM_CODE, "mode skeletal: beta of h <- h + beta (h_new - h), in (0, 1]",
                            lo=0.0, lo_open=True, hi=1.0),
         "reading": _choice(FROM_CODE, "mode skeletal: eq. 4.6 read as product (w_r w_d h) or sum ((w_r + w_d) h)",
