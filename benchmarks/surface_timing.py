@@ -26,7 +26,8 @@ per frame, triangles, vertices, whether the mesh is closed (every edge shared by
 triangles, trimesh), its area and volume, the path taken (``dense``/``blocked``, blocks meshed,
 cubes per block side), the peak bytes of the Warp arrays made by ``wp.zeros``/``wp.empty`` alive
 at once during a frame (the grids, marching cubes' scratch, the mesh; particle arrays excluded)
-against the dense grid's size (and apart the particle-to-block lists' bytes), peak RSS above the process's baseline [MiB] and, on CUDA, the
+against the dense grid's size (and apart the particle-to-block lists' bytes and the blocked
+frame's mesh, welded on the device block by block), peak RSS above the process's baseline [MiB] and, on CUDA, the
 Warp mempool high-water mark [MiB]. ``--kernels`` adds, on CUDA, one more warm frame's device ms
 by kernel, memcpy and memset name with their counts (Warp's CUDA event timing), and the frame's
 wall time outside them: what a block costs beside its kernels.
@@ -93,18 +94,21 @@ SCENES = {"pool": synthetic_frame, "two_blobs": two_blobs}
 
 class LiveWarpBytes:
     """Peak bytes of the Warp arrays made by wp.zeros / wp.empty alive at once (wrapping both),
-    the blocked path's particle-to-block lists (``bin_particles``) counted apart."""
+    the blocked path's particle-to-block lists (``bin_particles``) counted apart, and its frame
+    mesh on the device (``frame_mesh_array``: the blocks' welded parts and the joined outputs)
+    apart again, its own peak in ``mesh_peak``: the grid's budget holds the block, not the mesh."""
 
     def __init__(self, wp, patch=setattr):
         """``patch(obj, name, value)`` installs the wrappers (a test passes ``monkeypatch.setattr``
         so they are undone after it)."""
         from skelsph_warp import surface
 
-        self.live = self.peak = self.binning_bytes = 0
-        self.binning = False
+        self.live = self.peak = self.binning_bytes = self.mesh_live = self.mesh_peak = 0
+        self.binning = self.meshing = False
         for name in ("zeros", "empty"):
             patch(wp, name, self.tracked(getattr(wp, name)))
         bin_particles = surface.bin_particles
+        frame_mesh_array = surface.frame_mesh_array
 
         def binned(*args, **kwargs):
             self.binning = True
@@ -113,24 +117,39 @@ class LiveWarpBytes:
             finally:
                 self.binning = False
 
+        def meshed(*args, **kwargs):
+            self.meshing = True
+            try:
+                return frame_mesh_array(*args, **kwargs)
+            finally:
+                self.meshing = False
+
         patch(surface, "bin_particles", binned)
+        patch(surface, "frame_mesh_array", meshed)
 
     def tracked(self, make):
         def wrapper(*args, **kwargs):
             a = make(*args, **kwargs)
-            if self.binning:
-                self.binning_bytes += int(a.capacity)
-                return a
             size = int(a.capacity)
-            self.live += size
-            self.peak = max(self.peak, self.live)
-            weakref.finalize(a, self.freed, size)
+            if self.binning:
+                self.binning_bytes += size
+            elif self.meshing:
+                self.mesh_live += size
+                self.mesh_peak = max(self.mesh_peak, self.mesh_live)
+                weakref.finalize(a, self.mesh_freed, size)
+            else:
+                self.live += size
+                self.peak = max(self.peak, self.live)
+                weakref.finalize(a, self.freed, size)
             return a
 
         return wrapper
 
     def freed(self, size):
         self.live -= size
+
+    def mesh_freed(self, size):
+        self.mesh_live -= size
 
 
 def rss_mib() -> float:
@@ -232,6 +251,7 @@ def one_case(method: str, n: int, device: str, repeat: int, scene: str = "pool",
         row["dense_grid_nodes"] = int(np.prod(shape))
         row["dense_grid_mib"] = int(np.prod(shape)) * BYTES_PER_GRID_NODE / 2**20
         row["warp_alloc_peak_mib"] = live.peak / 2**20
+        row["mesh_alloc_peak_mib"] = live.mesh_peak / 2**20  # the blocked frame's mesh on the device
         row["binning_alloc_mib_per_call"] = live.binning_bytes / max(repeat, 1) / 2**20
     else:
         import pysplashsurf

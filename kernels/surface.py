@@ -18,10 +18,14 @@ convention of Warp's marching cubes for outward winding.
 A grid array may be one block of a larger global grid: ``offset`` is the global index of its
 node (0, 0, 0), and node positions are computed from the global index, so a block holds
 bit for bit the values the whole grid would hold there (on the CPU, where the splat's sums run
-in particle order). The blocked surface also needs each marching-cubes vertex's global edge
-(:func:`crossing_edges`, :func:`crossing_edge_keys`) to weld the seams between blocks, and the
-seam planes copied from block to block (:func:`copy_plane_out`, :func:`copy_plane_in`) so two
-blocks never classify a shared node differently (float atomics on CUDA).
+in particle order). The blocked surface also needs the seam planes copied from block to block
+(:func:`copy_plane_out`, :func:`copy_plane_in`) so two blocks never classify a shared node
+differently (float atomics on CUDA), and welds the block meshes on the device: each
+marching-cubes vertex's block-local edge (:func:`crossing_edges`, :func:`crossing_edge_vertices`),
+the vertices a block owns (not on its low seam planes: :func:`classify_block_vertices`), their
+frame-wide ids, the others' looked up in the seam tables the blocks below published
+(:func:`resolve_vertex_ids`, :func:`publish_seam_ids`), and the block's part of the mesh
+(:func:`owned_block_vertices`, :func:`remap_faces`).
 """
 
 from __future__ import annotations
@@ -118,21 +122,13 @@ def node_gradient(field: wp.array3d(dtype=float), a: int, b: int, c: int, cube: 
     )
 
 
-@wp.kernel
-def surface_vertex_attributes(
-    verts: wp.array(dtype=wp.vec3),
-    field: wp.array3d(dtype=float),
-    momentum: wp.array3d(dtype=wp.vec3),
-    origin: wp.vec3,
-    cube: float,
-    normals: wp.array(dtype=wp.vec3),
-    velocities: wp.array(dtype=wp.vec3),
-):
-    """Per mesh vertex: the outward normal -grad phi / |grad phi| and the velocity
-    u = (sum_j V_j u_j W) / (sum_j V_j W) (Shepard-normalised eq. (2.3)), both trilinear
-    interpolations of node values (node gradients by central differences)."""
-    k = wp.tid()
-    g = wp.cw_div(verts[k] - origin, wp.vec3(cube, cube, cube))
+@wp.func
+def vertex_attributes(p: wp.vec3, field: wp.array3d(dtype=float), momentum: wp.array3d(dtype=wp.vec3),
+                      origin: wp.vec3, cube: float):
+    """The outward normal -grad phi / |grad phi| and the velocity u = (sum_j V_j u_j W) /
+    (sum_j V_j W) (Shepard-normalised eq. (2.3)) at ``p``, both trilinear interpolations of node
+    values (node gradients by central differences); ``origin``: the position of node (0, 0, 0)."""
+    g = wp.cw_div(p - origin, wp.vec3(cube, cube, cube))
     nx = field.shape[0]
     ny = field.shape[1]
     nz = field.shape[2]
@@ -157,8 +153,26 @@ def surface_vertex_attributes(
                 mom += wt * momentum[a + da, b + db, c + dc]
     # the field holds -phi: its gradient points out of the liquid
     length = wp.length(grad)
-    normals[k] = wp.where(length > 0.0, grad / length, wp.vec3(0.0, 1.0, 0.0))
-    velocities[k] = wp.where(phi < 0.0, mom / phi, wp.vec3(0.0))
+    normal = wp.where(length > 0.0, grad / length, wp.vec3(0.0, 1.0, 0.0))
+    velocity = wp.where(phi < 0.0, mom / phi, wp.vec3(0.0))
+    return normal, velocity
+
+
+@wp.kernel
+def surface_vertex_attributes(
+    verts: wp.array(dtype=wp.vec3),
+    field: wp.array3d(dtype=float),
+    momentum: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    cube: float,
+    normals: wp.array(dtype=wp.vec3),
+    velocities: wp.array(dtype=wp.vec3),
+):
+    """Per mesh vertex: its normal and velocity (:func:`vertex_attributes`)."""
+    k = wp.tid()
+    normal, velocity = vertex_attributes(verts[k], field, momentum, origin, cube)
+    normals[k] = normal
+    velocities[k] = velocity
 
 
 @wp.func
@@ -191,29 +205,227 @@ def crossing_edges(
 
 
 @wp.kernel
-def crossing_edge_keys(
+def crossing_edge_vertices(
     crossing: wp.array(dtype=wp.int32),
     rank: wp.array(dtype=wp.int32),
-    block_shape: wp.vec3i,
-    offset: wp.vec3i,
-    global_shape: wp.vec3i,
-    keys: wp.array(dtype=wp.int64),
+    vertex_edges: wp.array(dtype=wp.int32),
 ):
-    """For each crossed edge, its global key ((I NY + J) NZ + K) 3 + axis (global node
-    (I, J, K) = local + offset) at its vertex's index ``rank - 1`` (``rank``: inclusive
-    prefix sum of ``crossing``)."""
+    """For each crossed edge e (:func:`crossing_edges`), ``vertex_edges[rank[e] - 1] = e``: the
+    block-local edge of each marching-cubes vertex (``rank``: inclusive prefix sum of
+    ``crossing``). Writes past the vertex count are dropped; the caller compares the counts."""
     e = wp.tid()
     if crossing[e] == 0:
         return
+    v = rank[e] - 1
+    if v < vertex_edges.shape[0]:
+        vertex_edges[v] = e
+
+
+# slots of the seam-error counters of a blocked frame (checked once on the host at the end)
+SEAM_OFF_EDGE = wp.constant(0)  # seam vertices that do not lie on the grid edge they are numbered by
+SEAM_UNPARTNERED = wp.constant(1)  # low-seam vertices whose block below holds no vertex on that edge
+
+
+@wp.func
+def edge_node(edge: int, shape: wp.vec3i) -> wp.vec3i:
+    """The node (i, j, k) of edge ((i ny + j) nz + k) 3 + axis of a grid of ``shape`` nodes."""
+    node = edge / 3
+    return wp.vec3i(node / (shape[1] * shape[2]), (node / shape[2]) % shape[1], node % shape[2])
+
+
+@wp.func
+def plane_coords(node: wp.vec3i, axis: int) -> wp.vec2i:
+    """The node's indices along the two axes other than ``axis``, in order: its place in a
+    seam plane across ``axis``."""
+    u = wp.where(axis == 0, node[1], node[0])
+    w = wp.where(axis == 2, node[1], node[2])
+    return wp.vec2i(u, w)
+
+
+@wp.func
+def plane_slot(plane_axis: int, edge_axis: int) -> int:
+    """The slot of an edge along ``edge_axis`` in a seam table across ``plane_axis``: 0 for the
+    first of the plane's two axes, 1 for the second (the edge across the plane is in no table)."""
+    return wp.where(edge_axis == wp.where(plane_axis == 0, 1, 0), 0, 1)
+
+
+@wp.func
+def low_seam_axis(node: wp.vec3i, edge_axis: int) -> int:
+    """The first axis other than the edge's own along which the edge lies in the block's low
+    plane (local index 0): the block below on that axis owns the vertex. -1: in none."""
+    found = int(-1)
+    for b in range(3):
+        if found < 0 and b != edge_axis and node[b] == 0:
+            found = b
+    return found
+
+
+@wp.func
+def on_seam(node: wp.vec3i, edge_axis: int, shape: wp.vec3i) -> bool:
+    """The edge lies in a low or high plane of the block (across an axis other than its own)."""
+    seam = bool(False)
+    for b in range(3):
+        if b != edge_axis and (node[b] == 0 or node[b] == shape[b] - 1):
+            seam = True
+    return seam
+
+
+@wp.func
+def lies_on_edge(p: wp.vec3, node: wp.vec3i, edge_axis: int, origin: wp.vec3d, cube: wp.float64) -> bool:
+    """``p`` lies on the grid edge from global ``node`` along ``edge_axis``, within float32
+    rounding (positions resolve |p| / 2^24): the check that Warp's marching cubes numbers its
+    vertices by edge as :func:`crossing_edges` does."""
+    along = wp.float64(0.0)
+    across = wp.float64(0.0)
+    largest = wp.float64(0.0)
+    for a in range(3):
+        pa = wp.float64(p[a])
+        rel = (pa - origin[a]) / cube - wp.float64(node[a])
+        if a == edge_axis:
+            along = rel
+        else:
+            across += wp.abs(rel)
+        largest = wp.max(largest, wp.abs(pa))
+    tol = wp.float64(1.0e-3) + wp.float64(1.0e-6) * largest / cube
+    return across <= tol and along >= -tol and along <= wp.float64(1.0) + tol
+
+
+@wp.kernel
+def classify_block_vertices(
+    verts: wp.array(dtype=wp.vec3),
+    vertex_edges: wp.array(dtype=wp.int32),
+    shape: wp.vec3i,
+    low: wp.vec3i,
+    origin: wp.vec3d,
+    cube: wp.float64,
+    owned: wp.array(dtype=wp.int32),
+    seam_errors: wp.array(dtype=wp.int32),
+):
+    """Per vertex of a block of ``shape`` marched nodes whose node (0, 0, 0) is global node
+    ``low``: owned = 1 unless its edge lies in a low seam plane (then it is the vertex of the
+    block below); a seam vertex off its grid edge counts in ``seam_errors[SEAM_OFF_EDGE]``."""
+    v = wp.tid()
+    e = vertex_edges[v]
     axis = e % 3
-    node = e / 3
-    k = node % block_shape[2]
-    j = (node / block_shape[2]) % block_shape[1]
-    i = node / (block_shape[2] * block_shape[1])
-    gi = wp.int64(i + offset[0])
-    gj = wp.int64(j + offset[1])
-    gk = wp.int64(k + offset[2])
-    keys[rank[e] - 1] = ((gi * wp.int64(global_shape[1]) + gj) * wp.int64(global_shape[2]) + gk) * wp.int64(3) + wp.int64(axis)
+    node = edge_node(e, shape)
+    owned[v] = wp.where(low_seam_axis(node, axis) < 0, 1, 0)
+    if on_seam(node, axis, shape):
+        if not lies_on_edge(verts[v], low + node, axis, origin, cube):
+            wp.atomic_add(seam_errors, SEAM_OFF_EDGE, 1)
+
+
+@wp.func
+def seam_table_id(table: wp.array3d(dtype=wp.int32), place: wp.vec2i, slot: int) -> int:
+    """The id a seam table holds for the edge at ``place`` and ``slot`` (:func:`plane_slot`);
+    -1 where the table is absent (an empty array: no block below) or holds none."""
+    found = int(-1)
+    if table.shape[0] > 0:
+        found = table[place[0], place[1], slot]
+    return found
+
+
+@wp.kernel
+def resolve_vertex_ids(
+    vertex_edges: wp.array(dtype=wp.int32),
+    owned_rank: wp.array(dtype=wp.int32),
+    shape: wp.vec3i,
+    base: int,
+    below_x: wp.array3d(dtype=wp.int32),
+    below_y: wp.array3d(dtype=wp.int32),
+    below_z: wp.array3d(dtype=wp.int32),
+    ids: wp.array(dtype=wp.int32),
+    seam_errors: wp.array(dtype=wp.int32),
+):
+    """The frame-wide id of each vertex of a block: ``base + owned_rank - 1`` for an owned one
+    (``owned_rank``: inclusive prefix sum of the owned flags), else the id the block below
+    published for the same edge (``below_*``: the seam tables of the blocks below on x, y, z,
+    see :func:`publish_seam_ids`; empty where there is no block); none counts in
+    ``seam_errors[SEAM_UNPARTNERED]``."""
+    v = wp.tid()
+    e = vertex_edges[v]
+    axis = e % 3
+    node = edge_node(e, shape)
+    b = low_seam_axis(node, axis)
+    if b < 0:
+        ids[v] = base + owned_rank[v] - 1
+        return
+    place = plane_coords(node, b)
+    slot = plane_slot(b, axis)
+    found = int(-1)
+    if b == 0:
+        found = seam_table_id(below_x, place, slot)
+    elif b == 1:
+        found = seam_table_id(below_y, place, slot)
+    else:
+        found = seam_table_id(below_z, place, slot)
+    if found < 0:
+        wp.atomic_add(seam_errors, SEAM_UNPARTNERED, 1)
+    ids[v] = found
+
+
+@wp.func
+def publish_id(table: wp.array3d(dtype=wp.int32), place: wp.vec2i, slot: int, vertex_id: int):
+    if table.shape[0] > 0:
+        table[place[0], place[1], slot] = vertex_id
+
+
+@wp.kernel
+def publish_seam_ids(
+    vertex_edges: wp.array(dtype=wp.int32),
+    ids: wp.array(dtype=wp.int32),
+    shape: wp.vec3i,
+    above_x: wp.array3d(dtype=wp.int32),
+    above_y: wp.array3d(dtype=wp.int32),
+    above_z: wp.array3d(dtype=wp.int32),
+):
+    """The seam tables for the blocks above on x, y, z (empty where none is meshed): table[u, w,
+    slot] = the frame-wide id of the vertex on the edge of the block's high plane from node (u, w)
+    (its indices along the plane's two axes) along the plane's first (slot 0) or second axis
+    (:func:`plane_slot`); the caller fills them with -1 first."""
+    v = wp.tid()
+    e = vertex_edges[v]
+    axis = e % 3
+    node = edge_node(e, shape)
+    vertex_id = ids[v]
+    if axis != 0 and node[0] == shape[0] - 1:
+        publish_id(above_x, plane_coords(node, 0), plane_slot(0, axis), vertex_id)
+    if axis != 1 and node[1] == shape[1] - 1:
+        publish_id(above_y, plane_coords(node, 1), plane_slot(1, axis), vertex_id)
+    if axis != 2 and node[2] == shape[2] - 1:
+        publish_id(above_z, plane_coords(node, 2), plane_slot(2, axis), vertex_id)
+
+
+@wp.kernel
+def owned_block_vertices(
+    verts: wp.array(dtype=wp.vec3),
+    owned: wp.array(dtype=wp.int32),
+    owned_rank: wp.array(dtype=wp.int32),
+    field: wp.array3d(dtype=float),
+    momentum: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    cube: float,
+    points: wp.array(dtype=wp.vec3),
+    normals: wp.array(dtype=wp.vec3),
+    velocities: wp.array(dtype=wp.vec3),
+):
+    """The block's owned vertices, in its vertex order: position, normal and velocity
+    (:func:`vertex_attributes` in the block's halo grid, node (0, 0, 0) at ``origin``)."""
+    v = wp.tid()
+    if owned[v] == 0:
+        return
+    slot = owned_rank[v] - 1
+    p = verts[v]
+    normal, velocity = vertex_attributes(p, field, momentum, origin, cube)
+    points[slot] = p
+    normals[slot] = normal
+    velocities[slot] = velocity
+
+
+@wp.kernel
+def remap_faces(indices: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32), faces: wp.array(dtype=wp.int32)):
+    """The block's triangle corners as frame-wide vertex ids."""
+    t = wp.tid()
+    faces[t] = ids[indices[t]]
 
 
 @wp.kernel

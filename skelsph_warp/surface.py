@@ -26,6 +26,15 @@ drops far apart cost two drops' blocks. Each seam plane is copied from the block
 to the next, so both sides see one value per node (on CUDA the float atomics of the splat
 could otherwise put a node on different sides of the level in the two blocks).
 
+The weld runs on the device as the blocks are meshed, so a GPU frame copies its mesh to the
+host once instead of block by block, and no numpy weld runs on the host: blocks go in ascending
+index, so the block below on each axis is done first and has published the final ids of the
+vertices on its high seam plane in a small table (2 int32 a node of the plane, kept until the
+block above takes it, like the seam planes of the field); a vertex on a block's low seam plane
+takes its id from there, every other vertex is the block's own and is numbered next. The blocks'
+owned vertices and faces stay on the device until the frame joins them (the mesh, plus one joined
+array while they are copied).
+
 Limitations: a frame whose box would need more than ``max_nodes`` grid nodes is meshed with a
 coarser cube (a warning says so, and :attr:`SurfaceMesh.cube_size` records the size used). The
 blocked path's particle-to-block lists take 16 B per (particle, block) pair beside the budget while
@@ -243,15 +252,20 @@ class SurfaceReconstructor:
 
     def _blocked(self, particles, origin, cube, shape) -> SurfaceMesh:
         """The bounding box cut into blocks of ``block_cubes`` cubes; only blocks within a
-        splat radius of a particle are meshed (see the module docstring)."""
-        from .kernels.surface import (copy_plane_in, copy_plane_out, crossing_edge_keys, crossing_edges,
-                                      surface_vertex_attributes)
+        splat radius of a particle are meshed (see the module docstring).
+
+        The weld runs on the device, block by block in ascending block index, so the blocks
+        below a block on x, y and z come before it: a vertex on one of the block's low seam
+        planes takes the id the block below published in that plane's seam table, every other
+        vertex is the block's own and gets the next id. The block keeps its owned vertices and
+        its remapped faces on the device, and the frame joins them and copies each output array
+        to the host once, at the end (no host copy or numpy weld per block)."""
+        from .kernels.surface import SEAM_OFF_EDGE, SEAM_UNPARTNERED, copy_plane_in, copy_plane_out
 
         device = self.device
         shape = np.asarray(shape, np.int64)
         cubes = np.minimum(self.block_cubes, shape - 1)  # cubes per block and axis
         nblocks = -(-(shape - 1) // cubes)
-        global_shape = nblocks * cubes + 1  # nodes the blocks cover (keys of seam edges)
         blocks, starts, ids_all = bin_particles(particles, self.support * self.smoothing, origin, cube, cubes,
                                                  nblocks, device)
         active = set(int(b) for b in blocks)
@@ -261,9 +275,10 @@ class SurfaceReconstructor:
         momentum = wp.zeros(halo_nodes, dtype=wp.vec3, device=device)
         self.last_grid_nodes, self.last_blocks = math.prod(halo_nodes), len(blocks)
         mc_nodes = tuple(int(c) + 1 for c in cubes)
-        threshold = -self.iso
-        planes = {}  # (block, axis) -> its high seam plane, for the block above it on that axis
-        parts = []
+        planes = {}  # (block, axis) -> its high seam plane of the field, for the block above it on that axis
+        seam_ids = {}  # (block, axis) -> the vertex ids on that plane, for the block above it
+        seam_errors = wp.zeros(2, dtype=wp.int32, device=device)  # checked once, after the last block
+        parts = _MeshParts()
         for bi, block in enumerate(blocks):
             if bi and not device.is_cuda:
                 _trim_host_heap()
@@ -275,44 +290,86 @@ class SurfaceReconstructor:
             ids = ids_all[int(starts[bi]):int(starts[bi + 1])]
             self._splat(particles, ids, origin, cube, low - 1, field, momentum)
             view = field[1:mc_nodes[0] + 1, 1:mc_nodes[1] + 1, 1:mc_nodes[2] + 1]
+            below, above = [None] * 3, [None] * 3
             for axis in range(3):
-                plane = planes.pop((block - stride[axis], axis), None) if index[axis] > 0 else None
-                if plane is not None:
-                    wp.launch(copy_plane_in, dim=plane.shape, device=device, inputs=[plane, axis, 0], outputs=[view])
+                if index[axis] > 0:
+                    plane = planes.pop((block - stride[axis], axis), None)
+                    if plane is not None:
+                        wp.launch(copy_plane_in, dim=plane.shape, device=device, inputs=[plane, axis, 0],
+                                  outputs=[view])
+                    below[axis] = seam_ids.pop((block - stride[axis], axis), None)
             for axis in range(3):
                 if index[axis] + 1 < nblocks[axis] and block + stride[axis] in active:
-                    other = [mc_nodes[a] for a in range(3) if a != axis]
-                    plane = wp.empty(tuple(other), dtype=float, device=device)
+                    other = tuple(mc_nodes[a] for a in range(3) if a != axis)
+                    plane = wp.empty(other, dtype=float, device=device)
                     wp.launch(copy_plane_out, dim=plane.shape, device=device,
                               inputs=[view, axis, int(cubes[axis])], outputs=[plane])
                     planes[(block, axis)] = plane  # kept on the device (a plane of nodes) until its block
+                    above[axis] = wp.empty((*other, 2), dtype=wp.int32, device=device)  # the plane's 2 edges a node
+                    above[axis].fill_(-1)  # -1: no vertex on that edge
+                    seam_ids[(block, axis)] = above[axis]
             lower = origin + low * cube
-            verts, indices = _marching_cubes(view, threshold, lower, lower + cubes * cube)
-            nv = verts.shape[0]
-            if nv == 0 or indices.shape[0] == 0:
+            verts, indices = _marching_cubes(view, -self.iso, lower, lower + cubes * cube)
+            if verts.shape[0] == 0 or indices.shape[0] == 0:
                 continue
-            crossing = wp.empty(math.prod(mc_nodes) * 3, dtype=wp.int32, device=device)
-            wp.launch(crossing_edges, dim=(*mc_nodes, 3), device=device, inputs=[view, threshold], outputs=[crossing])
-            rank = wp.empty_like(crossing)
-            wp.utils.array_scan(crossing, rank, inclusive=True)
-            if int(rank[-1:].numpy()[0]) != nv:
-                raise RuntimeError(f"surface: Warp's marching cubes made {nv} vertices where {int(rank[-1:].numpy()[0])} "
-                                   "grid edges cross the level; this Warp version numbers vertices differently")
-            keys = wp.empty(nv, dtype=wp.int64, device=device)
-            wp.launch(crossing_edge_keys, dim=crossing.shape[0], device=device, inputs=[
-                crossing, rank, wp.vec3i(*mc_nodes), wp.vec3i(*(int(k) for k in low)),
-                wp.vec3i(*(int(k) for k in global_shape))], outputs=[keys])
-            del crossing, rank
-            normals = wp.empty(nv, dtype=wp.vec3, device=device)
-            vel = wp.empty(nv, dtype=wp.vec3, device=device)
-            wp.launch(surface_vertex_attributes, dim=nv, device=device,
-                      inputs=[verts, field, momentum, wp.vec3(*(origin + (low - 1) * cube)), float(cube), normals, vel])
-            parts.append(_BlockMesh(low, _host(verts), _host(indices).reshape(-1, 3), _host(normals), _host(vel),
-                                    _host(keys)))
-            del verts, indices, keys, normals, vel  # before the next block's marching cubes
-        if not parts:
+            self._weld_block(verts, indices, view, field, momentum, origin, cube, low, mc_nodes, below, above,
+                             seam_errors, parts)
+            del verts, indices  # before the next block's marching cubes
+        off_edge, unpartnered = (int(k) for k in seam_errors.numpy()[[SEAM_OFF_EDGE, SEAM_UNPARTNERED]])
+        if off_edge:
+            raise RuntimeError("surface: a marching-cubes vertex does not lie on the grid edge its index names; "
+                               "this Warp version numbers vertices differently")
+        if unpartnered:
+            raise RuntimeError("surface: a seam vertex of one block has no partner in the block below "
+                               "(the blocks disagree on the field along their seam)")
+        if parts.vertices == 0:
             return SurfaceMesh.empty(cube)
-        return _weld(parts, cubes, global_shape, origin, cube)
+        return parts.mesh(cube, device)
+
+    def _weld_block(self, verts, indices, view, field, momentum, origin, cube, low, mc_nodes, below, above,
+                    seam_errors, parts):
+        """One block's mesh welded to the blocks before it, on the device: its vertices' edges,
+        owned flags and frame-wide ids (seam ones from the tables ``below``), its high-plane ids
+        published in the tables ``above``, and its owned vertices and remapped faces appended to
+        ``parts``. One host read: the block's crossing and owned vertex counts."""
+        from .kernels.surface import (classify_block_vertices, crossing_edge_vertices, crossing_edges,
+                                      owned_block_vertices, publish_seam_ids, remap_faces, resolve_vertex_ids)
+
+        device = self.device
+        nv = verts.shape[0]
+        shape = wp.vec3i(*mc_nodes)
+        crossing = wp.empty(math.prod(mc_nodes) * 3, dtype=wp.int32, device=device)
+        wp.launch(crossing_edges, dim=(*mc_nodes, 3), device=device, inputs=[view, -self.iso], outputs=[crossing])
+        rank = wp.empty_like(crossing)
+        wp.utils.array_scan(crossing, rank, inclusive=True)
+        vertex_edges = wp.empty(nv, dtype=wp.int32, device=device)
+        wp.launch(crossing_edge_vertices, dim=crossing.shape[0], device=device, inputs=[crossing, rank],
+                  outputs=[vertex_edges])
+        owned = wp.empty(nv, dtype=wp.int32, device=device)
+        wp.launch(classify_block_vertices, dim=nv, device=device, inputs=[
+            verts, vertex_edges, shape, wp.vec3i(*(int(k) for k in low)), wp.vec3d(*origin), float(cube)],
+            outputs=[owned, seam_errors])
+        owned_rank = wp.empty(nv, dtype=wp.int32, device=device)
+        wp.utils.array_scan(owned, owned_rank, inclusive=True)
+        counts = wp.empty(2, dtype=wp.int32, device=device)
+        wp.copy(counts, rank, dest_offset=0, src_offset=rank.shape[0] - 1, count=1)
+        wp.copy(counts, owned_rank, dest_offset=1, src_offset=nv - 1, count=1)
+        crossings, nowned = (int(k) for k in counts.numpy())
+        del crossing, rank
+        if crossings != nv:
+            raise RuntimeError(f"surface: Warp's marching cubes made {nv} vertices where {crossings} "
+                               "grid edges cross the level; this Warp version numbers vertices differently")
+        ids = wp.empty(nv, dtype=wp.int32, device=device)
+        wp.launch(resolve_vertex_ids, dim=nv, device=device, inputs=[
+            vertex_edges, owned_rank, shape, parts.vertices, *below], outputs=[ids, seam_errors])
+        wp.launch(publish_seam_ids, dim=nv, device=device, inputs=[vertex_edges, ids, shape], outputs=above)
+        points, normals, velocities = (frame_mesh_array(nowned, wp.vec3, device) for _ in range(3))
+        wp.launch(owned_block_vertices, dim=nv, device=device, inputs=[
+            verts, owned, owned_rank, field, momentum, wp.vec3(*(origin + (low - 1) * cube)), float(cube)],
+            outputs=[points, normals, velocities])
+        faces = frame_mesh_array(indices.shape[0], wp.int32, device)
+        wp.launch(remap_faces, dim=indices.shape[0], device=device, inputs=[indices, ids], outputs=[faces])
+        parts.append(points, normals, velocities, faces)
 
 
 @functools.lru_cache(maxsize=None)
@@ -325,7 +382,7 @@ def _malloc_trim():
 
 def _trim_host_heap() -> None:
     """Give the freed pages of the last block's arrays back to the OS (glibc ``malloc_trim``).
-    On the CPU the block buffers live on the C heap, where the mesh's small host copies land in
+    On the CPU the block buffers live on the C heap, where the blocks' small mesh parts land in
     their freed holes; without this, resident memory grows by about a block's scratch per block."""
     trim = _malloc_trim()
     if trim is not None:
@@ -348,14 +405,50 @@ class _ParticleArrays:
         self.n = len(x)
 
 
-@dataclass
-class _BlockMesh:
-    low: np.ndarray  # global node of the block's first marched node
-    points: np.ndarray
-    faces: np.ndarray
-    normals: np.ndarray
-    velocities: np.ndarray
-    keys: np.ndarray  # global edge key of each vertex, ((I NY + J) NZ + K) 3 + axis
+def frame_mesh_array(n: int, dtype, device) -> wp.array:
+    """An array of a blocked frame's mesh on the device: a block's owned vertices or faces, or a
+    joined output. Apart from the grid's ``grid_budget``: the mesh grows with the surface, not
+    with the block (``benchmarks/surface_timing.py`` counts these apart)."""
+    return wp.empty(n, dtype=dtype, device=device)
+
+
+class _MeshParts:
+    """The blocks' meshes of a blocked frame, on the device until :meth:`mesh` joins them."""
+
+    def __init__(self):
+        self.points, self.normals, self.velocities, self.faces = [], [], [], []
+        self.vertices = 0  # owned vertices so far: the next block's first id
+
+    def append(self, points, normals, velocities, faces):
+        self.points.append(points)
+        self.normals.append(normals)
+        self.velocities.append(velocities)
+        self.faces.append(faces)
+        self.vertices += points.shape[0]
+
+    def mesh(self, cube, device) -> SurfaceMesh:
+        """The frame's mesh: one array per output on the device, filled block by block, then one
+        host copy of it. The parts are freed array by array, so the frame holds at most the mesh
+        plus one joined array."""
+        points, normals, velocities, faces = (
+            _joined_host(getattr(self, name), dtype, device) for name, dtype in (
+                ("points", wp.vec3), ("normals", wp.vec3), ("velocities", wp.vec3), ("faces", wp.int32)))
+        return SurfaceMesh(points=points, faces=faces.reshape(-1, 3), normals=normals, velocities=velocities,
+                           cube_size=float(cube))
+
+
+def _joined_host(parts: list, dtype, device) -> np.ndarray:
+    """The parts end to end on the device (emptying ``parts``), as one host array."""
+    joined = frame_mesh_array(sum(p.shape[0] for p in parts), dtype, device)
+    at = 0
+    for i, part in enumerate(parts):
+        if part.shape[0]:
+            wp.copy(joined, part, dest_offset=at, count=part.shape[0])
+        at += part.shape[0]
+        parts[i] = None  # freed once copied
+    del part
+    parts.clear()
+    return joined.numpy()  # on the CPU a view that keeps ``joined`` as the output
 
 
 def bin_particles(particles, reach_per_h, origin, cube, cubes, nblocks, device):
@@ -387,66 +480,6 @@ def bin_particles(particles, reach_per_h, origin, cube, cubes, nblocks, device):
     starts = np.concatenate([[0], np.flatnonzero(np.diff(block_of)) + 1, [total]])
     # a copy of the sorted half: the scratch half is freed before the block loop, not held by a view
     return block_of[starts[:-1]], starts, wp.clone(ids[:total])
-
-
-def _weld(parts, cubes, global_shape, origin, cube) -> SurfaceMesh:
-    """One mesh from the block meshes: a vertex on a block's low seam plane is the vertex of the
-    block below, found by its grid edge."""
-    gy, gz = int(global_shape[1]), int(global_shape[2])
-    owned_masks, on_high, total = [], [], 0
-    for part in parts:
-        axis = part.keys % 3
-        node = part.keys // 3
-        g = np.stack([node // (gy * gz), (node // gz) % gy, node % gz], axis=1)
-        off_axis = axis[:, None] != np.arange(3)[None, :]  # the plane an edge lies in is across these axes
-        low_plane = ((g == part.low) & off_axis).any(axis=1)
-        high_plane = ((g == part.low + cubes) & off_axis).any(axis=1)
-        owned_masks.append(~low_plane)
-        on_high.append(high_plane & ~low_plane)
-        _check_seam_vertices(part, g, axis, low_plane | high_plane, origin, cube)
-    ids, seam_keys, seam_ids = [], [], []
-    for part, owned, high in zip(parts, owned_masks, on_high):
-        local = np.full(len(part.keys), -1, np.int64)
-        local[owned] = total + np.arange(int(owned.sum()))
-        total += int(owned.sum())
-        ids.append(local)
-        seam_keys.append(part.keys[high])
-        seam_ids.append(local[high])
-    seam_keys = np.concatenate(seam_keys)
-    seam_ids = np.concatenate(seam_ids)
-    sort = np.argsort(seam_keys)
-    seam_keys, seam_ids = seam_keys[sort], seam_ids[sort]
-    faces = []
-    for part, owned, local in zip(parts, owned_masks, ids):
-        wanted = part.keys[~owned]
-        at = np.searchsorted(seam_keys, wanted)
-        at = np.minimum(at, max(len(seam_keys) - 1, 0))
-        if len(wanted) and (len(seam_keys) == 0 or np.any(seam_keys[at] != wanted)):
-            raise RuntimeError("surface: a seam vertex of one block has no partner in the block below "
-                               "(the blocks disagree on the field along their seam)")
-        local[~owned] = seam_ids[at]
-        faces.append(local[part.faces])
-
-    def joined(name):
-        return np.concatenate([getattr(p, name)[o] for p, o in zip(parts, owned_masks)]).astype(np.float32, copy=False)
-
-    return SurfaceMesh(points=joined("points"), faces=np.concatenate(faces).astype(np.int32),
-                       normals=joined("normals"), velocities=joined("velocities"), cube_size=float(cube))
-
-
-def _check_seam_vertices(part, g, axis, seam, origin, cube):
-    """Each seam vertex lies on the grid edge its key names (guards the vertex numbering of
-    Warp's marching cubes that the keys assume)."""
-    if not np.any(seam):
-        return
-    p = part.points[seam].astype(np.float64)
-    rel = (p - origin) / cube - g[seam]
-    along = np.take_along_axis(rel, axis[seam][:, None], axis=1)[:, 0]
-    across = np.abs(rel).sum(axis=1) - np.abs(along)
-    tol = 1e-3 + 1e-6 * np.abs(p).max(axis=1) / cube  # float32 positions resolve |p| / 2^24
-    if np.any(across > tol) or np.any(along < -tol) or np.any(along > 1.0 + tol):
-        raise RuntimeError("surface: a marching-cubes vertex does not lie on the grid edge its index names; "
-                           "this Warp version numbers vertices differently")
 
 
 def _marching_cubes(field, threshold: float, lower, upper):
