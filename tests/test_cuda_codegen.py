@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The CUDA builds of the pair passes compile without a GPU: Warp's NVRTC turns each variant the
 CUDA solver specialises (fast math, the walls' gather, lanes per particle, half-cell rows, the
-compacted loops, adapted h with far marks, colliders, the skeletal pilot and its slot lists) into
-sm_90 PTX on any machine, so a CUDA codegen error shows in a CPU-only run instead of on the first
+compacted loops, adapted h with far marks, colliders, the skeletal pilot and its slot lists, the
+liquid surface's kernels) into sm_90 PTX on any machine, so a CUDA codegen error shows in a CPU-only run instead of on the first
 GPU session."""
 
 import pytest
@@ -14,6 +14,7 @@ from skelsph_warp.kernels import cells as ck
 from skelsph_warp.kernels import density as dk
 from skelsph_warp.kernels import forces as fk
 from skelsph_warp.kernels import integrate as ik
+from skelsph_warp.kernels import surface as sk
 
 
 def cuda_variants():
@@ -44,6 +45,7 @@ def cuda_variants():
         ("skeletal_marks", ak.mark_skeletal_neighborhoods_cells_kernel(3)),
         ("adaptive_module", ak.list_needed_slots),  # the module's plain kernels (the needed slots' list, ...)
         ("cells_module", ck.list_marked_slots),  # (the marked slots' list, the far marks, ...)
+        ("surface_module", sk.resolve_vertex_ids),  # (the blocked surface's device weld, the normals, ...)
     ]
     return out
 
