@@ -252,7 +252,8 @@ def plane_slot(plane_axis: int, edge_axis: int) -> int:
 @wp.func
 def low_seam_axis(node: wp.vec3i, edge_axis: int) -> int:
     """The first axis other than the edge's own along which the edge lies in the block's low
-    plane (local index 0): the block below on that axis owns the vertex. -1: in none."""
+    plane (local index 0): the vertex's id comes from the block below on that axis (on two such
+    planes either table holds the same id). -1: in none, the block owns the vertex."""
     found = int(-1)
     for b in range(3):
         if found < 0 and b != edge_axis and node[b] == 0:
