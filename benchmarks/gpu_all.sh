@@ -45,7 +45,9 @@
 #                                              # 1e4 (32 lanes and one, compacted and direct pair loops, Warp's
 #                                              # example_sph beside) and 1M (both loops, the bare HashGrid gather
 #                                              # beside), 4M (memory, growth), adapted h at 1M with each row's
-#                                              # kernels, colliders at 1M, the surface at 1M, then the sweep part;
+#                                              # kernels (and AKDE with far marks), colliders at 1M with their
+#                                              # kernels, the surface at 1M (blocks of 64 and 256 MiB, dense;
+#                                              # each frame by kernel), then the sweep part;
 #                                              # ISSUE30_SKIP="4e6 surface ..." leaves rows out
 #   bash benchmarks/gpu_all.sh OUTDIR sweep    # 4 wedges at dx 0.01, two at a time on 2 GPUs against one GPU
 #                                              # (sweep_wall_time.py; needs Ray, gpu-wheels.sh EXTRA=ray, and two
@@ -194,6 +196,8 @@ run_part() {
         --rounds 2 --kernels 10 --out "$dir/collider_cost"
       skip surface || timeout 150 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool \
         --methods warp_blocked warp_dense --repeat 2 --kernels --out "$dir/surface_1e6.json"
+      skip surface || timeout 80 python3 "$HERE/surface_timing.py" --device cuda:0 --sizes 1e6 --scenes pool \
+        --methods warp_blocked --block-budget 268435456 --repeat 2 --kernels --out "$dir/surface_1e6_256mib.json"
       skip sweep || run_part sweep ;;
     sweep)
       gpus=$(nvidia-smi -L 2>/dev/null | grep -c '^GPU' || true)
