@@ -156,22 +156,26 @@ def make_walls(x, psi, grid=0, cells: CellGrid | None = None, near=None, v=None,
     walls at rest (read only by passes built for no-slip walls); ``normal``, ``u``, ``acc``,
     ``body``, ``coupling``: read only by passes built for colliders; ``active``, ``active_count``:
     read only by the walls' gathers (``kernels/boundary.py``), filled each sub-step by
-    ``kernels/wall_activity.py``. The pair passes read ``x`` and ``psi`` by slot
-    (``kernels.slot_loads``): both must be contiguous (a ValueError names the field otherwise)."""
+    ``kernels/wall_activity.py``. The pair passes read ``x``, ``psi``, ``v``, ``normal`` and
+    ``coupling`` by slot (``kernels.slot_loads``): each must be contiguous (a ValueError names the
+    field otherwise)."""
     w = Walls()
-    for name, arr in (("normal", normal), ("u", u), ("acc", acc), ("body", body), ("coupling", coupling),
-                      ("active", active), ("active_count", active_count)):
+    for name, arr in (("u", u), ("acc", acc), ("body", body), ("active", active), ("active_count", active_count)):
         if arr is not None:
             setattr(w, name, arr)
     w.x = unchecked_slot_array(x, "Walls.x", 4)
     w.psi = unchecked_slot_array(psi, "Walls.psi", 4)
+    if normal is not None:  # the colliders' pair loops read these by slot too
+        w.normal = unchecked_slot_array(normal, "Walls.normal", 16)
+    if coupling is not None:
+        w.coupling = unchecked_slot_array(coupling, "Walls.coupling", 4)
     w.grid = wp.uint64(grid)
     if cells is not None:
         w.cells = cells
     if near is not None:
         w.near = near
     if v is not None:
-        w.v = v
+        w.v = unchecked_slot_array(v, "Walls.v", 4)
     return w
 
 

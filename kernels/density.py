@@ -21,7 +21,7 @@ import warp as wp
 
 from .bundles import CellGrid, FluidConstants, GridParticles, SortedParticles, Walls
 from .cells import cell_subset_func, listed_slot_func, split_launch_parts, visit_plan_func
-from .forces import WallScatterContext, pressure_func, wall_facing, wall_scatter_func
+from .forces import WallScatterContext, faces_fluid, pressure_func, wall_scatter_func
 from .smoothing import pair_kernel_funcs, smoothing_kernel
 from .slot_loads import slot_float, slot_vec3, slot_vec4
 from .traversal import (cell_pair_traversal_func, fluid_pairs_func, lane_step_func, lane_sum_func, sorted_position,
@@ -167,7 +167,7 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
     ``kernels.traversal``: ``(sum_j m_j W_ij, sum_j (m_j/rho_j) W_ij)`` of fluid slots
     ``[lo, hi)`` and ``(sum_b psi_b W_ib, sum_b (psi_b/rho0) W_ib)`` of wall particles
     ``[lo, hi)`` (the second entries: Shepard's denominator; ``ctx.vr`` holds each slot's (v, rho)).
-    ``sided`` (thin walls): only wall particles that face x_i count (``kernels.forces.wall_facing``).
+    ``sided`` (thin walls): only wall particles that face x_i count (``kernels.forces.faces_fluid``).
     ``lanes``: every L-th slot from ``lo`` (``kernels.traversal.lane_step_func``); ``compact``: the
     fluid ranges tested into hit masks first (``kernels.traversal.fluid_pairs_func``)."""
     step = lane_step_func(lanes)
@@ -186,10 +186,11 @@ def density_range_funcs(kernel_name: str, dim: int, uniform_h: bool, sided: bool
         radius_sq = wp.static(support * support) * ctx.h_i * ctx.h_i
         rho = float(0.0)
         for b in range(lo, hi, step()):
-            r_sq = wp.length_sq(ctx.x_i - slot_vec3(wall_x, b))
+            r_vec = ctx.x_i - slot_vec3(wall_x, b)
+            r_sq = wp.length_sq(r_vec)
             if r_sq < radius_sq:
                 if wp.static(sided):
-                    if wall_facing(ctx.walls, b, ctx.x_i):
+                    if faces_fluid(slot_vec4(ctx.walls.normal, b), r_vec):
                         rho += density_contribution(slot_float(psi, b), w(wp.sqrt(r_sq), ctx.h_i))
                 else:
                     rho += density_contribution(slot_float(psi, b), w(wp.sqrt(r_sq), ctx.h_i))

@@ -287,11 +287,16 @@ def fluid_acceleration_kernel(kernel_name: str, dim: int, viscosity: str, walls:
 
 
 @wp.func
-def wall_facing(walls: Walls, b: int, x_f: wp.vec3) -> bool:
+def faces_fluid(n_b: wp.vec4, x_fb: wp.vec3) -> bool:
     # thin walls: wall particle b sees only fluid on its own side, n_b . (x_f - x_b) > s_b (s_b: a thin part's
     # mid-plane, kernels.colliders.thin_split; -1e30 where the solid is not thin along n_b; 0 for the tank)
-    n = walls.normal[b]
-    return wp.dot(wp.vec3(n[0], n[1], n[2]), x_f - walls.x[b]) > n[3]
+    return wp.dot(wp.vec3(n_b[0], n_b[1], n_b[2]), x_fb) > n_b[3]
+
+
+@wp.func
+def wall_facing(walls: Walls, b: int, x_f: wp.vec3) -> bool:
+    # faces_fluid of wall particle b for fluid at x_f (the pair loops that hold x_f - x_b call faces_fluid)
+    return faces_fluid(slot_vec4(walls.normal, b), x_f - slot_vec3(walls.x, b))
 
 
 @wp.struct
@@ -441,20 +446,20 @@ def fluid_acceleration_cells_kernel(kernel_name: str, dim: int, viscosity: str, 
                 if wp.static(colliders):
                     facing = True
                     if wp.static(sided):
-                        facing = wall_facing(ctx.walls, b, ctx.x_i)
+                        facing = faces_fluid(slot_vec4(ctx.walls.normal, b), r_vec)
                     if facing:
                         v_ib = ctx.v_i
                         if wp.static(wall_motion):
-                            v_ib = ctx.v_i - ctx.walls.v[b]
+                            v_ib = ctx.v_i - slot_vec3(ctx.walls.v, b)
                         coupling = float(1.0)
                         if wp.static(free_slip):
-                            coupling = ctx.walls.coupling[b]
+                            coupling = slot_float(ctx.walls.coupling, b)
                         acc += coupled_wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b),
                                                  slot_float(ctx.wall_pr, b), coupling, ctx.fluid)
                 else:
                     v_ib = ctx.v_i
                     if wp.static(no_slip):
-                        v_ib = ctx.v_i - ctx.walls.v[b]
+                        v_ib = ctx.v_i - slot_vec3(ctx.walls.v, b)
                     acc += wall_pair(r_vec, v_ib, ctx.h_i, ctx.rho_i, ctx.pr_i, slot_float(psi, b),
                                      slot_float(ctx.wall_pr, b), ctx.fluid)
         return acc

@@ -50,6 +50,12 @@ def test_sorted_bundle_refuses_a_strided_array():
         bundles.make_sorted_particles(strided, mass)
     with pytest.raises(ValueError, match="Walls.psi"):
         bundles.make_walls(wp.zeros(4, dtype=wp.vec3, device="cpu"), wp.zeros((4, 2), dtype=float, device="cpu")[:, 1])
+    x4, psi4 = wp.zeros(4, dtype=wp.vec3, device="cpu"), wp.zeros(4, dtype=float, device="cpu")
+    for field, kw in (("Walls.normal", {"normal": wp.zeros((4, 2), dtype=wp.vec4, device="cpu")[:, 0]}),
+                      ("Walls.v", {"v": wp.zeros((4, 2), dtype=wp.vec3, device="cpu")[:, 1]}),
+                      ("Walls.coupling", {"coupling": wp.zeros((4, 2), dtype=float, device="cpu")[:, 0]})):
+        with pytest.raises(ValueError, match=field):  # the colliders' pair loops read these by slot
+            bundles.make_walls(x4, psi4, **kw)
     sorted_ok = bundles.make_sorted_particles(wp.clone(strided), mass)  # a contiguous copy passes
     assert sorted_ok.xh.is_contiguous
 
