@@ -20,7 +20,7 @@ timed in the same interleaved rounds. ``--max-registers 85`` adds ``mode:r85``: 
 built with CUDA ``__maxnreg__(85)`` (``Simulation.adapted_max_registers``; the CPU ignores it);
 ``--walls-apart`` adds ``mode:walls``, their wall rows in a launch of their own
 (``Simulation.adapted_walls_apart``); ``--akde-marks`` adds ``akde:marks``, AKDE with far marks on
-(``AdaptiveSmoothing(far_marks=True)``: each particle on the rows its own length reaches).
+(``AdaptiveSmoothing(far_marks=True)``; measured slower at 1M: every cell is marked).
 
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --out benchmarks/results
     python benchmarks/adaptive_overhead.py --device cuda:0 --n 1e6 --cellwise --plain-launch both --repeat 3

@@ -300,9 +300,10 @@ class AdaptiveSmoothing(SmoothingUpdateBase):
         far_marks: whether the solver flags the cells that lengths other than h0 reach and keeps
             the particles of unflagged cells on the fixed-h traversal (``kernels.cells.mark_far_cells``;
             exact either way). None (default): on in modes ``skeletal`` and ``sparse``, where few
-            lengths adapt; True also pays in mode ``all`` where most lengths stay near h0 (each
-            particle then reads the rows its own length reaches, not those of the longest);
-            False: every particle on the wide adapted traversal.
+            lengths adapt; False: every particle on the wide adapted traversal (where most lengths
+            grow). True in mode ``all`` is slower: every length differs from h0 a little, so every
+            cell is marked and the marks are pure cost (1M particles on an H100: 6.71 against
+            5.39 ms a step, ``benchmarks/NOTES.md``).
     """
 
     def __init__(
