@@ -2,9 +2,6 @@
 """The blocked liquid surface: the dense grid's mesh, closed across the seams, skipping empty
 blocks, and never more grid memory than ``grid_budget``."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -84,22 +81,12 @@ def test_only_blocks_near_particles_are_meshed():
     assert rec.last_grid_nodes == (rec.block_cubes + 3) ** 3
 
 
-def live_warp_bytes(monkeypatch):
-    """benchmarks/surface_timing.py's tracker of the Warp arrays alive at once (grids, marching
-    cubes' scratch, the mesh; the particle-to-block lists of bin_particles counted apart)."""
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "surface_timing.py"
-    spec = importlib.util.spec_from_file_location("surface_timing", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.LiveWarpBytes(wp, patch=monkeypatch.setattr)
-
-
-def test_blocked_grid_memory_stays_within_the_budget(monkeypatch):
+def test_blocked_grid_memory_stays_within_the_budget(live_warp_bytes):
     x, v, m, rho, h = two_drops()
     rec = SurfaceReconstructor(DX, H, grid_budget=SMALL_BUDGET, device="cpu")
     _, _, shape = rec.grid_for(x, rec.support * float(h.max()))
     assert np.prod(shape) * BYTES_PER_GRID_NODE > 30 * SMALL_BUDGET  # the dense grid would not fit
-    live = live_warp_bytes(monkeypatch)
+    live = live_warp_bytes
     mesh = rec.reconstruct(x, v, m, rho, h)
     assert len(mesh.faces) > 1000 and rec.last_blocks > 20
     assert 0.2 * SMALL_BUDGET < live.peak <= SMALL_BUDGET

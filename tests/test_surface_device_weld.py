@@ -4,9 +4,6 @@ meet are welded once, the guards against a seam vertex without a partner and aga
 off the grid edge it is numbered by still fire, and the frame's mesh on the device stays the
 mesh plus one joined array."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -134,18 +131,9 @@ def test_a_vertex_numbering_unlike_the_edges_is_an_error(monkeypatch):
     assert reversed_blocks
 
 
-def live_warp_bytes(monkeypatch):
-    """benchmarks/surface_timing.py's tracker of the Warp arrays alive at once."""
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "surface_timing.py"
-    spec = importlib.util.spec_from_file_location("surface_timing", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.LiveWarpBytes(wp, patch=monkeypatch.setattr)
-
-
-def test_the_frame_mesh_on_the_device_is_the_mesh_plus_one_joined_array(monkeypatch):
+def test_the_frame_mesh_on_the_device_is_the_mesh_plus_one_joined_array(live_warp_bytes):
     rec = SurfaceReconstructor(DX, H, grid_budget=SMALLEST_BUDGET, device="cpu")
-    live = live_warp_bytes(monkeypatch)
+    live = live_warp_bytes
     mesh = rec.reconstruct(*drop())
     arrays = (mesh.points, mesh.normals, mesh.velocities, mesh.faces)
     mesh_bytes = sum(a.nbytes for a in arrays)
