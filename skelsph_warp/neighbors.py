@@ -148,6 +148,7 @@ class CellList:
         # (kernels.integrate.length_extremes_reduce); the adapted-h rows trim by it
         self.h_top = wp.full(1, float(cell_h), dtype=float, device=self.device)  # h0 until lengths adapt
         self._far_marks = False
+        self._kept = None  # build_after_kept: the points sorted once, and their sorted keys and order
         self.reach = 1
         self._bundle = None
         self.capacity = 0
@@ -241,7 +242,7 @@ class CellList:
             raise ValueError(f"kept: expected 0 <= kept <= n = {n}, got {kept}")
         if getattr(self, "_frozen", False):
             raise RuntimeError("CellList.build_after_kept: this cell list was frozen (its sort buffers are freed)")
-        if getattr(self, "_kept", None) is None:
+        if self._kept is None:
             self.build(x, kept)  # the kept points alone, sorted once
             self._kept = kept
             self._kept_keys = wp.clone(self.keys[:kept])
